@@ -1,0 +1,1 @@
+"""Reading and writing of IMU logs and imucal's YAML files."""

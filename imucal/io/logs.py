@@ -1,0 +1,269 @@
+"""IMU logs in memory (:class:`ImuLog`) and in the EuRoC CSV layout of SPEC §1.
+
+Timestamps are int64 nanoseconds end to end. Gyroscope rates are rad/s and
+accelerations m/s² unless the log says it holds raw counts (``*_unit == "counts"``),
+which calibration accepts as they are.
+"""
+
+from __future__ import annotations
+
+import gzip
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import TracebackType
+from typing import IO, Literal
+
+import numpy as np
+import numpy.typing as npt
+
+from imucal.errors import LogError
+from imucal.io.atomic import atomic_path, check_writable
+
+TIMESTAMP_COLUMN = "#timestamp [ns]"
+GYRO_COLUMNS = ("w_RS_S_x [rad s^-1]", "w_RS_S_y [rad s^-1]", "w_RS_S_z [rad s^-1]")
+ACCEL_COLUMNS = ("a_RS_S_x [m s^-2]", "a_RS_S_y [m s^-2]", "a_RS_S_z [m s^-2]")
+TEMPERATURE_COLUMN = "temperature [degC]"
+
+AccelUnit = Literal["m/s^2", "counts"]
+GyroUnit = Literal["rad/s", "counts"]
+
+FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.int64]
+
+
+@dataclass(frozen=True)
+class ImuLog:
+    """One inertial unit's samples.
+
+    Attributes
+    ----------
+    unit
+        Name of the unit (the log's file stem unless named otherwise).
+    t_ns
+        Sample times, shape (N,), int64 nanoseconds, strictly increasing.
+    accel
+        Specific force, shape (N, 3), m/s² in the sensor frame (or raw counts when
+        ``accel_unit == "counts"``).
+    gyro
+        Angular rate, shape (N, 3), rad/s in the sensor frame (or counts), or ``None``
+        for an accelerometer-only unit.
+    temperature
+        Shape (N,), °C, or ``None``.
+    source
+        The file the log was read from, if any.
+    accel_unit, gyro_unit
+        Units of ``accel`` and ``gyro``.
+    """
+
+    unit: str
+    t_ns: IntArray
+    accel: FloatArray
+    gyro: FloatArray | None = None
+    temperature: FloatArray | None = None
+    source: Path | None = None
+    accel_unit: AccelUnit = "m/s^2"
+    gyro_unit: GyroUnit = "rad/s"
+    notes: tuple[str, ...] = field(default=())
+
+    def __post_init__(self) -> None:
+        n = self.t_ns.shape[0]
+        if self.t_ns.ndim != 1 or self.t_ns.dtype != np.int64:
+            raise ValueError("t_ns must be a 1-D int64 array")
+        if self.accel.shape != (n, 3):
+            raise ValueError(f"accel must have shape ({n}, 3), got {self.accel.shape}")
+        if self.gyro is not None and self.gyro.shape != (n, 3):
+            raise ValueError(f"gyro must have shape ({n}, 3), got {self.gyro.shape}")
+        if self.temperature is not None and self.temperature.shape != (n,):
+            raise ValueError(f"temperature must have shape ({n},)")
+
+    @property
+    def n_samples(self) -> int:
+        """Number of samples N."""
+        return int(self.t_ns.shape[0])
+
+    @property
+    def has_gyro(self) -> bool:
+        """Whether the unit has a gyroscope."""
+        return self.gyro is not None
+
+    @property
+    def t_s(self) -> FloatArray:
+        """Sample times in seconds relative to the first sample, shape (N,)."""
+        return (self.t_ns - self.t_ns[0]).astype(np.float64) * 1e-9
+
+    @property
+    def duration_s(self) -> float:
+        """Time from the first to the last sample, s."""
+        return float(self.t_ns[-1] - self.t_ns[0]) * 1e-9 if self.n_samples > 1 else 0.0
+
+    @property
+    def dt_s(self) -> float:
+        """Median sampling interval, s."""
+        if self.n_samples < 2:
+            raise LogError("fewer than two samples: no sampling interval", path=self.source)
+        return float(np.median(np.diff(self.t_ns))) * 1e-9
+
+    @property
+    def rate_hz(self) -> float:
+        """Sampling rate from the median interval, Hz."""
+        return 1.0 / self.dt_s
+
+
+def euroc_header(*, has_gyro: bool, has_temperature: bool) -> list[str]:
+    """Column names of a EuRoC-layout log (SPEC §1) in file order."""
+    columns = [TIMESTAMP_COLUMN]
+    if has_gyro:
+        columns += list(GYRO_COLUMNS)
+    columns += list(ACCEL_COLUMNS)
+    if has_temperature:
+        columns.append(TEMPERATURE_COLUMN)
+    return columns
+
+
+def _log_suffix(path: Path) -> str:
+    name = path.name.lower()
+    for suffix in (".csv.gz", ".csv", ".parquet"):
+        if name.endswith(suffix):
+            return suffix
+    raise LogError(
+        "unknown log format: expected a name ending in .csv, .csv.gz or .parquet", path=path
+    )
+
+
+class LogWriter:
+    """Write a log in chunks, in bounded memory, whole or not at all.
+
+    Use as a context manager; the file appears under its name only when the block ends
+    without an exception.
+
+    Parameters
+    ----------
+    path
+        Output file; the format follows its suffix (``.csv``, ``.csv.gz``, ``.parquet``).
+    has_gyro, has_temperature
+        Which optional columns the log holds.
+    force
+        Overwrite an existing file.
+    float_format
+        printf-style format of the float cells in CSV output.
+    """
+
+    def __init__(
+        self,
+        path: Path,
+        *,
+        has_gyro: bool = True,
+        has_temperature: bool = False,
+        force: bool = False,
+        float_format: str = "%.10g",
+    ) -> None:
+        self.path = Path(path)
+        self.has_gyro = has_gyro
+        self.has_temperature = has_temperature
+        self.force = force
+        self.float_format = float_format
+        self._suffix = _log_suffix(self.path)
+        self._columns = euroc_header(has_gyro=has_gyro, has_temperature=has_temperature)
+        self._tmp_ctx: object | None = None
+        self._tmp: Path | None = None
+        self._text: IO[str] | None = None
+        self._parquet: object | None = None
+        self._last_t: int | None = None
+
+    def __enter__(self) -> LogWriter:
+        check_writable(self.path, force=self.force)
+        ctx = atomic_path(self.path, force=self.force)
+        self._tmp = ctx.__enter__()
+        self._tmp_ctx = ctx
+        if self._suffix == ".parquet":
+            import pyarrow as pa
+            import pyarrow.parquet as pq
+
+            fields = [pa.field(TIMESTAMP_COLUMN, pa.int64())]
+            fields += [pa.field(c, pa.float64()) for c in self._columns[1:]]
+            self._schema = pa.schema(fields)
+            self._parquet = pq.ParquetWriter(self._tmp, self._schema)
+        else:
+            # The temporary file keeps no .gz suffix, so open by the final name's format.
+            self._text = (
+                gzip.open(self._tmp, "wt", encoding="utf-8", compresslevel=6, newline="\n")
+                if self._suffix == ".csv.gz"
+                else self._tmp.open("w", encoding="utf-8", newline="\n")
+            )
+            self._text.write(",".join(self._columns) + "\n")
+        return self
+
+    def append(
+        self,
+        t_ns: IntArray,
+        accel: FloatArray,
+        gyro: FloatArray | None = None,
+        temperature: FloatArray | None = None,
+    ) -> None:
+        """Append a chunk of samples (shapes as in :class:`ImuLog`)."""
+        if (gyro is None) == self.has_gyro:
+            raise ValueError("gyro must be given exactly when the writer has a gyroscope")
+        if (temperature is None) == self.has_temperature:
+            raise ValueError("temperature must be given exactly when the writer has it")
+        t_ns = np.asarray(t_ns, dtype=np.int64)
+        if t_ns.size == 0:
+            return
+        if np.any(np.diff(t_ns) <= 0) or (self._last_t is not None and t_ns[0] <= self._last_t):
+            raise ValueError("timestamps must strictly increase")
+        self._last_t = int(t_ns[-1])
+        blocks = [] if gyro is None else [np.asarray(gyro, dtype=np.float64)]
+        blocks.append(np.asarray(accel, dtype=np.float64))
+        if temperature is not None:
+            blocks.append(np.asarray(temperature, dtype=np.float64)[:, None])
+        values = np.hstack(blocks)
+        if self._parquet is not None:
+            import pyarrow as pa
+
+            arrays = [pa.array(t_ns)] + [pa.array(values[:, j]) for j in range(values.shape[1])]
+            self._parquet.write_table(  # type: ignore[attr-defined]
+                pa.Table.from_arrays(arrays, schema=self._schema)
+            )
+            return
+        assert self._text is not None
+        fmt = ",".join(["%d"] + [self.float_format] * values.shape[1])
+        rows = np.empty((t_ns.size, values.shape[1] + 1), dtype=object)
+        rows[:, 0] = t_ns
+        rows[:, 1:] = values
+        self._text.write("\n".join(fmt % tuple(r) for r in rows) + "\n")
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        if self._text is not None:
+            self._text.close()
+        if self._parquet is not None:
+            self._parquet.close()  # type: ignore[attr-defined]
+        assert self._tmp_ctx is not None
+        self._tmp_ctx.__exit__(exc_type, exc, tb)  # type: ignore[attr-defined]
+
+
+def write_log(path: Path, log: ImuLog, *, force: bool = False, chunk_rows: int = 200_000) -> None:
+    """Write ``log`` to ``path`` in the EuRoC layout (format by suffix), atomically."""
+    with LogWriter(
+        path, has_gyro=log.has_gyro, has_temperature=log.temperature is not None, force=force
+    ) as writer:
+        for start in range(0, log.n_samples, chunk_rows):
+            stop = start + chunk_rows
+            writer.append(
+                log.t_ns[start:stop],
+                log.accel[start:stop],
+                None if log.gyro is None else log.gyro[start:stop],
+                None if log.temperature is None else log.temperature[start:stop],
+            )
+
+
+def unit_name_from_path(path: Path) -> str:
+    """The unit name a log file stands for: its file stem without format suffixes."""
+    name = Path(path).name
+    for suffix in (".csv.gz", ".csv", ".parquet", ".bag", ".mcap", ".db3", ".txt"):
+        if name.lower().endswith(suffix):
+            return name[: -len(suffix)]
+    return Path(path).stem

@@ -1,0 +1,1 @@
+"""Simulated sensors and mechanisms with known truth: imucal's own ground truth."""
