@@ -1,0 +1,1 @@
+"""Noise characterisation: Allan deviation, IEEE-952 terms, Gauss-Markov fit, exports."""
