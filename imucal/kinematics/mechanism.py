@@ -491,6 +491,13 @@ def _body_order(top: Section, bodies: dict[str, Body], joints: dict[str, Joint])
                     f"joints form a cycle ({loop}); the body is not connected to ground",
                 )
             seen.append(current)
+            if current not in parent_of:
+                raise _mech(
+                    top,
+                    f"bodies.{name}",
+                    f"body is not connected to ground: its ancestor {current!r} is the child "
+                    "of no joint",
+                )
             current = parent_of[current]
     order: list[str] = []
     frontier = [GROUND]
