@@ -8,6 +8,7 @@ which calibration accepts as they are.
 from __future__ import annotations
 
 import gzip
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import TracebackType
@@ -145,7 +146,10 @@ class LogWriter:
     force
         Overwrite an existing file.
     float_format
-        printf-style format of the float cells in CSV output.
+        Format of the float cells in CSV output: ``"%.<N>g"`` (values rounded to N
+        significant digits, then written in their shortest form) or ``None`` (the
+        shortest text that reads back to the identical float64). Parquet stores the
+        float64 values exactly in either case.
     """
 
     def __init__(
@@ -155,9 +159,10 @@ class LogWriter:
         has_gyro: bool = True,
         has_temperature: bool = False,
         force: bool = False,
-        float_format: str = "%.10g",
+        float_format: str | None = "%.10g",
     ) -> None:
         self.path = Path(path)
+        self._digits = _significant_digits(float_format)
         self.has_gyro = has_gyro
         self.has_temperature = has_temperature
         self.force = force
@@ -166,7 +171,7 @@ class LogWriter:
         self._columns = euroc_header(has_gyro=has_gyro, has_temperature=has_temperature)
         self._tmp_ctx: object | None = None
         self._tmp: Path | None = None
-        self._text: IO[str] | None = None
+        self._text: IO[bytes] | None = None
         self._parquet: object | None = None
         self._last_t: int | None = None
 
@@ -185,12 +190,13 @@ class LogWriter:
             self._parquet = pq.ParquetWriter(self._tmp, self._schema)
         else:
             # The temporary file keeps no .gz suffix, so open by the final name's format.
-            self._text = (
-                gzip.open(self._tmp, "wt", encoding="utf-8", compresslevel=6, newline="\n")
+            text: IO[bytes] = (
+                gzip.open(self._tmp, "wb", compresslevel=6)  # type: ignore[assignment]
                 if self._suffix == ".csv.gz"
-                else self._tmp.open("w", encoding="utf-8", newline="\n")
+                else self._tmp.open("wb")
             )
-            self._text.write(",".join(self._columns) + "\n")
+            self._text = text
+            text.write((",".join(self._columns) + "\n").encode("utf-8"))
         return self
 
     def append(
@@ -206,30 +212,48 @@ class LogWriter:
         if (temperature is None) == self.has_temperature:
             raise ValueError("temperature must be given exactly when the writer has it")
         t_ns = np.asarray(t_ns, dtype=np.int64)
-        if t_ns.size == 0:
+        if t_ns.ndim != 1:
+            raise ValueError("t_ns must be one-dimensional")
+        n = t_ns.size
+        blocks = [] if gyro is None else [_as_triple(gyro, n, "gyro")]
+        blocks.append(_as_triple(accel, n, "accel"))
+        if temperature is not None:
+            temp = np.asarray(temperature, dtype=np.float64)
+            if temp.shape != (n,):
+                raise ValueError(f"temperature must have shape ({n},), got {temp.shape}")
+            blocks.append(temp[:, None])
+        if n == 0:
             return
         if np.any(np.diff(t_ns) <= 0) or (self._last_t is not None and t_ns[0] <= self._last_t):
             raise ValueError("timestamps must strictly increase")
         self._last_t = int(t_ns[-1])
-        blocks = [] if gyro is None else [np.asarray(gyro, dtype=np.float64)]
-        blocks.append(np.asarray(accel, dtype=np.float64))
-        if temperature is not None:
-            blocks.append(np.asarray(temperature, dtype=np.float64)[:, None])
         values = np.hstack(blocks)
-        if self._parquet is not None:
-            import pyarrow as pa
+        import pyarrow as pa
 
+        if self._parquet is not None:
             arrays = [pa.array(t_ns)] + [pa.array(values[:, j]) for j in range(values.shape[1])]
             self._parquet.write_table(  # type: ignore[attr-defined]
                 pa.Table.from_arrays(arrays, schema=self._schema)
             )
             return
         assert self._text is not None
-        fmt = ",".join(["%d"] + [self.float_format] * values.shape[1])
-        rows = np.empty((t_ns.size, values.shape[1] + 1), dtype=object)
-        rows[:, 0] = t_ns
-        rows[:, 1:] = values
-        self._text.write("\n".join(fmt % tuple(r) for r in rows) + "\n")
+        import io
+
+        import pyarrow.csv as pacsv
+
+        if self._digits is not None:
+            values = round_significant(values, self._digits)
+        table = pa.Table.from_arrays(
+            [pa.array(t_ns)] + [pa.array(values[:, j]) for j in range(values.shape[1])],
+            names=[f"c{j}" for j in range(values.shape[1] + 1)],
+        )
+        buffer = io.BytesIO()
+        pacsv.write_csv(
+            table,
+            buffer,
+            pacsv.WriteOptions(include_header=False, quoting_style="none", batch_size=65536),
+        )
+        self._text.write(buffer.getbuffer())
 
     def __exit__(
         self,
@@ -243,6 +267,53 @@ class LogWriter:
             self._parquet.close()  # type: ignore[attr-defined]
         assert self._tmp_ctx is not None
         self._tmp_ctx.__exit__(exc_type, exc, tb)  # type: ignore[attr-defined]
+
+
+def _significant_digits(float_format: str | None) -> int | None:
+    if float_format is None:
+        return None
+    match = re.fullmatch(r"%\.(\d+)g", float_format)
+    if match is None or not 1 <= int(match.group(1)) <= 17:
+        raise ValueError(
+            f"float_format must be '%.<N>g' with 1 <= N <= 17 or None, got {float_format!r}"
+        )
+    return int(match.group(1))
+
+
+def _as_triple(values: FloatArray, n: int, name: str) -> FloatArray:
+    array = np.asarray(values, dtype=np.float64)
+    if array.shape != (n, 3):
+        raise ValueError(f"{name} must have shape ({n}, 3), got {array.shape}")
+    return array
+
+
+def round_significant(values: FloatArray, digits: int) -> FloatArray:
+    """Round every element to ``digits`` significant decimal digits (like ``%.<digits>g``).
+
+    The result is the float64 nearest to the rounded decimal, so its shortest text form
+    has at most ``digits`` significant digits. Non-finite values pass through.
+
+    Parameters
+    ----------
+    values
+        Any shape, float64.
+    digits
+        Significant digits, 1..17.
+    """
+    x = np.asarray(values, dtype=np.float64)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        exponent = np.floor(np.log10(np.abs(x)))
+    exponent[~np.isfinite(exponent)] = 0.0
+    power = np.clip(digits - 1 - exponent, -300.0, 300.0)
+    out = np.empty_like(x)
+    up = power >= 0  # multiply and divide by an exact power of ten where possible
+    scale = np.power(10.0, np.abs(power))
+    with np.errstate(over="ignore", invalid="ignore"):
+        out[up] = np.rint(x[up] * scale[up]) / scale[up]
+        out[~up] = np.rint(x[~up] / scale[~up]) * scale[~up]
+    keep = ~np.isfinite(out)  # overflow of x * scale near the float64 limit
+    out[keep] = x[keep]
+    return out
 
 
 def write_log(path: Path, log: ImuLog, *, force: bool = False, chunk_rows: int = 200_000) -> None:

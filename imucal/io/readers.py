@@ -3,116 +3,855 @@
 ``read_log`` is the one entry point every command uses. It validates what it reads and
 reports problems with file and line; nothing is silently dropped, reordered or
 interpolated.
+
+Text logs (``.csv``, ``.csv.gz``, ``.txt`` ...) are read in blocks of a few MB, each
+parsed by pyarrow (fast, multi-threaded) with exact types: timestamps straight to int64
+(decimal seconds are converted digit by digit, never through float64). When pyarrow
+rejects a block, the block is parsed again line by line in Python, which either reads
+it (pyarrow is stricter than needed, e.g. ``+5``) or names the first bad line. Memory
+stays bounded by the output arrays plus one block.
 """
 
 from __future__ import annotations
 
+import bisect
+import csv
+import decimal
+import gzip
+import io
+import re
+from collections.abc import Sequence
+from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import IO, Any
 
 import numpy as np
-import pandas as pd
 
 from imucal.errors import LogError
+from imucal.io.layout import DEG_TO_RAD, STANDARD_GRAVITY, Column, LogLayout
 from imucal.io.logs import (
     ACCEL_COLUMNS,
     GYRO_COLUMNS,
     TEMPERATURE_COLUMN,
     TIMESTAMP_COLUMN,
+    FloatArray,
     ImuLog,
+    IntArray,
     unit_name_from_path,
 )
+from imucal.io.validation import find_gaps, median_interval_ns
+
+BLOCK_BYTES = 8 << 20
+"""Size of the text blocks handed to the CSV parser."""
+
+BAG_SUFFIXES = (".bag", ".mcap", ".db3")
+
+_FLOAT = re.compile(r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?")
+_INT = re.compile(r"[+-]?\d+")
+_DECIMAL = re.compile(r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?")
+_NONFINITE = re.compile(r"[+-]?(?:nan|inf|infinity)", re.IGNORECASE)
+_TRAILING_BLANK_LINES = re.compile(rb"\n(?:[ \t\r]*\n)+\Z")
 
 
-def read_log(path: Path, *, unit: str | None = None) -> ImuLog:
-    """Read a EuRoC-layout log (``.csv``, ``.csv.gz`` or ``.parquet``).
+def read_log(
+    path: Path,
+    *,
+    unit: str | None = None,
+    layout: LogLayout | None = None,
+    topic: str | None = None,
+    allow_gaps: bool = False,
+    max_interval_factor: float = 1.5,
+) -> ImuLog:
+    """Read and validate one IMU log.
 
     Parameters
     ----------
     path
-        The log file.
+        A EuRoC-layout ``.csv``, ``.csv.gz`` or ``.parquet`` file (SPEC §1); another text
+        layout described by ``layout``; or a ROS1 ``.bag`` / ROS2 bag (a folder, ``.mcap``
+        or ``.db3``) of ``sensor_msgs/msg/Imu``.
     unit
         Unit name; default: the file stem.
+    layout
+        Columns, units, delimiter, header lines of a non-EuRoC file, or topic and time
+        source of a bag. ``None``: the EuRoC layout (gyroscope and temperature columns
+        optional).
+    topic
+        ROS bags: the Imu topic (overrides ``layout.topic``).
+    allow_gaps
+        Accept gaps (the log then notes how many); otherwise the first gap is an error.
+    max_interval_factor
+        An interval longer than this many median intervals is a gap (> 1).
 
     Returns
     -------
     ImuLog
-        Timestamps int64 ns, gyro (N, 3) rad/s or ``None``, accel (N, 3) m/s².
+        Timestamps int64 ns strictly increasing; gyro (N, 3) rad/s (or counts) or
+        ``None``; accel (N, 3) m/s² (or counts); temperature (N,) °C or ``None``.
 
     Raises
     ------
     LogError
-        Missing file or columns, non-numeric or empty cells, timestamps that repeat or go
-        backwards — each naming the file and line.
+        Missing file or columns, wrong column count, NaN/empty or non-numeric cells,
+        timestamps that repeat, go backwards or jump (a gap) — each naming the file and
+        line (Parquet: row; bags: message and time).
     """
     path = Path(path)
     if not path.exists():
-        raise LogError("no such file", path=path)
+        raise LogError("no such file or folder", path=path)
+    if topic is not None:
+        layout = replace(layout or LogLayout.euroc(), topic=topic)
     name = path.name.lower()
-    if name.endswith(".parquet"):
-        frame = pd.read_parquet(path)
-        line_offset = None
-    elif name.endswith(".csv") or name.endswith(".csv.gz"):
-        frame = pd.read_csv(path, dtype=str, keep_default_na=False)
-        line_offset = 2  # header is line 1
-    else:
-        raise LogError("unknown log format: expected .csv, .csv.gz or .parquet", path=path)
-    columns = [c.strip() for c in frame.columns]
-    frame.columns = columns
-    if TIMESTAMP_COLUMN not in columns:
-        raise LogError(f"missing column {TIMESTAMP_COLUMN!r}", path=path, line=1)
-    for col in ACCEL_COLUMNS:
-        if col not in columns:
-            raise LogError(f"missing column {col!r}", path=path, line=1)
-    has_gyro = any(c in columns for c in GYRO_COLUMNS)
-    if has_gyro:
-        for col in GYRO_COLUMNS:
-            if col not in columns:
-                raise LogError(f"missing column {col!r}", path=path, line=1)
+    if path.is_dir() or name.endswith(BAG_SUFFIXES):
+        from imucal.io.bags import read_bag
 
-    def numeric(col: str) -> np.ndarray:
-        values = pd.to_numeric(frame[col], errors="coerce").to_numpy(dtype=np.float64)
-        bad = np.flatnonzero(~np.isfinite(values))
-        if bad.size:
-            row = int(bad[0])
-            line = None if line_offset is None else row + line_offset
-            cell = frame[col].iloc[row]
+        raw = read_bag(path, layout=layout)
+    elif name.endswith(".parquet"):
+        raw = _read_parquet(path, layout)
+    else:
+        raw = _read_text(path, layout)
+    log = _finish(raw, path, unit, layout, allow_gaps, max_interval_factor)
+    return log
+
+
+# --------------------------------------------------------------------------- results
+
+
+@dataclass
+class RawLog:
+    """Columns as read, before unit conversion and gap checks (used by the readers).
+
+    Attributes
+    ----------
+    t_ns
+        Shape (N,), int64 ns, strictly increasing (checked by the reader).
+    gyro, accel, temperature
+        Shapes (N, 3), (N, 3), (N,) in the file's units; gyro/temperature may be None.
+    where
+        Maps a sample index to its location for messages (``line 12``, ``row 12``).
+    notes
+        Remarks that go into :attr:`ImuLog.notes`.
+    gyro_unit, accel_unit
+        Units of the stored values (``rad/s``/``deg/s``/``counts``, ``m/s^2``/``g``/``counts``).
+    """
+
+    t_ns: IntArray
+    accel: FloatArray
+    gyro: FloatArray | None
+    temperature: FloatArray | None
+    where: Locator
+    gyro_unit: str = "rad/s"
+    accel_unit: str = "m/s^2"
+    notes: list[str] = field(default_factory=list)
+
+
+class Locator:
+    """Where sample ``i`` is in its file: a line number, a row or a message."""
+
+    def line(self, index: int) -> int | None:
+        """1-based line of sample ``index`` in the file, if the file has lines."""
+        return None
+
+    def describe(self, index: int) -> str:
+        """Short text locating sample ``index`` for a message ("" when a line is known)."""
+        return f"sample {index + 1}"
+
+
+class RowLocator(Locator):
+    """Samples are numbered rows (Parquet) or messages (bags)."""
+
+    def __init__(self, what: str = "row") -> None:
+        self.what = what
+
+    def describe(self, index: int) -> str:
+        return f"{self.what} {index + 1}"
+
+
+class LineLocator(Locator):
+    """Sample index -> line number, from runs of consecutive lines."""
+
+    def __init__(self) -> None:
+        self._row_starts: list[int] = []
+        self._line_starts: list[int] = []
+        self._explicit: list[IntArray | None] = []
+
+    def add(self, row_start: int, first_line: int, lines: IntArray | None) -> None:
+        """Rows from ``row_start`` on are lines ``first_line``, ``first_line + 1``, ...
+
+        or, when ``lines`` is given, those lines (1-based) one per row.
+        """
+        self._row_starts.append(row_start)
+        self._line_starts.append(first_line)
+        self._explicit.append(lines)
+
+    def line(self, index: int) -> int | None:
+        k = bisect.bisect_right(self._row_starts, index) - 1
+        if k < 0:
+            return None
+        lines = self._explicit[k]
+        offset = index - self._row_starts[k]
+        if lines is not None:
+            return int(lines[offset])
+        return self._line_starts[k] + offset
+
+    def describe(self, index: int) -> str:
+        return ""
+
+
+# --------------------------------------------------------------------------- common end
+
+
+def _finish(
+    raw: RawLog,
+    path: Path,
+    unit: str | None,
+    layout: LogLayout | None,
+    allow_gaps: bool,
+    max_interval_factor: float,
+) -> ImuLog:
+    n = raw.t_ns.shape[0]
+    if n == 0:
+        raise LogError("no samples in the log", path=path)
+    notes = list(raw.notes)
+    gyro_unit = "rad/s"
+    if raw.gyro is not None:
+        if raw.gyro_unit == "deg/s":
+            raw.gyro *= DEG_TO_RAD
+            notes.append("gyroscope converted from deg/s to rad/s")
+        elif raw.gyro_unit == "counts":
+            gyro_unit = "counts"
+    accel_unit = "m/s^2"
+    if raw.accel_unit == "g":
+        raw.accel *= STANDARD_GRAVITY
+        notes.append("accelerometer converted from g to m/s^2 (9.80665 m/s^2 per g)")
+    elif raw.accel_unit == "counts":
+        accel_unit = "counts"
+    gaps = find_gaps(raw.t_ns, max_interval_factor=max_interval_factor)
+    if gaps:
+        if not allow_gaps:
+            gap = gaps[0]
+            median_s = median_interval_ns(raw.t_ns) * 1e-9
+            after = gap.index + 1
+            line = raw.where.line(after)
+            where = raw.where.describe(after)
             raise LogError(
-                f"column {col!r}: expected a number, got {cell!r}"
-                + (f" ({bad.size} such cells)" if bad.size > 1 else ""),
+                f"{where + ': ' if where else ''}gap of {gap.duration_s:.6g} s before "
+                f"t = {gap.end_ns} ns ({(gap.end_ns - raw.t_ns[0]) * 1e-9:.6g} s after the "
+                f"start; the previous sample is t = {gap.start_ns} ns), more than "
+                f"{max_interval_factor:g} x the median interval {median_s:.6g} s"
+                f" ({len(gaps)} gap{'s' if len(gaps) > 1 else ''} in all); allow gaps to "
+                "accept them (--allow-gaps)",
                 path=path,
                 line=line,
             )
-        return values
-
-    timestamps = pd.to_numeric(frame[TIMESTAMP_COLUMN], errors="coerce")
-    bad_t = np.flatnonzero(timestamps.isna().to_numpy())
-    if bad_t.size:
-        row = int(bad_t[0])
-        raise LogError(
-            f"column {TIMESTAMP_COLUMN!r}: expected integer nanoseconds, "
-            f"got {frame[TIMESTAMP_COLUMN].iloc[row]!r}",
-            path=path,
-            line=None if line_offset is None else row + line_offset,
-        )
-    t_ns = timestamps.to_numpy(dtype=np.int64)
-    steps = np.diff(t_ns)
-    bad_steps = np.flatnonzero(steps <= 0)
-    if bad_steps.size:
-        row = int(bad_steps[0]) + 1
-        kind = "repeats" if steps[bad_steps[0]] == 0 else "goes backwards"
-        raise LogError(
-            f"timestamp {t_ns[row]} {kind} (previous {t_ns[row - 1]})",
-            path=path,
-            line=None if line_offset is None else row + line_offset,
-        )
-    accel = np.column_stack([numeric(c) for c in ACCEL_COLUMNS])
-    gyro = np.column_stack([numeric(c) for c in GYRO_COLUMNS]) if has_gyro else None
-    temperature = numeric(TEMPERATURE_COLUMN) if TEMPERATURE_COLUMN in columns else None
+        total = sum(g.duration_s for g in gaps)
+        notes.append(f"{len(gaps)} gaps allowed, {total:.6g} s in all")
     return ImuLog(
         unit=unit or unit_name_from_path(path),
+        t_ns=raw.t_ns,
+        accel=raw.accel,
+        gyro=raw.gyro,
+        temperature=raw.temperature,
+        source=path,
+        accel_unit=accel_unit,  # type: ignore[arg-type]
+        gyro_unit=gyro_unit,  # type: ignore[arg-type]
+        notes=tuple(notes),
+    )
+
+
+def check_increasing(
+    t_ns: IntArray, previous: int | None, row_start: int, where: Locator, path: Path
+) -> None:
+    """Raise on the first timestamp that repeats or goes backwards."""
+    if t_ns.size == 0:
+        return
+    if previous is not None:
+        t_ns = np.concatenate(([previous], t_ns))
+        row_start -= 1
+    steps = t_ns[1:] - t_ns[:-1]
+    bad = np.flatnonzero(steps <= 0)
+    if bad.size == 0:
+        return
+    k = int(bad[0])
+    index = row_start + k + 1
+    kind = "repeats the previous timestamp" if steps[k] == 0 else "goes backwards"
+    prev_line = where.line(index - 1)
+    where_text = where.describe(index)
+    previous_where = f"line {prev_line}" if prev_line is not None else where.describe(index - 1)
+    raise LogError(
+        f"{where_text + ': ' if where_text else ''}timestamp {int(t_ns[k + 1])} ns {kind} "
+        f"({int(t_ns[k])} ns on {previous_where}); timestamps must strictly increase",
+        path=path,
+        line=where.line(index),
+    )
+
+
+# --------------------------------------------------------------------------- columns
+
+
+@dataclass(frozen=True)
+class _Plan:
+    """Resolved columns: file column index of each quantity, and names for messages."""
+
+    n_columns: int
+    names: list[str]  # header names (or "column k")
+    time: int
+    gyro: list[int] | None
+    accel: list[int]
+    temperature: int | None
+    layout: LogLayout
+
+    @property
+    def value_columns(self) -> list[int]:
+        """File columns of the float values, in the order gyro, accel, temperature."""
+        cols = list(self.gyro or []) + list(self.accel)
+        if self.temperature is not None:
+            cols.append(self.temperature)
+        return cols
+
+
+def _layout_hint(found: Sequence[str]) -> str:
+    shown = ", ".join(repr(c) for c in found[:12]) + (" ..." if len(found) > 12 else "")
+    hint = (
+        f"columns found: {shown}. These are not the EuRoC columns of SPEC §1 "
+        f"({TIMESTAMP_COLUMN!r}, 'w_RS_S_x [rad s^-1]'..., 'a_RS_S_x [m s^-2]'...); "
+        "for another layout name the columns and units explicitly (command options "
+        "--time-column, --accel-columns, --gyro-columns, --time-unit, --gyro-unit, "
+        "--accel-unit, --delimiter, --comment, --skip-rows)"
+    )
+    if len(found) == 1 and re.search(r"[\t ;]", found[0]):
+        hint += "; the header has one column only: is the delimiter a tab, ';' or whitespace?"
+    return hint
+
+
+def _resolve(
+    names: list[str], layout: LogLayout | None, path: Path, header_line: int | None
+) -> _Plan:
+    """Map the layout's columns onto the file's header ``names``."""
+    explicit = layout is not None
+    lay = layout if layout is not None else LogLayout.euroc()
+    stripped = [n.strip() for n in names]
+    n_columns = len(stripped)
+
+    def index_of(col: Column, what: str, required: bool = True) -> int | None:
+        if isinstance(col, int):
+            if not 0 <= col < n_columns:
+                raise LogError(
+                    f"{what} column index {col} is outside the {n_columns} columns "
+                    "(indices count from 0)",
+                    path=path,
+                    line=header_line,
+                )
+            return col
+        if col in stripped:
+            return stripped.index(col)
+        if not required:
+            return None
+        if not explicit or lay.is_euroc_columns():
+            raise LogError(
+                f"missing column {col!r}; {_layout_hint(stripped)}", path=path, line=header_line
+            )
+        shown = ", ".join(repr(c) for c in stripped[:20])
+        raise LogError(
+            f"{what} column {col!r} not in the header; columns found: {shown}",
+            path=path,
+            line=header_line,
+        )
+
+    time = index_of(lay.time_column, "time")
+    assert time is not None
+    accel = [index_of(c, "accelerometer") for c in lay.accel_columns]
+    gyro: list[int] | None = None
+    if lay.gyro_columns is not None:
+        found = [index_of(c, "gyroscope", required=not lay.gyro_optional) for c in lay.gyro_columns]
+        present = [f for f in found if f is not None]
+        if len(present) == 3:
+            gyro = present
+        elif present:
+            missing = [c for c, f in zip(lay.gyro_columns, found, strict=True) if f is None]
+            raise LogError(
+                f"gyroscope columns incomplete: missing {', '.join(repr(m) for m in missing)}",
+                path=path,
+                line=header_line,
+            )
+    temperature = None
+    if lay.temperature_column is not None:
+        temperature = index_of(
+            lay.temperature_column, "temperature", required=not lay.temperature_optional
+        )
+    used = [time, *(gyro or []), *accel, *([] if temperature is None else [temperature])]
+    if len(set(used)) != len(used):
+        raise LogError("the layout names the same column twice", path=path, line=header_line)
+    display = [s if s else f"column {k}" for k, s in enumerate(stripped)]
+    return _Plan(
+        n_columns, display, time, gyro, [int(a) for a in accel if a is not None], temperature, lay
+    )
+
+
+# --------------------------------------------------------------------------- text logs
+
+
+def _open_binary(path: Path) -> IO[bytes]:
+    with path.open("rb") as probe:
+        magic = probe.read(2)
+    if magic == b"\x1f\x8b":
+        return gzip.open(path, "rb")  # type: ignore[return-value]
+    return path.open("rb")
+
+
+def _split_cells(text: str, delimiter: str | None) -> list[str]:
+    if delimiter is None:
+        return text.split()
+    return next(csv.reader([text], delimiter=delimiter))
+
+
+def _is_comment(text: str, comment: str | None) -> bool:
+    return comment is not None and text.lstrip().startswith(comment)
+
+
+def _read_text(path: Path, layout: LogLayout | None) -> RawLog:
+    lay = layout if layout is not None else LogLayout.euroc()
+    try:
+        stream = _open_binary(path)
+    except OSError as exc:
+        raise LogError(f"cannot open: {exc}", path=path) from exc
+    with stream:
+        try:
+            return _read_text_stream(stream, path, layout, lay)
+        except (OSError, EOFError, gzip.BadGzipFile) as exc:
+            raise LogError(f"cannot read: {exc}", path=path) from exc
+
+
+def _read_text_stream(
+    stream: IO[bytes], path: Path, layout: LogLayout | None, lay: LogLayout
+) -> RawLog:
+    line_no = 0
+    for _ in range(lay.skip_rows):
+        if not stream.readline():
+            raise LogError(f"file ends within the {lay.skip_rows} skipped rows", path=path)
+        line_no += 1
+    pending = b""
+    header_line: int | None = None
+    first: str | None = None
+    while True:
+        raw_line = stream.readline()
+        if not raw_line:
+            break
+        line_no += 1
+        text = raw_line.decode("utf-8", errors="replace").lstrip("\ufeff").rstrip("\r\n")
+        if _is_comment(text, lay.comment) or not text.strip():
+            continue
+        first = text
+        if lay.header:
+            header_line = line_no
+        else:
+            pending = raw_line
+            line_no -= 1
+        break
+    if first is None:
+        raise LogError("no header and no data: the file is empty", path=path)
+    names = _split_cells(first, lay.delimiter)
+    if not lay.header:
+        names = [""] * len(names)
+    plan = _resolve(names, layout, path, header_line)
+    return _read_blocks(stream, path, plan, pending, line_no)
+
+
+@dataclass
+class _Block:
+    t_ns: IntArray
+    values: FloatArray  # (n, k) in plan.value_columns order
+
+
+def _read_blocks(
+    stream: IO[bytes], path: Path, plan: _Plan, pending: bytes, line_no: int
+) -> RawLog:
+    locator = LineLocator()
+    blocks: list[_Block] = []
+    rows = 0
+    previous: int | None = None
+    carry = pending
+    done = False
+    while not done:
+        chunk = stream.read(BLOCK_BYTES)
+        if chunk:
+            data = carry + chunk
+            cut = data.rfind(b"\n")
+            if cut < 0:
+                carry = data
+                continue
+            carry = data[cut + 1 :]
+            data = data[: cut + 1]
+            last = data.rfind(b"\n", 0, len(data) - 1)
+            if not data[last + 1 :].strip():  # blank lines may end the file: decide later
+                trailing = _TRAILING_BLANK_LINES.search(data)
+                if trailing is not None:
+                    carry = data[trailing.start() + 1 :] + carry
+                    data = data[: trailing.start() + 1]
+        else:
+            done = True
+            data = carry
+            if not data.strip():
+                break
+            data = data.rstrip(b" \t\r\n") + b"\n"
+        if not data:
+            continue
+        block, kept_lines = _parse_block(data, line_no + 1, plan, path)
+        # Without comments every line of a block is a row (blank lines are errors).
+        n_lines = data.count(b"\n") if kept_lines is not None else block.t_ns.size
+        locator.add(rows, line_no + 1, kept_lines)
+        check_increasing(block.t_ns, previous, rows, locator, path)
+        if block.t_ns.size:
+            previous = int(block.t_ns[-1])
+            blocks.append(block)
+            rows += block.t_ns.size
+        line_no += n_lines
+    return _assemble(blocks, rows, plan, locator)
+
+
+def _assemble(blocks: list[_Block], rows: int, plan: _Plan, locator: Locator) -> RawLog:
+    """Concatenate blocks into the output arrays, freeing each block as it is copied."""
+    t_ns = np.empty(rows, dtype=np.int64)
+    n_gyro = 3 if plan.gyro is not None else 0
+    gyro = np.empty((rows, 3)) if plan.gyro is not None else None
+    accel = np.empty((rows, 3))
+    temperature = np.empty(rows) if plan.temperature is not None else None
+    start = 0
+    blocks.reverse()
+    while blocks:
+        block = blocks.pop()
+        stop = start + block.t_ns.size
+        t_ns[start:stop] = block.t_ns
+        if gyro is not None:
+            gyro[start:stop] = block.values[:, :3]
+        accel[start:stop] = block.values[:, n_gyro : n_gyro + 3]
+        if temperature is not None:
+            temperature[start:stop] = block.values[:, n_gyro + 3]
+        start = stop
+        del block
+    return RawLog(
         t_ns=t_ns,
         accel=accel,
         gyro=gyro,
         temperature=temperature,
-        source=path,
+        where=locator,
+        gyro_unit=plan.layout.gyro_unit,
+        accel_unit=plan.layout.accel_unit,
     )
+
+
+_WS_EDGES = re.compile(rb"(?m)^[ \t]+|[ \t]+(?=\r?$)")
+_WS_RUNS = re.compile(rb"[ \t]+")
+
+
+def _drop_comment_lines(data: bytes, first_line: int, comment: str) -> tuple[bytes, IntArray]:
+    marker = comment.encode("utf-8")
+    lines = data.split(b"\n")[:-1]
+    kept = [(k, ln) for k, ln in enumerate(lines) if not ln.lstrip().startswith(marker)]
+    kept_lines = np.array([first_line + k for k, _ in kept], dtype=np.int64)
+    return b"".join(ln + b"\n" for _, ln in kept), kept_lines
+
+
+def _parse_block(
+    data: bytes, first_line: int, plan: _Plan, path: Path
+) -> tuple[_Block, IntArray | None]:
+    """Parse a block of whole lines; returns the block and, if comments were dropped,
+    the line number of each row."""
+    lay = plan.layout
+    kept_lines: IntArray | None = None
+    text = data
+    if lay.comment is not None and lay.comment.encode("utf-8") in data:
+        text, kept_lines = _drop_comment_lines(data, first_line, lay.comment)
+    if lay.delimiter is None:
+        text = _WS_RUNS.sub(b",", _WS_EDGES.sub(b"", text))
+    block = _parse_fast(text, plan)
+    if block is None:
+        block = _parse_exact(data, first_line, plan, path)
+        return block, kept_lines
+    _check_finite(block, data, first_line, kept_lines, plan, path)
+    return block, kept_lines
+
+
+def _parse_fast(text: bytes, plan: _Plan) -> _Block | None:
+    """Parse with pyarrow; ``None`` when pyarrow rejects anything in the block."""
+    import pyarrow as pa
+    import pyarrow.csv as pacsv
+
+    names = [f"c{k}" for k in range(plan.n_columns)]
+    tick = plan.layout.tick_ns
+    types: dict[str, Any] = {names[plan.time]: pa.int64() if tick == 1 else pa.string()}
+    for col in plan.value_columns:
+        types[names[col]] = pa.float64()
+    try:
+        table = pacsv.read_csv(
+            io.BytesIO(text),
+            read_options=pacsv.ReadOptions(column_names=names, use_threads=True),
+            parse_options=pacsv.ParseOptions(
+                delimiter=plan.layout.delimiter or ",", ignore_empty_lines=False
+            ),
+            convert_options=pacsv.ConvertOptions(
+                column_types=types,
+                include_columns=[names[plan.time]] + [names[c] for c in plan.value_columns],
+                null_values=[],
+                strings_can_be_null=False,
+                quoted_strings_can_be_null=False,
+            ),
+        )
+    except (pa.ArrowInvalid, pa.ArrowNotImplementedError):
+        return None
+    time_col = table.column(0)
+    if tick == 1:
+        t_ns = time_col.to_numpy().astype(np.int64, copy=False)
+    else:
+        converted = _decimal_ticks_to_ns(time_col, tick)
+        if converted is None:
+            return None
+        t_ns = converted
+    k = len(plan.value_columns)
+    values = np.empty((t_ns.size, k))
+    for j in range(k):
+        values[:, j] = table.column(1 + j).to_numpy()
+    return _Block(np.ascontiguousarray(t_ns), values)
+
+
+def _decimal_ticks_to_ns(column: Any, tick: int) -> IntArray | None:
+    """Exact int64 ns from decimal text in ticks of ``tick`` ns; ``None`` when some cell
+    needs the exact slow path (exponent, more digits than ns, overflow, junk)."""
+    import pyarrow as pa
+    import pyarrow.compute as pc
+
+    digits = len(str(tick)) - 1
+    power_of_ten = tick == 10**digits
+    column = column.combine_chunks() if hasattr(column, "combine_chunks") else column
+    parts = pc.extract_regex(column, r"^\s*(?P<sign>[+-]?)(?P<int>\d*)(?:\.(?P<frac>\d*))?\s*$")
+    if parts.null_count:
+        return None
+    sign = parts.field("sign")
+    int_text = parts.field("int")
+    frac_text = pc.utf8_rtrim(
+        pc.if_else(pc.is_null(parts.field("frac")), "", parts.field("frac")), characters="0"
+    )
+    if pc.any(pc.and_(pc.equal(int_text, ""), pc.equal(frac_text, ""))).as_py():
+        return None  # "", "-", "." or ".000": the exact path decides
+    frac_len = pc.utf8_length(frac_text)
+    max_frac = pc.max(frac_len).as_py() or 0
+    if max_frac and (not power_of_ten or max_frac > digits):
+        return None
+    try:
+        ints = pc.cast(pc.if_else(pc.equal(int_text, ""), "0", int_text), pa.int64())
+        total = pc.multiply_checked(ints, tick)
+        if max_frac:
+            frac = pc.cast(
+                pc.if_else(
+                    pc.equal(frac_text, ""), "0", pc.utf8_rpad(frac_text, width=digits, padding="0")
+                ),
+                pa.int64(),
+            )
+            total = pc.add_checked(total, frac)
+    except (pa.ArrowInvalid, pa.ArrowNotImplementedError):
+        return None
+    out = total.to_numpy(zero_copy_only=False).astype(np.int64, copy=True)
+    negative = pc.equal(sign, "-").to_numpy(zero_copy_only=False)
+    out[negative] = -out[negative]
+    return out
+
+
+def _check_finite(
+    block: _Block,
+    data: bytes,
+    first_line: int,
+    kept_lines: IntArray | None,
+    plan: _Plan,
+    path: Path,
+) -> None:
+    finite = np.isfinite(block.values)
+    if finite.all():
+        return
+    row, j = (int(v) for v in np.argwhere(~finite)[0])
+    line = int(kept_lines[row]) if kept_lines is not None else first_line + row
+    col = plan.value_columns[j]
+    raw_line = data.split(b"\n")[line - first_line].decode("utf-8", errors="replace")
+    cells = _split_cells(raw_line.rstrip("\r"), plan.layout.delimiter)
+    cell = cells[col].strip() if col < len(cells) else ""
+    count = int((~finite).sum())
+    raise LogError(
+        f"column {plan.names[col]!r}: expected a finite number, got {cell!r}"
+        + (f" ({count} such cells in this block)" if count > 1 else ""),
+        path=path,
+        line=line,
+    )
+
+
+def _parse_exact(data: bytes, first_line: int, plan: _Plan, path: Path) -> _Block:
+    """Line-by-line parse of a block: reads it or raises on the first bad line."""
+    lay = plan.layout
+    tick = lay.tick_ns
+    lines = data.split(b"\n")
+    if lines and lines[-1] == b"":
+        lines.pop()
+    t_list: list[int] = []
+    v_list: list[list[float]] = []
+    cols = plan.value_columns
+    for k, raw_line in enumerate(lines):
+        line = first_line + k
+        text = raw_line.decode("utf-8", errors="replace").rstrip("\r")
+        if _is_comment(text, lay.comment):
+            continue
+        if not text.strip():
+            raise LogError(f"empty line; expected {plan.n_columns} cells", path=path, line=line)
+        try:
+            cells = _split_cells(text, lay.delimiter)
+        except csv.Error as exc:
+            raise LogError(f"cannot split the line: {exc}", path=path, line=line) from exc
+        if len(cells) != plan.n_columns:
+            raise LogError(
+                f"expected {plan.n_columns} cells (as the header), got {len(cells)}",
+                path=path,
+                line=line,
+            )
+        t_list.append(_time_cell(cells[plan.time].strip(), tick, plan.names[plan.time], path, line))
+        v_list.append([_float_cell(cells[c].strip(), plan.names[c], path, line) for c in cols])
+    values = np.array(v_list, dtype=np.float64).reshape(len(v_list), len(cols))
+    return _Block(np.array(t_list, dtype=np.int64), values)
+
+
+def _float_cell(cell: str, name: str, path: Path, line: int) -> float:
+    if _FLOAT.fullmatch(cell):
+        value = float(cell)
+        if np.isfinite(value):
+            return value
+    if not cell:
+        raise LogError(f"column {name!r}: empty cell, expected a number", path=path, line=line)
+    if _NONFINITE.fullmatch(cell):
+        raise LogError(
+            f"column {name!r}: expected a finite number, got {cell!r}", path=path, line=line
+        )
+    raise LogError(f"column {name!r}: expected a number, got {cell!r}", path=path, line=line)
+
+
+def _time_cell(cell: str, tick: int, name: str, path: Path, line: int) -> int:
+    if not cell:
+        raise LogError(f"column {name!r}: empty timestamp", path=path, line=line)
+    if tick == 1:
+        if not _INT.fullmatch(cell):
+            raise LogError(
+                f"column {name!r}: expected integer nanoseconds, got {cell!r} "
+                "(for another time unit give it explicitly, e.g. --time-unit s)",
+                path=path,
+                line=line,
+            )
+        value = int(cell)
+    else:
+        if not _DECIMAL.fullmatch(cell):
+            raise LogError(
+                f"column {name!r}: expected a time in ticks of {tick} ns, got {cell!r}",
+                path=path,
+                line=line,
+            )
+        exact = decimal.Decimal(cell) * tick
+        value = int(exact.to_integral_value(rounding=decimal.ROUND_HALF_EVEN))
+    if not -(2**63) <= value < 2**63:
+        raise LogError(
+            f"column {name!r}: timestamp {cell!r} does not fit int64 nanoseconds",
+            path=path,
+            line=line,
+        )
+    return value
+
+
+# --------------------------------------------------------------------------- parquet
+
+
+def _read_parquet(path: Path, layout: LogLayout | None) -> RawLog:
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    try:
+        parquet = pq.ParquetFile(path)
+    except (pa.ArrowException, OSError) as exc:
+        raise LogError(f"not a readable Parquet file: {exc}", path=path) from exc
+    names = list(parquet.schema_arrow.names)
+    plan = _resolve(names, layout, path, None)
+    tick = plan.layout.tick_ns
+    wanted = [plan.time, *plan.value_columns]
+    locator = RowLocator("row")
+    blocks: list[_Block] = []
+    rows = 0
+    previous: int | None = None
+    notes: list[str] = []
+    for batch in parquet.iter_batches(batch_size=1 << 20, columns=[names[c] for c in wanted]):
+        t_col = batch.column(0)
+        if t_col.null_count:
+            index = rows + int(np.flatnonzero(t_col.is_null().to_numpy(zero_copy_only=False))[0])
+            raise LogError(f"row {index + 1}: empty timestamp", path=path)
+        t_ns = _parquet_time(t_col, tick, plan.names[plan.time], path, notes)
+        k = len(plan.value_columns)
+        values = np.empty((t_ns.size, k))
+        for j in range(k):
+            col = batch.column(1 + j)
+            name = plan.names[plan.value_columns[j]]
+            if not (pa.types.is_floating(col.type) or pa.types.is_integer(col.type)):
+                raise LogError(
+                    f"column {name!r}: expected numbers, found type {col.type}", path=path
+                )
+            values[:, j] = col.to_numpy(zero_copy_only=False)
+        bad = ~np.isfinite(values)
+        if bad.any():
+            row, j = (int(v) for v in np.argwhere(bad)[0])
+            name = plan.names[plan.value_columns[j]]
+            raise LogError(
+                f"row {rows + row + 1}: column {name!r}: expected a finite number, "
+                f"got {values[row, j]!r} (empty cells read as nan)",
+                path=path,
+            )
+        check_increasing(t_ns, previous, rows, locator, path)
+        if t_ns.size:
+            previous = int(t_ns[-1])
+            blocks.append(_Block(t_ns, values))
+            rows += t_ns.size
+    raw = _assemble(blocks, rows, plan, locator)
+    raw.notes.extend(notes)
+    return raw
+
+
+def _parquet_time(column: Any, tick: int, name: str, path: Path, notes: list[str]) -> IntArray:
+    import pyarrow as pa
+
+    kind = column.type
+    if pa.types.is_timestamp(kind):
+        return np.asarray(
+            column.cast(pa.timestamp("ns")).cast(pa.int64()).to_numpy(), dtype=np.int64
+        )
+    if pa.types.is_integer(kind):
+        ticks = column.cast(pa.int64()).to_numpy().astype(np.int64)
+        if tick != 1 and np.any(np.abs(ticks) > (2**63 - 1) // tick):
+            raise LogError(f"column {name!r}: timestamps overflow int64 ns", path=path)
+        return ticks * tick
+    if pa.types.is_floating(kind):
+        if tick == 1:
+            raise LogError(
+                f"column {name!r}: expected integer nanoseconds, found {kind} "
+                "(for another time unit give it explicitly, e.g. --time-unit s)",
+                path=path,
+            )
+        seconds = column.to_numpy(zero_copy_only=False)
+        if not np.all(np.isfinite(seconds)):
+            raise LogError(f"column {name!r}: non-finite timestamps", path=path)
+        if "float" not in " ".join(notes):
+            notes.append(
+                f"timestamps read from {kind} values: resolution limited by float precision"
+            )
+        return np.rint(seconds.astype(np.float64) * tick).astype(np.int64)
+    raise LogError(f"column {name!r}: expected integer timestamps, found type {kind}", path=path)
+
+
+__all__ = [
+    "ACCEL_COLUMNS",
+    "GYRO_COLUMNS",
+    "TEMPERATURE_COLUMN",
+    "TIMESTAMP_COLUMN",
+    "Locator",
+    "RawLog",
+    "RowLocator",
+    "read_log",
+]
