@@ -1,0 +1,123 @@
+"""``imucal simulate pendulum``: the paper's 2-DoF pendulum with known truth."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+from commands.options import force_option, handle_errors, output_option, progress
+
+
+@click.command("pendulum")
+@output_option(
+    help="Output directory: mechanism.yaml, run/imu0..3.csv, run/encoders.csv, "
+    "truth.yaml, truth.csv.",
+    file_okay=False,
+)
+@click.option(
+    "--duration",
+    type=click.FloatRange(min=0.0, min_open=True),
+    default=360.0,
+    show_default=True,
+    help="Length of the run, s (rest, drive, then free swing).",
+)
+@click.option(
+    "--rate",
+    type=click.FloatRange(min=0.0, min_open=True),
+    default=100.0,
+    show_default=True,
+    help="Sampling rate of the units and encoders, Hz.",
+)
+@click.option(
+    "--rest",
+    type=click.FloatRange(min=0.0),
+    default=10.0,
+    show_default=True,
+    help="Initial hanging rest before the drive, s.",
+)
+@click.option(
+    "--drive",
+    "drive_s",
+    type=click.FloatRange(min=0.0),
+    default=140.0,
+    show_default=True,
+    help="Length of the driven phase after the rest, s (the amplitude schedule is "
+    "stretched to it; 0 for no drive).",
+)
+@click.option(
+    "--seed", type=click.IntRange(min=0), default=0, show_default=True, help="Random seed."
+)
+@click.option(
+    "--u-error-sigma",
+    type=click.FloatRange(min=0.0),
+    default=0.025,
+    show_default=True,
+    help="1-sigma error per component of the initial joint vectors in mechanism.yaml, m.",
+)
+@click.option(
+    "--encoder-bits",
+    type=click.IntRange(1, 32),
+    default=12,
+    show_default=True,
+    help="Resolution of the joint encoders, bits (step 2*pi/2^bits rad).",
+)
+@click.option(
+    "--accel-only-second",
+    is_flag=True,
+    help="Give the second unit of each body (imu1, imu3) no gyroscope.",
+)
+@force_option
+@handle_errors
+def pendulum(
+    output: Path,
+    duration: float,
+    rate: float,
+    rest: float,
+    drive_s: float,
+    seed: int,
+    u_error_sigma: float,
+    encoder_bits: int,
+    accel_only_second: bool,
+    force: bool,
+) -> None:
+    """Simulate the paper's 2-DoF pendulum: 4 IMU logs, encoders, mechanism, truth.
+
+    Two 0.8 m rods, units 0.15 m and 0.65 m below each joint (y up, revolute joints
+    about z); a hanging rest, a base-torque drive, then a lightly damped free swing.
+    """
+    from imucal.io.atomic import check_writable
+    from imucal.simulate.pendulum import (
+        DriveProfile,
+        PendulumConfig,
+        pendulum_outputs,
+        simulate_pendulum,
+        write_pendulum,
+    )
+
+    for path in pendulum_outputs(output):
+        check_writable(path, force=force)
+    config = PendulumConfig(
+        duration_s=duration,
+        rate_hz=rate,
+        rest_s=rest,
+        seed=seed,
+        u_error_sigma_m=u_error_sigma,
+        encoder_bits=encoder_bits,
+        accelerometer_only=("imu1", "imu3") if accel_only_second else (),
+        drive=DriveProfile().stretched(drive_s) if drive_s > 0 else None,
+    )
+    progress(f"simulating {config.n_samples} samples ({duration:g} s at {rate:g} Hz) ...")
+    run = simulate_pendulum(config)
+    for note in run.notes:
+        progress(f"warning: {note}")
+    write_pendulum(run, output, force=force)
+    truth = run.truth
+    angles = ", ".join(
+        f"{joint} {abs(a).max() * 57.29577951308232:.1f} deg"
+        for joint, a in truth.joint_angles_rad.items()
+    )
+    progress(
+        f"wrote {output}/mechanism.yaml, run/, truth.yaml, truth.csv; max |angle|: {angles}; "
+        f"initial vector error sum {run.initial_vector_error_sum_m:.4f} m"
+    )

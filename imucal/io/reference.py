@@ -1,0 +1,285 @@
+"""Joint-angle reference files (SPEC §2): what encoders in the joints measured.
+
+CSV, header line included, one column per joint named after the joint in the mechanism
+file, angles in radians::
+
+    #timestamp [ns],base [rad],elbow [rad]
+    1700000000000000000,0.0,0.0015339807878856412
+
+Each value is the relative rotation of the joint's child body with respect to its parent
+about the joint axis (right-handed). Timestamps are int64 nanoseconds and strictly
+increase. ``.csv.gz`` is accepted and written by suffix. Reading validates every cell and
+names the file and line (1-based, the header is line 1) of the first problem.
+"""
+
+from __future__ import annotations
+
+import gzip
+import math
+import re
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import IO
+
+import numpy as np
+import numpy.typing as npt
+
+from imucal.errors import InputError
+from imucal.io.atomic import atomic_path
+
+FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.int64]
+
+TIMESTAMP_COLUMN = "#timestamp [ns]"
+ANGLE_SUFFIX = " [rad]"
+_JOINT_NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_.\-]*$")
+
+
+@dataclass(frozen=True)
+class JointAngles:
+    """Joint angles against time, e.g. from absolute encoders.
+
+    Attributes
+    ----------
+    t_ns
+        Sample times, shape (K,), int64 nanoseconds, strictly increasing.
+    angles_rad
+        Joint name -> relative angle of the child body w.r.t. its parent about the joint
+        axis (right-handed), shape (K,), rad. Insertion order is the file's column order.
+    """
+
+    t_ns: IntArray
+    angles_rad: dict[str, FloatArray]
+
+    def __post_init__(self) -> None:
+        t_ns = np.asarray(self.t_ns)
+        if t_ns.ndim != 1 or t_ns.dtype != np.int64:
+            raise ValueError("t_ns must be a 1-D int64 array")
+        for name, values in self.angles_rad.items():
+            if np.shape(values) != t_ns.shape:
+                raise ValueError(
+                    f"angles of joint {name!r} have shape {np.shape(values)}, expected {t_ns.shape}"
+                )
+
+    @property
+    def joints(self) -> list[str]:
+        """Joint names in column order."""
+        return list(self.angles_rad)
+
+    @property
+    def n_samples(self) -> int:
+        """Number of samples K."""
+        return int(self.t_ns.shape[0])
+
+
+def _open_text(path: Path, mode: str) -> IO[str]:
+    if path.name.lower().endswith(".gz"):
+        return gzip.open(path, mode + "t", encoding="utf-8", newline="")  # type: ignore[return-value]
+    return path.open(mode, encoding="utf-8", newline="")
+
+
+def _parse_header(header: str, path: Path) -> list[str]:
+    columns = [c.strip() for c in header.rstrip("\r\n").split(",")]
+    if columns[0] != TIMESTAMP_COLUMN:
+        raise InputError(
+            f"first column must be {TIMESTAMP_COLUMN!r}, got {columns[0]!r}", path=path, line=1
+        )
+    if len(columns) < 2:
+        raise InputError(
+            "no joint columns: expected '#timestamp [ns],<joint> [rad],...'", path=path, line=1
+        )
+    joints: list[str] = []
+    for column in columns[1:]:
+        if not column.endswith(ANGLE_SUFFIX):
+            raise InputError(
+                f"column {column!r}: expected '<joint> [rad]' (angles in radians)",
+                path=path,
+                line=1,
+            )
+        name = column[: -len(ANGLE_SUFFIX)].strip()
+        if not _JOINT_NAME.match(name):
+            raise InputError(f"column {column!r}: invalid joint name {name!r}", path=path, line=1)
+        if name in joints:
+            raise InputError(f"joint {name!r} appears twice", path=path, line=1)
+        joints.append(name)
+    return joints
+
+
+def _parse_int(cell: str) -> int | None:
+    text = cell.strip()
+    if not text or not re.fullmatch(r"[+-]?\d+", text):
+        return None
+    value = int(text)
+    if not -(2**63) <= value < 2**63:
+        return None
+    return value
+
+
+def read_reference(path: Path) -> JointAngles:
+    """Read a joint-angle reference CSV (SPEC §2).
+
+    Parameters
+    ----------
+    path
+        ``.csv`` or ``.csv.gz`` file.
+
+    Returns
+    -------
+    JointAngles
+        Timestamps int64 ns, shape (K,); angles rad, shape (K,) per joint.
+
+    Raises
+    ------
+    InputError
+        Missing file, bad header, wrong number of cells, empty, non-numeric or non-finite
+        cells, timestamps that are not integers or do not strictly increase, no data rows —
+        each naming the file and line.
+    """
+    path = Path(path)
+    if not path.exists():
+        raise InputError("no such file", path=path)
+    try:
+        with _open_text(path, "r") as handle:
+            text = handle.read()
+    except (OSError, UnicodeDecodeError, EOFError) as exc:
+        raise InputError(f"cannot read: {exc}", path=path) from exc
+    lines = text.splitlines()
+    while lines and not lines[-1].strip():
+        lines.pop()
+    if not lines:
+        raise InputError("empty file: expected a header line", path=path)
+    joints = _parse_header(lines[0], path)
+    n_cols = len(joints) + 1
+    rows = lines[1:]
+    if not rows:
+        raise InputError("no data rows after the header", path=path, line=1)
+    cells = [row.split(",") for row in rows]
+    for i, row_cells in enumerate(cells):
+        if len(row_cells) != n_cols:
+            raise InputError(
+                f"expected {n_cols} cells, got {len(row_cells)}", path=path, line=i + 2
+            )
+    table = np.array(cells, dtype=object)
+    t_ns = _timestamps(table[:, 0], path)
+    angles: dict[str, FloatArray] = {}
+    for j, name in enumerate(joints):
+        angles[name] = _angles(table[:, j + 1], name, path)
+    steps = np.diff(t_ns)
+    bad = np.flatnonzero(steps <= 0)
+    if bad.size:
+        k = int(bad[0]) + 1
+        what = "repeats" if steps[bad[0]] == 0 else "goes backwards"
+        raise InputError(
+            f"timestamp {int(t_ns[k])} {what} (previous {int(t_ns[k - 1])}); "
+            "timestamps must strictly increase",
+            path=path,
+            line=k + 2,
+        )
+    return JointAngles(t_ns=t_ns, angles_rad=angles)
+
+
+def _timestamps(column: npt.NDArray[np.object_], path: Path) -> IntArray:
+    try:
+        stripped = np.char.strip(column.astype(str))
+        if not np.all(np.char.isdigit(np.char.lstrip(stripped, "+-"))):
+            raise ValueError
+        return stripped.astype(np.int64)
+    except (ValueError, OverflowError):
+        for i, cell in enumerate(column):
+            if _parse_int(str(cell)) is None:
+                shown = str(cell).strip()
+                raise InputError(
+                    f"timestamp {shown!r}: expected integer nanoseconds"
+                    if shown
+                    else "empty timestamp cell: expected integer nanoseconds",
+                    path=path,
+                    line=i + 2,
+                ) from None
+        raise InputError("timestamps: expected integer nanoseconds", path=path) from None
+
+
+def _angles(column: npt.NDArray[np.object_], name: str, path: Path) -> FloatArray:
+    try:
+        values = np.char.strip(column.astype(str)).astype(np.float64)
+    except ValueError:
+        values = None
+    if values is not None and np.all(np.isfinite(values)):
+        return values
+    for i, cell in enumerate(column):
+        shown = str(cell).strip()
+        try:
+            value = float(shown)
+        except ValueError:
+            value = None
+        if value is None or not math.isfinite(value):
+            problem = "empty cell" if not shown else f"{shown!r} is not a finite number"
+            raise InputError(
+                f"joint {name!r}: {problem}; expected an angle in rad", path=path, line=i + 2
+            )
+    raise AssertionError("unreachable")  # pragma: no cover
+
+
+def write_reference(path: Path, ref: JointAngles, *, force: bool = False) -> None:
+    """Write ``ref`` as a SPEC §2 CSV, atomically (``.csv.gz`` by suffix).
+
+    Angles are written with shortest round-trip precision, so reading the file back
+    gives the same float64 values.
+
+    Parameters
+    ----------
+    path
+        Output file.
+    ref
+        Timestamps (K,) int64 ns, strictly increasing; angles (K,) rad per joint.
+    force
+        Overwrite an existing file.
+
+    Raises
+    ------
+    OutputExistsError
+        If ``path`` exists and ``force`` is false.
+    ValueError
+        If ``ref`` has no joints, an invalid joint name, non-finite angles or timestamps
+        that do not strictly increase.
+    """
+    path = Path(path)
+    _check_writable_reference(ref)
+    header = TIMESTAMP_COLUMN + "".join(f",{name}{ANGLE_SUFFIX}" for name in ref.angles_rad)
+    columns = [list(map(str, ref.t_ns.tolist()))]
+    columns += [list(map(repr, np.asarray(v, dtype=np.float64).tolist())) for v in _values(ref)]
+    body = "\n".join(",".join(cells) for cells in zip(*columns, strict=True))
+    with atomic_path(path, force=force) as tmp:
+        if path.name.lower().endswith(".gz"):
+            with gzip.open(tmp, "wt", encoding="utf-8", newline="\n") as handle:
+                handle.write(header + "\n" + body + ("\n" if body else ""))
+        else:
+            with tmp.open("w", encoding="utf-8", newline="\n") as handle:
+                handle.write(header + "\n" + body + ("\n" if body else ""))
+
+
+def _values(ref: JointAngles) -> list[FloatArray]:
+    return [np.asarray(v, dtype=np.float64) for v in ref.angles_rad.values()]
+
+
+def _check_writable_reference(ref: JointAngles) -> None:
+    if not ref.angles_rad:
+        raise ValueError("a joint-angle reference needs at least one joint")
+    if ref.n_samples == 0:
+        raise ValueError("a joint-angle reference needs at least one sample")
+    for name in ref.angles_rad:
+        if not _JOINT_NAME.match(name):
+            raise ValueError(f"invalid joint name {name!r}")
+    for name, values in zip(ref.angles_rad, _values(ref), strict=True):
+        if not np.all(np.isfinite(values)):
+            raise ValueError(f"joint {name!r}: non-finite angles")
+    if np.any(np.diff(ref.t_ns) <= 0):
+        raise ValueError("timestamps must strictly increase")
+
+
+def joint_angles(t_ns: IntArray, angles_rad: Mapping[str, FloatArray]) -> JointAngles:
+    """Build :class:`JointAngles` from arrays, converting dtypes (int64 ns, float64 rad)."""
+    return JointAngles(
+        t_ns=np.asarray(t_ns, dtype=np.int64),
+        angles_rad={k: np.asarray(v, dtype=np.float64) for k, v in angles_rad.items()},
+    )
