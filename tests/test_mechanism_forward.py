@@ -67,7 +67,11 @@ def test_planar_double_pendulum_closed_form() -> None:
     th2 = 0.6 * np.sin(w2 * t + 0.4)
     dth1 = 0.9 * w1 * np.cos(w1 * t)
     dth2 = 0.6 * w2 * np.cos(w2 * t + 0.4)
-    fk = forward_kinematics(mech, JointAngles(t_ns=t_ns, angles_rad={"base": th1, "elbow": th2}))
+    fk = forward_kinematics(
+        mech,
+        JointAngles(t_ns=t_ns, angles_rad={"base": th1, "elbow": th2}),
+        derivative_window_s=0.1,
+    )
     a1, a2 = th1, th1 + th2
     down = np.array([0.0, -1.0, 0.0])
 

@@ -51,7 +51,7 @@ FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
 
 #: Default width of the Savitzky-Golay derivative window for joint rates, s.
-DERIVATIVE_WINDOW_S = 0.1
+DERIVATIVE_WINDOW_S = 0.2
 SAVGOL_ORDER = 3
 
 

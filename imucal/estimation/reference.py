@@ -1,0 +1,312 @@
+"""Errors of an estimated trajectory against a joint-angle reference (encoders).
+
+The reference angles (SPEC §2) go through the nominal geometry of the mechanism
+(:func:`imucal.kinematics.forward.forward_kinematics`) to reference positions,
+velocities and orientations, as the paper's Figs. 8-10 do; the estimate is compared
+with them sample by sample:
+
+- joint angle error: wrap(θ_est − θ_ref) to (−π, π], per revolute joint;
+- position and velocity error: est − ref in the reference frame, per unit; RMS and
+  maximum of the error's norm (the paper's "absolute error");
+- orientation error: the rotation vector of R_est R_refᵀ (reference frame) per body; its
+  angle (RMS, maximum) and its signed component about the body's parent joint axis
+  (the paper's Fig. 10 "angle error about zⁿ" for the planar pendulum).
+
+Time bases: when the reference has the estimate's timestamps (within a tolerance) they
+are used as they are. Otherwise the unwrapped reference angles are interpolated linearly
+onto the estimate's timestamps inside the reference's span; samples outside it are left
+out; both facts are stated in ``notes``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+import numpy.typing as npt
+
+from imucal.errors import InputError
+from imucal.io.reference import JointAngles
+from imucal.kinematics.forward import DERIVATIVE_WINDOW_S, ForwardKinematics, forward_kinematics
+from imucal.kinematics.mechanism import GROUND, Mechanism
+from imucal.kinematics.rotations import matrix_to_rotvec, quat_to_matrix
+
+FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.int64]
+
+
+class Trajectory(Protocol):
+    """What an estimate must provide to be compared (``EstimateResult`` does)."""
+
+    @property
+    def t_ns(self) -> IntArray: ...  # (K,)
+    @property
+    def positions_m(self) -> dict[str, FloatArray]: ...  # unit -> (K, 3)
+    @property
+    def velocities_m_s(self) -> dict[str, FloatArray]: ...  # unit -> (K, 3)
+    @property
+    def orientations(self) -> dict[str, FloatArray]: ...  # body -> (K, 4) w, x, y, z
+    @property
+    def joint_angles_rad(self) -> dict[str, FloatArray]: ...  # revolute joint -> (K,)
+
+
+@dataclass(frozen=True)
+class JointError:
+    """Angle error statistics of one joint, deg."""
+
+    angle_rms_deg: float
+    angle_max_deg: float
+
+
+@dataclass(frozen=True)
+class UnitError:
+    """Position (m) and velocity (m/s) error statistics of one unit (norm of the error)."""
+
+    position_rms_m: float
+    position_max_m: float
+    velocity_rms_m_s: float
+    velocity_max_m_s: float
+
+
+@dataclass(frozen=True)
+class BodyError:
+    """Orientation error statistics of one body (angle of the error rotation), deg."""
+
+    orientation_rms_deg: float
+    orientation_max_deg: float
+
+
+@dataclass(frozen=True)
+class ReferenceComparison:
+    """An estimate against the reference.
+
+    Attributes
+    ----------
+    t_ns
+        Shape (M,), the estimate's timestamps the comparison covers.
+    index
+        Shape (M,), their indices in the estimate.
+    reference
+        Reference kinematics on ``t_ns``.
+    angle_error_rad
+        Revolute joint -> (M,) θ_est − θ_ref, wrapped, rad.
+    position_error_m
+        Unit -> (M, 3) est − ref, m, reference frame.
+    velocity_error_m_s
+        Unit -> (M, 3) est − ref, m/s, reference frame.
+    orientation_error_rad
+        Body -> (M, 3) rotation vector of R_est R_refᵀ, rad, reference frame.
+    axis_angle_error_rad
+        Body -> (M,) its component about the body's parent joint axis (revolute), rad.
+    joints, units, bodies
+        Statistics per joint, unit and body.
+    notes
+        How the time bases were matched, which geometry was used.
+    """
+
+    t_ns: IntArray
+    index: IntArray
+    reference: ForwardKinematics
+    angle_error_rad: dict[str, FloatArray]
+    position_error_m: dict[str, FloatArray]
+    velocity_error_m_s: dict[str, FloatArray]
+    orientation_error_rad: dict[str, FloatArray]
+    axis_angle_error_rad: dict[str, FloatArray]
+    joints: dict[str, JointError]
+    units: dict[str, UnitError]
+    bodies: dict[str, BodyError]
+    notes: list[str] = field(default_factory=list)
+
+    def summary(self) -> dict[str, dict[str, dict[str, float]]]:
+        """Plain mappings for ``summary.yaml``: ``joints``, ``units`` and ``bodies``."""
+        return {
+            "joints": {k: vars(v).copy() for k, v in self.joints.items()},
+            "units": {k: vars(v).copy() for k, v in self.units.items()},
+            "bodies": {k: vars(v).copy() for k, v in self.bodies.items()},
+        }
+
+
+def wrap_angle(angle_rad: FloatArray) -> FloatArray:
+    """Angles wrapped to (−π, π], rad."""
+    wrapped: FloatArray = np.pi - np.mod(np.pi - angle_rad, 2.0 * np.pi)
+    return wrapped
+
+
+def reference_on(
+    reference: JointAngles, t_ns: IntArray, *, tolerance_ns: int = 0
+) -> tuple[JointAngles, IntArray, list[str]]:
+    """The reference on the timestamps ``t_ns`` (see the module notes).
+
+    Returns
+    -------
+    angles
+        The reference on the covered timestamps.
+    index
+        Indices into ``t_ns`` of the covered timestamps.
+    notes
+        What was done.
+
+    Raises
+    ------
+    InputError
+        No overlap between the reference and ``t_ns``.
+    """
+    t_ns = np.asarray(t_ns, dtype=np.int64)
+    t_ref = reference.t_ns
+    if t_ref.shape == t_ns.shape and np.all(np.abs(t_ref - t_ns) <= tolerance_ns):
+        return (
+            JointAngles(t_ns=t_ns.copy(), angles_rad=dict(reference.angles_rad)),
+            np.arange(t_ns.size),
+            [],
+        )
+    inside = (t_ns >= t_ref[0]) & (t_ns <= t_ref[-1])
+    index = np.flatnonzero(inside)
+    if index.size < 2:
+        raise InputError(
+            f"the reference ({t_ref[0]} .. {t_ref[-1]} ns) does not overlap the logs "
+            f"({t_ns[0]} .. {t_ns[-1]} ns)"
+        )
+    x = (t_ref - t_ref[0]).astype(np.float64)
+    xi = (t_ns[index] - t_ref[0]).astype(np.float64)
+    angles = {
+        name: np.interp(xi, x, np.unwrap(values)) for name, values in reference.angles_rad.items()
+    }
+    notes = [
+        "reference timestamps differ from the logs': reference angles interpolated "
+        "linearly onto the logs' timestamps"
+    ]
+    if index.size < t_ns.size:
+        notes.append(
+            f"{t_ns.size - index.size} of {t_ns.size} samples lie outside the reference's "
+            "time span and are not compared"
+        )
+    return JointAngles(t_ns=t_ns[index].copy(), angles_rad=angles), index, notes
+
+
+def compare_to_reference(
+    mechanism: Mechanism,
+    estimate: Trajectory,
+    reference: JointAngles,
+    *,
+    vectors_m: Mapping[str, Mapping[str, FloatArray]] | None = None,
+    alignments: Mapping[str, FloatArray] | None = None,
+    tolerance_ns: int = 0,
+    derivative_window_s: float = DERIVATIVE_WINDOW_S,
+    source: str | None = None,
+) -> ReferenceComparison:
+    """Errors of ``estimate`` against the reference angles through the nominal geometry.
+
+    Parameters
+    ----------
+    mechanism
+        The mechanism.
+    estimate
+        The estimated trajectory (e.g. ``EstimateResult``).
+    reference
+        Joint angles from encoders (SPEC §2).
+    vectors_m
+        Joint -> unit -> (3,) vectors for the nominal geometry, m, unit frame; default
+        the mechanism's ``vectors``.
+    alignments
+        Unit -> (3, 3) A_1n; identity for units missing here.
+    tolerance_ns
+        Largest timestamp difference accepted as "the same time base", ns.
+    derivative_window_s
+        Savitzky-Golay window of the reference joint rates, s.
+    source
+        Name of the reference (file) for messages.
+
+    Raises
+    ------
+    InputError
+        The reference lacks a revolute joint's column or does not overlap the estimate.
+    """
+    angles, index, notes = reference_on(reference, estimate.t_ns, tolerance_ns=tolerance_ns)
+    extra = sorted(set(reference.angles_rad) - set(mechanism.joints))
+    if extra:
+        notes.append(f"reference columns not in the mechanism ignored: {', '.join(extra)}")
+    notes.append(
+        "reference positions and velocities through "
+        + ("the given vectors" if vectors_m else "the mechanism's vectors (initial estimates)")
+    )
+    ref = forward_kinematics(
+        mechanism,
+        angles,
+        vectors_m=vectors_m,
+        alignments=alignments,
+        derivative_window_s=derivative_window_s,
+        source=source,
+    )
+    angle_error: dict[str, FloatArray] = {}
+    joints: dict[str, JointError] = {}
+    for name, ref_angle in ref.joint_angles_rad.items():
+        if name not in estimate.joint_angles_rad:
+            continue
+        err = wrap_angle(np.asarray(estimate.joint_angles_rad[name])[index] - ref_angle)
+        angle_error[name] = err
+        joints[name] = JointError(
+            angle_rms_deg=float(np.degrees(np.sqrt(np.mean(err**2)))),
+            angle_max_deg=float(np.degrees(np.max(np.abs(err)))),
+        )
+    position_error: dict[str, FloatArray] = {}
+    velocity_error: dict[str, FloatArray] = {}
+    units: dict[str, UnitError] = {}
+    for unit in mechanism.units():
+        dp = np.asarray(estimate.positions_m[unit])[index] - ref.positions_m[unit]
+        dv = np.asarray(estimate.velocities_m_s[unit])[index] - ref.velocities_m_s[unit]
+        position_error[unit] = dp
+        velocity_error[unit] = dv
+        p, v = np.linalg.norm(dp, axis=1), np.linalg.norm(dv, axis=1)
+        units[unit] = UnitError(
+            position_rms_m=float(np.sqrt(np.mean(p**2))),
+            position_max_m=float(np.max(p)),
+            velocity_rms_m_s=float(np.sqrt(np.mean(v**2))),
+            velocity_max_m_s=float(np.max(v)),
+        )
+    orientation_error: dict[str, FloatArray] = {}
+    axis_error: dict[str, FloatArray] = {}
+    bodies: dict[str, BodyError] = {}
+    for body in mechanism.bodies:
+        r_est = quat_to_matrix(np.asarray(estimate.orientations[body])[index])
+        r_ref = quat_to_matrix(ref.orientations[body])
+        rotvec = matrix_to_rotvec(r_est @ np.swapaxes(r_ref, -1, -2))
+        orientation_error[body] = rotvec
+        angle = np.linalg.norm(rotvec, axis=1)
+        bodies[body] = BodyError(
+            orientation_rms_deg=float(np.degrees(np.sqrt(np.mean(angle**2)))),
+            orientation_max_deg=float(np.degrees(np.max(angle))),
+        )
+        joint = mechanism.parent_joint(body)
+        if joint.type == "revolute" and joint.axis is not None:
+            axis_n = _axis_in_reference(mechanism, ref, joint.parent, joint.axis)
+            axis_error[body] = np.einsum("ki,ki->k", rotvec, axis_n)
+    return ReferenceComparison(
+        t_ns=ref.t_ns,
+        index=index,
+        reference=ref,
+        angle_error_rad=angle_error,
+        position_error_m=position_error,
+        velocity_error_m_s=velocity_error,
+        orientation_error_rad=orientation_error,
+        axis_angle_error_rad=axis_error,
+        joints=joints,
+        units=units,
+        bodies=bodies,
+        notes=notes,
+    )
+
+
+def _axis_in_reference(
+    mechanism: Mechanism, ref: ForwardKinematics, parent: str, axis0: FloatArray
+) -> FloatArray:
+    """The joint axis in the reference frame over time, (M, 3)."""
+    n = ref.t_ns.shape[0]
+    if parent == GROUND:
+        return np.broadcast_to(axis0, (n, 3)).copy()
+    q0 = mechanism.bodies[parent].initial_orientation
+    r_p0 = np.eye(3) if q0 is None else quat_to_matrix(q0)
+    axis_p = r_p0.T @ axis0
+    out: FloatArray = np.einsum("kij,j->ki", quat_to_matrix(ref.orientations[parent]), axis_p)
+    return out
