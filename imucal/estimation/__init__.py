@@ -1,0 +1,1 @@
+"""Estimation: the joint-constrained EKF (state layout, process, observations, filter)."""
