@@ -39,7 +39,7 @@ from imucal.io.logs import (
     IntArray,
     unit_name_from_path,
 )
-from imucal.io.validation import find_gaps, median_interval_ns
+from imucal.io.validation import Gap, find_gaps, median_interval_ns
 
 BLOCK_BYTES = 8 << 20
 """Size of the text blocks handed to the CSV parser."""
@@ -96,6 +96,49 @@ def read_log(
         timestamps that repeat, go backwards or jump (a gap) — each naming the file and
         line (Parquet: row; bags: message and time).
     """
+    inspection = inspect_log(
+        path, unit=unit, layout=layout, topic=topic, max_interval_factor=max_interval_factor
+    )
+    if inspection.gap_error is not None and not allow_gaps:
+        raise inspection.gap_error
+    return inspection.log
+
+
+@dataclass(frozen=True)
+class LogInspection:
+    """A log read with its gaps accepted, and where those gaps are.
+
+    Attributes
+    ----------
+    log
+        The log (its notes count the gaps).
+    gaps
+        Gaps by :func:`~imucal.io.validation.find_gaps`.
+    gap_lines
+        Per gap, the line (text logs) of the sample after it, else ``None``.
+    gap_error
+        The error :func:`read_log` raises for the first gap unless gaps are allowed;
+        ``None`` without gaps.
+    """
+
+    log: ImuLog
+    gaps: list[Gap]
+    gap_lines: list[int | None]
+    gap_error: LogError | None
+
+
+def inspect_log(
+    path: Path,
+    *,
+    unit: str | None = None,
+    layout: LogLayout | None = None,
+    topic: str | None = None,
+    max_interval_factor: float = 1.5,
+) -> LogInspection:
+    """Read and validate a log like :func:`read_log`, but return gaps instead of raising.
+
+    Every other validation error is raised as in :func:`read_log`.
+    """
     path = Path(path)
     if not path.exists():
         raise LogError("no such file or folder", path=path)
@@ -110,8 +153,7 @@ def read_log(
         raw = _read_parquet(path, layout)
     else:
         raw = _read_text(path, layout)
-    log = _finish(raw, path, unit, layout, allow_gaps, max_interval_factor)
-    return log
+    return _finish(raw, path, unit, max_interval_factor)
 
 
 # --------------------------------------------------------------------------- results
@@ -201,14 +243,7 @@ class LineLocator(Locator):
 # --------------------------------------------------------------------------- common end
 
 
-def _finish(
-    raw: RawLog,
-    path: Path,
-    unit: str | None,
-    layout: LogLayout | None,
-    allow_gaps: bool,
-    max_interval_factor: float,
-) -> ImuLog:
+def _finish(raw: RawLog, path: Path, unit: str | None, max_interval_factor: float) -> LogInspection:
     n = raw.t_ns.shape[0]
     if n == 0:
         raise LogError("no samples in the log", path=path)
@@ -227,26 +262,27 @@ def _finish(
     elif raw.accel_unit == "counts":
         accel_unit = "counts"
     gaps = find_gaps(raw.t_ns, max_interval_factor=max_interval_factor)
+    gap_lines = [raw.where.line(g.index + 1) for g in gaps]
+    gap_error: LogError | None = None
     if gaps:
-        if not allow_gaps:
-            gap = gaps[0]
-            median_s = median_interval_ns(raw.t_ns) * 1e-9
-            after = gap.index + 1
-            line = raw.where.line(after)
-            where = raw.where.describe(after)
-            raise LogError(
-                f"{where + ': ' if where else ''}gap of {gap.duration_s:.6g} s before "
-                f"t = {gap.end_ns} ns ({(gap.end_ns - raw.t_ns[0]) * 1e-9:.6g} s after the "
-                f"start; the previous sample is t = {gap.start_ns} ns), more than "
-                f"{max_interval_factor:g} x the median interval {median_s:.6g} s"
-                f" ({len(gaps)} gap{'s' if len(gaps) > 1 else ''} in all); allow gaps to "
-                "accept them (--allow-gaps)",
-                path=path,
-                line=line,
-            )
+        gap = gaps[0]
+        median_s = median_interval_ns(raw.t_ns) * 1e-9
+        where = raw.where.describe(gap.index + 1)
+        gap_error = LogError(
+            f"{where + ': ' if where else ''}gap of {gap.duration_s:.6g} s before "
+            f"t = {gap.end_ns} ns ({(gap.end_ns - raw.t_ns[0]) * 1e-9:.6g} s after the "
+            f"start; the previous sample is t = {gap.start_ns} ns), more than "
+            f"{max_interval_factor:g} x the median interval {median_s:.6g} s"
+            f" ({len(gaps)} gap{'s' if len(gaps) > 1 else ''} in all); allow gaps to "
+            "accept them (--allow-gaps)",
+            path=path,
+            line=gap_lines[0],
+        )
         total = sum(g.duration_s for g in gaps)
-        notes.append(f"{len(gaps)} gaps allowed, {total:.6g} s in all")
-    return ImuLog(
+        notes.append(
+            f"{len(gaps)} gap{'s' if len(gaps) > 1 else ''} in the timestamps, {total:.6g} s in all"
+        )
+    log = ImuLog(
         unit=unit or unit_name_from_path(path),
         t_ns=raw.t_ns,
         accel=raw.accel,
@@ -257,6 +293,7 @@ def _finish(
         gyro_unit=gyro_unit,  # type: ignore[arg-type]
         notes=tuple(notes),
     )
+    return LogInspection(log, gaps, gap_lines, gap_error)
 
 
 def check_increasing(
@@ -851,7 +888,9 @@ __all__ = [
     "TEMPERATURE_COLUMN",
     "TIMESTAMP_COLUMN",
     "Locator",
+    "LogInspection",
     "RawLog",
     "RowLocator",
+    "inspect_log",
     "read_log",
 ]
