@@ -1,0 +1,425 @@
+"""Overlapping Allan deviation of rate-type IMU data, with EDF confidence intervals.
+
+The IMU's output (angular rate or specific force) is treated as "frequency" data y
+sampled at ``rate_hz``; its running sum S (the "phase", in unit·samples) gives the
+overlapping Allan variance at τ = m·τ0 (NIST SP 1065, eq. 11, written with S)::
+
+    AVAR(τ) = Σ_{i=0}^{n-1} (S[i+2m] − 2 S[i+m] + S[i])² / (2 n m²),   n = N + 1 − 2m
+
+with S[0] = 0 and S[k] = Σ_{j<k} (y[j] − ȳ) (mean removed for precision only: the
+second difference cancels a constant). This is the estimator of ``allantools.oadev``
+with ``data_type="freq"``.
+
+Speed: the sum of squares for all taus is computed in one pass over cache-sized blocks
+of S (three in-place ufunc calls and a BLAS dot per block and tau), with preallocated
+buffers and channels spread over threads (numpy releases the GIL). allantools allocates
+four full-length temporaries per tau instead.
+
+Confidence intervals use Greenhall's equivalent degrees of freedom
+(``allantools.edf_greenhall``, Greenhall & Riley 2004) for the power-law noise type
+identified from the local slope of the curve, and the χ² interval of NIST SP 1065
+eq. 45 (as ``allantools.confidence_interval``).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Callable, Sequence
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+import numpy.typing as npt
+from scipy.special import erf
+from scipy.stats import chi2
+
+from imucal.errors import NoiseError
+
+FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.int64]
+
+TauSpec = Literal["octave", "decade", "dense"] | Sequence[float]
+
+#: Confidence level of a 1-σ interval, erf(1/√2) ≈ 0.6827.
+ONE_SIGMA_CI = float(erf(1.0 / math.sqrt(2.0)))
+#: Default number of averaging windows the longest tau must fit in the record
+#: (τ_max ≤ T/4, the Stable32 stop ratio of the overlapping ADEV).
+MIN_AVERAGES = 4
+#: Points per decade of ``taus="dense"``.
+DENSE_PER_DECADE = 50
+#: Rows of S processed per block (not a power of two: avoids cache-set aliasing of the
+#: power-of-two offsets of octave taus).
+BLOCK_ROWS = 40_000
+#: Elements per BLAS dot call (OpenBLAS threads ddot only above 10 000 elements).
+DOT_PIECE = 10_000
+
+
+@dataclass(frozen=True)
+class AllanResult:
+    """Overlapping Allan deviation of C channels at T averaging times.
+
+    Attributes
+    ----------
+    tau_s
+        Averaging times τ = m/rate, shape (T,), s.
+    m
+        Averaging factors, shape (T,), samples.
+    avar
+        Allan variance, shape (T, C), unit².
+    adev
+        Allan deviation √avar, shape (T, C), unit.
+    n_terms
+        Number of overlapping second differences in each sum, shape (T,).
+    alpha
+        Power-law noise exponent used for the EDF (S_y ∝ f^alpha: 2 white phase /
+        quantization, 0 white rate noise, −1 flicker, −2 random walk), shape (T, C).
+    edf
+        Equivalent degrees of freedom, shape (T, C).
+    ci_low, ci_high
+        Bounds of the ``ci`` confidence interval of the deviation, shape (T, C), unit.
+    ci
+        Confidence level of the interval (default one sigma, 0.683).
+    rate_hz
+        Sampling rate, Hz.
+    n_samples
+        Samples used (sum over segments), N.
+    n_segments
+        Number of contiguous segments pooled (1 without gaps).
+    """
+
+    tau_s: FloatArray
+    m: IntArray
+    avar: FloatArray
+    adev: FloatArray
+    n_terms: IntArray
+    alpha: IntArray
+    edf: FloatArray
+    ci_low: FloatArray
+    ci_high: FloatArray
+    ci: float
+    rate_hz: float
+    n_samples: int
+    n_segments: int = 1
+
+
+# ------------------------------------------------------------------------------- taus
+
+
+def max_factor(n_samples: int, *, min_averages: int = MIN_AVERAGES) -> int:
+    """Largest averaging factor m allowed for a record of ``n_samples`` samples."""
+    return max(0, n_samples // min_averages)
+
+
+def averaging_factors(
+    n_samples: int,
+    rate_hz: float,
+    taus: TauSpec = "octave",
+    *,
+    min_averages: int = MIN_AVERAGES,
+    per_decade: int = DENSE_PER_DECADE,
+) -> IntArray:
+    """The averaging factors m (ascending, unique) for a tau specification.
+
+    Parameters
+    ----------
+    n_samples
+        Record length N (of the longest contiguous segment), samples.
+    rate_hz
+        Sampling rate, Hz.
+    taus
+        ``"octave"`` (m = 1, 2, 4, ...), ``"decade"`` (1, 2, 4, 10, 20, 40, ...),
+        ``"dense"`` (``per_decade`` log-spaced points per decade, rounded to integers) or
+        a list of taus in seconds.
+    min_averages
+        The largest m satisfies m·min_averages ≤ N.
+    per_decade
+        Points per decade for ``"dense"``.
+
+    Raises
+    ------
+    NoiseError
+        The record is too short for the taus asked (the message says how long is needed).
+    """
+    m_max = max_factor(n_samples, min_averages=min_averages)
+    duration_s = n_samples / rate_hz
+    if isinstance(taus, str):
+        if m_max < 2:
+            need = 2 * min_averages / rate_hz
+            raise NoiseError(
+                f"record of {n_samples} samples ({duration_s:.3g} s) is too short for an "
+                f"Allan curve: need at least {2 * min_averages} samples ({need:.3g} s)"
+            )
+        top = math.log10(m_max)
+        if taus == "octave":
+            ms = 2 ** np.arange(0, m_max.bit_length())
+        elif taus == "decade":
+            decades = 10.0 ** np.arange(0, math.floor(top) + 1)
+            ms = np.concatenate([decades, 2 * decades, 4 * decades])
+        elif taus == "dense":
+            ms = np.round(10.0 ** np.linspace(0.0, top, max(2, int(per_decade * top) + 1)))
+        else:
+            raise NoiseError(f"unknown tau spacing {taus!r}: expected octave, decade, dense")
+        out = np.unique(ms.astype(np.int64))
+        return out[(out >= 1) & (out <= m_max)]
+    values = np.asarray(list(taus), dtype=np.float64)
+    if values.size == 0 or not np.all(np.isfinite(values)) or np.any(values <= 0):
+        raise NoiseError(f"taus must be positive numbers of seconds, got {list(taus)!r}")
+    ms = np.round(values * rate_hz).astype(np.int64)
+    short = values[ms < 1]
+    if short.size:
+        raise NoiseError(
+            f"tau {short[0]:g} s is shorter than one sample interval ({1 / rate_hz:g} s)"
+        )
+    long = values[ms > m_max]
+    if long.size:
+        tau = float(long.max())
+        need_s = tau * min_averages
+        raise NoiseError(
+            f"tau {tau:g} s needs a record of at least {need_s:g} s ({min_averages} "
+            f"averaging windows); this one lasts {duration_s:g} s"
+        )
+    return np.unique(ms)
+
+
+# ------------------------------------------------------------------------ the estimator
+
+
+def _running_sum(values: FloatArray, out: FloatArray) -> FloatArray:
+    """S[0] = 0, S[k] = Σ_{j<k}(y[j] − ȳ) into ``out`` (length N+1, reused buffer)."""
+    n = values.shape[0]
+    s = out[: n + 1]
+    s[0] = 0.0
+    np.subtract(values, np.mean(values), out=s[1:])
+    np.cumsum(s[1:], out=s[1:])
+    return s
+
+
+def _sum_squares(phase: FloatArray, ms: IntArray, block: int, buf: FloatArray) -> FloatArray:
+    """Σ_i (S[i+2m] − 2S[i+m] + S[i])² for every m (shape (T,)); one blocked pass."""
+    n_terms = phase.shape[0] - 2 * ms
+    totals = np.zeros(ms.shape[0])
+    n_first = int(n_terms[0]) if ms.size else 0
+    for start in range(0, n_first, block):
+        for j in range(ms.shape[0]):
+            m = int(ms[j])
+            stop = min(int(n_terms[j]), start + block)
+            if stop <= start:
+                break  # n_terms decreases with m
+            b = buf[: stop - start]
+            mid = phase[start + m : stop + m]
+            np.subtract(phase[start + 2 * m : stop + 2 * m], mid, out=b)
+            np.subtract(b, mid, out=b)
+            np.add(b, phase[start:stop], out=b)
+            # BLAS dot on pieces small enough that OpenBLAS stays single-threaded: its
+            # spinning worker threads stall badly on a loaded machine.
+            acc = 0.0
+            for k in range(0, stop - start, DOT_PIECE):
+                piece = b[k : k + DOT_PIECE]
+                acc += float(np.dot(piece, piece))
+            totals[j] += acc
+    return totals
+
+
+def identify_alpha(tau_s: FloatArray, avar: FloatArray) -> IntArray:
+    """Power-law noise exponent alpha from the local log-log slope μ of AVAR ∝ τ^μ.
+
+    μ ≈ −2 → alpha 2 (white phase, e.g. quantization), −1 → 0 (white rate noise),
+    0 → −1 (flicker, bias instability), +1 → −2 (random walk). Shapes: (T,), (T, C).
+    """
+    if tau_s.shape[0] < 2:
+        return np.zeros(avar.shape, dtype=np.int64)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        log_var = np.log(np.maximum(avar, np.finfo(float).tiny))
+        slope = np.gradient(log_var, np.log(tau_s), axis=0)
+    alpha = np.select([slope <= -1.5, slope <= -0.5, slope <= 0.5], [2, 0, -1], default=-2)
+    return alpha.astype(np.int64)
+
+
+def _greenhall(alpha: int, m: int, n_phase: int) -> float:
+    import allantools
+
+    try:
+        return float(allantools.edf_greenhall(alpha, 2, m, n_phase, overlapping=True))
+    except NotImplementedError:
+        # alpha = 2 with fewer than three averages: fall back to white rate noise.
+        return float(allantools.edf_greenhall(0, 2, m, n_phase, overlapping=True))
+
+
+def equivalent_dof(m: IntArray, alpha: IntArray, segment_lengths: Sequence[int]) -> FloatArray:
+    """Greenhall EDF of the overlapping ADEV, summed over the segments that hold each m.
+
+    Parameters
+    ----------
+    m
+        Averaging factors, shape (T,).
+    alpha
+        Noise exponents, shape (T, C).
+    segment_lengths
+        Samples of each contiguous segment.
+
+    Returns
+    -------
+    FloatArray
+        Shape (T, C).
+    """
+    cache: dict[tuple[int, int, int], float] = {}
+    edf = np.zeros(alpha.shape)
+    for j, mj in enumerate(m.tolist()):
+        for c in range(alpha.shape[1]):
+            a = int(alpha[j, c])
+            total = 0.0
+            for length in segment_lengths:
+                if length + 1 - 2 * mj < 1:
+                    continue
+                key = (a, mj, length)
+                if key not in cache:
+                    cache[key] = _greenhall(a, mj, length + 1)
+                total += cache[key]
+            edf[j, c] = total
+    return edf
+
+
+def confidence_interval(
+    adev: FloatArray, edf: FloatArray, ci: float = ONE_SIGMA_CI
+) -> tuple[FloatArray, FloatArray]:
+    """χ² confidence interval of a deviation (NIST SP 1065 eq. 45), elementwise.
+
+    Returns
+    -------
+    low, high
+        Same shape as ``adev``.
+    """
+    tail = min(abs(ci), abs(ci - 1.0)) / 2.0
+    chi_low = chi2.ppf(tail, edf)
+    chi_high = chi2.ppf(1.0 - tail, edf)
+    variance = adev * adev
+    return np.sqrt(edf * variance / chi_high), np.sqrt(edf * variance / chi_low)
+
+
+def allan_deviation(
+    samples: FloatArray,
+    rate_hz: float,
+    taus: TauSpec = "octave",
+    *,
+    segments: Sequence[slice] | None = None,
+    min_averages: int = MIN_AVERAGES,
+    per_decade: int = DENSE_PER_DECADE,
+    ci: float = ONE_SIGMA_CI,
+    workers: int | None = None,
+    progress: Callable[[float], None] | None = None,
+) -> AllanResult:
+    """Overlapping Allan deviation of each column of ``samples``.
+
+    Parameters
+    ----------
+    samples
+        Rate-type data (angular rate, specific force), shape (N,) or (N, C), unit.
+        Must be finite.
+    rate_hz
+        Sampling rate, Hz.
+    taus
+        Tau specification (see :func:`averaging_factors`).
+    segments
+        Contiguous pieces of the record (e.g. between gaps), as slices of the N rows.
+        Their sums of squares and counts are pooled per tau; each segment contributes to
+        the taus it is long enough for. Default: the whole record.
+    min_averages
+        The longest tau fits ``min_averages`` times in the longest segment.
+    per_decade
+        Points per decade of ``taus="dense"``.
+    ci
+        Confidence level of ``ci_low``/``ci_high`` (default 1 σ).
+    workers
+        Threads (default: up to 2, one channel each at a time).
+    progress
+        Called with the fraction done after each channel.
+
+    Returns
+    -------
+    AllanResult
+
+    Raises
+    ------
+    NoiseError
+        Non-finite samples, or a record too short for the taus asked.
+    """
+    data = np.asarray(samples, dtype=np.float64)
+    if data.ndim == 1:
+        data = data[:, None]
+    if data.ndim != 2:
+        raise NoiseError(f"samples must have shape (N,) or (N, C), got {data.shape}")
+    if not math.isfinite(rate_hz) or rate_hz <= 0:
+        raise NoiseError(f"rate must be a positive number of Hz, got {rate_hz!r}")
+    n_rows, n_channels = data.shape
+    pieces = [slice(0, n_rows)] if segments is None else list(segments)
+    lengths = [len(range(*p.indices(n_rows))) for p in pieces]
+    if not pieces or max(lengths) < 1:
+        raise NoiseError("no samples to analyse")
+    bad = ~np.isfinite(data)
+    if bad.any():
+        row, col = (int(v) for v in np.argwhere(bad)[0])
+        raise NoiseError(f"sample {row} of channel {col} is not a finite number")
+    ms = averaging_factors(
+        max(lengths), rate_hz, taus, min_averages=min_averages, per_decade=per_decade
+    )
+    n_terms = np.zeros(ms.shape[0], dtype=np.int64)
+    for length in lengths:
+        n_terms += np.maximum(length + 1 - 2 * ms, 0)
+    n_workers = max(1, min(workers or min(2, os.cpu_count() or 1), n_channels))
+    longest = max(lengths)
+    done = [0]
+
+    def one_channel(c: int, phase_buf: FloatArray, block_buf: FloatArray) -> FloatArray:
+        totals = np.zeros(ms.shape[0])
+        for piece, length in zip(pieces, lengths, strict=True):
+            usable = ms[length + 1 - 2 * ms >= 1]
+            if usable.size == 0:
+                continue
+            phase = _running_sum(data[piece, c], phase_buf)
+            totals[: usable.size] += _sum_squares(phase, usable, BLOCK_ROWS, block_buf)
+        return totals
+
+    def worker(channels: list[int]) -> list[tuple[int, FloatArray]]:
+        phase_buf = np.empty(longest + 1)
+        block_buf = np.empty(BLOCK_ROWS)
+        out = []
+        for c in channels:
+            out.append((c, one_channel(c, phase_buf, block_buf)))
+            done[0] += 1
+            if progress is not None:
+                progress(done[0] / n_channels)
+        return out
+
+    groups = [list(range(n_channels))[k::n_workers] for k in range(n_workers)]
+    sums = np.zeros((ms.shape[0], n_channels))
+    if n_workers == 1:
+        results = worker(groups[0])
+    else:
+        with ThreadPoolExecutor(max_workers=n_workers) as pool:
+            results = [item for chunk in pool.map(worker, groups) for item in chunk]
+    for c, totals in results:
+        sums[:, c] = totals
+    msf = ms.astype(np.float64)
+    avar = sums / (2.0 * n_terms.astype(np.float64) * msf * msf)[:, None]
+    adev = np.sqrt(avar)
+    tau_s = msf / rate_hz
+    alpha = identify_alpha(tau_s, avar)
+    edf = equivalent_dof(ms, alpha, lengths)
+    low, high = confidence_interval(adev, edf, ci)
+    return AllanResult(
+        tau_s=tau_s,
+        m=ms,
+        avar=avar,
+        adev=adev,
+        n_terms=n_terms,
+        alpha=alpha,
+        edf=edf,
+        ci_low=low,
+        ci_high=high,
+        ci=ci,
+        rate_hz=float(rate_hz),
+        n_samples=int(sum(lengths)),
+        n_segments=len(pieces),
+    )
