@@ -124,3 +124,28 @@ def test_wrap_angle() -> None:
     assert np.all(w > -math.pi) and np.all(w <= math.pi)
     np.testing.assert_allclose(np.cos(w), np.cos(x), atol=1e-12)
     np.testing.assert_allclose(np.sin(w), np.sin(x), atol=1e-12)
+
+
+def test_vector_errors_split_along_axis() -> None:
+    from imucal.estimation.reference import vector_errors
+
+    mech = mechanism()
+    truth = run().truth.vectors_m
+    k = 5
+    est = {j: {u: np.tile(v, (k, 1)) for u, v in units.items()} for j, units in truth.items()}
+    est["base"]["imu0"] = est["base"]["imu0"] + np.array([0.01, -0.02, 0.03])  # z = axis
+    est["elbow"]["imu3"] = est["elbow"]["imu3"] + np.linspace(0.0, 1.0, k)[:, None] * [
+        0.0,
+        0.004,
+        0.0,
+    ]
+    errs = vector_errors(mech, est, truth)
+    np.testing.assert_allclose(errs.sum_m, 0.06 + np.linspace(0, 0.004, k), atol=1e-12)
+    np.testing.assert_allclose(errs.sum_along_axis_m, 0.03, atol=1e-12)
+    np.testing.assert_allclose(errs.sum_observable_m, 0.03 + np.linspace(0, 0.004, k), atol=1e-12)
+    np.testing.assert_allclose(errs.final_m["base"]["imu0"], [0.01, -0.02, 0.03], atol=1e-12)
+    np.testing.assert_allclose(errs.axis_in_unit["elbow"]["imu2"], [0, 0, 1])
+    s = errs.summary()
+    assert s["final_sum_m"] == pytest.approx(0.064)
+    with pytest.raises(InputError, match="no true vector for joint 'base', unit 'imu0'"):
+        vector_errors(mech, est, {"elbow": truth["elbow"]})

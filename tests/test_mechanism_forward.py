@@ -202,3 +202,22 @@ def test_angle_rate_matches_derivative(freq: float, phase: float, rate: int) -> 
     jitter[1::2] += 1_000_000 // rate
     got2 = angle_rate(jitter, theta, 0.1)
     assert np.all(np.isfinite(got2))
+
+
+def test_initial_joint_angles_from_initial_orientations() -> None:
+    data = planar()
+    q = [math.cos(0.15), 0.0, 0.0, math.sin(0.15)]  # 0.3 rad about z
+    data["bodies"]["rod1"]["initial_orientation"] = q
+    data["bodies"]["rod2"]["initial_orientation"] = q
+    from imucal.kinematics.forward import initial_joint_angles
+
+    phi0 = initial_joint_angles(parse_mechanism(data))
+    assert phi0["base"] == pytest.approx(0.3, abs=1e-12)
+    assert phi0["elbow"] == pytest.approx(0.0, abs=1e-12)
+    # with the pose given, the forward kinematics at the encoder angles (0.3, 0) is that pose
+    t_ns = np.arange(2, dtype=np.int64)
+    fk = forward_kinematics(
+        parse_mechanism(data),
+        JointAngles(t_ns=t_ns, angles_rad={"base": np.full(2, 0.3), "elbow": np.zeros(2)}),
+    )
+    np.testing.assert_allclose(fk.orientations["rod1"][0], q, atol=1e-12)

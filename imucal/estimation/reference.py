@@ -5,7 +5,10 @@ The reference angles (SPEC §2) go through the nominal geometry of the mechanism
 velocities and orientations, as the paper's Figs. 8-10 do; the estimate is compared
 with them sample by sample:
 
-- joint angle error: wrap(θ_est − θ_ref) to (−π, π], per revolute joint;
+- joint angle error: wrap(θ_est + φ0 − θ_ref) to (−π, π], per revolute joint, where the
+  estimate's angle is zero at the initial pose and φ0 is the initial pose's angle
+  (:func:`~imucal.kinematics.forward.initial_joint_angles`, zero when the frames are
+  aligned with the reference frame at the start, the SPEC default);
 - position and velocity error: est − ref in the reference frame, per unit; RMS and
   maximum of the error's norm (the paper's "absolute error");
 - orientation error: the rotation vector of R_est R_refᵀ (reference frame) per body; its
@@ -22,14 +25,19 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 import numpy.typing as npt
 
 from imucal.errors import InputError
 from imucal.io.reference import JointAngles
-from imucal.kinematics.forward import DERIVATIVE_WINDOW_S, ForwardKinematics, forward_kinematics
+from imucal.kinematics.forward import (
+    DERIVATIVE_WINDOW_S,
+    ForwardKinematics,
+    forward_kinematics,
+    initial_joint_angles,
+)
 from imucal.kinematics.mechanism import GROUND, Mechanism
 from imucal.kinematics.rotations import matrix_to_rotvec, quat_to_matrix
 
@@ -241,10 +249,12 @@ def compare_to_reference(
     )
     angle_error: dict[str, FloatArray] = {}
     joints: dict[str, JointError] = {}
+    phi0 = initial_joint_angles(mechanism)
     for name, ref_angle in ref.joint_angles_rad.items():
         if name not in estimate.joint_angles_rad:
             continue
-        err = wrap_angle(np.asarray(estimate.joint_angles_rad[name])[index] - ref_angle)
+        est_angle = np.asarray(estimate.joint_angles_rad[name])[index] + phi0[name]
+        err = wrap_angle(est_angle - ref_angle)
         angle_error[name] = err
         joints[name] = JointError(
             angle_rms_deg=float(np.degrees(np.sqrt(np.mean(err**2)))),
@@ -310,3 +320,128 @@ def _axis_in_reference(
     axis_p = r_p0.T @ axis0
     out: FloatArray = np.einsum("kij,j->ki", quat_to_matrix(ref.orientations[parent]), axis_p)
     return out
+
+
+@dataclass(frozen=True)
+class VectorErrors:
+    """Errors of the estimated joint vectors ū against known (true) vectors.
+
+    The error of each vector (est − true, unit frame) is split into its component along
+    the joint axis (revolute joints: that component is unobservable from the joint's
+    constraints) and the rest. Sums are of absolute components over all vectors, as the
+    paper's Fig. 11 ("sum of the absolute errors of the components").
+
+    Attributes
+    ----------
+    sum_m
+        Shape (K,), Σ |components| of all errors, m.
+    sum_observable_m
+        Shape (K,), Σ |components| of the errors with the along-axis part removed, m.
+    sum_along_axis_m
+        Shape (K,), Σ |along-axis component|, m (zero for non-revolute joints).
+    final_m
+        Joint -> unit -> (3,) final error, m, unit frame.
+    axis_in_unit
+        Joint -> unit -> (3,) the joint axis in the unit's frame (revolute joints).
+    """
+
+    sum_m: FloatArray
+    sum_observable_m: FloatArray
+    sum_along_axis_m: FloatArray
+    final_m: dict[str, dict[str, FloatArray]]
+    axis_in_unit: dict[str, dict[str, FloatArray]]
+
+    def summary(self) -> dict[str, Any]:
+        """Plain mapping for ``summary.yaml``."""
+        return {
+            "initial_sum_m": float(self.sum_m[0]),
+            "final_sum_m": float(self.sum_m[-1]),
+            "initial_sum_observable_m": float(self.sum_observable_m[0]),
+            "final_sum_observable_m": float(self.sum_observable_m[-1]),
+            "final_sum_along_axis_m": float(self.sum_along_axis_m[-1]),
+            "final_errors": {j: dict(units) for j, units in self.final_m.items()},
+        }
+
+
+def unit_axes(
+    mechanism: Mechanism, alignments: Mapping[str, FloatArray] | None = None
+) -> dict[str, dict[str, FloatArray]]:
+    """Joint -> unit -> (3,) the revolute joint's axis in each unit's frame.
+
+    At the initial pose the unit frame of unit n on body b is R_b0 A_1n (body -> n), so
+    the axis a (reference frame, initial pose) is (R_b0 A_1n)ᵀ a in it.
+    """
+    out: dict[str, dict[str, FloatArray]] = {}
+    for name, joint in mechanism.joints.items():
+        if joint.type != "revolute" or joint.axis is None:
+            continue
+        per_unit: dict[str, FloatArray] = {}
+        for unit in joint.vectors_m:
+            body = mechanism.bodies[mechanism.body_of(unit)]
+            q0 = body.initial_orientation
+            r0 = np.eye(3) if q0 is None else quat_to_matrix(q0)
+            a_1n = np.eye(3) if alignments is None else alignments.get(unit, np.eye(3))
+            axis = (r0 @ a_1n).T @ joint.axis
+            per_unit[unit] = axis / np.linalg.norm(axis)
+        out[name] = per_unit
+    return out
+
+
+def vector_errors(
+    mechanism: Mechanism,
+    vectors_m: Mapping[str, Mapping[str, FloatArray]],
+    true_vectors_m: Mapping[str, Mapping[str, FloatArray]],
+    *,
+    alignments: Mapping[str, FloatArray] | None = None,
+) -> VectorErrors:
+    """Errors of estimated vectors over time against the true ones (see
+    :class:`VectorErrors`).
+
+    Parameters
+    ----------
+    vectors_m
+        Joint -> unit -> (K, 3) (or (3,) for a fixed vector) estimate, m, unit frame.
+    true_vectors_m
+        Joint -> unit -> (3,) true vector, m, unit frame.
+    alignments
+        Unit -> A_1n, for the axis in each unit frame (identity by default).
+
+    Raises
+    ------
+    InputError
+        A true vector is missing for an estimated one.
+    """
+    axes = unit_axes(mechanism, alignments)
+    total: FloatArray | None = None
+    observable: FloatArray | None = None
+    along_sum: FloatArray | None = None
+    final: dict[str, dict[str, FloatArray]] = {}
+    for joint, units in vectors_m.items():
+        for unit, estimate in units.items():
+            if unit not in true_vectors_m.get(joint, {}):
+                raise InputError(f"no true vector for joint {joint!r}, unit {unit!r}")
+            est = np.atleast_2d(np.asarray(estimate, dtype=np.float64))
+            err = est - np.asarray(true_vectors_m[joint][unit], dtype=np.float64)
+            axis = axes.get(joint, {}).get(unit)
+            if axis is None:
+                along = np.zeros(err.shape[0])
+                perp = err
+            else:
+                along = err @ axis
+                perp = err - along[:, None] * axis
+            t = np.abs(err).sum(axis=1)
+            o = np.abs(perp).sum(axis=1)
+            a = np.abs(along)
+            total = t if total is None else total + t
+            observable = o if observable is None else observable + o
+            along_sum = a if along_sum is None else along_sum + a
+            final.setdefault(joint, {})[unit] = err[-1]
+    if total is None or observable is None or along_sum is None:
+        raise InputError("no vectors to compare")
+    return VectorErrors(
+        sum_m=total,
+        sum_observable_m=observable,
+        sum_along_axis_m=along_sum,
+        final_m=final,
+        axis_in_unit=axes,
+    )

@@ -253,3 +253,27 @@ def forward_kinematics(
         angular_velocities_rad_s=omega,
         joint_centres_m=centres,
     )
+
+
+def initial_joint_angles(mechanism: Mechanism) -> dict[str, float]:
+    """Revolute joint -> the angle φ0 (rad) of the initial pose in this module's
+    convention: the twist about the joint axis of the parent-to-child rotation given by
+    the bodies' ``initial_orientation`` (zero when both are aligned with n).
+
+    An angle measured "from the initial pose" (as the filter reports it) plus φ0 is the
+    angle of :func:`forward_kinematics`.
+    """
+    out: dict[str, float] = {}
+    for joint in mechanism.joints.values():
+        if joint.type != "revolute" or joint.axis is None:
+            continue
+        q_c = mechanism.bodies[joint.child].initial_orientation
+        r_c0 = np.eye(3) if q_c is None else quat_to_matrix(q_c)
+        if joint.parent == GROUND:
+            r_p0 = np.eye(3)
+        else:
+            q_p = mechanism.bodies[joint.parent].initial_orientation
+            r_p0 = np.eye(3) if q_p is None else quat_to_matrix(q_p)
+        axis_p = r_p0.T @ joint.axis
+        out[joint.name] = twist_angle(r_p0.T @ r_c0, axis_p / np.linalg.norm(axis_p))
+    return out
