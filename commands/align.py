@@ -1,0 +1,272 @@
+"""``imucal align``: accelerometer and gyro calibration and A_mn -> imucal.calibration/1."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any
+
+import click
+
+from commands.log_options import log_layout_options, read_kwargs
+from commands.options import force_option, handle_errors, output_option, progress
+
+
+def _parse_body(ctx: click.Context, param: click.Parameter, values: tuple[str, ...]) -> dict:
+    bodies: dict[str, list[str]] = {}
+    for text in values:
+        name, sep, units = text.partition("=")
+        unit_list = [u.strip() for u in units.split(",") if u.strip()]
+        if not sep or not name.strip() or not unit_list:
+            raise click.BadParameter(f"expected NAME=UNIT,UNIT,..., got {text!r}")
+        if name.strip() in bodies:
+            raise click.BadParameter(f"body {name.strip()!r} given twice")
+        if len(set(unit_list)) != len(unit_list):
+            raise click.BadParameter(f"body {name.strip()!r} lists a unit twice")
+        bodies[name.strip()] = unit_list
+    return bodies
+
+
+@click.command("align")
+@click.argument("logs", nargs=-1, required=True, type=click.Path(path_type=Path, dir_okay=True))
+@click.option(
+    "--body",
+    "bodies",
+    multiple=True,
+    callback=_parse_body,
+    metavar="NAME=UNIT,UNIT,...",
+    help="Units rigidly on one body, recorded together (the first is the reference m of "
+    "A_mn). Repeatable. Units in no body are calibrated alone.",
+)
+@output_option(help="Output calibration YAML (imucal.calibration/1).")
+@click.option(
+    "--plot",
+    "plot_dir",
+    type=click.Path(path_type=Path, file_okay=False),
+    default=None,
+    help="Folder for PNG figures: static intervals, per-pose and per-move residuals.",
+)
+@click.option(
+    "--gravity",
+    type=click.FloatRange(min=9.7, max=9.9),
+    default=None,
+    help="Local gravity, m/s^2 [default: from --latitude/--height, else 9.80665].",
+)
+@click.option(
+    "--latitude",
+    type=click.FloatRange(-90.0, 90.0),
+    default=None,
+    help="Geodetic latitude, deg, for WGS 84 normal gravity.",
+)
+@click.option(
+    "--height",
+    type=float,
+    default=0.0,
+    show_default=True,
+    help="Height above the ellipsoid, m (with --latitude).",
+)
+@click.option(
+    "--initial-rest-s",
+    type=click.FloatRange(min=0, min_open=True),
+    default=10.0,
+    show_default=True,
+    help="Initial rest (Tinit) at the start of every log, s.",
+)
+@click.option(
+    "--min-rest-s",
+    type=click.FloatRange(min=0, min_open=True),
+    default=2.0,
+    show_default=True,
+    help="Minimum duration of a static pose, s.",
+)
+@click.option(
+    "--window-s",
+    type=click.FloatRange(min=0, min_open=True),
+    default=1.0,
+    show_default=True,
+    help="Length of the static detector's variance window, s.",
+)
+@click.option(
+    "--min-poses",
+    type=click.IntRange(min=10),
+    default=12,
+    show_default=True,
+    help="Refuse fewer static poses than this.",
+)
+@click.option(
+    "--match-tolerance-ms",
+    type=click.FloatRange(min=0, min_open=True),
+    default=None,
+    help="Units' samples match when their timestamps differ by at most this, ms "
+    "[default: half a sampling interval].",
+)
+@click.option(
+    "--gyro",
+    "gyro_mode",
+    type=click.Choice(["moves", "bias", "none"]),
+    default="moves",
+    show_default=True,
+    help="Gyro calibration: scale and misalignment from the moves between poses, bias "
+    "only (identity matrix; rad/s logs), or none. Overridden by --turntable-*.",
+)
+@click.option(
+    "--turntable-rate",
+    type=click.FloatRange(min=0, min_open=True),
+    default=None,
+    metavar="DEG_S",
+    help="Turntable mode: segments of this known constant rate about the sensor axes, deg/s.",
+)
+@click.option(
+    "--turntable-angle",
+    type=click.FloatRange(min=0, min_open=True),
+    default=None,
+    metavar="DEG",
+    help="Turntable mode: every move between poses turns by this known angle about one "
+    "sensor axis, deg.",
+)
+@click.option(
+    "--min-axis-rotation-deg",
+    type=click.FloatRange(min=0),
+    default=180.0,
+    show_default=True,
+    help="Each gyro axis must turn at least this much in total during the moves, deg.",
+)
+@click.option(
+    "--alignment-rates/--no-alignment-rates",
+    default=True,
+    show_default=True,
+    help="Use the gyro rates during the moves in A_mn besides the gravity directions.",
+)
+@force_option
+@log_layout_options
+@handle_errors
+def align(
+    logs: tuple[Path, ...],
+    bodies: dict[str, list[str]],
+    output: Path,
+    plot_dir: Path | None,
+    gravity: float | None,
+    latitude: float | None,
+    height: float,
+    initial_rest_s: float,
+    min_rest_s: float,
+    window_s: float,
+    min_poses: int,
+    match_tolerance_ms: float | None,
+    gyro_mode: str,
+    turntable_rate: float | None,
+    turntable_angle: float | None,
+    min_axis_rotation_deg: float,
+    alignment_rates: bool,
+    force: bool,
+    **layout: Any,
+) -> None:
+    """Calibrate accelerometers and gyros from multi-position LOGs; A_mn between units.
+
+    Each log is one unit (named by its file stem) that starts with an initial rest and
+    then holds at least 12 (18-24 recommended) static poses with every axis up and down,
+    turned between them. Correction: calibrated = matrix @ (raw - bias), raw in the log's
+    units (m/s^2, rad/s or counts), calibrated in m/s^2 and rad/s.
+    """
+    from imucal.calibration.accelerometer import normal_gravity
+    from imucal.calibration.files import write_calibration
+    from imucal.calibration.procedure import AlignSettings, calibrate
+    from imucal.errors import InputError
+    from imucal.io.atomic import check_writable
+    from imucal.io.logs import unit_name_from_path
+    from imucal.io.readers import read_log
+    from imucal.simulate.sensors import STANDARD_GRAVITY
+
+    if turntable_rate is not None and turntable_angle is not None:
+        raise click.UsageError("give at most one of --turntable-rate and --turntable-angle")
+    if gravity is not None and latitude is not None:
+        raise click.UsageError("give --gravity or --latitude, not both")
+    check_writable(output, force=force)
+    names = [unit_name_from_path(p) for p in logs]
+    for name in set(names):
+        if names.count(name) > 1:
+            raise InputError(f"two logs name the same unit {name!r}: rename one file")
+    if gravity is None:
+        gravity = STANDARD_GRAVITY if latitude is None else normal_gravity(latitude, height)
+    mode = gyro_mode
+    if turntable_rate is not None:
+        mode = "turntable-rate"
+    elif turntable_angle is not None:
+        mode = "turntable-angle"
+    settings = AlignSettings(
+        gravity_m_s2=gravity,
+        initial_rest_s=initial_rest_s,
+        window_s=window_s,
+        min_rest_s=min_rest_s,
+        min_poses=min_poses,
+        match_tolerance_s=None if match_tolerance_ms is None else match_tolerance_ms * 1e-3,
+        gyro_mode=mode,  # type: ignore[arg-type]
+        turntable_rate_rad_s=None if turntable_rate is None else math.radians(turntable_rate),
+        turntable_angle_rad=None if turntable_angle is None else math.radians(turntable_angle),
+        min_axis_rotation_deg=min_axis_rotation_deg,
+        alignment_rates=alignment_rates,
+    )
+    kwargs = read_kwargs(**layout)
+    read = {}
+    for path, name in zip(logs, names, strict=True):
+        progress(f"reading {path} ...")
+        read[name] = read_log(path, unit=name, **kwargs)
+    progress("calibrating ...")
+    result = calibrate(read, bodies, settings)
+    figures = {}
+    if plot_dir is not None:
+        from imucal.plots.calibration import calibration_figures
+
+        figures = calibration_figures(result)
+        for file_name in figures:
+            check_writable(plot_dir / file_name, force=force)
+    for warning in result.warnings:
+        click.echo(f"Warning: {warning}", err=True)
+    calibration = result.to_calibration_file()
+    calibration.extra["source"] = {
+        "logs": {n: str(p) for n, p in zip(names, logs, strict=True)},
+        "gravity_m_s2": gravity,
+        "initial_rest_s": initial_rest_s,
+        "min_rest_s": min_rest_s,
+    }
+    calibration.extra["static_poses"] = {
+        b.name: {
+            "count": len(b.intervals),
+            "threshold_k": b.threshold,
+            "intervals_ns": [[iv.start_ns, iv.end_ns] for iv in b.intervals],
+        }
+        for b in result.bodies
+    }
+    write_calibration(output, calibration, force=force)
+    progress(f"wrote {output}")
+    if plot_dir is not None:
+        from imucal.plots.calibration import save_figure
+
+        plot_dir.mkdir(parents=True, exist_ok=True)
+        for file_name, figure in figures.items():
+            save_figure(figure, plot_dir / file_name, force=force)
+            progress(f"wrote {plot_dir / file_name}")
+    _summary(result)
+
+
+def _summary(result: Any) -> None:
+    mg = 9.80665e-3
+    for name, unit in result.units.items():
+        fit = unit.accel
+        click.echo(
+            f"{name}: accelerometer {fit.pose_residual_m_s2.size} poses, residual RMS "
+            f"{fit.residual_rms_m_s2 / mg:.3f} mg, non-orthogonality "
+            f"{', '.join(f'{v:.3f}' for v in fit.non_orthogonality_deg)} deg"
+        )
+        if unit.gyro is not None:
+            rms = math.degrees(unit.gyro.correction.residual_rms or 0.0)
+            click.echo(f"{name}: gyroscope ({unit.gyro.mode}) residual RMS {rms:.4f} deg")
+    for body in result.bodies:
+        for unit, fit in body.alignments.items():
+            z, y, x = fit.euler_zyx_deg
+            sx, sy, sz = fit.sigma_deg
+            click.echo(
+                f"{body.name}: A({body.units[0]},{unit}) euler_zyx [{z:.3f}, {y:.3f}, {x:.3f}] "
+                f"deg, 1 sigma [{sx:.4f}, {sy:.4f}, {sz:.4f}] deg, residual "
+                f"{fit.residual_deg:.4f} deg"
+            )

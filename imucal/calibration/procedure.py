@@ -1,0 +1,686 @@
+"""The whole multi-position calibration of ``imucal align``: logs in, results out.
+
+Per body (the units recorded together on one rigid body on a common clock):
+
+1. the units' samples are matched by timestamp within a tolerance onto the first
+   unit's timeline (over the time all of them cover);
+2. the initial rest is checked; the static detector (:mod:`imucal.calibration.static`)
+   is run for each threshold multiplier k; the poses common to all units are kept and
+   each unit's accelerometer is fitted; the k with the lowest total normalised residual
+   wins;
+3. the poses are checked for count, spread and saturation;
+4. each gyroscope is calibrated from the moves (or a turntable, or bias only);
+5. every further unit's A_mn relative to the first unit is estimated.
+
+Nothing here reads or writes files.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+import numpy.typing as npt
+
+from imucal.calibration.accelerometer import AccelFit, calibrated_directions, fit_accelerometer
+from imucal.calibration.alignment import AlignmentFit, align_units, wahba_covariance_from_inputs
+from imucal.calibration.files import (
+    Alignment,
+    CalibrationFile,
+    SensorCorrection,
+    UnitCalibration,
+)
+from imucal.calibration.gyroscope import (
+    MIN_AXIS_ROTATION_DEG,
+    GyroFit,
+    TurntableSegment,
+    fit_gyro_moves,
+    fit_gyro_turntable,
+)
+from imucal.calibration.static import (
+    MIN_POSES,
+    RECOMMENDED_POSES,
+    InitialRest,
+    StaticInterval,
+    check_initial_rest,
+    check_pose_spread,
+    detect_static,
+    rolling_variance_norm,
+    static_runs,
+)
+from imucal.errors import CalibrationError
+from imucal.io.logs import ImuLog
+from imucal.simulate.sensors import STANDARD_GRAVITY
+
+FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.int64]
+
+GyroMode = Literal["moves", "bias", "none", "turntable-rate", "turntable-angle"]
+
+
+@dataclass(frozen=True)
+class AlignSettings:
+    """Options of the calibration.
+
+    Attributes
+    ----------
+    gravity_m_s2
+        Local gravity magnitude, m/s².
+    initial_rest_s
+        Length of the initial rest Tinit, s.
+    window_s
+        Length of the detector's centred variance window, s.
+    min_rest_s
+        Minimum duration of a static pose, s.
+    thresholds
+        Threshold multipliers k swept by the detector (static: variance < k·ς²_init).
+    min_poses, recommended_poses
+        Refuse below ``min_poses`` static poses, warn below ``recommended_poses``.
+    match_tolerance_s
+        Units' samples are matched when their timestamps differ by at most this, s
+        (default: half the first unit's median sampling interval).
+    gyro_mode
+        ``"moves"`` (scale and misalignment from the moves), ``"bias"`` (bias from the
+        initial rest, identity matrix; rad/s logs only), ``"none"``, or a turntable mode:
+        ``"turntable-rate"`` (segments at ``turntable_rate_rad_s``) or
+        ``"turntable-angle"`` (each move turns by ``turntable_angle_rad``).
+    turntable_rate_rad_s, turntable_angle_rad
+        The turntable's known rate (rad/s) or angle per move (rad).
+    min_axis_rotation_deg
+        Each gyro axis must turn at least this much in total during the moves, degrees.
+    alignment_rates
+        Use the gyro rates during the moves in the A_mn estimate.
+    """
+
+    gravity_m_s2: float = STANDARD_GRAVITY
+    initial_rest_s: float = 10.0
+    window_s: float = 1.0
+    min_rest_s: float = 2.0
+    thresholds: tuple[float, ...] = (2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0, 10.0)
+    min_poses: int = MIN_POSES
+    recommended_poses: int = RECOMMENDED_POSES
+    match_tolerance_s: float | None = None
+    gyro_mode: GyroMode = "moves"
+    turntable_rate_rad_s: float | None = None
+    turntable_angle_rad: float | None = None
+    min_axis_rotation_deg: float = MIN_AXIS_ROTATION_DEG
+    alignment_rates: bool = True
+
+
+@dataclass(frozen=True)
+class MatchedBody:
+    """The units of one body on a common timeline.
+
+    Attributes
+    ----------
+    units
+        Unit names, the reference (first) unit first.
+    t_ns
+        Shape (K,), the reference unit's timestamps that every unit matched, ns.
+    accel, gyro
+        Unit -> shape (K, 3) raw samples (gyro ``None`` for accelerometer-only units).
+    unmatched
+        Unit -> number of reference samples in the common time without a match.
+    """
+
+    units: tuple[str, ...]
+    t_ns: IntArray
+    accel: dict[str, FloatArray]
+    gyro: dict[str, FloatArray | None]
+    unmatched: dict[str, int]
+
+
+@dataclass(frozen=True)
+class UnitResult:
+    """Calibration of one unit."""
+
+    unit: str
+    accel: AccelFit
+    gyro: GyroFit | None
+    gyro_correction: SensorCorrection | None
+    initial_rest: InitialRest
+    accel_raw_unit: str
+    gyro_raw_unit: str | None
+
+
+@dataclass(frozen=True)
+class BodyResult:
+    """Calibration of one body.
+
+    Attributes
+    ----------
+    name
+        Body name.
+    units
+        Unit names, reference first.
+    t_ns
+        Shape (K,), the common timeline, ns.
+    intervals
+        The static poses used, on the common timeline (the first is the initial rest's).
+    threshold
+        The chosen threshold multiplier k.
+    sweep
+        k -> (number of poses, total normalised residual) of every k tried (``nan`` cost
+        when the poses were refused).
+    alignments
+        Further unit -> its A_mn relative to the reference unit.
+    raw_accel
+        Unit -> shape (K, 3) raw accelerometer samples on the common timeline (for plots).
+    """
+
+    name: str
+    units: tuple[str, ...]
+    t_ns: IntArray
+    intervals: list[StaticInterval]
+    threshold: float
+    sweep: dict[float, tuple[int, float]]
+    alignments: dict[str, AlignmentFit]
+    raw_accel: dict[str, FloatArray]
+
+
+@dataclass(frozen=True)
+class AlignResult:
+    """Everything ``imucal align`` found."""
+
+    bodies: list[BodyResult]
+    units: dict[str, UnitResult]
+    warnings: list[str] = field(default_factory=list)
+    gravity_m_s2: float = STANDARD_GRAVITY
+
+    def to_calibration_file(self) -> CalibrationFile:
+        """The ``imucal.calibration/1`` contents (SPEC §4)."""
+        units = {
+            name: UnitCalibration(accelerometer=r.accel.correction, gyroscope=r.gyro_correction)
+            for name, r in self.units.items()
+        }
+        alignments = []
+        for body in self.bodies:
+            for unit, fit in body.alignments.items():
+                extra: dict[str, object] = {
+                    "poses": int(fit.gravity.count),
+                    "gravity_euler_zyx_deg": _euler(fit.gravity.matrix),
+                    "gravity_sigma_deg": fit.gravity.sigma_deg,
+                }
+                if fit.rates is not None:
+                    extra["rates_euler_zyx_deg"] = _euler(fit.rates.matrix)
+                    extra["rates_samples"] = int(fit.rates.count)
+                    extra["gravity_rates_difference_deg"] = fit.difference_deg
+                extra["sigma_frame"] = "rotation about the reference unit's x, y, z axes"
+                alignments.append(
+                    Alignment(
+                        body=body.name,
+                        reference=body.units[0],
+                        unit=unit,
+                        matrix=fit.matrix,
+                        residual_deg=fit.residual_deg,
+                        sigma_deg=fit.sigma_deg,
+                        extra=extra,
+                    )
+                )
+        return CalibrationFile(
+            units=units,
+            alignments=alignments,
+            extra={"gravity_m_s2": self.gravity_m_s2},
+        )
+
+
+def _euler(matrix: FloatArray) -> FloatArray:
+    from scipy.spatial.transform import Rotation
+
+    out: FloatArray = Rotation.from_matrix(matrix).as_euler("ZYX", degrees=True)
+    return out
+
+
+def _check_finite(log: ImuLog) -> None:
+    for name, values in (("accelerometer", log.accel), ("gyroscope", log.gyro)):
+        if values is None:
+            continue
+        bad = np.flatnonzero(~np.all(np.isfinite(values), axis=1))
+        if bad.size:
+            where = f" ({log.source})" if log.source is not None else ""
+            raise CalibrationError(
+                f"{log.unit}{where}: {name} sample {int(bad[0])} (t = {int(log.t_ns[bad[0]])} "
+                f"ns) is not a finite number ({bad.size} such samples)"
+            )
+
+
+def match_units(logs: list[ImuLog], *, tolerance_s: float | None = None) -> MatchedBody:
+    """Put the units of one body onto the first unit's timeline.
+
+    Parameters
+    ----------
+    logs
+        The body's logs, reference unit first.
+    tolerance_s
+        Maximum timestamp difference of matched samples, s (default: half the reference
+        unit's median sampling interval).
+
+    Raises
+    ------
+    CalibrationError
+        Units that do not overlap in time, or whose timestamps mostly do not match.
+    """
+    for log in logs:
+        _check_finite(log)
+        if log.n_samples < 2:
+            raise CalibrationError(f"{log.unit}: fewer than two samples")
+    ref = logs[0]
+    tol_ns = round((0.5 * ref.dt_s if tolerance_s is None else tolerance_s) * 1e9)
+    start = max(int(log.t_ns[0]) for log in logs)
+    stop = min(int(log.t_ns[-1]) for log in logs)
+    if stop <= start:
+        spans = ", ".join(
+            f"{log.unit}: {log.t_ns[0] * 1e-9:.3f}..{log.t_ns[-1] * 1e-9:.3f} s" for log in logs
+        )
+        raise CalibrationError(f"the units of one body do not overlap in time ({spans})")
+    keep = (ref.t_ns >= start - tol_ns) & (ref.t_ns <= stop + tol_ns)
+    t_ref = ref.t_ns[keep]
+    ok = np.ones(t_ref.shape[0], dtype=bool)
+    indices: dict[str, IntArray] = {ref.unit: np.flatnonzero(keep)}
+    unmatched: dict[str, int] = {ref.unit: 0}
+    for log in logs[1:]:
+        j = np.clip(np.searchsorted(log.t_ns, t_ref), 1, log.n_samples - 1)
+        left = log.t_ns[j - 1]
+        right = log.t_ns[j]
+        nearest = np.where(np.abs(t_ref - left) <= np.abs(right - t_ref), j - 1, j)
+        matched = np.abs(log.t_ns[nearest] - t_ref) <= tol_ns
+        unmatched[log.unit] = int(np.count_nonzero(~matched))
+        if np.count_nonzero(matched) < 0.5 * t_ref.shape[0]:
+            raise CalibrationError(
+                f"{log.unit}: only {np.count_nonzero(matched)} of {t_ref.shape[0]} samples "
+                f"match {ref.unit}'s timestamps within {tol_ns * 1e-6:g} ms; the units of a "
+                "body must be recorded on a common clock (or raise --match-tolerance-ms)"
+            )
+        ok &= matched
+        indices[log.unit] = nearest.astype(np.int64)
+    units = tuple(log.unit for log in logs)
+    accel = {}
+    gyro: dict[str, FloatArray | None] = {}
+    for log in logs:
+        idx = indices[log.unit][ok]
+        accel[log.unit] = log.accel[idx]
+        gyro[log.unit] = None if log.gyro is None else log.gyro[idx]
+    return MatchedBody(units=units, t_ns=t_ref[ok], accel=accel, gyro=gyro, unmatched=unmatched)
+
+
+def _pose_means(values: FloatArray, intervals: list[StaticInterval]) -> FloatArray:
+    return np.array([values[i.slice].mean(axis=0) for i in intervals])
+
+
+def _saturated_poses(values: FloatArray, intervals: list[StaticInterval]) -> list[tuple[int, int]]:
+    """(pose, axis) pairs where most samples of the pose sit at that axis' log extreme."""
+    hits = []
+    top = values.max(axis=0)
+    bottom = values.min(axis=0)
+    for p, iv in enumerate(intervals):
+        seg = values[iv.slice]
+        for axis in range(3):
+            at = (seg[:, axis] == top[axis]) | (seg[:, axis] == bottom[axis])
+            if np.mean(at) >= 0.5:
+                hits.append((p, axis))
+    return hits
+
+
+def _turntable_segments(
+    t_ns: IntArray,
+    gyro: FloatArray,
+    rest: InitialRest,
+    intervals: list[StaticInterval],
+    half_window: int,
+    min_samples: int,
+    mode: GyroMode,
+) -> list[TurntableSegment]:
+    if mode == "turntable-angle":
+        return [TurntableSegment(a.stop - 1, b.start + 1) for a, b in itertools.pairwise(intervals)]
+    rest_values = gyro[: rest.n_samples]
+    bias = rest_values.mean(axis=0)
+    noise = float(np.linalg.norm(rest_values.std(axis=0)))
+    steady = (
+        rolling_variance_norm(gyro, half_window)
+        < 4.0 * float(np.linalg.norm(rest_values.var(axis=0))) + 1e-30
+    )
+    turning = np.linalg.norm(gyro - bias, axis=1) > 20.0 * noise
+    return [
+        TurntableSegment(r.start, r.stop) for r in static_runs(steady & turning, t_ns, min_samples)
+    ]
+
+
+def calibrate_body(
+    name: str,
+    logs: list[ImuLog],
+    settings: AlignSettings,
+) -> tuple[BodyResult, dict[str, UnitResult], list[str]]:
+    """Calibrate the units of one body (see the module docstring).
+
+    Parameters
+    ----------
+    name
+        Body name.
+    logs
+        The body's logs, reference unit first.
+    settings
+        Options.
+
+    Returns
+    -------
+    body, units, warnings
+        The body's result, each unit's result, and warnings (the result is still usable).
+
+    Raises
+    ------
+    CalibrationError
+        No initial rest, too few or degenerate poses, saturation during a pose, units
+        without overlapping time, NaN samples, a gyro axis not rotated enough.
+    """
+    warnings: list[str] = []
+    body = match_units(logs, tolerance_s=settings.match_tolerance_s)
+    for unit, count in body.unmatched.items():
+        if count:
+            warnings.append(
+                f"{unit}: {count} samples of {body.units[0]}'s timeline had no match within "
+                "the tolerance and were left out"
+            )
+    t_ns = body.t_ns
+    log_of = {log.unit: log for log in logs}
+    dt = float(np.median(np.diff(t_ns))) * 1e-9
+    half_window = max(2, round(0.5 * settings.window_s / dt))
+    min_samples = max(3, round(settings.min_rest_s / dt))
+    turntable = settings.gyro_mode in ("turntable-rate", "turntable-angle")
+    rests: dict[str, InitialRest] = {}
+    norms: list[FloatArray] = []
+    refs: list[float] = []
+    for unit in body.units:
+        gyro = body.gyro[unit]
+        rest = check_initial_rest(t_ns, body.accel[unit], gyro, settings.initial_rest_s, unit=unit)
+        rests[unit] = rest
+        norms.append(rolling_variance_norm(body.accel[unit], half_window))
+        refs.append(max(rest.variance_norm, 1e-30))
+        if turntable and gyro is not None:
+            norms.append(rolling_variance_norm(gyro, half_window))
+            refs.append(max(float(np.linalg.norm(gyro[: rest.n_samples].var(axis=0))), 1e-30))
+
+    sweep: dict[float, tuple[int, float]] = {}
+    best: tuple[float, float, list[StaticInterval], dict[str, AccelFit]] | None = None
+    last_error: CalibrationError | None = None
+    most = 0
+    for k in settings.thresholds:
+        intervals = detect_static(norms, refs, k, t_ns, min_samples)
+        most = max(most, len(intervals))
+        if not intervals or intervals[0].start > 0:
+            sweep[k] = (len(intervals), math.nan)
+            continue
+        fits: dict[str, AccelFit] = {}
+        try:
+            for unit in body.units:
+                means = _pose_means(body.accel[unit], intervals)
+                check_pose_spread(
+                    _centred_directions(means),
+                    unit=unit,
+                    min_poses=settings.min_poses,
+                    recommended_poses=settings.recommended_poses,
+                )
+                fits[unit] = fit_accelerometer(
+                    means,
+                    gravity_m_s2=settings.gravity_m_s2,
+                    raw_unit=log_of[unit].accel_unit,
+                    unit=unit,
+                )
+        except CalibrationError as exc:
+            last_error = exc
+            sweep[k] = (len(intervals), math.nan)
+            continue
+        # Residual normalised by each unit's noise (so counts and m/s² units compare).
+        cost = 0.0
+        for unit in body.units:
+            noise = float(np.linalg.norm(rests[unit].accel_noise))
+            scale = float(np.mean(fits[unit].scale))
+            cost += fits[unit].residual_rms_m_s2 / max(noise * scale, 1e-12)
+        sweep[k] = (len(intervals), cost)
+        if best is None or cost < best[1]:
+            best = (k, cost, intervals, fits)
+    if best is None:
+        if last_error is not None:
+            raise last_error
+        raise CalibrationError(
+            f"body {name}: found at most {most} static poses starting with the initial rest "
+            f"(need at least {settings.min_poses}, each >= {settings.min_rest_s:g} s); "
+            "check --min-rest-s and --initial-rest-s"
+        )
+    k, _, intervals, fits = best
+    for unit in body.units:
+        warnings += check_pose_spread(
+            fits[unit].directions,
+            unit=unit,
+            min_poses=settings.min_poses,
+            recommended_poses=settings.recommended_poses,
+        )
+        _check_saturation(unit, body.accel[unit], intervals, fits[unit], "accelerometer")
+
+    results: dict[str, UnitResult] = {}
+    for unit in body.units:
+        gyro = body.gyro[unit]
+        log = log_of[unit]
+        gyro_fit: GyroFit | None = None
+        correction: SensorCorrection | None = None
+        rest_slice = slice(0, rests[unit].n_samples)
+        if gyro is not None and settings.gyro_mode != "none":
+            if settings.gyro_mode == "moves":
+                gyro_fit = fit_gyro_moves(
+                    t_ns,
+                    gyro,
+                    rest_slice,
+                    intervals,
+                    fits[unit].directions,
+                    raw_unit=log.gyro_unit,
+                    unit=unit,
+                    min_axis_rotation_deg=settings.min_axis_rotation_deg,
+                )
+                correction = gyro_fit.correction
+            elif settings.gyro_mode == "bias":
+                if log.gyro_unit != "rad/s":
+                    raise CalibrationError(
+                        f"{unit}: --gyro bias keeps the identity matrix, which needs a gyro "
+                        f"in rad/s, not {log.gyro_unit}"
+                    )
+                values = gyro[rest_slice]
+                correction = SensorCorrection(
+                    bias=values.mean(axis=0),
+                    matrix=np.eye(3),
+                    raw_unit=log.gyro_unit,
+                    extra={
+                        "mode": "bias from the initial rest; matrix not calibrated",
+                        "bias_sigma": values.std(axis=0) / math.sqrt(values.shape[0]),
+                    },
+                )
+            else:
+                segments = _turntable_segments(
+                    t_ns,
+                    gyro,
+                    rests[unit],
+                    intervals,
+                    half_window,
+                    min_samples,
+                    settings.gyro_mode,
+                )
+                gyro_fit = fit_gyro_turntable(
+                    t_ns,
+                    gyro,
+                    rest_slice,
+                    segments,
+                    rate_rad_s=settings.turntable_rate_rad_s
+                    if settings.gyro_mode == "turntable-rate"
+                    else None,
+                    angle_rad=settings.turntable_angle_rad
+                    if settings.gyro_mode == "turntable-angle"
+                    else None,
+                    raw_unit=log.gyro_unit,
+                    unit=unit,
+                )
+                correction = gyro_fit.correction
+        results[unit] = UnitResult(
+            unit=unit,
+            accel=fits[unit],
+            gyro=gyro_fit,
+            gyro_correction=correction,
+            initial_rest=rests[unit],
+            accel_raw_unit=log.accel_unit,
+            gyro_raw_unit=None if gyro is None else log.gyro_unit,
+        )
+
+    alignments: dict[str, AlignmentFit] = {}
+    ref = body.units[0]
+    moving = np.ones(t_ns.shape[0], dtype=bool)
+    for iv in intervals:
+        moving[iv.slice] = False
+    for unit in body.units[1:]:
+        rates_m = rates_n = None
+        floor = 0.0
+        r_m, r_n = results[ref], results[unit]
+        if (
+            settings.alignment_rates
+            and r_m.gyro is not None
+            and r_n.gyro is not None
+            and r_m.gyro.mode == "moves"
+            and r_n.gyro.mode == "moves"
+        ):
+            g_m = r_m.gyro.correction.apply(body.gyro[ref][moving])  # type: ignore[index]
+            g_n = r_n.gyro.correction.apply(body.gyro[unit][moving])  # type: ignore[index]
+            fast = np.linalg.norm(g_m, axis=1) > math.radians(5.0)
+            rates_m, rates_n = g_m[fast], g_n[fast]
+            floor = math.hypot(r_m.gyro.misalignment_sigma_rad, r_n.gyro.misalignment_sigma_rad)
+        means_m = _pose_means(body.accel[ref], intervals)
+        means_n = _pose_means(body.accel[unit], intervals)
+        cal_cov = wahba_covariance_from_inputs(
+            fits[ref].directions,
+            fits[unit].directions,
+            _direction_jacobian(fits[ref], means_m),
+            fits[ref].covariance,
+            _direction_jacobian(fits[unit], means_n),
+            fits[unit].covariance,
+        )
+        fit = align_units(
+            fits[ref].directions,
+            fits[unit].directions,
+            calibration_covariance_rad2=cal_cov,
+            rates_m=rates_m,
+            rates_n=rates_n,
+            rate_floor_rad=floor,
+            names=(ref, unit),
+        )
+        warnings += fit.notes
+        alignments[unit] = fit
+    result = BodyResult(
+        name=name,
+        units=body.units,
+        t_ns=t_ns,
+        intervals=intervals,
+        threshold=k,
+        sweep=sweep,
+        alignments=alignments,
+        raw_accel=body.accel,
+    )
+    return result, results, warnings
+
+
+def _direction_jacobian(fit: AccelFit, means: FloatArray) -> FloatArray:
+    """d(direction)/d(parameters) per pose by central differences, shape (P, 3, 9)."""
+    p = fit.parameters
+    jac = np.empty((means.shape[0], 3, p.size))
+    for j in range(p.size):
+        step = 1e-6 * max(abs(p[j]), 1e-3)
+        hi, lo = p.copy(), p.copy()
+        hi[j] += step
+        lo[j] -= step
+        jac[:, :, j] = (calibrated_directions(hi, means) - calibrated_directions(lo, means)) / (
+            2.0 * step
+        )
+    return jac
+
+
+def _centred_directions(means: FloatArray) -> FloatArray:
+    """Rough gravity directions from raw pose means: centred by the mid-range, scaled."""
+    centre = 0.5 * (means.max(axis=0) + means.min(axis=0))
+    span = 0.5 * (means.max(axis=0) - means.min(axis=0))
+    span = np.where(span > 0, span, 1.0)
+    d = (means - centre) / span
+    norm = np.linalg.norm(d, axis=1, keepdims=True)
+    out: FloatArray = d / np.where(norm > 0, norm, 1.0)
+    return out
+
+
+def _check_saturation(
+    unit: str,
+    raw: FloatArray,
+    intervals: list[StaticInterval],
+    fit: AccelFit,
+    sensor: str,
+) -> None:
+    """Refuse poses where an axis sits at its clipping level and the fit shows it."""
+    residual = np.abs(fit.pose_residual_m_s2)
+    typical = float(np.median(residual)) + 1e-12
+    for pose, axis in _saturated_poses(raw, intervals):
+        if residual[pose] > 10.0 * typical:
+            iv = intervals[pose]
+            raise CalibrationError(
+                f"{unit}: {sensor} axis {'xyz'[axis]} is saturated during static pose "
+                f"{pose} (t = {iv.start_ns} .. {iv.end_ns} ns: held at its extreme value "
+                f"{raw[iv.start, axis]:g}; the pose's residual is "
+                f"{residual[pose] / typical:.0f}x the median); use a larger range or "
+                "leave that pose out"
+            )
+
+
+def calibrate(
+    logs: dict[str, ImuLog],
+    bodies: dict[str, list[str]],
+    settings: AlignSettings,
+) -> AlignResult:
+    """Calibrate every unit and every body.
+
+    Parameters
+    ----------
+    logs
+        Unit name -> its log.
+    bodies
+        Body name -> its units (reference first). Units not named in any body are
+        calibrated alone (a body of one, named after the unit).
+    settings
+        Options.
+
+    Raises
+    ------
+    CalibrationError
+        See :func:`calibrate_body`; also a body naming an unknown unit, or a unit in two
+        bodies.
+    """
+    seen: dict[str, str] = {}
+    for body, units in bodies.items():
+        if not units:
+            raise CalibrationError(f"body {body}: no units")
+        for unit in units:
+            if unit not in logs:
+                raise CalibrationError(
+                    f"body {body}: unit {unit!r} has no log (logs: {', '.join(logs)})"
+                )
+            if unit in seen:
+                raise CalibrationError(f"unit {unit} is in bodies {seen[unit]} and {body}")
+            seen[unit] = body
+    groups = dict(bodies)
+    for unit in logs:
+        if unit not in seen:
+            groups[unit] = [unit]
+    results: dict[str, UnitResult] = {}
+    body_results: list[BodyResult] = []
+    warnings: list[str] = []
+    for name, units in groups.items():
+        body_result, unit_results, notes = calibrate_body(name, [logs[u] for u in units], settings)
+        body_results.append(body_result)
+        results.update(unit_results)
+        warnings += notes
+    ordered = {u: results[u] for u in logs}
+    return AlignResult(
+        bodies=body_results, units=ordered, warnings=warnings, gravity_m_s2=settings.gravity_m_s2
+    )
