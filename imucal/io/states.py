@@ -1,0 +1,415 @@
+"""Outputs of ``imucal estimate`` (SPEC §6): ``states.csv`` and ``summary.yaml``.
+
+``states.csv`` holds one row per filter step, columns in this order:
+
+- ``#timestamp [ns]`` (int64);
+- per revolute joint: ``<joint>.angle [rad]`` (SPEC §2 sign and meaning);
+- per unit: ``<unit>.r_x [m]``, ``r_y``, ``r_z``, then ``<unit>.v_x [m s^-1]``, ``v_y``,
+  ``v_z`` (reference frame);
+- per body: ``<body>.q_w``, ``q_x``, ``q_y``, ``q_z`` (body-to-reference, scalar first);
+- per joint and unit: ``<joint>.<unit>.u_x [m]``, ``u_y``, ``u_z`` (unit frame);
+- biases: per unit ``<unit>.ba_x [m s^-2]`` .. ``ba_z`` (accelerometer), then per body
+  ``<body>.bg_x [rad s^-1]`` .. ``bg_z`` (gyroscope, in the body's rate unit's frame).
+
+Floats are written in the shortest form that reads back to the same float64. The file
+is written whole or not at all.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+import numpy.typing as npt
+import pandas as pd
+
+from imucal.errors import InputError
+from imucal.io.atomic import atomic_path
+from imucal.io.yamlfile import write_yaml
+from imucal.kinematics.mechanism import Mechanism
+
+FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.int64]
+
+TIMESTAMP_COLUMN = "#timestamp [ns]"
+SUMMARY_SCHEMA = "imucal.estimate/1"
+AXES = ("x", "y", "z")
+QUAT = ("w", "x", "y", "z")
+
+
+class StatesLike(Protocol):
+    """What :func:`write_states` needs (``EstimateResult`` provides it)."""
+
+    @property
+    def t_ns(self) -> IntArray: ...
+    @property
+    def joint_angles_rad(self) -> dict[str, FloatArray]: ...
+    @property
+    def positions_m(self) -> dict[str, FloatArray]: ...
+    @property
+    def velocities_m_s(self) -> dict[str, FloatArray]: ...
+    @property
+    def orientations(self) -> dict[str, FloatArray]: ...
+    @property
+    def vectors_m(self) -> dict[str, dict[str, FloatArray]]: ...
+    @property
+    def accel_bias_m_s2(self) -> dict[str, FloatArray]: ...
+    @property
+    def gyro_bias_rad_s(self) -> dict[str, FloatArray]: ...
+
+
+def angle_column(joint: str) -> str:
+    """``<joint>.angle [rad]``."""
+    return f"{joint}.angle [rad]"
+
+
+def position_columns(unit: str) -> list[str]:
+    """``<unit>.r_x [m]`` .. ``r_z``."""
+    return [f"{unit}.r_{a} [m]" for a in AXES]
+
+
+def velocity_columns(unit: str) -> list[str]:
+    """``<unit>.v_x [m s^-1]`` .. ``v_z``."""
+    return [f"{unit}.v_{a} [m s^-1]" for a in AXES]
+
+
+def quaternion_columns(body: str) -> list[str]:
+    """``<body>.q_w`` .. ``q_z``."""
+    return [f"{body}.q_{a}" for a in QUAT]
+
+
+def vector_columns(joint: str, unit: str) -> list[str]:
+    """``<joint>.<unit>.u_x [m]`` .. ``u_z``."""
+    return [f"{joint}.{unit}.u_{a} [m]" for a in AXES]
+
+
+def accel_bias_columns(unit: str) -> list[str]:
+    """``<unit>.ba_x [m s^-2]`` .. ``ba_z``."""
+    return [f"{unit}.ba_{a} [m s^-2]" for a in AXES]
+
+
+def gyro_bias_columns(body: str) -> list[str]:
+    """``<body>.bg_x [rad s^-1]`` .. ``bg_z``."""
+    return [f"{body}.bg_{a} [rad s^-1]" for a in AXES]
+
+
+def state_blocks(mechanism: Mechanism, result: StatesLike) -> list[tuple[list[str], FloatArray]]:
+    """The (column names, (K, n) values) blocks of ``states.csv`` in SPEC order."""
+    k = result.t_ns.shape[0]
+    blocks: list[tuple[list[str], FloatArray]] = []
+
+    def add(names: list[str], values: Any) -> None:
+        array = np.asarray(values, dtype=np.float64)
+        # a (n,) value held constant (e.g. KF2's fixed vectors) repeats on every row
+        array = np.broadcast_to(array.reshape(-1, len(names)), (k, len(names)))
+        blocks.append((names, array))
+
+    for joint_name in mechanism.joints:
+        if joint_name in result.joint_angles_rad:
+            add([angle_column(joint_name)], result.joint_angles_rad[joint_name])
+    for unit in mechanism.units():
+        add(position_columns(unit), result.positions_m[unit])
+        add(velocity_columns(unit), result.velocities_m_s[unit])
+    for body in mechanism.bodies:
+        add(quaternion_columns(body), result.orientations[body])
+    for name, joint in mechanism.joints.items():
+        for unit in joint.vectors_m:
+            if unit in result.vectors_m.get(name, {}):
+                add(vector_columns(name, unit), result.vectors_m[name][unit])
+    for unit in mechanism.units():
+        if unit in result.accel_bias_m_s2:
+            add(accel_bias_columns(unit), result.accel_bias_m_s2[unit])
+    for body in mechanism.bodies:
+        if body in result.gyro_bias_rad_s:
+            add(gyro_bias_columns(body), result.gyro_bias_rad_s[body])
+    return blocks
+
+
+def states_columns(mechanism: Mechanism, result: StatesLike) -> list[str]:
+    """All column names of ``states.csv`` for ``result``, timestamp first."""
+    return [TIMESTAMP_COLUMN] + [n for names, _ in state_blocks(mechanism, result) for n in names]
+
+
+def write_states(
+    path: Path, mechanism: Mechanism, result: StatesLike, *, force: bool = False
+) -> list[str]:
+    """Write ``states.csv`` (see the module notes) atomically.
+
+    Parameters
+    ----------
+    path
+        Output file.
+    mechanism
+        The mechanism (column order and names).
+    result
+        The filter's result (``EstimateResult``), arrays over K steps.
+    force
+        Overwrite an existing file.
+
+    Returns
+    -------
+    list of str
+        The column names written.
+    """
+    import pyarrow as pa
+    import pyarrow.csv as pacsv
+
+    blocks = state_blocks(mechanism, result)
+    names = [TIMESTAMP_COLUMN] + [n for ns, _ in blocks for n in ns]
+    t_ns = np.asarray(result.t_ns, dtype=np.int64)
+    arrays = [pa.array(t_ns)]
+    for _, values in blocks:
+        arrays.extend(pa.array(np.ascontiguousarray(values[:, j])) for j in range(values.shape[1]))
+    table = pa.Table.from_arrays(arrays, names=[f"c{i}" for i in range(len(names))])
+    with atomic_path(Path(path), force=force) as tmp, tmp.open("wb") as handle:
+        handle.write((",".join(names) + "\n").encode("utf-8"))
+        pacsv.write_csv(table, handle, pacsv.WriteOptions(include_header=False))
+    return names
+
+
+@dataclass(frozen=True)
+class StatesTable:
+    """A ``states.csv`` read back.
+
+    Attributes
+    ----------
+    t_ns
+        Shape (K,), int64 ns.
+    columns
+        Column name -> shape (K,) float64, in file order (timestamp excluded).
+    """
+
+    t_ns: IntArray
+    columns: dict[str, FloatArray]
+
+    def _stack(self, names: list[str]) -> FloatArray:
+        missing = [n for n in names if n not in self.columns]
+        if missing:
+            raise KeyError(", ".join(missing))
+        return np.column_stack([self.columns[n] for n in names])
+
+    def joint_angle(self, joint: str) -> FloatArray:
+        """(K,) rad."""
+        return self.columns[angle_column(joint)]
+
+    def position(self, unit: str) -> FloatArray:
+        """(K, 3) m."""
+        return self._stack(position_columns(unit))
+
+    def velocity(self, unit: str) -> FloatArray:
+        """(K, 3) m/s."""
+        return self._stack(velocity_columns(unit))
+
+    def orientation(self, body: str) -> FloatArray:
+        """(K, 4) w, x, y, z."""
+        return self._stack(quaternion_columns(body))
+
+    def vector(self, joint: str, unit: str) -> FloatArray:
+        """(K, 3) m, unit frame."""
+        return self._stack(vector_columns(joint, unit))
+
+    def accel_bias(self, unit: str) -> FloatArray:
+        """(K, 3) m/s²."""
+        return self._stack(accel_bias_columns(unit))
+
+    def gyro_bias(self, body: str) -> FloatArray:
+        """(K, 3) rad/s."""
+        return self._stack(gyro_bias_columns(body))
+
+
+def read_states(path: Path) -> StatesTable:
+    """Read a ``states.csv`` back.
+
+    Raises
+    ------
+    InputError
+        Missing file, a first column other than ``#timestamp [ns]``, or a cell that is
+        not a number (naming the line).
+    """
+    path = Path(path)
+    if not path.exists():
+        raise InputError("no such file", path=path)
+    frame = pd.read_csv(path, dtype=str, keep_default_na=False)
+    names = [c.strip() for c in frame.columns]
+    if not names or names[0] != TIMESTAMP_COLUMN:
+        raise InputError(f"first column must be {TIMESTAMP_COLUMN!r}", path=path, line=1)
+    t = pd.to_numeric(frame.iloc[:, 0], errors="coerce")
+    bad = np.flatnonzero(t.isna().to_numpy())
+    if bad.size:
+        raise InputError("timestamp is not an integer", path=path, line=int(bad[0]) + 2)
+    columns: dict[str, FloatArray] = {}
+    for i, name in enumerate(names[1:], start=1):
+        values = pd.to_numeric(frame.iloc[:, i], errors="coerce").to_numpy(dtype=np.float64)
+        raw = frame.iloc[:, i].to_numpy()
+        bad = np.flatnonzero(np.isnan(values) & (raw != "nan") & (raw != "NaN"))
+        if bad.size:
+            raise InputError(
+                f"column {name!r}: expected a number, got {raw[bad[0]]!r}",
+                path=path,
+                line=int(bad[0]) + 2,
+            )
+        columns[name] = values
+    return StatesTable(t_ns=t.to_numpy(dtype=np.int64), columns=columns)
+
+
+def write_summary(path: Path, summary: Mapping[str, Any], *, force: bool = False) -> None:
+    """Write ``summary.yaml`` (schema ``imucal.estimate/1``) atomically.
+
+    ``summary`` is the mapping without the ``schema`` key (it is put first here).
+    """
+    data: dict[str, Any] = {"schema": SUMMARY_SCHEMA}
+    data.update({k: v for k, v in summary.items() if k != "schema"})
+    write_yaml(
+        Path(path),
+        data,
+        force=force,
+        header="imucal estimate: final joint vectors (unit frame, m), biases, NIS, errors",
+    )
+
+
+class SummaryLike(StatesLike, Protocol):
+    """What :func:`build_summary` needs (``EstimateResult`` provides it)."""
+
+    @property
+    def vector_sigma_m(self) -> dict[str, dict[str, FloatArray]]: ...
+    @property
+    def nis(self) -> FloatArray: ...
+    @property
+    def nis_dof(self) -> IntArray: ...
+    @property
+    def unobservable(self) -> list[str]: ...
+    @property
+    def runtime_s(self) -> float: ...
+
+
+def nis_statistics(nis: FloatArray, nis_dof: IntArray) -> dict[str, float | int]:
+    """Consistency of the filter from its normalised innovation squared.
+
+    For a consistent filter NIS_k follows χ² with ``nis_dof[k]`` degrees of freedom, so
+    ``mean_per_dof`` is near 1 and about 95 % of the steps fall inside the two-sided 95 %
+    interval. Steps without an update (dof 0) or with a non-finite NIS are left out.
+
+    Returns
+    -------
+    dict
+        ``steps`` (counted), ``mean_per_dof``, ``median_per_dof``, ``max_per_dof``,
+        ``fraction_in_95``, ``fraction_above_99`` (upper 1 % tail).
+    """
+    from scipy.stats import chi2
+
+    nis = np.asarray(nis, dtype=np.float64)
+    dof = np.asarray(nis_dof)
+    valid = (dof > 0) & np.isfinite(nis)
+    if not np.any(valid):
+        return {"steps": 0}
+    x, d = nis[valid], dof[valid].astype(np.float64)
+    ratio = x / d
+    low, high = chi2.ppf(0.025, d), chi2.ppf(0.975, d)
+    return {
+        "steps": int(valid.sum()),
+        "mean_dof": float(d.mean()),
+        "mean_per_dof": float(ratio.mean()),
+        "median_per_dof": float(np.median(ratio)),
+        "max_per_dof": float(ratio.max()),
+        "fraction_in_95": float(np.mean((x >= low) & (x <= high))),
+        "fraction_above_99": float(np.mean(x > chi2.ppf(0.99, d))),
+    }
+
+
+def _rows(values: Mapping[str, Any]) -> dict[str, list[float]]:
+    return {
+        k: np.atleast_2d(np.asarray(v, dtype=np.float64))[-1].tolist() for k, v in values.items()
+    }
+
+
+def build_summary(
+    mechanism: Mechanism,
+    result: SummaryLike,
+    *,
+    kind: str,
+    settings: Mapping[str, Any],
+    status: str = "complete",
+    message: str | None = None,
+    reference_errors: Mapping[str, Mapping[str, Mapping[str, float]]] | None = None,
+    reference_notes: list[str] | None = None,
+    vector_errors: Mapping[str, Any] | None = None,
+    inputs: Mapping[str, Any] | None = None,
+) -> dict[str, Any]:
+    """The ``summary.yaml`` mapping (without ``schema``, which :func:`write_summary` adds).
+
+    Parameters
+    ----------
+    mechanism
+        The mechanism.
+    result
+        The filter's result (possibly partial, after a divergence).
+    kind
+        ``"KF1"`` (vectors estimated) or ``"KF2"`` (held fixed).
+    settings
+        The filter settings used (plain values).
+    status
+        ``"complete"`` or ``"diverged"``.
+    message
+        The divergence message, if any.
+    reference_errors
+        ``{"joints": ..., "units": ..., "bodies": ...}`` from
+        ``ReferenceComparison.summary()``, or ``None`` without a reference.
+    reference_notes
+        How the reference was matched.
+    vector_errors
+        ``VectorErrors.summary()`` when true vectors were given.
+    inputs
+        Which files were read, what was defaulted, notes.
+    """
+    t_ns = np.asarray(result.t_ns)
+    steps = int(t_ns.shape[0])
+    duration_s = float(t_ns[-1] - t_ns[0]) * 1e-9 if steps > 1 else 0.0
+    runtime = float(result.runtime_s)
+    summary: dict[str, Any] = {
+        "filter": kind,
+        "status": status,
+    }
+    if message:
+        summary["message"] = message
+    summary["joint_vectors"] = {
+        name: _rows(result.vectors_m[name]) for name in mechanism.joints if name in result.vectors_m
+    }
+    summary["joint_vector_sigma_m"] = {
+        name: {u: np.asarray(s, dtype=np.float64).tolist() for u, s in units.items()}
+        for name, units in result.vector_sigma_m.items()
+    }
+    summary["joint_vectors_initial"] = {
+        name: {u: v.tolist() for u, v in joint.vectors_m.items()}
+        for name, joint in mechanism.joints.items()
+    }
+    summary["final_biases"] = {
+        "accelerometer_m_s2": _rows(result.accel_bias_m_s2),
+        "gyroscope_rad_s": _rows(result.gyro_bias_rad_s),
+    }
+    summary["nis"] = nis_statistics(result.nis, result.nis_dof)
+    summary["run"] = {
+        "steps": steps,
+        "duration_s": duration_s,
+        "runtime_s": runtime,
+        "steps_per_s": steps / runtime if runtime > 0 else None,
+        "realtime_factor": duration_s / runtime if runtime > 0 else None,
+    }
+    summary["unobservable"] = list(result.unobservable)
+    if reference_errors is not None:
+        summary["reference_errors"] = {k: dict(v) for k, v in reference_errors["joints"].items()}
+        summary["reference_unit_errors"] = {
+            k: dict(v) for k, v in reference_errors["units"].items()
+        }
+        summary["reference_body_errors"] = {
+            k: dict(v) for k, v in reference_errors["bodies"].items()
+        }
+        summary["reference_notes"] = list(reference_notes or [])
+    if vector_errors is not None:
+        summary["joint_vector_errors"] = dict(vector_errors)
+    summary["settings"] = dict(settings)
+    if inputs is not None:
+        summary["inputs"] = dict(inputs)
+    return summary
