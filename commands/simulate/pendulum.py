@@ -12,7 +12,7 @@ from commands.options import force_option, handle_errors, output_option, progres
 @click.command("pendulum")
 @output_option(
     help="Output directory: mechanism.yaml, run/imu0..3.csv, run/encoders.csv, "
-    "truth.yaml, truth.csv.",
+    "noise/imu0..3.yaml (true noise), truth.yaml, truth.csv.",
     file_okay=False,
 )
 @click.option(
@@ -118,6 +118,7 @@ def pendulum(
         for joint, a in truth.joint_angles_rad.items()
     )
     progress(
-        f"wrote {output}/mechanism.yaml, run/, truth.yaml, truth.csv; max |angle|: {angles}; "
+        f"wrote {output}/mechanism.yaml, run/, noise/, truth.yaml, truth.csv; "
+        f"max |angle|: {angles}; "
         f"initial vector error sum {run.initial_vector_error_sum_m:.4f} m"
     )

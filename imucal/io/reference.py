@@ -91,13 +91,13 @@ def _parse_header(header: str, path: Path) -> list[str]:
         )
     joints: list[str] = []
     for column in columns[1:]:
-        if not column.endswith(ANGLE_SUFFIX):
+        if not column.endswith(ANGLE_SUFFIX.strip()):
             raise InputError(
                 f"column {column!r}: expected '<joint> [rad]' (angles in radians)",
                 path=path,
                 line=1,
             )
-        name = column[: -len(ANGLE_SUFFIX)].strip()
+        name = column[: -len(ANGLE_SUFFIX.strip())].strip()
         if not _JOINT_NAME.match(name):
             raise InputError(f"column {column!r}: invalid joint name {name!r}", path=path, line=1)
         if name in joints:

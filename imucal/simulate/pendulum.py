@@ -38,6 +38,7 @@ from imucal.io.atomic import atomic_open, check_writable
 from imucal.io.logs import ImuLog, write_log
 from imucal.io.reference import JointAngles, write_reference
 from imucal.io.yamlfile import write_yaml
+from imucal.noise.files import AxisNoise, GaussMarkov, UnitNoise, write_noise
 from imucal.simulate.dynamics import STANDARD_GRAVITY, DoublePendulum, Rod
 from imucal.simulate.sensors import (
     SensorErrorModel,
@@ -59,12 +60,12 @@ GRAVITY_N = np.array([0.0, -STANDARD_GRAVITY, 0.0])
 
 
 def _smoothstep(x: float) -> float:
-    """C¹ ramp from 0 (x ≤ 0) to 1 (x ≥ 1)."""
+    """C² ramp from 0 (x ≤ 0) to 1 (x ≥ 1): 6x⁵ − 15x⁴ + 10x³."""
     if x <= 0.0:
         return 0.0
     if x >= 1.0:
         return 1.0
-    return x * x * (3.0 - 2.0 * x)
+    return x * x * x * (x * (6.0 * x - 15.0) + 10.0)
 
 
 @dataclass(frozen=True)
@@ -78,8 +79,9 @@ class DriveProfile:
     a smooth energy controller: it pushes with the swing while the energy E is below
     the target E*(t) and against it when above. E*(t) is the energy of the pendulum held
     still with both rods at the target amplitude A(t); A(t) follows ``waypoints``
-    (C¹ smooth between them). ``kick`` is a half-sine² torque pulse at the start (the
-    controller cannot start a pendulum at rest), ``w`` ramps the drive in and out.
+    (C² smooth between them). ``kick`` is a sin⁴ torque pulse at the start (the
+    controller cannot start a pendulum at rest), ``w`` ramps the drive in and out (C²),
+    so the torque is twice continuously differentiable in time.
 
     Attributes
     ----------
@@ -216,7 +218,7 @@ class PendulumConfig:
     accelerometer_only: tuple[str, ...] = ()
     rod_mass_kg: float = 0.86
     damping_base_n_m_s: float = 0.015
-    damping_elbow_n_m_s: float = 0.025
+    damping_elbow_n_m_s: float = 0.03
     drive: DriveProfile | None = field(default_factory=DriveProfile)
     initial_angles_rad: tuple[float, float] = (0.0, 0.0)
     initial_rates_rad_s: tuple[float, float] = (0.0, 0.0)
@@ -292,11 +294,12 @@ class PendulumConfig:
         """The true u of eq. 47: from each unit to each of its joints, unit frame, (3,)."""
         offsets = self.unit_offsets_m()
         elbow_in_rod1 = np.array([0.0, -self.rod_length_m, 0.0])
+        # Rounded to 1e-12 m so that 0.8 − 0.65 is written as 0.15, not 0.15000000000000002.
         return {
-            "base": {u: -offsets[u] for u in UNITS_OF_BODY["rod1"]},
+            "base": {u: np.round(-offsets[u], 12) for u in UNITS_OF_BODY["rod1"]},
             "elbow": {
-                **{u: elbow_in_rod1 - offsets[u] for u in UNITS_OF_BODY["rod1"]},
-                **{u: -offsets[u] for u in UNITS_OF_BODY["rod2"]},
+                **{u: np.round(elbow_in_rod1 - offsets[u], 12) for u in UNITS_OF_BODY["rod1"]},
+                **{u: np.round(-offsets[u], 12) for u in UNITS_OF_BODY["rod2"]},
             },
         }
 
@@ -427,7 +430,7 @@ def drive_torque(
         s = t - start
         kick = 0.0
         if s < drive.kick_s:
-            kick = drive.kick_torque_n_m * math.sin(math.pi * s / drive.kick_s) ** 2
+            kick = drive.kick_torque_n_m * math.sin(math.pi * s / drive.kick_s) ** 4
         envelope = _smoothstep(s / drive.ramp_s) * (1.0 - _smoothstep((t - end) / drive.ramp_s))
         error = target_energy(drive.amplitude_rad(s)) - model.energy_scalar_j(th1, th2, w1, w2)
         push = math.tanh(error / drive.energy_scale_j) * math.tanh(w1 / drive.rate_scale_rad_s)
@@ -620,6 +623,7 @@ def _mechanism(
         },
         "logs": {u: f"run/{u}.csv" for u in UNITS},
         "reference": "run/encoders.csv",
+        "noise": "noise/",
     }
     return mechanism, errors
 
@@ -822,12 +826,45 @@ def truth_yaml(run: PendulumRun) -> dict[str, Any]:
     }
 
 
+def _axis_noise(model: SensorErrorModel, axis: int) -> AxisNoise:
+    sigma, tau_c = float(model.gm_sigma[axis]), float(model.gm_tau_c[axis])
+    has_gm = sigma > 0 and math.isfinite(tau_c)
+    absent = {"bias_instability": "the simulated bias is a Gauss-Markov process"}
+    if not has_gm:
+        absent["gauss_markov"] = "no Gauss-Markov bias simulated"
+    return AxisNoise(
+        white_noise_density=float(model.white_noise_density[axis]),
+        bias_instability=None,
+        random_walk=float(model.random_walk[axis]),
+        gauss_markov=GaussMarkov.from_tau(sigma, tau_c) if has_gm else None,
+        absent=absent,
+    )
+
+
+def noise_truth(config: PendulumConfig, unit: str) -> UnitNoise:
+    """The simulated noise of ``unit`` in ``imucal.noise/1`` terms (continuous-time)."""
+    gyro = None
+    if config.has_gyro(unit):
+        gyro = {a: _axis_noise(config.gyro_model, i) for i, a in enumerate("xyz")}
+    return UnitNoise(
+        unit=unit,
+        gyroscope=gyro,
+        accelerometer={a: _axis_noise(config.accel_model, i) for i, a in enumerate("xyz")},
+        source={
+            "simulated": "imucal simulate pendulum (true parameters)",
+            "rate_hz": config.rate_hz,
+            "seed": config.seed,
+        },
+    )
+
+
 def pendulum_outputs(out_dir: Path) -> list[Path]:
     """The files :func:`write_pendulum` writes under ``out_dir``."""
     out_dir = Path(out_dir)
     return [
         *(out_dir / "run" / f"{u}.csv" for u in UNITS),
         out_dir / "run" / "encoders.csv",
+        *(out_dir / "noise" / f"{u}.yaml" for u in UNITS),
         out_dir / "truth.csv",
         out_dir / "truth.yaml",
         out_dir / "mechanism.yaml",
@@ -836,7 +873,8 @@ def pendulum_outputs(out_dir: Path) -> list[Path]:
 
 def write_pendulum(run: PendulumRun, out_dir: Path, *, force: bool = False) -> None:
     """Write a run: ``mechanism.yaml``, ``run/imu0..3.csv``, ``run/encoders.csv``,
-    ``truth.yaml`` and ``truth.csv`` under ``out_dir``.
+    ``noise/imu0..3.yaml`` (the true noise, ``imucal.noise/1``), ``truth.yaml`` and
+    ``truth.csv`` under ``out_dir``.
 
     Every file is written atomically; ``mechanism.yaml`` comes last, so a directory that
     has one is complete.
@@ -852,6 +890,13 @@ def write_pendulum(run: PendulumRun, out_dir: Path, *, force: bool = False) -> N
     for unit, log in run.logs.items():
         write_log(out_dir / "run" / f"{unit}.csv", log, force=force)
     write_reference(out_dir / "run" / "encoders.csv", run.reference, force=force)
+    for unit in UNITS:
+        write_noise(
+            out_dir / "noise" / f"{unit}.yaml",
+            noise_truth(run.config, unit),
+            header="True noise parameters of a simulated unit (imucal simulate pendulum).",
+            force=force,
+        )
     _write_truth_csv(out_dir / "truth.csv", run.truth, force=force)
     write_yaml(
         out_dir / "truth.yaml",
