@@ -222,18 +222,30 @@ def _sum_squares(phase: FloatArray, ms: IntArray, block: int, buf: FloatArray) -
     return totals
 
 
-def identify_alpha(tau_s: FloatArray, avar: FloatArray) -> IntArray:
+def identify_alpha(tau_s: FloatArray, avar: FloatArray, *, half_window: int = 2) -> IntArray:
     """Power-law noise exponent alpha from the local log-log slope μ of AVAR ∝ τ^μ.
 
     μ ≈ −2 → alpha 2 (white phase, e.g. quantization), −1 → 0 (white rate noise),
-    0 → −1 (flicker, bias instability), +1 → −2 (random walk). Shapes: (T,), (T, C).
+    0 → −1 (flicker, bias instability), +1 → −2 (random walk). The slope is a
+    least-squares fit over ``half_window`` points either side (the curve is noisy at
+    long taus). White phase noise is only accepted in the short-tau half of the curve:
+    at long taus a steep drop is estimation noise, and taking it for white phase noise
+    would give a point an enormous EDF. Shapes: (T,), (T, C) -> (T, C).
     """
-    if tau_s.shape[0] < 2:
+    n_tau = tau_s.shape[0]
+    if n_tau < 2:
         return np.zeros(avar.shape, dtype=np.int64)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        log_var = np.log(np.maximum(avar, np.finfo(float).tiny))
-        slope = np.gradient(log_var, np.log(tau_s), axis=0)
+    log_tau = np.log(tau_s)
+    log_var = np.log(np.maximum(avar, np.finfo(float).tiny))
+    slope = np.empty(avar.shape)
+    for j in range(n_tau):
+        lo, hi = max(0, j - half_window), min(n_tau, j + half_window + 1)
+        x = log_tau[lo:hi] - log_tau[lo:hi].mean()
+        y = log_var[lo:hi] - log_var[lo:hi].mean(axis=0)
+        slope[j] = (x @ y) / (x @ x)
     alpha = np.select([slope <= -1.5, slope <= -0.5, slope <= 0.5], [2, 0, -1], default=-2)
+    late = (np.arange(n_tau) >= n_tau // 2)[:, None]
+    alpha[late & (alpha == 2)] = 0
     return alpha.astype(np.int64)
 
 
