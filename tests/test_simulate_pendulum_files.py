@@ -156,6 +156,26 @@ def test_cli_writes_a_run(tmp_path: Path) -> None:
     assert forced.exit_code == 0, forced.output
 
 
+def test_compressed_outputs(run: PendulumRun, tmp_path: Path) -> None:
+    write_pendulum(run, tmp_path, compress=True)
+    for path in pendulum_outputs(tmp_path, compress=True):
+        assert path.is_file(), path
+    assert not (tmp_path / "truth.csv").exists()
+    mechanism = load_mechanism(tmp_path / "mechanism.yaml")
+    assert mechanism.logs["imu2"] == (tmp_path / "run" / "imu2.csv.gz").resolve()
+    assert mechanism.reference is not None and mechanism.reference.name == "encoders.csv.gz"
+    ref = read_reference(mechanism.reference)
+    np.testing.assert_array_equal(ref.angles_rad["elbow"], run.reference.angles_rad["elbow"])
+    log = read_log(mechanism.logs["imu2"])
+    np.testing.assert_allclose(log.accel, run.logs["imu2"].accel, rtol=1e-9, atol=1e-12)
+    table = pd.read_csv(tmp_path / "truth.csv.gz")
+    np.testing.assert_allclose(
+        table["imu3.v_x [m s^-1]"], run.truth.velocities_m_s["imu3"][:, 0], rtol=1e-9, atol=1e-12
+    )
+    # The in-memory mapping keeps the plain names of the contract.
+    assert run.mechanism["logs"]["imu0"] == "run/imu0.csv"
+
+
 def test_cli_accelerometer_only_second_units(tmp_path: Path) -> None:
     out = tmp_path / "out"
     args = ["simulate", "pendulum", "-o", str(out), "--duration", "2", "--rest", "2"]

@@ -457,7 +457,7 @@ def test_initial_vector_errors_have_the_set_sigma() -> None:
                 truth = run.truth.vectors_m[joint][unit]
                 errors.append(np.asarray(vector) - truth)
                 np.testing.assert_allclose(
-                    run.initial_vector_errors_m[joint][unit], errors[-1], atol=1e-15
+                    run.initial_vector_errors_m[joint][unit], errors[-1], atol=1e-12
                 )
     values = np.concatenate(errors)
     assert values.size == 150 * 18

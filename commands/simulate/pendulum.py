@@ -67,6 +67,12 @@ from commands.options import force_option, handle_errors, output_option, progres
     is_flag=True,
     help="Give the second unit of each body (imu1, imu3) no gyroscope.",
 )
+@click.option(
+    "--gzip",
+    "compress",
+    is_flag=True,
+    help="Write the CSV files (logs, encoders, truth) gzip-compressed as .csv.gz.",
+)
 @force_option
 @handle_errors
 def pendulum(
@@ -79,6 +85,7 @@ def pendulum(
     u_error_sigma: float,
     encoder_bits: int,
     accel_only_second: bool,
+    compress: bool,
     force: bool,
 ) -> None:
     """Simulate the paper's 2-DoF pendulum: 4 IMU logs, encoders, mechanism, truth.
@@ -95,7 +102,7 @@ def pendulum(
         write_pendulum,
     )
 
-    for path in pendulum_outputs(output):
+    for path in pendulum_outputs(output, compress=compress):
         check_writable(path, force=force)
     config = PendulumConfig(
         duration_s=duration,
@@ -111,14 +118,15 @@ def pendulum(
     run = simulate_pendulum(config)
     for note in run.notes:
         progress(f"warning: {note}")
-    write_pendulum(run, output, force=force)
+    write_pendulum(run, output, force=force, compress=compress)
     truth = run.truth
     angles = ", ".join(
         f"{joint} {abs(a).max() * 57.29577951308232:.1f} deg"
         for joint, a in truth.joint_angles_rad.items()
     )
     progress(
-        f"wrote {output}/mechanism.yaml, run/, noise/, truth.yaml, truth.csv; "
+        f"wrote {output}/mechanism.yaml, run/, noise/, truth.yaml, truth.csv"
+        f"{'.gz' if compress else ''}; "
         f"max |angle|: {angles}; "
         f"initial vector error sum {run.initial_vector_error_sum_m:.4f} m"
     )

@@ -22,6 +22,7 @@ stream per unit spawned from the seed, so a seed fixes every output.
 
 from __future__ import annotations
 
+import gzip
 import itertools
 import math
 from collections.abc import Callable
@@ -34,7 +35,7 @@ import numpy.typing as npt
 from scipy.integrate import solve_ivp
 
 from imucal.errors import SimulationError
-from imucal.io.atomic import atomic_open, check_writable
+from imucal.io.atomic import atomic_path, check_writable
 from imucal.io.logs import ImuLog, write_log
 from imucal.io.reference import JointAngles, write_reference
 from imucal.io.yamlfile import write_yaml
@@ -296,10 +297,12 @@ class PendulumConfig:
         elbow_in_rod1 = np.array([0.0, -self.rod_length_m, 0.0])
         # Rounded to 1e-12 m so that 0.8 − 0.65 is written as 0.15, not 0.15000000000000002.
         return {
-            "base": {u: np.round(-offsets[u], 12) for u in UNITS_OF_BODY["rod1"]},
+            "base": {u: np.round(-offsets[u], 12) + 0.0 for u in UNITS_OF_BODY["rod1"]},
             "elbow": {
-                **{u: np.round(elbow_in_rod1 - offsets[u], 12) for u in UNITS_OF_BODY["rod1"]},
-                **{u: np.round(-offsets[u], 12) for u in UNITS_OF_BODY["rod2"]},
+                **{
+                    u: np.round(elbow_in_rod1 - offsets[u], 12) + 0.0 for u in UNITS_OF_BODY["rod1"]
+                },
+                **{u: np.round(-offsets[u], 12) + 0.0 for u in UNITS_OF_BODY["rod2"]},
             },
         }
 
@@ -593,7 +596,7 @@ def _mechanism(
         for unit, truth in true_vectors[joint].items():
             noisy = np.round(truth + config.u_error_sigma_m * rng.standard_normal(3), 6)
             vectors[joint][unit] = [float(x) for x in noisy]
-            errors[joint][unit] = noisy - truth
+            errors[joint][unit] = np.round(noisy - truth, 12)
     offsets = config.placement_offsets_m()
     mechanism: dict[str, Any] = {
         "schema": MECHANISM_SCHEMA,
@@ -708,7 +711,14 @@ def truth_columns(truth: PendulumTruth) -> tuple[list[str], FloatArray]:
 def _write_truth_csv(path: Path, truth: PendulumTruth, *, force: bool) -> None:
     names, values = truth_columns(truth)
     fmt = ",".join(["%.10g"] * values.shape[1])
-    with atomic_open(path, force=force) as handle:
+    with (
+        atomic_path(path, force=force) as tmp,
+        (
+            gzip.open(tmp, "wt", encoding="utf-8", newline="\n")
+            if path.name.endswith(".gz")
+            else tmp.open("w", encoding="utf-8", newline="\n")
+        ) as handle,
+    ):
         handle.write(",".join(["#timestamp [ns]", *names]) + "\n")
         chunk = 20_000
         for start in range(0, values.shape[0], chunk):
@@ -858,20 +868,23 @@ def noise_truth(config: PendulumConfig, unit: str) -> UnitNoise:
     )
 
 
-def pendulum_outputs(out_dir: Path) -> list[Path]:
+def pendulum_outputs(out_dir: Path, *, compress: bool = False) -> list[Path]:
     """The files :func:`write_pendulum` writes under ``out_dir``."""
     out_dir = Path(out_dir)
+    csv = ".csv.gz" if compress else ".csv"
     return [
-        *(out_dir / "run" / f"{u}.csv" for u in UNITS),
-        out_dir / "run" / "encoders.csv",
+        *(out_dir / "run" / f"{u}{csv}" for u in UNITS),
+        out_dir / "run" / f"encoders{csv}",
         *(out_dir / "noise" / f"{u}.yaml" for u in UNITS),
-        out_dir / "truth.csv",
+        out_dir / f"truth{csv}",
         out_dir / "truth.yaml",
         out_dir / "mechanism.yaml",
     ]
 
 
-def write_pendulum(run: PendulumRun, out_dir: Path, *, force: bool = False) -> None:
+def write_pendulum(
+    run: PendulumRun, out_dir: Path, *, force: bool = False, compress: bool = False
+) -> None:
     """Write a run: ``mechanism.yaml``, ``run/imu0..3.csv``, ``run/encoders.csv``,
     ``noise/imu0..3.yaml`` (the true noise, ``imucal.noise/1``), ``truth.yaml`` and
     ``truth.csv`` under ``out_dir``.
@@ -879,17 +892,33 @@ def write_pendulum(run: PendulumRun, out_dir: Path, *, force: bool = False) -> N
     Every file is written atomically; ``mechanism.yaml`` comes last, so a directory that
     has one is complete.
 
+    Parameters
+    ----------
+    run
+        The simulated run.
+    out_dir
+        Output directory (created if needed).
+    force
+        Overwrite existing outputs.
+    compress
+        Write the CSV files gzip-compressed (``.csv.gz``); ``mechanism.yaml`` then names
+        those.
+
     Raises
     ------
     OutputExistsError
         If any of the outputs exists and ``force`` is false (nothing is written then).
     """
     out_dir = Path(out_dir)
-    for path in pendulum_outputs(out_dir):
+    for path in pendulum_outputs(out_dir, compress=compress):
         check_writable(path, force=force)
+    csv = ".csv.gz" if compress else ".csv"
+    mechanism = dict(run.mechanism)
+    mechanism["logs"] = {u: f"run/{u}{csv}" for u in run.logs}
+    mechanism["reference"] = f"run/encoders{csv}"
     for unit, log in run.logs.items():
-        write_log(out_dir / "run" / f"{unit}.csv", log, force=force)
-    write_reference(out_dir / "run" / "encoders.csv", run.reference, force=force)
+        write_log(out_dir / "run" / f"{unit}{csv}", log, force=force)
+    write_reference(out_dir / "run" / f"encoders{csv}", run.reference, force=force)
     for unit in UNITS:
         write_noise(
             out_dir / "noise" / f"{unit}.yaml",
@@ -897,7 +926,7 @@ def write_pendulum(run: PendulumRun, out_dir: Path, *, force: bool = False) -> N
             header="True noise parameters of a simulated unit (imucal simulate pendulum).",
             force=force,
         )
-    _write_truth_csv(out_dir / "truth.csv", run.truth, force=force)
+    _write_truth_csv(out_dir / f"truth{csv}", run.truth, force=force)
     write_yaml(
         out_dir / "truth.yaml",
         truth_yaml(run),
@@ -907,7 +936,7 @@ def write_pendulum(run: PendulumRun, out_dir: Path, *, force: bool = False) -> N
     )
     write_yaml(
         out_dir / "mechanism.yaml",
-        run.mechanism,
+        mechanism,
         force=force,
         header=f"Simulated 2-DoF pendulum (seed {run.config.seed}); joint vectors carry an "
         f"initial error of {run.config.u_error_sigma_m} m (1 sigma per component).\n"
