@@ -31,14 +31,32 @@ def to_builtin(value: Any) -> Any:
         return int(value)
     if isinstance(value, (np.floating, float)):
         return float(value)
-    if isinstance(value, Path):
+    if isinstance(value, (Path, np.str_)):
         return str(value)
     return value
 
 
+class _Dumper(yaml.SafeDumper):
+    """Safe dumper whose top-level mapping is always in block style (one key a line),
+    so that every file visibly starts with ``schema:``; inner leaf lists stay in flow
+    style (``[x, y, z]``)."""
+
+    def represent(self, data: Any) -> None:
+        node = self.represent_data(data)
+        if isinstance(node, yaml.MappingNode):
+            node.flow_style = False
+        self.serialize(node)
+        self.represented_objects = {}
+        self.object_keeper = []
+        self.alias_key = None
+
+
 def dump_yaml(data: Mapping[str, Any]) -> str:
     """Serialise ``data`` to YAML text, keeping key order."""
-    return yaml.safe_dump(to_builtin(data), sort_keys=False, default_flow_style=None, width=100)
+    text: str = yaml.dump(
+        to_builtin(data), Dumper=_Dumper, sort_keys=False, default_flow_style=None, width=100
+    )
+    return text
 
 
 def write_yaml(
