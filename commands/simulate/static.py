@@ -1,0 +1,100 @@
+"""``imucal simulate static``: units at rest (input of ``imucal allan``) with noise truth."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+from commands.options import force_option, handle_errors, output_option, progress
+
+
+def _units(ctx: click.Context, param: click.Parameter, value: str) -> tuple[str, ...]:
+    names = tuple(n.strip() for n in value.split(",") if n.strip())
+    if not names or len(set(names)) != len(names):
+        raise click.BadParameter(f"expected distinct comma-separated unit names, got {value!r}")
+    return names
+
+
+@click.command("static")
+@click.option(
+    "--hours",
+    type=click.FloatRange(min=0, min_open=True),
+    default=24.0,
+    show_default=True,
+    help="Length of each log, h.",
+)
+@click.option(
+    "--rate",
+    "rate_hz",
+    type=click.FloatRange(min=0, min_open=True),
+    default=100.0,
+    show_default=True,
+    help="Sampling rate, Hz.",
+)
+@click.option(
+    "--units",
+    default="imu0",
+    show_default=True,
+    callback=_units,
+    help="Comma-separated unit names, one log each.",
+)
+@click.option(
+    "--preset",
+    type=click.Choice(["adxl335", "tactical", "accel-only"]),
+    default="adxl335",
+    show_default=True,
+    help="Sensor class: ADXL335 accelerometer + LY510 gyro, tactical grade, or an "
+    "ADXL335 without gyroscope.",
+)
+@click.option(
+    "--adc-bits",
+    type=click.IntRange(6, 24),
+    default=None,
+    help="Quantise the output over the full range with this many bits (default: none).",
+)
+@click.option(
+    "--format",
+    "log_format",
+    type=click.Choice(["csv", "csv.gz", "parquet"]),
+    default="csv",
+    show_default=True,
+    help="Log file format.",
+)
+@click.option("--seed", type=int, default=0, show_default=True, help="Random seed.")
+@output_option(help="Output folder: <unit>.<format> and <unit>.truth.yaml per unit.")
+@force_option
+@handle_errors
+def static(
+    hours: float,
+    rate_hz: float,
+    units: tuple[str, ...],
+    preset: str,
+    adc_bits: int | None,
+    log_format: str,
+    seed: int,
+    output: Path,
+    force: bool,
+) -> None:
+    """Simulate units lying still (z up) for --hours at --rate, written in chunks.
+
+    Writes OUTPUT/<unit>.<format> (EuRoC layout: m/s², rad/s) and OUTPUT/<unit>.truth.yaml
+    (imucal.noise/1: the true white-noise density N, random walk K and Gauss-Markov
+    sigma, tau_c of each axis).
+    """
+    from imucal.simulate.static import preset_unit, write_static
+
+    models = [preset_unit(name, preset, adc_bits=adc_bits) for name in units]  # type: ignore[arg-type]
+    progress(f"simulating {hours:g} h at {rate_hz:g} Hz for {', '.join(units)} ...")
+    written = write_static(
+        models,
+        output,
+        duration_s=hours * 3600.0,
+        rate_hz=rate_hz,
+        seed=seed,
+        log_format=log_format,  # type: ignore[arg-type]
+        force=force,
+        progress=progress,
+    )
+    for path in written:
+        progress(f"wrote {path}")
