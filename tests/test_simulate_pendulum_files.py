@@ -138,6 +138,7 @@ def test_cli_writes_a_run(tmp_path: Path) -> None:
     out = tmp_path / "out"
     args = ["simulate", "pendulum", "-o", str(out), "--duration", "6", "--rest", "1"]
     args += ["--drive", "4", "--seed", "5", "--u-error-sigma", "0.01", "--encoder-bits", "10"]
+    args += ["--amplitude", "20"]
     result = runner.invoke(cli, args)
     assert result.exit_code == 0, result.output
     assert "max |angle|" in result.stderr
@@ -147,6 +148,7 @@ def test_cli_writes_a_run(tmp_path: Path) -> None:
     assert truth["encoders"]["step_rad"] == pytest.approx(2 * np.pi / 1024)
     assert truth["initial_vector_error"]["sigma_m"] == 0.01
     assert truth["drive"]["end_s"] == pytest.approx(5.0)
+    assert max(a for _, a in truth["drive"]["waypoints_s_deg"]) == pytest.approx(20.0)
     assert read_log(out / "run" / "imu0.csv").n_samples == 600
 
     again = runner.invoke(cli, args)
@@ -197,6 +199,7 @@ def test_cli_accelerometer_only_second_units(tmp_path: Path) -> None:
         (["--rest", "10", "--duration", "5"], 1, "rest must be between 0 and the duration"),
         (["--rate", "-1"], 2, "--rate"),
         (["--encoder-bits", "0"], 2, "--encoder-bits"),
+        (["--amplitude", "180"], 2, "--amplitude"),
         (["--seed", "x"], 2, "--seed"),
     ],
 )

@@ -253,6 +253,11 @@ def test_drive_reaches_its_schedule() -> None:
     stretched = drive.stretched(14.0)
     assert stretched.duration_s == pytest.approx(14.0)
     assert stretched.amplitude_rad(3.7) == pytest.approx(math.radians(35.0))
+    scaled = drive.scaled(90.0)
+    assert scaled.amplitude_rad(37.0) == pytest.approx(math.radians(70.0))
+    assert scaled.max_torque_n_m == drive.max_torque_n_m
+    with pytest.raises(SimulationError, match="peak amplitude"):
+        drive.scaled(0.0)
 
 
 # --------------------------------------------------------------------- kinematic truth

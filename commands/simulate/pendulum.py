@@ -46,6 +46,15 @@ from commands.options import force_option, handle_errors, output_option, progres
     "stretched to it; 0 for no drive).",
 )
 @click.option(
+    "--amplitude",
+    "amplitude_deg",
+    type=click.FloatRange(0.0, 180.0, min_open=True, max_open=True),
+    default=45.0,
+    show_default=True,
+    help="Peak target swing amplitude of the drive schedule, deg (from about 48 deg the "
+    "outermost unit's +-3 g accelerometer saturates; a warning says so).",
+)
+@click.option(
     "--seed", type=click.IntRange(min=0), default=0, show_default=True, help="Random seed."
 )
 @click.option(
@@ -81,6 +90,7 @@ def pendulum(
     rate: float,
     rest: float,
     drive_s: float,
+    amplitude_deg: float,
     seed: int,
     u_error_sigma: float,
     encoder_bits: int,
@@ -112,7 +122,7 @@ def pendulum(
         u_error_sigma_m=u_error_sigma,
         encoder_bits=encoder_bits,
         accelerometer_only=("imu1", "imu3") if accel_only_second else (),
-        drive=DriveProfile().stretched(drive_s) if drive_s > 0 else None,
+        drive=DriveProfile().stretched(drive_s).scaled(amplitude_deg) if drive_s > 0 else None,
     )
     progress(f"simulating {config.n_samples} samples ({duration:g} s at {rate:g} Hz) ...")
     run = simulate_pendulum(config)

@@ -201,7 +201,7 @@ class DoublePendulum:
 
     def static_energy_j(self, angle_rad: float) -> float:
         """Energy of the pendulum held still with both rods at ``angle_rad`` from hanging."""
-        return float(self.energy_j(angle_rad, angle_rad, 0.0, 0.0))
+        return self.energy_scalar_j(angle_rad, angle_rad, 0.0, 0.0)
 
     def small_angle_frequencies_hz(self) -> FloatArray:
         """Natural frequencies (Hz) of the undamped linearised pendulum, ascending, (2,)."""

@@ -26,7 +26,7 @@ import gzip
 import itertools
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -145,15 +145,14 @@ class DriveProfile:
         if not duration_s > 0:
             raise SimulationError(f"drive duration must be positive, got {duration_s}")
         factor = duration_s / self.duration_s
-        return DriveProfile(
-            waypoints=tuple((t * factor, a) for t, a in self.waypoints),
-            max_torque_n_m=self.max_torque_n_m,
-            energy_scale_j=self.energy_scale_j,
-            rate_scale_rad_s=self.rate_scale_rad_s,
-            kick_torque_n_m=self.kick_torque_n_m,
-            kick_s=self.kick_s,
-            ramp_s=self.ramp_s,
-        )
+        return replace(self, waypoints=tuple((t * factor, a) for t, a in self.waypoints))
+
+    def scaled(self, peak_deg: float) -> DriveProfile:
+        """The same schedule with its amplitudes scaled so the largest is ``peak_deg``."""
+        peak = max(a for _, a in self.waypoints)
+        if not 0.0 < peak_deg < 180.0 or peak == 0.0:
+            raise SimulationError(f"drive peak amplitude must be in (0, 180) deg, got {peak_deg}")
+        return replace(self, waypoints=tuple((t, a * peak_deg / peak) for t, a in self.waypoints))
 
     def amplitude_rad(self, t_drive_s: float) -> float:
         """Target amplitude A at ``t_drive_s`` seconds into the drive, rad."""
@@ -420,12 +419,6 @@ def drive_torque(
         return lambda t, th1, th2, w1, w2: 0.0
     start = config.rest_s
     end = start + drive.duration_s
-    targets: dict[float, float] = {}
-
-    def target_energy(amplitude_rad: float) -> float:
-        if amplitude_rad not in targets:
-            targets[amplitude_rad] = model.static_energy_j(amplitude_rad)
-        return targets[amplitude_rad]
 
     def torque(t: float, th1: float, th2: float, w1: float, w2: float) -> float:
         if t <= start or t >= end + drive.ramp_s:
@@ -435,7 +428,8 @@ def drive_torque(
         if s < drive.kick_s:
             kick = drive.kick_torque_n_m * math.sin(math.pi * s / drive.kick_s) ** 4
         envelope = _smoothstep(s / drive.ramp_s) * (1.0 - _smoothstep((t - end) / drive.ramp_s))
-        error = target_energy(drive.amplitude_rad(s)) - model.energy_scalar_j(th1, th2, w1, w2)
+        target = model.static_energy_j(drive.amplitude_rad(s))
+        error = target - model.energy_scalar_j(th1, th2, w1, w2)
         push = math.tanh(error / drive.energy_scale_j) * math.tanh(w1 / drive.rate_scale_rad_s)
         return kick + drive.max_torque_n_m * envelope * push
 
@@ -443,14 +437,28 @@ def drive_torque(
 
 
 @dataclass(frozen=True)
-class _Motion:
-    theta: FloatArray  # (K, 2) absolute angles, rad
-    rate: FloatArray  # (K, 2) rad/s
-    accel: FloatArray  # (K, 2) rad/s²
-    torque: FloatArray  # (K,) N·m
+class JointMotion:
+    """The integrated motion of both rods at the sample times.
+
+    Attributes
+    ----------
+    theta
+        (K, 2) absolute angles θ₁, θ₂ of rod 1 and rod 2 about z from hanging, rad.
+    rate
+        (K, 2) their rates, rad/s.
+    accel
+        (K, 2) their angular accelerations from the equations of motion, rad/s².
+    torque
+        (K,) drive torque on rod 1, N·m.
+    """
+
+    theta: FloatArray
+    rate: FloatArray
+    accel: FloatArray
+    torque: FloatArray
 
 
-def integrate_motion(config: PendulumConfig, t_s: FloatArray) -> _Motion:
+def integrate_motion(config: PendulumConfig, t_s: FloatArray) -> JointMotion:
     """Integrate the equations of motion and evaluate them at ``t_s`` (s), shape (K,)."""
     model = config.pendulum()
     torque = drive_torque(config, model)
@@ -481,7 +489,7 @@ def integrate_motion(config: PendulumConfig, t_s: FloatArray) -> _Motion:
         dtype=np.float64,
     )
     acc1, acc2 = model.angular_accelerations(theta[:, 0], theta[:, 1], rate[:, 0], rate[:, 1], tau)
-    return _Motion(theta=theta, rate=rate, accel=np.column_stack([acc1, acc2]), torque=tau)
+    return JointMotion(theta=theta, rate=rate, accel=np.column_stack([acc1, acc2]), torque=tau)
 
 
 def _rotate(theta: FloatArray, v: FloatArray) -> FloatArray:
@@ -502,7 +510,7 @@ def _z_cross(v: FloatArray) -> FloatArray:
     return np.column_stack([-v[:, 1], v[:, 0], np.zeros(v.shape[0])])
 
 
-def kinematics(config: PendulumConfig, t_ns: IntArray, motion: _Motion) -> PendulumTruth:
+def kinematics(config: PendulumConfig, t_ns: IntArray, motion: JointMotion) -> PendulumTruth:
     """Unit positions, velocities, accelerations and sensor truth from the joint motion."""
     k = t_ns.shape[0]
     offsets = config.unit_offsets_m()
