@@ -58,6 +58,9 @@ from imucal.simulate.sensors import STANDARD_GRAVITY
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
 
+RATE_FLOOR_FACTOR = 3.0
+"""Inflation of the gyro calibrations' misalignment 1σ used as floor of the rate A_mn."""
+
 GyroMode = Literal["moves", "bias", "none", "turntable-rate", "turntable-angle"]
 
 
@@ -550,7 +553,11 @@ def calibrate_body(
             g_n = r_n.gyro.correction.apply(body.gyro[unit][moving])  # type: ignore[index]
             fast = np.linalg.norm(g_m, axis=1) > math.radians(5.0)
             rates_m, rates_n = g_m[fast], g_n[fast]
-            floor = math.hypot(r_m.gyro.misalignment_sigma_rad, r_n.gyro.misalignment_sigma_rad)
+            # The fit's own 1σ misses the error that the accelerometer directions carry
+            # into the gyro fit (validation shows about 3x): inflate it, conservatively.
+            floor = RATE_FLOOR_FACTOR * math.hypot(
+                r_m.gyro.misalignment_sigma_rad, r_n.gyro.misalignment_sigma_rad
+            )
         means_m = _pose_means(body.accel[ref], intervals)
         means_n = _pose_means(body.accel[unit], intervals)
         cal_cov = wahba_covariance_from_inputs(

@@ -105,6 +105,10 @@ class MultiposConfig:
         Random seed (same seed, same output).
     start_ns
         Timestamp of the first sample, ns.
+    pose_up
+        Optional gravity-opposite ("up") directions of the poses in the body frame,
+        shape (poses, 3), instead of the shuffled Fibonacci lattice (for degenerate or
+        hand-made pose sets).
     """
 
     poses: int = 24
@@ -126,6 +130,7 @@ class MultiposConfig:
     gravity_m_s2: float = STANDARD_GRAVITY
     seed: int = 0
     start_ns: int = 1_700_000_000_000_000_000
+    pose_up: FloatArray | None = None
 
     def validate(self) -> None:
         """Raise :class:`SimulationError` for parameters that cannot be simulated."""
@@ -146,6 +151,12 @@ class MultiposConfig:
             raise SimulationError(
                 f"unknown preset {self.preset!r}; expected one of {list(PRESETS)}"
             )
+        if self.pose_up is not None:
+            up = np.asarray(self.pose_up, dtype=np.float64)
+            if up.shape != (self.poses, 3) or np.any(np.linalg.norm(up, axis=1) == 0):
+                raise SimulationError(
+                    f"pose_up must be {self.poses} non-zero 3-vectors, got shape {up.shape}"
+                )
         if self.adc_bits is not None and not 6 <= self.adc_bits <= 24:
             raise SimulationError(f"adc_bits must be within 6..24, got {self.adc_bits}")
 
@@ -201,10 +212,15 @@ def _minimum_jerk(tau: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
     return s, ds, dds
 
 
-def _pose_orientations(n: int, rng: np.random.Generator) -> Rotation:
+def _pose_orientations(
+    n: int, rng: np.random.Generator, pose_up: FloatArray | None = None
+) -> Rotation:
     """Body-to-navigation rotations of ``n`` poses with well-spread gravity directions."""
     spin = Rotation.random(random_state=rng)
     up = spin.apply(fibonacci_sphere(n))[rng.permutation(n)]
+    if pose_up is not None:
+        given = np.asarray(pose_up, dtype=np.float64)
+        up = given / np.linalg.norm(given, axis=1, keepdims=True)
     z_nav = np.array([0.0, 0.0, 1.0])
     rotations = []
     for k in range(n):
@@ -256,7 +272,7 @@ def simulate_multipos(config: MultiposConfig) -> MultiposRun:
     k_all = np.arange(total)
     t_ns = config.start_ns + np.round(k_all * dt * 1e9).astype(np.int64)
 
-    orientations = _pose_orientations(n_poses, rng)
+    orientations = _pose_orientations(n_poses, rng, config.pose_up)
     quat = np.zeros((total, 4))  # scipy order x, y, z, w
     omega_b = np.zeros((total, 3))
     alpha_b = np.zeros((total, 3))
