@@ -62,16 +62,16 @@ def test_detector_finds_rests_between_moves() -> None:
 def test_initial_rest_refuses_motion_and_short_logs() -> None:
     rng = np.random.default_rng(1)
     t = (np.arange(2000) * 1e7).astype(np.int64)  # 100 Hz, 20 s
-    x = rng.normal(scale=0.01, size=(2000, 3)) + [0, 0, 9.81]
+    x = rng.normal(scale=0.01, size=(2000, 3)) + np.array([0, 0, 9.81])
     check_initial_rest(t, x, x * 0.01, 10.0, unit="u")
     moved = x.copy()
     moved[600:700] += np.sin(np.linspace(0, np.pi, 100))[:, None] * 3.0
-    with pytest.raises(CalibrationError, match="no initial rest.*near t = 6"):
+    with pytest.raises(CalibrationError, match=r"no initial rest.*near t = 6"):
         check_initial_rest(t, moved, None, 10.0, unit="u")
     drift = x + np.linspace(0, 1, 2000)[:, None] * [0.5, 0, 0]  # slow tilt
     with pytest.raises(CalibrationError, match="no initial rest"):
         check_initial_rest(t, drift, None, 10.0, unit="u")
-    with pytest.raises(CalibrationError, match="lasts 20.0 s"):
+    with pytest.raises(CalibrationError, match=r"lasts 20\.0 s"):
         check_initial_rest(t, x, None, 30.0, unit="u")
     # Quantised data that barely flickers is still a rest.
     q = np.round(rng.normal(scale=0.3, size=(2000, 3))) + 512
