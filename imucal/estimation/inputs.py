@@ -25,17 +25,19 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
 from imucal.calibration.files import CalibrationFile, read_calibration
-from imucal.errors import LogError, MechanismError
-from imucal.estimation.run import SensorNoiseParams, UnitInput
+from imucal.errors import LogError, MechanismError, SchemaError
+from imucal.estimation.run import FilterSettings, SensorNoiseParams, UnitInput
 from imucal.io.logs import ImuLog
 from imucal.io.readers import read_log
+from imucal.io.yamlfile import Section, read_yaml
 from imucal.kinematics.mechanism import Mechanism
 from imucal.noise.files import AxisNoise, UnitNoise, read_noise, read_noise_folder
 
@@ -449,3 +451,111 @@ def relative_to(path: Path | None, base: Path | None) -> str | None:
         except ValueError:
             pass
     return str(path)
+
+
+def _keys(section: Section) -> list[str]:
+    return section.keys()
+
+
+#: Aliases accepted in a mechanism's ``filter:`` section: name -> (field, factor).
+FILTER_ALIASES: dict[str, tuple[str, float]] = {
+    "sigma_orientation_deg": ("sigma_orientation_rad", math.pi / 180.0),
+    "sigma_initial_tilt_deg": ("sigma_initial_tilt_rad", math.pi / 180.0),
+}
+
+
+def filter_settings(
+    section: Mapping[str, Any],
+    overrides: Mapping[str, Any] | None = None,
+    *,
+    path: Path | None = None,
+) -> FilterSettings:
+    """:class:`FilterSettings` from a mechanism's ``filter:`` section and overrides.
+
+    Keys are the field names of :class:`FilterSettings` (``adaptive``,
+    ``sigma_joint_position_m``, ...), plus the aliases in :data:`FILTER_ALIASES` (degrees
+    for the orientation deviations). ``overrides`` (e.g. command options; ``None``
+    values are skipped) win over the section.
+
+    Raises
+    ------
+    SchemaError
+        An unknown key or a value of the wrong type, named ``filter.<key>``.
+    """
+    defaults = FilterSettings()
+    kinds = {f.name: type(getattr(defaults, f.name)) for f in fields(FilterSettings)}
+    sec = Section(section, path, "filter")
+    values: dict[str, Any] = {}
+    for key in _keys(sec):
+        name, factor = FILTER_ALIASES.get(key, (key, 1.0))
+        if name not in kinds:
+            allowed = ", ".join([*kinds, *FILTER_ALIASES])
+            raise sec.error(key, f"unknown filter option; expected one of {allowed}")
+        kind = kinds[name]
+        raw = sec.get(key)
+        if kind is bool:
+            if not isinstance(raw, bool):
+                raise sec.error(key, f"expected true or false, got {raw!r}")
+            values[name] = raw
+        elif kind in (int, float):
+            number = sec.number(key)
+            if number < 0:
+                raise sec.error(key, f"expected a non-negative number, got {raw!r}")
+            values[name] = kind(number * factor) if kind is float else int(number)
+        else:
+            values[name] = sec.string(key)
+    for name, value in (overrides or {}).items():
+        if value is None:
+            continue
+        if name not in kinds:
+            raise ValueError(f"unknown filter setting {name!r}")
+        values[name] = value
+    return replace(defaults, **values)
+
+
+def settings_to_dict(settings: FilterSettings) -> dict[str, Any]:
+    """Plain mapping of the settings for ``summary.yaml`` (degrees added for people)."""
+    out: dict[str, Any] = {f.name: getattr(settings, f.name) for f in fields(settings)}
+    out["sigma_orientation_deg"] = math.degrees(settings.sigma_orientation_rad)
+    return out
+
+
+def read_true_vectors(path: Path) -> dict[str, dict[str, FloatArray]]:
+    """Known (true or measured) joint vectors: joint -> unit -> (3,) m, unit frame.
+
+    Accepts a YAML file with a top-level ``vectors:`` mapping (``truth.yaml`` of
+    ``imucal simulate pendulum``) or an ``imucal.mechanism/1`` file (its
+    ``joints.<joint>.vectors``).
+
+    Raises
+    ------
+    SchemaError
+        Neither layout, or a vector that is not 3 numbers (naming the key).
+    """
+    path = Path(path)
+    data = read_yaml(path)
+    top = Section(data, path)
+    out: dict[str, dict[str, FloatArray]] = {}
+    if top.has("vectors"):
+        vectors = top.section("vectors")
+        assert vectors is not None
+        for joint in _keys(vectors):
+            sub = vectors.section(joint)
+            assert sub is not None
+            out[joint] = {unit: sub.vector(unit) for unit in _keys(sub)}
+        return out
+    if top.has("joints"):
+        joints = top.section("joints")
+        assert joints is not None
+        for joint in _keys(joints):
+            sub = joints.section(joint)
+            assert sub is not None
+            vec = sub.section("vectors")
+            assert vec is not None
+            out[joint] = {unit: vec.vector(unit) for unit in _keys(vec)}
+        return out
+    raise SchemaError(
+        "expected a 'vectors:' mapping (joint -> unit -> [x, y, z]) or a mechanism file's "
+        "'joints:'",
+        path=path,
+    )

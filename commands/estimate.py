@@ -1,0 +1,436 @@
+"""``imucal estimate``: the joint-constrained EKF on a mechanism -> states.csv, summary.yaml.
+
+Outputs (SPEC §6) under OUTDIR:
+
+- one filter: ``states.csv``, ``summary.yaml`` and, with ``--plot``, ``plots/*.png``;
+- ``--compare``: KF1 (u estimated) in ``OUTDIR/kf1/`` and KF2 (u held fixed) in
+  ``OUTDIR/kf2/`` (each ``states.csv``, ``summary.yaml``), the table of both in
+  ``OUTDIR/comparison.yaml`` (also printed), and with ``--plot`` the figures of both
+  filters together in ``OUTDIR/plots/``.
+
+Every file is written whole (temporary file, then rename) and only after the filter has
+run; ``summary.yaml`` is written last. When the filter diverges, what it computed up to
+then is written (``status: diverged`` in the summary) and the command exits with 1.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any
+
+import click
+
+from commands.options import force_option, handle_errors, output_option, progress
+
+
+def _planned_plots(has_reference: bool, has_truth: bool) -> list[str]:
+    """The figure files ``--plot`` writes."""
+    names = ["joint_angles.png"]
+    if has_reference:
+        names += ["position_errors.png", "velocity_errors.png", "angle_errors.png"]
+    if has_truth:
+        names.append("vector_errors.png")
+    return [*names, "vectors.png", "biases.png"]
+
+
+def _deviation(name: str, unit: str, default: float, help_text: str) -> Any:
+    return click.option(
+        name,
+        type=click.FloatRange(min=0.0, min_open=True),
+        default=None,
+        help=f"{help_text}, {unit} [default: the mechanism's filter: section, else {default:g}].",
+    )
+
+
+@click.command("estimate")
+@click.argument(
+    "mechanism_file", metavar="MECHANISM.yaml", type=click.Path(path_type=Path, dir_okay=False)
+)
+@output_option(
+    help="Output directory: states.csv, summary.yaml, plots/*.png (kf1/, kf2/ and "
+    "comparison.yaml with --compare).",
+    file_okay=False,
+)
+@click.option(
+    "--fixed-vectors",
+    is_flag=True,
+    help="KF2: hold the joint vectors u at the mechanism's values instead of estimating them.",
+)
+@click.option("--no-adapt", is_flag=True, help="Do not adapt the process noise of u (§3.3).")
+@click.option(
+    "--compare",
+    is_flag=True,
+    help="Run KF1 and KF2 on the same data: OUTDIR/kf1/, OUTDIR/kf2/, comparison.yaml.",
+)
+@click.option("--plot", is_flag=True, help="Write the figures (paper Figs. 7-12) to OUTDIR/plots/.")
+@click.option(
+    "--true-vectors",
+    type=click.Path(path_type=Path, dir_okay=False),
+    default=None,
+    help="Known joint vectors u (a truth.yaml with 'vectors:' or a mechanism file): the "
+    "geometry of the reference positions, and the u errors of the summary and Fig. 11 "
+    "[default: the mechanism's vectors for the reference; no u errors].",
+)
+@_deviation("--sigma-joint-position", "m", 1e-4, "Joint position constraint deviation")
+@_deviation("--sigma-placement", "m", 4e-4, "Placement between units and u consistency deviation")
+@_deviation("--sigma-orientation", "deg", 0.1, "Revolute joint orientation constraint deviation")
+@_deviation("--sigma-velocity-floor", "m/s", 1e-4, "Velocity constraint deviation floor")
+@_deviation("--sigma-vector-initial", "m", 0.025, "Initial 1-sigma of each u component")
+@click.option(
+    "--initial-rest",
+    type=click.FloatRange(min=0.0, min_open=True),
+    default=None,
+    help="Initial rest used for attitude and biases, s [default: filter: section, else 2].",
+)
+@click.option(
+    "--time-tolerance",
+    type=click.IntRange(min=0),
+    default=0,
+    show_default=True,
+    help="Largest accepted timestamp difference between the units' logs, ns.",
+)
+@force_option
+@handle_errors
+def estimate(
+    mechanism_file: Path,
+    output: Path,
+    fixed_vectors: bool,
+    no_adapt: bool,
+    compare: bool,
+    plot: bool,
+    true_vectors: Path | None,
+    sigma_joint_position: float | None,
+    sigma_placement: float | None,
+    sigma_orientation: float | None,
+    sigma_velocity_floor: float | None,
+    sigma_vector_initial: float | None,
+    initial_rest: float | None,
+    time_tolerance: int,
+    force: bool,
+) -> None:
+    """Track a mechanism with the joint-constrained EKF (Žumer et al. 2014) and estimate
+    the joint vectors u.
+
+    MECHANISM.yaml (imucal.mechanism/1) names the bodies, units, joints, logs and,
+    optionally, the noise, calibration and joint-angle reference files. Options override
+    its filter: section. With a reference the summary holds per-joint angle errors and
+    per-unit position and velocity errors through the nominal geometry.
+    """
+    from dataclasses import replace
+
+    from imucal.errors import EstimationError
+    from imucal.estimation import run as run_module
+    from imucal.estimation.inputs import filter_settings, load_inputs, read_true_vectors
+    from imucal.io.atomic import check_writable
+    from imucal.io.reference import read_reference
+    from imucal.kinematics.mechanism import load_mechanism
+
+    if compare and fixed_vectors:
+        raise click.UsageError("--compare runs both KF1 and KF2; drop --fixed-vectors")
+    mechanism = load_mechanism(mechanism_file)
+    overrides = {
+        "sigma_joint_position_m": sigma_joint_position,
+        "sigma_placement_m": sigma_placement,
+        "sigma_orientation_rad": None
+        if sigma_orientation is None
+        else math.radians(sigma_orientation),
+        "sigma_velocity_floor_m_s": sigma_velocity_floor,
+        "sigma_vector_initial_m": sigma_vector_initial,
+        "initial_rest_s": initial_rest,
+        "adaptive": False if no_adapt else None,
+        "estimate_vectors": False if fixed_vectors else None,
+    }
+    settings = filter_settings(mechanism.filter, overrides, path=mechanism.source)
+    if compare:
+        runs = [
+            ("KF1", output / "kf1", replace(settings, estimate_vectors=True)),
+            ("KF2", output / "kf2", replace(settings, estimate_vectors=False)),
+        ]
+    else:
+        runs = [("KF1" if settings.estimate_vectors else "KF2", output, settings)]
+    for _, folder, _ in runs:
+        for name in ("states.csv", "summary.yaml"):
+            check_writable(folder / name, force=force)
+    if plot:
+        for name in _planned_plots(mechanism.reference is not None, true_vectors is not None):
+            check_writable(output / "plots" / name, force=force)
+    if compare:
+        check_writable(output / "comparison.yaml", force=force)
+
+    truth = None if true_vectors is None else read_true_vectors(true_vectors)
+    progress(f"reading {len(mechanism.logs)} logs ...")
+    inputs = load_inputs(mechanism, time_tolerance_ns=time_tolerance)
+    for note in inputs.notes:
+        progress(f"note: {note}")
+    reference = None if mechanism.reference is None else read_reference(mechanism.reference)
+
+    outcomes: dict[str, _Outcome] = {}
+    failure: EstimationError | None = None
+    for label, folder, run_settings in runs:
+        progress(f"{label}: {inputs.t_ns.size} steps ...")
+        reporter = _Progress(label)
+        try:
+            result = run_module.run_filter(
+                mechanism, inputs.units, inputs.t_ns, run_settings, progress=reporter
+            )
+            status, message = "complete", None
+        except EstimationError as exc:
+            partial = getattr(exc, "partial", None)
+            failure = exc
+            status, message = "diverged", str(exc)
+            if partial is None:
+                _write_failure(folder, mechanism, label, run_settings, message, inputs, force)
+                break
+            result = partial
+        outcome = _evaluate(
+            mechanism, result, reference, truth, inputs, label, run_settings, status, message
+        )
+        outcome.write(folder, force=force)
+        progress(f"{label}: wrote {folder / 'states.csv'}, {folder / 'summary.yaml'}")
+        outcomes[label] = outcome
+        if failure is not None:
+            break
+    if plot and outcomes:
+        _write_plots(output / "plots", outcomes, mechanism, force=force)
+    if compare and failure is None:
+        _write_comparison(output / "comparison.yaml", outcomes, force=force)
+    if failure is not None:
+        raise failure
+    for outcome in outcomes.values():
+        outcome.echo()
+
+
+class _Progress:
+    """Report the filter's progress on stderr every 10 %."""
+
+    def __init__(self, label: str) -> None:
+        self.label = label
+        self.next = 0.1
+
+    def __call__(self, fraction: float) -> None:
+        if fraction + 1e-12 >= self.next:
+            progress(f"{self.label}: {100 * min(fraction, 1.0):.0f} %")
+            while self.next <= fraction + 1e-12:
+                self.next += 0.1
+
+
+class _Outcome:
+    """One filter's result with its comparisons, ready to be written."""
+
+    def __init__(
+        self,
+        label: str,
+        mechanism: Any,
+        result: Any,
+        comparison: Any,
+        vector_errors: Any,
+        summary: dict[str, Any],
+    ) -> None:
+        self.label = label
+        self.mechanism = mechanism
+        self.result = result
+        self.comparison = comparison
+        self.vector_errors = vector_errors
+        self.summary = summary
+
+    def write(self, folder: Path, *, force: bool) -> None:
+        from imucal.io.states import write_states, write_summary
+
+        write_states(folder / "states.csv", self.mechanism, self.result, force=force)
+        write_summary(folder / "summary.yaml", self.summary, force=force)
+
+    def echo(self) -> None:
+        s = self.summary
+        click.echo(f"{self.label} ({s['status']}): {s['run']['steps']} steps")
+        for joint, units in s["joint_vectors"].items():
+            for unit, vector in units.items():
+                sigma = s["joint_vector_sigma_m"].get(joint, {}).get(unit)
+                text = ", ".join(f"{v:+.4f}" for v in vector)
+                extra = "" if sigma is None else " ± " + ", ".join(f"{v:.4f}" for v in sigma)
+                click.echo(f"  u {joint}.{unit} = [{text}]{extra} m")
+        for joint, errors in s.get("reference_errors", {}).items():
+            click.echo(
+                f"  {joint}: angle error RMS {errors['angle_rms_deg']:.3f} deg, "
+                f"max {errors['angle_max_deg']:.3f} deg"
+            )
+        for unit, errors in s.get("reference_unit_errors", {}).items():
+            click.echo(
+                f"  {unit}: position error RMS {errors['position_rms_m'] * 1e3:.2f} mm, "
+                f"velocity error RMS {errors['velocity_rms_m_s'] * 1e3:.2f} mm/s"
+            )
+        vector_errors = s.get("joint_vector_errors")
+        if vector_errors:
+            click.echo(
+                f"  sum |u error|: {vector_errors['initial_sum_m']:.4f} -> "
+                f"{vector_errors['final_sum_m']:.4f} m "
+                f"(without along-axis {vector_errors['final_sum_observable_m']:.4f} m)"
+            )
+
+
+def _evaluate(
+    mechanism: Any,
+    result: Any,
+    reference: Any,
+    truth: Any,
+    inputs: Any,
+    label: str,
+    settings: Any,
+    status: str,
+    message: str | None,
+) -> _Outcome:
+    from imucal.estimation.inputs import settings_to_dict
+    from imucal.estimation.reference import compare_to_reference, vector_errors
+    from imucal.io.states import build_summary
+
+    alignments = {unit: u.alignment for unit, u in inputs.units.items()}
+    comparison = None
+    notes: list[str] = []
+    if reference is not None and result.t_ns.size >= 2:
+        comparison = compare_to_reference(
+            mechanism,
+            result,
+            reference,
+            vectors_m=truth,
+            alignments=alignments,
+            source=str(mechanism.reference),
+        )
+        notes = comparison.notes
+    errors = None
+    if truth is not None and result.t_ns.size >= 1:
+        errors = vector_errors(mechanism, result.vectors_m, truth, alignments=alignments)
+    summary = build_summary(
+        mechanism,
+        result,
+        kind=label,
+        settings=settings_to_dict(settings),
+        status=status,
+        message=message,
+        reference_errors=None if comparison is None else comparison.summary(),
+        reference_notes=notes,
+        vector_errors=None if errors is None else errors.summary(),
+        inputs=_inputs_summary(mechanism, inputs, truth is not None),
+    )
+    return _Outcome(label, mechanism, result, comparison, errors, summary)
+
+
+def _inputs_summary(mechanism: Any, inputs: Any, has_truth: bool) -> dict[str, Any]:
+    from imucal.estimation.inputs import describe_noise_source
+
+    return {
+        "mechanism": None if mechanism.source is None else str(mechanism.source),
+        "logs": {u: str(p) for u, p in mechanism.logs.items()},
+        "calibration": None if mechanism.calibration is None else str(mechanism.calibration),
+        "noise": describe_noise_source(mechanism),
+        "reference": None if mechanism.reference is None else str(mechanism.reference),
+        "true_vectors_given": has_truth,
+        "defaulted": inputs.defaulted,
+        "notes": list(inputs.notes),
+    }
+
+
+def _write_failure(
+    folder: Path,
+    mechanism: Any,
+    label: str,
+    settings: Any,
+    message: str,
+    inputs: Any,
+    force: bool,
+) -> None:
+    from imucal.estimation.inputs import settings_to_dict
+    from imucal.io.states import write_summary
+
+    write_summary(
+        folder / "summary.yaml",
+        {
+            "filter": label,
+            "status": "diverged",
+            "message": message,
+            "settings": settings_to_dict(settings),
+            "inputs": _inputs_summary(mechanism, inputs, False),
+        },
+        force=force,
+    )
+
+
+def _write_plots(
+    folder: Path, outcomes: dict[str, _Outcome], mechanism: Any, *, force: bool
+) -> None:
+    from imucal.plots import estimate as figures
+
+    results = {label: o.result for label, o in outcomes.items()}
+    comparisons = {label: o.comparison for label, o in outcomes.items() if o.comparison}
+    units = mechanism.units()
+    made = {"joint_angles.png": figures.joint_angles_figure(results, comparisons)}
+    if comparisons:
+        made["position_errors.png"] = figures.position_error_figure(comparisons, units)
+        made["velocity_errors.png"] = figures.velocity_error_figure(comparisons, units)
+        made["angle_errors.png"] = figures.angle_error_figure(comparisons)
+    vector_errors = {label: o.vector_errors for label, o in outcomes.items() if o.vector_errors}
+    if vector_errors:
+        made["vector_errors.png"] = figures.vector_error_figure(
+            vector_errors, {label: outcomes[label].result.t_ns for label in vector_errors}
+        )
+    first = next(iter(outcomes.values()))
+    made["vectors.png"] = figures.vector_estimates_figure(first.result)
+    made["biases.png"] = figures.bias_figure(results)
+    for name, figure in made.items():
+        figures.save_figure(figure, folder / name, force=force)
+    progress(f"wrote {len(made)} figures to {folder}")
+
+
+def _write_comparison(path: Path, outcomes: dict[str, _Outcome], *, force: bool) -> None:
+    from imucal.io.yamlfile import write_yaml
+
+    rows: list[tuple[str, list[float | None]]] = []
+    labels = list(outcomes)
+
+    def row(name: str, pick: Any) -> None:
+        values: list[float | None] = []
+        for label in labels:
+            try:
+                values.append(float(pick(outcomes[label].summary)))
+            except (KeyError, TypeError):
+                values.append(None)
+        rows.append((name, values))
+
+    first = outcomes[labels[0]].summary
+    for joint in first.get("reference_errors", {}):
+        row(
+            f"{joint} angle RMS [deg]", lambda s, j=joint: s["reference_errors"][j]["angle_rms_deg"]
+        )
+    for unit in first.get("reference_unit_errors", {}):
+        row(
+            f"{unit} position RMS [m]",
+            lambda s, u=unit: s["reference_unit_errors"][u]["position_rms_m"],
+        )
+        row(
+            f"{unit} velocity RMS [m/s]",
+            lambda s, u=unit: s["reference_unit_errors"][u]["velocity_rms_m_s"],
+        )
+    for body in first.get("reference_body_errors", {}):
+        row(
+            f"{body} orientation RMS [deg]",
+            lambda s, b=body: s["reference_body_errors"][b]["orientation_rms_deg"],
+        )
+    if "joint_vector_errors" in first:
+        row("sum |u error| final [m]", lambda s: s["joint_vector_errors"]["final_sum_m"])
+        row(
+            "sum |u error| final, without along-axis [m]",
+            lambda s: s["joint_vector_errors"]["final_sum_observable_m"],
+        )
+    row("NIS mean per dof", lambda s: s["nis"]["mean_per_dof"])
+    row("run time [s]", lambda s: s["run"]["runtime_s"])
+    data = {
+        "schema": "imucal.estimate-comparison/1",
+        "filters": {label: {"folder": label.lower()} for label in labels},
+        "table": {name: dict(zip(labels, values, strict=True)) for name, values in rows},
+    }
+    write_yaml(path, data, force=force)
+    width = max(len(name) for name, _ in rows)
+    click.echo(f"{'':{width}}  " + "  ".join(f"{label:>12}" for label in labels))
+    for name, values in rows:
+        cells = "  ".join(f"{'-':>12}" if v is None else f"{v:12.6g}" for v in values)
+        click.echo(f"{name:{width}}  {cells}")
+    progress(f"wrote {path}")
