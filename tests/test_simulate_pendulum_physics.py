@@ -483,3 +483,22 @@ def test_zero_sigma_gives_the_true_vectors() -> None:
         for unit, vector in per_unit["vectors"].items():
             np.testing.assert_array_equal(vector, run.truth.vectors_m[joint][unit])
     assert run.initial_vector_error_sum_m == 0.0
+
+
+def test_default_run_swings_large_within_sensor_range() -> None:
+    """The 6-minute default: rest, drive to tens of degrees, free swing; no clipping."""
+    run = simulate_pendulum(PendulumConfig())
+    truth = run.truth
+    t = t_seconds(run)
+    assert run.config.n_samples == 36_000 and t[-1] == pytest.approx(359.99)
+    assert run.notes == ()  # no sensor saturates
+    rod1 = np.degrees(np.abs(truth.absolute_angles_rad["rod1"]))
+    rod2 = np.degrees(np.abs(truth.absolute_angles_rad["rod2"]))
+    assert np.all(rod1[t < 10.0] == 0.0)  # hanging rest
+    assert 40.0 < rod1.max() < 50.0 and 45.0 < rod2.max() < 60.0
+    assert 15.0 < np.degrees(np.abs(truth.joint_angles_rad["elbow"])).max() < 40.0
+    assert rod1[(t > 100) & (t < 150)].max() > 40.0  # the last driven plateau
+    assert rod1[t > 300].max() < 20.0  # swung down
+    assert np.all(truth.torque_base_n_m[t > 152.0] == 0.0)  # free swing
+    energy = truth.energy_j
+    assert np.all(np.diff(energy[t > 152.0]) <= 1e-12)  # friction only takes energy out

@@ -14,6 +14,17 @@ then a free swing with light viscous joint friction. The equations of motion
 evaluated at the sample times; angular accelerations come from the equations of motion
 at those states, so positions, velocities and accelerations are mutually consistent.
 
+The default run (360 s at 100 Hz): 10 s rest; a 140 s drive that swings up to 35°, holds,
+brakes to 15°, holds, swings up to 45° and holds; then 210 s of free swing decaying to
+about 12°. Rod 1 reaches 44.5°, rod 2 51.7° (absolute), the elbow 25.6°; the largest
+specific force (imu3) is 24.8 m/s² and the largest rate 266°/s, inside the ±3 g and
+±400°/s ranges of the default sensors. Two uniform 0.86 kg rods (40 × 10 mm aluminium),
+viscous friction 0.015 (base) and 0.03 (elbow) N·m·s/rad; the lower modes are 0.477 Hz
+and 1.279 Hz.
+
+Encoder angles are ``round(angle / step) · step`` with step = 2π / 2^bits, continuous
+(not wrapped to one turn).
+
 Sensor truth per unit: gyro = absolute rate about z in the unit frame; specific force
 f = Rᵀ(a − g) in the unit frame (at rest the accelerometer reads +9.80665 m/s² on y).
 The true signals are corrupted with :func:`imucal.simulate.sensors.corrupt`, one random
