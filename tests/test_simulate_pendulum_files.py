@@ -118,6 +118,7 @@ def test_truth_files(run: PendulumRun, written: Path) -> None:
     # SPEC §6 states.csv column names.
     for column in ("base.angle [rad]", "imu3.r_x [m]", "imu0.v_z [m s^-1]", "rod2.q_w"):
         assert column in table.columns
+    np.testing.assert_array_equal(table["elbow.imu0.u_y [m]"], -0.65)
     np.testing.assert_allclose(table["imu3.r_y [m]"].iloc[0], -1.45)
 
 

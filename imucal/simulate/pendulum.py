@@ -710,7 +710,8 @@ def truth_columns(truth: PendulumTruth) -> tuple[list[str], FloatArray]:
     """Column names and values (K, C) of ``truth.csv`` after the timestamp column.
 
     The names are those of SPEC §6 ``states.csv``: ``<joint>.angle [rad]``, per unit
-    ``<unit>.r_x [m]`` .. ``<unit>.v_z [m s^-1]``, per body ``<body>.q_w`` .. ``q_z``.
+    ``<unit>.r_x [m]`` .. ``<unit>.v_z [m s^-1]``, per body ``<body>.q_w`` .. ``q_z``, per
+    joint and unit ``<joint>.<unit>.u_x [m]`` .. ``u_z`` (the true, constant vectors).
     """
     names: list[str] = []
     blocks: list[FloatArray] = []
@@ -724,6 +725,11 @@ def truth_columns(truth: PendulumTruth) -> tuple[list[str], FloatArray]:
     for body, quat in truth.orientations.items():
         names += [f"{body}.q_{a}" for a in "wxyz"]
         blocks.append(quat)
+    k = truth.t_ns.shape[0]
+    for joint, per_unit in truth.vectors_m.items():
+        for unit, u in per_unit.items():
+            names += [f"{joint}.{unit}.u_{a} [m]" for a in "xyz"]
+            blocks.append(np.broadcast_to(u, (k, 3)))
     return names, np.hstack(blocks)
 
 
