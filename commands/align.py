@@ -98,7 +98,7 @@ def _parse_body(ctx: click.Context, param: click.Parameter, values: tuple[str, .
     type=click.FloatRange(min=0, min_open=True),
     default=None,
     help="Units' samples match when their timestamps differ by at most this, ms "
-    "[default: half a sampling interval].",
+    "[default: a quarter of a sampling interval].",
 )
 @click.option(
     "--gyro",

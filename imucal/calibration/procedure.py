@@ -84,7 +84,8 @@ class AlignSettings:
         Refuse below ``min_poses`` static poses, warn below ``recommended_poses``.
     match_tolerance_s
         Units' samples are matched when their timestamps differ by at most this, s
-        (default: half the first unit's median sampling interval).
+        (default: a quarter of the first unit's median sampling interval: on a common
+        clock the samples of a body's units are (nearly) simultaneous).
     gyro_mode
         ``"moves"`` (scale and misalignment from the moves), ``"bias"`` (bias from the
         initial rest, identity matrix; rad/s logs only), ``"none"``, or a turntable mode:
@@ -258,8 +259,8 @@ def match_units(logs: list[ImuLog], *, tolerance_s: float | None = None) -> Matc
     logs
         The body's logs, reference unit first.
     tolerance_s
-        Maximum timestamp difference of matched samples, s (default: half the reference
-        unit's median sampling interval).
+        Maximum timestamp difference of matched samples, s (default: a quarter of the
+        reference unit's median sampling interval).
 
     Raises
     ------
@@ -271,7 +272,7 @@ def match_units(logs: list[ImuLog], *, tolerance_s: float | None = None) -> Matc
         if log.n_samples < 2:
             raise CalibrationError(f"{log.unit}: fewer than two samples")
     ref = logs[0]
-    tol_ns = round((0.5 * ref.dt_s if tolerance_s is None else tolerance_s) * 1e9)
+    tol_ns = round((0.25 * ref.dt_s if tolerance_s is None else tolerance_s) * 1e9)
     start = max(int(log.t_ns[0]) for log in logs)
     stop = min(int(log.t_ns[-1]) for log in logs)
     if stop <= start:
@@ -625,18 +626,39 @@ def _check_saturation(
     fit: AccelFit,
     sensor: str,
 ) -> None:
-    """Refuse poses where an axis sits at its clipping level and the fit shows it."""
-    residual = np.abs(fit.pose_residual_m_s2)
-    typical = float(np.median(residual)) + 1e-12
-    for pose, axis in _saturated_poses(raw, intervals):
-        if residual[pose] > 10.0 * typical:
+    """Refuse poses where an axis sits at its clipping level and the fit shows it.
+
+    Candidates are poses with most samples of an axis at that axis' extreme value in the
+    log. The fit is repeated without them; a candidate whose mean then misses ``g`` by
+    more than 10x the refit's RMS residual (and by more than 1e-4 g) is clipped.
+    """
+    candidates = _saturated_poses(raw, intervals)
+    if not candidates:
+        return
+    poses = sorted({pose for pose, _ in candidates})
+    keep = [i for i in range(len(intervals)) if i not in poses]
+    if len(keep) < 10:
+        pose, axis = candidates[0]
+        raise CalibrationError(
+            f"{unit}: {sensor} axis {'xyz'[axis]} sits at its extreme value in "
+            f"{len(poses)} static poses (saturated?); too few poses are left without them"
+        )
+    means = _pose_means(raw, intervals)
+    refit = fit_accelerometer(
+        means[keep], gravity_m_s2=fit.gravity_m_s2, raw_unit=fit.correction.raw_unit, unit=unit
+    )
+    cal = (means - refit.correction.bias) @ refit.correction.matrix.T
+    miss = np.abs(np.linalg.norm(cal, axis=1) - fit.gravity_m_s2)
+    limit = max(10.0 * refit.residual_rms_m_s2, 1e-4 * fit.gravity_m_s2)
+    for pose, axis in candidates:
+        if miss[pose] > limit:
             iv = intervals[pose]
             raise CalibrationError(
                 f"{unit}: {sensor} axis {'xyz'[axis]} is saturated during static pose "
-                f"{pose} (t = {iv.start_ns} .. {iv.end_ns} ns: held at its extreme value "
-                f"{raw[iv.start, axis]:g}; the pose's residual is "
-                f"{residual[pose] / typical:.0f}x the median); use a larger range or "
-                "leave that pose out"
+                f"{pose} (t = {iv.start_ns} .. {iv.end_ns} ns): held at its extreme value "
+                f"{raw[iv.start, axis]:g}, and the pose misses g by "
+                f"{miss[pose] / fit.gravity_m_s2 * 1e3:.1f} mg when fitted without it; use a "
+                "larger range or leave that pose out"
             )
 
 
