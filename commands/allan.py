@@ -1,0 +1,198 @@
+"""``imucal allan LOG... -o OUT``: Allan deviation, noise terms, Gauss-Markov fit."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Any
+
+import click
+
+from commands.log_options import log_layout_options, read_kwargs
+from commands.options import force_option, handle_errors, output_option, progress
+
+
+class _Taus(click.ParamType):
+    name = "octave|decade|dense|LIST"
+
+    def convert(self, value: Any, param: click.Parameter | None, ctx: click.Context | None) -> Any:
+        if not isinstance(value, str):
+            return value
+        text = value.strip().lower()
+        if text in ("octave", "decade", "dense"):
+            return text
+        try:
+            taus = [float(v) for v in text.split(",") if v.strip()]
+        except ValueError:
+            self.fail(f"expected octave, decade, dense or comma-separated seconds, got {value!r}")
+        if not taus or any(t <= 0 for t in taus):
+            self.fail(f"taus must be positive seconds, got {value!r}")
+        return taus
+
+
+def _targets(
+    logs: tuple[Path, ...], names: list[str], path: Path | None, suffix: str
+) -> list[Path | None]:
+    if path is None:
+        return [None] * len(logs)
+    if len(logs) == 1:
+        return [path]
+    return [path / f"{name}{suffix}" for name in names]
+
+
+@click.command("allan")
+@click.argument("logs", nargs=-1, required=True, type=click.Path(path_type=Path, dir_okay=True))
+@output_option(
+    help="Noise YAML (imucal.noise/1); with several logs a folder that receives <unit>.yaml."
+)
+@click.option(
+    "--plot",
+    type=click.Path(path_type=Path),
+    default=None,
+    help="Allan deviation figure (PNG); with several logs a folder that receives <unit>.png.",
+)
+@click.option(
+    "--kalibr",
+    type=click.Path(path_type=Path),
+    default=None,
+    help="Also write a Kalibr imu.yaml (continuous densities, update_rate, rostopic); with "
+    "several logs a folder that receives <unit>.kalibr.yaml.",
+)
+@click.option(
+    "--rostopic",
+    default=None,
+    help="rostopic written to the Kalibr file [default: /<unit>].",
+)
+@click.option(
+    "--taus",
+    type=_Taus(),
+    default="octave",
+    show_default=True,
+    help="Averaging times: octave (1, 2, 4, ... samples), decade (1, 2, 4, 10, ...), dense "
+    "(--per-decade log-spaced points), or comma-separated seconds. The longest tau is "
+    "capped at a quarter of the record.",
+)
+@click.option(
+    "--per-decade",
+    type=click.IntRange(min=2),
+    default=50,
+    show_default=True,
+    help="Points per decade of --taus dense.",
+)
+@click.option("--unit", default=None, help="Unit name (one log only) [default: the file stem].")
+@log_layout_options
+@force_option
+@handle_errors
+def allan(
+    logs: tuple[Path, ...],
+    output: Path,
+    plot: Path | None,
+    kalibr: Path | None,
+    rostopic: str | None,
+    taus: Any,
+    per_decade: int,
+    unit: str | None,
+    force: bool,
+    **options: Any,
+) -> None:
+    """Overlapping Allan deviation and noise terms of static IMU logs.
+
+    For each LOG of a unit at rest: the overlapping Allan deviation of every gyroscope and
+    accelerometer axis with confidence intervals (equivalent degrees of freedom), a joint
+    fit of quantization Q, white noise N, bias instability B (ADEV floor = 0.664 B),
+    random walk K, ramp R and a Gauss-Markov bias (sigma, tau_c), each with its 1-sigma
+    uncertainty; terms the curve does not support are written as null with the reason.
+    Logs that are too short, have gaps (unless --allow-gaps: the gap-free segments are
+    pooled), move or saturate are refused with exit status 1 and nothing is written.
+    """
+    from imucal.errors import NoiseError
+    from imucal.io.atomic import atomic_open, check_writable
+    from imucal.io.logs import unit_name_from_path
+    from imucal.io.readers import read_log
+    from imucal.noise.analysis import analyse_log
+    from imucal.noise.export import kalibr_text
+    from imucal.noise.files import write_noise
+
+    if unit is not None and len(logs) > 1:
+        raise click.UsageError("--unit names the unit of a single log; give one LOG with it")
+    names = [unit] if unit is not None else [unit_name_from_path(p) for p in logs]
+    duplicates = sorted({n for n in names if names.count(n) > 1})
+    if duplicates:
+        raise NoiseError(
+            f"several logs are for unit(s) {', '.join(duplicates)}: their outputs would clash"
+        )
+    yaml_paths = _targets(logs, names, output, ".yaml")
+    plot_paths = _targets(logs, names, plot, ".png")
+    kalibr_paths = _targets(logs, names, kalibr, ".kalibr.yaml")
+    for target in (*yaml_paths, *plot_paths, *kalibr_paths):
+        if target is not None:
+            check_writable(target, force=force)
+    kwargs = read_kwargs(**options)
+    analyses = []
+    for path, name in zip(logs, names, strict=True):
+        started = time.perf_counter()
+        progress(f"reading {path} ...")
+        log = read_log(path, unit=name, **kwargs)
+        progress(f"{name}: {log.n_samples} samples, {log.duration_s:.1f} s at {log.rate_hz:.4g} Hz")
+        analysis = analyse_log(
+            log,
+            taus=taus,
+            per_decade=per_decade,
+            allow_gaps=kwargs["allow_gaps"],
+            max_interval_factor=kwargs["max_interval_factor"],
+            progress=progress,
+        )
+        for note in analysis.notes:
+            progress(f"{name}: {note}")
+        progress(f"{name}: done in {time.perf_counter() - started:.1f} s")
+        analyses.append(analysis)
+    kalibr_texts = [
+        None if target is None else kalibr_text(analysis, rostopic=rostopic)
+        for analysis, target in zip(analyses, kalibr_paths, strict=True)
+    ]
+    # everything analysed: now write (each file whole or not at all)
+    for analysis, yaml_path, plot_path, kalibr_path, k_text in zip(
+        analyses, yaml_paths, plot_paths, kalibr_paths, kalibr_texts, strict=True
+    ):
+        assert yaml_path is not None
+        write_noise(
+            yaml_path,
+            analysis.noise,
+            extras=analysis.extras(),
+            header="Written by imucal allan. Continuous-time densities; bias_instability B "
+            "is the IEEE-952 coefficient\n(Allan deviation floor = 0.664 B); null terms "
+            "are not supported by the data (see absent).",
+            force=force,
+        )
+        progress(f"wrote {yaml_path}")
+        if kalibr_path is not None and k_text is not None:
+            with atomic_open(kalibr_path, force=force) as handle:
+                handle.write(k_text)
+            progress(f"wrote {kalibr_path}")
+        if plot_path is not None:
+            from imucal.plots.allan import write_allan_plot
+
+            write_allan_plot(plot_path, analysis, force=force)
+            progress(f"wrote {plot_path}")
+        _summary(analysis)
+
+
+def _summary(analysis: Any) -> None:
+    click.echo(f"{analysis.unit} ({analysis.rate_hz:.4g} Hz)")
+    for sensor, fits in (
+        ("gyroscope", analysis.noise.gyroscope),
+        ("accelerometer", analysis.noise.accelerometer),
+    ):
+        if fits is None:
+            continue
+        for axis, noise in fits.items():
+            gm = noise.gauss_markov
+
+            def fmt(value: float | None) -> str:
+                return "absent" if value is None else f"{value:.3g}"
+
+            gm_text = "absent" if gm is None else f"sigma {gm.sigma:.3g}, tau_c {gm.tau_c:.3g} s"
+            click.echo(
+                f"  {sensor} {axis}: N {fmt(noise.white_noise_density)}, "
+                f"B {fmt(noise.bias_instability)}, K {fmt(noise.random_walk)}, GM {gm_text}"
+            )
