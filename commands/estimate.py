@@ -165,8 +165,12 @@ def estimate(
         progress(f"note: {note}")
     reference = None if mechanism.reference is None else read_reference(mechanism.reference)
 
+    # Run every filter first and write afterwards, so that a crash leaves no partial
+    # output directory; a divergence writes what the filter had (then exit 1).
     outcomes: dict[str, _Outcome] = {}
+    folders: dict[str, Path] = {}
     failure: EstimationError | None = None
+    failed_without_result: tuple[Path, str, Any] | None = None
     for label, folder, run_settings in runs:
         progress(f"{label}: {inputs.t_ns.size} steps ...")
         reporter = _Progress(label)
@@ -176,21 +180,25 @@ def estimate(
             )
             status, message = "complete", None
         except EstimationError as exc:
-            partial = getattr(exc, "partial", None)
             failure = exc
             status, message = "diverged", str(exc)
+            partial = getattr(exc, "partial", None)
             if partial is None:
-                _write_failure(folder, mechanism, label, run_settings, message, inputs, force)
+                failed_without_result = (folder, label, run_settings)
                 break
             result = partial
-        outcome = _evaluate(
+        outcomes[label] = _evaluate(
             mechanism, result, reference, truth, inputs, label, run_settings, status, message
         )
-        outcome.write(folder, force=force)
-        progress(f"{label}: wrote {folder / 'states.csv'}, {folder / 'summary.yaml'}")
-        outcomes[label] = outcome
+        folders[label] = folder
         if failure is not None:
             break
+    for label, outcome in outcomes.items():
+        outcome.write(folders[label], force=force)
+        progress(f"{label}: wrote {folders[label] / 'states.csv'}, summary.yaml")
+    if failed_without_result is not None and failure is not None:
+        folder, label, run_settings = failed_without_result
+        _write_failure(folder, mechanism, label, run_settings, str(failure), inputs, force)
     if plot and outcomes:
         _write_plots(output / "plots", outcomes, mechanism, force=force)
     if compare and failure is None:
@@ -256,7 +264,8 @@ class _Outcome:
             )
         for unit, errors in s.get("reference_unit_errors", {}).items():
             click.echo(
-                f"  {unit}: position error RMS {errors['position_rms_m'] * 1e3:.2f} mm, "
+                f"  {unit}: position error RMS {errors['position_rms_m'] * 1e3:.2f} mm "
+                f"({errors['position_rms_across_axis_m'] * 1e3:.2f} mm across the joint axis), "
                 f"velocity error RMS {errors['velocity_rms_m_s'] * 1e3:.2f} mm/s"
             )
         vector_errors = s.get("joint_vector_errors")
@@ -404,6 +413,10 @@ def _write_comparison(path: Path, outcomes: dict[str, _Outcome], *, force: bool)
         row(
             f"{unit} position RMS [m]",
             lambda s, u=unit: s["reference_unit_errors"][u]["position_rms_m"],
+        )
+        row(
+            f"{unit} position RMS across axis [m]",
+            lambda s, u=unit: s["reference_unit_errors"][u]["position_rms_across_axis_m"],
         )
         row(
             f"{unit} velocity RMS [m/s]",

@@ -73,6 +73,8 @@ def test_truth_as_estimate_has_quantisation_level_errors() -> None:
         "position_max_m",
         "velocity_rms_m_s",
         "velocity_max_m_s",
+        "position_rms_across_axis_m",
+        "position_max_across_axis_m",
     }
 
 
@@ -80,7 +82,7 @@ def test_known_errors_are_measured() -> None:
     """A constant position offset, angle offset and attitude tilt come out as given."""
     sim = run()
     truth = sim.truth
-    shift = np.array([0.003, -0.004, 0.0])  # 5 mm
+    shift = np.array([0.003, -0.004, 0.012])  # 5 mm in the plane, 12 mm along the axis
     tilt = np.array([0.0, 0.0, math.radians(0.7)])
     q_err = quat_exp(tilt)
     estimate = dataclasses.replace(
@@ -96,7 +98,8 @@ def test_known_errors_are_measured() -> None:
         },
     )
     cmp = compare_to_reference(mechanism(), estimate, sim.reference, vectors_m=truth.vectors_m)
-    assert cmp.units["imu1"].position_rms_m == pytest.approx(0.005, abs=0.0008)
+    assert cmp.units["imu1"].position_rms_m == pytest.approx(0.013, abs=0.0008)
+    assert cmp.units["imu1"].position_rms_across_axis_m == pytest.approx(0.005, abs=0.0008)
     np.testing.assert_allclose(cmp.position_error_m["imu1"].mean(axis=0), shift, atol=3e-4)
     assert cmp.joints["elbow"].angle_rms_deg == pytest.approx(math.degrees(0.01), abs=0.05)
     assert cmp.bodies["rod2"].orientation_rms_deg == pytest.approx(0.7, abs=0.1)

@@ -70,12 +70,20 @@ class JointError:
 
 @dataclass(frozen=True)
 class UnitError:
-    """Position (m) and velocity (m/s) error statistics of one unit (norm of the error)."""
+    """Position (m) and velocity (m/s) error statistics of one unit (norm of the error).
+
+    ``position_*_across_axis_m`` leave out the error's component along the axis of the
+    unit's body's parent joint (revolute joints; the full error otherwise): along a
+    revolute axis the joint vectors are not observable, so that component of the
+    position is only as good as the mechanism's initial vectors.
+    """
 
     position_rms_m: float
     position_max_m: float
     velocity_rms_m_s: float
     velocity_max_m_s: float
+    position_rms_across_axis_m: float
+    position_max_across_axis_m: float
 
 
 @dataclass(frozen=True)
@@ -269,11 +277,19 @@ def compare_to_reference(
         position_error[unit] = dp
         velocity_error[unit] = dv
         p, v = np.linalg.norm(dp, axis=1), np.linalg.norm(dv, axis=1)
+        joint = mechanism.parent_joint(mechanism.body_of(unit))
+        across = dp
+        if joint.type == "revolute" and joint.axis is not None:
+            axis_n = _axis_in_reference(mechanism, ref, joint.parent, joint.axis)
+            across = dp - np.einsum("ki,ki->k", dp, axis_n)[:, None] * axis_n
+        pa = np.linalg.norm(across, axis=1)
         units[unit] = UnitError(
             position_rms_m=float(np.sqrt(np.mean(p**2))),
             position_max_m=float(np.max(p)),
             velocity_rms_m_s=float(np.sqrt(np.mean(v**2))),
             velocity_max_m_s=float(np.max(v)),
+            position_rms_across_axis_m=float(np.sqrt(np.mean(pa**2))),
+            position_max_across_axis_m=float(np.max(pa)),
         )
     orientation_error: dict[str, FloatArray] = {}
     axis_error: dict[str, FloatArray] = {}
