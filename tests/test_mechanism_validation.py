@@ -235,6 +235,14 @@ CASES: list[tuple[str, Any, type[Exception], str]] = [
     ("filter", [1], SchemaError, r"filter: expected a mapping"),
     ("calibraton", "c.yaml", SchemaError, r"calibraton: unknown top-level key"),
     ("schema", "imucal.mechanism/2", SchemaError, r"schema: expected 'imucal\.mechanism/1'"),
+    (
+        "bodies.rod1.units",
+        ["imu0", "imu,1"],
+        MechanismError,
+        r"bodies\.rod1\.units\[1\]: invalid unit name 'imu,1'",
+    ),
+    ("bodies.rod 3", {"units": ["imu9"]}, MechanismError, r"bodies\.rod 3: invalid body name"),
+    ("joints.el bow", {}, MechanismError, r"joints\.el bow: invalid joint name"),
 ]
 
 

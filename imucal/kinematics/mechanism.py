@@ -22,6 +22,7 @@ Conventions (the paper's, §2):
 
 from __future__ import annotations
 
+import re
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -57,6 +58,9 @@ TOP_LEVEL_KEYS: tuple[str, ...] = (
 )
 BODY_KEYS: tuple[str, ...] = ("units", "offsets", "initial_orientation")
 JOINT_KEYS: tuple[str, ...] = ("type", "parent", "child", "axis", "vectors")
+
+#: Names of bodies, units and joints: they become CSV column names (``imu0.r_x [m]``).
+NAME_PATTERN = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.\-]*$")
 
 #: Tolerance on the norm of a given quaternion (it is normalised when within it).
 QUATERNION_NORM_TOLERANCE = 1e-3
@@ -283,6 +287,16 @@ def _keys(section: Section) -> list[str]:
     return section.keys()
 
 
+def _check_name(section: Section, key: str, name: str, what: str) -> None:
+    if not NAME_PATTERN.match(name):
+        raise _mech(
+            section,
+            key,
+            f"invalid {what} name {name!r}: use letters, digits, '_', '-' and '.' (no "
+            "spaces or commas; names become CSV column names)",
+        )
+
+
 def _check_keys(section: Section, allowed: tuple[str, ...], what: str) -> None:
     for key in _keys(section):
         if key not in allowed:
@@ -297,6 +311,7 @@ def _name_list(section: Section, name: str) -> list[str]:
     for i, item in enumerate(value):
         if not isinstance(item, str) or not item:
             raise section.error(f"{name}[{i}]", f"expected a unit name, got {item!r}")
+        _check_name(section, f"{name}[{i}]", item, "unit")
         if item in names:
             raise _mech(section, f"{name}[{i}]", f"unit {item!r} is listed twice")
         names.append(item)
@@ -313,6 +328,7 @@ def _parse_bodies(top: Section) -> dict[str, Body]:
     for name in _keys(section):
         if name == GROUND:
             raise _mech(section, name, f"{GROUND!r} is reserved for the fixed environment")
+        _check_name(section, name, name, "body")
         body = section.section(name)
         assert body is not None
         _check_keys(body, BODY_KEYS, "body key")
@@ -375,6 +391,7 @@ def _parse_joints(top: Section, bodies: dict[str, Body]) -> dict[str, Joint]:
         raise section.error(None, "expected at least one joint")
     joints: dict[str, Joint] = {}
     for name in _keys(section):
+        _check_name(section, name, name, "joint")
         sec = section.section(name)
         assert sec is not None
         _check_keys(sec, JOINT_KEYS, "joint key")
