@@ -12,7 +12,9 @@ from commands.log_options import log_layout_options, read_kwargs
 from commands.options import force_option, handle_errors, output_option, progress
 
 
-def _parse_body(ctx: click.Context, param: click.Parameter, values: tuple[str, ...]) -> dict:
+def _parse_body(
+    ctx: click.Context, param: click.Parameter, values: tuple[str, ...]
+) -> dict[str, list[str]]:
     bodies: dict[str, list[str]] = {}
     for text in values:
         name, sep, units = text.partition("=")

@@ -230,3 +230,22 @@ def test_usage_errors_exit_2(cli_runner, logs: Path, tmp_path: Path) -> None:  #
         result = cli_runner.invoke(cli, ["align", log, "-o", out, *extra])
         assert result.exit_code == 2, (extra, result.output)
     assert cli_runner.invoke(cli, ["align", "--help"]).exit_code == 0
+
+
+def test_gap_during_a_move_is_refused(cli_runner, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    folder = _simulate(tmp_path / "gap", units=("imu0",))
+    log = read_log(folder / "imu0.csv")
+    start = 1200 + 400 * 3 + 250 * 3 + 100  # inside the fourth move
+    keep = np.r_[0:start, start + 50 : log.n_samples]
+    _rewrite(folder / "imu0.csv", t_ns=log.t_ns[keep], accel=log.accel[keep], gyro=log.gyro[keep])
+    out = tmp_path / "c.yaml"
+    result = cli_runner.invoke(cli, ["align", str(folder / "imu0.csv"), "-o", str(out)])
+    assert result.exit_code == 1 and "gap" in result.stderr  # read_log refuses the gap
+    allowed = cli_runner.invoke(
+        cli, ["align", str(folder / "imu0.csv"), "-o", str(out), "--allow-gaps"]
+    )
+    assert allowed.exit_code == 1 and "falls in a move" in allowed.stderr
+    bias_only = cli_runner.invoke(
+        cli, ["align", str(folder / "imu0.csv"), "-o", str(out), "--allow-gaps", "--gyro", "bias"]
+    )
+    assert bias_only.exit_code == 0, bias_only.stderr

@@ -53,6 +53,7 @@ from imucal.calibration.static import (
 )
 from imucal.errors import CalibrationError
 from imucal.io.logs import ImuLog
+from imucal.io.validation import find_gaps
 from imucal.simulate.sensors import STANDARD_GRAVITY
 
 FloatArray = npt.NDArray[np.float64]
@@ -454,6 +455,10 @@ def calibrate_body(
             "check --min-rest-s and --initial-rest-s"
         )
     k, _, intervals, fits = best
+    if settings.gyro_mode not in ("none", "bias") and any(
+        body.gyro[u] is not None for u in body.units
+    ):
+        _check_gaps_in_moves(name, t_ns, intervals)
     for unit in body.units:
         warnings += check_pose_spread(
             fits[unit].directions,
@@ -591,6 +596,24 @@ def calibrate_body(
         raw_accel=body.accel,
     )
     return result, results, warnings
+
+
+def _check_gaps_in_moves(
+    name: str, t_ns: IntArray, intervals: list[StaticInterval], factor: float = 5.0
+) -> None:
+    """Refuse gaps (> ``factor`` median intervals) between poses: the gyro integration
+    needs every sample of a move."""
+    gaps = find_gaps(t_ns, max_interval_factor=factor)
+    starts = np.array([iv.start for iv in intervals])
+    stops = np.array([iv.stop for iv in intervals])
+    for gap in gaps:
+        inside = np.any((starts <= gap.index) & (gap.index + 1 < stops))
+        if not inside and gap.index >= stops[0] - 1 and gap.index < starts[-1]:
+            raise CalibrationError(
+                f"body {name}: a gap of {gap.duration_s:.3f} s at t = {gap.start_ns} ns falls "
+                "in a move between static poses; the gyro integration needs every sample "
+                "(use --gyro bias or none, or a log without gaps)"
+            )
 
 
 def _direction_jacobian(fit: AccelFit, means: FloatArray) -> FloatArray:
