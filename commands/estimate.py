@@ -88,7 +88,8 @@ def _deviation(name: str, unit: str, default: float, help_text: str) -> Any:
     type=click.IntRange(min=0),
     default=0,
     show_default=True,
-    help="Largest accepted timestamp difference between the units' logs, ns.",
+    help="Largest accepted timestamp difference between the units' logs (and between the "
+    "logs and the reference, which is otherwise interpolated onto them), ns.",
 )
 @force_option
 @handle_errors
@@ -115,7 +116,13 @@ def estimate(
     MECHANISM.yaml (imucal.mechanism/1) names the bodies, units, joints, logs and,
     optionally, the noise, calibration and joint-angle reference files. Options override
     its filter: section. With a reference the summary holds per-joint angle errors and
-    per-unit position and velocity errors through the nominal geometry.
+    per-unit position and velocity errors through the nominal geometry (the mechanism's
+    vectors, or --true-vectors).
+
+    Writes OUTDIR/states.csv and OUTDIR/summary.yaml (and OUTDIR/plots/*.png with
+    --plot); with --compare, OUTDIR/kf1/ and OUTDIR/kf2/ hold each filter's files and
+    OUTDIR/comparison.yaml the table of both. A diverging filter writes what it had and
+    exits with status 1.
     """
     from dataclasses import replace
 
@@ -188,7 +195,16 @@ def estimate(
                 break
             result = partial
         outcomes[label] = _evaluate(
-            mechanism, result, reference, truth, inputs, label, run_settings, status, message
+            mechanism,
+            result,
+            reference,
+            truth,
+            inputs,
+            label,
+            run_settings,
+            status,
+            message,
+            time_tolerance,
         )
         folders[label] = folder
         if failure is not None:
@@ -287,6 +303,7 @@ def _evaluate(
     settings: Any,
     status: str,
     message: str | None,
+    time_tolerance_ns: int,
 ) -> _Outcome:
     from imucal.estimation.inputs import settings_to_dict
     from imucal.estimation.reference import compare_to_reference, vector_errors
@@ -302,6 +319,7 @@ def _evaluate(
             reference,
             vectors_m=truth,
             alignments=alignments,
+            tolerance_ns=time_tolerance_ns,
             source=str(mechanism.reference),
         )
         notes = comparison.notes

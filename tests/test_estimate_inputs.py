@@ -290,3 +290,51 @@ def test_load_inputs_from_files(tmp_path: Path) -> None:
     built = load_inputs(load_mechanism(mech_path))
     np.testing.assert_allclose(built.units["imu3"].accel_noise.white_noise_density, [1e-3] * 3)
     assert any("single file" in n for n in built.notes)
+
+
+def test_filter_settings_from_section_and_overrides() -> None:
+    from imucal.errors import SchemaError
+    from imucal.estimation.inputs import filter_settings, settings_to_dict
+
+    s = filter_settings(
+        {"adaptive": False, "sigma_orientation_deg": 0.2, "sigma_placement_m": 1e-3},
+        {"sigma_placement_m": 2e-3, "initial_rest_s": None},
+    )
+    assert s.adaptive is False
+    assert s.sigma_orientation_rad == pytest.approx(math.radians(0.2))
+    assert s.sigma_placement_m == 2e-3  # override wins
+    assert s.initial_rest_s == 2.0  # None override skipped: default kept
+    assert settings_to_dict(s)["sigma_orientation_deg"] == pytest.approx(0.2)
+    for section, pattern in (
+        ({"adaptiv": True}, r"filter\.adaptiv: unknown filter option"),
+        ({"adaptive": "yes"}, r"filter\.adaptive: expected true or false"),
+        ({"sigma_placement_m": "a"}, r"filter\.sigma_placement_m: expected a number"),
+        ({"sigma_placement_m": -1}, r"filter\.sigma_placement_m: expected a non-negative"),
+    ):
+        with pytest.raises(SchemaError, match=pattern):
+            filter_settings(section, path=Path("m.yaml"))
+
+
+def test_read_true_vectors(tmp_path: Path) -> None:
+    import yaml
+
+    from imucal.errors import SchemaError
+    from imucal.estimation.inputs import read_true_vectors
+
+    sim = run()
+    write_pendulum(sim, tmp_path / "sim")
+    truth = read_true_vectors(tmp_path / "sim" / "truth.yaml")
+    for joint, units in sim.truth.vectors_m.items():
+        for unit, vector in units.items():
+            np.testing.assert_allclose(truth[joint][unit], vector)
+    from_mech = read_true_vectors(tmp_path / "sim" / "mechanism.yaml")
+    np.testing.assert_allclose(
+        from_mech["elbow"]["imu3"], sim.mechanism["joints"]["elbow"]["vectors"]["imu3"]
+    )
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(yaml.safe_dump({"vectors": {"base": {"imu0": [0, 1]}}}))
+    with pytest.raises(SchemaError, match=r"vectors\.base\.imu0: expected 3 numbers"):
+        read_true_vectors(bad)
+    bad.write_text(yaml.safe_dump({"other": 1}))
+    with pytest.raises(SchemaError, match="expected a 'vectors:' mapping"):
+        read_true_vectors(bad)
