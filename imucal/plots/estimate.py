@@ -171,10 +171,15 @@ def vector_error_figure(errors: Mapping[str, VectorErrors], t_ns: Mapping[str, I
     t0 = int(next(iter(t_ns.values()))[0])
     for label, err in errors.items():
         t = _t_s(t_ns[label], t0)
-        line = ax.plot(t, err.sum_m, lw=1.0, label=f"{label}: all components")[0]
+
+        def full(values: FloatArray, n: int = t.size) -> FloatArray:
+            # vectors held fixed (KF2) give one value: constant over time
+            return np.broadcast_to(values, (n,))
+
+        line = ax.plot(t, full(err.sum_m), lw=1.0, label=f"{label}: all components")[0]
         ax.plot(
             t,
-            err.sum_observable_m,
+            full(err.sum_observable_m),
             lw=1.0,
             ls="--",
             color=line.get_color(),
@@ -182,7 +187,7 @@ def vector_error_figure(errors: Mapping[str, VectorErrors], t_ns: Mapping[str, I
         )
         ax.plot(
             t,
-            err.sum_along_axis_m,
+            full(err.sum_along_axis_m),
             lw=0.8,
             ls=":",
             color=line.get_color(),
