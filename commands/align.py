@@ -235,6 +235,10 @@ def align(
         b.name: {
             "count": len(b.intervals),
             "threshold_k": b.threshold,
+            "sweep": [
+                {"k": k, "poses": n, "cost": None if math.isnan(c) else c}
+                for k, (n, c) in b.sweep.items()
+            ],
             "intervals_ns": [[iv.start_ns, iv.end_ns] for iv in b.intervals],
         }
         for b in result.bodies
@@ -253,6 +257,11 @@ def align(
 
 def _summary(result: Any) -> None:
     mg = 9.80665e-3
+    for body in result.bodies:
+        click.echo(
+            f"{body.name}: {len(body.intervals)} static poses "
+            f"(threshold k = {body.threshold:g} x initial-rest variance)"
+        )
     for name, unit in result.units.items():
         fit = unit.accel
         click.echo(

@@ -99,3 +99,18 @@ def test_alignment_accuracy(calibrated) -> None:  # type: ignore[no-untyped-def]
     euler = Rotation.from_matrix(truth).as_euler("ZYX", degrees=True)
     assert np.max(np.abs(fit.euler_zyx_deg - euler)) < 0.1
     assert fit.residual_deg < 0.05
+
+
+def test_coarse_adc_without_dither_still_finds_every_pose() -> None:
+    # 8 bits over ±3 g: one count is 23 mg, far above the 1.5 mg noise, so the rest is
+    # nearly constant; the detector's reference is floored at the quantisation step.
+    run = simulate_multipos(MultiposConfig(poses=24, adc_bits=8, seed=2))
+    result = calibrate(run.logs, {"rod": ["imu0", "imu1"]}, AlignSettings())
+    assert len(result.bodies[0].intervals) == 24
+    lsb = 6.0 * 9.80665 / 2**8
+    for unit in ("imu0", "imu1"):
+        truth = run.truth.units[unit].accelerometer
+        fit = result.units[unit].accel
+        assert np.max(np.abs(truth.matrix @ (fit.correction.bias - truth.bias))) < 0.25 * lsb
+        scale_error = np.diag(fit.correction.matrix) / np.diag(truth.matrix) - 1.0
+        assert np.max(np.abs(scale_error)) < 1e-2

@@ -59,6 +59,10 @@ from imucal.simulate.sensors import STANDARD_GRAVITY
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
 
+SWEEP_TOLERANCE = 1.25
+"""Thresholds whose cost is within this factor of the lowest count as equally good; of
+those, the one finding the most poses wins (fewer poses always fit a little better)."""
+
 RATE_FLOOR_FACTOR = 3.0
 """Inflation of the gyro calibrations' misalignment 1σ used as floor of the rate A_mn."""
 
@@ -402,13 +406,14 @@ def calibrate_body(
         rest = check_initial_rest(t_ns, body.accel[unit], gyro, settings.initial_rest_s, unit=unit)
         rests[unit] = rest
         norms.append(rolling_variance_norm(body.accel[unit], half_window))
-        refs.append(max(rest.variance_norm, 1e-30))
+        refs.append(rest.reference_variance_norm)
         if turntable and gyro is not None:
             norms.append(rolling_variance_norm(gyro, half_window))
             refs.append(max(float(np.linalg.norm(gyro[: rest.n_samples].var(axis=0))), 1e-30))
 
     sweep: dict[float, tuple[int, float]] = {}
     best: tuple[float, float, list[StaticInterval], dict[str, AccelFit]] | None = None
+    candidates: list[tuple[float, float, list[StaticInterval], dict[str, AccelFit]]] = []
     last_error: CalibrationError | None = None
     most = 0
     for k in settings.thresholds:
@@ -437,15 +442,21 @@ def calibrate_body(
             last_error = exc
             sweep[k] = (len(intervals), math.nan)
             continue
-        # Residual normalised by each unit's noise (so counts and m/s² units compare).
+        # Residual per noise dof, normalised by each unit's noise (counts and m/s² compare).
         cost = 0.0
+        dof_factor = math.sqrt(len(intervals) / max(len(intervals) - 9, 1))
         for unit in body.units:
             noise = float(np.linalg.norm(rests[unit].accel_noise))
+            noise = max(noise, rests[unit].quantum / math.sqrt(12.0), 1e-12)
             scale = float(np.mean(fits[unit].scale))
-            cost += fits[unit].residual_rms_m_s2 / max(noise * scale, 1e-12)
+            cost += dof_factor * fits[unit].residual_rms_m_s2 / (noise * scale)
         sweep[k] = (len(intervals), cost)
-        if best is None or cost < best[1]:
-            best = (k, cost, intervals, fits)
+        candidates.append((k, cost, intervals, fits))
+    if candidates:
+        # Lowest cost, but prefer more poses among those within SWEEP_TOLERANCE of it.
+        lowest = min(c[1] for c in candidates)
+        near = [c for c in candidates if c[1] <= SWEEP_TOLERANCE * lowest]
+        best = max(near, key=lambda c: (len(c[2]), -c[1]))
     if best is None:
         if last_error is not None:
             raise last_error

@@ -120,11 +120,24 @@ class InitialRest:
         ς²_init: norm of the accelerometer's per-axis variance over the rest, raw unit².
     accel_noise
         Shape (3,), accelerometer standard deviation per axis over the rest, raw units.
+    quantum
+        Smallest step between accelerometer values in the rest (the ADC step for
+        quantised data), raw units; 0 when the rest is constant.
     """
 
     n_samples: int
     variance_norm: float
     accel_noise: FloatArray
+    quantum: float = 0.0
+
+    @property
+    def reference_variance_norm(self) -> float:
+        """ς²_init for the detector, floored for quantised data at ‖(q²/8)·(1, 1, 1)‖.
+
+        A value flickering between two ADC steps q has a window variance up to q²/4
+        per axis; with the floor, k ≥ 2 keeps such a rest static.
+        """
+        return max(self.variance_norm, math.sqrt(3.0) * self.quantum**2 / 8.0, 1e-30)
 
 
 def check_initial_rest(
@@ -186,7 +199,14 @@ def check_initial_rest(
                 f"that long before the first move, or lower --initial-rest-s"
             )
     rest = np.asarray(accel[:n], dtype=np.float64)
-    return InitialRest(n_samples=n, variance_norm=variance_norm(rest), accel_noise=rest.std(axis=0))
+    steps = np.abs(np.diff(rest, axis=0))
+    quantum = float(steps[steps > 0].min()) if np.any(steps > 0) else 0.0
+    return InitialRest(
+        n_samples=n,
+        variance_norm=variance_norm(rest),
+        accel_noise=rest.std(axis=0),
+        quantum=quantum,
+    )
 
 
 def detect_static(
