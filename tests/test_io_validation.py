@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from imucal.io.validation import (
@@ -60,6 +60,7 @@ def test_find_gaps_rejects_factor_at_most_one() -> None:
     extra=st.integers(2, 50),
 )
 def test_split_covers_all_samples(n: int, cuts: set[int], extra: int) -> None:
+    assume(n - 1 > 2 * len(cuts))  # most intervals regular: the median is the base step
     t = regular(n)
     for c in sorted(cuts):
         if c < n:

@@ -449,65 +449,287 @@ def _is_comment(text: str, comment: str | None) -> bool:
 def _read_text(path: Path, layout: LogLayout | None) -> RawLog:
     lay = layout if layout is not None else LogLayout.euroc()
     try:
-        stream = _open_binary(path)
-    except OSError as exc:
-        raise LogError(f"cannot open: {exc}", path=path) from exc
-    with stream:
-        try:
-            return _read_text_stream(stream, path, layout, lay)
-        except (OSError, EOFError, gzip.BadGzipFile) as exc:
-            raise LogError(f"cannot read: {exc}", path=path) from exc
+        with _open_binary(path) as stream:
+            plan, data_offset, line_no = _read_header(stream, path, layout, lay)
+            size_hint = _uncompressed_size(path)
+            size_hint = None if size_hint is None else max(size_hint - data_offset, 0)
+            capacity = _estimate_rows(stream, size_hint)
+        if lay.delimiter is not None and lay.comment is None:
+            raw = _read_stream_fast(path, data_offset, plan, line_no, capacity)
+            if raw is not None:
+                return raw
+        # pyarrow rejected something: read again block by block, exactly
+        with _open_binary(path) as stream:
+            stream.seek(data_offset)
+            return _read_blocks(stream, path, plan, line_no, capacity)
+    except (OSError, EOFError, gzip.BadGzipFile) as exc:
+        raise LogError(f"cannot read: {exc}", path=path) from exc
 
 
-def _read_text_stream(
+def _uncompressed_size(path: Path) -> int | None:
+    """Size of the text in bytes: the file size, or for gzip the size its trailer records
+    (modulo 4 GiB, so ``None`` when that is implausibly small)."""
+    size = path.stat().st_size
+    with path.open("rb") as probe:
+        if probe.read(2) != b"\x1f\x8b":
+            return size
+        probe.seek(-4, 2)
+        recorded = int.from_bytes(probe.read(4), "little")
+    return recorded if recorded >= size else None
+
+
+def _read_header(
     stream: IO[bytes], path: Path, layout: LogLayout | None, lay: LogLayout
-) -> RawLog:
+) -> tuple[_Plan, int, int]:
+    """Skip rows and comments, read the header; returns the plan, the byte offset of the
+    first data line and the number of lines before it."""
     line_no = 0
+    offset = 0
     for _ in range(lay.skip_rows):
-        if not stream.readline():
+        raw_line = stream.readline()
+        if not raw_line:
             raise LogError(f"file ends within the {lay.skip_rows} skipped rows", path=path)
         line_no += 1
-    pending = b""
+        offset += len(raw_line)
     header_line: int | None = None
     first: str | None = None
     while True:
         raw_line = stream.readline()
         if not raw_line:
             break
-        line_no += 1
         text = raw_line.decode("utf-8", errors="replace").lstrip("\ufeff").rstrip("\r\n")
         if _is_comment(text, lay.comment) or not text.strip():
+            line_no += 1
+            offset += len(raw_line)
             continue
         first = text
         if lay.header:
+            line_no += 1
+            offset += len(raw_line)
             header_line = line_no
-        else:
-            pending = raw_line
-            line_no -= 1
         break
     if first is None:
         raise LogError("no header and no data: the file is empty", path=path)
     names = _split_cells(first, lay.delimiter)
     if not lay.header:
         names = [""] * len(names)
+        stream.seek(offset)
     plan = _resolve(names, layout, path, header_line)
-    return _read_blocks(stream, path, plan, pending, line_no)
+    return plan, offset, line_no
 
 
-@dataclass
-class _Block:
-    t_ns: IntArray
-    values: FloatArray  # (n, k) in plan.value_columns order
+class _Sink:
+    """Output arrays that grow by blocks (capacity from an estimate, doubled if short)."""
+
+    def __init__(self, plan: _Plan, capacity: int) -> None:
+        self.rows = 0
+        self.n_gyro = 3 if plan.gyro is not None else 0
+        self.has_temperature = plan.temperature is not None
+        self._allocate(max(capacity, 1024))
+
+    def _allocate(self, capacity: int) -> None:
+        self.capacity = capacity
+        self.t_ns = np.empty(capacity, dtype=np.int64)
+        self.gyro = np.empty((capacity, 3)) if self.n_gyro else None
+        self.accel = np.empty((capacity, 3))
+        self.temperature = np.empty(capacity) if self.has_temperature else None
+
+    def _grow(self, needed: int) -> None:
+        old = (self.t_ns, self.gyro, self.accel, self.temperature)
+        rows = self.rows
+        self._allocate(max(needed, self.capacity + self.capacity // 2))
+        self.t_ns[:rows] = old[0][:rows]
+        if self.gyro is not None and old[1] is not None:
+            self.gyro[:rows] = old[1][:rows]
+        self.accel[:rows] = old[2][:rows]
+        if self.temperature is not None and old[3] is not None:
+            self.temperature[:rows] = old[3][:rows]
+
+    def append(self, t_ns: IntArray, columns: Sequence[FloatArray]) -> None:
+        """Add ``n`` rows: times and the value columns in plan order (gyro, accel, temp)."""
+        n = t_ns.shape[0]
+        stop = self.rows + n
+        if stop > self.capacity:
+            self._grow(stop)
+        sl = slice(self.rows, stop)
+        self.t_ns[sl] = t_ns
+        if self.gyro is not None:
+            for j in range(3):
+                self.gyro[sl, j] = columns[j]
+        for j in range(3):
+            self.accel[sl, j] = columns[self.n_gyro + j]
+        if self.temperature is not None:
+            self.temperature[sl] = columns[self.n_gyro + 3]
+        self.rows = stop
+
+    def finish(self, plan: _Plan, locator: Locator) -> RawLog:
+        """The arrays cut to the rows read (copied when much capacity is unused)."""
+        rows = self.rows
+
+        def cut(a: Any) -> Any:
+            if a is None:
+                return None
+            return a[:rows].copy() if self.capacity > 1.25 * rows + 4096 else a[:rows]
+
+        return RawLog(
+            t_ns=cut(self.t_ns),
+            accel=cut(self.accel),
+            gyro=cut(self.gyro),
+            temperature=cut(self.temperature),
+            where=locator,
+            gyro_unit=plan.layout.gyro_unit,
+            accel_unit=plan.layout.accel_unit,
+        )
 
 
-def _read_blocks(
-    stream: IO[bytes], path: Path, plan: _Plan, pending: bytes, line_no: int
-) -> RawLog:
+def _estimate_rows(stream: IO[bytes], size_hint: int | None) -> int:
+    """Rows expected in the rest of a file of ``size_hint`` bytes (uncompressed), from
+    the length of its first lines."""
+    if size_hint is None:
+        return 1 << 16
+    position = stream.tell()
+    sample = stream.read(1 << 16)
+    stream.seek(position)
+    lines = sample.count(b"\n")
+    if lines == 0:
+        return 1024
+    return int(size_hint / (len(sample) / lines) * 1.05) + 1024
+
+
+def _arrow_options(plan: _Plan) -> tuple[Any, Any, Any, list[str]]:
+    import pyarrow as pa
+    import pyarrow.csv as pacsv
+
+    names = [f"c{k}" for k in range(plan.n_columns)]
+    tick = plan.layout.tick_ns
+    types: dict[str, Any] = {names[plan.time]: pa.int64() if tick == 1 else pa.string()}
+    for col in plan.value_columns:
+        types[names[col]] = pa.float64()
+    include = [names[plan.time]] + [names[c] for c in plan.value_columns]
+    return (
+        pacsv.ReadOptions(column_names=names, use_threads=True, block_size=4 << 20),
+        pacsv.ParseOptions(delimiter=plan.layout.delimiter or ",", ignore_empty_lines=False),
+        pacsv.ConvertOptions(
+            column_types=types,
+            include_columns=include,
+            null_values=[],
+            strings_can_be_null=False,
+            quoted_strings_can_be_null=False,
+        ),
+        include,
+    )
+
+
+def _batch_arrays(
+    batch: Any, plan: _Plan, include: list[str]
+) -> tuple[IntArray, list[FloatArray]] | None:
+    """Times (int64 ns) and value columns of a pyarrow batch; ``None`` if the time text
+    needs the exact path."""
+    time_col = batch.column(include[0]) if hasattr(batch, "column") else batch[include[0]]
+    tick = plan.layout.tick_ns
+    if tick == 1:
+        t_ns = np.asarray(time_col.to_numpy(), dtype=np.int64)
+    else:
+        converted = _decimal_ticks_to_ns(time_col, tick)
+        if converted is None:
+            return None
+        t_ns = converted
+    columns = [
+        np.asarray(batch.column(name).to_numpy(zero_copy_only=False), dtype=np.float64)
+        for name in include[1:]
+    ]
+    return t_ns, columns
+
+
+def _first_nonfinite(columns: list[FloatArray]) -> tuple[int, int] | None:
+    """(row, column position) of the first non-finite value, or ``None``."""
+    best: tuple[int, int] | None = None
+    for j, col in enumerate(columns):
+        bad = ~np.isfinite(col)
+        if bad.any():
+            row = int(np.argmax(bad))
+            if best is None or row < best[0]:
+                best = (row, j)
+    return best
+
+
+def _line_text(path: Path, line: int) -> str:
+    with _open_binary(path) as stream:
+        for k, raw_line in enumerate(stream, start=1):
+            if k == line:
+                return raw_line.decode("utf-8", errors="replace").rstrip("\r\n")
+    return ""
+
+
+def _nonfinite_error(path: Path, line: int, plan: _Plan, j: int, count: int) -> LogError:
+    col = plan.value_columns[j]
+    cells = _split_cells(_line_text(path, line), plan.layout.delimiter)
+    cell = cells[col].strip() if col < len(cells) else ""
+    return LogError(
+        f"column {plan.names[col]!r}: expected a finite number, got {cell!r}"
+        + (f" ({count} such cells in this block)" if count > 1 else ""),
+        path=path,
+        line=line,
+    )
+
+
+def _read_stream_fast(
+    path: Path, data_offset: int, plan: _Plan, line_no: int, capacity: int
+) -> RawLog | None:
+    """Stream the data lines (from byte ``data_offset`` of the text) through pyarrow's
+    CSV reader; ``None`` when it rejects any of them (then the exact block reader takes
+    over). Row k is line ``line_no + 1 + k``: blank lines are not skipped and cells hold
+    no newlines."""
+    import pyarrow as pa
+    import pyarrow.csv as pacsv
+
+    read_options, parse_options, convert_options, include = _arrow_options(plan)
+    sink = _Sink(plan, capacity)
     locator = LineLocator()
-    blocks: list[_Block] = []
-    rows = 0
+    locator.add(0, line_no + 1, None)
     previous: int | None = None
-    carry = pending
+    source: Any
+    with path.open("rb") as probe:
+        is_gzip = probe.read(2) == b"\x1f\x8b"
+    if not is_gzip:
+        source = pa.OSFile(str(path))
+        source.seek(data_offset)
+    else:
+        source = pa.input_stream(str(path), compression="gzip")
+        source.read(data_offset)
+    try:
+        reader = pacsv.open_csv(
+            source,
+            read_options=read_options,
+            parse_options=parse_options,
+            convert_options=convert_options,
+        )
+        for batch in reader:
+            arrays = _batch_arrays(batch, plan, include)
+            if arrays is None:
+                return None
+            t_ns, columns = arrays
+            bad = _first_nonfinite(columns)
+            if bad is not None:
+                row, j = bad
+                count = int(sum((~np.isfinite(c)).sum() for c in columns))
+                raise _nonfinite_error(path, line_no + 1 + sink.rows + row, plan, j, count)
+            check_increasing(t_ns, previous, sink.rows, locator, path)
+            if t_ns.size:
+                previous = int(t_ns[-1])
+                sink.append(t_ns, columns)
+    except (pa.ArrowInvalid, pa.ArrowNotImplementedError):
+        return None
+    finally:
+        source.close()
+    return sink.finish(plan, locator)
+
+
+def _read_blocks(stream: IO[bytes], path: Path, plan: _Plan, line_no: int, capacity: int) -> RawLog:
+    locator = LineLocator()
+    sink = _Sink(plan, capacity)
+    previous: int | None = None
+    carry = b""
     done = False
     while not done:
         chunk = stream.read(BLOCK_BYTES)
@@ -536,45 +758,19 @@ def _read_blocks(
         block, kept_lines = _parse_block(data, line_no + 1, plan, path)
         # Without comments every line of a block is a row (blank lines are errors).
         n_lines = data.count(b"\n") if kept_lines is not None else block.t_ns.size
-        locator.add(rows, line_no + 1, kept_lines)
-        check_increasing(block.t_ns, previous, rows, locator, path)
+        locator.add(sink.rows, line_no + 1, kept_lines)
+        check_increasing(block.t_ns, previous, sink.rows, locator, path)
         if block.t_ns.size:
             previous = int(block.t_ns[-1])
-            blocks.append(block)
-            rows += block.t_ns.size
+            sink.append(block.t_ns, [block.values[:, j] for j in range(block.values.shape[1])])
         line_no += n_lines
-    return _assemble(blocks, rows, plan, locator)
+    return sink.finish(plan, locator)
 
 
-def _assemble(blocks: list[_Block], rows: int, plan: _Plan, locator: Locator) -> RawLog:
-    """Concatenate blocks into the output arrays, freeing each block as it is copied."""
-    t_ns = np.empty(rows, dtype=np.int64)
-    n_gyro = 3 if plan.gyro is not None else 0
-    gyro = np.empty((rows, 3)) if plan.gyro is not None else None
-    accel = np.empty((rows, 3))
-    temperature = np.empty(rows) if plan.temperature is not None else None
-    start = 0
-    blocks.reverse()
-    while blocks:
-        block = blocks.pop()
-        stop = start + block.t_ns.size
-        t_ns[start:stop] = block.t_ns
-        if gyro is not None:
-            gyro[start:stop] = block.values[:, :3]
-        accel[start:stop] = block.values[:, n_gyro : n_gyro + 3]
-        if temperature is not None:
-            temperature[start:stop] = block.values[:, n_gyro + 3]
-        start = stop
-        del block
-    return RawLog(
-        t_ns=t_ns,
-        accel=accel,
-        gyro=gyro,
-        temperature=temperature,
-        where=locator,
-        gyro_unit=plan.layout.gyro_unit,
-        accel_unit=plan.layout.accel_unit,
-    )
+@dataclass
+class _Block:
+    t_ns: IntArray
+    values: FloatArray  # (n, k) in plan.value_columns order
 
 
 _WS_EDGES = re.compile(rb"(?m)^[ \t]+|[ \t]+(?=\r?$)")
@@ -812,14 +1008,15 @@ def _read_parquet(path: Path, layout: LogLayout | None) -> RawLog:
     tick = plan.layout.tick_ns
     wanted = [plan.time, *plan.value_columns]
     locator = RowLocator("row")
-    blocks: list[_Block] = []
-    rows = 0
+    sink = _Sink(plan, parquet.metadata.num_rows)
     previous: int | None = None
     notes: list[str] = []
     for batch in parquet.iter_batches(batch_size=1 << 20, columns=[names[c] for c in wanted]):
         t_col = batch.column(0)
         if t_col.null_count:
-            index = rows + int(np.flatnonzero(t_col.is_null().to_numpy(zero_copy_only=False))[0])
+            index = sink.rows + int(
+                np.flatnonzero(t_col.is_null().to_numpy(zero_copy_only=False))[0]
+            )
             raise LogError(f"row {index + 1}: empty timestamp", path=path)
         t_ns = _parquet_time(t_col, tick, plan.names[plan.time], path, notes)
         k = len(plan.value_columns)
@@ -837,16 +1034,15 @@ def _read_parquet(path: Path, layout: LogLayout | None) -> RawLog:
             row, j = (int(v) for v in np.argwhere(bad)[0])
             name = plan.names[plan.value_columns[j]]
             raise LogError(
-                f"row {rows + row + 1}: column {name!r}: expected a finite number, "
+                f"row {sink.rows + row + 1}: column {name!r}: expected a finite number, "
                 f"got {values[row, j]!r} (empty cells read as nan)",
                 path=path,
             )
-        check_increasing(t_ns, previous, rows, locator, path)
+        check_increasing(t_ns, previous, sink.rows, locator, path)
         if t_ns.size:
             previous = int(t_ns[-1])
-            blocks.append(_Block(t_ns, values))
-            rows += t_ns.size
-    raw = _assemble(blocks, rows, plan, locator)
+            sink.append(t_ns, [values[:, j] for j in range(k)])
+    raw = sink.finish(plan, locator)
     raw.notes.extend(notes)
     return raw
 
