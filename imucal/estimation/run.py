@@ -8,10 +8,42 @@ the paper's §3 (KF1: the joint vectors u in the state; KF2: held fixed) and ret
 from __future__ import annotations
 
 import math
+import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
 import numpy.typing as npt
+
+from imucal.errors import EstimationError
+from imucal.estimation.ekf import group_nis, single_threaded_blas, update
+from imucal.estimation.observations import (
+    GROUND,
+    JointDescription,
+    ObservationModel,
+    build_observations,
+)
+from imucal.estimation.process import (
+    NoiseIndex,
+    ProcessModel,
+    build_process,
+    noise_index,
+    propagate_covariance,
+    step,
+)
+from imucal.estimation.state import (
+    NominalState,
+    StateLayout,
+    build_layout,
+    perpendicular_basis,
+)
+from imucal.kinematics.mechanism import Mechanism
+from imucal.kinematics.rotations import (
+    matrix_to_quat,
+    quat_to_matrix,
+    rotvec_to_matrix,
+    skew,
+)
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
@@ -103,9 +135,6 @@ class FilterSettings:
         Initial velocity 1σ at the rest, m/s.
     sigma_position_initial_m
         Initial position 1σ besides what follows from u and attitude, m.
-    joint_rows
-        ``"summed"``: one position and one velocity equation per joint from the mean
-        joint point of each side (the paper's eq. 54–55); ``"per_unit"``: one per unit.
     divergence_window_s
         Window over which the mean NIS per degree of freedom must stay below
         ``divergence_nis_ratio``, s.
@@ -125,7 +154,6 @@ class FilterSettings:
     sigma_accel_bias_initial_m_s2: float = 0.05
     sigma_velocity_initial_m_s: float = 1e-3
     sigma_position_initial_m: float = 1e-4
-    joint_rows: str = "summed"
     divergence_window_s: float = 2.0
     divergence_nis_ratio: float = 1e4
 
@@ -179,3 +207,815 @@ class EstimateResult:
     nis_dof: IntArray
     unobservable: list[str]
     runtime_s: float
+
+
+class FilterDivergedError(EstimationError):
+    """The filter diverged; ``partial`` holds the result up to the last good step.
+
+    Attributes
+    ----------
+    time_s
+        Time of the failing step since the first sample, s.
+    constraint
+        Name of the constraint group with the largest NIS at that step.
+    partial
+        The :class:`EstimateResult` of the steps before the failure.
+    """
+
+    def __init__(self, message: str, *, time_s: float, constraint: str, partial: EstimateResult):
+        super().__init__(message)
+        self.time_s = time_s
+        self.constraint = constraint
+        self.partial = partial
+
+
+#: A rest whose measured gravity direction differs more than this from the mechanism's
+#: initial orientation is an error (the orientation or the rest is wrong).
+MAX_INITIAL_TILT_DEG = 10.0
+#: Rest checks: per-axis standard deviations above these mean the unit moved.
+MAX_REST_GYRO_STD_RAD_S = 0.05
+MAX_REST_ACCEL_STD_M_S2 = 0.5
+
+
+@dataclass(frozen=True)
+class FilterModel:
+    """Everything :func:`run_filter` precomputes before the loop.
+
+    Attributes
+    ----------
+    layout, process, noise, observations
+        State layout, process model, process-noise indices, observation structure.
+    initial_state
+        Nominal state at the first sample.
+    initial_covariance
+        Shape (n, n).
+    accel_body
+        Shape (K, nu, 3): A_1n ã_n per step.
+    gyro
+        Shape (K, nb, 3): each body's rate-gyro samples, own frame.
+    dt_s
+        Shape (K−1,), steps, s.
+    joints
+        Joint descriptions.
+    initial_rel
+        Joint name -> initial A_pᵀ A_c (zero of the joint angle).
+    notes
+        Notes gathered while building (held components, initialisation).
+    """
+
+    layout: StateLayout
+    process: ProcessModel
+    noise: NoiseIndex
+    observations: ObservationModel
+    initial_state: NominalState
+    initial_covariance: FloatArray
+    accel_body: FloatArray
+    gyro: FloatArray
+    dt_s: FloatArray
+    joints: tuple[JointDescription, ...]
+    joint_names: tuple[str, ...]
+    initial_rel: dict[str, FloatArray]
+    vector_prior_sigma_m: float
+    notes: tuple[str, ...]
+
+
+def _noise_arrays(params: list[SensorNoiseParams]) -> dict[str, FloatArray]:
+    def stack(name: str) -> FloatArray:
+        return np.asarray([np.asarray(getattr(p, name), dtype=np.float64) for p in params])
+
+    return {
+        "white_var": stack("white_noise_density") ** 2,
+        "beta": stack("gm_beta"),
+        "gm_var": stack("gm_sigma") ** 2,
+        "rw_var": stack("random_walk") ** 2,
+    }
+
+
+def _check_inputs(
+    mechanism: Mechanism, inputs: dict[str, UnitInput], t_ns: IntArray, settings: FilterSettings
+) -> FloatArray:
+    t = np.asarray(t_ns)
+    if t.ndim != 1 or t.size < 2:
+        raise EstimationError("the time base needs at least two samples")
+    dt = np.diff(t).astype(np.float64) * 1e-9
+    if np.any(dt <= 0):
+        k = int(np.nonzero(dt <= 0)[0][0])
+        raise EstimationError(f"timestamps do not increase at sample {k + 1} (t = {t[k + 1]} ns)")
+    for unit in mechanism.units():
+        if unit not in inputs:
+            raise EstimationError(f"no input data for unit {unit}")
+        data = inputs[unit]
+        if np.shape(data.accel_m_s2) != (t.size, 3):
+            raise EstimationError(
+                f"unit {unit}: accelerometer data has shape {np.shape(data.accel_m_s2)}, "
+                f"expected ({t.size}, 3)"
+            )
+        if data.gyro_rad_s is not None and np.shape(data.gyro_rad_s) != (t.size, 3):
+            raise EstimationError(
+                f"unit {unit}: gyroscope data has shape {np.shape(data.gyro_rad_s)}, "
+                f"expected ({t.size}, 3)"
+            )
+        if not np.all(np.isfinite(data.accel_m_s2)) or (
+            data.gyro_rad_s is not None and not np.all(np.isfinite(data.gyro_rad_s))
+        ):
+            raise EstimationError(f"unit {unit}: non-finite samples in the input")
+    if settings.initial_rest_s <= 0:
+        raise EstimationError("initial_rest_s must be positive")
+    return dt
+
+
+def _rest_attitude(
+    body_units: list[str],
+    inputs: dict[str, UnitInput],
+    nominal: FloatArray,
+    gravity: FloatArray,
+    n_rest: int,
+    t_rest_s: float,
+    settings: FilterSettings,
+    body: str,
+    notes: list[str],
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Attitude and accel biases of one body from the initial rest (Gaussian LS).
+
+    Model per unit n: mean specific force f̄_n = A_1nᵀ Aᵀ(−g) + b_n, A = A_nom exp([δθ]×);
+    priors δθ ~ N(0, σ_tilt² I) and b_n ~ N(0, σ_b²); noise N_a²/T_rest per axis.
+
+    Returns
+    -------
+    att, biases, cov
+        (3, 3) attitude, (k, 3) biases, ((3 + 3k), (3 + 3k)) covariance of [δθ, b].
+    """
+    k = len(body_units)
+    means = np.array([inputs[u].accel_m_s2[:n_rest].mean(axis=0) for u in body_units])
+    first = inputs[body_units[0]]
+    f_body = first.alignment @ means[0]
+    expected = nominal.T @ (-gravity)
+    cosang = float(np.dot(f_body, expected) / (np.linalg.norm(f_body) * np.linalg.norm(expected)))
+    tilt_deg = math.degrees(math.acos(min(1.0, max(-1.0, cosang))))
+    if tilt_deg > MAX_INITIAL_TILT_DEG:
+        raise EstimationError(
+            f"body {body}: the initial rest's gravity direction is {tilt_deg:.1f}° from the "
+            f"mechanism's initial orientation (more than {MAX_INITIAL_TILT_DEG:.0f}°); give "
+            "the body an initial_orientation or start the log at rest"
+        )
+    sig_b = []
+    for u in body_units:
+        gm = np.asarray(inputs[u].accel_noise.gm_sigma, dtype=np.float64)
+        sig_b.append(np.where(gm > 0, gm, settings.sigma_accel_bias_initial_m_s2))
+    sig_b_arr = np.asarray(sig_b)
+    expected_dev = math.degrees(
+        math.hypot(
+            settings.sigma_initial_tilt_rad, float(np.max(sig_b_arr)) / np.linalg.norm(gravity)
+        )
+    )
+    att = nominal.copy()
+    if tilt_deg > 3.0 * expected_dev:
+        # the nominal orientation is off: centre the prior on the gravity-aligned attitude
+        axis = np.cross(expected, f_body)
+        norm = np.linalg.norm(axis)
+        if norm > 0:
+            angle = math.atan2(norm, float(np.dot(expected, f_body)))
+            att = nominal @ rotvec_to_matrix(-axis / norm * angle)
+        notes.append(
+            f"body {body}: the initial rest's gravity is {tilt_deg:.2f}° from the mechanism's "
+            "initial orientation; the initial attitude was aligned with the measured gravity"
+        )
+    noise_var = np.array(
+        [np.asarray(inputs[u].accel_noise.white_noise_density) ** 2 for u in body_units]
+    )
+    # one Gauss-Newton step around the prior centre (tilts within a few σ: linear enough)
+    dim = 3 + 3 * k
+    gamma = att.T @ (-gravity)
+    jac = np.zeros((3 * k, dim))
+    res = np.zeros(3 * k)
+    rvar = np.zeros(3 * k)
+    for i, u in enumerate(body_units):
+        a1n = inputs[u].alignment
+        jac[3 * i : 3 * i + 3, :3] = a1n.T @ skew(gamma)
+        jac[3 * i : 3 * i + 3, 3 + 3 * i : 6 + 3 * i] = np.eye(3)
+        res[3 * i : 3 * i + 3] = means[i] - a1n.T @ gamma
+        # variance of the rest mean of white noise: N² f / n_rest = N² / T_rest
+        rvar[3 * i : 3 * i + 3] = noise_var[i] / t_rest_s
+    prior = np.concatenate((np.full(3, settings.sigma_initial_tilt_rad**2), (sig_b_arr**2).ravel()))
+    info = np.diag(1.0 / prior) + jac.T @ (jac / rvar[:, None])
+    cov = np.linalg.solve(info, np.eye(dim))
+    x = cov @ (jac.T @ (res / rvar))
+    att = att @ rotvec_to_matrix(x[:3])
+    biases = x[3:].reshape(k, 3)
+    return att, biases, (cov + cov.T) / 2.0
+
+
+def _place(
+    mechanism: Mechanism,
+    layout: StateLayout,
+    att: FloatArray,
+    u: FloatArray,
+    alignment: FloatArray,
+    offsets: FloatArray,
+    vec_of: dict[tuple[str, str], int],
+) -> FloatArray:
+    """Unit positions (nu, 3) from attitudes and joint vectors, ground joints at the origin.
+
+    Each body's joint point comes from its parent (the mean joint point of the parent's
+    units); the body's first unit is placed at the mean over its units of
+    ``J − A_b (A_1n u_n + ū_1n)``, further units at ``r_1 + A_b ū_1n``.
+    """
+    r = np.zeros((len(layout.units), 3))
+    unit_index = {name: i for i, name in enumerate(layout.units)}
+    for b, body in enumerate(mechanism.bodies.values()):
+        joint = mechanism.parent_joint(body.name)
+        if joint.parent == "ground":
+            point = np.zeros(3)
+        else:
+            pb = layout.bodies.index(joint.parent)
+            parent_units = mechanism.bodies[joint.parent].units
+            point = np.mean(
+                [
+                    r[unit_index[m]]
+                    + att[pb] @ (alignment[unit_index[m]] @ u[vec_of[(joint.name, m)]])
+                    for m in parent_units
+                ],
+                axis=0,
+            )
+        first = np.mean(
+            [
+                point
+                - att[b]
+                @ (alignment[unit_index[n]] @ u[vec_of[(joint.name, n)]] + offsets[unit_index[n]])
+                for n in body.units
+            ],
+            axis=0,
+        )
+        for n in body.units:
+            r[unit_index[n]] = first + att[b] @ offsets[unit_index[n]]
+    return r
+
+
+def build_model(
+    mechanism: Mechanism,
+    inputs: dict[str, UnitInput],
+    t_ns: IntArray,
+    settings: FilterSettings,
+) -> FilterModel:
+    """Lay out the state, precompute the models and initialise from the initial rest.
+
+    Parameters
+    ----------
+    mechanism
+        The mechanism (bodies, units, joints, gravity).
+    inputs
+        Unit -> calibrated data on the common time base ``t_ns``.
+    t_ns
+        Shape (K,), int64 ns.
+    settings
+        Filter options.
+    """
+    dt = _check_inputs(mechanism, inputs, t_ns, settings)
+    t = np.asarray(t_ns, dtype=np.int64)
+    rate_hz = 1.0 / float(np.median(dt))
+    gravity = np.asarray(mechanism.gravity_m_s2, dtype=np.float64)
+    n_rest = int(np.count_nonzero(t - t[0] < settings.initial_rest_s * 1e9))
+    if n_rest < 10:
+        raise EstimationError(
+            f"the initial rest of {settings.initial_rest_s} s holds only {n_rest} samples "
+            "(at least 10 are needed)"
+        )
+    t_rest_s = n_rest / rate_hz
+    notes: list[str] = []
+    for unit in mechanism.units():
+        data = inputs[unit]
+        a_std = np.std(data.accel_m_s2[:n_rest], axis=0)
+        if np.any(a_std > MAX_REST_ACCEL_STD_M_S2) or (
+            data.gyro_rad_s is not None
+            and np.any(np.std(data.gyro_rad_s[:n_rest], axis=0) > MAX_REST_GYRO_STD_RAD_S)
+        ):
+            raise EstimationError(
+                f"unit {unit} moves during the initial rest (the first "
+                f"{settings.initial_rest_s} s): the filter is initialised from a rest; "
+                "start the log at rest or shorten initial_rest_s"
+            )
+    bodies = list(mechanism.bodies.values())
+    gyro_units: list[str] = []
+    for body in bodies:
+        with_gyro = [u for u in body.units if inputs[u].gyro_rad_s is not None]
+        if not with_gyro:
+            raise EstimationError(f"body {body.name} has no unit with a gyroscope")
+        gyro_units.append(with_gyro[0])
+        if len(with_gyro) > 1:
+            notes.append(
+                f"body {body.name}: the rate comes from {with_gyro[0]}; the gyroscopes of "
+                f"{', '.join(with_gyro[1:])} are not used"
+            )
+    # ---- attitude and biases from the rest
+    atts: list[FloatArray] = []
+    rest_cov: list[FloatArray] = []
+    bias0: dict[str, FloatArray] = {}
+    for body in bodies:
+        nominal = (
+            np.eye(3)
+            if body.initial_orientation is None
+            else quat_to_matrix(np.asarray(body.initial_orientation))
+        )
+        att, biases, cov = _rest_attitude(
+            list(body.units),
+            inputs,
+            nominal,
+            gravity,
+            n_rest,
+            t_rest_s,
+            settings,
+            body.name,
+            notes,
+        )
+        atts.append(att)
+        rest_cov.append(cov)
+        for i, u in enumerate(body.units):
+            bias0[u] = biases[i]
+    att0 = np.asarray(atts)
+    # ---- joint vectors
+    vec_list: list[tuple[str, str, FloatArray | None, str]] = []
+    u0: list[FloatArray] = []
+    for joint in mechanism.joints.values():
+        for side in (joint.parent, joint.child):
+            if side == "ground":
+                continue
+            b = list(mechanism.bodies).index(side)
+            for unit in mechanism.bodies[side].units:
+                axis_unit = None
+                if joint.type == "revolute":
+                    assert joint.axis is not None
+                    axis_body = att0[b].T @ np.asarray(joint.axis, dtype=np.float64)
+                    axis_unit = inputs[unit].alignment.T @ axis_body
+                    axis_unit /= np.linalg.norm(axis_unit)
+                if unit not in joint.vectors_m:
+                    raise EstimationError(f"joint {joint.name} has no vector for unit {unit}")
+                vec_list.append((joint.name, unit, axis_unit, joint.type))
+                u0.append(np.asarray(joint.vectors_m[unit], dtype=np.float64))
+    layout = build_layout(
+        [(body.name, list(body.units)) for body in bodies],
+        gyro_units,
+        vec_list,
+        estimate_vectors=settings.estimate_vectors,
+    )
+    vec_of = {(spec.joint, spec.unit): i for i, spec in enumerate(layout.vectors)}
+    alignment = np.asarray([inputs[u].alignment for u in layout.units], dtype=np.float64)
+    gyro_align = np.asarray([inputs[g].alignment for g in gyro_units], dtype=np.float64)
+    accel_params = [inputs[u].accel_noise for u in layout.units]
+    gyro_params: list[SensorNoiseParams] = []
+    for g in gyro_units:
+        params = inputs[g].gyro_noise
+        if params is None:
+            raise EstimationError(f"unit {g} has gyroscope data but no gyroscope noise")
+        gyro_params.append(params)
+    process = build_process(
+        layout,
+        gravity,
+        alignment,
+        gyro_align,
+        _noise_arrays(accel_params),
+        _noise_arrays(gyro_params),
+    )
+    offsets = np.zeros((len(layout.units), 3))
+    for body in bodies:
+        for u in body.units:
+            offsets[layout.units.index(u)] = np.asarray(body.offsets_m.get(u, np.zeros(3)))
+    vec_alignment = np.asarray([alignment[spec.unit_index] for spec in layout.vectors])
+    # ---- joints
+    body_idx = {name: i for i, name in enumerate(layout.bodies)}
+    joints: list[JointDescription] = []
+    initial_rel: dict[str, FloatArray] = {}
+    ground_joints = 0
+    for joint in mechanism.joints.values():
+        parent = GROUND if joint.parent == "ground" else body_idx[joint.parent]
+        child = body_idx[joint.child]
+        a_p = np.eye(3) if parent == GROUND else att0[parent]
+        a_c = att0[child]
+        axis_ref = (
+            np.asarray(joint.axis, dtype=np.float64) if joint.axis is not None else np.zeros(3)
+        )
+        axis_parent = a_p.T @ axis_ref
+        perp = (
+            perpendicular_basis(a_c.T @ axis_ref) if joint.type == "revolute" else np.zeros((3, 2))
+        )
+        parent_vecs = (
+            ()
+            if parent == GROUND
+            else tuple(vec_of[(joint.name, u)] for u in mechanism.bodies[joint.parent].units)
+        )
+        child_vecs = tuple(vec_of[(joint.name, u)] for u in mechanism.bodies[joint.child].units)
+        ground_joints += parent == GROUND
+        joints.append(
+            JointDescription(
+                name=joint.name,
+                type=joint.type,
+                parent=parent,
+                child=child,
+                parent_vectors=parent_vecs,
+                child_vectors=child_vecs,
+                anchor_m=np.zeros(3),
+                axis_parent=axis_parent,
+                child_perp=perp,
+                relative_rotation=a_p.T @ a_c,
+            )
+        )
+        initial_rel[joint.name] = a_p.T @ a_c
+    if ground_joints > 1:
+        notes.append(
+            "several joints attach to the ground: each one's anchor is the origin of the "
+            "reference frame, so positions are relative to each subtree's own anchor"
+        )
+    observations = build_observations(
+        layout,
+        joints,
+        offsets,
+        vec_alignment,
+        gyro_align,
+        _noise_arrays(gyro_params)["white_var"],
+        rate_hz,
+        sigma_joint_m=settings.sigma_joint_position_m,
+        sigma_placement_m=settings.sigma_placement_m,
+        sigma_orientation_rad=settings.sigma_orientation_rad,
+        sigma_velocity_floor_m_s=settings.sigma_velocity_floor_m_s,
+    )
+    # ---- initial nominal state
+    u_arr = np.asarray(u0).reshape(-1, 3)
+    r0 = _place(mechanism, layout, att0, u_arr, alignment, offsets, vec_of)
+    gyro = np.stack(
+        [np.asarray(inputs[g].gyro_rad_s, dtype=np.float64) for g in gyro_units], axis=1
+    )
+    bg0 = gyro[:n_rest].mean(axis=0)
+    state = NominalState(
+        r=r0,
+        v=np.zeros_like(r0),
+        ba=np.asarray([bias0[u] for u in layout.units]),
+        att=att0.copy(),
+        bg=bg0,
+        u=u_arr,
+    )
+    # ---- initial covariance: z = [δθ (3nb), δb_a (3nu), δξ] mapped through the placement
+    n = layout.size
+    nb, nu = len(layout.bodies), len(layout.units)
+    xi_cols = np.unique(layout.u_index[layout.u_index < n])
+    nz = 3 * nb + 3 * nu + xi_cols.size
+    pz = np.zeros((nz, nz))
+    unit_pos = {u: i for i, u in enumerate(layout.units)}
+    for b, body in enumerate(bodies):
+        cov = rest_cov[b]
+        idx = np.concatenate(
+            [3 * b + np.arange(3)] + [3 * nb + 3 * unit_pos[u] + np.arange(3) for u in body.units]
+        )
+        pz[np.ix_(idx, idx)] = cov
+    pz[3 * nb + 3 * nu :, 3 * nb + 3 * nu :] = (
+        np.eye(xi_cols.size) * settings.sigma_vector_initial_m**2
+    )
+    tmap = np.zeros((n, nz))
+    eps = 1e-6
+    for b in range(nb):
+        for i in range(3):
+            d = np.zeros(3)
+            d[i] = eps
+            plus, minus = att0.copy(), att0.copy()
+            plus[b] = att0[b] @ rotvec_to_matrix(d)
+            minus[b] = att0[b] @ rotvec_to_matrix(-d)
+            col = (
+                _place(mechanism, layout, plus, u_arr, alignment, offsets, vec_of)
+                - _place(mechanism, layout, minus, u_arr, alignment, offsets, vec_of)
+            ) / (2 * eps)
+            tmap[layout.r.ravel(), 3 * b + i] = col.ravel()
+            tmap[layout.theta[b, i], 3 * b + i] = 1.0
+    tmap[layout.ba.ravel(), 3 * nb + np.arange(3 * nu)] = 1.0
+    for j, col_index in enumerate(xi_cols):
+        vec, slot = np.argwhere(layout.u_index == col_index)[0]
+        du = np.zeros_like(u_arr)
+        du[vec] = layout.u_basis[vec][:, slot] * 1e-3
+        col = (_place(mechanism, layout, att0, u_arr + du, alignment, offsets, vec_of) - r0) / 1e-3
+        tmap[layout.r.ravel(), 3 * nb + 3 * nu + j] = col.ravel()
+        tmap[col_index, 3 * nb + 3 * nu + j] = 1.0
+    p0 = tmap @ pz @ tmap.T
+    p0[layout.r.ravel(), layout.r.ravel()] += settings.sigma_position_initial_m**2
+    p0[layout.v.ravel(), layout.v.ravel()] += settings.sigma_velocity_initial_m_s**2
+    gyro_white = _noise_arrays(gyro_params)["white_var"]
+    p0[layout.bg.ravel(), layout.bg.ravel()] += (gyro_white / t_rest_s).ravel()
+    p0 = 0.5 * (p0 + p0.T)
+    # ---- notes on held components
+    for joint in mechanism.joints.values():
+        if not settings.estimate_vectors:
+            continue
+        if joint.type == "revolute":
+            notes.append(
+                f"joint {joint.name}: the component of u along the axis is not observable "
+                "from the joint's constraints; held at the mechanism's values "
+                f"(±{settings.sigma_vector_initial_m:g} m) for "
+                + ", ".join(
+                    u
+                    for u in (
+                        list(mechanism.bodies.get(joint.parent, _NO_BODY).units)
+                        + list(mechanism.bodies[joint.child].units)
+                    )
+                )
+                + "; positions along the axis are relative to these values"
+            )
+        elif joint.type == "fixed":
+            notes.append(
+                f"joint {joint.name} (fixed): any point of a rigid connection is a valid joint "
+                "point, so its vectors are held at the mechanism's values"
+            )
+    if not settings.estimate_vectors:
+        notes.append("the joint vectors u are held at the mechanism's values (KF2)")
+    accel_body = np.stack(
+        [inputs[u].accel_m_s2 @ inputs[u].alignment.T for u in layout.units], axis=1
+    ).astype(np.float64)
+    return FilterModel(
+        layout=layout,
+        process=process,
+        noise=noise_index(layout),
+        observations=observations,
+        initial_state=state,
+        initial_covariance=p0,
+        accel_body=accel_body,
+        gyro=gyro,
+        dt_s=dt,
+        joints=tuple(joints),
+        joint_names=tuple(mechanism.joints),
+        initial_rel=initial_rel,
+        vector_prior_sigma_m=settings.sigma_vector_initial_m,
+        notes=tuple(notes),
+    )
+
+
+@dataclass(frozen=True)
+class _NoBody:
+    units: tuple[str, ...] = ()
+
+
+_NO_BODY = _NoBody()
+
+
+@dataclass
+class _Record:
+    r: FloatArray
+    v: FloatArray
+    ba: FloatArray
+    att: FloatArray
+    bg: FloatArray
+    u: FloatArray
+    nis: FloatArray
+    dof: int
+
+
+def _joint_angles(model: FilterModel, att: FloatArray) -> dict[str, FloatArray]:
+    """Revolute joint angles (K,) from recorded attitudes (K, nb, 3, 3)."""
+    out: dict[str, FloatArray] = {}
+    k = att.shape[0]
+    for desc in model.joints:
+        if desc.type != "revolute":
+            continue
+        a_c = att[:, desc.child]
+        a_p = (
+            np.broadcast_to(np.eye(3), (k, 3, 3)) if desc.parent == GROUND else att[:, desc.parent]
+        )
+        rel = np.swapaxes(a_p, 1, 2) @ a_c @ model.initial_rel[desc.name].T
+        q = matrix_to_quat(rel)
+        axis = desc.axis_parent / np.linalg.norm(desc.axis_parent)
+        twist = 2.0 * np.arctan2(q[:, 1:] @ axis, q[:, 0])
+        out[desc.name] = np.unwrap(twist)
+    return out
+
+
+def _result(
+    model: FilterModel,
+    rec: _Record,
+    t_ns: IntArray,
+    count: int,
+    covariance: FloatArray,
+    runtime_s: float,
+    extra_notes: list[str],
+) -> EstimateResult:
+    layout = model.layout
+    att = rec.att[:count]
+    quats = matrix_to_quat(att.reshape(-1, 3, 3)).reshape(count, -1, 4)
+    # keep quaternion sign continuous
+    flips = np.where(np.sum(quats[1:] * quats[:-1], axis=-1) < 0, -1.0, 1.0)
+    sign = np.concatenate((np.ones((1, quats.shape[1])), np.cumprod(flips, axis=0)))
+    quats = np.asarray(quats * sign[..., None], dtype=np.float64)
+    vectors: dict[str, dict[str, FloatArray]] = {}
+    sigmas: dict[str, dict[str, FloatArray]] = {}
+    n = layout.size
+    prior_var = model.vector_prior_sigma_m**2
+    for i, spec in enumerate(layout.vectors):
+        vectors.setdefault(spec.joint, {})[spec.unit] = rec.u[:count, i].copy()
+        dims = spec.estimated_dims
+        basis = layout.u_basis[i][:, :dims]
+        idx = layout.u_index[i][:dims]
+        cov = basis @ covariance[np.ix_(idx, idx)] @ basis.T if dims else np.zeros((3, 3))
+        if dims == 2 and spec.axis_unit is not None:
+            cov = cov + prior_var * np.outer(spec.axis_unit, spec.axis_unit)
+        elif dims == 0:
+            cov = cov + prior_var * np.eye(3)
+        sigmas.setdefault(spec.joint, {})[spec.unit] = np.sqrt(np.diag(cov))
+    del n
+    return EstimateResult(
+        t_ns=np.asarray(t_ns[:count], dtype=np.int64),
+        positions_m={u: rec.r[:count, i].copy() for i, u in enumerate(layout.units)},
+        velocities_m_s={u: rec.v[:count, i].copy() for i, u in enumerate(layout.units)},
+        orientations={b: quats[:, i].copy() for i, b in enumerate(layout.bodies)},
+        joint_angles_rad=_joint_angles(model, att),
+        vectors_m=vectors,
+        vector_sigma_m=sigmas,
+        accel_bias_m_s2={u: rec.ba[:count, i].copy() for i, u in enumerate(layout.units)},
+        gyro_bias_rad_s={b: rec.bg[:count, i].copy() for i, b in enumerate(layout.bodies)},
+        nis=rec.nis[:count].copy(),
+        nis_dof=np.full(count, rec.dof, dtype=np.int64),
+        unobservable=list(model.notes) + extra_notes,
+        runtime_s=runtime_s,
+    )
+
+
+def _excitation_notes(model: FilterModel, covariance: FloatArray) -> list[str]:
+    """What the motion did not excite: states whose σ barely dropped from the prior."""
+    layout = model.layout
+    p0 = model.initial_covariance
+    notes: list[str] = []
+    for i, spec in enumerate(layout.vectors):
+        dims = spec.estimated_dims
+        if dims == 0:
+            continue
+        idx = layout.u_index[i][:dims]
+        basis = layout.u_basis[i][:, :dims]
+        c1 = covariance[np.ix_(idx, idx)]
+        c0 = p0[np.ix_(idx, idx)]
+        # generalised eigenproblem: directions where the variance kept > 25 % of the prior
+        w0, v0 = np.linalg.eigh(c0)
+        white = v0 / np.sqrt(w0)
+        ratio, vecs = np.linalg.eigh(white.T @ c1 @ white)
+        for j in np.nonzero(ratio > 0.25)[0]:
+            direction = basis @ (v0 @ (np.sqrt(w0) * vecs[:, j]))
+            direction /= np.linalg.norm(direction)
+            notes.append(
+                f"joint {spec.joint}, unit {spec.unit}: u along "
+                f"[{direction[0]:+.2f}, {direction[1]:+.2f}, {direction[2]:+.2f}] (unit frame) "
+                f"kept {100 * math.sqrt(ratio[j]):.0f}% of its prior σ: the motion did not "
+                "excite it"
+            )
+    for kind, idx_all, names in (
+        ("accelerometer bias", layout.ba, layout.units),
+        ("gyroscope bias", layout.bg, layout.bodies),
+        ("attitude", layout.theta, layout.bodies),
+    ):
+        for i, name in enumerate(names):
+            ratio = np.sqrt(np.diag(covariance)[idx_all[i]] / np.diag(p0)[idx_all[i]])
+            axes = [a for a, r in zip("xyz", ratio, strict=True) if r > 0.9]
+            if axes and kind != "gyroscope bias":
+                notes.append(
+                    f"{kind} of {name}: axis {', '.join(axes)} kept over 90% of its prior σ "
+                    "(not excited)"
+                )
+    return notes
+
+
+def run_filter(
+    mechanism: Mechanism,
+    inputs: dict[str, UnitInput],
+    t_ns: IntArray,
+    settings: FilterSettings,
+    *,
+    progress: Callable[[float], None] | None = None,
+) -> EstimateResult:
+    """Run the joint-constrained EKF over a whole run.
+
+    At every sample the constraints are applied (update with the gyroscope samples of
+    that step), the posterior is recorded, and the state is propagated with that
+    step's accelerometer and gyroscope samples to the next stamp.
+
+    Parameters
+    ----------
+    mechanism
+        Bodies, units, joints, gravity.
+    inputs
+        Unit -> calibrated data on ``t_ns``.
+    t_ns
+        Shape (K,), common time stamps, int64 ns.
+    settings
+        Filter options (KF1/KF2, adaptive, deviations).
+    progress
+        Called with the completed fraction (0–1) about a hundred times.
+
+    Returns
+    -------
+    The estimates per step and the run's diagnostics.
+
+    Raises
+    ------
+    EstimationError
+        Unusable input (no rest, a body without gyroscope, ...).
+    FilterDivergedError
+        NaN, a non-positive-definite innovation covariance, or a windowed NIS far out
+        of its bounds; carries the partial result.
+    """
+    with single_threaded_blas():
+        return _run(mechanism, inputs, t_ns, settings, progress)
+
+
+def _run(
+    mechanism: Mechanism,
+    inputs: dict[str, UnitInput],
+    t_ns: IntArray,
+    settings: FilterSettings,
+    progress: Callable[[float], None] | None,
+) -> EstimateResult:
+    model = build_model(mechanism, inputs, t_ns, settings)
+    t = np.asarray(t_ns, dtype=np.int64)
+    k_total = t.size
+    layout = model.layout
+    nu, nb, nv = len(layout.units), len(layout.bodies), len(layout.vectors)
+    dof = model.observations.rows
+    rec = _Record(
+        r=np.empty((k_total, nu, 3)),
+        v=np.empty((k_total, nu, 3)),
+        ba=np.empty((k_total, nu, 3)),
+        att=np.empty((k_total, nb, 3, 3)),
+        bg=np.empty((k_total, nb, 3)),
+        u=np.empty((k_total, nv, 3)),
+        nis=np.empty(k_total),
+        dof=dof,
+    )
+    state = model.initial_state.copy()
+    p = model.initial_covariance.copy()
+    obs = model.observations
+    process = model.process
+    noise = model.noise
+    gyro = model.gyro
+    accel = model.accel_body
+    dt = model.dt_s
+    # rate for the velocity rows' u-Jacobian: mean of the neighbouring samples, whose noise
+    # is independent of the sample in the residual (see observations.evaluate)
+    accel_mid = 0.5 * (accel[:-1] + accel[1:])
+    gyro_mid = 0.5 * (gyro[:-1] + gyro[1:])
+    gyro_jac = np.empty_like(gyro)
+    gyro_jac[1:-1] = 0.5 * (gyro[:-2] + gyro[2:])
+    gyro_jac[0] = gyro[min(1, k_total - 1)]
+    gyro_jac[-1] = gyro[max(k_total - 2, 0)]
+    window = max(1, round(settings.divergence_window_s / float(np.median(dt))))
+    limit = settings.divergence_nis_ratio * dof * window
+    window_sum = 0.0
+    report_every = max(1, k_total // 100)
+    start = time.perf_counter()
+    adaptive = settings.adaptive and settings.estimate_vectors
+    for k in range(k_total):
+        res = update(obs, state, p, gyro[k], adaptive=adaptive, gyro_jacobian=gyro_jac[k])
+        nis = res.nis
+        failure = None
+        if not math.isfinite(nis) or not np.all(np.isfinite(state.r)):
+            failure = (
+                "the innovation covariance is not positive definite or the state is not finite"
+            )
+        else:
+            window_sum += nis - (rec.nis[k - window] if k >= window else 0.0)
+            if k >= window and window_sum > limit:
+                mean_ratio = window_sum / (dof * window)
+                failure = (
+                    "the mean NIS per constraint row over the last "
+                    f"{settings.divergence_window_s} s is {mean_ratio:.3g} "
+                    f"(limit {settings.divergence_nis_ratio:g})"
+                )
+        if failure is not None:
+            per_group = group_nis(obs, res.innovation, res.innovation_cov)
+            finite = [g if math.isfinite(g) else math.inf for g in per_group]
+            worst = obs.group_names[int(np.argmax(finite))] if finite else "none"
+            time_s = (t[k] - t[0]) * 1e-9
+            partial = _result(
+                model,
+                rec,
+                t,
+                k,
+                p,
+                time.perf_counter() - start,
+                [f"stopped at t = {time_s:.3f} s: {failure}"],
+            )
+            raise FilterDivergedError(
+                f"the filter diverged at t = {time_s:.3f} s (sample {k}): {failure}; "
+                f"largest innovation in constraint '{worst}'",
+                time_s=time_s,
+                constraint=worst,
+                partial=partial,
+            )
+        p = res.covariance
+        rec.r[k] = state.r
+        rec.v[k] = state.v
+        rec.ba[k] = state.ba
+        rec.att[k] = state.att
+        rec.bg[k] = state.bg
+        rec.u[k] = state.u
+        rec.nis[k] = nis
+        if k + 1 < k_total:
+            state, terms = step(process, state, accel_mid[k], gyro_mid[k], float(dt[k]))
+            p = propagate_covariance(process, noise, p, terms)
+            if k % 1000 == 999:
+                # keep the attitude matrices orthonormal
+                state.att[...] = quat_to_matrix(matrix_to_quat(state.att))
+        if progress is not None and k % report_every == 0:
+            progress(k / k_total)
+    runtime = time.perf_counter() - start
+    if progress is not None:
+        progress(1.0)
+    return _result(model, rec, t, k_total, p, runtime, _excitation_notes(model, p))

@@ -1,0 +1,226 @@
+"""One EKF constraint update: adaptive Q_u, Cholesky solves, Joseph-form covariance.
+
+The update at step k, with innovations ν = 0 − h(x̂⁻) and U = H P⁻:
+
+1. ``S = U Hᵀ + R`` with R from :mod:`observations` (diagonal + gyro-noise term).
+2. **Adaptive Q_u** (paper §3.3 after Choukroun et al. 2006): per body i with u
+   consistency rows, the innovation covariance of those rows is modelled as
+   ``S_i(μ) = L_i + μ N_i`` where ``L_i`` is the part without Q_u and ``N_i = H_u Iᵀ H_uᵀ``
+   (Q_u = μ I on the body's u states). The Frobenius fit of ``ν_i ν_iᵀ`` gives
+   ``μ_i = tr((ν_i ν_iᵀ − L_i) N_i) / tr(N_i N_i)``, clipped at 0 (eq. 40), and
+   ``P⁻ += μ_i I`` on those states (eq. 46). The paper's eq. 39 prints the roles of
+   N₁ and L₁ swapped; this is the least-squares solution of eq. 36 as derived in
+   Choukroun et al. (2006).
+3. Cholesky of S (LAPACK ``potrf``), one triangular solve for both the gain and the
+   innovation: ``Kᵀ = S⁻¹ U`` and ``s = S⁻¹ ν``; NIS = νᵀ s.
+4. ``δx = K ν = Uᵀ s``, injected into the nominal state.
+5. Covariance in Joseph form ``P = (I − KH) P (I − KH)ᵀ + K R Kᵀ``, evaluated in its
+   expanded (algebraically identical, for any K) form
+   ``P − K U − (K U)ᵀ + K S Kᵀ``, then symmetrised. Like the product form it is
+   stationary in K at the optimal gain, so round-off in K enters only to second order,
+   and it costs 2 m n² + m² n instead of 2 n³.
+
+No matrix is inverted.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import numpy.typing as npt
+from scipy.linalg import lapack
+
+from imucal.estimation.observations import ObservationModel, evaluate
+from imucal.estimation.state import NominalState, inject
+
+FloatArray = npt.NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class UpdateResult:
+    """Outcome of one update.
+
+    Attributes
+    ----------
+    covariance
+        Shape (n, n), posterior P.
+    nis
+        Normalised innovation squared νᵀ S⁻¹ ν (``nan`` if S was not positive definite).
+    mu
+        Shape (len(model.adapt_bodies),), the adapted Q_u factors μ_i (m²).
+    innovation
+        Shape (m,), ν.
+    innovation_cov
+        Shape (m, m), S (including the adapted Q_u).
+    """
+
+    covariance: FloatArray
+    nis: float
+    mu: FloatArray
+    innovation: FloatArray
+    innovation_cov: FloatArray
+
+
+def measurement_noise(model: ObservationModel, hmat: FloatArray) -> FloatArray:
+    """R = diag(row deviations²) + H_bω Σ_ω H_bωᵀ, shape (m, m)."""
+    hbg = hmat[:, model.bg_cols]
+    r: FloatArray = (hbg * model.gyro_var) @ hbg.T
+    r.flat[:: model.rows + 1] += model.row_var
+    return r
+
+
+def update(
+    model: ObservationModel,
+    state: NominalState,
+    covariance: FloatArray,
+    gyro: FloatArray,
+    *,
+    adaptive: bool,
+    gyro_jacobian: FloatArray | None = None,
+) -> UpdateResult:
+    """Apply all constraints at one step (state modified in place).
+
+    Parameters
+    ----------
+    model
+        Observation structure.
+    state
+        Nominal (prior) state; corrected in place.
+    covariance
+        Shape (n, n), prior P⁻ (not modified).
+    gyro
+        Shape (nb, 3), measured rates of the bodies' gyroscopes at this step, rad/s.
+    adaptive
+        Adapt Q_u (only where the model has consistency rows).
+    gyro_jacobian
+        Shape (nb, 3), the rate for the velocity rows' u-Jacobian (see
+        :func:`observations.evaluate`); default ``gyro``.
+    """
+    h, hmat = evaluate(model, state, gyro, gyro_jacobian)
+    nu = -h
+    p = covariance
+    u = hmat @ p
+    s = u @ hmat.T
+    s += measurement_noise(model, hmat)
+    mu = np.zeros(len(model.adapt_bodies))
+    if adaptive and model.adapt_bodies:
+        rows = model.consistency_rows
+        nu_c = nu[rows]
+        quad = model.adapt_indicator @ (nu_c * (model.adapt_n @ nu_c))
+        lin = model.adapt_indicator @ np.sum(s[rows, rows] * model.adapt_n, axis=1)
+        mu = np.maximum((quad - lin) / model.adapt_trnn, 0.0)
+        if np.any(mu > 0.0):
+            p = p.copy()
+            for i, cols in enumerate(model.adapt_cols):
+                if mu[i] <= 0.0:
+                    continue
+                p[cols, cols] += mu[i]
+                hu = hmat[:, cols]
+                u[:, cols] += mu[i] * hu
+                s += mu[i] * (hu @ hu.T)
+    chol, info = lapack.dpotrf(s, lower=0, clean=0)
+    if info != 0:
+        return UpdateResult(covariance=p, nis=float("nan"), mu=mu, innovation=nu, innovation_cov=s)
+    n = p.shape[0]
+    rhs = np.empty((u.shape[0], n + 1), order="F")
+    rhs[:, :n] = u
+    rhs[:, n] = nu
+    z, info = lapack.dpotrs(chol, rhs, lower=0, overwrite_b=1)
+    kt = z[:, :n]
+    sol = z[:, n]
+    nis = float(nu @ sol)
+    dx = u.T @ sol
+    inject(state, model.layout, dx)
+    ku = kt.T @ u
+    ksk = (kt.T @ s) @ kt
+    p_new = p - ku
+    p_new -= ku.T
+    p_new += ksk
+    p_new += p_new.T
+    p_new *= 0.5
+    return UpdateResult(covariance=p_new, nis=nis, mu=mu, innovation=nu, innovation_cov=s)
+
+
+def group_nis(model: ObservationModel, innovation: FloatArray, s: FloatArray) -> list[float]:
+    """NIS per degree of freedom of each constraint group (for diagnostics).
+
+    Parameters
+    ----------
+    model
+        Observation structure (``group_names`` / ``row_group``).
+    innovation
+        Shape (m,), ν.
+    s
+        Shape (m, m), its covariance.
+
+    Returns
+    -------
+    One value per ``model.group_names`` entry (``nan`` when its block is singular).
+    """
+    out: list[float] = []
+    for g in range(len(model.group_names)):
+        rows = np.nonzero(model.row_group == g)[0]
+        if rows.size == 0:
+            out.append(float("nan"))
+            continue
+        block = s[np.ix_(rows, rows)]
+        chol, info = lapack.dpotrf(block, lower=0, clean=1)
+        if info != 0:
+            out.append(float("inf"))
+            continue
+        sol, _ = lapack.dpotrs(chol, innovation[rows])
+        out.append(float(innovation[rows] @ sol) / rows.size)
+    return out
+
+
+def _openblas_handles() -> list[tuple[Callable[[], int], Callable[[int], None]]]:
+    """(get, set) thread-count functions of the OpenBLAS libraries loaded by numpy/scipy."""
+    handles: list[tuple[Callable[[], int], Callable[[int], None]]] = []
+    try:
+        with Path("/proc/self/maps").open(encoding="ascii", errors="replace") as maps:
+            paths = {line.split()[-1] for line in maps if "openblas" in line.lower()}
+    except OSError:
+        return handles
+    for path in sorted(paths):
+        try:
+            lib = ctypes.CDLL(path)
+        except OSError:
+            continue
+        for get_name, set_name in (
+            ("scipy_openblas_get_num_threads64_", "scipy_openblas_set_num_threads64_"),
+            ("scipy_openblas_get_num_threads", "scipy_openblas_set_num_threads"),
+            ("openblas_get_num_threads64_", "openblas_set_num_threads64_"),
+            ("openblas_get_num_threads", "openblas_set_num_threads"),
+        ):
+            getter = getattr(lib, get_name, None)
+            setter = getattr(lib, set_name, None)
+            if getter is not None and setter is not None:
+                getter.restype = ctypes.c_int
+                setter.argtypes = [ctypes.c_int]
+                handles.append((getter, setter))
+                break
+    return handles
+
+
+@contextlib.contextmanager
+def single_threaded_blas() -> Iterator[None]:
+    """Run BLAS single-threaded inside the block (restored afterwards).
+
+    The filter multiplies many small matrices; OpenBLAS threads cost far more than they
+    save there (about 10× slower on a loaded 2-core machine). Best effort: a BLAS other
+    than OpenBLAS is left alone.
+    """
+    handles = _openblas_handles()
+    before = [get() for get, _ in handles]
+    for _, set_threads in handles:
+        set_threads(1)
+    try:
+        yield
+    finally:
+        for (_, set_threads), count in zip(handles, before, strict=True):
+            set_threads(count)

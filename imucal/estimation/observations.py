@@ -1,0 +1,610 @@
+"""Observation model of the filter: the paper's constraints, eqs. 25–32, with Jacobians.
+
+Every observation is a pseudo-measurement y = 0 = h(x) + noise. Row groups, in order:
+
+1. **Joint position and velocity** (eqs. 8–9, 54–55). The joint point seen from unit m
+   on body b is ``r_m + A_b c_m`` with ``c_m = A_1m u_m`` (u in the body frame); its
+   velocity is ``v_m + A_b (ω_b × c_m)``. Per joint, the mean over the parent's units
+   minus the mean over the child's units is zero (the paper's summed form of eq. 55;
+   a ground parent is the fixed anchor point). 3 + 3 rows per joint.
+2. **Placement** (eq. 28): for each further unit n of a body,
+   ``r_n − r_1 − A_b ū_1n`` and ``v_n − v_1 − A_b (ω_b × ū_1n)``. 3 + 3 rows.
+3. **Revolute orientation**: the child's axis stays the parent's axis; with e1, e2 ⊥ the
+   axis in the child frame and ā_p the axis in the parent frame (the reference axis for
+   a ground parent): ``(A_p ā_p)·(A_c e_i) = 0``, i = 1, 2. 2 rows per revolute joint.
+4. **Fixed orientation**: ``log(R0ᵀ A_pᵀ A_c) = 0`` with R0 the initial relative
+   rotation. 3 rows per fixed joint.
+5. **u consistency** (eq. 30, KF1): for each joint and body with several units,
+   ``u_1 − A_1n u_n − ū_1n = 0``, projected on the plane ⊥ the axis for a revolute
+   joint (the along-axis row involves no state). 2 or 3 rows per further unit.
+
+Measurement noise R: diagonal deviations per row (joints σ_j, placement and consistency
+σ_p, orientation σ_o, velocity rows a floor σ_v), plus, for the rows that use the
+gyroscope (every velocity row), the white gyro noise carried through: the rows depend on
+ω̃ exactly as on −b_ω, so ``R += H_bω Σ_ω H_bωᵀ`` with Σ_ω = N_ω² f per axis (the
+discrete variance of one sample at rate f). This couples the velocity rows of one body.
+
+The Jacobian H is assembled from its blocks in one ``bincount`` over precomputed flat
+indices (blocks of one row and state add up), so no Python loop runs per row.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from imucal.estimation.process import fast_skew
+from imucal.estimation.state import NominalState, StateLayout
+from imucal.kinematics.rotations import matrix_to_rotvec
+
+FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.int64]
+
+GROUND = -1
+
+
+@dataclass(frozen=True)
+class JointDescription:
+    """A joint as the observation model sees it (built by :mod:`run` from a Mechanism).
+
+    Attributes
+    ----------
+    name, type
+        Joint name and ``"revolute" | "spherical" | "fixed"``.
+    parent, child
+        Body indices (``GROUND`` = -1 for the ground).
+    parent_vectors, child_vectors
+        Indices into the layout's vectors of the u's of the parent's / child's units.
+    anchor_m
+        Shape (3,), the fixed joint point for a ground parent (reference frame), else 0.
+    axis_parent
+        Shape (3,), revolute axis in the parent body frame (reference frame for ground).
+    child_perp
+        Shape (3, 2), two unit vectors ⊥ the axis in the child body frame.
+    relative_rotation
+        Shape (3, 3), initial A_pᵀ A_c (fixed joints).
+    """
+
+    name: str
+    type: str
+    parent: int
+    child: int
+    parent_vectors: tuple[int, ...]
+    child_vectors: tuple[int, ...]
+    anchor_m: FloatArray
+    axis_parent: FloatArray
+    child_perp: FloatArray
+    relative_rotation: FloatArray
+
+
+@dataclass(frozen=True)
+class ObservationModel:
+    """Precomputed structure of the observations (build with :func:`build_observations`).
+
+    Attributes
+    ----------
+    layout
+        Error-state layout.
+    rows
+        Total number of rows m.
+    row_group
+        Shape (m,), index into ``group_names`` of each row.
+    group_names
+        Human-readable constraint names ("joint elbow position", ...).
+    row_var
+        Shape (m,), constant part of R's diagonal.
+    gyro_var
+        Shape (3 nb,), discrete gyro white-noise variance per body axis, (rad/s)².
+    bg_cols
+        Shape (3 nb,), error-state columns of the gyro biases.
+    consistency_rows
+        slice of the u-consistency rows.
+    adapt_bodies
+        Body indices that have consistency rows (adaptive Q_u), in row order.
+    adapt_n
+        Shape (Nc, Nc), block-diagonal N = H_u H_uᵀ of the consistency rows.
+    adapt_indicator
+        Shape (len(adapt_bodies), Nc), 1 where a consistency row belongs to a body.
+    adapt_trnn
+        Shape (len(adapt_bodies),), tr(N_i N_i).
+    adapt_cols
+        Per adapted body, the error-state columns of its vectors' δξ.
+    """
+
+    layout: StateLayout
+    rows: int
+    row_group: IntArray
+    group_names: tuple[str, ...]
+    row_var: FloatArray
+    gyro_var: FloatArray
+    bg_cols: IntArray
+    consistency_rows: slice
+    adapt_bodies: tuple[int, ...]
+    adapt_n: FloatArray
+    adapt_indicator: FloatArray
+    adapt_trnn: FloatArray
+    adapt_cols: tuple[IntArray, ...]
+    # point terms
+    t_unit: IntArray
+    t_body: IntArray
+    t_src: IntArray
+    t_g: FloatArray
+    t_sign5: FloatArray
+    gyro_alignment: FloatArray
+    gyro_alignment_t: FloatArray
+    m_sum: FloatArray
+    pos_const: FloatArray
+    const_c: FloatArray
+    vec_alignment: FloatArray
+    groups: int
+    # revolute orientation
+    o_child: IntArray
+    o_parent: IntArray
+    o_axis: FloatArray
+    o_axis_skew: FloatArray
+    o_perp: FloatArray
+    # fixed orientation
+    f_child: IntArray
+    f_parent: IntArray
+    f_r0t: FloatArray
+    # consistency
+    c_first: IntArray
+    c_other: IntArray
+    c_proj: FloatArray
+    c_proj_align: FloatArray
+    c_offset: FloatArray
+    c_valid: IntArray
+    # assembly
+    const_values: FloatArray
+    flat_index: IntArray
+
+
+def _flat(rows: IntArray, cols: IntArray, n: int, m: int) -> IntArray:
+    """rows (..., p, 1) and cols (..., 1, q) -> flat indices, dummy columns -> m·n."""
+    out = rows * n + cols
+    return np.where(cols >= n, m * n, out)
+
+
+def build_observations(
+    layout: StateLayout,
+    joints: list[JointDescription],
+    offsets_body: FloatArray,
+    vec_alignment: FloatArray,
+    gyro_alignment: FloatArray,
+    gyro_white_var: FloatArray,
+    rate_hz: float,
+    *,
+    sigma_joint_m: float,
+    sigma_placement_m: float,
+    sigma_orientation_rad: float,
+    sigma_velocity_floor_m_s: float,
+) -> ObservationModel:
+    """Precompute the observation structure.
+
+    Parameters
+    ----------
+    layout
+        Error-state layout.
+    joints
+        Joint descriptions in mechanism order.
+    offsets_body
+        Shape (nu, 3): ū_1n, each unit's position relative to its body's first unit in
+        the body frame, m (zero for first units).
+    vec_alignment
+        Shape (nv, 3, 3): A_1m of each vector's unit.
+    gyro_alignment
+        Shape (nb, 3, 3): A_1g.
+    gyro_white_var
+        Shape (nb, 3): N_ω² per axis of each body's rate gyroscope, (rad/s)²/Hz.
+    rate_hz
+        Sampling rate (for the discrete gyro noise), Hz.
+    sigma_joint_m, sigma_placement_m, sigma_orientation_rad, sigma_velocity_floor_m_s
+        Row deviations (see the module docstring).
+    """
+    n = layout.size
+    nb = len(layout.bodies)
+    vectors = layout.vectors
+    # ---- point terms and groups
+    t_unit: list[int] = []
+    t_body: list[int] = []
+    t_sign: list[float] = []
+    t_src: list[int] = []
+    t_group: list[int] = []
+    const_c: list[FloatArray] = [np.zeros(3)]
+    pos_const: list[FloatArray] = []
+    group_label: list[str] = []
+    group_sigma: list[float] = []
+    nv = len(vectors)
+    for joint in joints:
+        g = len(pos_const)
+        sides = [(joint.parent_vectors, 1.0), (joint.child_vectors, -1.0)]
+        for vec_ids, sign in sides:
+            for vid in vec_ids:
+                t_unit.append(vectors[vid].unit_index)
+                t_body.append(vectors[vid].body_index)
+                t_sign.append(sign / len(vec_ids))
+                t_src.append(vid)
+                t_group.append(g)
+        pos_const.append(joint.anchor_m if joint.parent == GROUND else np.zeros(3))
+        group_label.append(f"joint {joint.name}")
+        group_sigma.append(sigma_joint_m)
+    for b, body in enumerate(layout.bodies):
+        first = int(layout.body_first_unit[b])
+        for unit in np.nonzero(layout.unit_body == b)[0]:
+            if unit == first:
+                continue
+            g = len(pos_const)
+            const_c.append(np.asarray(offsets_body[unit], dtype=np.float64))
+            t_unit += [int(unit), first]
+            t_body += [b, b]
+            t_sign += [1.0, -1.0]
+            t_src += [nv, nv + len(const_c) - 1]
+            t_group += [g, g]
+            pos_const.append(np.zeros(3))
+            group_label.append(f"placement {body}/{layout.units[unit]}")
+            group_sigma.append(sigma_placement_m)
+    ngroups = len(pos_const)
+    nterms = len(t_unit)
+    t_unit_a = np.asarray(t_unit, dtype=np.int64)
+    t_body_a = np.asarray(t_body, dtype=np.int64)
+    t_sign_a = np.asarray(t_sign)
+    t_src_a = np.asarray(t_src, dtype=np.int64)
+    t_group_a = np.asarray(t_group, dtype=np.int64)
+    m_sum = np.zeros((ngroups, nterms))
+    m_sum[t_group_a, np.arange(nterms)] = t_sign_a
+    is_vec = t_src_a < nv
+    t_g = np.zeros((nterms, 3, 3))
+    t_ucols = np.full((nterms, 3), n, dtype=np.int64)
+    for t in np.nonzero(is_vec)[0]:
+        vid = int(t_src_a[t])
+        t_g[t] = vec_alignment[vid] @ layout.u_basis[vid]
+        t_ucols[t] = layout.u_index[vid]
+    # ---- orientation joints
+    revolute = [j for j in joints if j.type == "revolute"]
+    fixed = [j for j in joints if j.type == "fixed"]
+    n_or = 2 * len(revolute)
+    n_fx = 3 * len(fixed)
+    # ---- consistency pairs (KF1)
+    c_first: list[int] = []
+    c_other: list[int] = []
+    c_proj: list[FloatArray] = []
+    c_offset: list[FloatArray] = []
+    c_dims: list[int] = []
+    c_body: list[int] = []
+    c_label: list[int] = []
+    cons_labels: list[str] = []
+    for joint in joints:
+        for vec_ids in (joint.parent_vectors, joint.child_vectors):
+            if len(vec_ids) < 2 or vectors[vec_ids[0]].estimated_dims == 0:
+                continue
+            first_vec = vec_ids[0]
+            spec = vectors[first_vec]
+            proj = np.zeros((3, 3))
+            dims = spec.estimated_dims
+            if dims == 2:
+                proj[:2] = layout.u_basis[first_vec][:, :2].T
+            else:
+                proj = np.eye(3)
+            cons_labels.append(f"u consistency {joint.name}/{layout.bodies[spec.body_index]}")
+            for vid in vec_ids[1:]:
+                c_first.append(first_vec)
+                c_other.append(vid)
+                c_proj.append(proj)
+                first_unit = vectors[first_vec].unit_index
+                c_offset.append(
+                    vec_alignment[first_vec].T
+                    @ (offsets_body[vectors[vid].unit_index] - offsets_body[first_unit])
+                )
+                c_dims.append(dims)
+                c_body.append(spec.body_index)
+                c_label.append(len(cons_labels) - 1)
+    order = np.argsort(np.asarray(c_body, dtype=np.int64), kind="stable")
+    c_first = [c_first[i] for i in order]
+    c_other = [c_other[i] for i in order]
+    c_proj = [c_proj[i] for i in order]
+    c_offset = [c_offset[i] for i in order]
+    c_dims = [c_dims[i] for i in order]
+    c_body = [c_body[i] for i in order]
+    c_label = [c_label[i] for i in order]
+    n_cons = int(sum(c_dims))
+    m = 6 * ngroups + n_or + n_fx + n_cons
+    # ---- row bookkeeping
+    names: list[str] = []
+    row_group = np.zeros(m, dtype=np.int64)
+    row_var = np.zeros(m)
+    for g in range(ngroups):
+        names.append(group_label[g] + " position")
+        row_group[3 * g : 3 * g + 3] = len(names) - 1
+        row_var[3 * g : 3 * g + 3] = group_sigma[g] ** 2
+    for g in range(ngroups):
+        names.append(group_label[g] + " velocity")
+        rows = slice(3 * ngroups + 3 * g, 3 * ngroups + 3 * g + 3)
+        row_group[rows] = len(names) - 1
+        row_var[rows] = sigma_velocity_floor_m_s**2
+    base = 6 * ngroups
+    for i, joint in enumerate(revolute):
+        names.append(f"joint {joint.name} orientation")
+        row_group[base + 2 * i : base + 2 * i + 2] = len(names) - 1
+    row_var[base : base + n_or + n_fx] = sigma_orientation_rad**2
+    base += n_or
+    for i, joint in enumerate(fixed):
+        names.append(f"joint {joint.name} orientation")
+        row_group[base + 3 * i : base + 3 * i + 3] = len(names) - 1
+    base += n_fx
+    cons_start = base
+    label_offset = len(names)
+    names += cons_labels
+    row = base
+    c_rows: list[IntArray] = []
+    for q, dims in enumerate(c_dims):
+        row_group[row : row + dims] = label_offset + c_label[q]
+        row_var[row : row + dims] = sigma_placement_m**2
+        c_rows.append(np.arange(row, row + dims))
+        row += dims
+    # ---- flat indices of the H blocks, in the order of the value vector
+    diag = np.arange(3)
+    pos_rows = 3 * t_group_a[:, None] + diag[None, :]
+    vel_rows = pos_rows + 3 * ngroups
+    idx_const: list[IntArray] = []
+    val_const: list[FloatArray] = []
+    idx_const.append(_flat(pos_rows, layout.r[t_unit_a], n, m).ravel())
+    val_const.append(np.repeat(t_sign_a, 3))
+    idx_const.append(_flat(vel_rows, layout.v[t_unit_a], n, m).ravel())
+    val_const.append(np.repeat(t_sign_a, 3))
+    # consistency blocks (constant)
+    for q in range(len(c_first)):
+        q_rows = c_rows[q][:, None]
+        proj = c_proj[q][: c_dims[q]]
+        f_vec, o_vec = c_first[q], c_other[q]
+        block_f = proj @ layout.u_basis[f_vec]
+        block_o = -proj @ vec_alignment_rel(vec_alignment, f_vec, o_vec) @ layout.u_basis[o_vec]
+        idx_const.append(_flat(q_rows, layout.u_index[f_vec][None, :], n, m).ravel())
+        val_const.append(block_f.ravel())
+        idx_const.append(_flat(q_rows, layout.u_index[o_vec][None, :], n, m).ravel())
+        val_const.append(block_o.ravel())
+    # varying point-term blocks, layout (T, 5, 3, 3): θ_pos, θ_vel, bω_vel, u_pos, u_vel
+    th_cols = layout.theta[t_body_a]
+    bg_cols_t = layout.bg[t_body_a]
+    var_idx = np.stack(
+        (
+            _flat(pos_rows[:, :, None], th_cols[:, None, :], n, m),
+            _flat(vel_rows[:, :, None], th_cols[:, None, :], n, m),
+            _flat(vel_rows[:, :, None], bg_cols_t[:, None, :], n, m),
+            _flat(pos_rows[:, :, None], t_ucols[:, None, :], n, m),
+            _flat(vel_rows[:, :, None], t_ucols[:, None, :], n, m),
+        ),
+        axis=1,
+    )
+    sign5 = t_sign_a[:, None] * np.array([-1.0, -1.0, 1.0, 1.0, 1.0])[None, :]
+    idx_var = [var_idx.ravel()]
+    # orientation rows
+    o_child = np.asarray([j.child for j in revolute], dtype=np.int64)
+    o_parent = np.asarray([nb if j.parent == GROUND else j.parent for j in revolute])
+    base = 6 * ngroups
+    if revolute:
+        o_rows = base + 2 * np.arange(len(revolute))[:, None] + np.arange(2)[None, :]
+        child_cols = layout.theta[o_child]
+        theta_ext = np.vstack((layout.theta, np.full((1, 3), n)))
+        parent_cols = theta_ext[o_parent]
+        idx_var.append(_flat(o_rows[:, :, None], child_cols[:, None, :], n, m).ravel())
+        idx_var.append(_flat(o_rows[:, :, None], parent_cols[:, None, :], n, m).ravel())
+    f_child = np.asarray([j.child for j in fixed], dtype=np.int64)
+    f_parent = np.asarray([nb if j.parent == GROUND else j.parent for j in fixed])
+    base += n_or
+    if fixed:
+        f_rows = base + 3 * np.arange(len(fixed))[:, None] + diag[None, :]
+        theta_ext = np.vstack((layout.theta, np.full((1, 3), n)))
+        idx_var.append(_flat(f_rows[:, :, None], layout.theta[f_child][:, None, :], n, m).ravel())
+        idx_var.append(_flat(f_rows[:, :, None], theta_ext[f_parent][:, None, :], n, m).ravel())
+    # ---- adaptive structure
+    h_cons = np.zeros((n_cons, n + 1))
+    r0 = 0
+    for q in range(len(c_first)):
+        dims = c_dims[q]
+        proj = c_proj[q][:dims]
+        f_vec, o_vec = c_first[q], c_other[q]
+        h_cons[r0 : r0 + dims, layout.u_index[f_vec]] += proj @ layout.u_basis[f_vec]
+        h_cons[r0 : r0 + dims, layout.u_index[o_vec]] += (
+            -proj @ vec_alignment_rel(vec_alignment, f_vec, o_vec) @ layout.u_basis[o_vec]
+        )
+        r0 += dims
+    h_cons = h_cons[:, :n]
+    adapt_bodies = tuple(dict.fromkeys(c_body))
+    indicator = np.zeros((len(adapt_bodies), n_cons))
+    adapt_n = np.zeros((n_cons, n_cons))
+    trnn = np.zeros(len(adapt_bodies))
+    cols_per: list[IntArray] = []
+    r0 = 0
+    row_body = np.concatenate([np.full(d, b) for d, b in zip(c_dims, c_body, strict=True)])
+    for i, b in enumerate(adapt_bodies):
+        sel = np.nonzero(row_body == b)[0] if n_cons else np.zeros(0, dtype=np.int64)
+        indicator[i, sel] = 1.0
+        block = h_cons[sel] @ h_cons[sel].T
+        adapt_n[np.ix_(sel, sel)] = block
+        trnn[i] = float(np.sum(block * block))
+        cols = np.unique(
+            np.concatenate(
+                [
+                    layout.u_index[v][: vectors[v].estimated_dims]
+                    for v in range(nv)
+                    if vectors[v].body_index == b
+                ]
+            )
+        )
+        cols_per.append(cols.astype(np.int64))
+    valid = (
+        np.concatenate([3 * q + np.arange(d) for q, d in enumerate(c_dims)]).astype(np.int64)
+        if c_dims
+        else np.zeros(0, dtype=np.int64)
+    )
+    return ObservationModel(
+        layout=layout,
+        rows=m,
+        row_group=row_group,
+        group_names=tuple(names),
+        row_var=row_var,
+        gyro_var=(np.asarray(gyro_white_var) * rate_hz).ravel(),
+        bg_cols=layout.bg.ravel(),
+        consistency_rows=slice(cons_start, cons_start + n_cons),
+        adapt_bodies=adapt_bodies,
+        adapt_n=adapt_n,
+        adapt_indicator=indicator,
+        adapt_trnn=trnn,
+        adapt_cols=tuple(cols_per),
+        t_unit=t_unit_a,
+        t_body=t_body_a,
+        t_src=t_src_a,
+        t_g=t_g,
+        t_sign5=sign5[:, :, None, None],
+        gyro_alignment=np.asarray(gyro_alignment, dtype=np.float64),
+        gyro_alignment_t=np.asarray(gyro_alignment)[t_body_a],
+        m_sum=m_sum,
+        pos_const=np.asarray(pos_const).reshape(-1, 3),
+        const_c=np.asarray(const_c).reshape(-1, 3),
+        vec_alignment=np.asarray(vec_alignment).reshape(-1, 3, 3),
+        groups=ngroups,
+        o_child=o_child,
+        o_parent=np.asarray(o_parent, dtype=np.int64),
+        o_axis=np.asarray([j.axis_parent for j in revolute]).reshape(-1, 3),
+        o_axis_skew=fast_skew(np.asarray([j.axis_parent for j in revolute]).reshape(-1, 3)),
+        o_perp=np.asarray([j.child_perp for j in revolute]).reshape(-1, 3, 2),
+        f_child=f_child,
+        f_parent=np.asarray(f_parent, dtype=np.int64),
+        f_r0t=np.asarray([j.relative_rotation.T for j in fixed]).reshape(-1, 3, 3),
+        c_first=np.asarray(c_first, dtype=np.int64),
+        c_other=np.asarray(c_other, dtype=np.int64),
+        c_proj=np.asarray(c_proj).reshape(-1, 3, 3),
+        c_proj_align=np.asarray(
+            [
+                c_proj[q] @ vec_alignment_rel(vec_alignment, c_first[q], c_other[q])
+                for q in range(len(c_first))
+            ]
+        ).reshape(-1, 3, 3),
+        c_offset=np.asarray(c_offset).reshape(-1, 3),
+        c_valid=valid,
+        const_values=np.concatenate(val_const) if val_const else np.zeros(0),
+        flat_index=np.concatenate(idx_const + idx_var),
+    )
+
+
+def vec_alignment_rel(vec_alignment: FloatArray, first: int, other: int) -> FloatArray:
+    """A_mn between the units of two vectors of one body: A_1mᵀ A_1n, shape (3, 3)."""
+    rel: FloatArray = vec_alignment[first].T @ vec_alignment[other]
+    return rel
+
+
+def inverse_right_jacobian(phi: FloatArray) -> FloatArray:
+    """J_r⁻¹(phi) for phi of shape (B, 3), returns (B, 3, 3)."""
+    th = np.linalg.norm(phi, axis=-1)
+    k = fast_skew(phi)
+    small = th < 1e-4
+    safe = np.where(small, 1.0, th)
+    coef = np.where(
+        small,
+        1.0 / 12.0 + th**2 / 720.0,
+        1.0 / safe**2 - (1.0 + np.cos(safe)) / (2.0 * safe * np.sin(safe)),
+    )
+    out: FloatArray = np.eye(3) + 0.5 * k + coef[:, None, None] * (k @ k)
+    return out
+
+
+def evaluate(
+    model: ObservationModel,
+    state: NominalState,
+    gyro: FloatArray,
+    gyro_jacobian: FloatArray | None = None,
+) -> tuple[FloatArray, FloatArray]:
+    """Constraint values h(x) and the Jacobian H at the nominal state.
+
+    Parameters
+    ----------
+    model
+        Observation structure.
+    state
+        Nominal state.
+    gyro
+        Shape (nb, 3): measured rate of each body's rate gyroscope, its frame, rad/s.
+    gyro_jacobian
+        Shape (nb, 3): the rate used in the velocity rows' u-Jacobian ``A_b [ω]× A_1m B``;
+        default ``gyro`` (the exact derivative). The filter passes a rate whose noise is
+        independent of this sample's (the mean of the neighbouring samples), see below.
+
+    Notes
+    -----
+    With the measured rate in both the residual and the u-Jacobian of a velocity row,
+    the same gyro noise n enters ν (through ``A (n × u)``) and H_u (through ``[n]×``);
+    their correlation biases the update of u by about ``−σ_ω² P_u`` per step: at rest,
+    where u is not observable, it pulls u towards the joint (errors in variables). Using
+    a rate with independent noise in H_u removes that correlation.
+
+    Returns
+    -------
+    h, H
+        Shape (m,) and (m, size).
+    """
+    layout = model.layout
+    n = layout.size
+    m = model.rows
+    att = state.att
+    omega = np.einsum("bij,bj->bi", model.gyro_alignment, gyro - state.bg)
+    w_body = fast_skew(omega)
+    c_vec = np.einsum("vij,vj->vi", model.vec_alignment, state.u)
+    c_t = np.concatenate((c_vec, model.const_c))[model.t_src]
+    a_t = att[model.t_body]
+    w_t = w_body[model.t_body]
+    wc = np.einsum("tij,tj->ti", w_t, c_t)
+    ac = a_t @ np.stack((c_t, wc), axis=-1)
+    pos = state.r[model.t_unit] + ac[..., 0]
+    vel = state.v[model.t_unit] + ac[..., 1]
+    h_pos = model.m_sum @ pos + model.pos_const
+    h_vel = model.m_sum @ vel
+    nterms = c_t.shape[0]
+    x = np.empty((nterms, 5, 3, 3))
+    x[:, 0] = fast_skew(c_t)
+    x[:, 1] = fast_skew(wc)
+    x[:, 2] = x[:, 0] @ model.gyro_alignment_t
+    x[:, 3] = model.t_g
+    if gyro_jacobian is None:
+        x[:, 4] = w_t @ model.t_g
+    else:
+        omega_j = np.einsum("bij,bj->bi", model.gyro_alignment, gyro_jacobian - state.bg)
+        x[:, 4] = fast_skew(omega_j)[model.t_body] @ model.t_g
+    blocks = (a_t[:, None] @ x) * model.t_sign5
+    parts_h = [h_pos.ravel(), h_vel.ravel()]
+    parts_v = [model.const_values, blocks.ravel()]
+    if model.o_child.size:
+        att_ext = np.concatenate((att, np.eye(3)[None]))
+        a_c = att_ext[model.o_child]
+        a_p = att_ext[model.o_parent]
+        w = np.einsum("jik,jk->ji", a_p, model.o_axis)
+        ace = a_c @ model.o_perp
+        parts_h.append(np.einsum("ji,jik->jk", w, ace).ravel())
+        acw = np.einsum("jki,jk->ji", a_c, w)
+        h_c = -(fast_skew(acw) @ model.o_perp)
+        h_p = model.o_axis_skew @ (np.swapaxes(a_p, 1, 2) @ ace)
+        parts_v.append(np.swapaxes(h_c, 1, 2).ravel())
+        parts_v.append(np.swapaxes(h_p, 1, 2).ravel())
+    if model.f_child.size:
+        att_ext = np.concatenate((att, np.eye(3)[None]))
+        a_c = att_ext[model.f_child]
+        a_p = att_ext[model.f_parent]
+        rel = model.f_r0t @ np.swapaxes(a_p, 1, 2) @ a_c
+        phi = matrix_to_rotvec(rel)
+        jinv = inverse_right_jacobian(phi)
+        parts_h.append(phi.ravel())
+        parts_v.append(jinv.ravel())
+        parts_v.append((-(jinv @ np.swapaxes(a_c, 1, 2) @ a_p)).ravel())
+    if model.c_first.size:
+        u = state.u
+        res = np.einsum("qij,qj->qi", model.c_proj, u[model.c_first] - model.c_offset) - np.einsum(
+            "qij,qj->qi", model.c_proj_align, u[model.c_other]
+        )
+        parts_h.append(res.ravel()[model.c_valid])
+    h = np.concatenate(parts_h)
+    values = np.concatenate(parts_v)
+    hmat = np.asarray(
+        np.bincount(model.flat_index, weights=values, minlength=m * n + 1), dtype=np.float64
+    )
+    return h, hmat[: m * n].reshape(m, n)

@@ -1,0 +1,438 @@
+"""Process model of the filter (the paper's eqs. 1–7 and 21) and its Jacobian.
+
+The inputs of a step are the mean of the samples at its two ends (ω̃ and ã: the rate
+and specific force over the step to second order; a rectangle rule on instantaneous
+samples would lag the attitude by Δt/2). For unit n on body b, with
+f_n = A_1n (ã_n − b_a,n) the specific force in the body frame, applied at the mid-step
+attitude A_b exp([½ω_b Δt]×), and a_n = A_mid f_n + g::
+
+    r' = r + v Δt + ½ a_n Δt²          (eq. 1, plus the exact constant-acceleration term)
+    v' = v + a_n Δt                    (eq. 2)
+    b_a' = φ_a b_a,   φ_a = exp(−β_a Δt)            (eq. 6)
+    A_b' = A_b exp([ω_b Δt]×),  ω_b = A_1g (ω̃_g − b_ω)   (eq. 3, multiplicative)
+    b_ω' = φ_ω b_ω                                     (eq. 7)
+    u' = u                                             (eq. 21)
+
+Process noise (continuous densities → discrete variances over Δt):
+
+- accelerometer white noise N_a (m/s²/√Hz): Var δv = N_a² Δt per axis in the unit frame
+  (rotated into the reference frame), with the matching ½Δt and ¼Δt² terms for δr;
+- gyro white noise N_ω (rad/s/√Hz): Var δθ = N_ω² Δt per axis (one sample has variance
+  N² f; the mean of two has half of it, but consecutive steps share a sample, so the
+  full N² Δt is kept: slightly conservative);
+- biases (Gauss-Markov σ, β plus random walk K): Var w = σ²(1 − φ²) + K² Δt;
+- u: none here (the adaptive Q_u of §3.3 is added by the update, see :mod:`ekf`).
+
+The error-state transition F = I + E has E nonzero only inside each body's block
+(bodies couple only through the constraints), which :func:`propagate_covariance` uses.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from imucal.estimation.state import NominalState, StateLayout
+
+FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.int64]
+
+_SKEW_FLAT = np.array([1, 2, 3, 5, 6, 7])
+_SKEW_SRC = np.array([2, 1, 2, 0, 1, 0])
+_SKEW_SIGN = np.array([-1.0, 1.0, 1.0, -1.0, -1.0, 1.0])
+
+
+def skew_into(out: FloatArray, v: FloatArray) -> FloatArray:
+    """Write skew(v) into ``out`` (shape (..., 3, 3), zeros kept on the diagonal)."""
+    flat = out.reshape(*out.shape[:-2], 9)
+    flat[..., _SKEW_FLAT] = v[..., _SKEW_SRC] * _SKEW_SIGN
+    return out
+
+
+def fast_skew(v: FloatArray) -> FloatArray:
+    """skew(v) for v of shape (T, 3), returns (T, 3, 3)."""
+    out = np.zeros((v.shape[0], 9))
+    out[:, _SKEW_FLAT] = v[:, _SKEW_SRC] * _SKEW_SIGN
+    return out.reshape(-1, 3, 3)
+
+
+def rodrigues(phi: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Rotation matrices exp([phi]×) and right Jacobians J_r(phi) for phi of shape (B, 3)."""
+    th2 = np.einsum("bi,bi->b", phi, phi)
+    th = np.sqrt(th2)
+    small = th < 1e-4
+    safe = np.where(small, 1.0, th)
+    a = np.where(small, 1.0 - th2 / 6.0, np.sin(safe) / safe)
+    b = np.where(small, 0.5 - th2 / 24.0, (1.0 - np.cos(safe)) / (safe * safe))
+    c = np.where(small, 1.0 / 6.0 - th2 / 120.0, (1.0 - a) / (safe * safe))
+    k = fast_skew(phi)
+    k2 = k @ k
+    eye = np.eye(3)
+    rot = eye + a[:, None, None] * k + b[:, None, None] * k2
+    jr = eye - b[:, None, None] * k + c[:, None, None] * k2
+    return rot, jr
+
+
+@dataclass(frozen=True)
+class ProcessModel:
+    """Constant parameters of the process model (build with :func:`build_process`).
+
+    Attributes
+    ----------
+    layout
+        Error-state layout.
+    gravity_m_s2
+        Shape (3,), reference frame.
+    alignment
+        Shape (nu, 3, 3), A_1n per unit.
+    gyro_alignment
+        Shape (nb, 3, 3), A_1g of each body's rate gyroscope.
+    accel_white_var, accel_beta, accel_gm_var, accel_rw_var
+        Shape (nu, 3): N_a², β_a, σ_a², K_a² per unit axis.
+    gyro_white_var, gyro_beta, gyro_gm_var, gyro_rw_var
+        Shape (nb, 3): the same for each body's rate gyroscope.
+    e_index
+        Flat indices into the stacked per-body E blocks of the values that
+        :func:`step` returns, in their order.
+    e_offsets
+        Per body, (offset in the stacked E vector, block size d).
+    """
+
+    layout: StateLayout
+    gravity_m_s2: FloatArray
+    alignment: FloatArray
+    gyro_alignment: FloatArray
+    accel_white_var: FloatArray
+    accel_beta: FloatArray
+    accel_gm_var: FloatArray
+    accel_rw_var: FloatArray
+    gyro_white_var: FloatArray
+    gyro_beta: FloatArray
+    gyro_gm_var: FloatArray
+    gyro_rw_var: FloatArray
+    e_index: IntArray
+    e_offsets: tuple[tuple[int, int], ...]
+    e_size: int
+
+    @property
+    def equal_blocks(self) -> bool:
+        """All body blocks have the same size (the batched covariance path applies)."""
+        return len({d for _, d in self.e_offsets}) == 1
+
+
+def _block_index(
+    layout: StateLayout, offsets: list[tuple[int, int]], rows: IntArray, cols: IntArray
+) -> IntArray:
+    """Flat indices in the stacked E vector of a batch of (rows, cols) blocks.
+
+    rows, cols: shape (B, p) and (B, q) global error-state indices, each batch item inside
+    one body block. Returns shape (B, p, q).
+    """
+    out = np.empty((rows.shape[0], rows.shape[1], cols.shape[1]), dtype=np.int64)
+    starts = np.array([s for s, _ in layout.body_blocks])
+    for i in range(rows.shape[0]):
+        b = int(np.searchsorted(starts, rows[i, 0], side="right") - 1)
+        off, d = offsets[b]
+        start = layout.body_blocks[b][0]
+        out[i] = off + (rows[i][:, None] - start) * d + (cols[i][None, :] - start)
+    return out
+
+
+def build_process(
+    layout: StateLayout,
+    gravity_m_s2: FloatArray,
+    alignment: FloatArray,
+    gyro_alignment: FloatArray,
+    accel_noise: dict[str, FloatArray],
+    gyro_noise: dict[str, FloatArray],
+) -> ProcessModel:
+    """Precompute the process model's constants and index arrays.
+
+    Parameters
+    ----------
+    layout
+        Error-state layout.
+    gravity_m_s2
+        Shape (3,).
+    alignment
+        Shape (nu, 3, 3), A_1n.
+    gyro_alignment
+        Shape (nb, 3, 3), A_1g.
+    accel_noise, gyro_noise
+        Keys ``white_var``, ``beta``, ``gm_var``, ``rw_var``: shape (nu, 3) / (nb, 3).
+    """
+    offsets: list[tuple[int, int]] = []
+    total = 0
+    for start, stop in layout.body_blocks:
+        d = stop - start
+        offsets.append((total, d))
+        total += d * d
+    diag3 = np.arange(3)
+    parts = [
+        _block_index(layout, offsets, layout.r, layout.v)[:, diag3, diag3],  # r <- v
+        _block_index(layout, offsets, layout.v, layout.theta[layout.unit_body]),  # v <- θ
+        _block_index(layout, offsets, layout.r, layout.theta[layout.unit_body]),  # r <- θ
+        _block_index(layout, offsets, layout.v, layout.ba),  # v <- b_a
+        _block_index(layout, offsets, layout.r, layout.ba),  # r <- b_a
+        _block_index(layout, offsets, layout.ba, layout.ba)[:, diag3, diag3],  # b_a <- b_a
+        _block_index(layout, offsets, layout.theta, layout.theta),  # θ <- θ
+        _block_index(layout, offsets, layout.theta, layout.bg),  # θ <- b_ω
+        _block_index(layout, offsets, layout.bg, layout.bg)[:, diag3, diag3],  # b_ω <- b_ω
+        _block_index(layout, offsets, layout.v, layout.bg[layout.unit_body]),  # v <- b_ω
+        _block_index(layout, offsets, layout.r, layout.bg[layout.unit_body]),  # r <- b_ω
+    ]
+    return ProcessModel(
+        layout=layout,
+        gravity_m_s2=np.asarray(gravity_m_s2, dtype=np.float64),
+        alignment=np.asarray(alignment, dtype=np.float64),
+        gyro_alignment=np.asarray(gyro_alignment, dtype=np.float64),
+        accel_white_var=accel_noise["white_var"],
+        accel_beta=accel_noise["beta"],
+        accel_gm_var=accel_noise["gm_var"],
+        accel_rw_var=accel_noise["rw_var"],
+        gyro_white_var=gyro_noise["white_var"],
+        gyro_beta=gyro_noise["beta"],
+        gyro_gm_var=gyro_noise["gm_var"],
+        gyro_rw_var=gyro_noise["rw_var"],
+        e_index=np.concatenate([p.ravel() for p in parts]),
+        e_offsets=tuple(offsets),
+        e_size=total,
+    )
+
+
+@dataclass(frozen=True)
+class StepTerms:
+    """What one prediction step needs besides the new nominal state.
+
+    Attributes
+    ----------
+    e_values
+        Values of E = F − I at ``ProcessModel.e_index``.
+    q_accel
+        Shape (nu, 3, 3): Var δv of each unit over the step (reference frame), m²/s².
+    q_theta
+        Shape (nb, 3, 3): Var δθ, rad².
+    q_ba, q_bg
+        Shape (nu, 3) / (nb, 3): bias process variances.
+    dt
+        Step, s.
+    """
+
+    e_values: FloatArray
+    q_accel: FloatArray
+    q_theta: FloatArray
+    q_ba: FloatArray
+    q_bg: FloatArray
+    dt: float
+
+
+def step(
+    model: ProcessModel,
+    state: NominalState,
+    accel_body: FloatArray,
+    gyro: FloatArray,
+    dt: float,
+) -> tuple[NominalState, StepTerms]:
+    """Propagate the nominal state over one step and return E and Q.
+
+    Parameters
+    ----------
+    model
+        Process model.
+    state
+        Nominal state at step k (not modified).
+    accel_body
+        Shape (nu, 3): A_1n ã_n, each unit's measured specific force over the step (mean
+        of the samples at both ends) rotated into its body frame, m/s².
+    gyro
+        Shape (nb, 3): rate of each body's rate gyroscope over the step (mean of the
+        samples at both ends), its own frame, rad/s.
+    dt
+        Step, s.
+
+    Returns
+    -------
+    state, terms
+        Nominal state at k+1; the Jacobian and noise terms.
+    """
+    layout = model.layout
+    ub = layout.unit_body
+    align = model.alignment
+    omega = np.einsum("bij,bj->bi", model.gyro_alignment, gyro - state.bg)
+    nbody = omega.shape[0]
+    rot_all, jr_all = rodrigues(np.concatenate((0.5 * dt * omega, dt * omega)))
+    rot_half, jr_half = rot_all[:nbody], jr_all[:nbody]
+    rot, jr = rot_all[nbody:], jr_all[nbody:]
+    # specific force in the body frame, applied at the mid-step attitude
+    f_body = accel_body - np.einsum("nij,nj->ni", align, state.ba)
+    att_mid = state.att @ rot_half
+    a_unit = att_mid[ub]
+    accel_ref = np.einsum("nij,nj->ni", a_unit, f_body) + model.gravity_m_s2
+    phi_a = np.exp(-model.accel_beta * dt)
+    phi_g = np.exp(-model.gyro_beta * dt)
+    new = NominalState(
+        r=state.r + state.v * dt + (0.5 * dt * dt) * accel_ref,
+        v=state.v + accel_ref * dt,
+        ba=state.ba * phi_a,
+        att=state.att @ rot,
+        bg=state.bg * phi_g,
+        u=state.u,
+    )
+    # Jacobian blocks (E = F - I)
+    c_unit = a_unit @ align  # A_mid A_1n
+    af = a_unit @ fast_skew(f_body)  # A_mid [f]x
+    v_theta = -(af @ np.swapaxes(rot_half, 1, 2)[ub]) * dt
+    v_bg = (af @ (jr_half @ model.gyro_alignment)[ub]) * (0.5 * dt * dt)
+    v_ba = -c_unit * dt
+    nu = ub.shape[0]
+    e_values = np.concatenate(
+        (
+            np.full(3 * nu, dt),
+            v_theta.ravel(),
+            (0.5 * dt) * v_theta.ravel(),
+            v_ba.ravel(),
+            (0.5 * dt) * v_ba.ravel(),
+            (phi_a - 1.0).ravel(),
+            (np.swapaxes(rot, 1, 2) - np.eye(3)).ravel(),
+            (-(jr @ model.gyro_alignment) * dt).ravel(),
+            (phi_g - 1.0).ravel(),
+            v_bg.ravel(),
+            (0.5 * dt) * v_bg.ravel(),
+        )
+    )
+    q_accel = (c_unit * model.accel_white_var[:, None, :]) @ np.swapaxes(c_unit, 1, 2) * dt
+    ga = model.gyro_alignment
+    q_theta = (ga * model.gyro_white_var[:, None, :]) @ np.swapaxes(ga, 1, 2) * dt
+    q_ba = model.accel_gm_var * (1.0 - phi_a * phi_a) + model.accel_rw_var * dt
+    q_bg = model.gyro_gm_var * (1.0 - phi_g * phi_g) + model.gyro_rw_var * dt
+    return new, StepTerms(
+        e_values=e_values, q_accel=q_accel, q_theta=q_theta, q_ba=q_ba, q_bg=q_bg, dt=dt
+    )
+
+
+def e_blocks(model: ProcessModel, terms: StepTerms) -> list[FloatArray]:
+    """The per-body dense E blocks, shape (d_b, d_b) each."""
+    stacked = np.zeros(model.e_size)
+    stacked[model.e_index] = terms.e_values
+    return [stacked[off : off + d * d].reshape(d, d) for off, d in model.e_offsets]
+
+
+def transition_matrix(model: ProcessModel, terms: StepTerms) -> FloatArray:
+    """Dense error-state transition F = I + E, shape (size, size) (for tests/baselines)."""
+    n = model.layout.size
+    f = np.eye(n)
+    for (start, stop), block in zip(model.layout.body_blocks, e_blocks(model, terms), strict=True):
+        f[start:stop, start:stop] += block
+    return f
+
+
+def noise_matrix(model: ProcessModel, terms: StepTerms) -> FloatArray:
+    """Dense process noise Q over the step, shape (size, size)."""
+    layout = model.layout
+    q = np.zeros((layout.size, layout.size))
+    dt = terms.dt
+    for n in range(len(layout.units)):
+        rv = layout.r[n], layout.v[n]
+        qa = terms.q_accel[n]
+        q[np.ix_(rv[1], rv[1])] += qa
+        q[np.ix_(rv[0], rv[1])] += 0.5 * dt * qa
+        q[np.ix_(rv[1], rv[0])] += 0.5 * dt * qa
+        q[np.ix_(rv[0], rv[0])] += 0.25 * dt * dt * qa
+        q[layout.ba[n], layout.ba[n]] += terms.q_ba[n]
+    for b in range(len(layout.bodies)):
+        q[np.ix_(layout.theta[b], layout.theta[b])] += terms.q_theta[b]
+        q[layout.bg[b], layout.bg[b]] += terms.q_bg[b]
+    return q
+
+
+@dataclass(frozen=True)
+class NoiseIndex:
+    """Flat indices into P (size × size) where the process noise terms are added."""
+
+    vv: IntArray  # (nu, 3, 3)
+    rv: IntArray
+    vr: IntArray
+    rr: IntArray
+    ba: IntArray  # (nu, 3)
+    theta: IntArray  # (nb, 3, 3)
+    bg: IntArray  # (nb, 3)
+    all: IntArray  # all of the above, raveled in this order (unique indices)
+
+
+def noise_index(layout: StateLayout) -> NoiseIndex:
+    """Precompute :class:`NoiseIndex` for a layout."""
+    n = layout.size
+
+    def blk(rows: IntArray, cols: IntArray) -> IntArray:
+        return rows[:, :, None] * n + cols[:, None, :]
+
+    parts = {
+        "vv": blk(layout.v, layout.v),
+        "rv": blk(layout.r, layout.v),
+        "vr": blk(layout.v, layout.r),
+        "rr": blk(layout.r, layout.r),
+        "ba": layout.ba * (n + 1),
+        "theta": blk(layout.theta, layout.theta),
+        "bg": layout.bg * (n + 1),
+    }
+    return NoiseIndex(**parts, all=np.concatenate([v.ravel() for v in parts.values()]))
+
+
+def propagate_covariance(
+    model: ProcessModel, index: NoiseIndex, p: FloatArray, terms: StepTerms
+) -> FloatArray:
+    """P⁻ = F P Fᵀ + Q using the block structure of F = I + E.
+
+    Only the rows and columns of each body's block change through E; the cost is
+    O(d_b · size²) per body instead of O(size³).
+
+    Parameters
+    ----------
+    model, index
+        Process model and noise indices.
+    p
+        Shape (size, size), covariance at step k (not modified).
+    terms
+        From :func:`step`.
+
+    Returns
+    -------
+    Shape (size, size), the predicted covariance.
+    """
+    stacked = np.zeros(model.e_size)
+    stacked[model.e_index] = terms.e_values
+    m = p.copy()
+    blocks = model.layout.body_blocks
+    if model.equal_blocks:
+        nb = len(blocks)
+        d = model.e_offsets[0][1]
+        end = nb * d
+        e3 = stacked.reshape(nb, d, d)
+        rows = m[:end].reshape(nb, d, -1)
+        rows += e3 @ rows
+        n = m.shape[0]
+        cols = m[:, :end].reshape(n, nb, d).transpose(1, 0, 2)
+        m[:, :end] += (cols @ e3.transpose(0, 2, 1)).transpose(1, 0, 2).reshape(n, end)
+    else:
+        eb = [stacked[off : off + d * d].reshape(d, d) for off, d in model.e_offsets]
+        for (start, stop), e in zip(blocks, eb, strict=True):
+            m[start:stop] += e @ m[start:stop]
+        for (start, stop), e in zip(blocks, eb, strict=True):
+            m[:, start:stop] += m[:, start:stop] @ e.T
+    flat = m.reshape(-1)
+    dt = terms.dt
+    qa = terms.q_accel.ravel()
+    flat[index.all] += np.concatenate(
+        (
+            qa,
+            (0.5 * dt) * qa,
+            (0.5 * dt) * qa,
+            (0.25 * dt * dt) * qa,
+            terms.q_ba.ravel(),
+            terms.q_theta.ravel(),
+            terms.q_bg.ravel(),
+        )
+    )
+    return m
