@@ -249,3 +249,18 @@ def test_gap_during_a_move_is_refused(cli_runner, tmp_path: Path) -> None:  # ty
         cli, ["align", str(folder / "imu0.csv"), "-o", str(out), "--allow-gaps", "--gyro", "bias"]
     )
     assert bias_only.exit_code == 0, bias_only.stderr
+
+
+def test_gyro_saturation_during_a_move_is_refused(cli_runner, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    folder = _simulate(tmp_path / "gsat", units=("imu0",))
+    log = read_log(folder / "imu0.csv")
+    assert log.gyro is not None
+    gyro = log.gyro.copy()
+    level = 0.6 * np.abs(gyro[:, 2]).max()  # rad/s: clips the fastest turns about z
+    gyro[:, 2] = np.clip(gyro[:, 2], -level, level)
+    _rewrite(folder / "imu0.csv", gyro=gyro)
+    result = cli_runner.invoke(
+        cli, ["align", str(folder / "imu0.csv"), "-o", str(tmp_path / "c.yaml")]
+    )
+    assert result.exit_code == 1, result.stderr
+    assert "gyroscope axis z is saturated during the move" in result.stderr

@@ -262,6 +262,7 @@ def fit_gyro_moves(
     raw_unit: str | None = "rad/s",
     unit: str = "unit",
     min_axis_rotation_deg: float = MIN_AXIS_ROTATION_DEG,
+    use_moves: npt.NDArray[np.bool_] | None = None,
 ) -> GyroFit:
     """Calibrate a gyroscope from the moves between static poses.
 
@@ -285,6 +286,9 @@ def fit_gyro_moves(
         Unit name for messages.
     min_axis_rotation_deg
         Each calibrated axis must turn at least this much in total during the moves.
+    use_moves
+        Shape (P − 1,): which moves enter the fit (default all); residuals are reported
+        for every move.
 
     Returns
     -------
@@ -306,9 +310,13 @@ def fit_gyro_moves(
     target = d[moves.after]
     m0 = np.eye(3) if raw_unit == "rad/s" else _initial_scale(moves, bias, d) * np.eye(3)
 
+    used = np.ones(moves.count, dtype=bool) if use_moves is None else np.asarray(use_moves)
+    if used.shape != (moves.count,) or np.count_nonzero(used) < 4:
+        raise CalibrationError(f"{unit}: gyroscope needs at least 4 moves in the fit")
+
     def residuals(p: FloatArray) -> FloatArray:
         pred = predicted_directions(moves, p.reshape(3, 3), bias, d)
-        out: FloatArray = (pred - target).ravel()
+        out: FloatArray = (pred - target)[used].ravel()
         return out
 
     before = _angles_deg(predicted_directions(moves, m0, bias, d), target)
@@ -330,8 +338,8 @@ def fit_gyro_moves(
         grad = np.zeros(9)
         grad[i::3] = col / np.linalg.norm(col)  # entries (r, i) at index 3r + i
         scale_sigma[i] = math.sqrt(max(grad @ cov @ grad, 0.0)) / np.linalg.norm(col)
-    rates = (moves.raw[:, :-1] - bias) @ matrix.T
-    axis_rotation = np.degrees(np.sum(np.abs(rates) * moves.dt_s[..., None], axis=(0, 1)))
+    rates = (moves.raw[used, :-1] - bias) @ matrix.T
+    axis_rotation = np.degrees(np.sum(np.abs(rates) * moves.dt_s[used][..., None], axis=(0, 1)))
     weak = [
         f"{name} ({axis_rotation[i]:.0f}°)"
         for i, name in enumerate("xyz")

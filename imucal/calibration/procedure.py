@@ -53,7 +53,7 @@ from imucal.calibration.static import (
 )
 from imucal.errors import CalibrationError
 from imucal.io.logs import ImuLog
-from imucal.io.validation import find_gaps
+from imucal.io.validation import find_gaps, find_saturation
 from imucal.simulate.sensors import STANDARD_GRAVITY
 
 FloatArray = npt.NDArray[np.float64]
@@ -498,6 +498,16 @@ def calibrate_body(
                     unit=unit,
                     min_axis_rotation_deg=settings.min_axis_rotation_deg,
                 )
+                _check_gyro_saturation(
+                    unit,
+                    t_ns,
+                    gyro,
+                    rest_slice,
+                    intervals,
+                    fits[unit].directions,
+                    gyro_fit,
+                    log.gyro_unit,
+                )
                 correction = gyro_fit.correction
             elif settings.gyro_mode == "bias":
                 if log.gyro_unit != "rad/s":
@@ -607,6 +617,66 @@ def calibrate_body(
         raw_accel=body.accel,
     )
     return result, results, warnings
+
+
+def _check_gyro_saturation(
+    unit: str,
+    t_ns: IntArray,
+    gyro: FloatArray,
+    rest: slice,
+    intervals: list[StaticInterval],
+    directions: FloatArray,
+    fit: GyroFit,
+    raw_unit: str | None,
+) -> None:
+    """Refuse a gyro that clips during a move, when the moves show it.
+
+    Candidates are moves with a flat run of at least 3 samples at an axis' extreme value
+    (``find_saturation``). The fit is repeated without them; a candidate whose gravity
+    direction then misses by more than 10x the median of the others (and 0.2°) clipped.
+    """
+    saturation = find_saturation(gyro, min_run=3)
+    if not saturation.any:
+        return
+    candidates: dict[int, int] = {}
+    for axis in range(3):
+        clipped = (gyro[:, axis] == saturation.low[axis]) | (gyro[:, axis] == saturation.high[axis])
+        for move, (a, b) in enumerate(itertools.pairwise(intervals)):
+            seg = clipped[a.stop : b.start].astype(np.int64)
+            if seg.size >= 3 and np.convolve(seg, np.ones(3, dtype=np.int64), "valid").max() >= 3:
+                candidates.setdefault(move, axis)
+    if not candidates:
+        return
+    use = np.ones(len(intervals) - 1, dtype=bool)
+    use[list(candidates)] = False
+    if np.count_nonzero(use) < 4:
+        move, axis = next(iter(candidates.items()))
+        raise CalibrationError(
+            f"{unit}: gyroscope axis {'xyz'[axis]} sits at its extreme value during "
+            f"{len(candidates)} moves (saturated?); too few moves are left without them"
+        )
+    refit = fit_gyro_moves(
+        t_ns,
+        gyro,
+        rest,
+        intervals,
+        directions,
+        raw_unit=raw_unit,
+        unit=unit,
+        min_axis_rotation_deg=0.0,
+        use_moves=use,
+    )
+    residual = refit.move_residual_deg
+    limit = max(10.0 * float(np.median(residual[use])), 0.2)
+    for move, axis in sorted(candidates.items()):
+        if residual[move] > limit:
+            a, b = intervals[move], intervals[move + 1]
+            raise CalibrationError(
+                f"{unit}: gyroscope axis {'xyz'[axis]} is saturated during the move after "
+                f"static pose {move} (t = {a.end_ns} .. {b.start_ns} ns): it sits at its "
+                f"extreme value, and the move misses the next pose by {residual[move]:.2f}° "
+                "when fitted without it; turn more slowly or use a larger range"
+            )
 
 
 def _check_gaps_in_moves(
