@@ -74,6 +74,26 @@ def measurement_noise(model: ObservationModel, hmat: FloatArray) -> FloatArray:
     return r
 
 
+def adaptive_factors(model: ObservationModel, nu: FloatArray, s: FloatArray) -> FloatArray:
+    """μ_i = max(0, tr((ν_i ν_iᵀ − L_i) N_i) / tr(N_i N_i)) per adapted body (m²).
+
+    Parameters
+    ----------
+    model
+        Observation structure (consistency rows, N_i).
+    nu
+        Shape (m,), innovations.
+    s
+        Shape (m, m), innovation covariance without Q_u (its consistency block is L).
+    """
+    rows = model.consistency_rows
+    nu_c = nu[rows]
+    quad = model.adapt_indicator @ (nu_c * (model.adapt_n @ nu_c))
+    lin = model.adapt_indicator @ np.sum(s[rows, rows] * model.adapt_n, axis=1)
+    mu: FloatArray = np.maximum((quad - lin) / model.adapt_trnn, 0.0)
+    return mu
+
+
 def update(
     model: ObservationModel,
     state: NominalState,
@@ -109,11 +129,7 @@ def update(
     s += measurement_noise(model, hmat)
     mu = np.zeros(len(model.adapt_bodies))
     if adaptive and model.adapt_bodies:
-        rows = model.consistency_rows
-        nu_c = nu[rows]
-        quad = model.adapt_indicator @ (nu_c * (model.adapt_n @ nu_c))
-        lin = model.adapt_indicator @ np.sum(s[rows, rows] * model.adapt_n, axis=1)
-        mu = np.maximum((quad - lin) / model.adapt_trnn, 0.0)
+        mu = adaptive_factors(model, nu, s)
         if np.any(mu > 0.0):
             p = p.copy()
             for i, cols in enumerate(model.adapt_cols):
