@@ -100,3 +100,12 @@ def test_parallel_directions_are_refused() -> None:
         align_units(d, d, names=("imu0", "imu1"))
     with pytest.raises(CalibrationError, match="at least 3 common poses"):
         align_units(d[:2], d[:2])
+
+
+def test_scipy_sensitivity_equals_the_explicit_information() -> None:
+    rng = np.random.default_rng(9)
+    d_n = fibonacci_sphere(20)
+    d_m = _perturb(Rotation.from_rotvec([1.0, -0.5, 0.2]).apply(d_n), 1e-3, rng)
+    via_scipy = wahba(d_m, d_n, unit_vectors=True).covariance_rad2
+    explicit = wahba(d_m, d_n, unit_vectors=False).covariance_rad2  # same formula, 3 dof
+    np.testing.assert_allclose(via_scipy, explicit * (3 * 20 - 3) / (2 * 20 - 3), rtol=1e-6)

@@ -76,15 +76,20 @@ def wahba(a: FloatArray, b: FloatArray, *, unit_vectors: bool) -> WahbaEstimate:
     a = np.asarray(a, dtype=np.float64)
     b = np.asarray(b, dtype=np.float64)
     count = a.shape[0]
-    rotation, _ = Rotation.align_vectors(a, b)
+    if unit_vectors:
+        # scipy's sensitivity matrix is (Σ (I − v vᵀ))⁻¹ for unit weights and vectors.
+        rotation, _, sensitivity = Rotation.align_vectors(a, b, return_sensitivity=True)
+    else:
+        rotation, _ = Rotation.align_vectors(a, b)
     v = rotation.apply(b)
     resid = a - v
     dof_per = 2 if unit_vectors else 3
     dof = max(dof_per * count - 3, 1)
     s2 = float(np.sum(resid**2)) / dof
-    norms = np.sum(v * v, axis=1)
-    info = norms.sum() * np.eye(3) - v.T @ v
-    cov = s2 * np.linalg.inv(info)
+    if not unit_vectors:
+        norms = np.sum(v * v, axis=1)
+        sensitivity = np.linalg.inv(norms.sum() * np.eye(3) - v.T @ v)
+    cov = s2 * np.asarray(sensitivity, dtype=np.float64)
     return WahbaEstimate(
         matrix=rotation.as_matrix(),
         covariance_rad2=cov,
