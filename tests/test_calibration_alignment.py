@@ -108,4 +108,6 @@ def test_scipy_sensitivity_equals_the_explicit_information() -> None:
     d_m = _perturb(Rotation.from_rotvec([1.0, -0.5, 0.2]).apply(d_n), 1e-3, rng)
     via_scipy = wahba(d_m, d_n, unit_vectors=True).covariance_rad2
     explicit = wahba(d_m, d_n, unit_vectors=False).covariance_rad2  # same formula, 3 dof
-    np.testing.assert_allclose(via_scipy, explicit * (3 * 20 - 3) / (2 * 20 - 3), rtol=1e-6)
+    expected = explicit * (3 * 20 - 3) / (2 * 20 - 3)
+    # scipy linearises about the measured rather than the rotated vectors: equal to O(σ).
+    np.testing.assert_allclose(via_scipy, expected, rtol=0, atol=2e-3 * np.max(np.diag(expected)))
