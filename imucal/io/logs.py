@@ -301,6 +301,11 @@ def round_significant(values: FloatArray, digits: int) -> FloatArray:
         Significant digits, 1..17.
     """
     x = np.asarray(values, dtype=np.float64)
+    if digits >= 17:  # 17 significant digits identify every float64
+        return x.copy()
+    if digits == 16:  # the scaled integers below would pass 2**53: format each value
+        flat = [float(f"{v:.16g}") for v in x.ravel()]
+        return np.array(flat, dtype=np.float64).reshape(x.shape)
     with np.errstate(divide="ignore", invalid="ignore"):
         exponent = np.floor(np.log10(np.abs(x)))
     exponent[~np.isfinite(exponent)] = 0.0
@@ -311,7 +316,11 @@ def round_significant(values: FloatArray, digits: int) -> FloatArray:
     with np.errstate(over="ignore", invalid="ignore"):
         out[up] = np.rint(x[up] * scale[up]) / scale[up]
         out[~up] = np.rint(x[~up] / scale[~up]) * scale[~up]
-    keep = ~np.isfinite(out)  # overflow of x * scale near the float64 limit
+    # beyond 1e22 a power of ten is inexact in float64 (and subnormals, overflow): use text
+    extreme = (np.abs(digits - 1 - exponent) > 22) | (~np.isfinite(out) & np.isfinite(x))
+    for index in zip(*np.nonzero(extreme), strict=True):
+        out[index] = float(f"{x[index]:.{digits}g}")
+    keep = ~np.isfinite(x)
     out[keep] = x[keep]
     return out
 

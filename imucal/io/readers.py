@@ -4,11 +4,15 @@
 reports problems with file and line; nothing is silently dropped, reordered or
 interpolated.
 
-Text logs (``.csv``, ``.csv.gz``, ``.txt`` ...) are read in blocks of a few MB, each
-parsed by pyarrow (fast, multi-threaded) with exact types: timestamps straight to int64
-(decimal seconds are converted digit by digit, never through float64). When pyarrow
-rejects a block, the block is parsed again line by line in Python, which either reads
-it (pyarrow is stricter than needed, e.g. ``+5``) or names the first bad line. Memory
+Text logs (``.csv``, ``.csv.gz``, ``.txt`` ...) with a one-character delimiter and no
+comment marker stream through pyarrow's CSV reader (multi-threaded, correctly rounded
+floats) straight into preallocated output arrays, with exact types: timestamps go to
+int64 directly, and decimal seconds are converted digit by digit, never through float64.
+Row k is line k after the header, so NaN cells and bad timestamps are located exactly
+on this path. When pyarrow rejects anything (a wrong column count, a non-numeric cell,
+``+5``), the file is read again in blocks of a few MB, each parsed by pyarrow and, if
+rejected, line by line in Python, which either reads it or names the first bad line.
+Whitespace-delimited and commented files take that block path from the start. Memory
 stays bounded by the output arrays plus one block.
 """
 
@@ -762,15 +766,15 @@ def _read_blocks(stream: IO[bytes], path: Path, plan: _Plan, line_no: int, capac
         check_increasing(block.t_ns, previous, sink.rows, locator, path)
         if block.t_ns.size:
             previous = int(block.t_ns[-1])
-            sink.append(block.t_ns, [block.values[:, j] for j in range(block.values.shape[1])])
+            sink.append(block.t_ns, block.columns)
         line_no += n_lines
     return sink.finish(plan, locator)
 
 
 @dataclass
 class _Block:
-    t_ns: IntArray
-    values: FloatArray  # (n, k) in plan.value_columns order
+    t_ns: IntArray  # (n,)
+    columns: list[FloatArray]  # (n,) each, in plan.value_columns order
 
 
 _WS_EDGES = re.compile(rb"(?m)^[ \t]+|[ \t]+(?=\r?$)")
@@ -801,7 +805,7 @@ def _parse_block(
     if block is None:
         block = _parse_exact(data, first_line, plan, path)
         return block, kept_lines
-    _check_finite(block, data, first_line, kept_lines, plan, path)
+    _check_finite(block, first_line, kept_lines, plan, path)
     return block, kept_lines
 
 
@@ -810,41 +814,20 @@ def _parse_fast(text: bytes, plan: _Plan) -> _Block | None:
     import pyarrow as pa
     import pyarrow.csv as pacsv
 
-    names = [f"c{k}" for k in range(plan.n_columns)]
-    tick = plan.layout.tick_ns
-    types: dict[str, Any] = {names[plan.time]: pa.int64() if tick == 1 else pa.string()}
-    for col in plan.value_columns:
-        types[names[col]] = pa.float64()
+    read_options, parse_options, convert_options, include = _arrow_options(plan)
     try:
         table = pacsv.read_csv(
             io.BytesIO(text),
-            read_options=pacsv.ReadOptions(column_names=names, use_threads=True),
-            parse_options=pacsv.ParseOptions(
-                delimiter=plan.layout.delimiter or ",", ignore_empty_lines=False
-            ),
-            convert_options=pacsv.ConvertOptions(
-                column_types=types,
-                include_columns=[names[plan.time]] + [names[c] for c in plan.value_columns],
-                null_values=[],
-                strings_can_be_null=False,
-                quoted_strings_can_be_null=False,
-            ),
+            read_options=read_options,
+            parse_options=parse_options,
+            convert_options=convert_options,
         )
     except (pa.ArrowInvalid, pa.ArrowNotImplementedError):
         return None
-    time_col = table.column(0)
-    if tick == 1:
-        t_ns = time_col.to_numpy().astype(np.int64, copy=False)
-    else:
-        converted = _decimal_ticks_to_ns(time_col, tick)
-        if converted is None:
-            return None
-        t_ns = converted
-    k = len(plan.value_columns)
-    values = np.empty((t_ns.size, k))
-    for j in range(k):
-        values[:, j] = table.column(1 + j).to_numpy()
-    return _Block(np.ascontiguousarray(t_ns), values)
+    arrays = _batch_arrays(table, plan, include)
+    if arrays is None:
+        return None
+    return _Block(*arrays)
 
 
 def _decimal_ticks_to_ns(column: Any, tick: int) -> IntArray | None:
@@ -891,28 +874,18 @@ def _decimal_ticks_to_ns(column: Any, tick: int) -> IntArray | None:
 
 def _check_finite(
     block: _Block,
-    data: bytes,
     first_line: int,
     kept_lines: IntArray | None,
     plan: _Plan,
     path: Path,
 ) -> None:
-    finite = np.isfinite(block.values)
-    if finite.all():
+    bad = _first_nonfinite(block.columns)
+    if bad is None:
         return
-    row, j = (int(v) for v in np.argwhere(~finite)[0])
+    row, j = bad
     line = int(kept_lines[row]) if kept_lines is not None else first_line + row
-    col = plan.value_columns[j]
-    raw_line = data.split(b"\n")[line - first_line].decode("utf-8", errors="replace")
-    cells = _split_cells(raw_line.rstrip("\r"), plan.layout.delimiter)
-    cell = cells[col].strip() if col < len(cells) else ""
-    count = int((~finite).sum())
-    raise LogError(
-        f"column {plan.names[col]!r}: expected a finite number, got {cell!r}"
-        + (f" ({count} such cells in this block)" if count > 1 else ""),
-        path=path,
-        line=line,
-    )
+    count = int(sum((~np.isfinite(c)).sum() for c in block.columns))
+    raise _nonfinite_error(path, line, plan, j, count)
 
 
 def _parse_exact(data: bytes, first_line: int, plan: _Plan, path: Path) -> _Block:
@@ -945,7 +918,7 @@ def _parse_exact(data: bytes, first_line: int, plan: _Plan, path: Path) -> _Bloc
         t_list.append(_time_cell(cells[plan.time].strip(), tick, plan.names[plan.time], path, line))
         v_list.append([_float_cell(cells[c].strip(), plan.names[c], path, line) for c in cols])
     values = np.array(v_list, dtype=np.float64).reshape(len(v_list), len(cols))
-    return _Block(np.array(t_list, dtype=np.int64), values)
+    return _Block(np.array(t_list, dtype=np.int64), [values[:, j] for j in range(len(cols))])
 
 
 def _float_cell(cell: str, name: str, path: Path, line: int) -> float:
