@@ -342,6 +342,9 @@ def _turntable_segments(
     min_samples: int,
     mode: GyroMode,
 ) -> list[TurntableSegment]:
+    """Turntable segments: each move between poses (known angle), or the steady parts
+    (gyro variance below 4x the rest's) turning faster than 20x the rest noise (known
+    rate)."""
     if mode == "turntable-angle":
         return [TurntableSegment(a.stop - 1, b.start + 1) for a, b in itertools.pairwise(intervals)]
     rest_values = gyro[: rest.n_samples]
