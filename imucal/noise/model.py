@@ -53,8 +53,19 @@ GM_PEAK_RATIO = 0.6174
 GM_PEAK_TAU_RATIO = 1.8926
 #: Likelihood-ratio thresholds (Δχ²) for keeping a one- and a two-parameter term (3σ).
 KEEP_DCHI2 = {1: 9.0, 2: 11.83}
+#: Variance inflation for octave-spaced overlapping estimates: neighbouring points share
+#: data, so their errors are correlated and χ² overstates the information. Calibrated by
+#: Monte-Carlo on 24-h simulated records (the validation tests check the reported
+#: uncertainties against the spread of many runs); denser tau grids multiply it by the
+#: points per octave. Δχ² is divided by it and the covariance multiplied by it.
+CORRELATION_FACTOR = 3.0
 #: A term whose share of the model AVAR stays below this at every tau is dropped.
 MIN_SHARE = 0.05
+
+#: A term tried only once another is in the model: a ramp shows beyond a random walk,
+#: quantization below white noise (otherwise a ramp would stand in for a random walk on
+#: the few long-tau points where they compete).
+PREREQUISITE = {"rate_ramp": "random_walk", "quantization": "white_noise_density"}
 
 IEEE_TERMS = (
     "quantization",
@@ -377,6 +388,116 @@ def _start_without(current: dict[str, float], rest: Sequence[str]) -> dict[str, 
     return start
 
 
+def _gm_at_edge(problem: _Problem, tau_c: float) -> bool:
+    lo, hi = problem.tau_c_bounds
+    return tau_c <= lo * 1.001 or tau_c >= hi * 0.999
+
+
+def _shares(problem: _Problem, names: Sequence[str], theta: FloatArray) -> dict[str, float]:
+    """Largest share of the model AVAR each term reaches over the taus."""
+    current = _theta_dict(names, theta)
+    model = np.maximum(problem.model(names, theta), 1e-300)
+    out = {}
+    for name in names:
+        tc = current.get("tau_c") if name == "gauss_markov" else None
+        column = problem.columns([name], tc)[:, 0]
+        out[name] = float(np.max(current[name] * column / model))
+    return out
+
+
+def _select(
+    problem: _Problem, candidates: Sequence[str], tau: FloatArray, correlation: float
+) -> tuple[list[str], FloatArray, float, FloatArray, dict[str, str]]:
+    """Stepwise model selection: add terms while they pay, then drop any that do not.
+
+    A term is added when it lowers χ² by more than ``KEEP_DCHI2`` (3σ likelihood ratio,
+    χ² scaled by the misfit when χ²/dof > 1), reaches ``MIN_SHARE`` of the curve
+    somewhere and, for the Gauss-Markov term, puts its hump inside the curve. Forward
+    selection prefers the plain explanation (a random walk) over an equivalent pair
+    (a long Gauss-Markov plus a ramp).
+    """
+    span = f"between tau {tau[0]:.3g} s and {tau[-1]:.3g} s"
+    reasons: dict[str, str] = {}
+    best: tuple[float, list[str], FloatArray, FloatArray] | None = None
+    for name in candidates:
+        th, c2, jc = _fit(problem, [name])
+        if name == "gauss_markov" and _gm_at_edge(problem, math.exp(th[1])):
+            continue
+        if best is None or c2 < best[0]:
+            best = (c2, [name], th, jc)
+    if best is None:
+        raise NoiseError("no single noise term can describe the curve")
+    chi2, active, theta, jac = best
+    # misfit scale from the most flexible model: a poor intermediate model must not
+    # make every improvement look small
+    _, chi2_full, _ = _fit(problem, list(candidates))
+    inflation = max(1.0, chi2_full / max(1, tau.size - len(candidates) - 1))
+    while True:
+        trials = []
+        for name in candidates:
+            if name in active:
+                continue
+            needs = PREREQUISITE.get(name)
+            if needs is not None and needs in candidates and needs not in active:
+                reasons[name] = f"not tried: it enters only on top of {needs}"
+                continue
+            names = [n for n in ALL_TERMS if n in active or n == name]
+            th, c2, jc = _fit(problem, names)
+            delta = (chi2 - c2) / inflation / correlation
+            n_par = 2 if name == "gauss_markov" else 1
+            share = _shares(problem, names, th)[name]
+            if name == "gauss_markov" and _gm_at_edge(problem, math.exp(th[-1])):
+                reasons[name] = (
+                    f"no Gauss-Markov hump inside the curve: the best correlation time "
+                    f"({math.exp(th[-1]):.3g} s) runs to the edge of what the taus show"
+                )
+            elif share < MIN_SHARE:
+                reasons[name] = f"never more than {100 * share:.1f} % of the Allan variance {span}"
+            elif delta < KEEP_DCHI2[n_par]:
+                reasons[name] = (
+                    f"not supported by the curve: adding it lowers the misfit by only "
+                    f"{delta:.1f} (threshold {KEEP_DCHI2[n_par]:.1f}, 3 sigma)"
+                )
+            else:
+                trials.append((delta, name, names, th, c2, jc))
+        if not trials:
+            break
+        _, name, active, theta, chi2, jac = max(trials, key=lambda t: t[0])
+        reasons.pop(name, None)
+    # backward check: a term made redundant by later ones goes again
+    changed = True
+    while changed and len(active) > 1:
+        changed = False
+        current = _theta_dict(active, theta)
+        for name in list(active):
+            rest = [n for n in active if n != name]
+            th, c2, jc = _fit(problem, rest, _start_without(current, rest))
+            n_par = 2 if name == "gauss_markov" else 1
+            delta = (c2 - chi2) / inflation / correlation
+            if delta < KEEP_DCHI2[n_par]:
+                reasons[name] = (
+                    f"made redundant by the other terms: dropping it raises the misfit by "
+                    f"only {delta:.1f} (threshold {KEEP_DCHI2[n_par]:.1f}, 3 sigma)"
+                )
+                active, theta, chi2, jac = rest, th, c2, jc
+                changed = True
+                break
+    if "gauss_markov" in active and _gm_at_edge(problem, math.exp(theta[-1])):
+        # the hump slid out of the curve while other terms were fitted: select again
+        # without it
+        rest = [n for n in candidates if n != "gauss_markov"]
+        edge = math.exp(theta[-1])
+        active, theta, chi2, jac, reasons = _select(problem, rest, tau, correlation)
+        reasons["gauss_markov"] = (
+            f"no Gauss-Markov hump inside the curve: the best correlation time "
+            f"({edge:.3g} s) runs to the edge of what the taus show"
+        )
+    for name in candidates:
+        if name not in active and name not in reasons:
+            reasons[name] = "not supported by the curve"
+    return active, theta, chi2, jac, reasons
+
+
 def fit_noise(
     tau_s: FloatArray,
     avar: FloatArray,
@@ -428,72 +549,23 @@ def fit_noise(
         target=np.log(var) - (digamma(half) - np.log(half)),
         scale=np.sqrt(polygamma(1, half)),
         dt_s=dt_s,
-        tau_c_bounds=(float(tau[0]) / 2.0, float(tau[-1]) * 2.0),
+        # the Gauss-Markov hump (peak at 1.8926 tau_c) must lie inside the curve, with
+        # points on both sides: otherwise it is a random walk or white noise by another name
+        tau_c_bounds=(float(tau[2]) / GM_PEAK_TAU_RATIO, float(tau[-2]) / GM_PEAK_TAU_RATIO),
     )
     if points_per_octave is None:
         span = math.log2(tau[-1] / tau[0]) if tau[-1] > tau[0] else 1.0
         points_per_octave = max(1.0, (tau.size - 1) / max(span, 1e-9))
-    active = [t for t in ALL_TERMS if t in terms]
-    absent: dict[str, str] = {}
-    theta, chi2, jac = _fit(problem, active)
-    while active:
-        current = _theta_dict(active, theta)
-        if "gauss_markov" in active:
-            lo, hi = problem.tau_c_bounds
-            if current["tau_c"] <= lo * 1.001 or current["tau_c"] >= hi * 0.999:
-                absent["gauss_markov"] = (
-                    f"its correlation time runs to the edge of the measured taus "
-                    f"({current['tau_c']:.3g} s): no Gauss-Markov peak in the curve"
-                )
-                active = [n for n in active if n != "gauss_markov"]
-                theta, chi2, jac = _fit(problem, active)
-                continue
-        model = problem.model(active, theta)
-        shares = {}
-        for name in active:
-            tc = current.get("tau_c") if name == "gauss_markov" else None
-            column = problem.columns([name], tc)[:, 0]
-            shares[name] = float(np.max(current[name] * column / model))
-        if len(active) == 1:
-            break
-        smallest = min(active, key=lambda n: shares[n])
-        if shares[smallest] < MIN_SHARE:
-            # negligible everywhere: drop without testing, warm-start the rest
-            rest = [n for n in active if n != smallest]
-            theta, chi2, jac = _fit(problem, rest, _start_without(current, rest))
-            absent[smallest] = (
-                f"never more than {100 * shares[smallest]:.1f} % of the Allan variance "
-                f"between tau {tau[0]:.3g} s and {tau[-1]:.3g} s"
-            )
-            active = rest
-            continue
-        inflation = max(1.0, chi2 / max(1, tau.size - len(theta)))
-        worst: tuple[float, str, FloatArray, float, FloatArray] | None = None
-        for name in active:
-            rest = [n for n in active if n != name]
-            th, c2, jc = _fit(problem, rest, _start_without(current, rest))
-            delta = (c2 - chi2) / inflation
-            n_par = 2 if name == "gauss_markov" else 1
-            if delta < KEEP_DCHI2[n_par] and (worst is None or delta < worst[0]):
-                worst = (delta, name, th, c2, jc)
-        if worst is None:
-            break
-        delta, name, theta, chi2, jac = worst
-        n_par = 2 if name == "gauss_markov" else 1
-        absent[name] = (
-            f"not supported by the curve: dropping it raises the misfit by only "
-            f"{delta:.1f} (threshold {KEEP_DCHI2[n_par]:.1f}, 3 sigma)"
-        )
-        active = [n for n in active if n != name]
-        # the reduced model may have a better optimum than the warm start found
-        th2, c22, jc2 = _fit(problem, active)
-        if c22 < chi2:
-            theta, chi2, jac = th2, c22, jc2
+    candidates = [t for t in ALL_TERMS if t in terms]
+    if not candidates:
+        raise NoiseError("no noise terms to fit")
+    correlation = CORRELATION_FACTOR * points_per_octave
+    active, theta, chi2, jac, absent = _select(problem, candidates, tau, correlation)
     for name in ALL_TERMS:
         if name not in active and name not in absent:
             absent[name] = "not fitted (excluded by the caller)"
     dof = max(1, tau.size - len(theta))
-    scale2 = max(1.0, chi2 / dof) * points_per_octave
+    scale2 = max(1.0, chi2 / dof) * correlation
     try:
         cov = np.linalg.pinv(jac.T @ jac) * scale2
         sd = np.sqrt(np.maximum(np.diag(cov), 0.0))
