@@ -154,3 +154,17 @@ def test_help_lists_the_layout_options(cli_runner: Any) -> None:
     for option in ("--time-unit", "--gyro-unit", "--accel-unit", "--delimiter", "--comment",
                    "--skip-rows", "--topic", "--time-source", "--allow-gaps"):  # fmt: skip
         assert option in result.output
+
+
+def test_bag_with_topic_and_record_time(cli_runner: Any, tmp_path: Path) -> None:
+    from test_io_bags import write_bag
+
+    folder = tmp_path / "bag"
+    write_bag(folder, ros1=False, topics=("/imu0", "/imu1"))
+    result = invoke(cli_runner, str(folder))
+    assert result.exit_code == 1
+    assert "several Imu topics (/imu0, /imu1)" in result.stderr
+    result = invoke(cli_runner, str(folder), "--topic", "/imu1", "--time-source", "record")
+    assert result.exit_code == 0, result.stderr
+    assert "rate       200 Hz" in result.stdout
+    assert "note: ROS bag topic /imu1, record time" in result.stdout
