@@ -24,6 +24,12 @@ def check_writable(path: Path, *, force: bool) -> None:
         raise OutputExistsError(f"{path}: exists already (use --force to overwrite)")
 
 
+def _current_umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
 @contextlib.contextmanager
 def atomic_path(path: Path, *, force: bool = False) -> Iterator[Path]:
     """Yield a temporary path beside ``path``; rename it onto ``path`` on success.
@@ -36,6 +42,8 @@ def atomic_path(path: Path, *, force: bool = False) -> Iterator[Path]:
     fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".part", dir=path.parent)
     os.close(fd)
     tmp = Path(tmp_name)
+    # mkstemp creates 0600; outputs should get the user's usual permissions.
+    tmp.chmod(0o666 & ~_current_umask())
     try:
         yield tmp
         if path.exists() and not force:
