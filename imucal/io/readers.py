@@ -611,7 +611,7 @@ def _arrow_options(plan: _Plan) -> tuple[Any, Any, Any, list[str]]:
         types[names[col]] = pa.float64()
     include = [names[plan.time]] + [names[c] for c in plan.value_columns]
     return (
-        pacsv.ReadOptions(column_names=names, use_threads=True, block_size=4 << 20),
+        pacsv.ReadOptions(column_names=names, use_threads=True, block_size=2 << 20),
         pacsv.ParseOptions(delimiter=plan.layout.delimiter or ",", ignore_empty_lines=False),
         pacsv.ConvertOptions(
             column_types=types,
@@ -726,6 +726,7 @@ def _read_stream_fast(
         return None
     finally:
         source.close()
+        pa.default_memory_pool().release_unused()  # give the parser's buffers back
     return sink.finish(plan, locator)
 
 

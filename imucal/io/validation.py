@@ -52,7 +52,10 @@ def median_interval_ns(t_ns: IntArray) -> float:
     steps = _intervals(t_ns)
     if steps.size == 0:
         return float("nan")
-    return float(np.median(steps))
+    return float(np.median(steps, overwrite_input=True))
+
+
+_CHUNK = 1 << 20  # samples per chunk when scanning long logs
 
 
 def find_gaps(t_ns: IntArray, *, max_interval_factor: float = 1.5) -> list[Gap]:
@@ -73,12 +76,18 @@ def find_gaps(t_ns: IntArray, *, max_interval_factor: float = 1.5) -> list[Gap]:
     if not max_interval_factor > 1.0:
         raise ValueError(f"max_interval_factor must be > 1, got {max_interval_factor}")
     t = np.asarray(t_ns, dtype=np.int64)
-    steps = _intervals(t)
-    if steps.size < 2:
+    if t.ndim != 1:
+        raise ValueError("t_ns must be one-dimensional")
+    if t.shape[0] < 3:
         return []
-    limit = max_interval_factor * float(np.median(steps))
-    where = np.flatnonzero(steps > limit)
-    return [Gap(int(i), int(t[i]), int(t[i + 1])) for i in where]
+    limit = max_interval_factor * median_interval_ns(t)
+    gaps: list[Gap] = []
+    for start in range(0, t.shape[0] - 1, _CHUNK):  # chunks: no N-long temporaries
+        stop = min(start + _CHUNK, t.shape[0] - 1)
+        steps = t[start + 1 : stop + 1] - t[start:stop]
+        for i in np.flatnonzero(steps > limit) + start:
+            gaps.append(Gap(int(i), int(t[i]), int(t[i + 1])))
+    return gaps
 
 
 def split_at_gaps(t_ns: IntArray, gaps: list[Gap]) -> list[slice]:
