@@ -29,7 +29,7 @@ The error-state transition F = I + E has E nonzero only inside each body's block
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import numpy.typing as npt
@@ -94,10 +94,13 @@ class ProcessModel:
     gyro_white_var, gyro_beta, gyro_gm_var, gyro_rw_var
         Shape (nb, 3): the same for each body's rate gyroscope.
     e_index
-        Flat indices into the stacked per-body E blocks of the values that
-        :func:`step` returns, in their order.
-    e_offsets
-        Per body, (offset in the stacked E vector, block size d).
+        Flat indices into the dense E block (rows ``[0, core)``, columns
+        ``[3 nu, core)``) of the values that :func:`step` returns, in their order.
+    e_shape
+        Shape of that block.
+    isotropic_accel
+        Every unit's accelerometer white noise is the same on all axes (Q_v is then
+        N² Δt I whatever the attitude).
     """
 
     layout: StateLayout
@@ -113,30 +116,20 @@ class ProcessModel:
     gyro_gm_var: FloatArray
     gyro_rw_var: FloatArray
     e_index: IntArray
-    e_offsets: tuple[tuple[int, int], ...]
-    e_size: int
-
-    @property
-    def equal_blocks(self) -> bool:
-        """All body blocks have the same size (the batched covariance path applies)."""
-        return len({d for _, d in self.e_offsets}) == 1
+    e_shape: tuple[int, int]
+    isotropic_accel: bool
+    decay_cache: dict[float, DecayTerms] = field(default_factory=dict, compare=False, repr=False)
 
 
-def _block_index(
-    layout: StateLayout, offsets: list[tuple[int, int]], rows: IntArray, cols: IntArray
-) -> IntArray:
-    """Flat indices in the stacked E vector of a batch of (rows, cols) blocks.
+def _block_index(layout: StateLayout, rows: IntArray, cols: IntArray) -> IntArray:
+    """Flat indices in the dense E block of a batch of (rows, cols) blocks.
 
-    rows, cols: shape (B, p) and (B, q) global error-state indices, each batch item inside
-    one body block. Returns shape (B, p, q).
+    rows, cols: shape (B, p) and (B, q) global error-state indices (cols >= 3 nu).
+    Returns shape (B, p, q).
     """
-    out = np.empty((rows.shape[0], rows.shape[1], cols.shape[1]), dtype=np.int64)
-    starts = np.array([s for s, _ in layout.body_blocks])
-    for i in range(rows.shape[0]):
-        b = int(np.searchsorted(starts, rows[i, 0], side="right") - 1)
-        off, d = offsets[b]
-        start = layout.body_blocks[b][0]
-        out[i] = off + (rows[i][:, None] - start) * d + (cols[i][None, :] - start)
+    first_col = 3 * len(layout.units)
+    width = layout.core - first_col
+    out: IntArray = rows[:, :, None] * width + (cols[:, None, :] - first_col)
     return out
 
 
@@ -163,26 +156,22 @@ def build_process(
     accel_noise, gyro_noise
         Keys ``white_var``, ``beta``, ``gm_var``, ``rw_var``: shape (nu, 3) / (nb, 3).
     """
-    offsets: list[tuple[int, int]] = []
-    total = 0
-    for start, stop in layout.body_blocks:
-        d = stop - start
-        offsets.append((total, d))
-        total += d * d
     diag3 = np.arange(3)
+    ub = layout.unit_body
     parts = [
-        _block_index(layout, offsets, layout.r, layout.v)[:, diag3, diag3],  # r <- v
-        _block_index(layout, offsets, layout.v, layout.theta[layout.unit_body]),  # v <- θ
-        _block_index(layout, offsets, layout.r, layout.theta[layout.unit_body]),  # r <- θ
-        _block_index(layout, offsets, layout.v, layout.ba),  # v <- b_a
-        _block_index(layout, offsets, layout.r, layout.ba),  # r <- b_a
-        _block_index(layout, offsets, layout.ba, layout.ba)[:, diag3, diag3],  # b_a <- b_a
-        _block_index(layout, offsets, layout.theta, layout.theta),  # θ <- θ
-        _block_index(layout, offsets, layout.theta, layout.bg),  # θ <- b_ω
-        _block_index(layout, offsets, layout.bg, layout.bg)[:, diag3, diag3],  # b_ω <- b_ω
-        _block_index(layout, offsets, layout.v, layout.bg[layout.unit_body]),  # v <- b_ω
-        _block_index(layout, offsets, layout.r, layout.bg[layout.unit_body]),  # r <- b_ω
+        _block_index(layout, layout.r, layout.v)[:, diag3, diag3],  # r <- v
+        _block_index(layout, layout.v, layout.theta[ub]),  # v <- θ
+        _block_index(layout, layout.r, layout.theta[ub]),  # r <- θ
+        _block_index(layout, layout.v, layout.ba),  # v <- b_a
+        _block_index(layout, layout.r, layout.ba),  # r <- b_a
+        _block_index(layout, layout.ba, layout.ba)[:, diag3, diag3],  # b_a <- b_a
+        _block_index(layout, layout.theta, layout.theta),  # θ <- θ
+        _block_index(layout, layout.theta, layout.bg),  # θ <- b_ω
+        _block_index(layout, layout.bg, layout.bg)[:, diag3, diag3],  # b_ω <- b_ω
+        _block_index(layout, layout.v, layout.bg[ub]),  # v <- b_ω
+        _block_index(layout, layout.r, layout.bg[ub]),  # r <- b_ω
     ]
+    white = accel_noise["white_var"]
     return ProcessModel(
         layout=layout,
         gravity_m_s2=np.asarray(gravity_m_s2, dtype=np.float64),
@@ -197,8 +186,8 @@ def build_process(
         gyro_gm_var=gyro_noise["gm_var"],
         gyro_rw_var=gyro_noise["rw_var"],
         e_index=np.concatenate([p.ravel() for p in parts]),
-        e_offsets=tuple(offsets),
-        e_size=total,
+        e_shape=(layout.core, layout.core - 3 * len(layout.units)),
+        isotropic_accel=bool(np.all(white == white[:, :1])),
     )
 
 
@@ -257,74 +246,117 @@ def step(
     state, terms
         Nominal state at k+1; the Jacobian and noise terms.
     """
-    layout = model.layout
-    ub = layout.unit_body
+    ub = model.layout.unit_body
     align = model.alignment
-    omega = np.einsum("bij,bj->bi", model.gyro_alignment, gyro - state.bg)
+    ga = model.gyro_alignment
+    omega = (ga @ (gyro - state.bg)[:, :, None])[:, :, 0]
     nbody = omega.shape[0]
     rot_all, jr_all = rodrigues(np.concatenate((0.5 * dt * omega, dt * omega)))
     rot_half, jr_half = rot_all[:nbody], jr_all[:nbody]
     rot, jr = rot_all[nbody:], jr_all[nbody:]
     # specific force in the body frame, applied at the mid-step attitude
-    f_body = accel_body - np.einsum("nij,nj->ni", align, state.ba)
+    f_body = accel_body - (align @ state.ba[:, :, None])[:, :, 0]
     att_mid = state.att @ rot_half
     a_unit = att_mid[ub]
-    accel_ref = np.einsum("nij,nj->ni", a_unit, f_body) + model.gravity_m_s2
-    phi_a = np.exp(-model.accel_beta * dt)
-    phi_g = np.exp(-model.gyro_beta * dt)
+    accel_ref = (a_unit @ f_body[:, :, None])[:, :, 0] + model.gravity_m_s2
+    decay = decay_terms(model, dt)
     new = NominalState(
         r=state.r + state.v * dt + (0.5 * dt * dt) * accel_ref,
         v=state.v + accel_ref * dt,
-        ba=state.ba * phi_a,
+        ba=state.ba * decay.phi_a,
         att=state.att @ rot,
-        bg=state.bg * phi_g,
+        bg=state.bg * decay.phi_g,
         u=state.u,
     )
     # Jacobian blocks (E = F - I)
     c_unit = a_unit @ align  # A_mid A_1n
     af = a_unit @ fast_skew(f_body)  # A_mid [f]x
-    v_theta = -(af @ np.swapaxes(rot_half, 1, 2)[ub]) * dt
-    v_bg = (af @ (jr_half @ model.gyro_alignment)[ub]) * (0.5 * dt * dt)
-    v_ba = -c_unit * dt
-    nu = ub.shape[0]
+    v_theta = (af @ np.swapaxes(rot_half, 1, 2)[ub]) * (-dt)
+    v_bg = (af @ (jr_half @ ga)[ub]) * (0.5 * dt * dt)
+    v_ba = c_unit * (-dt)
     e_values = np.concatenate(
         (
-            np.full(3 * nu, dt),
+            decay.r_v,
             v_theta.ravel(),
             (0.5 * dt) * v_theta.ravel(),
             v_ba.ravel(),
             (0.5 * dt) * v_ba.ravel(),
-            (phi_a - 1.0).ravel(),
+            decay.ba_ba,
             (np.swapaxes(rot, 1, 2) - np.eye(3)).ravel(),
-            (-(jr @ model.gyro_alignment) * dt).ravel(),
-            (phi_g - 1.0).ravel(),
+            (jr @ ga).ravel() * (-dt),
+            decay.bg_bg,
             v_bg.ravel(),
             (0.5 * dt) * v_bg.ravel(),
         )
     )
-    q_accel = (c_unit * model.accel_white_var[:, None, :]) @ np.swapaxes(c_unit, 1, 2) * dt
-    ga = model.gyro_alignment
-    q_theta = (ga * model.gyro_white_var[:, None, :]) @ np.swapaxes(ga, 1, 2) * dt
-    q_ba = model.accel_gm_var * (1.0 - phi_a * phi_a) + model.accel_rw_var * dt
-    q_bg = model.gyro_gm_var * (1.0 - phi_g * phi_g) + model.gyro_rw_var * dt
+    if model.isotropic_accel:
+        q_accel = decay.q_accel
+    else:
+        q_accel = (c_unit * model.accel_white_var[:, None, :]) @ np.swapaxes(c_unit, 1, 2) * dt
     return new, StepTerms(
-        e_values=e_values, q_accel=q_accel, q_theta=q_theta, q_ba=q_ba, q_bg=q_bg, dt=dt
+        e_values=e_values,
+        q_accel=q_accel,
+        q_theta=decay.q_theta,
+        q_ba=decay.q_ba,
+        q_bg=decay.q_bg,
+        dt=dt,
     )
 
 
-def e_blocks(model: ProcessModel, terms: StepTerms) -> list[FloatArray]:
-    """The per-body dense E blocks, shape (d_b, d_b) each."""
-    stacked = np.zeros(model.e_size)
-    stacked[model.e_index] = terms.e_values
-    return [stacked[off : off + d * d].reshape(d, d) for off, d in model.e_offsets]
+@dataclass(frozen=True)
+class DecayTerms:
+    """The parts of a step that depend only on Δt (cached per Δt)."""
+
+    phi_a: FloatArray
+    phi_g: FloatArray
+    r_v: FloatArray
+    ba_ba: FloatArray
+    bg_bg: FloatArray
+    q_accel: FloatArray
+    q_theta: FloatArray
+    q_ba: FloatArray
+    q_bg: FloatArray
+
+
+def decay_terms(model: ProcessModel, dt: float) -> DecayTerms:
+    """Bias decays, constant E entries and constant Q blocks for a step Δt (cached)."""
+    cache = model.decay_cache
+    cached = cache.get(dt)
+    if cached is not None:
+        return cached
+    phi_a = np.exp(-model.accel_beta * dt)
+    phi_g = np.exp(-model.gyro_beta * dt)
+    ga = model.gyro_alignment
+    nu = model.accel_beta.shape[0]
+    terms = DecayTerms(
+        phi_a=phi_a,
+        phi_g=phi_g,
+        r_v=np.full(3 * nu, dt),
+        ba_ba=(phi_a - 1.0).ravel(),
+        bg_bg=(phi_g - 1.0).ravel(),
+        q_accel=np.eye(3) * (model.accel_white_var[:, :1, None] * dt),
+        q_theta=(ga * model.gyro_white_var[:, None, :]) @ np.swapaxes(ga, 1, 2) * dt,
+        q_ba=model.accel_gm_var * (1.0 - phi_a * phi_a) + model.accel_rw_var * dt,
+        q_bg=model.gyro_gm_var * (1.0 - phi_g * phi_g) + model.gyro_rw_var * dt,
+    )
+    if len(cache) > 64:
+        cache.clear()
+    cache[dt] = terms
+    return terms
+
+
+def e_block(model: ProcessModel, terms: StepTerms) -> FloatArray:
+    """The dense block of E = F − I: rows ``[0, core)``, columns ``[3 nu, core)``."""
+    block = np.zeros(model.e_shape)
+    block.flat[model.e_index] = terms.e_values
+    return block
 
 
 def transition_matrix(model: ProcessModel, terms: StepTerms) -> FloatArray:
     """Dense error-state transition F = I + E, shape (size, size) (for tests/baselines)."""
-    n = model.layout.size
-    f = np.eye(n)
-    for (start, stop), block in zip(model.layout.body_blocks, e_blocks(model, terms), strict=True):
-        f[start:stop, start:stop] += block
+    layout = model.layout
+    f = np.eye(layout.size)
+    f[: layout.core, 3 * len(layout.units) : layout.core] += e_block(model, terms)
     return f
 
 
@@ -383,10 +415,12 @@ def noise_index(layout: StateLayout) -> NoiseIndex:
 def propagate_covariance(
     model: ProcessModel, index: NoiseIndex, p: FloatArray, terms: StepTerms
 ) -> FloatArray:
-    """P⁻ = F P Fᵀ + Q using the block structure of F = I + E.
+    """P⁻ = F P Fᵀ + Q using the structure of F = I + E.
 
-    Only the rows and columns of each body's block change through E; the cost is
-    O(d_b · size²) per body instead of O(size³).
+    E is non-zero only in rows ``[0, core)`` and columns ``[3 nu, core)`` (positions,
+    the vectors u and nothing else feed nothing), so
+    ``F P = P + E P[3nu:core]`` and ``(F P) Fᵀ = F P + (F P)[:, 3nu:core] Eᵀ``: two
+    products of a core × (core − 3 nu) block instead of two n × n × n ones.
 
     Parameters
     ----------
@@ -401,26 +435,14 @@ def propagate_covariance(
     -------
     Shape (size, size), the predicted covariance.
     """
-    stacked = np.zeros(model.e_size)
-    stacked[model.e_index] = terms.e_values
+    layout = model.layout
+    core = layout.core
+    first = 3 * len(layout.units)
+    e = np.zeros(model.e_shape)
+    e.flat[model.e_index] = terms.e_values
     m = p.copy()
-    blocks = model.layout.body_blocks
-    if model.equal_blocks:
-        nb = len(blocks)
-        d = model.e_offsets[0][1]
-        end = nb * d
-        e3 = stacked.reshape(nb, d, d)
-        rows = m[:end].reshape(nb, d, -1)
-        rows += e3 @ rows
-        n = m.shape[0]
-        cols = m[:, :end].reshape(n, nb, d).transpose(1, 0, 2)
-        m[:, :end] += (cols @ e3.transpose(0, 2, 1)).transpose(1, 0, 2).reshape(n, end)
-    else:
-        eb = [stacked[off : off + d * d].reshape(d, d) for off, d in model.e_offsets]
-        for (start, stop), e in zip(blocks, eb, strict=True):
-            m[start:stop] += e @ m[start:stop]
-        for (start, stop), e in zip(blocks, eb, strict=True):
-            m[:, start:stop] += m[:, start:stop] @ e.T
+    m[:core] += e @ p[first:core]
+    m[:, :core] += m[:, first:core] @ e.T
     flat = m.reshape(-1)
     dt = terms.dt
     qa = terms.q_accel.ravel()

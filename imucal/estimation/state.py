@@ -1,13 +1,18 @@
 """State of the joint-constrained EKF: index layout of the error state and the nominal state.
 
-Error state (the covariance ``P`` is over this vector), body-major::
+Error state (the covariance ``P`` is over this vector), grouped by kind so that every
+kind is one contiguous slice (units in body order, bodies in mechanism order)::
 
-    for each body b (mechanism order):
-        for each unit n of b (file order):
-            δr_n (3, m, ref.)  δv_n (3, m/s, ref.)  δb_a,n (3, m/s², unit frame)
-        δθ_b (3, rad, body frame: A_true = A (I + [δθ]×))   δb_ω,b (3, rad/s, gyro unit frame)
-    for each joint vector u (joint order, then unit order; KF1 only):
-        δξ (2 for a revolute joint, 3 for a spherical joint, in the unit frame basis B)
+    δr_n  (3 per unit, m, reference frame)
+    δv_n  (3 per unit, m/s, reference frame)
+    δb_a,n (3 per unit, m/s², unit frame)
+    δθ_b  (3 per body, rad, body frame: A_true = A (I + [δθ]×))
+    δb_ω,b (3 per body, rad/s, frame of the body's rate gyroscope)
+    δξ    (per joint vector u, joint order then unit order; KF1 only: 2 for a revolute
+           joint, 3 for a spherical joint, in the unit-frame basis B)
+
+The process couples only rows ``[0, core)`` with columns ``[3 nu, core)`` (see
+:mod:`process`), which the covariance propagation exploits.
 
 ``u = u_nominal + B δξ``: for a revolute joint B spans the plane perpendicular to the
 joint axis (expressed in the unit frame), so the component of u along the axis is not a
@@ -25,8 +30,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
-
-from imucal.kinematics.rotations import rotvec_to_matrix
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
@@ -73,8 +76,8 @@ class StateLayout:
         Shape (nu, 3), error-state indices of each unit's position, velocity, accel bias.
     theta, bg
         Shape (nb, 3), indices of each body's attitude error and gyro bias.
-    body_blocks
-        Per body (start, stop): its contiguous block of the error state.
+    core
+        9 nu + 6 nb: end of the unit and body states (start of the δξ).
     vectors
         The joint vectors u, in state order.
     u_index
@@ -96,16 +99,17 @@ class StateLayout:
     ba: IntArray
     theta: IntArray
     bg: IntArray
-    body_blocks: tuple[tuple[int, int], ...]
+    core: int
     vectors: tuple[VectorSpec, ...]
     u_index: IntArray
     u_basis: FloatArray
+    u_map: FloatArray
     size: int
 
     @property
     def u_start(self) -> int:
-        """Index of the first vector state (== the end of the body blocks)."""
-        return self.body_blocks[-1][1]
+        """Index of the first vector state (== ``core``)."""
+        return self.core
 
     def vector_position(self, joint: str, unit: str) -> int:
         """Index of a vector in :attr:`vectors`."""
@@ -158,24 +162,19 @@ def build_layout(
     """
     units: list[str] = []
     unit_body: list[int] = []
-    r, v, ba, theta, bg = [], [], [], [], []
-    blocks: list[tuple[int, int]] = []
     first: list[int] = []
-    index = 0
     for b, (_name, body_units) in enumerate(bodies):
-        start = index
         first.append(len(units))
         for unit in body_units:
             units.append(unit)
             unit_body.append(b)
-            r.append(range(index, index + 3))
-            v.append(range(index + 3, index + 6))
-            ba.append(range(index + 6, index + 9))
-            index += 9
-        theta.append(range(index, index + 3))
-        bg.append(range(index + 3, index + 6))
-        index += 6
-        blocks.append((start, index))
+    nu, nb = len(units), len(bodies)
+    per_unit = np.arange(3 * nu, dtype=np.int64).reshape(nu, 3)
+    per_body = np.arange(3 * nb, dtype=np.int64).reshape(nb, 3)
+    r, v, ba = per_unit, per_unit + 3 * nu, per_unit + 6 * nu
+    theta, bg = per_body + 9 * nu, per_body + 9 * nu + 3 * nb
+    index = 9 * nu + 6 * nb
+    core = index
     specs: list[VectorSpec] = []
     dims: list[int] = []
     bases: list[FloatArray] = []
@@ -206,8 +205,10 @@ def build_layout(
         bases.append(basis)
     size = index + int(sum(dims))
     u_idx = np.full((len(specs), 3), size, dtype=np.int64)
+    u_map = np.zeros((3 * len(specs), size - core))
     for i, d in enumerate(dims):
         u_idx[i, :d] = np.arange(index, index + d)
+        u_map[3 * i : 3 * i + 3, index - core : index - core + d] = bases[i][:, :d]
         index += d
     return StateLayout(
         units=tuple(units),
@@ -215,15 +216,16 @@ def build_layout(
         unit_body=np.asarray(unit_body, dtype=np.int64),
         body_first_unit=np.asarray(first, dtype=np.int64),
         gyro_unit=np.asarray([units.index(g) for g in gyro_units], dtype=np.int64),
-        r=np.asarray(r, dtype=np.int64).reshape(-1, 3),
-        v=np.asarray(v, dtype=np.int64).reshape(-1, 3),
-        ba=np.asarray(ba, dtype=np.int64).reshape(-1, 3),
-        theta=np.asarray(theta, dtype=np.int64).reshape(-1, 3),
-        bg=np.asarray(bg, dtype=np.int64).reshape(-1, 3),
-        body_blocks=tuple(blocks),
+        r=r,
+        v=v,
+        ba=ba,
+        theta=theta,
+        bg=bg,
+        core=core,
         vectors=tuple(specs),
         u_index=u_idx,
         u_basis=np.asarray(bases, dtype=np.float64).reshape(-1, 3, 3),
+        u_map=u_map,
         size=size,
     )
 
@@ -279,11 +281,31 @@ def inject(state: NominalState, layout: StateLayout, dx: FloatArray) -> None:
     dx
         Shape (size,), the correction.
     """
-    state.r += dx[layout.r]
-    state.v += dx[layout.v]
-    state.ba += dx[layout.ba]
-    state.bg += dx[layout.bg]
-    state.att[...] = state.att @ rotvec_to_matrix(dx[layout.theta])
-    if layout.vectors and layout.size > layout.u_start:
-        ext = np.append(dx, 0.0)
-        state.u += np.einsum("vij,vj->vi", layout.u_basis, ext[layout.u_index])
+    nu = state.r.shape[0]
+    nb = state.bg.shape[0]
+    units = dx[: 9 * nu].reshape(3, nu, 3)
+    state.r += units[0]
+    state.v += units[1]
+    state.ba += units[2]
+    state.bg += dx[9 * nu + 3 * nb : layout.core].reshape(nb, 3)
+    state.att[...] = state.att @ exp_so3(dx[9 * nu : 9 * nu + 3 * nb].reshape(nb, 3))
+    if layout.size > layout.core:
+        state.u += (layout.u_map @ dx[layout.core :]).reshape(-1, 3)
+
+
+def exp_so3(phi: FloatArray) -> FloatArray:
+    """Rotation matrices exp([phi]×) for phi of shape (B, 3) (Rodrigues), (B, 3, 3)."""
+    th = np.sqrt(np.sum(phi * phi, axis=1))
+    a = np.sinc(th / np.pi)  # sin θ / θ
+    half = np.sinc(th / (2.0 * np.pi))
+    b = 0.5 * half * half  # (1 − cos θ) / θ²
+    k = np.zeros((phi.shape[0], 9))
+    k[:, _SKEW_FLAT] = phi[:, _SKEW_SRC] * _SKEW_SIGN
+    k3 = k.reshape(-1, 3, 3)
+    out: FloatArray = np.eye(3) + a[:, None, None] * k3 + b[:, None, None] * (k3 @ k3)
+    return out
+
+
+_SKEW_FLAT = np.array([1, 2, 3, 5, 6, 7])
+_SKEW_SRC = np.array([2, 1, 2, 0, 1, 0])
+_SKEW_SIGN = np.array([-1.0, 1.0, 1.0, -1.0, -1.0, 1.0])
