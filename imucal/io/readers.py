@@ -303,7 +303,26 @@ def _finish(raw: RawLog, path: Path, unit: str | None, max_interval_factor: floa
 def check_increasing(
     t_ns: IntArray, previous: int | None, row_start: int, where: Locator, path: Path
 ) -> None:
-    """Raise on the first timestamp that repeats or goes backwards."""
+    """Raise on the first timestamp that repeats or goes backwards.
+
+    Parameters
+    ----------
+    t_ns
+        Shape (n,), int64 ns: a block of consecutive samples.
+    previous
+        The last timestamp before the block, if any.
+    row_start
+        Index of the block's first sample in the whole log.
+    where
+        Locates sample indices for the message.
+    path
+        The log file.
+
+    Raises
+    ------
+    LogError
+        Naming the line (or row/message) and both timestamps.
+    """
     if t_ns.size == 0:
         return
     if previous is not None:
