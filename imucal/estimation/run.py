@@ -229,6 +229,43 @@ class FilterDivergedError(EstimationError):
         self.partial = partial
 
 
+#: Half-width (samples) of the centred window, without its centre sample, whose mean rate
+#: enters the velocity rows' u-Jacobian (see :func:`jacobian_rates`).
+JACOBIAN_RATE_HALF_WINDOW = 5
+
+
+def jacobian_rates(gyro: FloatArray, half_window: int = JACOBIAN_RATE_HALF_WINDOW) -> FloatArray:
+    """Rates for the velocity rows' u-Jacobian: centred mean without the centre sample.
+
+    The residual of a velocity row uses the measured rate at its own sample; a Jacobian
+    built from the same sample correlates with the residual's noise and biases u, and
+    any noisy rate there invents information about u at rest (where the true Jacobian
+    is zero). The mean of the 2·w neighbours (w = ``half_window``, fewer at the ends)
+    has independent noise, √(2w) times smaller, and no lag.
+
+    Parameters
+    ----------
+    gyro
+        Shape (K, nb, 3), rad/s.
+    half_window
+        w, samples.
+
+    Returns
+    -------
+    Shape (K, nb, 3).
+    """
+    k = gyro.shape[0]
+    csum = np.concatenate((np.zeros((1, *gyro.shape[1:])), np.cumsum(gyro, axis=0)))
+    idx = np.arange(k)
+    lo = np.clip(idx - half_window, 0, k)
+    hi = np.clip(idx + half_window + 1, 0, k)
+    count = (hi - lo - 1).astype(np.float64)
+    total = csum[hi] - csum[lo] - gyro
+    safe = np.maximum(count, 1.0)[:, None, None]
+    out: FloatArray = np.where(count[:, None, None] > 0, total / safe, gyro)
+    return out
+
+
 #: A rest whose measured gravity direction differs more than this from the mechanism's
 #: initial orientation is an error (the orientation or the rest is wrong).
 MAX_INITIAL_TILT_DEG = 10.0
@@ -880,6 +917,7 @@ def run_filter(
     settings: FilterSettings,
     *,
     progress: Callable[[float], None] | None = None,
+    covariance_observer: Callable[[int, FloatArray], None] | None = None,
 ) -> EstimateResult:
     """Run the joint-constrained EKF over a whole run.
 
@@ -899,6 +937,10 @@ def run_filter(
         Filter options (KF1/KF2, adaptive, deviations).
     progress
         Called with the completed fraction (0–1) about a hundred times.
+    covariance_observer
+        Called after each update with the step index and the posterior covariance
+        (shape (n, n), in the layout of :func:`build_model`; do not modify it), e.g.
+        for NEES in simulation.
 
     Returns
     -------
@@ -913,7 +955,7 @@ def run_filter(
         of its bounds; carries the partial result.
     """
     with single_threaded_blas():
-        return _run(mechanism, inputs, t_ns, settings, progress)
+        return _run(mechanism, inputs, t_ns, settings, progress, covariance_observer)
 
 
 def _run(
@@ -922,6 +964,7 @@ def _run(
     t_ns: IntArray,
     settings: FilterSettings,
     progress: Callable[[float], None] | None,
+    observer: Callable[[int, FloatArray], None] | None,
 ) -> EstimateResult:
     model = build_model(mechanism, inputs, t_ns, settings)
     t = np.asarray(t_ns, dtype=np.int64)
@@ -947,14 +990,10 @@ def _run(
     gyro = model.gyro
     accel = model.accel_body
     dt = model.dt_s
-    # rate for the velocity rows' u-Jacobian: mean of the neighbouring samples, whose noise
-    # is independent of the sample in the residual (see observations.evaluate)
+    # inputs of each step: the mean of the samples at its two ends
     accel_mid = 0.5 * (accel[:-1] + accel[1:])
     gyro_mid = 0.5 * (gyro[:-1] + gyro[1:])
-    gyro_jac = np.empty_like(gyro)
-    gyro_jac[1:-1] = 0.5 * (gyro[:-2] + gyro[2:])
-    gyro_jac[0] = gyro[min(1, k_total - 1)]
-    gyro_jac[-1] = gyro[max(k_total - 2, 0)]
+    gyro_jac = jacobian_rates(gyro)
     window = max(1, round(settings.divergence_window_s / float(np.median(dt))))
     limit = settings.divergence_nis_ratio * dof * window
     window_sum = 0.0
@@ -1007,6 +1046,8 @@ def _run(
         rec.bg[k] = state.bg
         rec.u[k] = state.u
         rec.nis[k] = nis
+        if observer is not None:
+            observer(k, p)
         if k + 1 < k_total:
             state, terms = step(process, state, accel_mid[k], gyro_mid[k], float(dt[k]))
             p = propagate_covariance(process, noise, p, terms)
