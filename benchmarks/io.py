@@ -95,7 +95,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--hours", type=float, default=24.0, help="log length, h [24]")
     parser.add_argument("--rate", type=float, default=100.0, help="sampling rate, Hz [100]")
-    parser.add_argument("--repeat", type=int, default=1, help="runs per reader, best kept [1]")
+    parser.add_argument("--repeat", type=int, default=2, help="runs per reader, best kept [2]")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory(prefix="imucal-bench-") as tmp:
         path = Path(tmp) / "imu0.csv"
@@ -104,15 +104,16 @@ def main() -> None:
         rows = generate(path, args.hours, args.rate)
         write_s = time.perf_counter() - start
         size_mb = path.stat().st_size / 1e6
-        results: dict[str, dict[str, float]] = {}
-        for which in ("pandas", "imucal"):
-            runs = []
-            for k in range(args.repeat):
+        runs: dict[str, list[dict[str, float]]] = {"pandas": [], "imucal": []}
+        for k in range(args.repeat):  # interleaved, so load changes hit both alike
+            for which in ("pandas", "imucal"):
                 print(f"reading with {which} ({k + 1}/{args.repeat})", file=sys.stderr)
-                runs.append(measure(which, path))
-            results[which] = min(runs, key=lambda r: r["seconds"])
-            results[which]["peak_mb"] = min(r["peak_mb"] for r in runs)
-            results[which]["net_mb"] = min(r["net_mb"] for r in runs)
+                runs[which].append(measure(which, path))
+        results: dict[str, dict[str, float]] = {}
+        for which, done in runs.items():  # best of the runs
+            results[which] = min(done, key=lambda r: r["seconds"])
+            results[which]["peak_mb"] = min(r["peak_mb"] for r in done)
+            results[which]["net_mb"] = min(r["net_mb"] for r in done)
         assert results["pandas"]["rows"] == results["imucal"]["rows"] == rows
         assert math.isclose(results["pandas"]["check"], results["imucal"]["check"], rel_tol=1e-12)
     output_mb = rows * (8 + 6 * 8) / 1e6
