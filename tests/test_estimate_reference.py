@@ -101,6 +101,9 @@ def test_known_errors_are_measured() -> None:
     assert cmp.units["imu1"].position_rms_m == pytest.approx(0.013, abs=0.0008)
     assert cmp.units["imu1"].position_rms_across_axis_m == pytest.approx(0.005, abs=0.0008)
     np.testing.assert_allclose(cmp.position_error_m["imu1"].mean(axis=0), shift, atol=3e-4)
+    np.testing.assert_allclose(
+        cmp.position_error_across_axis_m["imu1"].mean(axis=0), [0.003, -0.004, 0.0], atol=3e-4
+    )
     assert cmp.joints["elbow"].angle_rms_deg == pytest.approx(math.degrees(0.01), abs=0.05)
     assert cmp.bodies["rod2"].orientation_rms_deg == pytest.approx(0.7, abs=0.1)
     assert np.mean(cmp.axis_angle_error_rad["rod2"]) == pytest.approx(tilt[2], abs=2e-3)

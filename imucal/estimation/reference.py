@@ -110,6 +110,9 @@ class ReferenceComparison:
         Revolute joint -> (M,) θ_est − θ_ref, wrapped, rad.
     position_error_m
         Unit -> (M, 3) est − ref, m, reference frame.
+    position_error_across_axis_m
+        Unit -> (M, 3) the position error without its component along the axis of the
+        unit's body's parent joint (revolute; the full error otherwise), m.
     velocity_error_m_s
         Unit -> (M, 3) est − ref, m/s, reference frame.
     orientation_error_rad
@@ -127,6 +130,7 @@ class ReferenceComparison:
     reference: ForwardKinematics
     angle_error_rad: dict[str, FloatArray]
     position_error_m: dict[str, FloatArray]
+    position_error_across_axis_m: dict[str, FloatArray]
     velocity_error_m_s: dict[str, FloatArray]
     orientation_error_rad: dict[str, FloatArray]
     axis_angle_error_rad: dict[str, FloatArray]
@@ -269,6 +273,7 @@ def compare_to_reference(
             angle_max_deg=float(np.degrees(np.max(np.abs(err)))),
         )
     position_error: dict[str, FloatArray] = {}
+    position_across: dict[str, FloatArray] = {}
     velocity_error: dict[str, FloatArray] = {}
     units: dict[str, UnitError] = {}
     for unit in mechanism.units():
@@ -282,6 +287,7 @@ def compare_to_reference(
         if joint.type == "revolute" and joint.axis is not None:
             axis_n = _axis_in_reference(mechanism, ref, joint.parent, joint.axis)
             across = dp - np.einsum("ki,ki->k", dp, axis_n)[:, None] * axis_n
+        position_across[unit] = across
         pa = np.linalg.norm(across, axis=1)
         units[unit] = UnitError(
             position_rms_m=float(np.sqrt(np.mean(p**2))),
@@ -314,6 +320,7 @@ def compare_to_reference(
         reference=ref,
         angle_error_rad=angle_error,
         position_error_m=position_error,
+        position_error_across_axis_m=position_across,
         velocity_error_m_s=velocity_error,
         orientation_error_rad=orientation_error,
         axis_angle_error_rad=axis_error,

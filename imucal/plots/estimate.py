@@ -4,8 +4,8 @@ Every function takes results keyed by a label (``"KF1"``, ``"KF2"``) so that one
 can show both filters of ``--compare``:
 
 - :func:`joint_angles_figure` (Fig. 7): joint angles against the reference, deg;
-- :func:`position_error_figure` (Fig. 8): norm of the position error per unit, m;
-- :func:`velocity_error_figure` (Fig. 9): norm of the velocity error per unit, m/s;
+- :func:`position_error_figure` (Fig. 8): norm of the position error per unit, mm;
+- :func:`velocity_error_figure` (Fig. 9): norm of the velocity error per unit, mm/s;
 - :func:`angle_error_figure` (Fig. 10): orientation error of each body about its joint
   axis, deg;
 - :func:`vector_error_figure` (Fig. 11): sum of the absolute u-vector error components
@@ -86,6 +86,8 @@ def _error_figure(
     ylabel: str,
     title: str,
     scale: float = 1.0,
+    secondary: str | None = None,
+    secondary_label: str = "",
 ) -> Figure:
     fig = Figure(figsize=(11, 2.4 * len(units) + 0.6), layout="constrained")
     axes = fig.subplots(len(units), 1, sharex=True, squeeze=False)[:, 0]
@@ -93,7 +95,18 @@ def _error_figure(
     for ax, unit in zip(axes, units, strict=True):
         for label, cmp in comparisons.items():
             err = getattr(cmp, errors)[unit]
-            ax.plot(_t_s(cmp.t_ns, t0), scale * np.linalg.norm(err, axis=1), lw=0.7, label=label)
+            t = _t_s(cmp.t_ns, t0)
+            line = ax.plot(t, scale * np.linalg.norm(err, axis=1), lw=0.7, label=label)[0]
+            if secondary is not None:
+                other = getattr(cmp, secondary)[unit]
+                ax.plot(
+                    t,
+                    scale * np.linalg.norm(other, axis=1),
+                    lw=0.7,
+                    ls="--",
+                    color=line.get_color(),
+                    label=f"{label} {secondary_label}",
+                )
         ax.set_ylabel(f"{unit} {ylabel}")
         ax.grid(alpha=0.3)
         ax.legend(loc="upper right", fontsize="small")
@@ -105,14 +118,17 @@ def _error_figure(
 def position_error_figure(
     comparisons: Mapping[str, ReferenceComparison], units: list[str]
 ) -> Figure:
-    """Norm of the position error |r_est − r_ref| (plotted in mm) per unit (Fig. 8)."""
+    """Norm of the position error |r_est − r_ref| (plotted in mm) per unit (Fig. 8), and
+    (dashed) without its component along the body's joint axis."""
     return _error_figure(
         comparisons,
         "position_error_m",
         units,
         "|Δr| [mm]",
-        "Absolute position error (Fig. 8)",
+        "Absolute position error (Fig. 8); dashed: without the along-axis component",
         scale=1e3,
+        secondary="position_error_across_axis_m",
+        secondary_label="across axis",
     )
 
 
