@@ -248,6 +248,26 @@ def find_motion(log: ImuLog, *, window_s: float = MOTION_WINDOW_S) -> list[Motio
     return spans
 
 
+def _may_clip(values: FloatArray, min_run: int = 3) -> bool:
+    """Cheap pre-test: could any axis hold a flat run of ``min_run`` samples at its extreme?
+
+    A run needs at least ``min_run`` samples equal to the axis minimum or maximum; an
+    unclipped noisy axis reaches each extreme about once. Only then is the (slower)
+    :func:`imucal.io.validation.find_saturation` asked.
+    """
+    for axis in range(values.shape[1]):
+        column = values[:, axis]
+        low, high = column.min(), column.max()
+        if low == high:
+            continue
+        if (
+            np.count_nonzero(column == high) >= min_run
+            or np.count_nonzero(column == low) >= min_run
+        ):
+            return True
+    return False
+
+
 def check_log(log: ImuLog) -> None:
     """Refuse a log that is saturated or not static (the message names where).
 
@@ -261,6 +281,8 @@ def check_log(log: ImuLog) -> None:
     if log.gyro is not None:
         sensors.insert(0, ("gyroscope", log.gyro))
     for name, values in sensors:
+        if not _may_clip(values):
+            continue
         saturation = find_saturation(values)
         if saturation.any:
             axis = AXES[int(np.argmax(saturation.fraction))]

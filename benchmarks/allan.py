@@ -1,0 +1,138 @@
+"""Benchmark: imucal's overlapping Allan deviation against ``allantools.oadev``.
+
+Both run in this process on the same arrays: 6 channels (a 6-axis IMU) of 24 h at
+100 Hz, 8.64 M samples each, octave taus. Printed: both times, their ratio, the largest
+relative difference of the deviations, and the peak memory each adds over the input
+arrays (tracemalloc, which sees numpy's allocations). Then the dense-tau time and,
+optionally, the whole ``imucal allan`` command on a simulated Parquet log.
+
+Usage::
+
+    .venv/bin/python benchmarks/allan.py [--hours 24] [--rate 100] [--command]
+
+Timings on a shared machine are noisy; the ratio within one run is what counts.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+import tempfile
+import time
+import tracemalloc
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from imucal.noise.adev import allan_deviation  # noqa: E402
+from imucal.simulate.static import preset_unit, simulate_static  # noqa: E402
+
+
+def measured(func: Callable[[], Any], *, memory: bool = True) -> tuple[Any, float, float]:
+    """Run ``func``; return its result, wall time (s) and peak traced memory (MB).
+
+    The time comes from an untraced run (tracemalloc slows every allocation, and the
+    two implementations allocate very differently); the memory from a second, traced run.
+    """
+    started = time.perf_counter()
+    result = func()
+    elapsed = time.perf_counter() - started
+    peak = 0
+    if memory:
+        tracemalloc.start()
+        func()
+        _, peak = tracemalloc.get_traced_memory()
+        tracemalloc.stop()
+    return result, elapsed, peak / 1e6
+
+
+def main() -> None:
+    """Run the benchmark and print its figures."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--hours", type=float, default=24.0)
+    parser.add_argument("--rate", type=float, default=100.0)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--command", action="store_true", help="also time `imucal allan`")
+    args = parser.parse_args()
+
+    import allantools
+
+    duration = args.hours * 3600.0
+    print(f"simulating {args.hours:g} h at {args.rate:g} Hz, 6 channels ...", file=sys.stderr)
+    sim = simulate_static(
+        preset_unit("bench", "adxl335"), duration_s=duration, rate_hz=args.rate, seed=args.seed
+    )
+    assert sim.gyro is not None
+    data = np.ascontiguousarray(np.hstack([sim.gyro, sim.accel]))
+    columns = [np.ascontiguousarray(data[:, c]) for c in range(6)]
+    n = data.shape[0]
+    raw_mb = data.nbytes / 1e6
+    print(f"samples per channel: {n}; raw arrays: {raw_mb:.0f} MB")
+    print(f"cpus: {os.cpu_count()}; load average: {os.getloadavg()[0]:.2f}")
+
+    ours, t_ours, mem_ours = measured(lambda: allan_deviation(data, args.rate, "octave"))
+    taus = ours.tau_s
+    print(f"octave taus: {taus.size} ({taus[0]:g} s to {taus[-1]:g} s)")
+
+    def baseline() -> np.ndarray:
+        devs = []
+        for x in columns:
+            _, dev, _, _ = allantools.oadev(x, rate=args.rate, data_type="freq", taus=taus)
+            devs.append(dev)
+        return np.column_stack(devs)
+
+    theirs, t_theirs, mem_theirs = measured(baseline)
+    ours1, t_ours1, _ = measured(
+        lambda: allan_deviation(data, args.rate, "octave", workers=1), memory=False
+    )
+    diff = float(np.max(np.abs(ours.adev - theirs) / theirs))
+    diff1 = float(np.max(np.abs(ours1.adev - theirs) / theirs))
+    print()
+    print("overlapping ADEV, 6 channels, octave taus")
+    print(f"  allantools.oadev          {t_theirs:8.2f} s   peak +{mem_theirs:7.0f} MB")
+    print(
+        f"  imucal (2 threads)        {t_ours:8.2f} s   peak +{mem_ours:7.0f} MB"
+        f"   ratio {t_theirs / t_ours:5.1f}x"
+    )
+    gap = " " * 21
+    print(f"  imucal (1 thread)         {t_ours1:8.2f} s{gap}ratio {t_theirs / t_ours1:5.1f}x")
+    print(f"  largest relative difference: {diff:.2e} (2 threads), {diff1:.2e} (1 thread)")
+
+    dense, t_dense, _ = measured(lambda: allan_deviation(data, args.rate, "dense"), memory=False)
+    print(f"  imucal dense ({dense.tau_s.size} taus, 50/decade) {t_dense:6.2f} s")
+
+    if args.command:
+        from imucal.io.logs import ImuLog, write_log
+
+        with tempfile.TemporaryDirectory() as tmp:
+            log_path = Path(tmp) / "imu0.parquet"
+            write_log(log_path, ImuLog("imu0", sim.t_ns, sim.accel, sim.gyro))
+            del data, columns, sim
+            out = Path(tmp) / "imu0.yaml"
+            cmd = [sys.executable, "-m", "imucal", "allan", str(log_path), "-o", str(out)]
+            cmd += ["--plot", str(Path(tmp) / "imu0.png"), "--kalibr", str(Path(tmp) / "k.yaml")]
+            started = time.perf_counter()
+            timed = ["/usr/bin/time", "-v", *cmd] if Path("/usr/bin/time").exists() else cmd
+            proc = subprocess.run(timed, capture_output=True, text=True, cwd=ROOT, check=False)
+            elapsed = time.perf_counter() - started
+            if proc.returncode != 0:
+                print(proc.stderr, file=sys.stderr)
+                raise SystemExit(proc.returncode)
+            rss = [ln for ln in proc.stderr.splitlines() if "Maximum resident" in ln]
+            print()
+            print(f"imucal allan on a {args.hours:g}-h Parquet log (YAML + plot + Kalibr):")
+            print(f"  wall time {elapsed:.2f} s")
+            if rss:
+                kb = int(rss[0].split(":")[1])
+                print(f"  peak RSS {kb / 1e3:.0f} MB = {kb / 1e3 / raw_mb:.2f}x the raw arrays")
+
+
+if __name__ == "__main__":
+    main()
