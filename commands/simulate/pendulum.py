@@ -77,6 +77,15 @@ from commands.options import force_option, handle_errors, output_option, progres
     help="Give the second unit of each body (imu1, imu3) no gyroscope.",
 )
 @click.option(
+    "--sensors-from",
+    "sensors_from",
+    multiple=True,
+    type=click.Path(exists=True, dir_okay=False, path_type=Path),
+    help="imucal.calibration/1 truth of `imucal simulate multipos` (repeatable): each unit "
+    "it names gets S = inv(matrix), offset = bias and its alignment A_mn as mounting; the "
+    "output then has calibration.truth.yaml, named by mechanism.yaml.",
+)
+@click.option(
     "--gzip",
     "compress",
     is_flag=True,
@@ -95,6 +104,7 @@ def pendulum(
     u_error_sigma: float,
     encoder_bits: int,
     accel_only_second: bool,
+    sensors_from: tuple[Path, ...],
     compress: bool,
     force: bool,
 ) -> None:
@@ -102,17 +112,21 @@ def pendulum(
 
     Two 0.8 m rods, units 0.15 m and 0.65 m below each joint (y up, revolute joints
     about z); a hanging rest, a base-torque drive, then a lightly damped free swing.
+    With --sensors-from the units get the sensors (scale, misalignment, offset) and
+    mountings of multi-position truth files; their logs are then raw and need the
+    calibration (written as calibration.truth.yaml).
     """
     from imucal.io.atomic import check_writable
     from imucal.simulate.pendulum import (
         DriveProfile,
         PendulumConfig,
+        config_with_sensors_from,
         pendulum_outputs,
         simulate_pendulum,
         write_pendulum,
     )
 
-    for path in pendulum_outputs(output, compress=compress):
+    for path in pendulum_outputs(output, compress=compress, calibration=bool(sensors_from)):
         check_writable(path, force=force)
     config = PendulumConfig(
         duration_s=duration,
@@ -124,6 +138,9 @@ def pendulum(
         accelerometer_only=("imu1", "imu3") if accel_only_second else (),
         drive=DriveProfile().stretched(drive_s).scaled(amplitude_deg) if drive_s > 0 else None,
     )
+    config = config_with_sensors_from(config, sensors_from)
+    if not config.ideal_calibration:
+        check_writable(output / "calibration.truth.yaml", force=force)
     progress(f"simulating {config.n_samples} samples ({duration:g} s at {rate:g} Hz) ...")
     run = simulate_pendulum(config)
     for note in run.notes:
@@ -136,7 +153,8 @@ def pendulum(
     )
     progress(
         f"wrote {output}/mechanism.yaml, run/, noise/, truth.yaml, truth.csv"
-        f"{'.gz' if compress else ''}; "
+        f"{'.gz' if compress else ''}"
+        f"{'' if config.ideal_calibration else ', calibration.truth.yaml'}; "
         f"max |angle|: {angles}; "
         f"initial vector error sum {run.initial_vector_error_sum_m:.4f} m"
     )

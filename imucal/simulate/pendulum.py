@@ -29,6 +29,19 @@ Sensor truth per unit: gyro = absolute rate about z in the unit frame; specific 
 f = Rᵀ(a − g) in the unit frame (at rest the accelerometer reads +9.80665 m/s² on y).
 The true signals are corrupted with :func:`imucal.simulate.sensors.corrupt`, one random
 stream per unit spawned from the seed, so a seed fixes every output.
+
+Per-unit sensors and mountings. Each unit may have its own error models
+(``PendulumConfig.accel_models`` / ``gyro_models``: raw = S @ (true + noise) + offset)
+and the second unit of a body may be mounted rotated: ``mountings[n]`` is A_1n, unit n's
+frame -> its body's first unit's frame (v_1 = A_1n v_n; the first unit's frame is the
+body frame, aligned with n at the hanging rest). A rotated unit's true specific force,
+rate and joint vectors u are expressed in ITS frame (u_n = A_1nᵀ u_1, f_n = A_1nᵀ f_1);
+the placement offsets of ``mechanism.yaml`` stay in the first unit's frame (SPEC §5).
+:func:`config_with_sensors_from` takes S = inv(matrix), offset = bias and A_mn from
+``imucal.calibration/1`` truth files written by ``imucal simulate multipos``, so the
+pendulum run can use the same simulated sensors as a multi-position calibration;
+:func:`true_calibration` is the merged calibration truth of a run
+(``calibration.truth.yaml``).
 """
 
 from __future__ import annotations
@@ -36,7 +49,7 @@ from __future__ import annotations
 import gzip
 import itertools
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -45,7 +58,15 @@ import numpy as np
 import numpy.typing as npt
 from scipy.integrate import solve_ivp
 
-from imucal.errors import SimulationError
+from imucal.calibration.files import (
+    Alignment,
+    CalibrationFile,
+    SensorCorrection,
+    UnitCalibration,
+    read_calibration,
+    write_calibration,
+)
+from imucal.errors import InputError, SimulationError
 from imucal.io.atomic import atomic_path, check_writable
 from imucal.io.logs import ImuLog, write_log
 from imucal.io.reference import JointAngles, write_reference
@@ -69,6 +90,13 @@ UNITS = ("imu0", "imu1", "imu2", "imu3")
 UNITS_OF_BODY = {"rod1": ("imu0", "imu1"), "rod2": ("imu2", "imu3")}
 JOINTS = ("base", "elbow")
 GRAVITY_N = np.array([0.0, -STANDARD_GRAVITY, 0.0])
+#: File name of the merged calibration truth written when the sensors are not ideal.
+CALIBRATION_TRUTH = "calibration.truth.yaml"
+#: Noise models of the sensor classes named by ``imucal simulate multipos --preset``.
+SENSOR_CLASSES: dict[str, tuple[str, str]] = {
+    "adxl335": ("adxl335", "ly510"),
+    "tactical": ("tactical-accel", "tactical-gyro"),
+}
 
 
 def _smoothstep(x: float) -> float:
@@ -200,7 +228,8 @@ class PendulumConfig:
     seed
         Seed of every random draw (sensor noise, initial vector errors).
     accel_model, gyro_model
-        Error models of every unit's accelerometer and gyroscope (output m/s², rad/s).
+        Error models of every unit's accelerometer and gyroscope (output m/s², rad/s),
+        unless ``accel_models`` / ``gyro_models`` name the unit.
     accelerometer_only
         Units that have no gyroscope (each body keeps at least one gyroscope).
     rod_mass_kg
@@ -214,6 +243,15 @@ class PendulumConfig:
         hanging rest is what ``rest_s`` assumes.
     start_ns
         Timestamp of the first sample, int ns.
+    accel_models, gyro_models
+        Unit -> its own accelerometer / gyroscope error model (output m/s², rad/s),
+        overriding ``accel_model`` / ``gyro_model`` for that unit.
+    mountings
+        Unit -> A_1n, shape (3, 3): rotation from the unit's frame to its body's first
+        unit's frame (``v_1 = A_1n v_n``). Only the second unit of a body may be rotated
+        (the first unit's frame is the body frame); default identity.
+    sensor_sources
+        Where per-unit sensors came from (e.g. truth files), recorded in ``truth.yaml``.
     """
 
     duration_s: float = 360.0
@@ -234,6 +272,10 @@ class PendulumConfig:
     initial_angles_rad: tuple[float, float] = (0.0, 0.0)
     initial_rates_rad_s: tuple[float, float] = (0.0, 0.0)
     start_ns: int = 1_700_000_000_000_000_000
+    accel_models: dict[str, SensorErrorModel] = field(default_factory=dict)
+    gyro_models: dict[str, SensorErrorModel] = field(default_factory=dict)
+    mountings: dict[str, FloatArray] = field(default_factory=dict)
+    sensor_sources: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         if not (self.duration_s > 0 and math.isfinite(self.duration_s)):
@@ -265,6 +307,31 @@ class PendulumConfig:
         for body, units in UNITS_OF_BODY.items():
             if all(u in self.accelerometer_only for u in units):
                 raise SimulationError(f"body {body} needs at least one unit with a gyroscope")
+        for name in ("accel_models", "gyro_models", "mountings"):
+            unknown = sorted(set(getattr(self, name)) - set(UNITS))
+            if unknown:
+                raise SimulationError(f"{name} names unknown units {unknown}")
+        no_gyro = sorted(set(self.gyro_models) & set(self.accelerometer_only))
+        if no_gyro:
+            raise SimulationError(f"gyro_models names units without a gyroscope {no_gyro}")
+        mountings: dict[str, FloatArray] = {}
+        for unit, matrix in self.mountings.items():
+            a = np.array(matrix, dtype=np.float64)
+            if a.shape != (3, 3) or not np.all(np.isfinite(a)):
+                raise SimulationError(f"mounting of {unit} must be a finite 3x3 matrix")
+            if not np.allclose(a.T @ a, np.eye(3), atol=1e-9) or np.linalg.det(a) <= 0:
+                raise SimulationError(
+                    f"mounting of {unit} must be a rotation matrix (orthonormal, det +1)"
+                )
+            first = UNITS_OF_BODY[_body_of(unit)][0]
+            if unit == first and not np.allclose(a, np.eye(3), atol=1e-12):
+                raise SimulationError(
+                    f"{unit} is the first unit of body {_body_of(unit)}: its frame is the body "
+                    "frame, so its mounting must be the identity"
+                )
+            a.setflags(write=False)
+            mountings[unit] = a
+        object.__setattr__(self, "mountings", mountings)
 
     @property
     def n_samples(self) -> int:
@@ -291,6 +358,33 @@ class PendulumConfig:
         """Whether ``unit`` carries a gyroscope."""
         return unit not in self.accelerometer_only
 
+    def accel_model_of(self, unit: str) -> SensorErrorModel:
+        """The accelerometer error model of ``unit`` (its own, else ``accel_model``)."""
+        return self.accel_models.get(unit, self.accel_model)
+
+    def gyro_model_of(self, unit: str) -> SensorErrorModel:
+        """The gyroscope error model of ``unit`` (its own, else ``gyro_model``)."""
+        return self.gyro_models.get(unit, self.gyro_model)
+
+    def mounting_of(self, unit: str) -> FloatArray:
+        """A_1n of ``unit``: its frame -> its body's first unit's frame, shape (3, 3)."""
+        if unit in self.mountings:
+            return self.mountings[unit]
+        return np.eye(3)
+
+    @property
+    def ideal_calibration(self) -> bool:
+        """Whether every unit has S = I, zero offset and the identity mounting.
+
+        Otherwise the run's logs need a calibration (:func:`true_calibration`), and
+        :func:`write_pendulum` writes it as ``calibration.truth.yaml``.
+        """
+        models = [self.accel_model_of(u) for u in UNITS]
+        models += [self.gyro_model_of(u) for u in UNITS if self.has_gyro(u)]
+        return all(
+            np.array_equal(m.matrix, np.eye(3)) and not np.any(m.offset) for m in models
+        ) and all(np.array_equal(self.mounting_of(u), np.eye(3)) for u in UNITS)
+
     def unit_offsets_m(self) -> dict[str, FloatArray]:
         """Position of each unit relative to its body's proximal joint, body frame, (3,)."""
         d1, d2 = self.unit_distances_m
@@ -302,18 +396,28 @@ class PendulumConfig:
         }
 
     def true_vectors_m(self) -> dict[str, dict[str, FloatArray]]:
-        """The true u of eq. 47: from each unit to each of its joints, unit frame, (3,)."""
+        """The true u of eq. 47: from each unit to each of its joints, unit frame, (3,).
+
+        For a unit mounted rotated (A_1n), u is expressed in its own frame: A_1nᵀ u_1.
+        """
         offsets = self.unit_offsets_m()
         elbow_in_rod1 = np.array([0.0, -self.rod_length_m, 0.0])
+        body_frame = {
+            "base": {u: -offsets[u] for u in UNITS_OF_BODY["rod1"]},
+            "elbow": {
+                **{u: elbow_in_rod1 - offsets[u] for u in UNITS_OF_BODY["rod1"]},
+                **{u: -offsets[u] for u in UNITS_OF_BODY["rod2"]},
+            },
+        }
         # Rounded to 1e-12 m so that 0.8 − 0.65 is written as 0.15, not 0.15000000000000002.
         return {
-            "base": {u: np.round(-offsets[u], 12) + 0.0 for u in UNITS_OF_BODY["rod1"]},
-            "elbow": {
-                **{
-                    u: np.round(elbow_in_rod1 - offsets[u], 12) + 0.0 for u in UNITS_OF_BODY["rod1"]
-                },
-                **{u: np.round(-offsets[u], 12) + 0.0 for u in UNITS_OF_BODY["rod2"]},
-            },
+            joint: {
+                u: self.mounting_of(u).T @ (np.round(v, 12) + 0.0)
+                if u in self.mountings
+                else np.round(v, 12) + 0.0
+                for u, v in per_unit.items()
+            }
+            for joint, per_unit in body_frame.items()
         }
 
     def placement_offsets_m(self) -> dict[str, dict[str, FloatArray]]:
@@ -553,8 +657,14 @@ def kinematics(config: PendulumConfig, t_ns: IntArray, motion: JointMotion) -> P
             accelerations[unit] = (
                 joint_acc[body] + dw * _z_cross(rho) + w**2 * _z_cross(_z_cross(rho))
             )
-            specific_force[unit] = _rotate_back(th, accelerations[unit] - GRAVITY_N)
-            angular_rate[unit] = np.column_stack([np.zeros(k), np.zeros(k), rate[body]])
+            # In the body (first unit's) frame, then in the unit's own: f_n = A_1nᵀ f_1.
+            f_body = _rotate_back(th, accelerations[unit] - GRAVITY_N)
+            w_body = np.column_stack([np.zeros(k), np.zeros(k), rate[body]])
+            if unit in config.mountings:
+                mounting = config.mountings[unit]
+                f_body, w_body = f_body @ mounting, w_body @ mounting
+            specific_force[unit] = f_body
+            angular_rate[unit] = w_body
     orientations = {
         b: np.column_stack([np.cos(theta[b] / 2), np.zeros(k), np.zeros(k), np.sin(theta[b] / 2)])
         for b in BODIES
@@ -588,16 +698,22 @@ def _body_of(unit: str) -> str:
 def _saturation_notes(config: PendulumConfig, truth: PendulumTruth) -> list[str]:
     notes = []
     for unit in UNITS:
-        checks = [("accelerometer", config.accel_model, truth.specific_force_m_s2[unit], "m/s^2")]
+        checks = [
+            ("accelerometer", config.accel_model_of(unit), truth.specific_force_m_s2[unit], "m/s^2")
+        ]
         if config.has_gyro(unit):
-            checks.append(("gyroscope", config.gyro_model, truth.angular_rate_rad_s[unit], "rad/s"))
+            checks.append(
+                ("gyroscope", config.gyro_model_of(unit), truth.angular_rate_rad_s[unit], "rad/s")
+            )
         for sensor, model, values, unit_name in checks:
             if model.full_scale is None:
                 continue
-            over = np.abs(values) > model.full_scale
+            # The noise-free output S @ true + offset against the output range.
+            output = values @ model.matrix.T + model.offset
+            over = np.abs(output) > model.full_scale
             if np.any(over):
                 notes.append(
-                    f"{unit} {sensor}: true values reach {np.max(np.abs(values)):.3f} "
+                    f"{unit} {sensor}: noise-free output reaches {np.max(np.abs(output)):.3f} "
                     f"{unit_name}, beyond full scale {model.full_scale:.3f}, on "
                     f"{np.mean(np.any(over, axis=1)):.2%} of the samples (clipped)"
                 )
@@ -647,7 +763,153 @@ def _mechanism(
         "reference": "run/encoders.csv",
         "noise": "noise/",
     }
+    if not config.ideal_calibration:
+        mechanism["calibration"] = CALIBRATION_TRUTH
     return mechanism, errors
+
+
+def true_calibration(config: PendulumConfig) -> CalibrationFile:
+    """The run's calibration truth in ``imucal.calibration/1`` form (SPEC §4).
+
+    Per unit and sensor ``bias = offset`` and ``matrix = inv(S)`` of its error model
+    (so ``matrix @ (raw - bias)`` is the true value plus noise and bias drift, in the
+    unit's frame); per body one alignment, A_1n of the second unit to the first.
+    """
+    units: dict[str, UnitCalibration] = {}
+    for unit in UNITS:
+        accel = config.accel_model_of(unit)
+        gyro = config.gyro_model_of(unit) if config.has_gyro(unit) else None
+        units[unit] = UnitCalibration(
+            accelerometer=SensorCorrection(
+                bias=accel.calibration_bias, matrix=accel.calibration_matrix, raw_unit="m/s^2"
+            ),
+            gyroscope=None
+            if gyro is None
+            else SensorCorrection(
+                bias=gyro.calibration_bias, matrix=gyro.calibration_matrix, raw_unit="rad/s"
+            ),
+        )
+    alignments = [
+        Alignment(body=body, reference=first, unit=second, matrix=config.mounting_of(second))
+        for body, (first, second) in UNITS_OF_BODY.items()
+    ]
+    return CalibrationFile(
+        units=units,
+        alignments=alignments,
+        extra={
+            "truth": True,
+            "gravity_m_s2": STANDARD_GRAVITY,
+            "simulation": {
+                "kind": "pendulum",
+                "seed": config.seed,
+                "sensors_from": list(config.sensor_sources),
+                "note": "truth bias = offset, matrix = inv(S) of raw = S @ (true + noise) "
+                "+ offset; the Gauss-Markov and random-walk bias drift comes on top",
+            },
+        },
+    )
+
+
+def sensors_from_calibration(
+    config: PendulumConfig, calibration: CalibrationFile, *, source: Path | None = None
+) -> PendulumConfig:
+    """``config`` with the sensors and mountings of a calibration truth file.
+
+    Each unit the file names gets an accelerometer (and, if the file has one and the
+    unit carries a gyroscope, a gyroscope) error model with S = inv(matrix) and
+    offset = bias; its noise is that of the file's sensor class
+    (``simulation.preset`` of a ``imucal simulate multipos`` truth: ``adxl335`` or
+    ``tactical``), else of ``config.accel_model`` / ``gyro_model``. Each alignment
+    between the two units of a pendulum body becomes the second unit's mounting A_1n
+    (inverted when the file gives it the other way round). Units the file does not name
+    keep their models.
+
+    Parameters
+    ----------
+    config
+        The configuration to extend.
+    calibration
+        An ``imucal.calibration/1`` truth (raw units m/s² and rad/s).
+    source
+        The file it came from (for messages and ``sensor_sources``).
+
+    Raises
+    ------
+    InputError
+        A unit that is not a pendulum unit, raw ADC counts, an alignment between units
+        of different bodies, or a unit given twice.
+    """
+    accel_base, gyro_base = config.accel_model, config.gyro_model
+    simulation = calibration.extra.get("simulation")
+    sensor_class = simulation.get("preset") if isinstance(simulation, dict) else None
+    if sensor_class is not None:
+        if sensor_class not in SENSOR_CLASSES:
+            raise InputError(
+                f"unknown sensor class {sensor_class!r}; expected one of {sorted(SENSOR_CLASSES)}",
+                key="simulation.preset",
+                path=source,
+            )
+        accel_name, gyro_name = SENSOR_CLASSES[sensor_class]
+        accel_base, gyro_base = preset(accel_name), preset(gyro_name)  # type: ignore[arg-type]
+    accel_models = dict(config.accel_models)
+    gyro_models = dict(config.gyro_models)
+    mountings = dict(config.mountings)
+    for unit, entry in calibration.units.items():
+        if unit not in UNITS:
+            raise InputError(
+                f"unit {unit!r} is not a pendulum unit (expected some of {list(UNITS)})",
+                key=f"units.{unit}",
+                path=source,
+            )
+        if unit in accel_models or unit in gyro_models:
+            raise InputError(f"unit {unit!r} has sensors already", key=f"units.{unit}", path=source)
+        for kind, correction, base, si, models in (
+            ("accelerometer", entry.accelerometer, accel_base, "m/s^2", accel_models),
+            ("gyroscope", entry.gyroscope, gyro_base, "rad/s", gyro_models),
+        ):
+            if correction is None or (kind == "gyroscope" and not config.has_gyro(unit)):
+                continue
+            if correction.raw_unit not in (None, si):
+                raise InputError(
+                    f"raw unit {correction.raw_unit!r}: the pendulum simulates {si} outputs "
+                    "only (simulate the calibration run without --adc-bits)",
+                    key=f"units.{unit}.{kind}.raw_unit",
+                    path=source,
+                )
+            models[unit] = base.with_(
+                matrix=np.linalg.inv(correction.matrix), offset=correction.bias.copy()
+            )
+    for i, alignment in enumerate(calibration.alignments):
+        pair = (alignment.reference, alignment.unit)
+        body = next((b for b, units in UNITS_OF_BODY.items() if set(pair) == set(units)), None)
+        if body is None:
+            raise InputError(
+                f"alignment of {alignment.unit!r} to {alignment.reference!r}: the two units of "
+                f"a pendulum body are expected ({UNITS_OF_BODY})",
+                key=f"alignments[{i}]",
+                path=source,
+            )
+        first, second = UNITS_OF_BODY[body]
+        matrix = np.asarray(alignment.matrix, dtype=np.float64)
+        mountings[second] = matrix if alignment.reference == first else matrix.T
+    sources = config.sensor_sources + ((str(source),) if source is not None else ())
+    return replace(
+        config,
+        accel_models=accel_models,
+        gyro_models=gyro_models,
+        mountings=mountings,
+        sensor_sources=sources,
+    )
+
+
+def config_with_sensors_from(config: PendulumConfig, paths: Sequence[Path]) -> PendulumConfig:
+    """``config`` with the sensors of each ``imucal.calibration/1`` truth file in ``paths``.
+
+    See :func:`sensors_from_calibration`; a unit named in two files is an error.
+    """
+    for path in paths:
+        config = sensors_from_calibration(config, read_calibration(Path(path)), source=Path(path))
+    return config
 
 
 def simulate_pendulum(config: PendulumConfig) -> PendulumRun:
@@ -675,15 +937,17 @@ def simulate_pendulum(config: PendulumConfig) -> PendulumRun:
     logs: dict[str, ImuLog] = {}
     for unit, stream in zip(UNITS, streams[1:], strict=True):
         rng = np.random.default_rng(stream)
-        accel_state = initial_state(config.accel_model, rng)
+        accel_model = config.accel_model_of(unit)
+        accel_state = initial_state(accel_model, rng)
         accel, _ = corrupt(
-            config.accel_model, truth.specific_force_m_s2[unit], config.rate_hz, rng, accel_state
+            accel_model, truth.specific_force_m_s2[unit], config.rate_hz, rng, accel_state
         )
         gyro = None
         if config.has_gyro(unit):
-            gyro_state = initial_state(config.gyro_model, rng)
+            gyro_model = config.gyro_model_of(unit)
+            gyro_state = initial_state(gyro_model, rng)
             gyro, _ = corrupt(
-                config.gyro_model, truth.angular_rate_rad_s[unit], config.rate_hz, rng, gyro_state
+                gyro_model, truth.angular_rate_rad_s[unit], config.rate_hz, rng, gyro_state
             )
         logs[unit] = ImuLog(unit=unit, t_ns=t_ns, accel=accel, gyro=gyro)
 
@@ -783,9 +1047,12 @@ def truth_yaml(run: PendulumRun) -> dict[str, Any]:
     for unit in UNITS:
         entry: dict[str, Any] = {
             "body": _body_of(unit),
-            "accelerometer": _model_yaml(config.accel_model),
+            "mounting": config.mounting_of(unit),
+            "accelerometer": _model_yaml(config.accel_model_of(unit)),
         }
-        entry["gyroscope"] = _model_yaml(config.gyro_model) if config.has_gyro(unit) else None
+        entry["gyroscope"] = (
+            _model_yaml(config.gyro_model_of(unit)) if config.has_gyro(unit) else None
+        )
         sensors[unit] = entry
     motion = {
         "max_abs_joint_angle_deg": {
@@ -816,7 +1083,9 @@ def truth_yaml(run: PendulumRun) -> dict[str, Any]:
         "gravity": GRAVITY_N,
         "vectors": truth.vectors_m,
         "offsets": truth.offsets_m,
-        "alignments": {body: {units[1]: np.eye(3)} for body, units in UNITS_OF_BODY.items()},
+        "alignments": {
+            body: {units[1]: config.mounting_of(units[1])} for body, units in UNITS_OF_BODY.items()
+        },
         "initial_vector_errors": errors,
         "initial_vector_error": {
             "sigma_m": config.u_error_sigma_m,
@@ -856,6 +1125,8 @@ def truth_yaml(run: PendulumRun) -> dict[str, Any]:
         },
         "encoders": {"bits": config.encoder_bits, "step_rad": config.encoder_step_rad},
         "sensors": sensors,
+        "sensors_from": list(config.sensor_sources),
+        "calibration": None if config.ideal_calibration else CALIBRATION_TRUTH,
         "motion": motion,
         "notes": list(run.notes),
     }
@@ -880,11 +1151,12 @@ def noise_truth(config: PendulumConfig, unit: str) -> UnitNoise:
     """The simulated noise of ``unit`` in ``imucal.noise/1`` terms (continuous-time)."""
     gyro = None
     if config.has_gyro(unit):
-        gyro = {a: _axis_noise(config.gyro_model, i) for i, a in enumerate("xyz")}
+        gyro = {a: _axis_noise(config.gyro_model_of(unit), i) for i, a in enumerate("xyz")}
+    accel = config.accel_model_of(unit)
     return UnitNoise(
         unit=unit,
         gyroscope=gyro,
-        accelerometer={a: _axis_noise(config.accel_model, i) for i, a in enumerate("xyz")},
+        accelerometer={a: _axis_noise(accel, i) for i, a in enumerate("xyz")},
         source={
             "simulated": "imucal simulate pendulum (true parameters)",
             "rate_hz": config.rate_hz,
@@ -893,8 +1165,14 @@ def noise_truth(config: PendulumConfig, unit: str) -> UnitNoise:
     )
 
 
-def pendulum_outputs(out_dir: Path, *, compress: bool = False) -> list[Path]:
-    """The files :func:`write_pendulum` writes under ``out_dir``."""
+def pendulum_outputs(
+    out_dir: Path, *, compress: bool = False, calibration: bool = False
+) -> list[Path]:
+    """The files :func:`write_pendulum` writes under ``out_dir``.
+
+    ``calibration``: include ``calibration.truth.yaml`` (written when the run's
+    sensors are not ideal, see :attr:`PendulumConfig.ideal_calibration`).
+    """
     out_dir = Path(out_dir)
     csv = ".csv.gz" if compress else ".csv"
     return [
@@ -903,6 +1181,7 @@ def pendulum_outputs(out_dir: Path, *, compress: bool = False) -> list[Path]:
         *(out_dir / "noise" / f"{u}.yaml" for u in UNITS),
         out_dir / f"truth{csv}",
         out_dir / "truth.yaml",
+        *((out_dir / CALIBRATION_TRUTH,) if calibration else ()),
         out_dir / "mechanism.yaml",
     ]
 
@@ -912,7 +1191,9 @@ def write_pendulum(
 ) -> None:
     """Write a run: ``mechanism.yaml``, ``run/imu0..3.csv``, ``run/encoders.csv``,
     ``noise/imu0..3.yaml`` (the true noise, ``imucal.noise/1``), ``truth.yaml`` and
-    ``truth.csv`` under ``out_dir``.
+    ``truth.csv`` under ``out_dir``, and ``calibration.truth.yaml`` (the true
+    calibration, :func:`true_calibration`, named by ``mechanism.yaml``) when the sensors
+    are not ideal.
 
     Every file is written atomically; ``mechanism.yaml`` comes last, so a directory that
     has one is complete.
@@ -935,7 +1216,8 @@ def write_pendulum(
         If any of the outputs exists and ``force`` is false (nothing is written then).
     """
     out_dir = Path(out_dir)
-    for path in pendulum_outputs(out_dir, compress=compress):
+    with_calibration = not run.config.ideal_calibration
+    for path in pendulum_outputs(out_dir, compress=compress, calibration=with_calibration):
         check_writable(path, force=force)
     csv = ".csv.gz" if compress else ".csv"
     mechanism = dict(run.mechanism)
@@ -959,6 +1241,15 @@ def write_pendulum(
         header="Truth of a simulated 2-DoF pendulum run (imucal simulate pendulum).\n"
         "Units: m, s, rad, kg; vectors u from unit to joint in the unit frame.",
     )
+    if with_calibration:
+        write_calibration(
+            out_dir / CALIBRATION_TRUTH,
+            true_calibration(run.config),
+            force=force,
+            header="True calibration of a simulated pendulum run (imucal simulate pendulum).\n"
+            "calibrated = matrix @ (raw - bias) with bias = offset, matrix = inv(S);\n"
+            "alignments: A_1n maps unit n's frame to its body's first unit's frame.",
+        )
     write_yaml(
         out_dir / "mechanism.yaml",
         mechanism,
