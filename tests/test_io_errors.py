@@ -8,6 +8,8 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+import pyarrow as pa
+import pyarrow.parquet as pq
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -206,8 +208,16 @@ def test_parquet_errors_name_the_row(tmp_path: Path) -> None:
 
     bad = frame.copy()
     bad.loc[5, "a_RS_S_x [m s^-2]"] = np.nan
-    with pytest.raises(LogError, match=r"row 6: column 'a_RS_S_x \[m s\^-2\]': expected a finite"):
-        read_log(_parquet(tmp_path / "nan.parquet", bad))
+    with pytest.raises(LogError, match=r"row 6: column 'a_RS_S_x \[m s\^-2\]': empty cell"):
+        read_log(_parquet(tmp_path / "null.parquet", bad))  # pandas stores NaN as null
+
+    table = pa.Table.from_pandas(frame, preserve_index=False)
+    column = table.column("a_RS_S_z [m s^-2]").to_numpy().copy()
+    column[11] = np.inf
+    table = table.set_column(6, "a_RS_S_z [m s^-2]", pa.array(column))
+    pq.write_table(table, tmp_path / "inf.parquet")
+    with pytest.raises(LogError, match=r"row 12: column 'a_RS_S_z \[m s\^-2\]': expected a finite"):
+        read_log(tmp_path / "inf.parquet")
 
     bad = frame.copy()
     stamps = bad["#timestamp [ns]"].to_numpy().copy()

@@ -12,7 +12,7 @@ import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import TracebackType
-from typing import IO, Literal
+from typing import IO, Any, Literal
 
 import numpy as np
 import numpy.typing as npt
@@ -232,7 +232,7 @@ class LogWriter:
         import pyarrow as pa
 
         if self._parquet is not None:
-            arrays = [pa.array(t_ns)] + [pa.array(values[:, j]) for j in range(values.shape[1])]
+            arrays = [_arrow(t_ns)] + [_arrow(values[:, j]) for j in range(values.shape[1])]
             self._parquet.write_table(  # type: ignore[attr-defined]
                 pa.Table.from_arrays(arrays, schema=self._schema)
             )
@@ -245,7 +245,7 @@ class LogWriter:
         if self._digits is not None:
             values = round_significant(values, self._digits)
         table = pa.Table.from_arrays(
-            [pa.array(t_ns)] + [pa.array(values[:, j]) for j in range(values.shape[1])],
+            [_arrow(t_ns)] + [_arrow(values[:, j]) for j in range(values.shape[1])],
             names=[f"c{j}" for j in range(values.shape[1] + 1)],
         )
         buffer = io.BytesIO()
@@ -268,6 +268,15 @@ class LogWriter:
             self._parquet.close()  # type: ignore[attr-defined]
         assert self._tmp_ctx is not None
         self._tmp_ctx.__exit__(exc_type, exc, tb)  # type: ignore[attr-defined]
+
+
+def _arrow(values: npt.NDArray[np.int64] | FloatArray) -> Any:
+    """A pyarrow array sharing a numpy column's data (``pa.array`` would import pandas)."""
+    import pyarrow as pa
+
+    column = np.ascontiguousarray(values)
+    kind = pa.int64() if column.dtype == np.int64 else pa.float64()
+    return pa.Array.from_buffers(kind, column.shape[0], [None, pa.py_buffer(column)])
 
 
 def _significant_digits(float_format: str | None) -> int | None:

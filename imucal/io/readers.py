@@ -30,6 +30,7 @@ from pathlib import Path
 from typing import IO, Any
 
 import numpy as np
+import numpy.typing as npt
 
 from imucal.errors import LogError
 from imucal.io.layout import DEG_TO_RAD, STANDARD_GRAVITY, Column, LogLayout
@@ -651,16 +652,13 @@ def _batch_arrays(
     time_col = batch.column(include[0]) if hasattr(batch, "column") else batch[include[0]]
     tick = plan.layout.tick_ns
     if tick == 1:
-        t_ns = np.asarray(time_col.to_numpy(), dtype=np.int64)
+        t_ns = arrow_to_numpy(time_col, np.int64)
     else:
         converted = _decimal_ticks_to_ns(time_col, tick)
         if converted is None:
             return None
         t_ns = converted
-    columns = [
-        np.asarray(batch.column(name).to_numpy(zero_copy_only=False), dtype=np.float64)
-        for name in include[1:]
-    ]
+    columns = [arrow_to_numpy(batch.column(name), np.float64) for name in include[1:]]
     return t_ns, columns
 
 
@@ -886,10 +884,8 @@ def _decimal_ticks_to_ns(column: Any, tick: int) -> IntArray | None:
             total = pc.add_checked(total, frac)
     except (pa.ArrowInvalid, pa.ArrowNotImplementedError):
         return None
-    out = total.to_numpy(zero_copy_only=False).astype(np.int64, copy=True)
-    negative = pc.equal(sign, "-").to_numpy(zero_copy_only=False)
-    out[negative] = -out[negative]
-    return out
+    total = pc.if_else(pc.equal(sign, "-"), pc.negate(total), total)
+    return arrow_to_numpy(total, np.int64)
 
 
 def _check_finite(
@@ -985,11 +981,42 @@ def _time_cell(cell: str, tick: int, name: str, path: Path, line: int) -> int:
     return value
 
 
+def arrow_to_numpy(array: Any, dtype: Any) -> npt.NDArray[Any]:
+    """A pyarrow (chunked) array of fixed-width numbers as a numpy array, without nulls.
+
+    Reads the data buffers directly: pyarrow's own ``to_numpy`` imports pandas (about a
+    second), which the log readers avoid. Nulls must have been excluded beforehand.
+
+    Parameters
+    ----------
+    array
+        ``pyarrow.Array`` or ``pyarrow.ChunkedArray`` of an integer or floating type.
+    dtype
+        The numpy dtype of that type (e.g. ``np.int64`` for ``int64``).
+    """
+    chunks = array.chunks if hasattr(array, "chunks") else [array]
+    parts = []
+    for chunk in chunks:
+        if chunk.null_count:
+            raise ValueError("array holds nulls")
+        width = np.dtype(dtype).itemsize
+        buffer = chunk.buffers()[1]
+        parts.append(
+            np.frombuffer(buffer, dtype=dtype, count=len(chunk), offset=chunk.offset * width)
+            if len(chunk)
+            else np.empty(0, dtype=dtype)
+        )
+    if len(parts) == 1:
+        return parts[0]
+    return np.concatenate(parts) if parts else np.empty(0, dtype=dtype)
+
+
 # --------------------------------------------------------------------------- parquet
 
 
 def _read_parquet(path: Path, layout: LogLayout | None) -> RawLog:
     import pyarrow as pa
+    import pyarrow.compute as pc
     import pyarrow.parquet as pq
 
     try:
@@ -1007,9 +1034,8 @@ def _read_parquet(path: Path, layout: LogLayout | None) -> RawLog:
     for batch in parquet.iter_batches(batch_size=1 << 20, columns=[names[c] for c in wanted]):
         t_col = batch.column(0)
         if t_col.null_count:
-            index = sink.rows + int(
-                np.flatnonzero(t_col.is_null().to_numpy(zero_copy_only=False))[0]
-            )
+            first_null = arrow_to_numpy(pc.indices_nonzero(t_col.is_null()), np.uint64)[0]
+            index = sink.rows + int(first_null)
             raise LogError(f"row {index + 1}: empty timestamp", path=path)
         t_ns = _parquet_time(t_col, tick, plan.names[plan.time], path, notes)
         k = len(plan.value_columns)
@@ -1021,14 +1047,21 @@ def _read_parquet(path: Path, layout: LogLayout | None) -> RawLog:
                 raise LogError(
                     f"column {name!r}: expected numbers, found type {col.type}", path=path
                 )
-            values[:, j] = col.to_numpy(zero_copy_only=False)
+            if col.null_count:
+                first_null = arrow_to_numpy(pc.indices_nonzero(col.is_null()), np.uint64)[0]
+                raise LogError(
+                    f"row {sink.rows + int(first_null) + 1}: column {name!r}: empty cell, "
+                    "expected a number",
+                    path=path,
+                )
+            values[:, j] = arrow_to_numpy(col.cast(pa.float64()), np.float64)
         bad = ~np.isfinite(values)
         if bad.any():
             row, j = (int(v) for v in np.argwhere(bad)[0])
             name = plan.names[plan.value_columns[j]]
             raise LogError(
                 f"row {sink.rows + row + 1}: column {name!r}: expected a finite number, "
-                f"got {values[row, j]!r} (empty cells read as nan)",
+                f"got {values[row, j]!r}",
                 path=path,
             )
         check_increasing(t_ns, previous, sink.rows, locator, path)
@@ -1045,11 +1078,9 @@ def _parquet_time(column: Any, tick: int, name: str, path: Path, notes: list[str
 
     kind = column.type
     if pa.types.is_timestamp(kind):
-        return np.asarray(
-            column.cast(pa.timestamp("ns")).cast(pa.int64()).to_numpy(), dtype=np.int64
-        )
+        return arrow_to_numpy(column.cast(pa.timestamp("ns")).cast(pa.int64()), np.int64)
     if pa.types.is_integer(kind):
-        ticks = column.cast(pa.int64()).to_numpy().astype(np.int64)
+        ticks = arrow_to_numpy(column.cast(pa.int64()), np.int64)
         if tick != 1 and np.any(np.abs(ticks) > (2**63 - 1) // tick):
             raise LogError(f"column {name!r}: timestamps overflow int64 ns", path=path)
         return ticks * tick
@@ -1060,7 +1091,7 @@ def _parquet_time(column: Any, tick: int, name: str, path: Path, notes: list[str
                 "(for another time unit give it explicitly, e.g. --time-unit s)",
                 path=path,
             )
-        seconds = column.to_numpy(zero_copy_only=False)
+        seconds = arrow_to_numpy(column.cast(pa.float64()), np.float64)
         if not np.all(np.isfinite(seconds)):
             raise LogError(f"column {name!r}: non-finite timestamps", path=path)
         if "float" not in " ".join(notes):
