@@ -197,26 +197,40 @@ def _running_sum(values: FloatArray, out: FloatArray) -> FloatArray:
 
 
 def _sum_squares(phase: FloatArray, ms: IntArray, block: int, buf: FloatArray) -> FloatArray:
-    """Σ_i (S[i+2m] − 2S[i+m] + S[i])² for every m (shape (T,)); one blocked pass."""
+    """Σ_i (S[i+2m] − 2S[i+m] + S[i])² for every m (shape (T,)); one blocked pass.
+
+    ``buf`` holds at least 3·block values. For m below the block length the second
+    difference is formed from the lag-m first difference D[i] = S[i+m] − S[i] over the
+    block plus m (d[i] = D[i+m] − D[i]: two passes instead of three); for longer m
+    directly from the three shifted slices of S.
+    """
     n_terms = phase.shape[0] - 2 * ms
     totals = np.zeros(ms.shape[0])
     n_first = int(n_terms[0]) if ms.size else 0
+    out = buf[:block]
+    first_diff = buf[block:]
     for start in range(0, n_first, block):
         for j in range(ms.shape[0]):
             m = int(ms[j])
             stop = min(int(n_terms[j]), start + block)
             if stop <= start:
                 break  # n_terms decreases with m
-            b = buf[: stop - start]
-            mid = phase[start + m : stop + m]
-            np.subtract(phase[start + 2 * m : stop + 2 * m], mid, out=b)
-            np.subtract(b, mid, out=b)
-            np.add(b, phase[start:stop], out=b)
+            k = stop - start
+            b = out[:k]
+            if m <= block:
+                d = first_diff[: k + m]
+                np.subtract(phase[start + m : stop + 2 * m], phase[start : stop + m], out=d)
+                np.subtract(d[m : m + k], d[:k], out=b)
+            else:
+                mid = phase[start + m : stop + m]
+                np.subtract(phase[start + 2 * m : stop + 2 * m], mid, out=b)
+                np.subtract(b, mid, out=b)
+                np.add(b, phase[start:stop], out=b)
             # BLAS dot on pieces small enough that OpenBLAS stays single-threaded: its
             # spinning worker threads stall badly on a loaded machine.
             acc = 0.0
-            for k in range(0, stop - start, DOT_PIECE):
-                piece = b[k : k + DOT_PIECE]
+            for i in range(0, k, DOT_PIECE):
+                piece = b[i : i + DOT_PIECE]
                 acc += float(np.dot(piece, piece))
             totals[j] += acc
     return totals
@@ -369,10 +383,10 @@ def allan_deviation(
     lengths = [len(range(*p.indices(n_rows))) for p in pieces]
     if not pieces or max(lengths) < 1:
         raise NoiseError("no samples to analyse")
-    bad = ~np.isfinite(data)
-    if bad.any():
-        row, col = (int(v) for v in np.argwhere(bad)[0])
-        raise NoiseError(f"sample {row} of channel {col} is not a finite number")
+    # a NaN or an infinity makes the channel's sum non-finite: one cheap pass, then look
+    for col in np.flatnonzero(~np.isfinite(np.sum(data, axis=0))):
+        row = int(np.flatnonzero(~np.isfinite(data[:, col]))[0])
+        raise NoiseError(f"sample {row} of channel {int(col)} is not a finite number")
     ms = averaging_factors(
         max(lengths), rate_hz, taus, min_averages=min_averages, per_decade=per_decade
     )
@@ -395,7 +409,7 @@ def allan_deviation(
 
     def worker(channels: list[int]) -> list[tuple[int, FloatArray]]:
         phase_buf = np.empty(longest + 1)
-        block_buf = np.empty(BLOCK_ROWS)
+        block_buf = np.empty(3 * BLOCK_ROWS)
         out = []
         for c in channels:
             out.append((c, one_channel(c, phase_buf, block_buf)))
