@@ -385,8 +385,9 @@ def allan_deviation(
         raise NoiseError("no samples to analyse")
     # a NaN or an infinity makes the channel's sum non-finite: one cheap pass, then look
     for col in np.flatnonzero(~np.isfinite(np.sum(data, axis=0))):
-        row = int(np.flatnonzero(~np.isfinite(data[:, col]))[0])
-        raise NoiseError(f"sample {row} of channel {int(col)} is not a finite number")
+        rows = np.flatnonzero(~np.isfinite(data[:, col]))
+        if rows.size:  # (a finite channel whose sum overflows is let through)
+            raise NoiseError(f"sample {int(rows[0])} of channel {int(col)} is not a finite number")
     ms = averaging_factors(
         max(lengths), rate_hz, taus, min_averages=min_averages, per_decade=per_decade
     )
