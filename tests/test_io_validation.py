@@ -140,3 +140,30 @@ def test_constant_axis_is_not_clipping() -> None:
 def test_saturation_rejects_bad_shape() -> None:
     with pytest.raises(ValueError, match=r"\(N, 3\)"):
         find_saturation(np.zeros((5, 2)))
+
+
+def test_quantised_unclipped_signal_is_not_saturated() -> None:
+    rng = np.random.default_rng(8)
+    n = 200_000
+    # a static axis in ADC counts: few levels, the extreme ones visited in runs
+    values = np.column_stack(
+        [
+            np.round(4096 + rng.normal(0, 0.35, n)),  # mostly 4096, some 4095/4097
+            np.round(rng.normal(0, 1.0, n)),
+            np.round(2048 + 0.6 * rng.normal(0, 1, n)),
+        ]
+    )
+    assert not find_saturation(values).any
+
+
+def test_quantised_clipped_signal_is_saturated() -> None:
+    n = 20_000
+    phase = np.linspace(0, 40 * np.pi, n)
+    true = 3000 * np.sin(phase) + 2048
+    counts = np.clip(np.round(true), 0, 4095)
+    noise = np.round(np.random.default_rng(9).normal(0, 30, n))
+    values = np.column_stack([counts, noise, np.zeros(n)])
+    sat = find_saturation(values)
+    expected = np.mean((true >= 4095) | (true <= 0))
+    assert sat.fraction[0] == pytest.approx(expected, rel=0.02)
+    assert sat.count[1] == 0 and sat.count[2] == 0

@@ -208,15 +208,33 @@ def _long_runs(mask: npt.NDArray[np.bool_], min_run: int) -> npt.NDArray[np.bool
     return np.cumsum(out[:-1]) > 0
 
 
+def _piles_up(
+    col: FloatArray, at_level: npt.NDArray[np.bool_], inner: npt.NDArray[np.bool_]
+) -> bool:
+    """Whether more samples sit at an extreme than at the nearest value inside it.
+
+    Clipping piles samples up at the limit; the tail of an unclipped (even coarsely
+    quantised) signal thins out towards its extreme, so its extreme level is rarer than
+    the next level in.
+    """
+    if not inner.any():
+        return True
+    values = col[inner]
+    nearest = values[np.argmin(np.abs(values - col[at_level][0]))]
+    return int(at_level.sum()) > int(np.count_nonzero(col == nearest))
+
+
 def find_saturation(
     values: FloatArray, *, full_scale: float | None = None, min_run: int = 3
 ) -> Saturation:
     """Samples of a three-axis sensor that sit at its clipping level.
 
     Without ``full_scale`` a sample is saturated when it equals its axis' minimum or
-    maximum and belongs to a flat run of at least ``min_run`` such samples (a clipped
-    signal piles up at the extreme; an unclipped one reaches it about once). With
-    ``full_scale`` every sample at or beyond ``±full_scale`` counts, runs or not.
+    maximum, belongs to a flat run of at least ``min_run`` such samples, and more
+    samples sit at that extreme than at the nearest value inside it (a clipped signal
+    piles up at the limit; an unclipped one, quantised or not, thins out towards its
+    extreme). With ``full_scale`` every sample at or beyond ``±full_scale`` counts, runs
+    or not.
 
     Parameters
     ----------
@@ -255,9 +273,12 @@ def find_saturation(
         if full_scale is not None:
             flagged = (col <= low[axis]) | (col >= high[axis])
         else:
-            flagged = _long_runs(col == low[axis], min_run) | _long_runs(col == high[axis], min_run)
-            if low[axis] == high[axis]:  # a constant axis is not clipped by itself
-                flagged[:] = False
+            flagged = np.zeros(n, dtype=bool)
+            if low[axis] != high[axis]:  # a constant axis is not clipped by itself
+                for level, inner in ((low[axis], col > low[axis]), (high[axis], col < high[axis])):
+                    at_level = col == level
+                    if _piles_up(col, at_level, inner):
+                        flagged |= _long_runs(at_level, min_run)
         count[axis] = int(flagged.sum())
         if count[axis]:
             idx = int(np.argmax(flagged))
