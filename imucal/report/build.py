@@ -1,0 +1,532 @@
+"""The pipeline report: one self-contained HTML page built from the files of an output folder.
+
+The page is made only from what the steps wrote (``noise/*.yaml``, ``calibration.yaml``,
+``estimate/summary.yaml`` and the PNG figures beside them), so it describes skipped
+steps as faithfully as the ones that just ran. Sections:
+
+1. the run: status (with the failing step and why), the step table, the input layout;
+2. noise per unit and axis (SPEC §3 terms with 1σ, and in datasheet units), Allan figures;
+3. calibration per unit (bias, scale, non-orthogonality, residuals) and the alignments
+   A_mn (Euler angles, 1σ, residual), figures;
+4. the estimate: errors against the reference (joint angles, unit positions and
+   velocities, body orientations), the joint vectors u (initial, final, 1σ, errors
+   against known vectors), the filter's consistency (NIS), notes, figures.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from imucal.errors import ImucalError
+from imucal.io.atomic import atomic_open
+from imucal.io.yamlfile import read_yaml
+from imucal.report.html import bullet_list, esc, figure, number, page, table, vector
+
+if TYPE_CHECKING:
+    from imucal.pipeline import PipelineLayout, StepOutcome
+
+G = 9.80665  # m/s² per g, for the datasheet columns
+RAD_TO_DEG = 180.0 / math.pi
+AXES = ("x", "y", "z")
+
+STEP_PURPOSE = {
+    "allan": "Allan deviation and noise terms of a unit at rest (imucal allan)",
+    "align": "accelerometer/gyroscope calibration and unit alignments A_mn (imucal align)",
+    "estimate": "joint-constrained EKF on the mechanism run (imucal estimate)",
+}
+
+ESTIMATE_FIGURES = (
+    ("joint_angles.png", "Joint angles: estimate and reference"),
+    ("angle_errors.png", "Joint angle errors against the reference"),
+    ("position_errors.png", "Unit position errors against the reference geometry"),
+    ("velocity_errors.png", "Unit velocity errors against the reference geometry"),
+    ("vectors.png", "Estimated joint vectors u over time"),
+    ("vector_errors.png", "Joint vector errors against the known vectors"),
+    ("biases.png", "Estimated accelerometer and gyroscope biases"),
+)
+
+
+def _read(path: Path) -> dict[str, Any] | None:
+    """A YAML file's mapping, or None when it is missing or unreadable."""
+    if not path.is_file():
+        return None
+    try:
+        return read_yaml(path)
+    except ImucalError:
+        return None
+
+
+# ------------------------------------------------------------------------------ run
+
+
+def _run_section(
+    out_dir: Path, layout: PipelineLayout | None, steps: Sequence[StepOutcome] | None
+) -> str:
+    parts: list[str] = []
+    if steps is not None:
+        failed = [s for s in steps if s.status == "failed"]
+        if failed:
+            parts.append(
+                '<div class="banner failed"><b>The pipeline failed at step '
+                f"{esc(failed[0].name)}.</b> {esc(failed[0].message or '')}<br>"
+                "The outputs of the steps before it are intact; the later steps did not "
+                "run, and any of their results shown below are from an earlier run.</div>"
+            )
+        else:
+            parts.append(
+                '<div class="banner complete"><b>All steps succeeded</b> '
+                f"({sum(s.status == 'ran' for s in steps)} ran, "
+                f"{sum(s.status == 'skipped' for s in steps)} skipped because their inputs "
+                "had not changed).</div>"
+            )
+    rows = []
+    where = [f"Output folder: <code>{esc(out_dir.resolve())}</code>."]
+    if layout is not None:
+        where.insert(0, f"Input folder: <code>{esc(layout.root.resolve())}</code>.")
+    parts.append(f"<p>{' '.join(where)}</p>")
+    if steps is not None:
+        for step in steps:
+            kind = step.name.split(":")[0]
+            status = step.status.replace(" ", "-")
+            detail = step.message or "; ".join(step.notes)
+            rows.append(
+                [
+                    esc(step.name),
+                    esc(STEP_PURPOSE.get(kind, "")),
+                    f'<span class="status-{status}">{esc(step.status)}</span>',
+                    number(step.seconds, 3) if step.status == "ran" else "—",
+                    esc(", ".join(step.outputs[:4]) + (" …" if len(step.outputs) > 4 else "")),
+                    esc(detail),
+                ]
+            )
+        parts.append("<h3>Steps</h3>")
+        parts.append(
+            table(
+                ["step", "what", "status", "time [s]", "outputs", "notes / message"],
+                rows,
+                text_columns=6,
+            )
+        )
+    if layout is not None:
+        items = [f"static/{p.name} → allan, unit {u}" for u, p in layout.static_logs.items()]
+        for body, logs in layout.multipos.items():
+            items.append(
+                f"multipos/{body}/ → align, body {body} = {', '.join(logs)} "
+                f"(reference unit {next(iter(logs))})"
+            )
+        if layout.mechanism is not None:
+            items.append("mechanism/mechanism.yaml → estimate")
+        if layout.true_vectors is not None:
+            items.append("mechanism/truth.yaml → known joint vectors for the u errors")
+        parts.append("<h3>Input layout</h3>" + bullet_list(items))
+    return "<h2>1. The run</h2>\n" + "".join(parts)
+
+
+# ------------------------------------------------------------------------------ noise
+
+_NOISE_UNITS = {
+    "gyroscope": ("rad/s/√Hz", "rad/s", "rad/s²/√Hz", "°/√h", "°/h", RAD_TO_DEG * 60.0),
+    "accelerometer": ("m/s²/√Hz", "m/s²", "m/s³/√Hz", "µg/√Hz", "µg", 1e6 / G),
+}
+
+
+def _noise_rows(data: Mapping[str, Any]) -> tuple[list[list[str]], list[str]]:
+    rows: list[list[str]] = []
+    absent: list[str] = []
+    for sensor in ("gyroscope", "accelerometer"):
+        axes = data.get(sensor)
+        if not isinstance(axes, Mapping):
+            continue
+        n_unit, b_unit, k_unit, n_alt, b_alt, factor = _NOISE_UNITS[sensor]
+        b_factor = RAD_TO_DEG * 3600.0 if sensor == "gyroscope" else 1e6 / G
+        for axis in AXES:
+            entry = axes.get(axis) or {}
+            gm = entry.get("gauss_markov") or {}
+            sigma = (entry.get("uncertainty") or {}).get("white_noise_density")
+            n = entry.get("white_noise_density")
+            b = entry.get("bias_instability")
+            rows.append(
+                [
+                    esc(sensor),
+                    esc(axis),
+                    number(n),
+                    number(sigma, 2),
+                    number(None if n is None else n * factor),
+                    number(b),
+                    number(None if b is None else b * b_factor),
+                    number(entry.get("random_walk")),
+                    number(gm.get("sigma")),
+                    number(gm.get("tau_c")),
+                    esc(f"{n_unit}; {b_unit}; {k_unit}; N also in {n_alt}, B in {b_alt}"),
+                ]
+            )
+            for term, why in (entry.get("absent") or {}).items():
+                absent.append(f"{sensor} {axis} {term}: {why}")
+    return rows, absent
+
+
+def _noise_section(out_dir: Path, units: Sequence[str]) -> str:
+    parts: list[str] = [
+        "<p>Continuous-time noise terms (SPEC §3) fitted to the overlapping Allan "
+        "deviation: N white noise density (angle / velocity random walk), B bias "
+        "instability (IEEE-952 coefficient: Allan deviation floor = 0.664 B), K random "
+        "walk, and a first-order Gauss-Markov bias (σ stationary, τc correlation time). "
+        "— : the term is not supported by the data (reasons below each table).</p>"
+    ]
+    shown = 0
+    for unit in units:
+        data = _read(out_dir / "noise" / f"{unit}.yaml")
+        if data is None:
+            parts.append(f'<h3>{esc(unit)}</h3><p class="note">No noise file.</p>')
+            continue
+        shown += 1
+        source = data.get("source") or {}
+        rows, absent = _noise_rows(data)
+        parts.append(f"<h3>{esc(unit)}</h3>")
+        parts.append(
+            f'<p class="note">{esc(source.get("path", ""))}: {number(source.get("samples"), 9)} '
+            f"samples, {number(source.get('duration_s'))} s at {number(source.get('rate_hz'))} "
+            "Hz.</p>"
+        )
+        parts.append(
+            table(
+                [
+                    "sensor",
+                    "axis",
+                    "N",
+                    "N 1σ",
+                    "N (datasheet)",
+                    "B",
+                    "B (datasheet)",
+                    "K",
+                    "GM σ",
+                    "GM τc [s]",
+                    "units (N; B, GM σ; K)",
+                ],
+                rows,
+                text_columns=2,
+            )
+        )
+        if absent:
+            parts.append(
+                "<details><summary>Terms not supported by the data, and why</summary>"
+                + bullet_list(absent)
+                + "</details>"
+            )
+        parts.append(figure(out_dir / "noise" / f"{unit}.png", f"{unit}: Allan deviation"))
+    if not units:
+        return ""
+    return "<h2>2. Noise (allan)</h2>\n" + "".join(parts)
+
+
+# ------------------------------------------------------------------------------ calibration
+
+
+def _diag(matrix: Any) -> list[float] | None:
+    try:
+        return [float(matrix[i][i]) for i in range(3)]
+    except (TypeError, IndexError, ValueError):
+        return None
+
+
+def _calibration_section(out_dir: Path) -> str:
+    data = _read(out_dir / "calibration.yaml")
+    if data is None:
+        return ""
+    parts = [
+        "<p>Per unit and sensor: calibrated = M @ (raw − bias). Accelerometer residual: "
+        "RMS of |calibrated| − g over the static poses; gyroscope residual: RMS angle "
+        "between the gravity direction predicted by integrating the calibrated rate over "
+        "each move and the one measured at the next pose.</p>"
+    ]
+    rows = []
+    for unit, sensors in (data.get("units") or {}).items():
+        for sensor in ("accelerometer", "gyroscope"):
+            entry = (sensors or {}).get(sensor)
+            if not entry:
+                continue
+            residual = entry.get("residual_rms")
+            if sensor == "accelerometer":
+                resid = (
+                    "—"
+                    if residual is None
+                    else f"{number(residual)} m/s² ({number(residual / G * 1e3)} mg)"
+                )
+                count = f"{entry.get('poses', '—')} poses"
+                non_orth = vector(entry.get("non_orthogonality_deg"))
+            else:
+                resid = "—" if residual is None else f"{number(residual * RAD_TO_DEG)} °"
+                count = f"{entry.get('moves', '—')} moves ({esc(entry.get('mode', ''))})"
+                non_orth = "—"
+            scale = entry.get("scale") or _diag(entry.get("matrix"))
+            rows.append(
+                [
+                    esc(unit),
+                    esc(sensor),
+                    vector(entry.get("bias")) + f" {esc(entry.get('raw_unit', ''))}",
+                    vector(scale, 5),
+                    non_orth,
+                    resid,
+                    count,
+                ]
+            )
+    parts.append("<h3>Sensor calibration</h3>")
+    parts.append(
+        table(
+            [
+                "unit",
+                "sensor",
+                "bias",
+                "scale (diagonal of M)",
+                "non-orthogonality [°]",
+                "residual RMS",
+                "from",
+            ],
+            rows,
+            text_columns=2,
+        )
+    )
+    alignments = data.get("alignments") or []
+    if alignments:
+        rows = [
+            [
+                esc(a.get("body", "")),
+                esc(a.get("reference", "")),
+                esc(a.get("unit", "")),
+                vector(a.get("euler_zyx_deg")),
+                vector(a.get("sigma_deg"), 2),
+                number(a.get("residual_deg")),
+                number(a.get("poses"), 6),
+            ]
+            for a in alignments
+        ]
+        parts.append("<h3>Alignment of the units on each body (A_mn)</h3>")
+        parts.append(
+            '<p class="note">A_mn maps a vector in unit n\'s calibrated frame to reference '
+            "unit m's; Euler angles [z, y, x] with A_mn = Rz(z) Ry(y) Rx(x) (degrees); 1σ "
+            "about the reference unit's x, y, z axes.</p>"
+        )
+        parts.append(
+            table(
+                [
+                    "body",
+                    "reference m",
+                    "unit n",
+                    "Euler z, y, x [°]",
+                    "1σ x, y, z [°]",
+                    "residual [°]",
+                    "poses",
+                ],
+                rows,
+                text_columns=3,
+            )
+        )
+    poses = data.get("static_poses") or {}
+    if poses:
+        parts.append(
+            bullet_list(
+                f"body {body}: {info.get('count')} static poses found (threshold "
+                f"k = {info.get('threshold_k')} × the initial-rest variance)"
+                for body, info in poses.items()
+            )
+        )
+    warnings = data.get("warnings") or []
+    if warnings:
+        parts.append("<h3>Warnings</h3>" + bullet_list(warnings))
+    folder = out_dir / "calibration"
+    if folder.is_dir():
+        for path in sorted(folder.glob("*.png")):
+            parts.append(figure(path, path.stem.replace("_", " ")))
+    return "<h2>3. Calibration (align)</h2>\n" + "".join(parts)
+
+
+# ------------------------------------------------------------------------------ estimate
+
+
+def _estimate_section(out_dir: Path) -> str:
+    folder = out_dir / "estimate"
+    data = _read(folder / "summary.yaml")
+    if data is None:
+        return ""
+    run = data.get("run") or {}
+    parts = [
+        f"<p>Filter {esc(data.get('filter', ''))}: <b>{esc(data.get('status', ''))}</b>, "
+        f"{number(run.get('steps'), 9)} steps over {number(run.get('duration_s'))} s, "
+        f"run time {number(run.get('runtime_s'), 3)} s "
+        f"({number(run.get('realtime_factor'), 3)} × real time).</p>"
+    ]
+    if data.get("message"):
+        parts.append(f'<p class="note">{esc(data["message"])}</p>')
+    joints = data.get("reference_errors") or {}
+    if joints:
+        parts.append("<h3>Errors against the reference (encoders)</h3>")
+        parts.append(
+            table(
+                ["joint", "angle error RMS [°]", "max [°]"],
+                [
+                    [esc(j), number(e.get("angle_rms_deg")), number(e.get("angle_max_deg"))]
+                    for j, e in joints.items()
+                ],
+            )
+        )
+        units = data.get("reference_unit_errors") or {}
+        if units:
+            parts.append(
+                table(
+                    [
+                        "unit",
+                        "position RMS [mm]",
+                        "max [mm]",
+                        "across the joint axis RMS [mm]",
+                        "velocity RMS [mm/s]",
+                        "max [mm/s]",
+                    ],
+                    [
+                        [
+                            esc(u),
+                            number(_milli(e.get("position_rms_m"))),
+                            number(_milli(e.get("position_max_m"))),
+                            number(_milli(e.get("position_rms_across_axis_m"))),
+                            number(_milli(e.get("velocity_rms_m_s"))),
+                            number(_milli(e.get("velocity_max_m_s"))),
+                        ]
+                        for u, e in units.items()
+                    ],
+                )
+            )
+        bodies = data.get("reference_body_errors") or {}
+        if bodies:
+            parts.append(
+                table(
+                    ["body", "orientation error RMS [°]", "max [°]"],
+                    [
+                        [
+                            esc(b),
+                            number(e.get("orientation_rms_deg")),
+                            number(e.get("orientation_max_deg")),
+                        ]
+                        for b, e in bodies.items()
+                    ],
+                )
+            )
+        parts.append(bullet_list(data.get("reference_notes") or []))
+    vectors = data.get("joint_vectors") or {}
+    if vectors:
+        initial = data.get("joint_vectors_initial") or {}
+        sigma = data.get("joint_vector_sigma_m") or {}
+        errors = (data.get("joint_vector_errors") or {}).get("final_errors") or {}
+        rows = []
+        for joint, per_unit in vectors.items():
+            for unit, value in per_unit.items():
+                rows.append(
+                    [
+                        esc(joint),
+                        esc(unit),
+                        vector((initial.get(joint) or {}).get(unit)),
+                        vector(value),
+                        vector((sigma.get(joint) or {}).get(unit), 2),
+                        vector((errors.get(joint) or {}).get(unit), 2),
+                    ]
+                )
+        parts.append("<h3>Joint vectors u (from each unit to the joint, unit frame, m)</h3>")
+        parts.append(
+            table(
+                ["joint", "unit", "initial (mechanism)", "final estimate", "final 1σ", "error"],
+                rows,
+                text_columns=2,
+            )
+        )
+        summary = data.get("joint_vector_errors")
+        if summary:
+            parts.append(
+                f'<p class="note">Sum of the absolute error components over all vectors: '
+                f"{number(summary.get('initial_sum_m'))} m initially → "
+                f"{number(summary.get('final_sum_m'))} m at the end "
+                f"({number(summary.get('final_sum_observable_m'))} m without the components "
+                "along the joint axes, which the joint constraints cannot observe).</p>"
+            )
+    nis = data.get("nis") or {}
+    if nis.get("steps"):
+        parts.append(
+            f'<p class="note">Consistency: normalised innovation squared per degree of freedom '
+            f"mean {number(nis.get('mean_per_dof'), 3)}, median "
+            f"{number(nis.get('median_per_dof'), 3)} (about 1 for a consistent filter); "
+            f"{number(100 * float(nis.get('fraction_in_95', 0.0)), 3)} % of the steps inside "
+            "the two-sided 95 % interval.</p>"
+        )
+    inputs = data.get("inputs") or {}
+    notes = [*(data.get("unobservable") or []), *(inputs.get("notes") or [])]
+    defaulted = inputs.get("defaulted") or {}
+    notes += [f"{u}: default noise for {', '.join(t)}" for u, t in defaulted.items() if t]
+    if inputs:
+        notes.insert(
+            0,
+            f"inputs: calibration {inputs.get('calibration')}, noise {inputs.get('noise')}, "
+            f"reference {inputs.get('reference')}",
+        )
+    if notes:
+        parts.append("<h3>Notes</h3>" + bullet_list(notes))
+    for name, caption in ESTIMATE_FIGURES:
+        parts.append(figure(folder / "plots" / name, caption))
+    return "<h2>4. Estimate</h2>\n" + "".join(parts)
+
+
+def _milli(value: Any) -> float | None:
+    return None if value is None else 1e3 * float(value)
+
+
+# ------------------------------------------------------------------------------ page
+
+
+def build_report(
+    out_dir: Path,
+    *,
+    layout: PipelineLayout | None = None,
+    steps: Sequence[StepOutcome] | None = None,
+    title: str = "imucal pipeline report",
+) -> str:
+    """The report of an output folder as one HTML document (figures embedded).
+
+    Parameters
+    ----------
+    out_dir
+        The pipeline's output folder.
+    layout
+        The input folder's layout (for the input list and the unit order), if known;
+        otherwise the units are those of ``out_dir/noise/*.yaml``.
+    steps
+        What happened to each step in this run, if known.
+    title
+        Page title.
+    """
+    out_dir = Path(out_dir)
+    if layout is not None:
+        units = list(layout.static_logs)
+    else:
+        units = sorted(p.stem for p in (out_dir / "noise").glob("*.yaml"))
+    body = "".join(
+        [
+            _run_section(out_dir, layout, steps),
+            _noise_section(out_dir, units),
+            _calibration_section(out_dir),
+            _estimate_section(out_dir),
+        ]
+    )
+    return page(title, body)
+
+
+def write_report(
+    path: Path,
+    out_dir: Path,
+    *,
+    layout: PipelineLayout | None = None,
+    steps: Sequence[StepOutcome] | None = None,
+    force: bool = False,
+) -> None:
+    """Build the report of ``out_dir`` (:func:`build_report`) and write it atomically."""
+    text = build_report(out_dir, layout=layout, steps=steps)
+    with atomic_open(Path(path), force=force) as handle:
+        handle.write(text)
