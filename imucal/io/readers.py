@@ -850,42 +850,78 @@ def _parse_fast(text: bytes, plan: _Plan) -> _Block | None:
 
 def _decimal_ticks_to_ns(column: Any, tick: int) -> IntArray | None:
     """Exact int64 ns from decimal text in ticks of ``tick`` ns; ``None`` when some cell
-    needs the exact slow path (exponent, more digits than ns, overflow, junk)."""
-    import pyarrow as pa
-    import pyarrow.compute as pc
+    needs the exact slow path (exponent, blanks, more digits than ns resolve, overflow,
+    junk).
 
-    digits = len(str(tick)) - 1
-    power_of_ten = tick == 10**digits
-    column = column.combine_chunks() if hasattr(column, "combine_chunks") else column
-    parts = pc.extract_regex(column, r"^\s*(?P<sign>[+-]?)(?P<int>\d*)(?:\.(?P<frac>\d*))?\s*$")
-    if parts.null_count:
+    Works on the string array's buffers with numpy (digit by digit, never through
+    float64): pyarrow's compute functions with Python scalars would import pandas.
+    """
+    chunks = column.chunks if hasattr(column, "chunks") else [column]
+    parts: list[IntArray] = []
+    for chunk in chunks:
+        part = _decimal_chunk(chunk, tick)
+        if part is None:
+            return None
+        parts.append(part)
+    if not parts:
+        return np.empty(0, dtype=np.int64)
+    return parts[0] if len(parts) == 1 else np.concatenate(parts)
+
+
+_POW10 = 10 ** np.arange(19, dtype=np.int64)
+
+
+def _decimal_chunk(chunk: Any, tick: int) -> IntArray | None:
+    n = len(chunk)
+    if n == 0:
+        return np.empty(0, dtype=np.int64)
+    if chunk.null_count:
         return None
-    sign = parts.field("sign")
-    int_text = parts.field("int")
-    frac_text = pc.utf8_rtrim(
-        pc.if_else(pc.is_null(parts.field("frac")), "", parts.field("frac")), characters="0"
-    )
-    if pc.any(pc.and_(pc.equal(int_text, ""), pc.equal(frac_text, ""))).as_py():
-        return None  # "", "-", "." or ".000": the exact path decides
-    frac_len = pc.utf8_length(frac_text)
-    max_frac = pc.max(frac_len).as_py() or 0
-    if max_frac and (not power_of_ten or max_frac > digits):
+    _, offset_buffer, data_buffer = chunk.buffers()
+    offsets = np.frombuffer(offset_buffer, dtype=np.int32, count=n + 1, offset=chunk.offset * 4)
+    lengths = (offsets[1:] - offsets[:-1]).astype(np.int64)
+    width = int(lengths.max())
+    if width == 0 or width > 40 or data_buffer is None:
         return None
-    try:
-        ints = pc.cast(pc.if_else(pc.equal(int_text, ""), "0", int_text), pa.int64())
-        total = pc.multiply_checked(ints, tick)
-        if max_frac:
-            frac = pc.cast(
-                pc.if_else(
-                    pc.equal(frac_text, ""), "0", pc.utf8_rpad(frac_text, width=digits, padding="0")
-                ),
-                pa.int64(),
-            )
-            total = pc.add_checked(total, frac)
-    except (pa.ArrowInvalid, pa.ArrowNotImplementedError):
+    data = np.frombuffer(data_buffer, dtype=np.uint8)
+    position = np.arange(width)
+    inside = position < lengths[:, None]
+    index = np.minimum(offsets[:-1, None].astype(np.int64) + position, data.size - 1)
+    chars = np.where(inside, data[index], 0).astype(np.int64)
+    negative = chars[:, 0] == ord("-")
+    body = inside.copy()
+    body[:, 0] &= ~(negative | (chars[:, 0] == ord("+")))
+    is_dot = body & (chars == ord("."))
+    is_digit = body & (chars >= ord("0")) & (chars <= ord("9"))
+    dots = is_dot.sum(axis=1)
+    if np.any(dots > 1) or np.any(body & ~is_digit & ~is_dot):
+        return None  # junk, blanks, an exponent: the exact path decides
+    dot_at = np.where(dots == 1, np.argmax(is_dot, axis=1), lengths)[:, None]
+    int_digits = is_digit & (position < dot_at)
+    frac_digits = is_digit & (position > dot_at)
+    n_int = int_digits.sum(axis=1)
+    if np.any(n_int + frac_digits.sum(axis=1) == 0) or np.any(n_int > 18):
         return None
-    total = pc.if_else(pc.equal(sign, "-"), pc.negate(total), total)
-    return arrow_to_numpy(total, np.int64)
+    digit = chars - ord("0")
+    # integer part: the k-th digit from the dot weighs 10**k
+    weight = np.clip(dot_at - 1 - position, 0, 18)
+    int_value = np.where(int_digits, digit * _POW10[weight], 0).sum(axis=1)
+    frac_value = np.zeros(n, dtype=np.int64)
+    if frac_digits.any():
+        resolution = len(str(tick)) - 1  # fraction digits one tick resolves
+        if tick != 10**resolution:
+            return None
+        frac_place = position - dot_at - 1  # 0 for the first digit after the dot
+        if np.any(frac_digits & (frac_place >= resolution) & (digit != 0)):
+            return None  # finer than 1 ns: rounding is the exact path's job
+        kept = frac_digits & (frac_place < resolution)
+        exponent = np.clip(resolution - 1 - frac_place, 0, 18)
+        frac_value = np.where(kept, digit * _POW10[exponent], 0).sum(axis=1)
+    if np.any(int_value > (np.iinfo(np.int64).max - frac_value) // tick):
+        return None
+    total: IntArray = int_value * tick + frac_value
+    total[negative] = -total[negative]
+    return total
 
 
 def _check_finite(
