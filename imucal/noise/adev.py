@@ -186,12 +186,15 @@ def averaging_factors(
 # ------------------------------------------------------------------------ the estimator
 
 
-def _running_sum(values: FloatArray, out: FloatArray) -> FloatArray:
-    """S[0] = 0, S[k] = Σ_{j<k}(y[j] − ȳ) into ``out`` (length N+1, reused buffer)."""
+def _running_sum(values: FloatArray, out: FloatArray, mean: float | None = None) -> FloatArray:
+    """S[0] = 0, S[k] = Σ_{j<k}(y[j] − ȳ) into ``out`` (length N+1, reused buffer).
+
+    ``mean`` (ȳ, if known) saves a pass; any constant gives the same second differences.
+    """
     n = values.shape[0]
     s = out[: n + 1]
     s[0] = 0.0
-    np.subtract(values, np.mean(values), out=s[1:])
+    np.subtract(values, np.mean(values) if mean is None else mean, out=s[1:])
     np.cumsum(s[1:], out=s[1:])
     return s
 
@@ -384,7 +387,8 @@ def allan_deviation(
     if not pieces or max(lengths) < 1:
         raise NoiseError("no samples to analyse")
     # a NaN or an infinity makes the channel's sum non-finite: one cheap pass, then look
-    for col in np.flatnonzero(~np.isfinite(np.sum(data, axis=0))):
+    channel_sums = np.sum(data, axis=0)
+    for col in np.flatnonzero(~np.isfinite(channel_sums)):
         rows = np.flatnonzero(~np.isfinite(data[:, col]))
         if rows.size:  # (a finite channel whose sum overflows is let through)
             raise NoiseError(f"sample {int(rows[0])} of channel {int(col)} is not a finite number")
@@ -404,7 +408,8 @@ def allan_deviation(
             usable = ms[length + 1 - 2 * ms >= 1]
             if usable.size == 0:
                 continue
-            phase = _running_sum(data[piece, c], phase_buf)
+            mean = float(channel_sums[c]) / n_rows if len(pieces) == 1 else None
+            phase = _running_sum(data[piece, c], phase_buf, mean)
             totals[: usable.size] += _sum_squares(phase, usable, BLOCK_ROWS, block_buf)
         return totals
 
