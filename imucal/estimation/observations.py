@@ -417,7 +417,9 @@ def build_observations(
     trnn = np.zeros(len(adapt_bodies))
     cols_per: list[IntArray] = []
     r0 = 0
-    row_body = np.concatenate([np.full(d, b) for d, b in zip(c_dims, c_body, strict=True)])
+    row_body = np.concatenate(
+        [np.full(d, b) for d, b in zip(c_dims, c_body, strict=True)] + [np.zeros(0)]
+    )
     for i, b in enumerate(adapt_bodies):
         sel = np.nonzero(row_body == b)[0] if n_cons else np.zeros(0, dtype=np.int64)
         indicator[i, sel] = 1.0

@@ -38,6 +38,7 @@ from imucal.estimation.state import (
     perpendicular_basis,
 )
 from imucal.kinematics.mechanism import Mechanism
+from imucal.simulate.sensors import SensorErrorModel
 from imucal.kinematics.rotations import (
     matrix_to_quat,
     quat_to_matrix,
@@ -1060,3 +1061,27 @@ def _run(
     if progress is not None:
         progress(1.0)
     return _result(model, rec, t, k_total, p, runtime, _excitation_notes(model, p))
+
+
+def noise_from_error_model(model: SensorErrorModel) -> SensorNoiseParams:
+    """The continuous noise parameters of a simulated sensor (its known truth).
+
+    Parameters
+    ----------
+    model
+        A :class:`~imucal.simulate.sensors.SensorErrorModel` (physical output units).
+
+    Returns
+    -------
+    White noise density, Gauss-Markov σ and β = 1/τc (0 where τc is infinite or σ is 0)
+    and random-walk density, per axis.
+    """
+    tau = np.asarray(model.gm_tau_c, dtype=np.float64)
+    sigma = np.asarray(model.gm_sigma, dtype=np.float64)
+    beta = np.where(np.isfinite(tau) & (sigma > 0), 1.0 / tau, 0.0)
+    return SensorNoiseParams(
+        white_noise_density=np.asarray(model.white_noise_density, dtype=np.float64),
+        gm_sigma=np.where(beta > 0, sigma, 0.0),
+        gm_beta=beta,
+        random_walk=np.asarray(model.random_walk, dtype=np.float64),
+    )
