@@ -38,13 +38,13 @@ from imucal.estimation.state import (
     perpendicular_basis,
 )
 from imucal.kinematics.mechanism import Mechanism
-from imucal.simulate.sensors import SensorErrorModel
 from imucal.kinematics.rotations import (
     matrix_to_quat,
     quat_to_matrix,
     rotvec_to_matrix,
     skew,
 )
+from imucal.simulate.sensors import SensorErrorModel
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
