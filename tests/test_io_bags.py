@@ -12,6 +12,7 @@ from rosbags.rosbag2 import StoragePlugin
 from rosbags.rosbag2 import Writer as Writer2
 from rosbags.typesys import Stores, get_typestore
 
+import imucal.io.bags as bags
 from imucal.errors import LogError
 from imucal.io.layout import LogLayout
 from imucal.io.readers import read_log
@@ -24,15 +25,17 @@ GYRO = RNG.normal(0, 0.1, (N, 3))
 ACCEL = RNG.normal(0, 1, (N, 3)) + np.array([0.0, 0.0, 9.81])
 
 
-def _imu(store: Any, ros1: bool, k: int, stamp_ns: int, *, gyro_missing: bool = False) -> Any:
+def _imu(
+    store: Any, ros1: bool, k: int, stamp_ns: int, *, gyro_missing: bool = False, frame: str = "imu"
+) -> Any:
     types = store.types
     time = types["builtin_interfaces/msg/Time"](
         sec=stamp_ns // 1_000_000_000, nanosec=stamp_ns % 1_000_000_000
     )
     if ros1:
-        header = types["std_msgs/msg/Header"](seq=k, stamp=time, frame_id="imu")
+        header = types["std_msgs/msg/Header"](seq=k, stamp=time, frame_id=frame)
     else:
-        header = types["std_msgs/msg/Header"](stamp=time, frame_id="imu")
+        header = types["std_msgs/msg/Header"](stamp=time, frame_id=frame)
     vec = types["geometry_msgs/msg/Vector3"]
     cov_w = np.zeros(9)
     if gyro_missing:
@@ -57,6 +60,7 @@ def write_bag(
     stamps: np.ndarray | None = None,
     gyro_missing: bool = False,
     record_offset_ns: int = 777,
+    frames: list[str] | None = None,
 ) -> None:
     """Write N Imu messages per topic; record time = header stamp + ``record_offset_ns``."""
     stamps = T0 + np.arange(N, dtype=np.int64) * DT if stamps is None else stamps
@@ -67,7 +71,8 @@ def write_bag(
         connections = [writer.add_connection(t, msgtype, typestore=store) for t in topics]
         string_conn = writer.add_connection("/status", "std_msgs/msg/String", typestore=store)
         for k in range(N):
-            msg = _imu(store, ros1, k, int(stamps[k]), gyro_missing=gyro_missing)
+            frame = "imu" if frames is None else frames[k % len(frames)]
+            msg = _imu(store, ros1, k, int(stamps[k]), gyro_missing=gyro_missing, frame=frame)
             data = store.serialize_ros1(msg, msgtype) if ros1 else store.serialize_cdr(msg, msgtype)
             record = T0 + k * DT + record_offset_ns
             for conn in connections:
@@ -165,3 +170,39 @@ def test_missing_rosbags_is_a_clear_error(tmp_path: Path, monkeypatch: pytest.Mo
         LogError, match=r"optional rosbags package: pip install 'imucal-suite\[bags\]'"
     ):
         read_log(path)
+
+
+@pytest.mark.parametrize("kind", ["ros1", "mcap", "db3"])
+def test_fixed_layout_decoder_is_used_and_exact(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, kind: str
+) -> None:
+    """The numpy decoder reads rosbags' own serialization (checked against the truth)."""
+    path = tmp_path / ("imu.bag" if kind == "ros1" else "bag")
+    plugin = StoragePlugin.SQLITE3 if kind == "db3" else StoragePlugin.MCAP
+    write_bag(path, ros1=kind == "ros1", plugin=plugin, frames=["base_imu_link_7"])
+
+    def no_fallback(*args: Any) -> Any:
+        raise AssertionError("fell back to per-message decoding")
+
+    monkeypatch.setattr(bags, "_decode_each", no_fallback)
+    monkeypatch.setattr(bags, "_CHUNK_MESSAGES", 7)  # several chunks
+    _check(read_log(path))
+
+
+@pytest.mark.parametrize("ros1", [True, False])
+def test_varying_frame_ids_fall_back_to_rosbags(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, ros1: bool
+) -> None:
+    path = tmp_path / ("imu.bag" if ros1 else "bag")
+    write_bag(path, ros1=ros1, frames=["a", "imu_long_frame", "bb"])
+    monkeypatch.setattr(bags, "_CHUNK_MESSAGES", 10)
+    calls: list[int] = []
+    original = bags._decode_each
+
+    def counting(*args: Any) -> Any:
+        calls.append(1)
+        return original(*args)
+
+    monkeypatch.setattr(bags, "_decode_each", counting)
+    _check(read_log(path))
+    assert calls

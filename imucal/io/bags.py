@@ -13,9 +13,11 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 from imucal.errors import LogError
 from imucal.io.layout import LogLayout
+from imucal.io.logs import FloatArray, IntArray
 from imucal.io.readers import RawLog, RowLocator, check_increasing
 
 IMU_TYPES = ("sensor_msgs/msg/Imu", "sensor_msgs/Imu")
@@ -95,30 +97,37 @@ def _read_topic(reader: Any, path: Path, lay: LogLayout) -> RawLog:
                 path=path,
             )
     connections = [c for c in reader.connections if c.topic == topic]
-    t_list: list[int] = []
-    values: list[tuple[float, float, float, float, float, float]] = []
-    gyro_flags: list[bool] = []
     use_header = lay.time_source == "header"
-    for connection, record_ns, data in reader.messages(connections=connections):
-        try:
-            msg = reader.deserialize(data, connection.msgtype)
-        except Exception as exc:
-            raise LogError(
-                f"message {len(t_list) + 1} (recorded at {record_ns} ns): cannot decode: {exc}",
-                path=path,
-            ) from exc
-        if use_header:
-            stamp = msg.header.stamp
-            t_list.append(int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec))
-        else:
-            t_list.append(int(record_ns))
-        w = msg.angular_velocity
-        a = msg.linear_acceleration
-        values.append((w.x, w.y, w.z, a.x, a.y, a.z))
-        gyro_flags.append(float(msg.angular_velocity_covariance[0]) != -1.0)
-    t_ns = np.array(t_list, dtype=np.int64)
-    array = np.array(values, dtype=np.float64).reshape(len(values), 6)
-    has_gyro = any(gyro_flags) if gyro_flags else True
+    msgtype = connections[0].msgtype
+    raws: list[bytes] = []
+    record: list[int] = []
+    parts: list[tuple[IntArray, FloatArray, npt.NDArray[np.bool_]]] = []
+
+    def flush() -> None:  # decode a chunk of messages: memory stays bounded
+        first = sum(part[0].shape[0] for part in parts)
+        chunk_record = np.array(record, dtype=np.int64)
+        decoded = _decode_fixed(raws, ros1=not reader.is2)
+        if decoded is None or not _agrees(decoded, reader, raws, msgtype):
+            decoded = _decode_each(reader, raws, msgtype, chunk_record, first, path)
+        parts.append(decoded)
+        record_parts.append(chunk_record)
+        raws.clear()
+        record.clear()
+
+    record_parts: list[IntArray] = []
+    for _connection, record_time, data in reader.messages(connections=connections):
+        raws.append(bytes(data))
+        record.append(int(record_time))
+        if len(raws) >= _CHUNK_MESSAGES:
+            flush()
+    if raws or not parts:
+        flush()
+    stamp_ns = np.concatenate([part[0] for part in parts])
+    array = np.concatenate([part[1] for part in parts])
+    gyro_flags = np.concatenate([part[2] for part in parts])
+    record_ns = np.concatenate(record_parts)
+    t_ns = stamp_ns if use_header else record_ns
+    has_gyro = bool(gyro_flags.any()) if gyro_flags.size else True
     notes = [f"ROS bag topic {topic}, {lay.time_source} time"]
     if not has_gyro:
         notes.append("angular_velocity_covariance[0] = -1 in every message: no gyroscope")
@@ -149,3 +158,99 @@ def _read_topic(reader: Any, path: Path, lay: LogLayout) -> RawLog:
         accel_unit=lay.accel_unit,
         notes=notes,
     )
+
+
+_CHUNK_MESSAGES = 65536
+_FLOATS = 37  # orientation 4, covariance 9, rate 3, covariance 9, acceleration 3, covariance 9
+
+
+def _decode_fixed(
+    raws: list[bytes], *, ros1: bool
+) -> tuple[IntArray, FloatArray, npt.NDArray[np.bool_]] | None:
+    """Decode serialized Imu messages of one length with numpy, or ``None``.
+
+    ROS1: header (seq, stamp sec, nsec, frame_id) then 37 float64, unaligned. ROS2 CDR
+    (little endian only): a 4-byte encapsulation header, stamp (int32 sec, uint32 nsec),
+    frame_id (uint32 length with the NUL, then text), float64s aligned to 8 bytes from
+    the end of the encapsulation header.
+
+    Returns
+    -------
+    tuple or None
+        Header stamps (n,) int64 ns, (n, 6) gyro x,y,z and accel x,y,z, and (n,) whether
+        ``angular_velocity_covariance[0] != -1``; ``None`` when the messages differ in
+        length or do not have the expected layout.
+    """
+    if not raws or any(len(r) != len(raws[0]) for r in raws):
+        return None
+    size = len(raws[0])
+    buffer = np.frombuffer(b"".join(raws), dtype=np.uint8).reshape(len(raws), size)
+    if ros1:
+        if size < 16:
+            return None
+        name_length = int(np.frombuffer(raws[0][12:16], dtype="<u4")[0])
+        start = 16 + name_length
+        sec = buffer[:, 4:8].copy().view("<u4")[:, 0].astype(np.int64)
+        nsec = buffer[:, 8:12].copy().view("<u4")[:, 0].astype(np.int64)
+        lengths = buffer[:, 12:16].copy().view("<u4")[:, 0]
+    else:
+        if size < 16 or raws[0][:2] != b"\x00\x01":  # CDR little endian
+            return None
+        name_length = int(np.frombuffer(raws[0][12:16], dtype="<u4")[0])
+        start = 4 + (((8 + 4 + name_length) + 7) // 8) * 8
+        sec = buffer[:, 4:8].copy().view("<i4")[:, 0].astype(np.int64)
+        nsec = buffer[:, 8:12].copy().view("<u4")[:, 0].astype(np.int64)
+        lengths = buffer[:, 12:16].copy().view("<u4")[:, 0]
+    if start + 8 * _FLOATS != size or np.any(lengths != name_length):
+        return None
+    floats = buffer[:, start:].copy().view("<f8")
+    values = floats[:, [13, 14, 15, 25, 26, 27]]
+    return sec * 1_000_000_000 + nsec, np.ascontiguousarray(values), floats[:, 16] != -1.0
+
+
+def _agrees(
+    decoded: tuple[IntArray, FloatArray, npt.NDArray[np.bool_]],
+    reader: Any,
+    raws: list[bytes],
+    msgtype: str,
+) -> bool:
+    """Check the fast decoding against rosbags' deserializer on the first and last message."""
+    stamps, values, flags = decoded
+    for k in {0, len(raws) - 1}:
+        try:
+            msg = reader.deserialize(raws[k], msgtype)
+        except Exception:
+            return False
+        w, a = msg.angular_velocity, msg.linear_acceleration
+        expected = np.array([w.x, w.y, w.z, a.x, a.y, a.z])
+        stamp = int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
+        if (
+            stamp != stamps[k]
+            or not np.array_equal(expected, values[k], equal_nan=True)
+            or (float(msg.angular_velocity_covariance[0]) != -1.0) != bool(flags[k])
+        ):
+            return False
+    return True
+
+
+def _decode_each(
+    reader: Any, raws: list[bytes], msgtype: str, record_ns: IntArray, first: int, path: Path
+) -> tuple[IntArray, FloatArray, npt.NDArray[np.bool_]]:
+    """Decode message by message with rosbags (any layout, slower); ``first`` is the
+    index of ``raws[0]`` in the topic, for messages."""
+    stamps = np.empty(len(raws), dtype=np.int64)
+    values = np.empty((len(raws), 6))
+    flags = np.empty(len(raws), dtype=bool)
+    for k, data in enumerate(raws):
+        try:
+            msg = reader.deserialize(data, msgtype)
+        except Exception as exc:
+            raise LogError(
+                f"message {first + k + 1} (recorded at {record_ns[k]} ns): cannot decode: {exc}",
+                path=path,
+            ) from exc
+        stamps[k] = int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
+        w, a = msg.angular_velocity, msg.linear_acceleration
+        values[k] = (w.x, w.y, w.z, a.x, a.y, a.z)
+        flags[k] = float(msg.angular_velocity_covariance[0]) != -1.0
+    return stamps, values, flags
