@@ -38,6 +38,12 @@ STEP_PURPOSE = {
     "estimate": "joint-constrained EKF on the mechanism run (imucal estimate)",
 }
 
+CALIBRATION_FIGURES = (
+    ("static_intervals", "static intervals found by the detector"),
+    ("pose_residuals", "accelerometer residual | |a| − g | per pose, before and after"),
+    ("move_residuals", "gyroscope residual per move, before and after"),
+)
+
 ESTIMATE_FIGURES = (
     ("joint_angles.png", "Joint angles: estimate and reference"),
     ("angle_errors.png", "Joint angle errors against the reference"),
@@ -127,10 +133,17 @@ def _run_section(
 
 # ------------------------------------------------------------------------------ noise
 
-_NOISE_UNITS = {
-    "gyroscope": ("rad/s/√Hz", "rad/s", "rad/s²/√Hz", "°/√h", "°/h", RAD_TO_DEG * 60.0),
-    "accelerometer": ("m/s²/√Hz", "m/s²", "m/s³/√Hz", "µg/√Hz", "µg", 1e6 / G),
+#: sensor -> (factor to the datasheet unit of N, of B)
+_DATASHEET = {
+    "gyroscope": (RAD_TO_DEG * 60.0, RAD_TO_DEG * 3600.0),  # rad/s/√Hz -> °/√h, rad/s -> °/h
+    "accelerometer": (1e6 / G, 1e6 / G),  # m/s²/√Hz -> µg/√Hz, m/s² -> µg
 }
+
+NOISE_LEGEND = (
+    "Units: gyroscope N rad/s/√Hz, B and GM σ rad/s, K rad/s²/√Hz; accelerometer N "
+    "m/s²/√Hz, B and GM σ m/s², K m/s³/√Hz. Datasheet columns: gyroscope N in °/√h "
+    "(angle random walk) and B in °/h; accelerometer N in µg/√Hz and B in µg."
+)
 
 
 def _noise_rows(data: Mapping[str, Any]) -> tuple[list[list[str]], list[str]]:
@@ -140,8 +153,7 @@ def _noise_rows(data: Mapping[str, Any]) -> tuple[list[list[str]], list[str]]:
         axes = data.get(sensor)
         if not isinstance(axes, Mapping):
             continue
-        n_unit, b_unit, k_unit, n_alt, b_alt, factor = _NOISE_UNITS[sensor]
-        b_factor = RAD_TO_DEG * 3600.0 if sensor == "gyroscope" else 1e6 / G
+        n_factor, b_factor = _DATASHEET[sensor]
         for axis in AXES:
             entry = axes.get(axis) or {}
             gm = entry.get("gauss_markov") or {}
@@ -154,13 +166,12 @@ def _noise_rows(data: Mapping[str, Any]) -> tuple[list[list[str]], list[str]]:
                     esc(axis),
                     number(n),
                     number(sigma, 2),
-                    number(None if n is None else n * factor),
+                    number(None if n is None else n * n_factor),
                     number(b),
                     number(None if b is None else b * b_factor),
                     number(entry.get("random_walk")),
                     number(gm.get("sigma")),
                     number(gm.get("tau_c")),
-                    esc(f"{n_unit}; {b_unit}; {k_unit}; N also in {n_alt}, B in {b_alt}"),
                 ]
             )
             for term, why in (entry.get("absent") or {}).items():
@@ -174,7 +185,8 @@ def _noise_section(out_dir: Path, units: Sequence[str]) -> str:
         "deviation: N white noise density (angle / velocity random walk), B bias "
         "instability (IEEE-952 coefficient: Allan deviation floor = 0.664 B), K random "
         "walk, and a first-order Gauss-Markov bias (σ stationary, τc correlation time). "
-        "— : the term is not supported by the data (reasons below each table).</p>"
+        "— : the term is not supported by the data (reasons below each table).</p>",
+        f'<p class="note">{esc(NOISE_LEGEND)}</p>',
     ]
     shown = 0
     for unit in units:
@@ -204,7 +216,6 @@ def _noise_section(out_dir: Path, units: Sequence[str]) -> str:
                     "K",
                     "GM σ",
                     "GM τc [s]",
-                    "units (N; B, GM σ; K)",
                 ],
                 rows,
                 text_columns=2,
@@ -337,9 +348,9 @@ def _calibration_section(out_dir: Path) -> str:
     if warnings:
         parts.append("<h3>Warnings</h3>" + bullet_list(warnings))
     folder = out_dir / "calibration"
-    if folder.is_dir():
-        for path in sorted(folder.glob("*.png")):
-            parts.append(figure(path, path.stem.replace("_", " ")))
+    for body in poses or sorted({p.stem.split("_")[0] for p in folder.glob("*.png")}):
+        for suffix, caption in CALIBRATION_FIGURES:
+            parts.append(figure(folder / f"{body}_{suffix}.png", f"body {body}: {caption}"))
     return "<h2>3. Calibration (align)</h2>\n" + "".join(parts)
 
 
@@ -474,6 +485,58 @@ def _estimate_section(out_dir: Path) -> str:
     return "<h2>4. Estimate</h2>\n" + "".join(parts)
 
 
+def _key_results(out_dir: Path, units: Sequence[str]) -> str:
+    """The few numbers a reader wants first, from the step files."""
+    items: list[str] = []
+    for unit in units:
+        data = _read(out_dir / "noise" / f"{unit}.yaml")
+        if data is None:
+            continue
+        words = []
+        for sensor, factor, label in (
+            ("gyroscope", RAD_TO_DEG * 60.0, "°/√h"),
+            ("accelerometer", 1e6 / G, "µg/√Hz"),
+        ):
+            axes = data.get(sensor)
+            if isinstance(axes, Mapping):
+                values = [(axes.get(a) or {}).get("white_noise_density") for a in AXES]
+                text = ", ".join(number(None if v is None else v * factor, 3) for v in values)
+                words.append(f"{sensor} white noise x, y, z [{text}] {label}")
+        items.append(f"noise {unit}: " + "; ".join(words))
+    calibration = _read(out_dir / "calibration.yaml")
+    if calibration is not None:
+        for unit, sensors in (calibration.get("units") or {}).items():
+            accel = (sensors or {}).get("accelerometer") or {}
+            gyro = (sensors or {}).get("gyroscope") or {}
+            text = f"calibration {unit}: accelerometer residual RMS "
+            rms = accel.get("residual_rms")
+            text += "—" if rms is None else f"{number(rms / G * 1e3, 3)} mg"
+            if gyro.get("residual_rms") is not None:
+                text += f", gyroscope {number(gyro['residual_rms'] * RAD_TO_DEG, 3)}°"
+            items.append(text)
+        for a in calibration.get("alignments") or []:
+            items.append(
+                f"alignment {a.get('body')}: A({a.get('reference')}, {a.get('unit')}) Euler z, y, "
+                f"x {vector(a.get('euler_zyx_deg'))}°, residual {number(a.get('residual_deg'), 3)}°"
+            )
+    summary = _read(out_dir / "estimate" / "summary.yaml")
+    if summary is not None:
+        for joint, e in (summary.get("reference_errors") or {}).items():
+            items.append(
+                f"estimate ({summary.get('status')}): joint {joint} angle error RMS "
+                f"{number(e.get('angle_rms_deg'), 3)}° (max {number(e.get('angle_max_deg'), 3)}°) "
+                "against the encoders"
+            )
+        errors = summary.get("joint_vector_errors")
+        if errors:
+            items.append(
+                f"estimate: sum of |u error| {number(errors.get('initial_sum_m'), 3)} m → "
+                f"{number(errors.get('final_sum_m'), 3)} m "
+                f"({number(errors.get('final_sum_observable_m'), 3)} m across the joint axes)"
+            )
+    return ("<h3>Key results</h3>" + bullet_list(items)) if items else ""
+
+
 def _milli(value: Any) -> float | None:
     return None if value is None else 1e3 * float(value)
 
@@ -510,6 +573,7 @@ def build_report(
     body = "".join(
         [
             _run_section(out_dir, layout, steps),
+            _key_results(out_dir, units),
             _noise_section(out_dir, units),
             _calibration_section(out_dir),
             _estimate_section(out_dir),

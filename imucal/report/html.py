@@ -22,9 +22,9 @@ h1 { font-size: 1.6em; border-bottom: 2px solid #345; padding-bottom: .2em; }
 h2 { font-size: 1.3em; margin-top: 1.8em; border-bottom: 1px solid #bbb; }
 h3 { font-size: 1.05em; margin-top: 1.2em; }
 table { border-collapse: collapse; margin: .5em 0 1em; font-size: .88em; }
-th, td { border: 1px solid #ccc; padding: .25em .5em; text-align: right; }
+th, td { border: 1px solid #ccc; padding: .25em .5em; text-align: right; white-space: nowrap; }
 th { background: #eef1f5; }
-td.text, th.text { text-align: left; }
+td.text, th.text { text-align: left; white-space: normal; }
 tr:nth-child(even) td { background: #fafbfc; }
 .banner { padding: .6em 1em; border-radius: 4px; margin: 1em 0; }
 .failed { background: #fde2e1; border: 1px solid #d33; }
