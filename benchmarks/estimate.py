@@ -1,0 +1,254 @@
+"""Speed of the joint-constrained EKF (``imucal estimate``'s filter core).
+
+Times, in one run so that the ratios are meaningful on a shared machine:
+
+1. the simulated pendulum of the paper (2 bodies, 4 units, 100 Hz, 6 minutes = 36 000
+   steps) through :func:`imucal.estimation.run.run_filter`: steps per second and the
+   real-time factor (target: at least 100x);
+2. the same filter on planar chains of 2, 4 and 8 bodies (2 units each): cost per step
+   against the number of bodies;
+3. the baseline, measured on the same models and steps: a straightforward dense EKF
+   step (P = F P Fᵀ + Q with the dense F; K from ``numpy.linalg.solve``; the product
+   Joseph form ``(I − KH) P (I − KH)ᵀ + K R Kᵀ``), with the same process and observation
+   functions, so the ratio isolates the linear-algebra structure.
+
+Usage::
+
+    python benchmarks/estimate.py [--minutes 6] [--chains 2,4,8] [--chain-seconds 20]
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from imucal.estimation.ekf import measurement_noise, single_threaded_blas
+from imucal.estimation.observations import evaluate
+from imucal.estimation.process import noise_matrix, step, transition_matrix
+from imucal.estimation.run import (
+    FilterModel,
+    FilterSettings,
+    SensorNoiseParams,
+    UnitInput,
+    build_model,
+    jacobian_rates,
+    noise_from_error_model,
+    run_filter,
+)
+from imucal.estimation.state import inject
+from imucal.kinematics.mechanism import Mechanism, parse_mechanism
+from imucal.simulate.pendulum import PendulumConfig, simulate_pendulum
+
+G = np.array([0.0, -9.80665, 0.0])
+ROD_M = 0.8
+UNIT_DISTANCES_M = (0.15, 0.65)
+
+
+def chain_case(
+    bodies: int, seconds: float, rate_hz: float = 100.0, seed: int = 0
+) -> tuple[Mechanism, dict[str, UnitInput], np.ndarray]:
+    """A planar chain of revolute joints about z with prescribed smooth motion.
+
+    Body i hangs from joint i (joint 0 at the origin); its units sit 0.15 m and 0.65 m
+    below the joint. Absolute angles are sums of sinusoids after a 2 s rest; positions,
+    accelerations and rates follow analytically; sensors get white noise only.
+    """
+    rng = np.random.default_rng(seed)
+    t = np.arange(int(seconds * rate_hz)) / rate_hz
+    ramp = np.clip((t - 2.0) / 3.0, 0.0, 1.0)
+    ramp = ramp * ramp * (3 - 2 * ramp)
+    phi = np.zeros((bodies, t.size))
+    dphi = np.zeros_like(phi)
+    ddphi = np.zeros_like(phi)
+    for i in range(bodies):
+        for amp, freq in ((0.4, 0.5 + 0.1 * i), (0.15, 1.3 + 0.2 * i)):
+            w = 2 * math.pi * freq
+            phase = rng.uniform(0, 2 * math.pi)
+            # ramp times a sinusoid (derivatives of the product; the ramp's own
+            # derivatives are small and included numerically below)
+            phi[i] += amp * np.sin(w * t + phase) - amp * np.sin(phase)
+    phi *= ramp
+    dphi = np.gradient(phi, t, axis=1, edge_order=2)
+    ddphi = np.gradient(dphi, t, axis=1, edge_order=2)
+    ez = np.array([0.0, 0.0, 1.0])
+
+    def rot(angle: np.ndarray) -> np.ndarray:
+        c, s = np.cos(angle), np.sin(angle)
+        out = np.zeros((angle.size, 3, 3))
+        out[:, 0, 0], out[:, 0, 1], out[:, 1, 0], out[:, 1, 1] = c, -s, s, c
+        out[:, 2, 2] = 1.0
+        return out
+
+    joint_acc = np.zeros((t.size, 3))
+    mech: dict[str, Any] = {
+        "schema": "imucal.mechanism/1",
+        "gravity": G.tolist(),
+        "bodies": {},
+        "joints": {},
+        "logs": {},
+    }
+    inputs: dict[str, UnitInput] = {}
+    accel_noise = SensorNoiseParams(
+        white_noise_density=np.full(3, 1.5e-3),
+        gm_sigma=np.full(3, 0.02),
+        gm_beta=np.full(3, 1 / 300),
+        random_walk=np.full(3, 2e-5),
+    )
+    gyro_noise = SensorNoiseParams(
+        white_noise_density=np.full(3, 3e-4),
+        gm_sigma=np.full(3, 2e-4),
+        gm_beta=np.full(3, 1 / 200),
+        random_walk=np.full(3, 1e-5),
+    )
+    for i in range(bodies):
+        r_i = rot(phi[i])
+        units = [f"b{i}u0", f"b{i}u1"]
+        mech["bodies"][f"body{i}"] = {
+            "units": units,
+            "offsets": {units[1]: [0.0, UNIT_DISTANCES_M[0] - UNIT_DISTANCES_M[1], 0.0]},
+        }
+        vectors: dict[str, list[float]] = {}
+        if i > 0:
+            for k, d in enumerate(UNIT_DISTANCES_M):
+                vectors[f"b{i - 1}u{k}"] = [0.0, -(ROD_M - d), 0.0]
+        for k, d in enumerate(UNIT_DISTANCES_M):
+            vectors[units[k]] = (np.array([0.0, d, 0.0]) + rng.normal(0, 0.01, 3)).tolist()
+        mech["joints"][f"j{i}"] = {
+            "type": "revolute",
+            "parent": "ground" if i == 0 else f"body{i - 1}",
+            "child": f"body{i}",
+            "axis": [0.0, 0.0, 1.0],
+            "vectors": vectors,
+        }
+        for k, d in enumerate(UNIT_DISTANCES_M):
+            p = np.array([0.0, -d, 0.0])
+            rp = r_i @ p
+            acc = (
+                joint_acc
+                + ddphi[i][:, None] * np.cross(ez, rp)
+                + (dphi[i] ** 2)[:, None] * np.cross(ez, np.cross(ez, rp))
+            )
+            f = np.einsum("kji,kj->ki", r_i, acc - G)
+            gyro = np.zeros((t.size, 3))
+            gyro[:, 2] = dphi[i]
+            inputs[units[k]] = UnitInput(
+                accel_m_s2=f + rng.normal(0, 1.5e-3 * math.sqrt(rate_hz), f.shape),
+                gyro_rad_s=gyro + rng.normal(0, 3e-4 * math.sqrt(rate_hz), gyro.shape),
+                accel_noise=accel_noise,
+                gyro_noise=gyro_noise,
+            )
+            mech["logs"][units[k]] = f"{units[k]}.csv"
+        rl = r_i @ np.array([0.0, -ROD_M, 0.0])
+        joint_acc = (
+            joint_acc
+            + ddphi[i][:, None] * np.cross(ez, rl)
+            + (dphi[i] ** 2)[:, None] * np.cross(ez, np.cross(ez, rl))
+        )
+    mechanism = parse_mechanism(mech, base_dir=Path("/nonexistent"))
+    return mechanism, inputs, (t * 1e9).astype(np.int64)
+
+
+def pendulum_case(minutes: float) -> tuple[Mechanism, dict[str, UnitInput], np.ndarray]:
+    run = simulate_pendulum(PendulumConfig(duration_s=60.0 * minutes, seed=0))
+    mech = parse_mechanism(run.mechanism, base_dir=Path("/nonexistent"))
+    accel = noise_from_error_model(run.config.accel_model)
+    gyro = noise_from_error_model(run.config.gyro_model)
+    inputs = {
+        u: UnitInput(accel_m_s2=log.accel, gyro_rad_s=log.gyro, accel_noise=accel, gyro_noise=gyro)
+        for u, log in run.logs.items()
+    }
+    return mech, inputs, run.logs["imu0"].t_ns
+
+
+def dense_steps(model: FilterModel, steps: int) -> float:
+    """Seconds per step of the straightforward dense EKF on the same model and data."""
+    state = model.initial_state.copy()
+    p = model.initial_covariance.copy()
+    n = p.shape[0]
+    eye = np.eye(n)
+    gyro_jac = jacobian_rates(model.gyro)
+    accel_mid = 0.5 * (model.accel_body[:-1] + model.accel_body[1:])
+    gyro_mid = 0.5 * (model.gyro[:-1] + model.gyro[1:])
+    steps = min(steps, model.gyro.shape[0] - 1)
+    start = time.perf_counter()
+    for k in range(steps):
+        h, hmat = evaluate(model.observations, state, model.gyro[k], gyro_jac[k])
+        r = measurement_noise(model.observations, hmat)
+        s = hmat @ p @ hmat.T + r
+        gain = np.linalg.solve(s, hmat @ p).T
+        inject(state, model.layout, gain @ (-h))
+        ikh = eye - gain @ hmat
+        p = ikh @ p @ ikh.T + gain @ r @ gain.T
+        state, terms = step(model.process, state, accel_mid[k], gyro_mid[k], float(model.dt_s[k]))
+        f = transition_matrix(model.process, terms)
+        p = f @ p @ f.T + noise_matrix(model.process, terms)
+    return (time.perf_counter() - start) / steps
+
+
+def filter_steps(
+    mech: Mechanism, inputs: dict[str, UnitInput], t_ns: np.ndarray, settings: FilterSettings
+) -> tuple[float, int]:
+    result = run_filter(mech, inputs, t_ns, settings)
+    return result.runtime_s / t_ns.size, t_ns.size
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--minutes", type=float, default=6.0, help="pendulum length, min")
+    parser.add_argument("--chains", default="2,4,8", help="chain sizes (bodies)")
+    parser.add_argument("--chain-seconds", type=float, default=20.0, help="chain run length")
+    parser.add_argument(
+        "--baseline-steps", type=int, default=1500, help="steps timed for the dense baseline"
+    )
+    args = parser.parse_args(argv)
+
+    print("== pendulum: 2 bodies, 4 units, 100 Hz", file=sys.stderr)
+    mech, inputs, t_ns = pendulum_case(args.minutes)
+    rows = []
+    for label, settings in (
+        ("KF1", FilterSettings()),
+        ("KF2", FilterSettings(estimate_vectors=False)),
+    ):
+        per_step, count = filter_steps(mech, inputs, t_ns, settings)
+        model = build_model(mech, inputs, t_ns, settings)
+        with single_threaded_blas():
+            base = dense_steps(model, args.baseline_steps)
+        rows.append((label, model.layout.size, model.observations.rows, count, per_step, base))
+    print(
+        f"{'case':<22}{'states':>7}{'rows':>6}{'steps':>8}{'us/step':>9}{'steps/s':>9}"
+        f"{'x real':>8}{'dense us':>10}{'speedup':>9}"
+    )
+    for label, n, m, count, per_step, base in rows:
+        print(
+            f"{'pendulum ' + label:<22}{n:>7}{m:>6}{count:>8}{per_step * 1e6:>9.0f}"
+            f"{1 / per_step:>9.0f}{0.01 / per_step:>8.0f}{base * 1e6:>10.0f}"
+            f"{base / per_step:>9.2f}"
+        )
+    print("== chains (KF1), cost per step against bodies", file=sys.stderr)
+    sizes = [int(s) for s in args.chains.split(",") if s]
+    chain_rows = []
+    for bodies in sizes:
+        mech_c, inputs_c, t_c = chain_case(bodies, args.chain_seconds)
+        per_step, count = filter_steps(mech_c, inputs_c, t_c, FilterSettings())
+        model = build_model(mech_c, inputs_c, t_c, FilterSettings())
+        with single_threaded_blas():
+            base = dense_steps(model, min(args.baseline_steps, 600))
+        chain_rows.append((bodies, model.layout.size, model.observations.rows, per_step, base))
+    first = chain_rows[0][3] if chain_rows else 1.0
+    for bodies, n, m, per_step, base in chain_rows:
+        print(
+            f"{'chain ' + str(bodies) + ' bodies':<22}{n:>7}{m:>6}{'':>8}{per_step * 1e6:>9.0f}"
+            f"{1 / per_step:>9.0f}{0.01 / per_step:>8.0f}{base * 1e6:>10.0f}"
+            f"{base / per_step:>9.2f}   cost x{per_step / first:.2f} vs {sizes[0]} bodies"
+        )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
