@@ -59,6 +59,7 @@ def main() -> None:
     parser.add_argument("--hours", type=float, default=24.0)
     parser.add_argument("--rate", type=float, default=100.0)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--repeat", type=int, default=3, help="interleaved repetitions")
     parser.add_argument("--command", action="store_true", help="also time `imucal allan`")
     args = parser.parse_args()
 
@@ -77,21 +78,32 @@ def main() -> None:
     print(f"samples per channel: {n}; raw arrays: {raw_mb:.0f} MB")
     print(f"cpus: {os.cpu_count()}; load average: {os.getloadavg()[0]:.2f}")
 
-    ours, t_ours, mem_ours = measured(lambda: allan_deviation(data, args.rate, "octave"))
-    taus = ours.tau_s
-    print(f"octave taus: {taus.size} ({taus[0]:g} s to {taus[-1]:g} s)")
-
-    def baseline() -> np.ndarray:
+    def baseline(taus: np.ndarray) -> np.ndarray:
         devs = []
         for x in columns:
             _, dev, _, _ = allantools.oadev(x, rate=args.rate, data_type="freq", taus=taus)
             devs.append(dev)
         return np.column_stack(devs)
 
-    theirs, t_theirs, mem_theirs = measured(baseline)
-    ours1, t_ours1, _ = measured(
-        lambda: allan_deviation(data, args.rate, "octave", workers=1), memory=False
+    # interleaved repetitions: the load of a shared machine drifts; medians are compared
+    taus = np.asarray(2.0 ** np.arange(0, (n // 4).bit_length())) / args.rate
+    t_ours_all, t_theirs_all, t_ours1_all = [], [], []
+    for _ in range(args.repeat):
+        ours, t, _ = measured(lambda: allan_deviation(data, args.rate, "octave"), memory=False)
+        t_ours_all.append(t)
+        theirs, t, _ = measured(lambda: baseline(taus), memory=False)
+        t_theirs_all.append(t)
+        ours1, t, _ = measured(
+            lambda: allan_deviation(data, args.rate, "octave", workers=1), memory=False
+        )
+        t_ours1_all.append(t)
+    t_ours, t_theirs, t_ours1 = (
+        float(np.median(v)) for v in (t_ours_all, t_theirs_all, t_ours1_all)
     )
+    assert np.allclose(ours.tau_s, taus)
+    _, _, mem_ours = measured(lambda: allan_deviation(data, args.rate, "octave"))
+    _, _, mem_theirs = measured(lambda: baseline(taus))
+    print(f"octave taus: {taus.size} ({taus[0]:g} s to {taus[-1]:g} s); median of {args.repeat}")
     diff = float(np.max(np.abs(ours.adev - theirs) / theirs))
     diff1 = float(np.max(np.abs(ours1.adev - theirs) / theirs))
     print()
@@ -103,6 +115,7 @@ def main() -> None:
     )
     gap = " " * 21
     print(f"  imucal (1 thread)         {t_ours1:8.2f} s{gap}ratio {t_theirs / t_ours1:5.1f}x")
+    print(f"  load average now: {os.getloadavg()[0]:.2f}")
     print(f"  largest relative difference: {diff:.2e} (2 threads), {diff1:.2e} (1 thread)")
 
     dense, t_dense, _ = measured(lambda: allan_deviation(data, args.rate, "dense"), memory=False)
