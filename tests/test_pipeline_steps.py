@@ -1,0 +1,301 @@
+"""``imucal pipeline`` mechanics on small simulated folders: layout, skipping by content
+hash, --force, dependencies between steps, protected outputs, a failing middle step."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from commands.main import cli
+from imucal.errors import InputError
+from imucal.io.logs import ImuLog, write_log
+from imucal.io.readers import read_log
+from imucal.io.yamlfile import read_yaml
+from imucal.noise.files import read_noise
+from imucal.pipeline import (
+    MANIFEST_NAME,
+    PipelineError,
+    PipelineSettings,
+    file_digest,
+    find_layout,
+    run_pipeline,
+)
+from imucal.simulate.multipos import MultiposConfig, simulate_multipos, write_multipos
+from imucal.simulate.pendulum import (
+    DriveProfile,
+    PendulumConfig,
+    simulate_pendulum,
+    write_pendulum,
+)
+from imucal.simulate.static import preset_unit, write_static
+
+FAST = PipelineSettings(figures=False)
+
+
+def _static(root: Path, units: tuple[str, ...] = ("imu0",), seed: int = 5) -> None:
+    write_static(
+        [preset_unit(u) for u in units],
+        root / "static",
+        duration_s=1800.0,
+        rate_hz=4.0,
+        seed=seed,
+        force=True,
+    )
+
+
+def _mechanism(root: Path) -> None:
+    config = PendulumConfig(
+        duration_s=10.0, rest_s=3.0, drive=DriveProfile().stretched(6.0), seed=7
+    )
+    write_pendulum(simulate_pendulum(config), root / "mechanism")
+
+
+def _multipos(root: Path) -> None:
+    run = simulate_multipos(MultiposConfig(units=("imu0", "imu1"), body="rod1", seed=3))
+    write_multipos(run, root / "multipos" / "rod1")
+
+
+def _records(out: Path) -> dict:
+    return read_yaml(out / MANIFEST_NAME)["steps"]
+
+
+def _bytes(out: Path, records: dict, step: str) -> dict[str, bytes]:
+    return {rel: (out / rel).read_bytes() for rel in records[step]["outputs"]}
+
+
+# ------------------------------------------------------------------------------ layout
+
+
+def _touch_log(path: Path) -> None:
+    log = ImuLog(
+        unit="x",
+        t_ns=np.arange(3, dtype=np.int64) * 10_000_000,
+        accel=np.zeros((3, 3)),
+        gyro=np.zeros((3, 3)),
+    )
+    write_log(path, log, force=True)
+
+
+def test_layout_is_found_as_documented(tmp_path: Path) -> None:
+    for rel in (
+        "static/imu1.csv",
+        "static/imu0.csv.gz",
+        "multipos/rod2/imu3.csv",
+        "multipos/rod2/imu2.parquet",
+        "multipos/rod1/imu0.csv",
+        "multipos/rod1/imu1.csv",
+    ):
+        (tmp_path / rel).parent.mkdir(parents=True, exist_ok=True)
+        _touch_log(tmp_path / rel)
+    (tmp_path / "static" / "imu0.truth.yaml").write_text("schema: imucal.noise/1\n")
+    (tmp_path / "multipos" / "rod1" / "truth.yaml").write_text("schema: x\n")
+    (tmp_path / "mechanism").mkdir()
+    (tmp_path / "mechanism" / "mechanism.yaml").write_text("schema: imucal.mechanism/1\n")
+    layout = find_layout(tmp_path)
+    assert list(layout.static_logs) == ["imu0", "imu1"]
+    assert layout.static_logs["imu0"].name == "imu0.csv.gz"
+    assert list(layout.multipos) == ["rod1", "rod2"]
+    assert list(layout.multipos["rod2"]) == ["imu2", "imu3"]  # file-stem order
+    assert layout.mechanism == tmp_path / "mechanism" / "mechanism.yaml"
+    assert layout.true_vectors is None
+
+
+@pytest.mark.parametrize(
+    ("files", "expected"),
+    [
+        ((), "nothing to run"),
+        (("static/notes.txt",), "no logs"),
+        (("static/imu0.csv", "static/imu0.parquet"), "two logs for unit 'imu0'"),
+        (("multipos/imu0.csv", "multipos/rod1/imu1.csv"), "put each body's logs"),
+        (("multipos/rod1/imu0.csv", "multipos/rod2/imu0.csv"), "in two body folders"),
+        (("multipos/rod1/truth.yaml",), "no logs for align"),
+    ],
+)
+def test_bad_layouts_are_refused(tmp_path: Path, files: tuple[str, ...], expected: str) -> None:
+    for rel in files:
+        (tmp_path / rel).parent.mkdir(parents=True, exist_ok=True)
+        if rel.endswith((".csv", ".parquet")):
+            _touch_log(tmp_path / rel)
+        else:
+            (tmp_path / rel).write_text("x\n")
+    with pytest.raises(InputError, match=expected):
+        find_layout(tmp_path)
+
+
+def test_cli_usage_and_layout_errors(tmp_path: Path, cli_runner) -> None:  # type: ignore[no-untyped-def]
+    result = cli_runner.invoke(cli, ["pipeline", str(tmp_path)])
+    assert result.exit_code == 2  # -o missing
+    result = cli_runner.invoke(cli, ["pipeline", str(tmp_path), "-o", str(tmp_path / "out")])
+    assert result.exit_code == 1
+    assert "nothing to run" in result.stderr
+    assert not (tmp_path / "out").exists()
+    result = cli_runner.invoke(cli, ["pipeline", "--help"])
+    assert result.exit_code == 0
+    assert "multipos/<body>/<unit>.csv" in result.output
+
+
+# ------------------------------------------------------------------------------ skipping
+
+
+def test_rerun_skips_by_content_and_force_redoes(tmp_path: Path) -> None:
+    src, out = tmp_path / "in", tmp_path / "out"
+    _static(src)
+    first = run_pipeline(src, out, settings=FAST)
+    assert first.status_of("allan:imu0") == "ran"
+    records = _records(out)
+    before = _bytes(out, records, "allan:imu0")
+    mtime = (out / "noise" / "imu0.yaml").stat().st_mtime_ns
+
+    second = run_pipeline(src, out, settings=FAST)
+    assert second.status_of("allan:imu0") == "skipped"
+    assert (out / "noise" / "imu0.yaml").stat().st_mtime_ns == mtime
+    assert _records(out)["allan:imu0"] == records["allan:imu0"]
+
+    # the same bytes written again (new mtime): still skipped, content is what counts
+    log = src / "static" / "imu0.csv"
+    log.write_bytes(log.read_bytes())
+    assert run_pipeline(src, out, settings=FAST).status_of("allan:imu0") == "skipped"
+
+    # other settings are other inputs
+    octave_decade = PipelineSettings(figures=False, taus="decade")
+    assert run_pipeline(src, out, settings=octave_decade).status_of("allan:imu0") == "ran"
+    assert run_pipeline(src, out, settings=octave_decade).status_of("allan:imu0") == "skipped"
+
+    forced = run_pipeline(src, out, settings=FAST, force=True)
+    assert forced.status_of("allan:imu0") == "ran"
+    assert _bytes(out, _records(out), "allan:imu0") == before  # deterministic
+    # a deleted output is redone without --force
+    (out / "noise" / "imu0.yaml").unlink()
+    assert run_pipeline(src, out, settings=FAST).status_of("allan:imu0") == "ran"
+    assert (out / "noise" / "imu0.yaml").read_bytes() == before["noise/imu0.yaml"]
+
+
+def test_changed_inputs_rerun_their_step_and_the_steps_that_use_its_outputs(
+    tmp_path: Path,
+) -> None:
+    src, out = tmp_path / "in", tmp_path / "out"
+    _static(src, ("imu0", "imu2"))
+    _mechanism(src)
+    run_pipeline(src, out, settings=FAST)
+    summary = read_yaml(out / "estimate" / "summary.yaml")
+    noise_source = str(summary["inputs"]["noise"])
+    assert str(out / "noise" / "imu0.yaml") in noise_source  # the pipeline's own noise
+    assert str(out / "noise" / "imu2.yaml") in noise_source
+    assert "mechanism/noise" not in noise_source
+    old_white = read_noise(out / "noise" / "imu2.yaml").accelerometer["x"].white_noise_density
+
+    # a new static log for imu2: allan imu2 and estimate again, allan imu0 not
+    write_static(
+        [preset_unit("imu2")], src / "static", duration_s=1800.0, rate_hz=4.0, seed=99, force=True
+    )
+    (src / "static" / "imu2.truth.yaml").unlink()
+    again = run_pipeline(src, out, settings=FAST)
+    assert [s.status for s in again.steps] == ["skipped", "ran", "ran"]
+    new_white = read_noise(out / "noise" / "imu2.yaml").accelerometer["x"].white_noise_density
+    assert new_white != old_white
+
+    # a change in a mechanism log: only the estimate
+    path = src / "mechanism" / "run" / "imu3.csv"
+    log = read_log(path)
+    write_log(
+        path, ImuLog(unit="imu3", t_ns=log.t_ns, accel=log.accel * 1.001, gyro=log.gyro), force=True
+    )
+    third = run_pipeline(src, out, settings=FAST)
+    assert [s.status for s in third.steps] == ["skipped", "skipped", "ran"]
+    assert run_pipeline(src, out, settings=FAST).status_of("estimate") == "skipped"
+
+
+def test_outputs_not_written_by_the_pipeline_are_protected(tmp_path: Path, cli_runner) -> None:  # type: ignore[no-untyped-def]
+    src, out = tmp_path / "in", tmp_path / "out"
+    _static(src)
+    run_pipeline(src, out, settings=FAST)
+    edited = out / "noise" / "imu0.yaml"
+    edited.write_text(edited.read_text() + "# my note\n")
+    with pytest.raises(PipelineError, match="changed since the pipeline wrote it") as caught:
+        run_pipeline(src, out, settings=FAST)
+    assert caught.value.step == "allan:imu0"
+    assert edited.read_text().endswith("# my note\n")
+    result = cli_runner.invoke(cli, ["pipeline", str(src), "-o", str(out), "--no-plots"])
+    assert result.exit_code == 1
+    assert "use --force" in result.stderr
+    result = cli_runner.invoke(cli, ["pipeline", str(src), "-o", str(out), "--no-plots", "--force"])
+    assert result.exit_code == 0, result.stderr
+    assert not edited.read_text().endswith("# my note\n")
+
+    # a file of someone else's in the way
+    other = tmp_path / "other"
+    (other / "noise").mkdir(parents=True)
+    (other / "noise" / "imu0.yaml").write_text("mine\n")
+    with pytest.raises(PipelineError, match="not written by the pipeline"):
+        run_pipeline(src, other, settings=FAST)
+    assert (other / "noise" / "imu0.yaml").read_text() == "mine\n"
+
+
+# ------------------------------------------------------------------------------ failures
+
+
+def test_failing_middle_step_leaves_earlier_outputs_and_says_what_failed(
+    tmp_path: Path, cli_runner
+) -> None:  # type: ignore[no-untyped-def]
+    src, out = tmp_path / "in", tmp_path / "out"
+    _static(src)
+    _multipos(src)
+    _mechanism(src)
+    result = cli_runner.invoke(cli, ["pipeline", str(src), "-o", str(out), "--no-plots"])
+    assert result.exit_code == 0, result.stderr
+    assert "estimate: ran" in result.output
+    records = _records(out)
+    kept = {step: _bytes(out, records, step) for step in ("allan:imu0", "align", "estimate")}
+
+    # a NaN cell in a multi-position log: align (the middle step) fails
+    bad = src / "multipos" / "rod1" / "imu1.csv"
+    lines = bad.read_text().splitlines(keepends=True)
+    original = lines[500]
+    cells = original.split(",")
+    cells[4] = "nan"
+    lines[500] = ",".join(cells)
+    bad.write_text("".join(lines))
+    result = cli_runner.invoke(cli, ["pipeline", str(src), "-o", str(out), "--no-plots"])
+    assert result.exit_code == 1
+    message = result.stderr
+    assert "pipeline step 'align' failed" in message
+    assert str(bad) in message and "line 501" in message  # the cause, located
+    assert "earlier steps are intact" in message
+    for files in kept.values():
+        for rel, content in files.items():
+            assert (out / rel).read_bytes() == content, rel
+    manifest = read_yaml(out / MANIFEST_NAME)
+    assert manifest["status"] == "failed"
+    assert manifest["steps"]["align"]["status"] == "failed"
+    assert "line 501" in manifest["steps"]["align"]["message"]
+    assert manifest["steps"]["allan:imu0"] == records["allan:imu0"]
+    report = (out / "report.html").read_text()
+    assert "The pipeline failed at step align" in report
+    assert "line 501" in report
+
+    # fixed again (same content as before): align redone, same calibration, estimate skipped
+    lines[500] = original
+    bad.write_text("".join(lines))
+    result = cli_runner.invoke(cli, ["pipeline", str(src), "-o", str(out), "--no-plots"])
+    assert result.exit_code == 0, result.stderr
+    assert "align: ran" in result.output
+    assert "estimate: skipped" in result.output
+    assert (out / "calibration.yaml").read_bytes() == kept["align"]["calibration.yaml"]
+
+
+def test_a_failing_first_step_runs_nothing_after_it(tmp_path: Path) -> None:
+    src, out = tmp_path / "in", tmp_path / "out"
+    _static(src, ("imu0", "imu1"))
+    _mechanism(src)
+    (src / "static" / "imu0.csv").write_text("not a log\n")
+    with pytest.raises(PipelineError, match="allan:imu0") as caught:
+        run_pipeline(src, out, settings=FAST)
+    assert isinstance(caught.value.cause, InputError)
+    manifest = read_yaml(out / MANIFEST_NAME)
+    assert set(manifest["steps"]) == {"allan:imu0", "report"}
+    assert not (out / "noise").exists()
+    assert not (out / "estimate").exists()
+    assert "not run" in (out / "report.html").read_text()
+    assert file_digest(out / "report.html") == manifest["steps"]["report"]["outputs"]["report.html"]
