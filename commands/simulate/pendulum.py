@@ -12,7 +12,8 @@ from commands.options import force_option, handle_errors, output_option, progres
 @click.command("pendulum")
 @output_option(
     help="Output directory: mechanism.yaml, run/imu0..3.csv, run/encoders.csv, "
-    "noise/imu0..3.yaml (true noise), truth.yaml, truth.csv.",
+    "noise/imu0..3.yaml (true noise), truth.yaml, truth.csv (and calibration.truth.yaml "
+    "with --sensors-from).",
     file_okay=False,
 )
 @click.option(

@@ -5,7 +5,7 @@ Geometry (eq. 47): two rods of 0.8 m swing in the x-y plane of the reference fra
 about the base joint at the origin, body ``rod2`` about the elbow at rod 1's far end.
 Units ``imu0``/``imu1`` sit 0.15 m / 0.65 m below the base joint on rod 1, ``imu2``/
 ``imu3`` 0.15 m / 0.65 m below the elbow on rod 2; every unit frame is aligned with n at
-the initial hanging rest.
+the initial hanging rest, unless a second unit is mounted rotated (see below).
 
 The run: a hanging rest of ``rest_s``, then a base torque that pumps energy towards a
 schedule of target amplitudes (accelerating and braking the swing, as a hand would),
