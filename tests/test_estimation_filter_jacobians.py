@@ -116,12 +116,16 @@ def rest_inputs(
     return out
 
 
-@pytest.fixture(scope="module")
-def tree_model() -> FilterModel:
+@pytest.fixture(scope="module", params=["misaligned", "aligned"])
+def tree_model(request: pytest.FixtureRequest) -> FilterModel:
+    """With alignments and rate gyros on further units, or all aligned (fast paths)."""
     mech = parse_mechanism(tree_mechanism(), base_dir=Path("/nonexistent"))
     rots = Rotation.from_euler("zyx", [[0.3, -0.2, 0.1], [0.5, 0.1, -0.4]]).as_matrix()
-    alignments = {"a1": rots[0], "h2": rots[1]}
-    inputs = rest_inputs(mech.units(), alignments, no_gyro=("h0", "a1"))
+    if request.param == "misaligned":
+        alignments, no_gyro = {"a1": rots[0], "h2": rots[1]}, ("h0", "a1")
+    else:
+        alignments, no_gyro = {}, ()
+    inputs = rest_inputs(mech.units(), alignments, no_gyro=no_gyro)
     t_ns = np.arange(400, dtype=np.int64) * 10_000_000
     return build_model(mech, inputs, t_ns, FilterSettings())
 

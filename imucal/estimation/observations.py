@@ -30,7 +30,7 @@ indices (blocks of one row and state add up), so no Python loop runs per row.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import numpy.typing as npt
@@ -156,9 +156,15 @@ class ObservationModel:
     c_proj_align: FloatArray
     c_offset: FloatArray
     c_valid: IntArray
+    c_matrix: FloatArray
+    c_const: FloatArray
     # assembly
     const_values: FloatArray
     flat_index: IntArray
+    gyro_identity: bool
+    vec_identity: bool
+    workspace: FloatArray = field(repr=False, compare=False)
+    c_all: FloatArray = field(repr=False, compare=False)
 
 
 def _flat(rows: IntArray, cols: IntArray, n: int, m: int) -> IntArray:
@@ -436,6 +442,22 @@ def build_observations(
             )
         )
         cols_per.append(cols.astype(np.int64))
+    # consistency residual as a linear map of the stacked vectors: C u − c
+    c_matrix = np.zeros((n_cons, 3 * nv))
+    c_const = np.zeros(n_cons)
+    r0 = 0
+    for q in range(len(c_first)):
+        dims = c_dims[q]
+        proj = c_proj[q][:dims]
+        f_vec, o_vec = c_first[q], c_other[q]
+        c_matrix[r0 : r0 + dims, 3 * f_vec : 3 * f_vec + 3] += proj
+        c_matrix[r0 : r0 + dims, 3 * o_vec : 3 * o_vec + 3] -= proj @ vec_alignment_rel(
+            vec_alignment, f_vec, o_vec
+        )
+        c_const[r0 : r0 + dims] = proj @ c_offset[q]
+        r0 += dims
+    workspace = np.zeros((nterms, 5, 3, 3))
+    workspace[:, 3] = t_g
     valid = (
         np.concatenate([3 * q + np.arange(d) for q, d in enumerate(c_dims)]).astype(np.int64)
         if c_dims
@@ -486,6 +508,12 @@ def build_observations(
         ).reshape(-1, 3, 3),
         c_offset=np.asarray(c_offset).reshape(-1, 3),
         c_valid=valid,
+        c_matrix=c_matrix,
+        c_const=c_const,
+        gyro_identity=bool(np.allclose(gyro_alignment, np.eye(3), rtol=0, atol=0)),
+        vec_identity=bool(np.allclose(vec_alignment, np.eye(3), rtol=0, atol=0)),
+        workspace=workspace,
+        c_all=np.vstack((np.zeros((nv, 3)), np.asarray(const_c).reshape(-1, 3))),
         const_values=np.concatenate(val_const) if val_const else np.zeros(0),
         flat_index=np.concatenate(idx_const + idx_var),
     )
@@ -546,50 +574,62 @@ def evaluate(
     h, H
         Shape (m,) and (m, size).
     """
-    layout = model.layout
-    n = layout.size
+    n = model.layout.size
     m = model.rows
     att = state.att
-    omega = np.einsum("bij,bj->bi", model.gyro_alignment, gyro - state.bg)
+    if model.gyro_identity:
+        omega = gyro - state.bg
+    else:
+        omega = (model.gyro_alignment @ (gyro - state.bg)[:, :, None])[:, :, 0]
     w_body = fast_skew(omega)
-    c_vec = np.einsum("vij,vj->vi", model.vec_alignment, state.u)
-    c_t = np.concatenate((c_vec, model.const_c))[model.t_src]
+    x = model.workspace
+    c_all = model.c_all
+    if model.vec_identity:
+        c_all[: state.u.shape[0]] = state.u
+    else:
+        c_all[: state.u.shape[0]] = (model.vec_alignment @ state.u[:, :, None])[:, :, 0]
+    c_t = c_all[model.t_src]
     a_t = att[model.t_body]
     w_t = w_body[model.t_body]
-    wc = np.einsum("tij,tj->ti", w_t, c_t)
-    ac = a_t @ np.stack((c_t, wc), axis=-1)
-    pos = state.r[model.t_unit] + ac[..., 0]
-    vel = state.v[model.t_unit] + ac[..., 1]
-    h_pos = model.m_sum @ pos + model.pos_const
-    h_vel = model.m_sum @ vel
-    nterms = c_t.shape[0]
-    x = np.empty((nterms, 5, 3, 3))
-    x[:, 0] = fast_skew(c_t)
-    x[:, 1] = fast_skew(wc)
-    x[:, 2] = x[:, 0] @ model.gyro_alignment_t
-    x[:, 3] = model.t_g
+    cw = np.empty((c_t.shape[0], 3, 2))
+    cw[:, :, 0] = c_t
+    cw[:, :, 1:] = w_t @ c_t[:, :, None]
+    wc = cw[:, :, 1]
+    ac = a_t @ cw
+    h_pos = model.m_sum @ (state.r[model.t_unit] + ac[:, :, 0]) + model.pos_const
+    h_vel = model.m_sum @ (state.v[model.t_unit] + ac[:, :, 1])
+    flat = x.reshape(x.shape[0], 5, 9)
+    flat[:, 0, _SKEW_FLAT] = c_t[:, _SKEW_SRC] * _SKEW_SIGN
+    flat[:, 1, _SKEW_FLAT] = wc[:, _SKEW_SRC] * _SKEW_SIGN
+    if model.gyro_identity:
+        x[:, 2] = x[:, 0]
+    else:
+        x[:, 2] = x[:, 0] @ model.gyro_alignment_t
     if gyro_jacobian is None:
         x[:, 4] = w_t @ model.t_g
     else:
-        omega_j = np.einsum("bij,bj->bi", model.gyro_alignment, gyro_jacobian - state.bg)
+        if model.gyro_identity:
+            omega_j = gyro_jacobian - state.bg
+        else:
+            omega_j = (model.gyro_alignment @ (gyro_jacobian - state.bg)[:, :, None])[:, :, 0]
         x[:, 4] = fast_skew(omega_j)[model.t_body] @ model.t_g
     blocks = (a_t[:, None] @ x) * model.t_sign5
     parts_h = [h_pos.ravel(), h_vel.ravel()]
     parts_v = [model.const_values, blocks.ravel()]
     if model.o_child.size:
-        att_ext = np.concatenate((att, np.eye(3)[None]))
+        att_ext = np.concatenate((att, _EYE3))
         a_c = att_ext[model.o_child]
         a_p = att_ext[model.o_parent]
-        w = np.einsum("jik,jk->ji", a_p, model.o_axis)
+        w = (a_p @ model.o_axis[:, :, None])[:, :, 0]
         ace = a_c @ model.o_perp
-        parts_h.append(np.einsum("ji,jik->jk", w, ace).ravel())
-        acw = np.einsum("jki,jk->ji", a_c, w)
-        h_c = -(fast_skew(acw) @ model.o_perp)
+        parts_h.append((w[:, None, :] @ ace).ravel())
+        acw = (np.swapaxes(a_c, 1, 2) @ w[:, :, None])[:, :, 0]
+        h_c = fast_skew(acw) @ model.o_perp
         h_p = model.o_axis_skew @ (np.swapaxes(a_p, 1, 2) @ ace)
-        parts_v.append(np.swapaxes(h_c, 1, 2).ravel())
+        parts_v.append(np.swapaxes(h_c, 1, 2).ravel() * -1.0)
         parts_v.append(np.swapaxes(h_p, 1, 2).ravel())
     if model.f_child.size:
-        att_ext = np.concatenate((att, np.eye(3)[None]))
+        att_ext = np.concatenate((att, _EYE3))
         a_c = att_ext[model.f_child]
         a_p = att_ext[model.f_parent]
         rel = model.f_r0t @ np.swapaxes(a_p, 1, 2) @ a_c
@@ -599,14 +639,14 @@ def evaluate(
         parts_v.append(jinv.ravel())
         parts_v.append((-(jinv @ np.swapaxes(a_c, 1, 2) @ a_p)).ravel())
     if model.c_first.size:
-        u = state.u
-        res = np.einsum("qij,qj->qi", model.c_proj, u[model.c_first] - model.c_offset) - np.einsum(
-            "qij,qj->qi", model.c_proj_align, u[model.c_other]
-        )
-        parts_h.append(res.ravel()[model.c_valid])
+        parts_h.append(model.c_matrix @ state.u.ravel() - model.c_const)
     h = np.concatenate(parts_h)
-    values = np.concatenate(parts_v)
-    hmat = np.asarray(
-        np.bincount(model.flat_index, weights=values, minlength=m * n + 1), dtype=np.float64
-    )
-    return h, hmat[: m * n].reshape(m, n)
+    hmat = np.bincount(model.flat_index, weights=np.concatenate(parts_v), minlength=m * n + 1)
+    out: FloatArray = hmat[: m * n].reshape(m, n).astype(np.float64, copy=False)
+    return h, out
+
+
+_EYE3 = np.eye(3)[None]
+_SKEW_FLAT = np.array([1, 2, 3, 5, 6, 7])
+_SKEW_SRC = np.array([2, 1, 2, 0, 1, 0])
+_SKEW_SIGN = np.array([-1.0, 1.0, 1.0, -1.0, -1.0, 1.0])

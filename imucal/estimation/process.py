@@ -60,13 +60,19 @@ def fast_skew(v: FloatArray) -> FloatArray:
 
 def rodrigues(phi: FloatArray) -> tuple[FloatArray, FloatArray]:
     """Rotation matrices exp([phi]×) and right Jacobians J_r(phi) for phi of shape (B, 3)."""
-    th2 = np.einsum("bi,bi->b", phi, phi)
-    th = np.sqrt(th2)
-    small = th < 1e-4
-    safe = np.where(small, 1.0, th)
-    a = np.where(small, 1.0 - th2 / 6.0, np.sin(safe) / safe)
-    b = np.where(small, 0.5 - th2 / 24.0, (1.0 - np.cos(safe)) / (safe * safe))
-    c = np.where(small, 1.0 / 6.0 - th2 / 120.0, (1.0 - a) / (safe * safe))
+    th2 = np.sum(phi * phi, axis=1)
+    if float(th2.max(initial=0.0)) < 0.04:
+        # |θ| < 0.2: Taylor series in θ², exact to rounding (next terms below 3e-17)
+        a = 1.0 - th2 / 6.0 * (1.0 - th2 / 20.0 * (1.0 - th2 / 42.0 * (1.0 - th2 / 72.0)))
+        b = 0.5 - th2 / 24.0 * (1.0 - th2 / 30.0 * (1.0 - th2 / 56.0 * (1.0 - th2 / 90.0)))
+        c = 1.0 / 6.0 - th2 / 120.0 * (1.0 - th2 / 42.0 * (1.0 - th2 / 72.0 * (1.0 - th2 / 110.0)))
+    else:
+        th = np.sqrt(th2)
+        small = th < 1e-4
+        safe = np.where(small, 1.0, th)
+        a = np.where(small, 1.0 - th2 / 6.0, np.sin(safe) / safe)
+        b = np.where(small, 0.5 - th2 / 24.0, (1.0 - np.cos(safe)) / (safe * safe))
+        c = np.where(small, 1.0 / 6.0 - th2 / 120.0, (1.0 - a) / (safe * safe))
     k = fast_skew(phi)
     k2 = k @ k
     eye = np.eye(3)
@@ -118,6 +124,7 @@ class ProcessModel:
     e_index: IntArray
     e_shape: tuple[int, int]
     isotropic_accel: bool
+    identity_alignment: bool
     decay_cache: dict[float, DecayTerms] = field(default_factory=dict, compare=False, repr=False)
 
 
@@ -188,6 +195,10 @@ def build_process(
         e_index=np.concatenate([p.ravel() for p in parts]),
         e_shape=(layout.core, layout.core - 3 * len(layout.units)),
         isotropic_accel=bool(np.all(white == white[:, :1])),
+        identity_alignment=bool(
+            np.all(np.asarray(alignment) == np.eye(3))
+            and np.all(np.asarray(gyro_alignment) == np.eye(3))
+        ),
     )
 
 
@@ -249,13 +260,19 @@ def step(
     ub = model.layout.unit_body
     align = model.alignment
     ga = model.gyro_alignment
-    omega = (ga @ (gyro - state.bg)[:, :, None])[:, :, 0]
+    if model.identity_alignment:
+        omega = gyro - state.bg
+    else:
+        omega = (ga @ (gyro - state.bg)[:, :, None])[:, :, 0]
     nbody = omega.shape[0]
     rot_all, jr_all = rodrigues(np.concatenate((0.5 * dt * omega, dt * omega)))
     rot_half, jr_half = rot_all[:nbody], jr_all[:nbody]
     rot, jr = rot_all[nbody:], jr_all[nbody:]
     # specific force in the body frame, applied at the mid-step attitude
-    f_body = accel_body - (align @ state.ba[:, :, None])[:, :, 0]
+    if model.identity_alignment:
+        f_body = accel_body - state.ba
+    else:
+        f_body = accel_body - (align @ state.ba[:, :, None])[:, :, 0]
     att_mid = state.att @ rot_half
     a_unit = att_mid[ub]
     accel_ref = (a_unit @ f_body[:, :, None])[:, :, 0] + model.gravity_m_s2
@@ -269,10 +286,11 @@ def step(
         u=state.u,
     )
     # Jacobian blocks (E = F - I)
-    c_unit = a_unit @ align  # A_mid A_1n
+    c_unit = a_unit if model.identity_alignment else a_unit @ align  # A_mid A_1n
     af = a_unit @ fast_skew(f_body)  # A_mid [f]x
     v_theta = (af @ np.swapaxes(rot_half, 1, 2)[ub]) * (-dt)
-    v_bg = (af @ (jr_half @ ga)[ub]) * (0.5 * dt * dt)
+    jga = jr_half if model.identity_alignment else jr_half @ ga
+    v_bg = (af @ jga[ub]) * (0.5 * dt * dt)
     v_ba = c_unit * (-dt)
     e_values = np.concatenate(
         (
@@ -283,7 +301,7 @@ def step(
             (0.5 * dt) * v_ba.ravel(),
             decay.ba_ba,
             (np.swapaxes(rot, 1, 2) - np.eye(3)).ravel(),
-            (jr @ ga).ravel() * (-dt),
+            (jr if model.identity_alignment else jr @ ga).ravel() * (-dt),
             decay.bg_bg,
             v_bg.ravel(),
             (0.5 * dt) * v_bg.ravel(),

@@ -356,8 +356,13 @@ class VectorErrors:
 
     Attributes
     ----------
+    initial_sum_m
+        Σ |components| of the errors of the mechanism's (initial) vectors, m.
+    initial_sum_observable_m
+        The same without the along-axis components, m.
     sum_m
-        Shape (K,), Σ |components| of all errors, m.
+        Shape (K,), Σ |components| of all errors, m (one value when the vectors were
+        held fixed).
     sum_observable_m
         Shape (K,), Σ |components| of the errors with the along-axis part removed, m.
     sum_along_axis_m
@@ -368,6 +373,8 @@ class VectorErrors:
         Joint -> unit -> (3,) the joint axis in the unit's frame (revolute joints).
     """
 
+    initial_sum_m: float
+    initial_sum_observable_m: float
     sum_m: FloatArray
     sum_observable_m: FloatArray
     sum_along_axis_m: FloatArray
@@ -377,13 +384,21 @@ class VectorErrors:
     def summary(self) -> dict[str, Any]:
         """Plain mapping for ``summary.yaml``."""
         return {
-            "initial_sum_m": float(self.sum_m[0]),
+            "initial_sum_m": self.initial_sum_m,
             "final_sum_m": float(self.sum_m[-1]),
-            "initial_sum_observable_m": float(self.sum_observable_m[0]),
+            "initial_sum_observable_m": self.initial_sum_observable_m,
             "final_sum_observable_m": float(self.sum_observable_m[-1]),
             "final_sum_along_axis_m": float(self.sum_along_axis_m[-1]),
             "final_errors": {j: dict(units) for j, units in self.final_m.items()},
         }
+
+
+def _split(err: FloatArray, axis: FloatArray | None) -> tuple[FloatArray, FloatArray]:
+    """(along-axis component (K,), the rest (K, 3)) of errors (K, 3)."""
+    if axis is None:
+        return np.zeros(err.shape[0]), err
+    along = err @ axis
+    return along, err - along[:, None] * axis
 
 
 def unit_axes(
@@ -435,6 +450,8 @@ def vector_errors(
         A true vector is missing for an estimated one.
     """
     axes = unit_axes(mechanism, alignments)
+    initial_total = 0.0
+    initial_observable = 0.0
     total: FloatArray | None = None
     observable: FloatArray | None = None
     along_sum: FloatArray | None = None
@@ -443,15 +460,16 @@ def vector_errors(
         for unit, estimate in units.items():
             if unit not in true_vectors_m.get(joint, {}):
                 raise InputError(f"no true vector for joint {joint!r}, unit {unit!r}")
+            true = np.asarray(true_vectors_m[joint][unit], dtype=np.float64)
             est = np.atleast_2d(np.asarray(estimate, dtype=np.float64))
-            err = est - np.asarray(true_vectors_m[joint][unit], dtype=np.float64)
+            err = est - true
             axis = axes.get(joint, {}).get(unit)
-            if axis is None:
-                along = np.zeros(err.shape[0])
-                perp = err
-            else:
-                along = err @ axis
-                perp = err - along[:, None] * axis
+            along, perp = _split(err, axis)
+            if joint in mechanism.joints and unit in mechanism.joints[joint].vectors_m:
+                err0 = np.atleast_2d(mechanism.joints[joint].vectors_m[unit] - true)
+                _, perp0 = _split(err0, axis)
+                initial_total += float(np.abs(err0).sum())
+                initial_observable += float(np.abs(perp0).sum())
             t = np.abs(err).sum(axis=1)
             o = np.abs(perp).sum(axis=1)
             a = np.abs(along)
@@ -462,6 +480,8 @@ def vector_errors(
     if total is None or observable is None or along_sum is None:
         raise InputError("no vectors to compare")
     return VectorErrors(
+        initial_sum_m=initial_total,
+        initial_sum_observable_m=initial_observable,
         sum_m=total,
         sum_observable_m=observable,
         sum_along_axis_m=along_sum,

@@ -295,10 +295,16 @@ def inject(state: NominalState, layout: StateLayout, dx: FloatArray) -> None:
 
 def exp_so3(phi: FloatArray) -> FloatArray:
     """Rotation matrices exp([phi]×) for phi of shape (B, 3) (Rodrigues), (B, 3, 3)."""
-    th = np.sqrt(np.sum(phi * phi, axis=1))
-    a = np.sinc(th / np.pi)  # sin θ / θ
-    half = np.sinc(th / (2.0 * np.pi))
-    b = 0.5 * half * half  # (1 − cos θ) / θ²
+    th2 = np.sum(phi * phi, axis=1)
+    if float(th2.max(initial=0.0)) < 1e-4:
+        # |θ| < 0.01: Taylor series, exact to rounding (next terms below 1e-20)
+        a = 1.0 - th2 / 6.0 * (1.0 - th2 / 20.0)  # sin θ / θ
+        b = 0.5 - th2 / 24.0 * (1.0 - th2 / 30.0)  # (1 − cos θ) / θ²
+    else:
+        th = np.sqrt(th2)
+        a = np.sinc(th / np.pi)
+        half = np.sinc(th / (2.0 * np.pi))
+        b = 0.5 * half * half
     k = np.zeros((phi.shape[0], 9))
     k[:, _SKEW_FLAT] = phi[:, _SKEW_SRC] * _SKEW_SIGN
     k3 = k.reshape(-1, 3, 3)
