@@ -328,3 +328,28 @@ def test_alignment_given_the_other_way_round_is_inverted(tmp_path: Path) -> None
     with pytest.raises(InputError, match="the two units of a pendulum body"):
         bad = multipos(tmp_path, "bad", "--units", "imu0,imu2")
         sensors_from_calibration(PendulumConfig(), read_calibration(bad), source=bad)
+
+
+def test_noise_follows_the_sensor_class_of_the_truth(tmp_path: Path) -> None:
+    tactical = multipos(tmp_path, "tactical", "--preset", "tactical")
+    config = sensors_from_calibration(PendulumConfig(), read_calibration(tactical))
+    for unit in ("imu0", "imu1"):
+        np.testing.assert_array_equal(
+            config.accel_model_of(unit).white_noise_density,
+            preset("tactical-accel").white_noise_density,
+        )
+        np.testing.assert_array_equal(
+            config.gyro_model_of(unit).gm_sigma, preset("tactical-gyro").gm_sigma
+        )
+    assert config.accel_model_of("imu2") is config.accel_model  # not named: default kept
+    # Without a sensor class in the file, the configuration's models give the noise.
+    calibration = read_calibration(tactical)
+    plain = type(calibration)(units=calibration.units, alignments=calibration.alignments)
+    quiet = SensorErrorModel(white_noise_density=np.full(3, 1e-3))
+    config = sensors_from_calibration(PendulumConfig(accel_model=quiet), plain)
+    np.testing.assert_array_equal(config.accel_model_of("imu1").white_noise_density, 1e-3)
+    accel = calibration.units["imu1"].accelerometer
+    assert accel is not None
+    np.testing.assert_allclose(
+        config.accel_model_of("imu1").matrix @ accel.matrix, np.eye(3), atol=1e-12
+    )
