@@ -153,5 +153,18 @@ def test_vector_errors_split_along_axis() -> None:
     np.testing.assert_allclose(errs.axis_in_unit["elbow"]["imu2"], [0, 0, 1])
     s = errs.summary()
     assert s["final_sum_m"] == pytest.approx(0.064)
+    # "initial" is the mechanism's (perturbed) vectors, not the first estimate
+    initial = sum(
+        np.abs(joint.vectors_m[u] - truth[j][u]).sum()
+        for j, joint in mech.joints.items()
+        for u in joint.vectors_m
+    )
+    assert errs.initial_sum_m == pytest.approx(initial) and initial > 0.05
+    initial_in_plane = sum(
+        np.abs((joint.vectors_m[u] - truth[j][u])[:2]).sum()
+        for j, joint in mech.joints.items()
+        for u in joint.vectors_m
+    )
+    assert errs.initial_sum_observable_m == pytest.approx(initial_in_plane)
     with pytest.raises(InputError, match="no true vector for joint 'base', unit 'imu0'"):
         vector_errors(mech, est, {"elbow": truth["elbow"]})
