@@ -84,6 +84,8 @@ def test_round_trip_full_precision_csv_is_exact(tmp_path: Path, log: ImuLog) -> 
     ) as writer:
         writer.append(log.t_ns, log.accel, log.gyro, log.temperature)
     _same(log, read_log(path, allow_gaps=True))
+    write_log(tmp_path / "exact.csv.gz", log, force=True, float_format=None)
+    _same(log, read_log(tmp_path / "exact.csv.gz", allow_gaps=True))
 
 
 @given(

@@ -335,10 +335,36 @@ def round_significant(values: FloatArray, digits: int) -> FloatArray:
     return out
 
 
-def write_log(path: Path, log: ImuLog, *, force: bool = False, chunk_rows: int = 200_000) -> None:
-    """Write ``log`` to ``path`` in the EuRoC layout (format by suffix), atomically."""
+def write_log(
+    path: Path,
+    log: ImuLog,
+    *,
+    force: bool = False,
+    chunk_rows: int = 200_000,
+    float_format: str | None = "%.10g",
+) -> None:
+    """Write ``log`` to ``path`` in the EuRoC layout (format by suffix), atomically.
+
+    Parameters
+    ----------
+    path
+        ``.csv``, ``.csv.gz`` or ``.parquet``.
+    log
+        The samples; values are written as they are (a log in counts keeps its counts
+        in the EuRoC columns).
+    force
+        Overwrite an existing file.
+    chunk_rows
+        Rows formatted per chunk (bounds the memory of the text formatting).
+    float_format
+        As in :class:`LogWriter`: ``"%.<N>g"`` or ``None`` for the exact shortest text.
+    """
     with LogWriter(
-        path, has_gyro=log.has_gyro, has_temperature=log.temperature is not None, force=force
+        path,
+        has_gyro=log.has_gyro,
+        has_temperature=log.temperature is not None,
+        force=force,
+        float_format=float_format,
     ) as writer:
         for start in range(0, log.n_samples, chunk_rows):
             stop = start + chunk_rows
