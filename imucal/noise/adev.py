@@ -186,16 +186,29 @@ def averaging_factors(
 # ------------------------------------------------------------------------ the estimator
 
 
-def _running_sum(values: FloatArray, out: FloatArray, mean: float | None = None) -> FloatArray:
+def _running_sum(values: FloatArray, out: FloatArray, channel: int, first_row: int) -> FloatArray:
     """S[0] = 0, S[k] = Σ_{j<k}(y[j] − ȳ) into ``out`` (length N+1, reused buffer).
 
-    ``mean`` (ȳ, if known) saves a pass; any constant gives the same second differences.
+    The (possibly strided) column is copied once, its mean taken on the contiguous copy
+    (the mean only serves precision: any constant gives the same second differences).
+
+    Raises
+    ------
+    NoiseError
+        A NaN or infinite sample (named by row ``first_row + index`` and ``channel``).
     """
     n = values.shape[0]
     s = out[: n + 1]
     s[0] = 0.0
-    np.subtract(values, np.mean(values) if mean is None else mean, out=s[1:])
-    np.cumsum(s[1:], out=s[1:])
+    body = s[1:]
+    np.copyto(body, values)
+    mean = float(np.mean(body))
+    if not math.isfinite(mean):
+        rows = np.flatnonzero(~np.isfinite(body))
+        row = int(rows[0]) if rows.size else 0
+        raise NoiseError(f"sample {first_row + row} of channel {channel} is not a finite number")
+    np.subtract(body, mean, out=body)
+    np.cumsum(body, out=body)
     return s
 
 
@@ -386,12 +399,6 @@ def allan_deviation(
     lengths = [len(range(*p.indices(n_rows))) for p in pieces]
     if not pieces or max(lengths) < 1:
         raise NoiseError("no samples to analyse")
-    # a NaN or an infinity makes the channel's sum non-finite: one cheap pass, then look
-    channel_sums = np.sum(data, axis=0)
-    for col in np.flatnonzero(~np.isfinite(channel_sums)):
-        rows = np.flatnonzero(~np.isfinite(data[:, col]))
-        if rows.size:  # (a finite channel whose sum overflows is let through)
-            raise NoiseError(f"sample {int(rows[0])} of channel {int(col)} is not a finite number")
     ms = averaging_factors(
         max(lengths), rate_hz, taus, min_averages=min_averages, per_decade=per_decade
     )
@@ -407,9 +414,13 @@ def allan_deviation(
         for piece, length in zip(pieces, lengths, strict=True):
             usable = ms[length + 1 - 2 * ms >= 1]
             if usable.size == 0:
+                bad = np.flatnonzero(~np.isfinite(data[piece, c]))
+                if bad.size:
+                    row = piece.indices(n_rows)[0] + int(bad[0])
+                    raise NoiseError(f"sample {row} of channel {c} is not a finite number")
                 continue
-            mean = float(channel_sums[c]) / n_rows if len(pieces) == 1 else None
-            phase = _running_sum(data[piece, c], phase_buf, mean)
+            first_row = piece.indices(n_rows)[0]
+            phase = _running_sum(data[piece, c], phase_buf, c, first_row)
             totals[: usable.size] += _sum_squares(phase, usable, BLOCK_ROWS, block_buf)
         return totals
 

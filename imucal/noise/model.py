@@ -23,12 +23,16 @@ The fit is weighted in relative (logarithmic) error: each Allan variance estimat
 log AVAR + ψ(ν/2) − log(ν/2) and variance ψ′(ν/2); residuals are the bias-corrected
 log misfit divided by that standard deviation. Given τc the model is linear in the
 squared coefficients, so the start comes from non-negative least squares over a τc grid;
-:func:`scipy.optimize.least_squares` refines all log-parameters jointly. Terms are then
-removed one at a time while dropping one costs less than a 3σ likelihood-ratio
-threshold (or the term never reaches ``MIN_SHARE`` of the curve); each removed term is
+:func:`scipy.optimize.least_squares` refines all log-parameters jointly.
+
+Terms are chosen stepwise (:func:`_select`): from the best single term, add the term
+that lowers χ² most, while it lowers it by more than a 3σ likelihood-ratio threshold,
+reaches ``MIN_SHARE`` of the curve somewhere and (Gauss-Markov) keeps its hump inside
+the measured taus; then drop any term the others made redundant. A ramp is tried only on
+top of a random walk and quantization on top of white noise. Each term left out is
 reported as absent with the reason. Uncertainties come from the Jacobian, scaled by the
-misfit when χ²/dof > 1 and by the tau density (points closer than an octave are
-strongly correlated).
+misfit when χ²/dof > 1 and by ``CORRELATION_FACTOR`` (neighbouring overlapping
+estimates are correlated).
 """
 
 from __future__ import annotations
