@@ -739,7 +739,7 @@ def _read_stream_fast(
             if t_ns.size:
                 previous = int(t_ns[-1])
                 sink.append(t_ns, columns)
-    except (pa.ArrowInvalid, pa.ArrowNotImplementedError):
+    except pa.ArrowException:  # invalid text, or a conversion arrow does not do
         return None
     finally:
         source.close()
@@ -840,7 +840,7 @@ def _parse_fast(text: bytes, plan: _Plan) -> _Block | None:
             parse_options=parse_options,
             convert_options=convert_options,
         )
-    except (pa.ArrowInvalid, pa.ArrowNotImplementedError):
+    except pa.ArrowException:  # invalid text, or a conversion arrow does not do
         return None
     arrays = _batch_arrays(table, plan, include)
     if arrays is None:
