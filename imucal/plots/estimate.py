@@ -194,6 +194,14 @@ def vector_error_figure(errors: Mapping[str, VectorErrors], t_ns: Mapping[str, I
 
         line = ax.plot(t, full(err.sum_m), lw=1.0, label=f"{label}: all components")[0]
         ax.plot(
+            [t[0], t[0]],
+            [err.initial_sum_m, err.initial_sum_observable_m],
+            ls="none",
+            marker="o",
+            color=line.get_color(),
+            label=f"{label}: mechanism's initial vectors",
+        )
+        ax.plot(
             t,
             full(err.sum_observable_m),
             lw=1.0,
