@@ -6,7 +6,8 @@ Times, in one run so that the ratios are meaningful on a shared machine:
    steps) through :func:`imucal.estimation.run.run_filter`: steps per second and the
    real-time factor (target: at least 100x);
 2. the same filter on planar chains of 2, 4 and 8 bodies (2 units each): cost per step
-   against the number of bodies;
+   against the number of bodies (interleaved with the baseline, medians of repetitions,
+   since the machine is shared);
 3. the baseline, measured on the same models and steps: a straightforward dense EKF
    step (P = F P Fᵀ + Q with the dense F; K from ``numpy.linalg.solve``; the product
    Joseph form ``(I − KH) P (I − KH)ᵀ + K R Kᵀ``), with the same process and observation
@@ -14,13 +15,14 @@ Times, in one run so that the ratios are meaningful on a shared machine:
 
 Usage::
 
-    python benchmarks/estimate.py [--minutes 6] [--chains 2,4,8] [--chain-seconds 20]
+    python benchmarks/estimate.py [--minutes 6] [--chains 2,4,8] [--repeats 3]
 """
 
 from __future__ import annotations
 
 import argparse
 import math
+import os
 import sys
 import time
 from pathlib import Path
@@ -52,12 +54,13 @@ UNIT_DISTANCES_M = (0.15, 0.65)
 
 def chain_case(
     bodies: int, seconds: float, rate_hz: float = 100.0, seed: int = 0
-) -> tuple[Mechanism, dict[str, UnitInput], np.ndarray]:
+) -> tuple[Mechanism, dict[str, UnitInput], np.ndarray, dict[str, np.ndarray]]:
     """A planar chain of revolute joints about z with prescribed smooth motion.
 
     Body i hangs from joint i (joint 0 at the origin); its units sit 0.15 m and 0.65 m
     below the joint. Absolute angles are sums of sinusoids after a 2 s rest; positions,
-    accelerations and rates follow analytically; sensors get white noise only.
+    accelerations and rates follow analytically; sensors get white noise only. Returns
+    the mechanism, the inputs, the stamps and the true joint angles (joint -> (K,) rad).
     """
     rng = np.random.default_rng(seed)
     t = np.arange(int(seconds * rate_hz)) / rate_hz
@@ -151,7 +154,8 @@ def chain_case(
             + (dphi[i] ** 2)[:, None] * np.cross(ez, np.cross(ez, rl))
         )
     mechanism = parse_mechanism(mech, base_dir=Path("/nonexistent"))
-    return mechanism, inputs, (t * 1e9).astype(np.int64)
+    angles = {f"j{i}": phi[i] - (phi[i - 1] if i else 0.0) for i in range(bodies)}
+    return mechanism, inputs, (t * 1e9).astype(np.int64), angles
 
 
 def pendulum_case(minutes: float) -> tuple[Mechanism, dict[str, UnitInput], np.ndarray]:
@@ -194,59 +198,102 @@ def dense_steps(model: FilterModel, steps: int) -> float:
 def filter_steps(
     mech: Mechanism, inputs: dict[str, UnitInput], t_ns: np.ndarray, settings: FilterSettings
 ) -> tuple[float, int]:
+    """Seconds per step of :func:`run_filter`'s loop (its own timer) and the step count."""
     result = run_filter(mech, inputs, t_ns, settings)
     return result.runtime_s / t_ns.size, t_ns.size
+
+
+def truncated(
+    inputs: dict[str, UnitInput], t_ns: np.ndarray, count: int
+) -> tuple[dict[str, UnitInput], np.ndarray]:
+    """The first ``count`` samples of a case."""
+    out = {
+        u: UnitInput(
+            accel_m_s2=d.accel_m_s2[:count],
+            gyro_rad_s=None if d.gyro_rad_s is None else d.gyro_rad_s[:count],
+            accel_noise=d.accel_noise,
+            gyro_noise=d.gyro_noise,
+            alignment=d.alignment,
+        )
+        for u, d in inputs.items()
+    }
+    return out, t_ns[:count]
+
+
+def interleaved(
+    mech: Mechanism,
+    inputs: dict[str, UnitInput],
+    t_ns: np.ndarray,
+    settings: FilterSettings,
+    filter_count: int,
+    baseline_count: int,
+    repeats: int,
+) -> tuple[float, float, int, int]:
+    """Median s/step of the filter and of the dense baseline, measured alternately."""
+    seg_inputs, seg_t = truncated(inputs, t_ns, filter_count)
+    model = build_model(mech, inputs, t_ns, settings)
+    ours, base = [], []
+    for _ in range(repeats):
+        ours.append(filter_steps(mech, seg_inputs, seg_t, settings)[0])
+        with single_threaded_blas():
+            base.append(dense_steps(model, baseline_count))
+    return (
+        float(np.median(ours)),
+        float(np.median(base)),
+        model.layout.size,
+        model.observations.rows,
+    )
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--minutes", type=float, default=6.0, help="pendulum length, min")
     parser.add_argument("--chains", default="2,4,8", help="chain sizes (bodies)")
-    parser.add_argument("--chain-seconds", type=float, default=20.0, help="chain run length")
+    parser.add_argument("--repeats", type=int, default=3, help="interleaved repetitions")
+    parser.add_argument("--steps", type=int, default=2000, help="filter steps per repetition")
     parser.add_argument(
-        "--baseline-steps", type=int, default=1500, help="steps timed for the dense baseline"
+        "--baseline-steps", type=int, default=500, help="dense-baseline steps per repetition"
     )
     args = parser.parse_args(argv)
-
-    print("== pendulum: 2 bodies, 4 units, 100 Hz", file=sys.stderr)
+    print(f"load average before: {os.getloadavg()} on {os.cpu_count()} cores")
     mech, inputs, t_ns = pendulum_case(args.minutes)
-    rows = []
+    print(f"== pendulum, full run: {t_ns.size} steps (2 bodies, 4 units, 100 Hz)")
     for label, settings in (
         ("KF1", FilterSettings()),
         ("KF2", FilterSettings(estimate_vectors=False)),
     ):
         per_step, count = filter_steps(mech, inputs, t_ns, settings)
-        model = build_model(mech, inputs, t_ns, settings)
-        with single_threaded_blas():
-            base = dense_steps(model, args.baseline_steps)
-        rows.append((label, model.layout.size, model.observations.rows, count, per_step, base))
+        print(
+            f"pendulum {label}: {count * per_step:.2f} s for {count} steps = "
+            f"{1 / per_step:.0f} steps/s = {0.01 / per_step:.0f}x real time"
+        )
     print(
-        f"{'case':<22}{'states':>7}{'rows':>6}{'steps':>8}{'us/step':>9}{'steps/s':>9}"
-        f"{'x real':>8}{'dense us':>10}{'speedup':>9}"
+        f"== interleaved medians of {args.repeats} repetitions "
+        f"({args.steps} filter steps, {args.baseline_steps} dense-baseline steps each)"
     )
-    for label, n, m, count, per_step, base in rows:
-        print(
-            f"{'pendulum ' + label:<22}{n:>7}{m:>6}{count:>8}{per_step * 1e6:>9.0f}"
-            f"{1 / per_step:>9.0f}{0.01 / per_step:>8.0f}{base * 1e6:>10.0f}"
-            f"{base / per_step:>9.2f}"
+    header = (
+        f"{'case':<18}{'states':>7}{'rows':>6}{'us/step':>9}{'steps/s':>9}{'x real':>8}"
+        f"{'dense us':>10}{'speedup':>9}{'cost vs first':>15}"
+    )
+    print(header)
+    cases: list[tuple[str, Mechanism, dict[str, UnitInput], np.ndarray]] = [
+        ("pendulum KF1", mech, inputs, t_ns)
+    ]
+    for bodies in [int(x) for x in args.chains.split(",") if x]:
+        mc, ic, tc, _ = chain_case(bodies, max(10.0, 1.5 * args.steps / 100.0))
+        cases.append((f"chain {bodies} bodies", mc, ic, tc))
+    first = None
+    for label, mc, ic, tc in cases:
+        print(f"timing {label} ...", file=sys.stderr)
+        ours, base, n, m = interleaved(
+            mc, ic, tc, FilterSettings(), args.steps, args.baseline_steps, args.repeats
         )
-    print("== chains (KF1), cost per step against bodies", file=sys.stderr)
-    sizes = [int(s) for s in args.chains.split(",") if s]
-    chain_rows = []
-    for bodies in sizes:
-        mech_c, inputs_c, t_c = chain_case(bodies, args.chain_seconds)
-        per_step, count = filter_steps(mech_c, inputs_c, t_c, FilterSettings())
-        model = build_model(mech_c, inputs_c, t_c, FilterSettings())
-        with single_threaded_blas():
-            base = dense_steps(model, min(args.baseline_steps, 600))
-        chain_rows.append((bodies, model.layout.size, model.observations.rows, per_step, base))
-    first = chain_rows[0][3] if chain_rows else 1.0
-    for bodies, n, m, per_step, base in chain_rows:
+        first = ours if first is None else first
         print(
-            f"{'chain ' + str(bodies) + ' bodies':<22}{n:>7}{m:>6}{'':>8}{per_step * 1e6:>9.0f}"
-            f"{1 / per_step:>9.0f}{0.01 / per_step:>8.0f}{base * 1e6:>10.0f}"
-            f"{base / per_step:>9.2f}   cost x{per_step / first:.2f} vs {sizes[0]} bodies"
+            f"{label:<18}{n:>7}{m:>6}{ours * 1e6:>9.0f}{1 / ours:>9.0f}{0.01 / ours:>8.0f}"
+            f"{base * 1e6:>10.0f}{base / ours:>9.2f}{ours / first:>15.2f}"
         )
+    print(f"load average after: {os.getloadavg()}")
     return 0
 
 

@@ -895,15 +895,16 @@ def _excitation_notes(model: FilterModel, covariance: FloatArray) -> list[str]:
                 f"kept {100 * math.sqrt(ratio[j]):.0f}% of its prior σ: the motion did not "
                 "excite it"
             )
+    # biases and attitudes: axes whose σ kept over 90 % of the prior (the gyro biases
+    # start from the rest mean, already near their floor, and are not listed)
     for kind, idx_all, names in (
         ("accelerometer bias", layout.ba, layout.units),
-        ("gyroscope bias", layout.bg, layout.bodies),
         ("attitude", layout.theta, layout.bodies),
     ):
         for i, name in enumerate(names):
             ratio = np.sqrt(np.diag(covariance)[idx_all[i]] / np.diag(p0)[idx_all[i]])
             axes = [a for a, r in zip("xyz", ratio, strict=True) if r > 0.9]
-            if axes and kind != "gyroscope bias":
+            if axes:
                 notes.append(
                     f"{kind} of {name}: axis {', '.join(axes)} kept over 90% of its prior σ "
                     "(not excited)"
