@@ -8,7 +8,9 @@ from __future__ import annotations
 
 import importlib.util
 import sys
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -17,13 +19,14 @@ from imucal.estimation.run import FilterSettings, run_filter
 _BENCH = Path(__file__).resolve().parents[1] / "benchmarks" / "estimate.py"
 
 
-def _chain_case():  # type: ignore[no-untyped-def]
+def _chain_case() -> Callable[..., Any]:
     spec = importlib.util.spec_from_file_location("imucal_bench_estimate", _BENCH)
     assert spec is not None and spec.loader is not None
     module = importlib.util.module_from_spec(spec)
     sys.modules[spec.name] = module
     spec.loader.exec_module(module)
-    return module.chain_case
+    chain_case: Callable[..., Any] = module.chain_case
+    return chain_case
 
 
 def test_three_body_chain_tracks_angles_and_vectors() -> None:
