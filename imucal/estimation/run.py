@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import numpy.typing as npt
+from scipy.stats import chi2
 
 from imucal.errors import EstimationError
 from imucal.estimation.ekf import group_nis, single_threaded_blas, update
@@ -137,10 +138,11 @@ class FilterSettings:
     sigma_position_initial_m
         Initial position 1σ besides what follows from u and attitude, m.
     divergence_window_s
-        Window over which the mean NIS per degree of freedom must stay below
-        ``divergence_nis_ratio``, s.
+        Window of the divergence check, s.
     divergence_nis_ratio
-        Divergence threshold on the windowed mean NIS per degree of freedom.
+        The filter has diverged when the NIS summed over the window exceeds this many
+        times its chi-square bound (the 1 − 10⁻⁶ quantile for rows × steps degrees of
+        freedom, about rows × steps for long windows).
     """
 
     estimate_vectors: bool = True
@@ -997,7 +999,9 @@ def _run(
     gyro_mid = 0.5 * (gyro[:-1] + gyro[1:])
     gyro_jac = jacobian_rates(gyro)
     window = max(1, round(settings.divergence_window_s / float(np.median(dt))))
-    limit = settings.divergence_nis_ratio * dof * window
+    # the windowed NIS sum is chi-square with dof·window degrees of freedom for a consistent
+    # filter; "far out" = more than divergence_nis_ratio times its 1 − 1e-6 quantile
+    limit = settings.divergence_nis_ratio * float(chi2.ppf(1.0 - 1e-6, dof * window))
     window_sum = 0.0
     report_every = max(1, k_total // 100)
     start = time.perf_counter()
@@ -1016,8 +1020,8 @@ def _run(
                 mean_ratio = window_sum / (dof * window)
                 failure = (
                     "the mean NIS per constraint row over the last "
-                    f"{settings.divergence_window_s} s is {mean_ratio:.3g} "
-                    f"(limit {settings.divergence_nis_ratio:g})"
+                    f"{settings.divergence_window_s} s is {mean_ratio:.3g}, more than "
+                    f"{settings.divergence_nis_ratio:g} times its chi-square bound"
                 )
         if failure is not None:
             per_group = group_nis(obs, res.innovation, res.innovation_cov)
