@@ -17,11 +17,14 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import click
 
 from commands.options import force_option, handle_errors, output_option, progress
+
+if TYPE_CHECKING:
+    from imucal.estimation.evaluation import RunEvaluation
 
 
 def _planned_plots(has_reference: bool, has_truth: bool) -> list[str]:
@@ -128,9 +131,11 @@ def estimate(
 
     from imucal.errors import EstimationError
     from imucal.estimation import run as run_module
+    from imucal.estimation.evaluation import evaluate_run
     from imucal.estimation.inputs import filter_settings, load_inputs, read_true_vectors
     from imucal.io.atomic import check_writable
     from imucal.io.reference import read_reference
+    from imucal.io.states import write_states, write_summary
     from imucal.kinematics.mechanism import load_mechanism
 
     if compare and fixed_vectors:
@@ -174,7 +179,7 @@ def estimate(
 
     # Run every filter first and write afterwards, so that a crash leaves no partial
     # output directory; a divergence writes what the filter had (then exit 1).
-    outcomes: dict[str, _Outcome] = {}
+    outcomes: dict[str, RunEvaluation] = {}
     folders: dict[str, Path] = {}
     failure: EstimationError | None = None
     failed_without_result: tuple[Path, str, Any] | None = None
@@ -194,35 +199,36 @@ def estimate(
                 failed_without_result = (folder, label, run_settings)
                 break
             result = partial
-        outcomes[label] = _evaluate(
+        outcomes[label] = evaluate_run(
             mechanism,
             result,
-            reference,
-            truth,
             inputs,
-            label,
-            run_settings,
-            status,
-            message,
-            time_tolerance,
+            label=label,
+            settings=run_settings,
+            reference=reference,
+            true_vectors_m=truth,
+            status=status,
+            message=message,
+            time_tolerance_ns=time_tolerance,
         )
         folders[label] = folder
         if failure is not None:
             break
     for label, outcome in outcomes.items():
-        outcome.write(folders[label], force=force)
+        write_states(folders[label] / "states.csv", mechanism, outcome.result, force=force)
+        write_summary(folders[label] / "summary.yaml", outcome.summary, force=force)
         progress(f"{label}: wrote {folders[label] / 'states.csv'}, summary.yaml")
     if failed_without_result is not None and failure is not None:
         folder, label, run_settings = failed_without_result
         _write_failure(folder, mechanism, label, run_settings, str(failure), inputs, force)
     if plot and outcomes:
-        _write_plots(output / "plots", outcomes, mechanism, force=force)
+        _write_plots(output / "plots", mechanism, outcomes, force=force)
     if compare and failure is None:
         _write_comparison(output / "comparison.yaml", outcomes, force=force)
     if failure is not None:
         raise failure
     for outcome in outcomes.values():
-        outcome.echo()
+        _echo(outcome.label, outcome.summary)
 
 
 class _Progress:
@@ -239,121 +245,33 @@ class _Progress:
                 self.next += 0.1
 
 
-class _Outcome:
-    """One filter's result with its comparisons, ready to be written."""
-
-    def __init__(
-        self,
-        label: str,
-        mechanism: Any,
-        result: Any,
-        comparison: Any,
-        vector_errors: Any,
-        summary: dict[str, Any],
-    ) -> None:
-        self.label = label
-        self.mechanism = mechanism
-        self.result = result
-        self.comparison = comparison
-        self.vector_errors = vector_errors
-        self.summary = summary
-
-    def write(self, folder: Path, *, force: bool) -> None:
-        from imucal.io.states import write_states, write_summary
-
-        write_states(folder / "states.csv", self.mechanism, self.result, force=force)
-        write_summary(folder / "summary.yaml", self.summary, force=force)
-
-    def echo(self) -> None:
-        s = self.summary
-        click.echo(f"{self.label} ({s['status']}): {s['run']['steps']} steps")
-        for joint, units in s["joint_vectors"].items():
-            for unit, vector in units.items():
-                sigma = s["joint_vector_sigma_m"].get(joint, {}).get(unit)
-                text = ", ".join(f"{v:+.4f}" for v in vector)
-                extra = "" if sigma is None else " ± " + ", ".join(f"{v:.4f}" for v in sigma)
-                click.echo(f"  u {joint}.{unit} = [{text}]{extra} m")
-        for joint, errors in s.get("reference_errors", {}).items():
-            click.echo(
-                f"  {joint}: angle error RMS {errors['angle_rms_deg']:.3f} deg, "
-                f"max {errors['angle_max_deg']:.3f} deg"
-            )
-        for unit, errors in s.get("reference_unit_errors", {}).items():
-            click.echo(
-                f"  {unit}: position error RMS {errors['position_rms_m'] * 1e3:.2f} mm "
-                f"({errors['position_rms_across_axis_m'] * 1e3:.2f} mm across the joint axis), "
-                f"velocity error RMS {errors['velocity_rms_m_s'] * 1e3:.2f} mm/s"
-            )
-        vector_errors = s.get("joint_vector_errors")
-        if vector_errors:
-            click.echo(
-                f"  sum |u error|: {vector_errors['initial_sum_m']:.4f} -> "
-                f"{vector_errors['final_sum_m']:.4f} m "
-                f"(without along-axis {vector_errors['final_sum_observable_m']:.4f} m)"
-            )
-
-
-def _evaluate(
-    mechanism: Any,
-    result: Any,
-    reference: Any,
-    truth: Any,
-    inputs: Any,
-    label: str,
-    settings: Any,
-    status: str,
-    message: str | None,
-    time_tolerance_ns: int,
-) -> _Outcome:
-    from imucal.estimation.inputs import settings_to_dict
-    from imucal.estimation.reference import compare_to_reference, vector_errors
-    from imucal.io.states import build_summary
-
-    alignments = {unit: u.alignment for unit, u in inputs.units.items()}
-    comparison = None
-    notes: list[str] = []
-    if reference is not None and result.t_ns.size >= 2:
-        comparison = compare_to_reference(
-            mechanism,
-            result,
-            reference,
-            vectors_m=truth,
-            alignments=alignments,
-            tolerance_ns=time_tolerance_ns,
-            source=str(mechanism.reference),
+def _echo(label: str, s: dict[str, Any]) -> None:
+    """Print a run's key results."""
+    click.echo(f"{label} ({s['status']}): {s['run']['steps']} steps")
+    for joint, units in s["joint_vectors"].items():
+        for unit, vector in units.items():
+            sigma = s["joint_vector_sigma_m"].get(joint, {}).get(unit)
+            text = ", ".join(f"{v:+.4f}" for v in vector)
+            extra = "" if sigma is None else " ± " + ", ".join(f"{v:.4f}" for v in sigma)
+            click.echo(f"  u {joint}.{unit} = [{text}]{extra} m")
+    for joint, errors in s.get("reference_errors", {}).items():
+        click.echo(
+            f"  {joint}: angle error RMS {errors['angle_rms_deg']:.3f} deg, "
+            f"max {errors['angle_max_deg']:.3f} deg"
         )
-        notes = comparison.notes
-    errors = None
-    if truth is not None and result.t_ns.size >= 1:
-        errors = vector_errors(mechanism, result.vectors_m, truth, alignments=alignments)
-    summary = build_summary(
-        mechanism,
-        result,
-        kind=label,
-        settings=settings_to_dict(settings),
-        status=status,
-        message=message,
-        reference_errors=None if comparison is None else comparison.summary(),
-        reference_notes=notes,
-        vector_errors=None if errors is None else errors.summary(),
-        inputs=_inputs_summary(mechanism, inputs, truth is not None),
-    )
-    return _Outcome(label, mechanism, result, comparison, errors, summary)
-
-
-def _inputs_summary(mechanism: Any, inputs: Any, has_truth: bool) -> dict[str, Any]:
-    from imucal.estimation.inputs import describe_noise_source
-
-    return {
-        "mechanism": None if mechanism.source is None else str(mechanism.source),
-        "logs": {u: str(p) for u, p in mechanism.logs.items()},
-        "calibration": None if mechanism.calibration is None else str(mechanism.calibration),
-        "noise": describe_noise_source(mechanism),
-        "reference": None if mechanism.reference is None else str(mechanism.reference),
-        "true_vectors_given": has_truth,
-        "defaulted": inputs.defaulted,
-        "notes": list(inputs.notes),
-    }
+    for unit, errors in s.get("reference_unit_errors", {}).items():
+        click.echo(
+            f"  {unit}: position error RMS {errors['position_rms_m'] * 1e3:.2f} mm "
+            f"({errors['position_rms_across_axis_m'] * 1e3:.2f} mm across the joint axis), "
+            f"velocity error RMS {errors['velocity_rms_m_s'] * 1e3:.2f} mm/s"
+        )
+    vector_errors = s.get("joint_vector_errors")
+    if vector_errors:
+        click.echo(
+            f"  sum |u error|: {vector_errors['initial_sum_m']:.4f} -> "
+            f"{vector_errors['final_sum_m']:.4f} m "
+            f"(without along-axis {vector_errors['final_sum_observable_m']:.4f} m)"
+        )
 
 
 def _write_failure(
@@ -365,6 +283,7 @@ def _write_failure(
     inputs: Any,
     force: bool,
 ) -> None:
+    from imucal.estimation.evaluation import inputs_summary
     from imucal.estimation.inputs import settings_to_dict
     from imucal.io.states import write_summary
 
@@ -375,39 +294,24 @@ def _write_failure(
             "status": "diverged",
             "message": message,
             "settings": settings_to_dict(settings),
-            "inputs": _inputs_summary(mechanism, inputs, False),
+            "inputs": inputs_summary(mechanism, inputs, true_vectors_given=False),
         },
         force=force,
     )
 
 
 def _write_plots(
-    folder: Path, outcomes: dict[str, _Outcome], mechanism: Any, *, force: bool
+    folder: Path, mechanism: Any, outcomes: dict[str, RunEvaluation], *, force: bool
 ) -> None:
     from imucal.plots import estimate as figures
 
-    results = {label: o.result for label, o in outcomes.items()}
-    comparisons = {label: o.comparison for label, o in outcomes.items() if o.comparison}
-    units = mechanism.units()
-    made = {"joint_angles.png": figures.joint_angles_figure(results, comparisons)}
-    if comparisons:
-        made["position_errors.png"] = figures.position_error_figure(comparisons, units)
-        made["velocity_errors.png"] = figures.velocity_error_figure(comparisons, units)
-        made["angle_errors.png"] = figures.angle_error_figure(comparisons)
-    vector_errors = {label: o.vector_errors for label, o in outcomes.items() if o.vector_errors}
-    if vector_errors:
-        made["vector_errors.png"] = figures.vector_error_figure(
-            vector_errors, {label: outcomes[label].result.t_ns for label in vector_errors}
-        )
-    first = next(iter(outcomes.values()))
-    made["vectors.png"] = figures.vector_estimates_figure(first.result)
-    made["biases.png"] = figures.bias_figure(results)
+    made = figures.run_figures(mechanism, outcomes)
     for name, figure in made.items():
         figures.save_figure(figure, folder / name, force=force)
     progress(f"wrote {len(made)} figures to {folder}")
 
 
-def _write_comparison(path: Path, outcomes: dict[str, _Outcome], *, force: bool) -> None:
+def _write_comparison(path: Path, outcomes: dict[str, RunEvaluation], *, force: bool) -> None:
     from imucal.io.yamlfile import write_yaml
 
     rows: list[tuple[str, list[float | None]]] = []

@@ -513,17 +513,11 @@ def _estimate_step(
 ) -> Callable[[_Outputs], tuple[list[Path], list[str]]]:
     def run(outputs: _Outputs) -> tuple[list[Path], list[str]]:
         mechanism = load()
-        from imucal.estimation.inputs import (
-            describe_noise_source,
-            filter_settings,
-            load_inputs,
-            read_true_vectors,
-            settings_to_dict,
-        )
-        from imucal.estimation.reference import compare_to_reference, vector_errors
+        from imucal.estimation.evaluation import evaluate_run
+        from imucal.estimation.inputs import filter_settings, load_inputs, read_true_vectors
         from imucal.estimation.run import run_filter
         from imucal.io.reference import read_reference
-        from imucal.io.states import build_summary, write_states, write_summary
+        from imucal.io.states import write_states, write_summary
 
         filter_cfg = filter_settings(mechanism.filter, {}, path=mechanism.source)
         truth = None if layout.true_vectors is None else read_true_vectors(layout.true_vectors)
@@ -535,50 +529,25 @@ def _estimate_step(
         result = run_filter(
             mechanism, inputs.units, inputs.t_ns, filter_cfg, progress=_FilterProgress(progress)
         )
-        # The same evaluation as ``imucal estimate`` (commands/estimate.py, _evaluate).
-        alignments = {unit: u.alignment for unit, u in inputs.units.items()}
-        comparison = None
-        notes: list[str] = list(inputs.notes)
-        if reference is not None and result.t_ns.size >= 2:
-            comparison = compare_to_reference(
-                mechanism,
-                result,
-                reference,
-                vectors_m=truth,
-                alignments=alignments,
-                tolerance_ns=settings.time_tolerance_ns,
-                source=str(mechanism.reference),
-            )
-        errors = None
-        if truth is not None and result.t_ns.size >= 1:
-            errors = vector_errors(mechanism, result.vectors_m, truth, alignments=alignments)
-        summary = build_summary(
+        evaluation = evaluate_run(
             mechanism,
             result,
-            kind=label,
-            settings=settings_to_dict(filter_cfg),
-            reference_errors=None if comparison is None else comparison.summary(),
-            reference_notes=[] if comparison is None else comparison.notes,
-            vector_errors=None if errors is None else errors.summary(),
-            inputs={
-                "mechanism": str(mechanism.source),
-                "logs": {u: str(p) for u, p in mechanism.logs.items()},
-                "calibration": None
-                if mechanism.calibration is None
-                else str(mechanism.calibration),
-                "noise": describe_noise_source(mechanism),
-                "reference": None if mechanism.reference is None else str(mechanism.reference),
-                "true_vectors_given": truth is not None,
-                "defaulted": inputs.defaulted,
-                "notes": list(inputs.notes),
-            },
+            inputs,
+            label=label,
+            settings=filter_cfg,
+            reference=reference,
+            true_vectors_m=truth,
+            time_tolerance_ns=settings.time_tolerance_ns,
         )
+        notes: list[str] = list(inputs.notes)
         folder = out_dir / "estimate"
         figures: dict[Path, Any] = {}
         if settings.figures:
+            from imucal.plots.estimate import run_figures
+
             figures = {
-                folder / "plots" / n: f
-                for n, f in _estimate_figures(mechanism, label, result, comparison, errors).items()
+                folder / "plots" / name: figure
+                for name, figure in run_figures(mechanism, {label: evaluation}).items()
             }
         states_path, summary_path = folder / "states.csv", folder / "summary.yaml"
         flags = outputs.plan([states_path, *figures, summary_path])
@@ -588,36 +557,10 @@ def _estimate_step(
 
             for path, figure in figures.items():
                 save_figure(figure, path, force=flags[path])
-        write_summary(summary_path, summary, force=flags[summary_path])
+        write_summary(summary_path, evaluation.summary, force=flags[summary_path])
         return [states_path, summary_path, *figures], notes
 
     return run
-
-
-def _estimate_figures(
-    mechanism: Any, label: str, result: Any, comparison: Any, errors: Any
-) -> dict[str, Any]:
-    """The figures ``imucal estimate --plot`` draws, for one filter."""
-    from imucal.plots import estimate as figures
-
-    results = {label: result}
-    comparisons = {label: comparison} if comparison is not None else {}
-    units = mechanism.units()
-    made = {"joint_angles.png": figures.joint_angles_figure(results, comparisons)}
-    if comparisons:
-        made["position_errors.png"] = figures.position_error_figure(comparisons, units)
-        made["velocity_errors.png"] = figures.velocity_error_figure(comparisons, units)
-        made["angle_errors.png"] = figures.angle_error_figure(comparisons)
-    if errors is not None:
-        made["vector_errors.png"] = figures.vector_error_figure(
-            {label: errors}, {label: result.t_ns}
-        )
-    made["vectors.png"] = figures.vector_estimates_figure(result)
-    made["biases.png"] = figures.bias_figure(results)
-    return made
-
-
-# ------------------------------------------------------------------------------ driver
 
 
 def default_sample_dir() -> Path:

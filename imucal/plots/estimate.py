@@ -14,7 +14,9 @@ can show both filters of ``--compare``:
   the true vectors are unknown);
 - :func:`bias_figure` (Fig. 12): accelerometer and gyroscope bias estimates.
 
-:func:`save_figure` writes a PNG atomically.
+:func:`run_figures` makes every figure that applies to evaluated runs (as ``imucal
+estimate --plot`` and ``imucal pipeline`` draw them); :func:`save_figure` writes a PNG
+atomically.
 """
 
 from __future__ import annotations
@@ -26,9 +28,11 @@ import numpy as np
 import numpy.typing as npt
 from matplotlib.figure import Figure
 
+from imucal.estimation.evaluation import RunEvaluation
 from imucal.estimation.reference import ReferenceComparison, VectorErrors
 from imucal.estimation.run import EstimateResult
 from imucal.io.atomic import atomic_path
+from imucal.kinematics.mechanism import Mechanism
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
@@ -281,6 +285,41 @@ def bias_figure(results: Mapping[str, EstimateResult]) -> Figure:
     axes[-1].set_xlabel("time [s]")
     fig.suptitle("Bias estimates (Fig. 12)")
     return fig
+
+
+def run_figures(mechanism: Mechanism, runs: Mapping[str, RunEvaluation]) -> dict[str, Figure]:
+    """Every figure that applies to the evaluated runs, by PNG file name.
+
+    Parameters
+    ----------
+    mechanism
+        The mechanism (unit order of the error figures).
+    runs
+        Label (``"KF1"``, ``"KF2"``) -> evaluated run; at least one. The u estimates
+        figure shows the first run.
+
+    Returns
+    -------
+    ``joint_angles.png`` and ``biases.png`` always, ``vectors.png`` (the first run's u
+    estimates), the error figures of Figs. 8–10 when a reference was compared and
+    ``vector_errors.png`` when the true vectors were known.
+    """
+    results = {label: run.result for label, run in runs.items()}
+    comparisons = {label: run.comparison for label, run in runs.items() if run.comparison}
+    units = mechanism.units()
+    made = {"joint_angles.png": joint_angles_figure(results, comparisons)}
+    if comparisons:
+        made["position_errors.png"] = position_error_figure(comparisons, units)
+        made["velocity_errors.png"] = velocity_error_figure(comparisons, units)
+        made["angle_errors.png"] = angle_error_figure(comparisons)
+    errors = {label: run.vector_errors for label, run in runs.items() if run.vector_errors}
+    if errors:
+        made["vector_errors.png"] = vector_error_figure(
+            errors, {label: results[label].t_ns for label in errors}
+        )
+    made["vectors.png"] = vector_estimates_figure(next(iter(results.values())))
+    made["biases.png"] = bias_figure(results)
+    return made
 
 
 def save_figure(fig: Figure, path: Path, *, force: bool = False, dpi: int = 110) -> None:
