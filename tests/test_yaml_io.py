@@ -225,3 +225,12 @@ def test_round_trip_of_random_trees(tmp_path: Path, body: dict[str, Any]) -> Non
     back = read_yaml(path, schema="imucal.test/1")
     assert back == to_builtin(data)
     assert yaml.safe_load(path.read_text()) == back
+
+
+def test_text_is_utf8_not_escaped(tmp_path: Path) -> None:
+    path = tmp_path / "note.yaml"
+    write_yaml(path, {"schema": "imucal.noise/1", "note": "σ ± 1 °/s, τc = 200 s"})
+    text = path.read_text(encoding="utf-8")
+    assert "σ ± 1 °/s, τc" in text
+    assert "\\u" not in text
+    assert read_yaml(path, schema="imucal.noise/1")["note"] == "σ ± 1 °/s, τc = 200 s"

@@ -52,9 +52,15 @@ class _Dumper(yaml.SafeDumper):
 
 
 def dump_yaml(data: Mapping[str, Any]) -> str:
-    """Serialise ``data`` to YAML text, keeping key order."""
+    """Serialise ``data`` to YAML text, keeping key order (UTF-8 text: σ and ± as such,
+    not as escapes)."""
     text: str = yaml.dump(
-        to_builtin(data), Dumper=_Dumper, sort_keys=False, default_flow_style=None, width=100
+        to_builtin(data),
+        Dumper=_Dumper,
+        sort_keys=False,
+        default_flow_style=None,
+        width=100,
+        allow_unicode=True,
     )
     return text
 
