@@ -5,7 +5,7 @@
 #
 # Default screenshot: REPORT.png beside the report; default window 1280x4000 pixels.
 # Needs Chromium (Debian: `apt-get install -y chromium`); $CHROMIUM overrides the binary
-# (default: chromium from PATH, or /usr/bin/chromium). CI does not need it: the test
+# (default: chromium from PATH, or /usr/bin/chromium). .ci/run installs it; the test
 # tests/test_report_render.py skips when Chromium is absent.
 #
 # Chromium runs with a fresh, empty profile and with every background network feature
