@@ -338,3 +338,42 @@ def test_read_true_vectors(tmp_path: Path) -> None:
     bad.write_text(yaml.safe_dump({"other": 1}))
     with pytest.raises(SchemaError, match="expected a 'vectors:' mapping"):
         read_true_vectors(bad)
+
+
+def test_terms_reported_absent_are_zero_not_defaulted() -> None:
+    sim = run()
+    mech = mechanism(sim)
+    reason = {"gauss_markov": "no Gauss-Markov hump inside the curve"}
+    absent_gm = AxisNoise(
+        white_noise_density=2e-4,
+        bias_instability=None,
+        random_walk=3e-6,
+        gauss_markov=None,
+        absent=reason,
+    )
+    absent_walk = AxisNoise(
+        white_noise_density=1e-3,
+        bias_instability=None,
+        random_walk=None,
+        gauss_markov=GaussMarkov.from_tau(2e-3, 100.0),
+        absent={"random_walk": "never more than 0.1 % of the Allan variance"},
+    )
+    noise = {
+        "imu0": UnitNoise(
+            unit="imu0",
+            accelerometer={a: absent_walk for a in "xyz"},
+            gyroscope={a: absent_gm for a in "xyz"},
+        )
+    }
+    built = build_inputs(mech, sim.logs, noise=noise)
+    acc = built.units["imu0"].accel_noise
+    np.testing.assert_array_equal(acc.random_walk, [0.0] * 3)
+    np.testing.assert_allclose(acc.gm_sigma, [2e-3] * 3)
+    gyro = built.units["imu0"].gyro_noise
+    assert gyro is not None
+    np.testing.assert_array_equal(gyro.gm_sigma, [0.0] * 3)
+    np.testing.assert_array_equal(gyro.gm_beta, [0.0] * 3)
+    np.testing.assert_allclose(gyro.random_walk, [3e-6] * 3)
+    assert "imu0" not in built.defaulted
+    note = next(n for n in built.notes if "not supported by the data" in n)
+    assert "imu0 accelerometer.random_walk.x" in note and "gyroscope.gauss_markov.z" in note

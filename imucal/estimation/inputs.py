@@ -13,9 +13,11 @@ file (SPEC §4) and its optional noise files (SPEC §3):
   round, when needed); the identity, with a note, when no alignment links a unit to its
   body's first unit.
 - **Noise.** Continuous-time per axis: white noise density N, the Gauss-Markov bias
-  (σ, β) and the random walk K from the noise file of the unit. A term the file lacks,
-  or a unit without a noise file, takes the default of the paper's hardware class
-  (:data:`DEFAULT_ACCEL_NOISE`, :data:`DEFAULT_GYRO_NOISE`), and ``defaulted`` lists it.
+  (σ, β) and the random walk K from the noise file of the unit. A bias term the file
+  reports as not supported by the data (``absent:``) is zero, with a note. A term the
+  file lacks, or a unit without a noise file, takes the default of the paper's hardware
+  class (:data:`DEFAULT_ACCEL_NOISE`, :data:`DEFAULT_GYRO_NOISE`), and ``defaulted``
+  lists it.
 - **Time base.** The logs of one mechanism must share their timestamps: the same number
   of samples and stamps that agree within ``time_tolerance_ns`` (exactly by default).
   Nothing is interpolated; a mismatch is an error naming the unit, the sample and time.
@@ -238,11 +240,13 @@ def build_inputs(
     noise = {} if noise is None else noise
     out: dict[str, UnitInput] = {}
     defaulted: dict[str, list[str]] = {}
+    zeroed: dict[str, list[str]] = {}
     for unit in units:
         log = logs[unit]
         accel, gyro = _calibrated(log, calibration, notes)
         unit_noise = noise.get(unit)
         missing: list[str] = []
+        absent: list[str] = []
         if unit_noise is None:
             missing.append("all terms (no noise file)")
         accel_noise = _noise_params(
@@ -250,6 +254,7 @@ def build_inputs(
             accel_defaults,
             "accelerometer",
             missing if unit_noise is not None else None,
+            absent,
         )
         gyro_noise = None
         if gyro is not None:
@@ -261,15 +266,24 @@ def build_inputs(
                 gyro_defaults,
                 "gyroscope",
                 missing if gyro_axes is not None else None,
+                absent,
             )
         if missing:
             defaulted[unit] = missing
+        if absent:
+            zeroed[unit] = absent
         out[unit] = UnitInput(
             accel_m_s2=accel,
             gyro_rad_s=gyro,
             accel_noise=accel_noise,
             gyro_noise=gyro_noise,
             alignment=alignments[unit],
+        )
+    if zeroed:
+        notes.append(
+            "noise: bias terms the noise files report as not supported by the data are "
+            "taken as zero: "
+            + "; ".join(f"{unit} {', '.join(terms)}" for unit, terms in zeroed.items())
         )
     if defaulted:
         notes.append(
@@ -400,11 +414,17 @@ def _noise_params(
     defaults: NoiseDefaults,
     sensor: str,
     missing: list[str] | None,
+    zeroed: list[str] | None = None,
 ) -> SensorNoiseParams:
-    """Per-axis continuous noise from the file's axes, defaults for what is absent.
+    """Per-axis continuous noise from the file's axes, defaults for what it lacks.
 
-    ``missing`` collects ``"<sensor>.<term>.<axis>"`` for each defaulted term; ``None``
-    when the whole sensor is defaulted (reported once by the caller).
+    A bias term (Gauss-Markov, random walk) that the file reports as not supported by
+    the data (``null`` with a reason under ``absent:``, as ``imucal allan`` writes) is
+    taken as zero: the Allan curve showed it negligible, and a datasheet value in its
+    place would be an invented number. ``zeroed`` collects those as
+    ``"<sensor>.<term>.<axis>"``. A term the file simply lacks, and a white noise density
+    of ``null`` (the filter needs one), take the default; ``missing`` collects those
+    (``None`` when the whole sensor is defaulted, reported once by the caller).
     """
     white = np.array(defaults.white_noise_density, dtype=np.float64)
     sigma = np.array(defaults.gm_sigma, dtype=np.float64)
@@ -412,21 +432,28 @@ def _noise_params(
     walk = np.array(defaults.random_walk, dtype=np.float64)
     if axes is not None:
         assert missing is not None
+        zeroed = [] if zeroed is None else zeroed
         for i, name in enumerate(AXES):
             axis = axes[name]
             if axis.white_noise_density is None:
                 missing.append(f"{sensor}.white_noise_density.{name}")
             else:
                 white[i] = axis.white_noise_density
-            if axis.gauss_markov is None:
-                missing.append(f"{sensor}.gauss_markov.{name}")
-            else:
+            if axis.gauss_markov is not None:
                 sigma[i] = axis.gauss_markov.sigma
                 beta[i] = axis.gauss_markov.beta
-            if axis.random_walk is None:
-                missing.append(f"{sensor}.random_walk.{name}")
+            elif "gauss_markov" in axis.absent:
+                sigma[i], beta[i] = 0.0, 0.0
+                zeroed.append(f"{sensor}.gauss_markov.{name}")
             else:
+                missing.append(f"{sensor}.gauss_markov.{name}")
+            if axis.random_walk is not None:
                 walk[i] = axis.random_walk
+            elif "random_walk" in axis.absent:
+                walk[i] = 0.0
+                zeroed.append(f"{sensor}.random_walk.{name}")
+            else:
+                missing.append(f"{sensor}.random_walk.{name}")
     return SensorNoiseParams(
         white_noise_density=white, gm_sigma=sigma, gm_beta=beta, random_walk=walk
     )
