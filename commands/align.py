@@ -225,24 +225,7 @@ def align(
     for warning in result.warnings:
         click.echo(f"Warning: {warning}", err=True)
     calibration = result.to_calibration_file()
-    calibration.extra["source"] = {
-        "logs": {n: str(p) for n, p in zip(names, logs, strict=True)},
-        "gravity_m_s2": gravity,
-        "initial_rest_s": initial_rest_s,
-        "min_rest_s": min_rest_s,
-    }
-    calibration.extra["static_poses"] = {
-        b.name: {
-            "count": len(b.intervals),
-            "threshold_k": b.threshold,
-            "sweep": [
-                {"k": k, "poses": n, "cost": None if math.isnan(c) else c}
-                for k, (n, c) in b.sweep.items()
-            ],
-            "intervals_ns": [[iv.start_ns, iv.end_ns] for iv in b.intervals],
-        }
-        for b in result.bodies
-    }
+    calibration.extra.update(result.provenance(dict(zip(names, logs, strict=True)), settings))
     write_calibration(output, calibration, force=force)
     progress(f"wrote {output}")
     if plot_dir is not None:

@@ -390,7 +390,6 @@ def _align_step(
     layout: PipelineLayout, out_dir: Path, settings: PipelineSettings, progress: Progress
 ) -> Callable[[_Outputs], tuple[list[Path], list[str]]]:
     def run(outputs: _Outputs) -> tuple[list[Path], list[str]]:
-        import math
 
         from imucal.calibration.files import write_calibration
         from imucal.calibration.procedure import calibrate
@@ -408,26 +407,7 @@ def _align_step(
         progress(f"align: calibrating {named} ...")
         result = calibrate(logs, bodies, settings.align)
         calibration = result.to_calibration_file()
-        # The same provenance keys as ``imucal align`` (commands/align.py).
-        calibration.extra["source"] = {
-            "logs": {u: str(p) for u, p in paths.items()},
-            "bodies": bodies,
-            "gravity_m_s2": settings.align.gravity_m_s2,
-            "initial_rest_s": settings.align.initial_rest_s,
-            "min_rest_s": settings.align.min_rest_s,
-        }
-        calibration.extra["static_poses"] = {
-            b.name: {
-                "count": len(b.intervals),
-                "threshold_k": b.threshold,
-                "sweep": [
-                    {"k": k, "poses": n, "cost": None if math.isnan(c) else c}
-                    for k, (n, c) in b.sweep.items()
-                ],
-                "intervals_ns": [[iv.start_ns, iv.end_ns] for iv in b.intervals],
-            }
-            for b in result.bodies
-        }
+        calibration.extra.update(result.provenance(paths, settings.align, bodies))
         if result.warnings:
             calibration.extra["warnings"] = list(result.warnings)
         yaml_path = out_dir / "calibration.yaml"

@@ -19,7 +19,9 @@ from __future__ import annotations
 
 import itertools
 import math
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Literal
 
 import numpy as np
@@ -234,6 +236,50 @@ class AlignResult:
             alignments=alignments,
             extra={"gravity_m_s2": self.gravity_m_s2},
         )
+
+    def provenance(
+        self,
+        logs: Mapping[str, Path],
+        settings: AlignSettings,
+        bodies: Mapping[str, Sequence[str]] | None = None,
+    ) -> dict[str, object]:
+        """The ``source`` and ``static_poses`` keys that ``imucal align`` adds to the file.
+
+        Parameters
+        ----------
+        logs
+            Unit -> the log it was read from.
+        settings
+            The settings the calibration ran with (gravity m/s², rests s).
+        bodies
+            Body -> its units, written under ``source.bodies`` when given.
+
+        Returns
+        -------
+        ``{"source": {...}, "static_poses": {body: {count, threshold_k, sweep,
+        intervals_ns}}}``, plain values.
+        """
+        source: dict[str, object] = {"logs": {unit: str(path) for unit, path in logs.items()}}
+        if bodies is not None:
+            source["bodies"] = {body: list(units) for body, units in bodies.items()}
+        source.update(
+            gravity_m_s2=settings.gravity_m_s2,
+            initial_rest_s=settings.initial_rest_s,
+            min_rest_s=settings.min_rest_s,
+        )
+        static_poses = {
+            body.name: {
+                "count": len(body.intervals),
+                "threshold_k": body.threshold,
+                "sweep": [
+                    {"k": k, "poses": n, "cost": None if math.isnan(c) else c}
+                    for k, (n, c) in body.sweep.items()
+                ],
+                "intervals_ns": [[iv.start_ns, iv.end_ns] for iv in body.intervals],
+            }
+            for body in self.bodies
+        }
+        return {"source": source, "static_poses": static_poses}
 
 
 def _euler(matrix: FloatArray) -> FloatArray:
