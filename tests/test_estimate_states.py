@@ -8,6 +8,7 @@ from typing import Any
 import numpy as np
 import pytest
 import yaml
+from mechanism_data import pendulum_data
 
 from imucal.errors import InputError, OutputExistsError
 from imucal.estimation.run import EstimateResult
@@ -24,35 +25,7 @@ from imucal.kinematics.mechanism import Mechanism, parse_mechanism
 
 
 def mechanism() -> Mechanism:
-    data: dict[str, Any] = {
-        "gravity": [0.0, -9.80665, 0.0],
-        "bodies": {
-            "rod1": {"units": ["imu0", "imu1"], "offsets": {"imu1": [0.0, -0.5, 0.0]}},
-            "rod2": {"units": ["imu2", "imu3"], "offsets": {"imu3": [0.0, -0.5, 0.0]}},
-        },
-        "joints": {
-            "base": {
-                "type": "revolute",
-                "parent": "ground",
-                "child": "rod1",
-                "axis": [0.0, 0.0, 1.0],
-                "vectors": {"imu0": [0.0, 0.15, 0.0], "imu1": [0.0, 0.65, 0.0]},
-            },
-            "elbow": {
-                "type": "revolute",
-                "parent": "rod1",
-                "child": "rod2",
-                "axis": [0.0, 0.0, 1.0],
-                "vectors": {
-                    "imu0": [0.0, -0.65, 0.0],
-                    "imu1": [0.0, -0.15, 0.0],
-                    "imu2": [0.0, 0.15, 0.0],
-                    "imu3": [0.0, 0.65, 0.0],
-                },
-            },
-        },
-        "logs": {u: f"{u}.csv" for u in ("imu0", "imu1", "imu2", "imu3")},
-    }
+    data: dict[str, Any] = pendulum_data()
     return parse_mechanism(data)
 
 

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from mechanism_data import pendulum_data
 
 from imucal.errors import InputError, MechanismError
 from imucal.io.reference import JointAngles
@@ -18,36 +19,7 @@ from imucal.kinematics.rotations import quat_to_matrix
 
 
 def planar(elbow_vectors: dict[str, list[float]] | None = None) -> dict[str, Any]:
-    return {
-        "gravity": [0.0, -9.80665, 0.0],
-        "bodies": {
-            "rod1": {"units": ["imu0", "imu1"], "offsets": {"imu1": [0.0, -0.5, 0.0]}},
-            "rod2": {"units": ["imu2", "imu3"], "offsets": {"imu3": [0.0, -0.5, 0.0]}},
-        },
-        "joints": {
-            "base": {
-                "type": "revolute",
-                "parent": "ground",
-                "child": "rod1",
-                "axis": [0.0, 0.0, 1.0],
-                "vectors": {"imu0": [0.0, 0.15, 0.0], "imu1": [0.0, 0.65, 0.0]},
-            },
-            "elbow": {
-                "type": "revolute",
-                "parent": "rod1",
-                "child": "rod2",
-                "axis": [0.0, 0.0, 1.0],
-                "vectors": elbow_vectors
-                or {
-                    "imu0": [0.0, -0.65, 0.0],
-                    "imu1": [0.0, -0.15, 0.0],
-                    "imu2": [0.0, 0.15, 0.0],
-                    "imu3": [0.0, 0.65, 0.0],
-                },
-            },
-        },
-        "logs": {u: f"{u}.csv" for u in ("imu0", "imu1", "imu2", "imu3")},
-    }
+    return pendulum_data(elbow_vectors=elbow_vectors)
 
 
 def _rz(a: np.ndarray) -> np.ndarray:

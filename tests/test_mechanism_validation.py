@@ -11,6 +11,7 @@ import pytest
 import yaml
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from mechanism_data import pendulum_data
 
 from imucal.errors import MechanismError, SchemaError
 from imucal.kinematics.mechanism import load_mechanism, parse_mechanism
@@ -18,35 +19,19 @@ from imucal.kinematics.mechanism import load_mechanism, parse_mechanism
 
 def pendulum() -> dict[str, Any]:
     """The SPEC §5 example (the paper's 2-DoF pendulum)."""
+    data = pendulum_data(
+        elbow_vectors={
+            "imu0": [0.0, -0.648, 0.0],
+            "imu1": [0.0, -0.148, 0.0],
+            "imu2": [0.0, 0.15, 0.0],
+            "imu3": [0.0, 0.65, 0.0],
+        },
+        elbow_axis=[0.0, 0.0, 2.0],
+        log_folder="run/",
+    )
     return {
         "schema": "imucal.mechanism/1",
-        "gravity": [0.0, -9.80665, 0.0],
-        "bodies": {
-            "rod1": {"units": ["imu0", "imu1"], "offsets": {"imu1": [0.0, -0.5, 0.0]}},
-            "rod2": {"units": ["imu2", "imu3"], "offsets": {"imu3": [0.0, -0.5, 0.0]}},
-        },
-        "joints": {
-            "base": {
-                "type": "revolute",
-                "parent": "ground",
-                "child": "rod1",
-                "axis": [0.0, 0.0, 1.0],
-                "vectors": {"imu0": [0.0, 0.15, 0.0], "imu1": [0.0, 0.65, 0.0]},
-            },
-            "elbow": {
-                "type": "revolute",
-                "parent": "rod1",
-                "child": "rod2",
-                "axis": [0.0, 0.0, 2.0],
-                "vectors": {
-                    "imu0": [0.0, -0.648, 0.0],
-                    "imu1": [0.0, -0.148, 0.0],
-                    "imu2": [0.0, 0.15, 0.0],
-                    "imu3": [0.0, 0.65, 0.0],
-                },
-            },
-        },
-        "logs": {u: f"run/{u}.csv" for u in ("imu0", "imu1", "imu2", "imu3")},
+        **data,
         "reference": "run/encoders.csv",
         "noise": "noise/",
         "calibration": "calibration.yaml",
