@@ -962,6 +962,43 @@ def run_filter(
         return _run(mechanism, inputs, t_ns, settings, progress, covariance_observer)
 
 
+def run_filter_reference(
+    mechanism: Mechanism,
+    inputs: dict[str, UnitInput],
+    t_ns: IntArray,
+    settings: FilterSettings,
+    *,
+    progress: Callable[[float], None] | None = None,
+    covariance_observer: Callable[[int, FloatArray], None] | None = None,
+) -> EstimateResult:
+    """:func:`run_filter` through the numpy reference implementation, step by step.
+
+    The same filter (same arguments, results and errors) with one call of
+    :func:`ekf.update`, :func:`process.step` and :func:`process.propagate_covariance`
+    per step instead of the compiled loop of :mod:`kernel`. About ten times slower;
+    kept as the reference the compiled loop is tested against (the two agree to
+    round-off) and as a baseline for the benchmarks.
+    """
+    with single_threaded_blas():
+        return _run(mechanism, inputs, t_ns, settings, progress, covariance_observer, False)
+
+
+@dataclass(frozen=True)
+class _Loop:
+    """What the filter loop needs besides the model (see :func:`_run`)."""
+
+    t: IntArray
+    settings: FilterSettings
+    rec: _Record
+    window: int
+    limit: float
+    adaptive: bool
+    accel_mid: FloatArray
+    gyro_mid: FloatArray
+    gyro_jac: FloatArray
+    report_every: int
+
+
 def _run(
     mechanism: Mechanism,
     inputs: dict[str, UnitInput],
@@ -969,6 +1006,7 @@ def _run(
     settings: FilterSettings,
     progress: Callable[[float], None] | None,
     observer: Callable[[int, FloatArray], None] | None,
+    compiled: bool = True,
 ) -> EstimateResult:
     model = build_model(mechanism, inputs, t_ns, settings)
     t = np.asarray(t_ns, dtype=np.int64)
@@ -986,63 +1024,117 @@ def _run(
         nis=np.empty(k_total),
         dof=dof,
     )
+    gyro = model.gyro
+    accel = model.accel_body
+    dt = model.dt_s
+    window = max(1, round(settings.divergence_window_s / float(np.median(dt))))
+    # the windowed NIS sum is chi-square with dof·window degrees of freedom for a consistent
+    # filter; "far out" = more than divergence_nis_ratio times its 1 − 1e-6 quantile
+    loop = _Loop(
+        t=t,
+        settings=settings,
+        rec=rec,
+        window=window,
+        limit=settings.divergence_nis_ratio * float(chi2.ppf(1.0 - 1e-6, dof * window)),
+        adaptive=settings.adaptive and settings.estimate_vectors,
+        # inputs of each step: the mean of the samples at its two ends
+        accel_mid=0.5 * (accel[:-1] + accel[1:]),
+        gyro_mid=0.5 * (gyro[:-1] + gyro[1:]),
+        gyro_jac=jacobian_rates(gyro),
+        report_every=max(1, k_total // 100),
+    )
+    if compiled:
+        return _loop_compiled(model, loop, progress, observer)
+    return _loop_numpy(model, loop, progress, observer)
+
+
+def _failure_text(
+    settings: FilterSettings, kind: str, window_sum: float, dof: int, window: int
+) -> str:
+    if kind == "not finite":
+        return "the innovation covariance is not positive definite or the state is not finite"
+    mean_ratio = window_sum / (dof * window)
+    return (
+        "the mean NIS per constraint row over the last "
+        f"{settings.divergence_window_s} s is {mean_ratio:.3g}, more than "
+        f"{settings.divergence_nis_ratio:g} times its chi-square bound"
+    )
+
+
+def _diverged(
+    model: FilterModel,
+    loop: _Loop,
+    k: int,
+    covariance: FloatArray,
+    failure: str,
+    innovation: FloatArray,
+    innovation_cov: FloatArray,
+    runtime_s: float,
+) -> FilterDivergedError:
+    """The error for a failure at step k (prior covariance ``covariance``, ν and S)."""
+    obs = model.observations
+    t = loop.t
+    per_group = group_nis(obs, innovation, innovation_cov)
+    finite = [g if math.isfinite(g) else math.inf for g in per_group]
+    worst = obs.group_names[int(np.argmax(finite))] if finite else "none"
+    time_s = (t[k] - t[0]) * 1e-9
+    partial = _result(
+        model,
+        loop.rec,
+        t,
+        k,
+        covariance,
+        runtime_s,
+        [f"stopped at t = {time_s:.3f} s: {failure}"],
+    )
+    return FilterDivergedError(
+        f"the filter diverged at t = {time_s:.3f} s (sample {k}): {failure}; "
+        f"largest innovation in constraint '{worst}'",
+        time_s=time_s,
+        constraint=worst,
+        partial=partial,
+    )
+
+
+def _loop_numpy(
+    model: FilterModel,
+    loop: _Loop,
+    progress: Callable[[float], None] | None,
+    observer: Callable[[int, FloatArray], None] | None,
+) -> EstimateResult:
+    """The filter loop through the numpy reference functions, one step per iteration."""
+    t, rec, window = loop.t, loop.rec, loop.window
+    k_total = t.size
     state = model.initial_state.copy()
     p = model.initial_covariance.copy()
     obs = model.observations
     process = model.process
     noise = model.noise
     gyro = model.gyro
-    accel = model.accel_body
     dt = model.dt_s
-    # inputs of each step: the mean of the samples at its two ends
-    accel_mid = 0.5 * (accel[:-1] + accel[1:])
-    gyro_mid = 0.5 * (gyro[:-1] + gyro[1:])
-    gyro_jac = jacobian_rates(gyro)
-    window = max(1, round(settings.divergence_window_s / float(np.median(dt))))
-    # the windowed NIS sum is chi-square with dof·window degrees of freedom for a consistent
-    # filter; "far out" = more than divergence_nis_ratio times its 1 − 1e-6 quantile
-    limit = settings.divergence_nis_ratio * float(chi2.ppf(1.0 - 1e-6, dof * window))
     window_sum = 0.0
-    report_every = max(1, k_total // 100)
     start = time.perf_counter()
-    adaptive = settings.adaptive and settings.estimate_vectors
     for k in range(k_total):
-        res = update(obs, state, p, gyro[k], adaptive=adaptive, gyro_jacobian=gyro_jac[k])
+        res = update(obs, state, p, gyro[k], adaptive=loop.adaptive, gyro_jacobian=loop.gyro_jac[k])
         nis = res.nis
         failure = None
         if not math.isfinite(nis) or not np.all(np.isfinite(state.r)):
-            failure = (
-                "the innovation covariance is not positive definite or the state is not finite"
-            )
+            failure = "not finite"
         else:
             window_sum += nis - (rec.nis[k - window] if k >= window else 0.0)
-            if k >= window and window_sum > limit:
-                mean_ratio = window_sum / (dof * window)
-                failure = (
-                    "the mean NIS per constraint row over the last "
-                    f"{settings.divergence_window_s} s is {mean_ratio:.3g}, more than "
-                    f"{settings.divergence_nis_ratio:g} times its chi-square bound"
-                )
+            if k >= window and window_sum > loop.limit:
+                failure = "windowed NIS"
         if failure is not None:
-            per_group = group_nis(obs, res.innovation, res.innovation_cov)
-            finite = [g if math.isfinite(g) else math.inf for g in per_group]
-            worst = obs.group_names[int(np.argmax(finite))] if finite else "none"
-            time_s = (t[k] - t[0]) * 1e-9
-            partial = _result(
+            text = _failure_text(loop.settings, failure, window_sum, rec.dof, window)
+            raise _diverged(
                 model,
-                rec,
-                t,
+                loop,
                 k,
                 p,
+                text,
+                res.innovation,
+                res.innovation_cov,
                 time.perf_counter() - start,
-                [f"stopped at t = {time_s:.3f} s: {failure}"],
-            )
-            raise FilterDivergedError(
-                f"the filter diverged at t = {time_s:.3f} s (sample {k}): {failure}; "
-                f"largest innovation in constraint '{worst}'",
-                time_s=time_s,
-                constraint=worst,
-                partial=partial,
             )
         p = res.covariance
         rec.r[k] = state.r
@@ -1055,13 +1147,120 @@ def _run(
         if observer is not None:
             observer(k, p)
         if k + 1 < k_total:
-            state, terms = step(process, state, accel_mid[k], gyro_mid[k], float(dt[k]))
+            state, terms = step(process, state, loop.accel_mid[k], loop.gyro_mid[k], float(dt[k]))
             p = propagate_covariance(process, noise, p, terms)
             if k % 1000 == 999:
                 # keep the attitude matrices orthonormal
                 state.att[...] = quat_to_matrix(matrix_to_quat(state.att))
-        if progress is not None and k % report_every == 0:
+        if progress is not None and k % loop.report_every == 0:
             progress(k / k_total)
+    runtime = time.perf_counter() - start
+    if progress is not None:
+        progress(1.0)
+    return _result(model, rec, t, k_total, p, runtime, _excitation_notes(model, p))
+
+
+#: With a covariance observer, the compiled loop stores each step's posterior covariance
+#: and runs at most this many steps per call (memory: this many n × n matrices).
+_OBSERVED_CHUNK = 128
+
+
+def _loop_compiled(
+    model: FilterModel,
+    loop: _Loop,
+    progress: Callable[[float], None] | None,
+    observer: Callable[[int, FloatArray], None] | None,
+) -> EstimateResult:
+    """The filter loop in compiled chunks (:func:`kernel.run_steps`), ~1 % of the run each.
+
+    Same steps, checks, records, progress calls and errors as :func:`_loop_numpy`.
+    """
+    # numba is imported here, not with imucal: loading it (and the compiled kernel from
+    # its cache) takes about a second
+    from imucal.estimation import kernel
+
+    t, rec, window = loop.t, loop.rec, loop.window
+    k_total = t.size
+    n = model.layout.size
+    m = model.observations.rows
+    km = kernel.pack_model(model.process, model.noise, model.observations)
+    init = model.initial_state
+
+    def own(a: FloatArray) -> FloatArray:
+        return np.array(a, dtype=np.float64, order="C", copy=True)
+
+    r, v, ba, att, bg, u = (own(x) for x in (init.r, init.v, init.ba, init.att, init.bg, init.u))
+    p = own(model.initial_covariance)
+    gyro = np.ascontiguousarray(model.gyro, dtype=np.float64)
+    gyro_jac = np.ascontiguousarray(loop.gyro_jac, dtype=np.float64)
+    accel_mid = np.ascontiguousarray(loop.accel_mid, dtype=np.float64)
+    gyro_mid = np.ascontiguousarray(loop.gyro_mid, dtype=np.float64)
+    dt = np.ascontiguousarray(model.dt_s, dtype=np.float64)
+    status = np.zeros(2)
+    innovation = np.zeros(m)
+    s = np.zeros((m, m))
+    posteriors = np.zeros((_OBSERVED_CHUNK if observer is not None else 1, n, n))
+    adaptive = int(loop.adaptive)
+
+    def run(k0: int, k1: int) -> int:
+        failed: int = kernel.run_steps(
+            km,
+            r,
+            v,
+            ba,
+            att,
+            bg,
+            u,
+            p,
+            gyro,
+            gyro_jac,
+            accel_mid,
+            gyro_mid,
+            dt,
+            rec.r,
+            rec.v,
+            rec.ba,
+            rec.att,
+            rec.bg,
+            rec.u,
+            rec.nis,
+            k0,
+            k1,
+            window,
+            loop.limit,
+            adaptive,
+            status,
+            innovation,
+            s,
+            posteriors,
+            int(observer is not None),
+        )
+        return failed
+
+    # an empty chunk loads (or compiles) the kernel outside the timed loop
+    run(0, 0)
+    start = time.perf_counter()
+    every = loop.report_every
+    k = 0
+    while k < k_total:
+        # progress after the steps k with k % every == 0, as the per-step loop does
+        end = min(k_total, (-(-k // every)) * every + 1)
+        if observer is not None:
+            end = min(end, k + _OBSERVED_CHUNK)
+        failed = run(k, end)
+        done = end if failed < 0 else failed
+        if observer is not None:
+            for j in range(k, done):
+                observer(j, posteriors[j - k].copy())
+        if failed >= 0:
+            kind = "not finite" if status[1] == kernel.FAILED_NOT_FINITE else "windowed NIS"
+            text = _failure_text(loop.settings, kind, float(status[0]), rec.dof, window)
+            raise _diverged(
+                model, loop, failed, p, text, innovation, s, time.perf_counter() - start
+            )
+        if progress is not None and (end - 1) % every == 0:
+            progress((end - 1) / k_total)
+        k = end
     runtime = time.perf_counter() - start
     if progress is not None:
         progress(1.0)

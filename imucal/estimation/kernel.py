@@ -1,0 +1,1244 @@
+"""The filter loop compiled with numba: update, record, prediction, divergence check.
+
+:func:`run_steps` runs a chunk of steps of :func:`imucal.estimation.run.run_filter`
+entirely in compiled code. It evaluates the same equations, in the same order, as the
+numpy reference implementation (:func:`observations.evaluate`, :func:`ekf.update`,
+:func:`process.step`, :func:`process.propagate_covariance`, :func:`state.inject`), from
+the same precomputed index arrays, flattened by :func:`pack_model` into a
+:class:`KernelModel` of plain arrays and scalars (numba cannot take the dataclasses).
+Results agree with the reference to round-off; they are not bit-identical to it (the
+summation order of some products differs) but are deterministic.
+
+Where the reference multiplies dense matrices, the kernel exploits their structure:
+
+- H has a few non-zeros per row (their columns, ``h_ptr``/``h_cols``, are fixed by the
+  model), so ``U = H P`` and ``S = U Hᵀ`` are sparse sums over those columns;
+- E = F − I is a list of (row, column) entries (``e_row``/``e_col``), so ``E P`` and
+  ``(F P) Eᵀ`` cost a few hundred row operations;
+- the remaining dense products (the triangular solves for Kᵀ and the terms K U and
+  K S Kᵀ of the expanded Joseph form) are loops over contiguous rows.
+
+The module imports numba at import time; :mod:`run` imports it lazily, inside the filter
+loop, so that ``import imucal`` does not load numba. Compiled code is cached on disk
+(``cache=True``): the first run on a machine compiles (tens of seconds), later runs load
+the cache.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numba
+import numpy as np
+import numpy.typing as npt
+
+from imucal.estimation.observations import ObservationModel
+from imucal.estimation.process import NoiseIndex, ProcessModel
+
+FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.int64]
+
+#: Failure kinds written to ``status[1]`` by :func:`run_steps`.
+FAILED_NOT_FINITE = 1
+FAILED_WINDOWED_NIS = 2
+
+
+class KernelModel(NamedTuple):
+    """The process and observation models as plain arrays (see :func:`pack_model`).
+
+    Sizes: nu units, nb bodies, nv joint vectors, n error states, m constraint rows,
+    T point terms, ne non-zeros of E. Attributes not listed keep the meaning (and
+    shape) of the :class:`~imucal.estimation.process.ProcessModel` or
+    :class:`~imucal.estimation.observations.ObservationModel` field of that name.
+
+    Attributes
+    ----------
+    nu, nb, nv, n, core, m, groups
+        Sizes; ``core`` as in the state layout, ``groups`` the point-constraint groups.
+    identity_alignment, isotropic_accel, gyro_identity, vec_identity
+        The models' fast-path flags as 0/1.
+    r_idx, v_idx, ba_idx, th_idx, bg_idx
+        Error-state indices (shape (nu, 3) / (nb, 3)).
+    e_row, e_col
+        Shape (ne,): error-state row and column of each value of E, in the order
+        :func:`process.step` returns them.
+    noise_all
+        Flat indices into P (n × n) of the process-noise terms (``NoiseIndex.all``).
+    t_src
+        Shape (T,): source of each term's lever arm: a vector index (< nv) or
+        ``nv + i`` for ``const_c[i]``.
+    t_sign5
+        Shape (T, 5): signs of the five Jacobian blocks of each term.
+    flat_index
+        Flat indices into H (m × n) of the Jacobian values (m·n: dropped).
+    cons_start, cons_end
+        Row range of the u-consistency rows.
+    adapt_cols, adapt_ptr
+        Concatenated δξ columns of the adapted bodies and the start of each body's
+        (shape (len(adapt_bodies) + 1,)).
+    h_ptr, h_cols
+        Sparsity pattern of H: row i may be non-zero in columns
+        ``h_cols[h_ptr[i]:h_ptr[i + 1]]`` (increasing).
+    """
+
+    nu: int
+    nb: int
+    nv: int
+    n: int
+    core: int
+    m: int
+    groups: int
+    identity_alignment: int
+    isotropic_accel: int
+    gyro_identity: int
+    vec_identity: int
+    unit_body: IntArray
+    r_idx: IntArray
+    v_idx: IntArray
+    ba_idx: IntArray
+    th_idx: IntArray
+    bg_idx: IntArray
+    u_map: FloatArray
+    gravity: FloatArray
+    alignment: FloatArray
+    gyro_alignment: FloatArray
+    accel_white_var: FloatArray
+    accel_beta: FloatArray
+    accel_gm_var: FloatArray
+    accel_rw_var: FloatArray
+    gyro_white_var: FloatArray
+    gyro_beta: FloatArray
+    gyro_gm_var: FloatArray
+    gyro_rw_var: FloatArray
+    e_row: IntArray
+    e_col: IntArray
+    noise_all: IntArray
+    t_unit: IntArray
+    t_body: IntArray
+    t_src: IntArray
+    t_g: FloatArray
+    t_sign5: FloatArray
+    obs_gyro_alignment: FloatArray
+    const_c: FloatArray
+    vec_alignment: FloatArray
+    m_sum: FloatArray
+    pos_const: FloatArray
+    const_values: FloatArray
+    flat_index: IntArray
+    o_child: IntArray
+    o_parent: IntArray
+    o_axis: FloatArray
+    o_axis_skew: FloatArray
+    o_perp: FloatArray
+    f_child: IntArray
+    f_parent: IntArray
+    f_r0t: FloatArray
+    c_matrix: FloatArray
+    c_const: FloatArray
+    row_var: FloatArray
+    gyro_var: FloatArray
+    bg_cols: IntArray
+    cons_start: int
+    cons_end: int
+    adapt_n: FloatArray
+    adapt_indicator: FloatArray
+    adapt_trnn: FloatArray
+    adapt_cols: IntArray
+    adapt_ptr: IntArray
+    h_ptr: IntArray
+    h_cols: IntArray
+
+
+def _f(a: object, ndim: int) -> FloatArray:
+    out = np.ascontiguousarray(np.asarray(a, dtype=np.float64))
+    if out.ndim != ndim:
+        raise ValueError(f"expected {ndim} dimensions, got shape {out.shape}")
+    return out
+
+
+def _i(a: object, ndim: int = 1) -> IntArray:
+    out = np.ascontiguousarray(np.asarray(a, dtype=np.int64))
+    if out.ndim != ndim:
+        raise ValueError(f"expected {ndim} dimensions, got shape {out.shape}")
+    return out
+
+
+def pack_model(process: ProcessModel, noise: NoiseIndex, obs: ObservationModel) -> KernelModel:
+    """Flatten the models into a :class:`KernelModel` (C-contiguous float64/int64 arrays).
+
+    Every field has the same type whatever the mechanism (empty arrays where a model
+    has no joints of a kind), so the kernel compiles once.
+    """
+    layout = process.layout
+    nu, nb, nv = len(layout.units), len(layout.bodies), len(layout.vectors)
+    n, m, core = layout.size, obs.rows, layout.core
+    first = 3 * nu
+    width = core - first
+    e_index = np.asarray(process.e_index, dtype=np.int64)
+    # H's sparsity pattern from the flat indices of its values (the dummy m·n dropped)
+    flat = np.asarray(obs.flat_index, dtype=np.int64)
+    flat = np.unique(flat[flat < m * n])
+    rows, cols = flat // n, flat % n
+    h_ptr = np.searchsorted(rows, np.arange(m + 1)).astype(np.int64)
+    adapt_ptr = np.zeros(len(obs.adapt_cols) + 1, dtype=np.int64)
+    for i, c in enumerate(obs.adapt_cols):
+        adapt_ptr[i + 1] = adapt_ptr[i] + len(c)
+    adapt_cols = (
+        np.concatenate([np.asarray(c, dtype=np.int64) for c in obs.adapt_cols])
+        if obs.adapt_cols
+        else np.zeros(0, dtype=np.int64)
+    )
+    return KernelModel(
+        nu=nu,
+        nb=nb,
+        nv=nv,
+        n=n,
+        core=core,
+        m=m,
+        groups=int(obs.groups),
+        identity_alignment=int(process.identity_alignment),
+        isotropic_accel=int(process.isotropic_accel),
+        gyro_identity=int(obs.gyro_identity),
+        vec_identity=int(obs.vec_identity),
+        unit_body=_i(layout.unit_body),
+        r_idx=_i(layout.r, 2),
+        v_idx=_i(layout.v, 2),
+        ba_idx=_i(layout.ba, 2),
+        th_idx=_i(layout.theta, 2),
+        bg_idx=_i(layout.bg, 2),
+        u_map=_f(layout.u_map, 2),
+        gravity=_f(process.gravity_m_s2, 1),
+        alignment=_f(process.alignment, 3),
+        gyro_alignment=_f(process.gyro_alignment, 3),
+        accel_white_var=_f(process.accel_white_var, 2),
+        accel_beta=_f(process.accel_beta, 2),
+        accel_gm_var=_f(process.accel_gm_var, 2),
+        accel_rw_var=_f(process.accel_rw_var, 2),
+        gyro_white_var=_f(process.gyro_white_var, 2),
+        gyro_beta=_f(process.gyro_beta, 2),
+        gyro_gm_var=_f(process.gyro_gm_var, 2),
+        gyro_rw_var=_f(process.gyro_rw_var, 2),
+        e_row=_i(e_index // width),
+        e_col=_i(e_index % width + first),
+        noise_all=_i(noise.all),
+        t_unit=_i(obs.t_unit),
+        t_body=_i(obs.t_body),
+        t_src=_i(obs.t_src),
+        t_g=_f(obs.t_g, 3),
+        t_sign5=_f(np.asarray(obs.t_sign5).reshape(-1, 5), 2),
+        obs_gyro_alignment=_f(obs.gyro_alignment, 3),
+        const_c=_f(obs.const_c, 2),
+        vec_alignment=_f(obs.vec_alignment, 3),
+        m_sum=_f(obs.m_sum, 2),
+        pos_const=_f(obs.pos_const, 2),
+        const_values=_f(obs.const_values, 1),
+        flat_index=_i(obs.flat_index),
+        o_child=_i(obs.o_child),
+        o_parent=_i(obs.o_parent),
+        o_axis=_f(obs.o_axis, 2),
+        o_axis_skew=_f(np.asarray(obs.o_axis_skew).reshape(-1, 3, 3), 3),
+        o_perp=_f(obs.o_perp, 3),
+        f_child=_i(obs.f_child),
+        f_parent=_i(obs.f_parent),
+        f_r0t=_f(obs.f_r0t, 3),
+        c_matrix=_f(np.asarray(obs.c_matrix).reshape(-1, 3 * nv), 2),
+        c_const=_f(obs.c_const, 1),
+        row_var=_f(obs.row_var, 1),
+        gyro_var=_f(obs.gyro_var, 1),
+        bg_cols=_i(obs.bg_cols),
+        cons_start=int(obs.consistency_rows.start),
+        cons_end=int(obs.consistency_rows.stop),
+        adapt_n=_f(np.asarray(obs.adapt_n).reshape(-1, max(1, obs.adapt_n.shape[-1])), 2),
+        adapt_indicator=_f(
+            np.asarray(obs.adapt_indicator).reshape(len(obs.adapt_bodies), -1)
+            if obs.adapt_bodies
+            else np.zeros((0, 0)),
+            2,
+        ),
+        adapt_trnn=_f(obs.adapt_trnn, 1),
+        adapt_cols=adapt_cols,
+        adapt_ptr=adapt_ptr,
+        h_ptr=h_ptr,
+        h_cols=_i(cols),
+    )
+
+
+# ---------------------------------------------------------------------------- 3 × 3 helpers
+
+
+@numba.njit(cache=True)
+def _matvec(a: FloatArray, x: FloatArray, out: FloatArray) -> None:
+    """out = a @ x for a (3, 3), x (3,)."""
+    for i in range(3):
+        out[i] = a[i, 0] * x[0] + a[i, 1] * x[1] + a[i, 2] * x[2]
+
+
+@numba.njit(cache=True)
+def _matmul3(a: FloatArray, b: FloatArray, out: FloatArray) -> None:
+    """out = a @ b for (3, 3) matrices (out must not alias a or b)."""
+    for i in range(3):
+        for j in range(3):
+            out[i, j] = a[i, 0] * b[0, j] + a[i, 1] * b[1, j] + a[i, 2] * b[2, j]
+
+
+@numba.njit(cache=True)
+def _skew(x: FloatArray, out: FloatArray) -> None:
+    """out = [x]× (3, 3)."""
+    out[0, 0] = 0.0
+    out[0, 1] = -x[2]
+    out[0, 2] = x[1]
+    out[1, 0] = x[2]
+    out[1, 1] = 0.0
+    out[1, 2] = -x[0]
+    out[2, 0] = -x[1]
+    out[2, 1] = x[0]
+    out[2, 2] = 0.0
+
+
+@numba.njit(cache=True)
+def _sinc(x: float) -> float:
+    """numpy.sinc: sin(π x) / (π x)."""
+    y = math.pi * (1.0e-20 if x == 0.0 else x)
+    return math.sin(y) / y
+
+
+@numba.njit(cache=True)
+def _matrix_to_quat(a: FloatArray, q: FloatArray) -> None:
+    """Unit quaternion (w ≥ 0) of a rotation matrix (Shepperd), as rotations.matrix_to_quat."""
+    trace = a[0, 0] + a[1, 1] + a[2, 2]
+    choice = 0
+    best = trace
+    for c in range(3):
+        if a[c, c] > best:
+            best = a[c, c]
+            choice = c + 1
+    if choice == 0:
+        s = 2.0 * math.sqrt(1.0 + trace)
+        q[0] = 0.25 * s
+        q[1] = (a[2, 1] - a[1, 2]) / s
+        q[2] = (a[0, 2] - a[2, 0]) / s
+        q[3] = (a[1, 0] - a[0, 1]) / s
+    elif choice == 1:
+        s = 2.0 * math.sqrt(1.0 + a[0, 0] - a[1, 1] - a[2, 2])
+        q[0] = (a[2, 1] - a[1, 2]) / s
+        q[1] = 0.25 * s
+        q[2] = (a[0, 1] + a[1, 0]) / s
+        q[3] = (a[0, 2] + a[2, 0]) / s
+    elif choice == 2:
+        s = 2.0 * math.sqrt(1.0 + a[1, 1] - a[0, 0] - a[2, 2])
+        q[0] = (a[0, 2] - a[2, 0]) / s
+        q[1] = (a[0, 1] + a[1, 0]) / s
+        q[2] = 0.25 * s
+        q[3] = (a[1, 2] + a[2, 1]) / s
+    else:
+        s = 2.0 * math.sqrt(1.0 + a[2, 2] - a[0, 0] - a[1, 1])
+        q[0] = (a[1, 0] - a[0, 1]) / s
+        q[1] = (a[0, 2] + a[2, 0]) / s
+        q[2] = (a[1, 2] + a[2, 1]) / s
+        q[3] = 0.25 * s
+    norm = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+    sign = -1.0 if q[0] / norm < 0.0 else 1.0
+    for i in range(4):
+        q[i] = q[i] / norm * sign
+
+
+@numba.njit(cache=True)
+def _quat_to_matrix(q: FloatArray, out: FloatArray) -> None:
+    """Rotation matrix of a unit quaternion, as rotations.quat_to_matrix."""
+    w, x, y, z = q[0], q[1], q[2], q[3]
+    out[0, 0] = 1.0 - 2.0 * (y * y + z * z)
+    out[0, 1] = 2.0 * (x * y - w * z)
+    out[0, 2] = 2.0 * (x * z + w * y)
+    out[1, 0] = 2.0 * (x * y + w * z)
+    out[1, 1] = 1.0 - 2.0 * (x * x + z * z)
+    out[1, 2] = 2.0 * (y * z - w * x)
+    out[2, 0] = 2.0 * (x * z - w * y)
+    out[2, 1] = 2.0 * (y * z + w * x)
+    out[2, 2] = 1.0 - 2.0 * (x * x + y * y)
+
+
+@numba.njit(cache=True)
+def _matrix_to_rotvec(a: FloatArray, out: FloatArray) -> None:
+    """Rotation vector of a rotation matrix: quat_log(matrix_to_quat(a))."""
+    q = np.empty(4)
+    _matrix_to_quat(a, q)
+    w = q[0]
+    sign = -1.0 if w < 0.0 else 1.0
+    w = w * sign
+    vx, vy, vz = q[1] * sign, q[2] * sign, q[3] * sign
+    s = math.sqrt(vx * vx + vy * vy + vz * vz)
+    angle = 2.0 * math.atan2(s, w)
+    factor = 2.0 / (1.0 if w == 0.0 else w) if s < 1e-8 else angle / s
+    out[0] = vx * factor
+    out[1] = vy * factor
+    out[2] = vz * factor
+
+
+@numba.njit(cache=True)
+def _rodrigues(phi: FloatArray, rot: FloatArray, jr: FloatArray) -> None:
+    """exp([φ]×) and J_r(φ) for φ of shape (B, 3), as process.rodrigues (batch branch)."""
+    count = phi.shape[0]
+    th2 = np.empty(count)
+    th2max = 0.0
+    for i in range(count):
+        th2[i] = phi[i, 0] * phi[i, 0] + phi[i, 1] * phi[i, 1] + phi[i, 2] * phi[i, 2]
+        th2max = max(th2max, th2[i])
+    k = np.empty((3, 3))
+    k2 = np.empty((3, 3))
+    for i in range(count):
+        t2 = th2[i]
+        if th2max < 0.04:
+            a = 1.0 - t2 / 6.0 * (1.0 - t2 / 20.0 * (1.0 - t2 / 42.0 * (1.0 - t2 / 72.0)))
+            b = 0.5 - t2 / 24.0 * (1.0 - t2 / 30.0 * (1.0 - t2 / 56.0 * (1.0 - t2 / 90.0)))
+            c = 1.0 / 6.0 - t2 / 120.0 * (1.0 - t2 / 42.0 * (1.0 - t2 / 72.0 * (1.0 - t2 / 110.0)))
+        else:
+            th = math.sqrt(t2)
+            if th < 1e-4:
+                a = 1.0 - t2 / 6.0
+                b = 0.5 - t2 / 24.0
+                c = 1.0 / 6.0 - t2 / 120.0
+            else:
+                a = math.sin(th) / th
+                b = (1.0 - math.cos(th)) / (th * th)
+                c = (1.0 - a) / (th * th)
+        _skew(phi[i], k)
+        _matmul3(k, k, k2)
+        for r in range(3):
+            for s in range(3):
+                eye = 1.0 if r == s else 0.0
+                rot[i, r, s] = eye + a * k[r, s] + b * k2[r, s]
+                jr[i, r, s] = eye - b * k[r, s] + c * k2[r, s]
+
+
+@numba.njit(cache=True)
+def _exp_so3(phi: FloatArray, out: FloatArray) -> None:
+    """exp([φ]×) for φ (B, 3), as state.exp_so3 (batch branch)."""
+    count = phi.shape[0]
+    th2 = np.empty(count)
+    th2max = 0.0
+    for i in range(count):
+        th2[i] = phi[i, 0] * phi[i, 0] + phi[i, 1] * phi[i, 1] + phi[i, 2] * phi[i, 2]
+        th2max = max(th2max, th2[i])
+    k = np.empty((3, 3))
+    k2 = np.empty((3, 3))
+    for i in range(count):
+        t2 = th2[i]
+        if th2max < 1e-4:
+            a = 1.0 - t2 / 6.0 * (1.0 - t2 / 20.0)
+            b = 0.5 - t2 / 24.0 * (1.0 - t2 / 30.0)
+        else:
+            th = math.sqrt(t2)
+            a = _sinc(th / math.pi)
+            half = _sinc(th / (2.0 * math.pi))
+            b = 0.5 * half * half
+        _skew(phi[i], k)
+        _matmul3(k, k, k2)
+        for r in range(3):
+            for s in range(3):
+                out[i, r, s] = (1.0 if r == s else 0.0) + a * k[r, s] + b * k2[r, s]
+
+
+# ------------------------------------------------------------------------- observations
+
+
+@numba.njit(cache=True)
+def evaluate_into(
+    km: KernelModel,
+    r: FloatArray,
+    v: FloatArray,
+    att: FloatArray,
+    bg: FloatArray,
+    u: FloatArray,
+    gyro: FloatArray,
+    gyro_jac: FloatArray,
+    h: FloatArray,
+    hmat: FloatArray,
+    vals: FloatArray,
+) -> None:
+    """h(x) (m,) and H (m, n) into ``h`` and ``hmat``, as observations.evaluate.
+
+    ``vals`` is a work array of the length of ``km.flat_index``.
+    """
+    nb, nv, n, m = km.nb, km.nv, km.n, km.m
+    omega = np.empty((nb, 3))
+    omega_j = np.empty((nb, 3))
+    d = np.empty(3)
+    dj = np.empty(3)
+    for b in range(nb):
+        for i in range(3):
+            d[i] = gyro[b, i] - bg[b, i]
+            dj[i] = gyro_jac[b, i] - bg[b, i]
+        if km.gyro_identity:
+            omega[b] = d
+            omega_j[b] = dj
+        else:
+            _matvec(km.obs_gyro_alignment[b], d, omega[b])
+            _matvec(km.obs_gyro_alignment[b], dj, omega_j[b])
+    nterms = km.t_src.shape[0]
+    groups = km.groups
+    xpos = np.empty((nterms, 3))
+    xvel = np.empty((nterms, 3))
+    c = np.empty(3)
+    wc = np.empty(3)
+    tmp = np.empty(3)
+    w_mat = np.empty((3, 3))
+    x = np.empty((5, 3, 3))
+    blk = np.empty((3, 3))
+    nconst = km.const_values.shape[0]
+    vals[:nconst] = km.const_values
+    for t in range(nterms):
+        src = km.t_src[t]
+        if src < nv:
+            if km.vec_identity:
+                c[:] = u[src]
+            else:
+                _matvec(km.vec_alignment[src], u[src], c)
+        else:
+            c[:] = km.const_c[src - nv]
+        b = km.t_body[t]
+        a = att[b]
+        _skew(omega[b], w_mat)
+        _matvec(w_mat, c, wc)
+        _matvec(a, c, tmp)
+        unit = km.t_unit[t]
+        for i in range(3):
+            xpos[t, i] = r[unit, i] + tmp[i]
+        _matvec(a, wc, tmp)
+        for i in range(3):
+            xvel[t, i] = v[unit, i] + tmp[i]
+        # the five blocks θ_pos, θ_vel, bω_vel, u_pos, u_vel before A_b and the sign
+        _skew(c, x[0])
+        _skew(wc, x[1])
+        if km.gyro_identity:
+            x[2] = x[0]
+        else:
+            _matmul3(x[0], km.obs_gyro_alignment[b], x[2])
+        x[3] = km.t_g[t]
+        _skew(omega_j[b], w_mat)
+        _matmul3(w_mat, km.t_g[t], x[4])
+        base = nconst + 45 * t
+        for j in range(5):
+            _matmul3(a, x[j], blk)
+            sign = km.t_sign5[t, j]
+            for p in range(3):
+                for q in range(3):
+                    vals[base + 9 * j + 3 * p + q] = blk[p, q] * sign
+    for g in range(groups):
+        for i in range(3):
+            hp = 0.0
+            hv = 0.0
+            for t in range(nterms):
+                hp += km.m_sum[g, t] * xpos[t, i]
+                hv += km.m_sum[g, t] * xvel[t, i]
+            h[3 * g + i] = hp + km.pos_const[g, i]
+            h[3 * groups + 3 * g + i] = hv
+    row = 6 * groups
+    pos = nconst + 45 * nterms
+    a_c = np.empty((3, 3))
+    a_p = np.empty((3, 3))
+    eye = np.eye(3)
+    n_or = km.o_child.shape[0]
+    w = np.empty(3)
+    ace = np.empty((3, 2))
+    acw = np.empty(3)
+    skw = np.empty((3, 3))
+    apt_ace = np.empty((3, 2))
+    for i in range(n_or):
+        a_c[:, :] = att[km.o_child[i]]
+        if km.o_parent[i] == nb:
+            a_p[:, :] = eye
+        else:
+            a_p[:, :] = att[km.o_parent[i]]
+        _matvec(a_p, km.o_axis[i], w)
+        for p in range(3):
+            for e in range(2):
+                ace[p, e] = (
+                    a_c[p, 0] * km.o_perp[i, 0, e]
+                    + a_c[p, 1] * km.o_perp[i, 1, e]
+                    + a_c[p, 2] * km.o_perp[i, 2, e]
+                )
+        for e in range(2):
+            h[row + 2 * i + e] = w[0] * ace[0, e] + w[1] * ace[1, e] + w[2] * ace[2, e]
+        for p in range(3):
+            acw[p] = a_c[0, p] * w[0] + a_c[1, p] * w[1] + a_c[2, p] * w[2]
+        _skew(acw, skw)
+        # -h_cᵀ with h_c = [A_cᵀ w]× e (rows e, columns of δθ_c)
+        for e in range(2):
+            for p in range(3):
+                hc = (
+                    skw[p, 0] * km.o_perp[i, 0, e]
+                    + skw[p, 1] * km.o_perp[i, 1, e]
+                    + skw[p, 2] * km.o_perp[i, 2, e]
+                )
+                vals[pos + 6 * i + 3 * e + p] = hc * -1.0
+        for p in range(3):
+            for e in range(2):
+                apt_ace[p, e] = (
+                    a_p[0, p] * ace[0, e] + a_p[1, p] * ace[1, e] + a_p[2, p] * ace[2, e]
+                )
+        # h_pᵀ with h_p = [ā_p]× A_pᵀ A_c e
+        for e in range(2):
+            for p in range(3):
+                vals[pos + 6 * n_or + 6 * i + 3 * e + p] = (
+                    km.o_axis_skew[i, p, 0] * apt_ace[0, e]
+                    + km.o_axis_skew[i, p, 1] * apt_ace[1, e]
+                    + km.o_axis_skew[i, p, 2] * apt_ace[2, e]
+                )
+    row += 2 * n_or
+    pos += 12 * n_or
+    n_fx = km.f_child.shape[0]
+    rel = np.empty((3, 3))
+    tmp33 = np.empty((3, 3))
+    phi = np.empty(3)
+    jinv = np.empty((3, 3))
+    k = np.empty((3, 3))
+    k2 = np.empty((3, 3))
+    for i in range(n_fx):
+        a_c[:, :] = att[km.f_child[i]]
+        if km.f_parent[i] == nb:
+            a_p[:, :] = eye
+        else:
+            a_p[:, :] = att[km.f_parent[i]]
+        # rel = R0ᵀ A_pᵀ A_c
+        _matmul3(km.f_r0t[i], a_p.T.copy(), tmp33)
+        _matmul3(tmp33, a_c, rel)
+        _matrix_to_rotvec(rel, phi)
+        th = math.sqrt(phi[0] * phi[0] + phi[1] * phi[1] + phi[2] * phi[2])
+        if th < 1e-4:
+            coef = 1.0 / 12.0 + th**2 / 720.0
+        else:
+            coef = 1.0 / th**2 - (1.0 + math.cos(th)) / (2.0 * th * math.sin(th))
+        _skew(phi, k)
+        _matmul3(k, k, k2)
+        for p in range(3):
+            for q in range(3):
+                jinv[p, q] = (1.0 if p == q else 0.0) + 0.5 * k[p, q] + coef * k2[p, q]
+        for p in range(3):
+            h[row + 3 * i + p] = phi[p]
+        # −J⁻¹ A_cᵀ A_p
+        _matmul3(jinv, a_c.T.copy(), tmp33)
+        _matmul3(tmp33, a_p, rel)
+        for p in range(3):
+            for q in range(3):
+                vals[pos + 9 * i + 3 * p + q] = jinv[p, q]
+                vals[pos + 9 * n_fx + 9 * i + 3 * p + q] = -rel[p, q]
+    row += 3 * n_fx
+    n_cons = km.c_const.shape[0]
+    for i in range(n_cons):
+        acc = 0.0
+        for j in range(nv):
+            for q in range(3):
+                acc += km.c_matrix[i, 3 * j + q] * u[j, q]
+        h[row + i] = acc - km.c_const[i]
+    # assemble H as numpy.bincount does: values added in index order
+    flat_h = hmat.reshape(m * n)
+    flat_h[:] = 0.0
+    dummy = m * n
+    for p in range(km.flat_index.shape[0]):
+        idx = km.flat_index[p]
+        if idx != dummy:
+            flat_h[idx] += vals[p]
+
+
+# --------------------------------------------------------------------------------- update
+
+
+@numba.njit(cache=True)
+def _inject(
+    km: KernelModel,
+    r: FloatArray,
+    v: FloatArray,
+    ba: FloatArray,
+    att: FloatArray,
+    bg: FloatArray,
+    u: FloatArray,
+    dx: FloatArray,
+) -> None:
+    """state.inject: add the correction dx (n,) to the nominal state, in place."""
+    nu, nb = km.nu, km.nb
+    for i in range(nu):
+        for q in range(3):
+            r[i, q] += dx[km.r_idx[i, q]]
+            v[i, q] += dx[km.v_idx[i, q]]
+            ba[i, q] += dx[km.ba_idx[i, q]]
+    theta = np.empty((nb, 3))
+    for b in range(nb):
+        for q in range(3):
+            bg[b, q] += dx[km.bg_idx[b, q]]
+            theta[b, q] = dx[km.th_idx[b, q]]
+    rot = np.empty((nb, 3, 3))
+    _exp_so3(theta, rot)
+    new = np.empty((3, 3))
+    for b in range(nb):
+        _matmul3(att[b], rot[b], new)
+        att[b] = new
+    core = km.core
+    extra = km.n - core
+    if extra > 0:
+        for j in range(km.nv):
+            for q in range(3):
+                acc = 0.0
+                for c in range(extra):
+                    acc += km.u_map[3 * j + q, c] * dx[core + c]
+                u[j, q] += acc
+
+
+@numba.njit(cache=True)
+def update_into(
+    km: KernelModel,
+    r: FloatArray,
+    v: FloatArray,
+    ba: FloatArray,
+    att: FloatArray,
+    bg: FloatArray,
+    u: FloatArray,
+    p: FloatArray,
+    gyro: FloatArray,
+    gyro_jac: FloatArray,
+    adaptive: int,
+    p_new: FloatArray,
+    innovation: FloatArray,
+    s: FloatArray,
+    mu: FloatArray,
+) -> float:
+    """ekf.update: apply all constraints (state corrected in place), return the NIS.
+
+    Parameters
+    ----------
+    km
+        Packed model.
+    r, v, ba, att, bg, u
+        Nominal state; corrected in place when the update succeeds.
+    p
+        Shape (n, n), prior covariance (not modified).
+    gyro, gyro_jac
+        Shape (nb, 3), the step's rates and those for the u-Jacobian, rad/s.
+    adaptive
+        Adapt Q_u (1) or not (0).
+    p_new
+        Shape (n, n), out: the posterior covariance (the prior plus the adapted Q_u when
+        S is not positive definite).
+    innovation, s
+        Shape (m,) and (m, m), out: ν and S (including the adapted Q_u).
+    mu
+        Shape (len(adapt_bodies),), out: the adapted factors.
+
+    Returns
+    -------
+    The NIS νᵀ S⁻¹ ν, ``nan`` when S is not positive definite (state not corrected).
+    """
+    n, m = km.n, km.m
+    h = np.empty(m)
+    hmat = np.empty((m, n))
+    vals = np.empty(km.flat_index.shape[0])
+    evaluate_into(km, r, v, att, bg, u, gyro, gyro_jac, h, hmat, vals)
+    for i in range(m):
+        innovation[i] = -h[i]
+    hp = km.h_ptr
+    hc = km.h_cols
+    # U = H P over the non-zeros of each row of H
+    umat = np.zeros((m, n))
+    for i in range(m):
+        for e in range(hp[i], hp[i + 1]):
+            col = hc[e]
+            a = hmat[i, col]
+            for j in range(n):
+                umat[i, j] += a * p[col, j]
+    # S = U Hᵀ + R, R = diag(row_var) + H_bω Σ_ω H_bωᵀ
+    nbg = km.bg_cols.shape[0]
+    hbg = np.empty((m, nbg))
+    for i in range(m):
+        for q in range(nbg):
+            hbg[i, q] = hmat[i, km.bg_cols[q]]
+    for i in range(m):
+        for j in range(m):
+            acc = 0.0
+            for e in range(hp[j], hp[j + 1]):
+                col = hc[e]
+                acc += umat[i, col] * hmat[j, col]
+            rr = 0.0
+            for q in range(nbg):
+                rr += hbg[i, q] * km.gyro_var[q] * hbg[j, q]
+            if i == j:
+                rr += km.row_var[i]
+            s[i, j] = acc + rr
+    p_new[:, :] = p
+    na = km.adapt_trnn.shape[0]
+    mu[:] = 0.0
+    if adaptive and na > 0:
+        c0, c1 = km.cons_start, km.cons_end
+        nc = c1 - c0
+        quad_terms = np.empty(nc)
+        lin_terms = np.empty(nc)
+        for i in range(nc):
+            an = 0.0
+            sn = 0.0
+            for j in range(nc):
+                an += km.adapt_n[i, j] * innovation[c0 + j]
+                sn += s[c0 + i, c0 + j] * km.adapt_n[i, j]
+            quad_terms[i] = innovation[c0 + i] * an
+            lin_terms[i] = sn
+        any_positive = False
+        for b in range(na):
+            quad = 0.0
+            lin = 0.0
+            for i in range(nc):
+                quad += km.adapt_indicator[b, i] * quad_terms[i]
+                lin += km.adapt_indicator[b, i] * lin_terms[i]
+            val = (quad - lin) / km.adapt_trnn[b]
+            # numpy.maximum propagates nan
+            mu[b] = val if (val != val or val > 0.0) else 0.0
+            if mu[b] > 0.0:
+                any_positive = True
+        if any_positive:
+            for b in range(na):
+                if mu[b] <= 0.0:
+                    continue
+                f = mu[b]
+                for e in range(km.adapt_ptr[b], km.adapt_ptr[b + 1]):
+                    col = km.adapt_cols[e]
+                    p_new[col, col] += f
+                    for i in range(m):
+                        umat[i, col] += f * hmat[i, col]
+                for i in range(m):
+                    for j in range(m):
+                        acc = 0.0
+                        for e in range(km.adapt_ptr[b], km.adapt_ptr[b + 1]):
+                            col = km.adapt_cols[e]
+                            acc += hmat[i, col] * hmat[j, col]
+                        s[i, j] += f * acc
+    # Cholesky S = L Lᵀ
+    chol = np.zeros((m, m))
+    for j in range(m):
+        for i in range(j, m):
+            acc = s[i, j]
+            for k in range(j):
+                acc -= chol[i, k] * chol[j, k]
+            if i == j:
+                if not acc > 0.0:
+                    return math.nan
+                chol[j, j] = math.sqrt(acc)
+            else:
+                chol[i, j] = acc / chol[j, j]
+    # one pair of triangular solves for Kᵀ = S⁻¹ U and S⁻¹ ν
+    rhs = np.empty((m, n + 1))
+    for i in range(m):
+        for j in range(n):
+            rhs[i, j] = umat[i, j]
+        rhs[i, n] = innovation[i]
+    for i in range(m):
+        for k in range(i):
+            f = chol[i, k]
+            for j in range(n + 1):
+                rhs[i, j] -= f * rhs[k, j]
+        d = chol[i, i]
+        for j in range(n + 1):
+            rhs[i, j] /= d
+    for i in range(m - 1, -1, -1):
+        for k in range(i + 1, m):
+            f = chol[k, i]
+            for j in range(n + 1):
+                rhs[i, j] -= f * rhs[k, j]
+        d = chol[i, i]
+        for j in range(n + 1):
+            rhs[i, j] /= d
+    nis = 0.0
+    for i in range(m):
+        nis += innovation[i] * rhs[i, n]
+    dx = np.zeros(n)
+    for i in range(m):
+        f = rhs[i, n]
+        for j in range(n):
+            dx[j] += umat[i, j] * f
+    _inject(km, r, v, ba, att, bg, u, dx)
+    # expanded Joseph form P − K U − (K U)ᵀ + K S Kᵀ with Kᵀ = rhs[:, :n], then symmetrised;
+    # the three dense products go to BLAS (numpy.dot), several times faster than loops here
+    kt = np.ascontiguousarray(rhs[:, :n])
+    ku = np.dot(kt.T, umat)
+    ksk = np.dot(kt.T, np.dot(s, kt))
+    for i in range(n):
+        for j in range(i, n):
+            xij = p_new[i, j] - ku[i, j] - ku[j, i] + ksk[i, j]
+            xji = p_new[j, i] - ku[j, i] - ku[i, j] + ksk[j, i]
+            val = (xij + xji) * 0.5
+            p_new[i, j] = val
+            p_new[j, i] = val
+    return nis
+
+
+# ------------------------------------------------------------------------------ prediction
+
+
+@numba.njit(cache=True)
+def predict_into(
+    km: KernelModel,
+    r: FloatArray,
+    v: FloatArray,
+    ba: FloatArray,
+    att: FloatArray,
+    bg: FloatArray,
+    p: FloatArray,
+    accel_body: FloatArray,
+    gyro: FloatArray,
+    dt: float,
+) -> None:
+    """process.step and process.propagate_covariance, in place (u is constant).
+
+    Parameters
+    ----------
+    km
+        Packed model.
+    r, v, ba, att, bg
+        Nominal state at step k, replaced by the state at k+1.
+    p
+        Shape (n, n), covariance at k, replaced by the predicted one.
+    accel_body, gyro
+        Shape (nu, 3) / (nb, 3), the step's inputs (means of both ends).
+    dt
+        Step, s.
+    """
+    nu, nb, n, core = km.nu, km.nb, km.n, km.core
+    ub = km.unit_body
+    ident = km.identity_alignment
+    omega = np.empty((nb, 3))
+    d = np.empty(3)
+    for b in range(nb):
+        for i in range(3):
+            d[i] = gyro[b, i] - bg[b, i]
+        if ident:
+            omega[b] = d
+        else:
+            _matvec(km.gyro_alignment[b], d, omega[b])
+    phi = np.empty((2 * nb, 3))
+    for b in range(nb):
+        for i in range(3):
+            phi[b, i] = 0.5 * dt * omega[b, i]
+            phi[nb + b, i] = dt * omega[b, i]
+    rot_all = np.empty((2 * nb, 3, 3))
+    jr_all = np.empty((2 * nb, 3, 3))
+    _rodrigues(phi, rot_all, jr_all)
+    f_body = np.empty((nu, 3))
+    for i in range(nu):
+        if ident:
+            for q in range(3):
+                f_body[i, q] = accel_body[i, q] - ba[i, q]
+        else:
+            _matvec(km.alignment[i], ba[i], d)
+            for q in range(3):
+                f_body[i, q] = accel_body[i, q] - d[q]
+    att_mid = np.empty((nb, 3, 3))
+    for b in range(nb):
+        _matmul3(att[b], rot_all[b], att_mid[b])
+    accel_ref = np.empty((nu, 3))
+    for i in range(nu):
+        _matvec(att_mid[ub[i]], f_body[i], d)
+        for q in range(3):
+            accel_ref[i, q] = d[q] + km.gravity[q]
+    phi_a = np.empty((nu, 3))
+    phi_g = np.empty((nb, 3))
+    for i in range(nu):
+        for q in range(3):
+            phi_a[i, q] = math.exp(-km.accel_beta[i, q] * dt)
+    for b in range(nb):
+        for q in range(3):
+            phi_g[b, q] = math.exp(-km.gyro_beta[b, q] * dt)
+    # Jacobian blocks (E = F − I), in the order of ProcessModel.e_index
+    e_val = np.empty(km.e_row.shape[0])
+    pos = 0
+    for _ in range(3 * nu):
+        e_val[pos] = dt
+        pos += 1
+    c_unit = np.empty((nu, 3, 3))
+    af = np.empty((nu, 3, 3))
+    v_theta = np.empty((nu, 3, 3))
+    v_bg = np.empty((nu, 3, 3))
+    fx = np.empty((3, 3))
+    rht = np.empty((3, 3))
+    jga = np.empty((nb, 3, 3))
+    for b in range(nb):
+        if ident:
+            jga[b] = jr_all[b]
+        else:
+            _matmul3(jr_all[b], km.gyro_alignment[b], jga[b])
+    for i in range(nu):
+        a_unit = att_mid[ub[i]]
+        if ident:
+            c_unit[i] = a_unit
+        else:
+            _matmul3(a_unit, km.alignment[i], c_unit[i])
+        _skew(f_body[i], fx)
+        _matmul3(a_unit, fx, af[i])
+        rht[:, :] = rot_all[ub[i]].T
+        _matmul3(af[i], rht, v_theta[i])
+        _matmul3(af[i], jga[ub[i]], v_bg[i])
+        for p_ in range(3):
+            for q in range(3):
+                v_theta[i, p_, q] *= -dt
+                v_bg[i, p_, q] *= 0.5 * dt * dt
+    for i in range(nu):
+        for p_ in range(3):
+            for q in range(3):
+                e_val[pos] = v_theta[i, p_, q]
+                pos += 1
+    for i in range(nu):
+        for p_ in range(3):
+            for q in range(3):
+                e_val[pos] = (0.5 * dt) * v_theta[i, p_, q]
+                pos += 1
+    for i in range(nu):
+        for p_ in range(3):
+            for q in range(3):
+                e_val[pos] = c_unit[i, p_, q] * (-dt)
+                pos += 1
+    for i in range(nu):
+        for p_ in range(3):
+            for q in range(3):
+                e_val[pos] = (0.5 * dt) * (c_unit[i, p_, q] * (-dt))
+                pos += 1
+    for i in range(nu):
+        for q in range(3):
+            e_val[pos] = phi_a[i, q] - 1.0
+            pos += 1
+    for b in range(nb):
+        for p_ in range(3):
+            for q in range(3):
+                e_val[pos] = rot_all[nb + b, q, p_] - (1.0 if p_ == q else 0.0)
+                pos += 1
+    tmp33 = np.empty((3, 3))
+    for b in range(nb):
+        if ident:
+            tmp33[:, :] = jr_all[nb + b]
+        else:
+            _matmul3(jr_all[nb + b], km.gyro_alignment[b], tmp33)
+        for p_ in range(3):
+            for q in range(3):
+                e_val[pos] = tmp33[p_, q] * (-dt)
+                pos += 1
+    for b in range(nb):
+        for q in range(3):
+            e_val[pos] = phi_g[b, q] - 1.0
+            pos += 1
+    for i in range(nu):
+        for p_ in range(3):
+            for q in range(3):
+                e_val[pos] = v_bg[i, p_, q]
+                pos += 1
+    for i in range(nu):
+        for p_ in range(3):
+            for q in range(3):
+                e_val[pos] = (0.5 * dt) * v_bg[i, p_, q]
+                pos += 1
+    # new nominal state
+    for i in range(nu):
+        for q in range(3):
+            r[i, q] = r[i, q] + v[i, q] * dt + (0.5 * dt * dt) * accel_ref[i, q]
+            v[i, q] = v[i, q] + accel_ref[i, q] * dt
+            ba[i, q] = ba[i, q] * phi_a[i, q]
+    for b in range(nb):
+        _matmul3(att[b], rot_all[nb + b], tmp33)
+        att[b] = tmp33
+        for q in range(3):
+            bg[b, q] = bg[b, q] * phi_g[b, q]
+    # P⁻ = F P Fᵀ + Q with F = I + E: M = P + E P[first:core], M += M[:, first:core] Eᵀ
+    ne = e_val.shape[0]
+    ep = np.zeros((core, n))
+    for e in range(ne):
+        row = km.e_row[e]
+        col = km.e_col[e]
+        f = e_val[e]
+        for j in range(n):
+            ep[row, j] += f * p[col, j]
+    for i in range(core):
+        for j in range(n):
+            p[i, j] += ep[i, j]
+    # (M[:, first:core] Eᵀ)ᵀ = E M[:, first:core]ᵀ as row operations on Mᵀ
+    mt = np.ascontiguousarray(p.T)
+    me_t = np.zeros((core, n))
+    for e in range(ne):
+        row = km.e_row[e]
+        col = km.e_col[e]
+        f = e_val[e]
+        for j in range(n):
+            me_t[row, j] += f * mt[col, j]
+    for j in range(n):
+        for i in range(core):
+            p[j, i] += me_t[i, j]
+    # process noise, in the order of NoiseIndex.all
+    qa = np.empty((nu, 3, 3))
+    for i in range(nu):
+        if km.isotropic_accel:
+            for p_ in range(3):
+                for q in range(3):
+                    qa[i, p_, q] = (1.0 if p_ == q else 0.0) * (km.accel_white_var[i, 0] * dt)
+        else:
+            for p_ in range(3):
+                for q in range(3):
+                    acc = 0.0
+                    for k in range(3):
+                        acc += c_unit[i, p_, k] * km.accel_white_var[i, k] * c_unit[i, q, k]
+                    qa[i, p_, q] = acc * dt
+    flat = p.reshape(n * n)
+    idx = km.noise_all
+    pos = 0
+    for factor in (1.0, 0.5 * dt, 0.5 * dt, 0.25 * dt * dt):
+        for i in range(nu):
+            for p_ in range(3):
+                for q in range(3):
+                    flat[idx[pos]] += factor * qa[i, p_, q]
+                    pos += 1
+    for i in range(nu):
+        for q in range(3):
+            flat[idx[pos]] += km.accel_gm_var[i, q] * (1.0 - phi_a[i, q] * phi_a[i, q]) + (
+                km.accel_rw_var[i, q] * dt
+            )
+            pos += 1
+    for b in range(nb):
+        ga = km.gyro_alignment[b]
+        for p_ in range(3):
+            for q in range(3):
+                acc = 0.0
+                for k in range(3):
+                    acc += ga[p_, k] * km.gyro_white_var[b, k] * ga[q, k]
+                flat[idx[pos]] += acc * dt
+                pos += 1
+    for b in range(nb):
+        for q in range(3):
+            flat[idx[pos]] += km.gyro_gm_var[b, q] * (1.0 - phi_g[b, q] * phi_g[b, q]) + (
+                km.gyro_rw_var[b, q] * dt
+            )
+            pos += 1
+
+
+@numba.njit(cache=True)
+def _orthonormalise(att: FloatArray) -> None:
+    """Attitudes through their quaternions (quat_to_matrix(matrix_to_quat(att)))."""
+    q = np.empty(4)
+    out = np.empty((3, 3))
+    for b in range(att.shape[0]):
+        _matrix_to_quat(att[b], q)
+        _quat_to_matrix(q, out)
+        att[b] = out
+
+
+# --------------------------------------------------------------------------------- the loop
+
+
+@numba.njit(cache=True)
+def run_steps(
+    km: KernelModel,
+    r: FloatArray,
+    v: FloatArray,
+    ba: FloatArray,
+    att: FloatArray,
+    bg: FloatArray,
+    u: FloatArray,
+    p: FloatArray,
+    gyro: FloatArray,
+    gyro_jac: FloatArray,
+    accel_mid: FloatArray,
+    gyro_mid: FloatArray,
+    dt: FloatArray,
+    rec_r: FloatArray,
+    rec_v: FloatArray,
+    rec_ba: FloatArray,
+    rec_att: FloatArray,
+    rec_bg: FloatArray,
+    rec_u: FloatArray,
+    rec_nis: FloatArray,
+    k0: int,
+    k1: int,
+    window: int,
+    limit: float,
+    adaptive: int,
+    status: FloatArray,
+    innovation: FloatArray,
+    s: FloatArray,
+    posteriors: FloatArray,
+    store_posteriors: int,
+) -> int:
+    """Steps ``k0 … k1 − 1`` of the filter loop of :func:`run.run_filter`, in place.
+
+    Per step k: update with ``gyro[k]`` / ``gyro_jac[k]``; the divergence check (NIS not
+    finite or a non-finite position; the windowed NIS sum over ``window`` steps above
+    ``limit``); record the posterior in ``rec_*[k]``; unless k is the last sample,
+    predict with ``accel_mid[k]``, ``gyro_mid[k]`` and ``dt[k]`` (and re-orthonormalise
+    the attitudes every 1000 steps).
+
+    Parameters
+    ----------
+    km
+        Packed model.
+    r, v, ba, att, bg, u
+        Nominal state at step k0 (prior), updated in place.
+    p
+        Shape (n, n), prior covariance at k0; on return the prior at the next step (or,
+        after the last sample, the posterior), or the prior of the failing step.
+    gyro, gyro_jac
+        Shape (K, nb, 3).
+    accel_mid, gyro_mid, dt
+        Shape (K−1, nu, 3), (K−1, nb, 3), (K−1,).
+    rec_r, rec_v, rec_ba, rec_att, rec_bg, rec_u, rec_nis
+        Records of the whole run (shape (K, …)); steps before k0 must be filled.
+    k0, k1
+        Step range.
+    window, limit
+        Divergence window (steps) and limit of the NIS summed over it.
+    adaptive
+        Adapt Q_u (1) or not (0).
+    status
+        Shape (2,): in and out ``status[0]``, the running windowed NIS sum; out
+        ``status[1]``, 0 or the failure kind (``FAILED_NOT_FINITE``,
+        ``FAILED_WINDOWED_NIS``).
+    innovation, s
+        Shape (m,) and (m, m), out: ν and S of the last update (for diagnostics).
+    posteriors
+        Shape (≥ k1 − k0, n, n) when ``store_posteriors``, out: the posterior covariance
+        of step k in ``posteriors[k − k0]``; else any shape.
+    store_posteriors
+        1 to fill ``posteriors``.
+
+    Returns
+    -------
+    The failing step, or −1.
+    """
+    n = km.n
+    k_total = gyro.shape[0]
+    p_new = np.empty((n, n))
+    mu = np.empty(km.adapt_trnn.shape[0])
+    window_sum = status[0]
+    status[1] = 0.0
+    for k in range(k0, k1):
+        nis = update_into(
+            km, r, v, ba, att, bg, u, p, gyro[k], gyro_jac[k], adaptive, p_new, innovation, s, mu
+        )
+        finite = True
+        for i in range(r.shape[0]):
+            for q in range(3):
+                if not math.isfinite(r[i, q]):
+                    finite = False
+        if not math.isfinite(nis) or not finite:
+            status[0] = window_sum
+            status[1] = FAILED_NOT_FINITE
+            return k
+        window_sum += nis - (rec_nis[k - window] if k >= window else 0.0)
+        if k >= window and window_sum > limit:
+            status[0] = window_sum
+            status[1] = FAILED_WINDOWED_NIS
+            return k
+        p[:, :] = p_new
+        if store_posteriors:
+            posteriors[k - k0] = p_new
+        rec_r[k] = r
+        rec_v[k] = v
+        rec_ba[k] = ba
+        rec_att[k] = att
+        rec_bg[k] = bg
+        rec_u[k] = u
+        rec_nis[k] = nis
+        if k + 1 < k_total:
+            predict_into(km, r, v, ba, att, bg, p, accel_mid[k], gyro_mid[k], dt[k])
+            if k % 1000 == 999:
+                _orthonormalise(att)
+    status[0] = window_sum
+    return -1

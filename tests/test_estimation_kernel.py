@@ -1,0 +1,337 @@
+"""The compiled filter loop (:mod:`imucal.estimation.kernel`) against the numpy reference.
+
+The reference is the per-step numpy implementation (:func:`ekf.update`,
+:func:`process.step`, :func:`process.propagate_covariance`, checked against finite
+differences in ``test_estimation_filter_jacobians.py``), run through
+:func:`run.run_filter_reference`. The kernel evaluates the same equations with other
+summation orders, so the two agree to round-off, not bit for bit.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+from test_estimation_filter_jacobians import random_state, rest_inputs, tree_mechanism
+
+from imucal.estimation import kernel
+from imucal.estimation.ekf import single_threaded_blas, update
+from imucal.estimation.process import propagate_covariance, step
+from imucal.estimation.run import (
+    EstimateResult,
+    FilterDivergedError,
+    FilterModel,
+    FilterSettings,
+    UnitInput,
+    build_model,
+    noise_from_error_model,
+    run_filter,
+    run_filter_reference,
+)
+from imucal.estimation.state import NominalState
+from imucal.kinematics.mechanism import Mechanism, parse_mechanism
+from imucal.kinematics.rotations import matrix_to_quat, quat_to_matrix
+from imucal.simulate.pendulum import PendulumConfig, PendulumRun, simulate_pendulum
+
+RTOL = 1e-9
+#: The three-body tree at rest amplifies round-off about 10⁶-fold: perturbing its inputs by
+#: 1e-15 (relative) moves the reference's own biases and positions by up to 1e-9.
+RTOL_TREE = 1e-8
+NAMES = ("r", "v", "ba", "att", "bg", "u")
+
+
+def pendulum(run: PendulumRun, count: int | None = None) -> tuple[Mechanism, dict, np.ndarray]:
+    mech = parse_mechanism(run.mechanism, base_dir=Path("/nonexistent"))
+    accel = noise_from_error_model(run.config.accel_model)
+    gyro = noise_from_error_model(run.config.gyro_model)
+    cut = slice(0, count)
+    inputs = {
+        u: UnitInput(
+            accel_m_s2=log.accel[cut].copy(),
+            gyro_rad_s=None if log.gyro is None else log.gyro[cut],
+            accel_noise=accel,
+            gyro_noise=gyro,
+        )
+        for u, log in run.logs.items()
+    }
+    return mech, inputs, run.logs["imu0"].t_ns[cut]
+
+
+@pytest.fixture(scope="module")
+def moving_run() -> PendulumRun:
+    # 2.5 s of rest (the filter's initialisation needs 2 s), then 5.5 s of swinging
+    return simulate_pendulum(PendulumConfig(duration_s=8.0, rest_s=2.5, seed=0))
+
+
+@pytest.fixture(scope="module")
+def loose_run() -> PendulumRun:
+    return simulate_pendulum(PendulumConfig(duration_s=25.0, rest_s=5.0, seed=3))
+
+
+def assert_close(actual: np.ndarray, expected: np.ndarray, what: str, rtol: float = RTOL) -> None:
+    """Relative agreement, scaled by the largest magnitude of the expected array."""
+    scale = float(np.max(np.abs(expected)))
+    err = float(np.max(np.abs(actual - expected)))
+    assert err <= rtol * max(scale, 1e-300), f"{what}: error {err:.3g} at scale {scale:.3g}"
+
+
+def assert_cov_close(
+    actual: np.ndarray, expected: np.ndarray, what: str, rtol: float = RTOL
+) -> None:
+    """Covariances agree in units of σ_i σ_j (the correlation scale of each entry)."""
+    sd = np.sqrt(np.diag(expected))
+    err = float(np.max(np.abs(actual - expected) / np.outer(sd, sd)))
+    assert err <= rtol, f"{what}: error {err:.3g} σσ"
+
+
+def assert_results_close(a: EstimateResult, b: EstimateResult, rtol: float = RTOL) -> None:
+    np.testing.assert_array_equal(a.t_ns, b.t_ns)
+    for field in (
+        "positions_m",
+        "velocities_m_s",
+        "orientations",
+        "joint_angles_rad",
+        "accel_bias_m_s2",
+        "gyro_bias_rad_s",
+    ):
+        got, want = getattr(a, field), getattr(b, field)
+        assert got.keys() == want.keys()
+        for key in want:
+            assert_close(got[key], want[key], f"{field}[{key}]", rtol)
+    for joint, per_unit in b.vectors_m.items():
+        for unit, want in per_unit.items():
+            assert_close(a.vectors_m[joint][unit], want, f"u {joint}/{unit}", rtol)
+            assert_close(a.vector_sigma_m[joint][unit], b.vector_sigma_m[joint][unit], "σ", rtol)
+    # the NIS per step, relative to itself (it spans orders of magnitude)
+    np.testing.assert_allclose(a.nis, b.nis, rtol=rtol, atol=0)
+    np.testing.assert_array_equal(a.nis_dof, b.nis_dof)
+    assert a.unobservable == b.unobservable
+
+
+def observed_run(
+    runner: object, mech: Mechanism, inputs: dict, t_ns: np.ndarray, settings: FilterSettings
+) -> tuple[EstimateResult, list[np.ndarray]]:
+    seen: list[np.ndarray] = []
+
+    def observe(k: int, p: np.ndarray) -> None:
+        assert k == len(seen)
+        seen.append(p.copy())
+
+    result = runner(mech, inputs, t_ns, settings, covariance_observer=observe)  # type: ignore[operator]
+    return result, seen
+
+
+@pytest.mark.parametrize(
+    "settings",
+    [FilterSettings(), FilterSettings(estimate_vectors=False)],
+    ids=["KF1-adaptive", "KF2"],
+)
+def test_pendulum_matches_reference_step_by_step(
+    moving_run: PendulumRun, settings: FilterSettings
+) -> None:
+    mech, inputs, t_ns = pendulum(moving_run)
+    compiled, p_compiled = observed_run(run_filter, mech, inputs, t_ns, settings)
+    reference, p_reference = observed_run(run_filter_reference, mech, inputs, t_ns, settings)
+    assert len(p_compiled) == len(p_reference) == t_ns.size
+    assert_results_close(compiled, reference)
+    for k in range(0, t_ns.size, 7):
+        assert_cov_close(p_compiled[k], p_reference[k], f"P at step {k}")
+    assert_cov_close(p_compiled[-1], p_reference[-1], "final P")
+    # the run moved (the comparison covers the nonlinear part)
+    assert np.ptp(reference.joint_angles_rad["elbow"]) > 0.3
+    # without the observer, the compiled loop gives bit-identical results
+    plain = run_filter(mech, inputs, t_ns, settings)
+    for unit in plain.positions_m:
+        np.testing.assert_array_equal(plain.positions_m[unit], compiled.positions_m[unit])
+    np.testing.assert_array_equal(plain.nis, compiled.nis)
+
+
+def moving_tree_inputs(mech: Mechanism, misaligned: bool) -> tuple[dict, np.ndarray]:
+    """Rest data of the three-body tree, then 1.5 s of rates and accelerations varying in
+    time (not a physical motion: the comparison only needs every block exercised)."""
+    rots = Rotation.from_euler("zyx", [[0.3, -0.2, 0.1], [0.5, 0.1, -0.4]]).as_matrix()
+    if misaligned:
+        alignments, no_gyro = {"a1": rots[0], "h2": rots[1]}, ("h0", "a1")
+    else:
+        alignments, no_gyro = {}, ("h1",)
+    k = 400
+    inputs = rest_inputs(mech.units(), alignments, no_gyro=no_gyro, k=k)
+    t = np.arange(k) * 0.01
+    motion = np.clip(t - 2.5, 0.0, None)
+    out = {}
+    for i, (unit, data) in enumerate(sorted(inputs.items())):
+        wiggle = np.stack([np.sin((3.0 + i + j) * motion) * motion for j in range(3)], axis=1)
+        gyro = None if data.gyro_rad_s is None else data.gyro_rad_s + 0.4 * wiggle
+        out[unit] = replace(data, accel_m_s2=data.accel_m_s2 + 0.3 * wiggle, gyro_rad_s=gyro)
+    return out, (t * 1e9).astype(np.int64)
+
+
+@pytest.mark.parametrize("misaligned", [True, False], ids=["misaligned", "aligned"])
+def test_three_body_tree_matches_reference(misaligned: bool) -> None:
+    """Revolute joint to ground, spherical and fixed joints, an accelerometer-only unit,
+    rate gyros on further units and non-identity alignments (or the fast paths)."""
+    mech = parse_mechanism(tree_mechanism(), base_dir=Path("/nonexistent"))
+    inputs, t_ns = moving_tree_inputs(mech, misaligned)
+    settings = FilterSettings()
+    compiled, p_compiled = observed_run(run_filter, mech, inputs, t_ns, settings)
+    reference, p_reference = observed_run(run_filter_reference, mech, inputs, t_ns, settings)
+    assert_results_close(compiled, reference, RTOL_TREE)
+    for k in range(0, t_ns.size, 11):
+        assert_cov_close(p_compiled[k], p_reference[k], f"P at step {k}", RTOL_TREE)
+
+
+def tree_model(misaligned: bool) -> FilterModel:
+    mech = parse_mechanism(tree_mechanism(), base_dir=Path("/nonexistent"))
+    inputs, t_ns = moving_tree_inputs(mech, misaligned)
+    return build_model(mech, inputs, t_ns, FilterSettings())
+
+
+def state_arrays(state: NominalState) -> list[np.ndarray]:
+    return [
+        np.array(x, dtype=np.float64, order="C", copy=True)
+        for x in (state.r, state.v, state.ba, state.att, state.bg, state.u)
+    ]
+
+
+@pytest.mark.parametrize("misaligned", [True, False], ids=["misaligned", "aligned"])
+@pytest.mark.parametrize("seed", [1, 2])
+def test_single_update_and_prediction_far_from_rest(misaligned: bool, seed: int) -> None:
+    """One update (adaptive Q_u active) and one prediction from a random state and P,
+    with rates large enough for the exact (non-Taylor) Rodrigues branch."""
+    model = tree_model(misaligned)
+    km = kernel.pack_model(model.process, model.noise, model.observations)
+    rng = np.random.default_rng(seed)
+    state = random_state(model, seed)
+    n, m = model.layout.size, model.observations.rows
+    a = rng.standard_normal((n, n))
+    p = model.initial_covariance + 1e-4 * (a @ a.T) / n
+    nb = len(model.layout.bodies)
+    gyro = rng.standard_normal((nb, 3))
+    gyro_jac = gyro + 0.01 * rng.standard_normal((nb, 3))
+    with single_threaded_blas():
+        ref_state = state.copy()
+        res = update(model.observations, ref_state, p, gyro, adaptive=True, gyro_jacobian=gyro_jac)
+        arrays = state_arrays(state)
+        p_new = np.empty((n, n))
+        innovation = np.empty(m)
+        s = np.empty((m, m))
+        mu = np.empty(len(model.observations.adapt_bodies))
+        nis = kernel.update_into(km, *arrays, p.copy(), gyro, gyro_jac, 1, p_new, innovation, s, mu)
+    assert np.all(res.mu >= 0) and np.any(res.mu > 0)
+    assert_close(mu, res.mu, "μ")
+    assert_close(innovation, res.innovation, "ν")
+    assert_close(s, res.innovation_cov, "S")
+    assert nis == pytest.approx(res.nis, rel=RTOL)
+    assert_cov_close(p_new, res.covariance, "posterior P")
+    for got, want, name in zip(arrays, state_arrays(ref_state), NAMES, strict=True):
+        assert_close(got, want, f"updated {name}")
+    # prediction: |ω| Δt well above 0.2 rad, and a non-identity Δt
+    nu = len(model.layout.units)
+    accel = rng.standard_normal((nu, 3)) * 5.0
+    fast = 40.0 * rng.standard_normal((nb, 3))
+    dt = 0.0137
+    p_prior = res.covariance
+    new_state, terms = step(model.process, ref_state, accel, fast, dt)
+    want_p = propagate_covariance(model.process, model.noise, p_prior, terms)
+    got_p = p_new.copy()
+    kernel.predict_into(km, *arrays[:5], got_p, accel, fast, dt)
+    assert_cov_close(got_p, want_p, "predicted P")
+    for got, want, name in zip(arrays[:5], state_arrays(new_state)[:5], NAMES[:5], strict=True):
+        assert_close(got, want, f"predicted {name}")
+
+
+def test_orthonormalisation_matches_quaternion_round_trip() -> None:
+    """All four branches of Shepperd's method (trace, x, y, z pivot) on non-orthonormal
+    matrices."""
+    rng = np.random.default_rng(4)
+    rots = [np.eye(3)] + [
+        Rotation.from_rotvec(np.pi * 0.95 * axis).as_matrix() for axis in np.eye(3)
+    ]
+    att = np.asarray([r + 1e-6 * rng.standard_normal((3, 3)) for r in rots])
+    pivots = [np.argmax([np.trace(a), *np.diag(a)]) for a in att]
+    assert sorted(pivots) == [0, 1, 2, 3]
+    want = quat_to_matrix(matrix_to_quat(att))
+    got = att.copy()
+    kernel._orthonormalise(got)
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-15)
+
+
+def test_divergence_stops_at_the_same_step_with_the_same_message(
+    loose_run: PendulumRun,
+) -> None:
+    """A unit that comes loose (as in test_estimation_filter_errors.py)."""
+    mech, inputs, t_ns = pendulum(loose_run)
+    bad = inputs["imu3"].accel_m_s2.copy()
+    bad[1500:, 0] += 3.0
+    inputs["imu3"] = replace(inputs["imu3"], accel_m_s2=bad)
+    settings = FilterSettings(divergence_window_s=0.5, divergence_nis_ratio=100.0)
+    errors = []
+    for runner in (run_filter, run_filter_reference):
+        with pytest.raises(FilterDivergedError) as info:
+            runner(mech, inputs, t_ns, settings)
+        errors.append(info.value)
+    compiled, reference = errors
+    assert str(compiled) == str(reference)
+    assert compiled.time_s == reference.time_s
+    assert compiled.constraint == reference.constraint
+    assert compiled.partial.unobservable == reference.partial.unobservable
+    assert_results_close(
+        replace(compiled.partial, runtime_s=0.0), replace(reference.partial, runtime_s=0.0)
+    )
+
+
+def test_not_positive_definite_innovation_covariance_is_reported() -> None:
+    """A NaN covariance: the kernel stops at the first step, keeps the prior P."""
+    model = tree_model(misaligned=True)
+    km = kernel.pack_model(model.process, model.noise, model.observations)
+    n, m = model.layout.size, model.observations.rows
+    k = model.gyro.shape[0]
+    nu, nb, nv = len(model.layout.units), len(model.layout.bodies), len(model.layout.vectors)
+    arrays = state_arrays(model.initial_state)
+    p = np.full((n, n), np.nan)
+    status = np.zeros(2)
+    gyro = np.ascontiguousarray(model.gyro)
+    accel_mid = np.ascontiguousarray(0.5 * (model.accel_body[:-1] + model.accel_body[1:]))
+    gyro_mid = np.ascontiguousarray(0.5 * (gyro[:-1] + gyro[1:]))
+    failed = kernel.run_steps(
+        km,
+        *arrays,
+        p,
+        gyro,
+        gyro.copy(),
+        accel_mid,
+        gyro_mid,
+        np.ascontiguousarray(model.dt_s),
+        np.zeros((k, nu, 3)),
+        np.zeros((k, nu, 3)),
+        np.zeros((k, nu, 3)),
+        np.zeros((k, nb, 3, 3)),
+        np.zeros((k, nb, 3)),
+        np.zeros((k, nv, 3)),
+        np.zeros(k),
+        3,
+        10,
+        200,
+        1e9,
+        1,
+        status,
+        np.zeros(m),
+        np.zeros((m, m)),
+        np.zeros((1, n, n)),
+        0,
+    )
+    assert failed == 3
+    assert status[1] == kernel.FAILED_NOT_FINITE
+    assert np.all(np.isnan(p))
+
+
+def test_progress_is_reported_as_by_the_reference(moving_run: PendulumRun) -> None:
+    mech, inputs, t_ns = pendulum(moving_run, 450)
+    seen: list[list[float]] = [[], []]
+    run_filter(mech, inputs, t_ns, FilterSettings(), progress=seen[0].append)
+    run_filter_reference(mech, inputs, t_ns, FilterSettings(), progress=seen[1].append)
+    assert seen[0] == seen[1]
+    assert len(seen[0]) > 50
