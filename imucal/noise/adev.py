@@ -10,9 +10,11 @@ with S[0] = 0 and S[k] = Σ_{j<k} (y[j] − ȳ) (mean removed for precision only
 second difference cancels a constant). This is the estimator of ``allantools.oadev``
 with ``data_type="freq"``.
 
-Speed: the sum of squares for all taus is computed in one pass over cache-sized blocks
-of S (three in-place ufunc calls and a BLAS dot per block and tau), with preallocated
-buffers and channels spread over threads (numpy releases the GIL). allantools allocates
+Speed: the running sum and the sums of squares are compiled loops
+(:mod:`imucal.noise.adev_kernel`, numba, imported on first use). The sums of squares of
+all taus are formed in one pass over cache-sized blocks of S, each second difference
+computed and squared in registers (SIMD) without temporaries; one reused S buffer per
+thread, channels spread over threads (the loops release the GIL). allantools allocates
 four full-length temporaries per tau instead.
 
 Confidence intervals use Greenhall's equivalent degrees of freedom
@@ -49,11 +51,10 @@ ONE_SIGMA_CI = float(erf(1.0 / math.sqrt(2.0)))
 MIN_AVERAGES = 4
 #: Points per decade of ``taus="dense"``.
 DENSE_PER_DECADE = 50
-#: Rows of S processed per block (not a power of two: avoids cache-set aliasing of the
-#: power-of-two offsets of octave taus).
+#: Terms per block of the sums of squares: the three slices of a short tau (3 x 320 kB)
+#: stay in a core's L2 cache. Not a power of two, which avoids cache-set aliasing of
+#: the power-of-two offsets of octave taus.
 BLOCK_ROWS = 40_000
-#: Elements per BLAS dot call (OpenBLAS threads ddot only above 10 000 elements).
-DOT_PIECE = 10_000
 
 
 @dataclass(frozen=True)
@@ -186,69 +187,60 @@ def averaging_factors(
 # ------------------------------------------------------------------------ the estimator
 
 
-def _running_sum(values: FloatArray, out: FloatArray, channel: int, first_row: int) -> FloatArray:
-    """S[0] = 0, S[k] = Σ_{j<k}(y[j] − ȳ) into ``out`` (length N+1, reused buffer).
+def _channel_means(data: FloatArray, pieces: Sequence[slice]) -> FloatArray:
+    """Mean of every column of ``data`` (N, C) over each piece, shape (P, C).
 
-    The (possibly strided) column is copied once, its mean taken on the contiguous copy
-    (the mean only serves precision: any constant gives the same second differences).
+    The means only serve precision (any constant gives the same second differences);
+    one pass over the rows of each piece.
 
     Raises
     ------
     NoiseError
-        A NaN or infinite sample (named by row ``first_row + index`` and ``channel``).
+        A NaN or infinite sample (the first of the first channel that has one, by row
+        and channel).
     """
-    n = values.shape[0]
-    s = out[: n + 1]
-    s[0] = 0.0
-    body = s[1:]
-    np.copyto(body, values)
-    mean = float(np.mean(body))
-    if not math.isfinite(mean):
-        rows = np.flatnonzero(~np.isfinite(body))
-        row = int(rows[0]) if rows.size else 0
-        raise NoiseError(f"sample {first_row + row} of channel {channel} is not a finite number")
-    np.subtract(body, mean, out=body)
-    np.cumsum(body, out=body)
+    from imucal.noise import adev_kernel
+
+    n_rows, n_channels = data.shape
+    means = np.zeros((len(pieces), n_channels))
+    for p, piece in enumerate(pieces):
+        values = data[piece]
+        if values.shape[0]:
+            means[p] = adev_kernel.column_sums(values) / values.shape[0]
+    bad = ~np.isfinite(means)
+    if bad.any():
+        c = int(np.flatnonzero(bad.any(axis=0))[0])
+        p = int(np.flatnonzero(bad[:, c])[0])
+        rows = np.flatnonzero(~np.isfinite(data[pieces[p], c]))
+        if rows.size == 0:
+            raise NoiseError(f"the samples of channel {c} are too large to sum")
+        row = pieces[p].indices(n_rows)[0] + int(rows[0])
+        raise NoiseError(f"sample {row} of channel {c} is not a finite number")
+    return means
+
+
+def _running_sum(values: FloatArray, mean: float, out: FloatArray) -> FloatArray:
+    """S[0] = 0, S[k] = Σ_{j<k}(y[j] − mean) into ``out`` (length ≥ N+1, reused buffer).
+
+    ``values`` has shape (N,) and may be a strided column; returns the view ``out[:N+1]``.
+    """
+    from imucal.noise import adev_kernel
+
+    s = out[: values.shape[0] + 1]
+    adev_kernel.running_sum_into(values, mean, s)
     return s
 
 
-def _sum_squares(phase: FloatArray, ms: IntArray, block: int, buf: FloatArray) -> FloatArray:
+def _sum_squares(phase: FloatArray, ms: IntArray, block: int) -> FloatArray:
     """Σ_i (S[i+2m] − 2S[i+m] + S[i])² for every m (shape (T,)); one blocked pass.
 
-    ``buf`` holds at least 3·block values. For m below the block length the second
-    difference is formed from the lag-m first difference D[i] = S[i+m] − S[i] over the
-    block plus m (d[i] = D[i+m] − D[i]: two passes instead of three); for longer m
-    directly from the three shifted slices of S.
+    ``phase`` is S, shape (N + 1,), contiguous; ``ms`` ascending with 2m < N + 1.
     """
-    n_terms = phase.shape[0] - 2 * ms
+    from imucal.noise import adev_kernel
+
     totals = np.zeros(ms.shape[0])
-    n_first = int(n_terms[0]) if ms.size else 0
-    out = buf[:block]
-    first_diff = buf[block:]
-    for start in range(0, n_first, block):
-        for j in range(ms.shape[0]):
-            m = int(ms[j])
-            stop = min(int(n_terms[j]), start + block)
-            if stop <= start:
-                break  # n_terms decreases with m
-            k = stop - start
-            b = out[:k]
-            if m <= block:
-                d = first_diff[: k + m]
-                np.subtract(phase[start + m : stop + 2 * m], phase[start : stop + m], out=d)
-                np.subtract(d[m : m + k], d[:k], out=b)
-            else:
-                mid = phase[start + m : stop + m]
-                np.subtract(phase[start + 2 * m : stop + 2 * m], mid, out=b)
-                np.subtract(b, mid, out=b)
-                np.add(b, phase[start:stop], out=b)
-            # BLAS dot on pieces small enough that OpenBLAS stays single-threaded: its
-            # spinning worker threads stall badly on a loaded machine.
-            acc = 0.0
-            for i in range(0, k, DOT_PIECE):
-                piece = b[i : i + DOT_PIECE]
-                acc += float(np.dot(piece, piece))
-            totals[j] += acc
+    if ms.size:
+        adev_kernel.sum_squares_into(phase, np.ascontiguousarray(ms, dtype=np.int64), block, totals)
     return totals
 
 
@@ -409,27 +401,23 @@ def allan_deviation(
     longest = max(lengths)
     done = [0]
 
-    def one_channel(c: int, phase_buf: FloatArray, block_buf: FloatArray) -> FloatArray:
+    means = _channel_means(data, pieces)
+
+    def one_channel(c: int, phase_buf: FloatArray) -> FloatArray:
         totals = np.zeros(ms.shape[0])
-        for piece, length in zip(pieces, lengths, strict=True):
+        for p, (piece, length) in enumerate(zip(pieces, lengths, strict=True)):
             usable = ms[length + 1 - 2 * ms >= 1]
             if usable.size == 0:
-                bad = np.flatnonzero(~np.isfinite(data[piece, c]))
-                if bad.size:
-                    row = piece.indices(n_rows)[0] + int(bad[0])
-                    raise NoiseError(f"sample {row} of channel {c} is not a finite number")
                 continue
-            first_row = piece.indices(n_rows)[0]
-            phase = _running_sum(data[piece, c], phase_buf, c, first_row)
-            totals[: usable.size] += _sum_squares(phase, usable, BLOCK_ROWS, block_buf)
+            phase = _running_sum(data[piece, c], float(means[p, c]), phase_buf)
+            totals[: usable.size] += _sum_squares(phase, usable, BLOCK_ROWS)
         return totals
 
     def worker(channels: list[int]) -> list[tuple[int, FloatArray]]:
         phase_buf = np.empty(longest + 1)
-        block_buf = np.empty(3 * BLOCK_ROWS)
         out = []
         for c in channels:
-            out.append((c, one_channel(c, phase_buf, block_buf)))
+            out.append((c, one_channel(c, phase_buf)))
             done[0] += 1
             if progress is not None:
                 progress(done[0] / n_channels)
