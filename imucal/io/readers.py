@@ -1056,7 +1056,9 @@ def _read_parquet(path: Path, layout: LogLayout | None) -> RawLog:
     import pyarrow.parquet as pq
 
     try:
-        parquet = pq.ParquetFile(path)
+        # pre_buffer=False: with read-ahead pyarrow buffers most of the file at once
+        # (about 1.8x the arrays of a 24-h log), which its allocator then keeps.
+        parquet = pq.ParquetFile(path, pre_buffer=False)
     except (pa.ArrowException, OSError) as exc:
         raise LogError(f"not a readable Parquet file: {exc}", path=path) from exc
     names = list(parquet.schema_arrow.names)
@@ -1067,7 +1069,7 @@ def _read_parquet(path: Path, layout: LogLayout | None) -> RawLog:
     sink = _Sink(plan, parquet.metadata.num_rows)
     previous: int | None = None
     notes: list[str] = []
-    for batch in parquet.iter_batches(batch_size=1 << 20, columns=[names[c] for c in wanted]):
+    for batch in parquet.iter_batches(batch_size=1 << 16, columns=[names[c] for c in wanted]):
         t_col = batch.column(0)
         if t_col.null_count:
             first_null = arrow_to_numpy(pc.indices_nonzero(t_col.is_null()), np.uint64)[0]
