@@ -13,6 +13,7 @@ from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
 from imucal.errors import LogError, OutputExistsError
+from imucal.io.layout import LogLayout
 from imucal.io.logs import (
     ImuLog,
     LogWriter,
@@ -179,3 +180,31 @@ def test_writer_checks_shapes_and_options(tmp_path: Path) -> None:
             writer.append(np.arange(2), np.zeros((2, 2)))
         writer.append(np.arange(2), np.zeros((2, 3)))
     assert read_log(tmp_path / "b.csv").gyro is None
+
+
+@pytest.mark.parametrize("suffix", FORMATS)
+@pytest.mark.parametrize(("accel_unit", "gyro_unit"), [("counts", "counts"), ("counts", "rad/s")])
+def test_counts_are_declared_by_the_header_and_read_back_as_counts(
+    tmp_path: Path, suffix: str, accel_unit: str, gyro_unit: str
+) -> None:
+    rng = np.random.default_rng(3)
+    t_ns = np.arange(50, dtype=np.int64) * 10_000_000
+    counts = rng.integers(0, 4096, size=(50, 3)).astype(np.float64)
+    gyro = counts[::-1].copy() if gyro_unit == "counts" else rng.normal(size=(50, 3))
+    log = ImuLog("imu0", t_ns, counts, gyro, None, accel_unit=accel_unit, gyro_unit=gyro_unit)  # type: ignore[arg-type]
+    path = tmp_path / f"imu0{suffix}"
+    write_log(path, log)
+    if suffix == ".csv":
+        header = path.read_text().splitlines()[0].split(",")
+        assert header[4:] == ["a_RS_S_x [counts]", "a_RS_S_y [counts]", "a_RS_S_z [counts]"]
+        assert header[1] == (
+            "w_RS_S_x [counts]" if gyro_unit == "counts" else "w_RS_S_x [rad s^-1]"
+        )
+    back = read_log(path)
+    assert (back.accel_unit, back.gyro_unit) == (accel_unit, gyro_unit)
+    _same(log, back, rtol=1e-9)  # CSV cells carry 10 significant digits
+    # naming the unit explicitly reads the same; a conversion contradicts the header
+    explicit = read_log(path, layout=LogLayout(accel_unit="counts", gyro_unit=gyro_unit))
+    _same(log, explicit, rtol=1e-9)
+    with pytest.raises(LogError, match=r"a_RS_S_x \[counts\].*accel unit given is g"):
+        read_log(path, layout=LogLayout(accel_unit="g", gyro_unit=gyro_unit))

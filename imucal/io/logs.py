@@ -24,6 +24,9 @@ TIMESTAMP_COLUMN = "#timestamp [ns]"
 GYRO_COLUMNS = ("w_RS_S_x [rad s^-1]", "w_RS_S_y [rad s^-1]", "w_RS_S_z [rad s^-1]")
 ACCEL_COLUMNS = ("a_RS_S_x [m s^-2]", "a_RS_S_y [m s^-2]", "a_RS_S_z [m s^-2]")
 TEMPERATURE_COLUMN = "temperature [degC]"
+#: The EuRoC columns of a log in raw ADC counts: the unit in brackets says so.
+GYRO_COUNTS_COLUMNS = ("w_RS_S_x [counts]", "w_RS_S_y [counts]", "w_RS_S_z [counts]")
+ACCEL_COUNTS_COLUMNS = ("a_RS_S_x [counts]", "a_RS_S_y [counts]", "a_RS_S_z [counts]")
 
 AccelUnit = Literal["m/s^2", "counts"]
 GyroUnit = Literal["rad/s", "counts"]
@@ -110,12 +113,22 @@ class ImuLog:
         return 1.0 / self.dt_s
 
 
-def euroc_header(*, has_gyro: bool, has_temperature: bool) -> list[str]:
-    """Column names of a EuRoC-layout log (SPEC §1) in file order."""
+def euroc_header(
+    *,
+    has_gyro: bool,
+    has_temperature: bool,
+    gyro_unit: GyroUnit = "rad/s",
+    accel_unit: AccelUnit = "m/s^2",
+) -> list[str]:
+    """Column names of a EuRoC-layout log (SPEC §1) in file order.
+
+    Raw counts are written under ``[counts]`` instead of the SI unit, so that the file
+    says what it holds (``w_RS_S_x [counts]``, ``a_RS_S_x [counts]``).
+    """
     columns = [TIMESTAMP_COLUMN]
     if has_gyro:
-        columns += list(GYRO_COLUMNS)
-    columns += list(ACCEL_COLUMNS)
+        columns += list(GYRO_COUNTS_COLUMNS if gyro_unit == "counts" else GYRO_COLUMNS)
+    columns += list(ACCEL_COUNTS_COLUMNS if accel_unit == "counts" else ACCEL_COLUMNS)
     if has_temperature:
         columns.append(TEMPERATURE_COLUMN)
     return columns
@@ -146,6 +159,9 @@ class LogWriter:
         Which optional columns the log holds.
     force
         Overwrite an existing file.
+    gyro_unit, accel_unit
+        ``"counts"`` for raw ADC values: the header then names ``[counts]`` instead of
+        rad/s and m/s².
     float_format
         Format of the float cells in CSV output: ``"%.<N>g"`` (values rounded to N
         significant digits, then written in their shortest form) or ``None`` (the
@@ -161,6 +177,8 @@ class LogWriter:
         has_temperature: bool = False,
         force: bool = False,
         float_format: str | None = "%.10g",
+        gyro_unit: GyroUnit = "rad/s",
+        accel_unit: AccelUnit = "m/s^2",
     ) -> None:
         self.path = Path(path)
         self._digits = _significant_digits(float_format)
@@ -169,7 +187,12 @@ class LogWriter:
         self.force = force
         self.float_format = float_format
         self._suffix = _log_suffix(self.path)
-        self._columns = euroc_header(has_gyro=has_gyro, has_temperature=has_temperature)
+        self._columns = euroc_header(
+            has_gyro=has_gyro,
+            has_temperature=has_temperature,
+            gyro_unit=gyro_unit,
+            accel_unit=accel_unit,
+        )
         self._tmp_ctx: object | None = None
         self._tmp: Path | None = None
         self._text: IO[bytes] | None = None
@@ -350,8 +373,8 @@ def write_log(
     path
         ``.csv``, ``.csv.gz`` or ``.parquet``.
     log
-        The samples; values are written as they are (a log in counts keeps its counts
-        in the EuRoC columns).
+        The samples; values are written as they are (a log in counts keeps its counts,
+        under ``[counts]`` column names).
     force
         Overwrite an existing file.
     chunk_rows
@@ -365,6 +388,8 @@ def write_log(
         has_temperature=log.temperature is not None,
         force=force,
         float_format=float_format,
+        gyro_unit=log.gyro_unit,
+        accel_unit=log.accel_unit,
     ) as writer:
         for start in range(0, log.n_samples, chunk_rows):
             stop = start + chunk_rows

@@ -36,7 +36,9 @@ from imucal.errors import LogError
 from imucal.io.layout import DEG_TO_RAD, STANDARD_GRAVITY, Column, LogLayout
 from imucal.io.logs import (
     ACCEL_COLUMNS,
+    ACCEL_COUNTS_COLUMNS,
     GYRO_COLUMNS,
+    GYRO_COUNTS_COLUMNS,
     TEMPERATURE_COLUMN,
     TIMESTAMP_COLUMN,
     FloatArray,
@@ -385,13 +387,47 @@ def _layout_hint(found: Sequence[str]) -> str:
     return hint
 
 
+def _counts_columns(
+    lay: LogLayout, names: list[str], path: Path, header_line: int | None
+) -> LogLayout:
+    """The layout for EuRoC columns that the header declares in raw counts.
+
+    ``LogWriter`` writes ADC counts under ``w_RS_S_x [counts]`` / ``a_RS_S_x [counts]``;
+    where the layout asks for the EuRoC SI columns and the header has the counts ones
+    instead, they are read as counts (the header says so: nothing is guessed). A
+    conversion asked for explicitly (deg/s, g) contradicts the header and is an error.
+    """
+    changes: dict[str, Any] = {}
+    for sensor, si, counts, unit, converted in (
+        ("accel", ACCEL_COLUMNS, ACCEL_COUNTS_COLUMNS, lay.accel_unit, "g"),
+        ("gyro", GYRO_COLUMNS, GYRO_COUNTS_COLUMNS, lay.gyro_unit, "deg/s"),
+    ):
+        columns = getattr(lay, f"{sensor}_columns")
+        if columns is None or tuple(columns) != si:
+            continue
+        if counts[0] not in names or si[0] in names:
+            continue
+        if unit == converted:
+            raise LogError(
+                f"the header names {counts[0]!r}: raw counts, but the {sensor} unit "
+                f"given is {converted}; drop the unit option or give 'counts'",
+                path=path,
+                line=header_line,
+            )
+        changes[f"{sensor}_columns"] = counts
+        changes[f"{sensor}_unit"] = "counts"
+    return replace(lay, **changes) if changes else lay
+
+
 def _resolve(
     names: list[str], layout: LogLayout | None, path: Path, header_line: int | None
 ) -> _Plan:
     """Map the layout's columns onto the file's header ``names``."""
     explicit = layout is not None
-    lay = layout if layout is not None else LogLayout.euroc()
     stripped = [n.strip() for n in names]
+    lay = _counts_columns(
+        layout if layout is not None else LogLayout.euroc(), stripped, path, header_line
+    )
     n_columns = len(stripped)
 
     def index_of(col: Column, what: str, required: bool = True) -> int | None:
