@@ -16,7 +16,13 @@ from hypothesis import strategies as st
 
 from imucal.errors import NoiseError
 from imucal.noise import adev_kernel
-from imucal.noise.adev import allan_deviation, averaging_factors
+from imucal.noise.adev import (
+    ONE_SIGMA_CI,
+    allan_deviation,
+    averaging_factors,
+    confidence_interval,
+    greenhall_edf,
+)
 
 EPS = float(np.finfo(float).eps)
 
@@ -140,3 +146,55 @@ def test_numba_loaded_only_when_computing() -> None:
         [sys.executable, "-c", script], capture_output=True, text=True, cwd=root, check=True
     )
     assert result.stdout.split() == ["False", "True"], result.stderr
+
+
+@pytest.mark.parametrize("alpha", [2, 1, 0, -1, -2])
+def test_greenhall_edf_matches_allantools(alpha: int) -> None:
+    # every branch: direct sums with finite and infinite F, the table, few averages
+    for n_phase in (9, 40, 301, 1001, 100_001, 8_640_001):
+        for m in sorted({1, 2, 3, 5, 20, 33, 34, 50, 100, 128, 1000, n_phase // 5, n_phase // 4}):
+            if n_phase - 2 * m < 1 or m < 1:
+                continue
+            got = greenhall_edf(alpha, m, n_phase)
+            try:
+                expected = allantools.edf_greenhall(alpha, 2, m, n_phase, overlapping=True)
+            except NotImplementedError:
+                assert alpha == 2
+                expected = allantools.edf_greenhall(0, 2, m, n_phase, overlapping=True)
+            assert got == pytest.approx(float(expected), rel=1e-12), (m, n_phase)
+
+
+def test_greenhall_edf_refuses_unknown_alpha() -> None:
+    with pytest.raises(NoiseError, match="alpha = -3"):
+        greenhall_edf(-3, 4, 100)
+
+
+def test_interval_quantiles_are_scipy_chi2() -> None:
+    from scipy.stats import chi2
+
+    edf = np.array([0.7, 1.0, 3.5, 40.0, 1e4, 0.0])
+    dev = np.full(edf.shape, 2.0)
+    for ci in (ONE_SIGMA_CI, 0.9, 0.95):
+        low, high = confidence_interval(dev, edf, ci)
+        tail = (1.0 - ci) / 2.0
+        with np.errstate(invalid="ignore", divide="ignore"):
+            want_low = np.sqrt(edf * 4.0 / chi2.ppf(1.0 - tail, edf))
+            want_high = np.sqrt(edf * 4.0 / chi2.ppf(tail, edf))
+        np.testing.assert_allclose(low[:-1], want_low[:-1], rtol=1e-14)
+        np.testing.assert_allclose(high[:-1], want_high[:-1], rtol=1e-14)
+        assert np.isnan(low[-1]) and np.isnan(high[-1])
+    assert abs(ONE_SIGMA_CI - 0.682689492137) < 1e-12
+
+
+def test_allan_command_path_does_not_load_allantools() -> None:
+    root = Path(__file__).resolve().parent.parent
+    script = (
+        "import sys, numpy as np\n"
+        "import commands.allan, imucal.noise.analysis, imucal.plots.allan\n"
+        "imucal.noise.analysis.allan_deviation(np.arange(1000.0) % 7, 1.0)\n"
+        "print(sorted(m for m in ('allantools', 'scipy.stats') if m in sys.modules))\n"
+    )
+    result = subprocess.run(
+        [sys.executable, "-c", script], capture_output=True, text=True, cwd=root, check=True
+    )
+    assert result.stdout.strip() == "[]", result.stderr

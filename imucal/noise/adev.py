@@ -17,8 +17,8 @@ computed and squared in registers (SIMD) without temporaries; one reused S buffe
 thread, channels spread over threads (the loops release the GIL). allantools allocates
 four full-length temporaries per tau instead.
 
-Confidence intervals use Greenhall's equivalent degrees of freedom
-(``allantools.edf_greenhall``, Greenhall & Riley 2004) for the power-law noise type
+Confidence intervals use Greenhall's equivalent degrees of freedom (Greenhall & Riley
+2004; :func:`greenhall_edf`, as ``allantools.edf_greenhall``) for the power-law noise type
 identified from the local slope of the curve, and the χ² interval of NIST SP 1065
 eq. 45 (as ``allantools.confidence_interval``).
 """
@@ -34,8 +34,7 @@ from typing import Literal
 
 import numpy as np
 import numpy.typing as npt
-from scipy.special import erf
-from scipy.stats import chi2
+from scipy.special import gammaincinv
 
 from imucal.errors import NoiseError
 
@@ -45,7 +44,7 @@ IntArray = npt.NDArray[np.int64]
 TauSpec = Literal["octave", "decade", "dense"] | Sequence[float]
 
 #: Confidence level of a 1-σ interval, erf(1/√2) ≈ 0.6827.
-ONE_SIGMA_CI = float(erf(1.0 / math.sqrt(2.0)))
+ONE_SIGMA_CI = math.erf(1.0 / math.sqrt(2.0))
 #: Default number of averaging windows the longest tau must fit in the record
 #: (τ_max ≤ T/4, the Stable32 stop ratio of the overlapping ADEV).
 MIN_AVERAGES = 4
@@ -231,6 +230,23 @@ def _running_sum(values: FloatArray, mean: float, out: FloatArray) -> FloatArray
     return s
 
 
+def load_kernels() -> None:
+    """Import numba and load the compiled loops (from the disk cache, or compile them).
+
+    Their first call in a process costs about a second (numba's import and LLVM
+    start-up); a caller may pay it early, e.g. on a second thread while a log is read.
+    Called on (3 x 4)-sample arrays of the layouts :func:`allan_deviation` passes
+    (strided float64 columns, contiguous running sums), so no later call compiles.
+    """
+    from imucal.noise import adev_kernel
+
+    data = np.zeros((4, 3))
+    adev_kernel.column_sums(data)
+    phase = np.empty(5)
+    adev_kernel.running_sum_into(data[:, 0], 0.0, phase)
+    adev_kernel.sum_squares_into(phase, np.ones(1, dtype=np.int64), BLOCK_ROWS, np.zeros(1))
+
+
 def _sum_squares(phase: FloatArray, ms: IntArray, block: int) -> FloatArray:
     """Σ_i (S[i+2m] − 2S[i+m] + S[i])² for every m (shape (T,)); one blocked pass.
 
@@ -271,14 +287,129 @@ def identify_alpha(tau_s: FloatArray, avar: FloatArray, *, half_window: int = 2)
     return alpha.astype(np.int64)
 
 
-def _greenhall(alpha: int, m: int, n_phase: int) -> float:
-    import allantools
+# Greenhall & Riley (2004) for the overlapping Allan variance (d = 2, unmodified F = m,
+# stride S = m), as ``allantools.edf_greenhall(alpha, 2, m, N, overlapping=True)``, in
+# the same order of operations; written out here because importing allantools (and the
+# scipy.stats it loads) would cost ``imucal allan`` about two seconds.
 
-    try:
-        return float(allantools.edf_greenhall(alpha, 2, m, n_phase, overlapping=True))
-    except NotImplementedError:
-        # alpha = 2 with fewer than three averages: fall back to white rate noise.
-        return float(allantools.edf_greenhall(0, 2, m, n_phase, overlapping=True))
+#: Largest sum of eq. (10) evaluated directly (the paper's J_max).
+_J_MAX = 100
+#: Table 2, d = 2 column: (a0, a1) of 1/EDF ≈ (a0 − a1/r)/r, by alpha.
+_TABLE2 = {2: (35.0 / 18.0, 1.0), 1: (790.0, 410.0), 0: (2.0 / 3.0, 1.0 / 3.0),
+           -1: (0.852, 0.375), -2: (1.079, 0.368)}  # fmt: skip
+#: Table 3, d = 2: (b0, b1) of the alpha = 1 correction (b0 + b1 ln m).
+_TABLE3 = (15.23, 12.0)
+
+
+def _gh_sw(t: float, alpha: int) -> float:
+    """Eq. (7)."""
+    if alpha == 2:
+        return -abs(t)
+    if alpha == 1:
+        return 0.0 if t == 0 else pow(t, 2) * math.log(abs(t))
+    if alpha == 0:
+        return abs(pow(t, 3))
+    if alpha == -1:
+        return 0.0 if t == 0 else pow(t, 4) * math.log(abs(t))
+    if alpha == -2:
+        return abs(pow(t, 5))
+    if alpha == -3:
+        return 0.0 if t == 0 else pow(t, 6) * math.log(abs(t))
+    return abs(pow(t, 7))  # alpha = -4
+
+
+def _gh_sx(t: float, f: float, alpha: int) -> float:
+    """Eq. (8)."""
+    if f == math.inf:
+        return _gh_sw(t, alpha + 2)
+    a = 2 * _gh_sw(t, alpha)
+    b = _gh_sw(t - 1.0 / f, alpha)
+    c = _gh_sw(t + 1.0 / f, alpha)
+    return pow(f, 2) * (a - b - c)
+
+
+def _gh_sz(t: float, f: float, alpha: int) -> float:
+    """Eq. (9), d = 2."""
+    a = 6 * _gh_sx(t, f, alpha)
+    b = 4 * _gh_sx(t - 1.0, f, alpha)
+    c = 4 * _gh_sx(t + 1.0, f, alpha)
+    dd = _gh_sx(t - 2.0, f, alpha)
+    e = _gh_sx(t + 2.0, f, alpha)
+    return a - b - c + dd + e
+
+
+def _gh_basic_sum(j_top: float, big_m: float, stride: float, f: float, alpha: int) -> float:
+    """Eq. (10)."""
+    first = pow(_gh_sz(0, f, alpha), 2)
+    second = (1 - j_top / big_m) * pow(_gh_sz(j_top / stride, f, alpha), 2)
+    third = 0.0
+    for j in range(1, int(j_top)):
+        third += 2 * (1.0 - j / big_m) * pow(_gh_sz(j / stride, f, alpha), 2)
+    return first + second + third
+
+
+def greenhall_edf(alpha: int, m: int, n_phase: int) -> float:
+    """Greenhall's equivalent degrees of freedom of the overlapping Allan variance.
+
+    Parameters
+    ----------
+    alpha
+        Power-law noise exponent, −2 to 2.
+    m
+        Averaging factor, samples.
+    n_phase
+        Phase points of the record (samples + 1), with n_phase − 2m ≥ 1.
+
+    Returns
+    -------
+    float
+        The EDF. For alpha = 2 with fewer than three averages (no formula in the paper)
+        that of alpha = 0, white rate noise.
+
+    Raises
+    ------
+    NoiseError
+        alpha outside −2..2.
+    """
+    if alpha not in _TABLE2:
+        raise NoiseError(f"no Greenhall EDF for noise exponent alpha = {alpha}")
+    d = 2
+    big_m = float(n_phase - 2 * m)  # M = 1 + floor(S (N − L)/m), L = 1 + 2m
+    j_top = min(big_m, float((d + 1) * m))
+    r = big_m / m
+    if alpha <= 0:
+        if j_top <= _J_MAX:
+            f = float(m) if m * (d + 1) <= _J_MAX else math.inf
+            inv = (1.0 / (pow(_gh_sz(0, f, alpha), 2) * big_m)) * _gh_basic_sum(
+                j_top, big_m, m, f, alpha
+            )
+        elif r > d + 1:
+            a0, a1 = _TABLE2[alpha]
+            inv = (1.0 / r) * (a0 - a1 / r)
+        else:
+            m_prime = _J_MAX / r
+            inv = (1.0 / (pow(_gh_sz(0, math.inf, alpha), 2) * _J_MAX)) * _gh_basic_sum(
+                _J_MAX, _J_MAX, m_prime, math.inf, alpha
+            )
+        return 1.0 / inv
+    if alpha == 1:
+        b0, b1 = _TABLE3
+        if j_top <= _J_MAX:
+            inv = (1.0 / (pow(_gh_sz(0, m, 1), 2) * big_m)) * _gh_basic_sum(j_top, big_m, m, m, 1)
+        elif r > d + 1:
+            a0, a1 = _TABLE2[1]
+            inv = (1.0 / (pow(b0 + b1 * math.log(m), 2) * r)) * (a0 - a1 / r)
+        else:
+            m_prime = _J_MAX / r
+            inv = (1.0 / (pow(b0 + b1 * math.log(m), 2) * _J_MAX)) * _gh_basic_sum(
+                _J_MAX, _J_MAX, m_prime, m_prime, 1
+            )
+        return 1.0 / inv
+    if math.ceil(r) <= d:
+        return greenhall_edf(0, m, n_phase)
+    a0 = 70.0 / 36.0  # binom(4d, 2d) / binom(2d, d)²
+    a1 = d / 2.0
+    return 1.0 / ((1.0 / big_m) * (a0 - a1 / r))
 
 
 def equivalent_dof(m: IntArray, alpha: IntArray, segment_lengths: Sequence[int]) -> FloatArray:
@@ -309,7 +440,7 @@ def equivalent_dof(m: IntArray, alpha: IntArray, segment_lengths: Sequence[int])
                     continue
                 key = (a, mj, length)
                 if key not in cache:
-                    cache[key] = _greenhall(a, mj, length + 1)
+                    cache[key] = greenhall_edf(a, mj, length + 1)
                 total += cache[key]
             edf[j, c] = total
     return edf
@@ -326,8 +457,11 @@ def confidence_interval(
         Same shape as ``adev``.
     """
     tail = min(abs(ci), abs(ci - 1.0)) / 2.0
-    chi_low = chi2.ppf(tail, edf)
-    chi_high = chi2.ppf(1.0 - tail, edf)
+    # the χ² quantiles as scipy.stats.chi2.ppf computes them (without importing
+    # scipy.stats); non-positive EDF gives NaN as there
+    dof = np.where(edf > 0, edf, np.nan)
+    chi_low = 2.0 * gammaincinv(dof / 2.0, tail)
+    chi_high = 2.0 * gammaincinv(dof / 2.0, 1.0 - tail)
     variance = adev * adev
     return np.sqrt(edf * variance / chi_high), np.sqrt(edf * variance / chi_low)
 

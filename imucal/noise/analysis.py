@@ -181,8 +181,15 @@ def axis_extras(fit: NoiseFit, allan: AllanResult, channel: int) -> dict[str, An
 
 
 def _window_means(values: FloatArray, window: int) -> FloatArray:
+    """Means of consecutive windows of ``window`` rows, shape (N // window, C).
+
+    ``np.add.reduceat`` sums each window serially, in one pass over the rows: about
+    four times faster than the mean over the middle axis of an (n, window, C) reshape
+    (last-bit differences only).
+    """
     n = (values.shape[0] // window) * window
-    means: FloatArray = values[:n].reshape(-1, window, values.shape[1]).mean(axis=1)
+    sums = np.add.reduceat(values[:n], np.arange(0, n, window), axis=0)
+    means: FloatArray = sums / window
     return means
 
 
@@ -253,19 +260,31 @@ def _may_clip(values: FloatArray, min_run: int = 3) -> bool:
 
     A run needs at least ``min_run`` samples equal to the axis minimum or maximum; an
     unclipped noisy axis reaches each extreme about once. Only then is the (slower)
-    :func:`imucal.io.validation.find_saturation` asked.
+    :func:`imucal.io.validation.find_saturation` asked. Axes that are constant or hold
+    a NaN are passed over (the Allan deviation refuses NaN samples with their row).
     """
+    # compiled one-pass scan (numba, loaded here, as the Allan deviation needs it next)
+    from imucal.noise.scan_kernel import extremes
+
+    if values.shape[0] == 0:
+        return False
+    low, high, n_low, n_high, has_nan = extremes(values)
     for axis in range(values.shape[1]):
-        column = values[:, axis]
-        low, high = column.min(), column.max()
-        if low == high:
+        if has_nan[axis] or low[axis] == high[axis]:
             continue
-        if (
-            np.count_nonzero(column == high) >= min_run
-            or np.count_nonzero(column == low) >= min_run
-        ):
+        if n_high[axis] >= min_run or n_low[axis] >= min_run:
             return True
     return False
+
+
+def load_kernels() -> None:
+    """Load the compiled loops of the checks and the Allan deviation (numba, ~1 s once
+    per process; see :func:`imucal.noise.adev.load_kernels`)."""
+    from imucal.noise import adev
+    from imucal.noise.scan_kernel import extremes
+
+    extremes(np.zeros((4, 3)))
+    adev.load_kernels()
 
 
 def check_log(log: ImuLog) -> None:
