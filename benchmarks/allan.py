@@ -1,7 +1,8 @@
 """Benchmark: imucal's overlapping Allan deviation against ``allantools.oadev``.
 
 Both run in this process on the same arrays: 6 channels (a 6-axis IMU) of 24 h at
-100 Hz, 8.64 M samples each, octave taus. Printed: both times, their ratio, the largest
+100 Hz, 8.64 M samples each, octave taus (imucal's compiled loops loaded beforehand, their
+start-up time printed). Printed: both times, their ratio, the largest
 relative difference of the deviations, and the peak memory each adds over the input
 arrays (tracemalloc, which sees numpy's allocations). Then the dense-tau time and,
 optionally, the whole ``imucal allan`` command on a simulated Parquet log.
@@ -32,6 +33,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from imucal.noise.adev import allan_deviation  # noqa: E402
+from imucal.noise.analysis import load_kernels  # noqa: E402
 from imucal.simulate.static import preset_unit, simulate_static  # noqa: E402
 
 
@@ -84,6 +86,12 @@ def main() -> None:
             _, dev, _, _ = allantools.oadev(x, rate=args.rate, data_type="freq", taus=taus)
             devs.append(dev)
         return np.column_stack(devs)
+
+    # numba's start-up (import, LLVM, loops from the disk cache) is paid once per process,
+    # as by the command; timed separately, not in the first repetition
+    started = time.perf_counter()
+    load_kernels()
+    print(f"numba start-up (import + cached loops): {time.perf_counter() - started:.2f} s")
 
     # interleaved repetitions: the load of a shared machine drifts; medians are compared
     taus = np.asarray(2.0 ** np.arange(0, (n // 4).bit_length())) / args.rate
@@ -144,7 +152,11 @@ def main() -> None:
             print(f"  wall time {elapsed:.2f} s")
             if rss:
                 kb = int(rss[0].split(":")[1])
-                print(f"  peak RSS {kb / 1e3:.0f} MB = {kb / 1e3 / raw_mb:.2f}x the raw arrays")
+                with_t = raw_mb + n * 8 / 1e6  # the int64 timestamps too
+                print(
+                    f"  peak RSS {kb / 1e3:.0f} MB = {kb / 1e3 / raw_mb:.2f}x the raw arrays "
+                    f"({kb / 1e3 / with_t:.2f}x with the timestamps, {with_t:.0f} MB)"
+                )
 
 
 if __name__ == "__main__":

@@ -198,3 +198,21 @@ def test_allan_command_path_does_not_load_allantools() -> None:
         [sys.executable, "-c", script], capture_output=True, text=True, cwd=root, check=True
     )
     assert result.stdout.strip() == "[]", result.stderr
+
+
+def test_load_kernels_covers_what_the_analysis_calls() -> None:
+    """After the warm-up no call of a 3-axis analysis compiles another specialisation."""
+    from imucal.noise import analysis, scan_kernel
+
+    analysis.load_kernels()
+    loops = [
+        adev_kernel.column_sums,
+        adev_kernel.running_sum_into,
+        adev_kernel.sum_squares_into,
+        scan_kernel.extremes,
+    ]
+    before = [list(f.signatures) for f in loops]
+    x = np.random.default_rng(0).standard_normal((5000, 3))
+    allan_deviation(x, 100.0, "dense", segments=[slice(0, 2000), slice(2000, 5000)])
+    analysis._may_clip(x)
+    assert [list(f.signatures) for f in loops] == before
