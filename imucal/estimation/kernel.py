@@ -15,8 +15,11 @@ Where the reference multiplies dense matrices, the kernel exploits their structu
   model), so ``U = H P`` and ``S = U Hᵀ`` are sparse sums over those columns;
 - E = F − I is a list of (row, column) entries (``e_row``/``e_col``), so ``E P`` and
   ``(F P) Eᵀ`` cost a few hundred row operations;
-- the remaining dense products (the triangular solves for Kᵀ and the terms K U and
-  K S Kᵀ of the expanded Joseph form) are loops over contiguous rows.
+- the triangular solves for Kᵀ = S⁻¹ U are loops over contiguous rows;
+- the expanded Joseph form ``P − K U − (K U)ᵀ + K S Kᵀ``, symmetrised as in the
+  reference, is evaluated as ``sym(P + K (S Kᵀ − 2 U))``: the same expression after the
+  symmetrisation, for any K, with one n × m × n product (BLAS, through numpy.dot)
+  instead of two.
 
 The module imports numba at import time; :mod:`run` imports it lazily, inside the filter
 loop, so that ``import imucal`` does not load numba. Compiled code is cached on disk
@@ -745,24 +748,33 @@ def update_into(
             a = hmat[i, col]
             for j in range(n):
                 umat[i, j] += a * p[col, j]
-    # S = U Hᵀ + R, R = diag(row_var) + H_bω Σ_ω H_bωᵀ
+    # S = U Hᵀ + R, R = diag(row_var) + H_bω Σ_ω H_bωᵀ; (U Hᵀ)ᵀ row by row from the
+    # non-zeros of H and the rows of Uᵀ (contiguous)
+    ut = np.ascontiguousarray(umat.T)
+    st = np.zeros((m, m))
+    for j in range(m):
+        for e in range(hp[j], hp[j + 1]):
+            col = hc[e]
+            f = hmat[j, col]
+            for i in range(m):
+                st[j, i] += f * ut[col, i]
     nbg = km.bg_cols.shape[0]
-    hbg = np.empty((m, nbg))
+    hbg_t = np.empty((nbg, m))
+    for q in range(nbg):
+        for i in range(m):
+            hbg_t[q, i] = hmat[i, km.bg_cols[q]]
+    rmat = np.zeros((m, m))
     for i in range(m):
         for q in range(nbg):
-            hbg[i, q] = hmat[i, km.bg_cols[q]]
+            # only the rows that involve a gyro bias (the velocity rows) contribute
+            f = hbg_t[q, i] * km.gyro_var[q]
+            if f != 0.0:
+                for j in range(m):
+                    rmat[i, j] += f * hbg_t[q, j]
+        rmat[i, i] += km.row_var[i]
     for i in range(m):
         for j in range(m):
-            acc = 0.0
-            for e in range(hp[j], hp[j + 1]):
-                col = hc[e]
-                acc += umat[i, col] * hmat[j, col]
-            rr = 0.0
-            for q in range(nbg):
-                rr += hbg[i, q] * km.gyro_var[q] * hbg[j, q]
-            if i == j:
-                rr += km.row_var[i]
-            s[i, j] = acc + rr
+            s[i, j] = st[j, i] + rmat[i, j]
     p_new[:, :] = p
     na = km.adapt_trnn.shape[0]
     mu[:] = 0.0
@@ -852,16 +864,22 @@ def update_into(
         for j in range(n):
             dx[j] += umat[i, j] * f
     _inject(km, r, v, ba, att, bg, u, dx)
-    # expanded Joseph form P − K U − (K U)ᵀ + K S Kᵀ with Kᵀ = rhs[:, :n], then symmetrised;
-    # the three dense products go to BLAS (numpy.dot), several times faster than loops here
+    # expanded Joseph form P − K U − (K U)ᵀ + K S Kᵀ with K = rhs[:, :n]ᵀ, symmetrised.
+    # After the symmetrisation it equals P + sym(K (S Kᵀ − 2 U)) for any K (the two terms
+    # in K U combine), which takes one n × m × n product instead of two; the dense
+    # products go to BLAS (numpy.dot), several times faster than loops at these sizes.
     kt = np.ascontiguousarray(rhs[:, :n])
-    ku = np.dot(kt.T, umat)
-    ksk = np.dot(kt.T, np.dot(s, kt))
+    vmat = np.dot(s, kt)
+    for i in range(m):
+        for j in range(n):
+            vmat[i, j] -= 2.0 * umat[i, j]
+    x = np.dot(kt.T, vmat)
+    for i in range(n):
+        for j in range(n):
+            x[i, j] += p_new[i, j]
     for i in range(n):
         for j in range(i, n):
-            xij = p_new[i, j] - ku[i, j] - ku[j, i] + ksk[i, j]
-            xji = p_new[j, i] - ku[j, i] - ku[i, j] + ksk[j, i]
-            val = (xij + xji) * 0.5
+            val = (x[i, j] + x[j, i]) * 0.5
             p_new[i, j] = val
             p_new[j, i] = val
     return nis
