@@ -302,7 +302,7 @@ _TABLE3 = (15.23, 12.0)
 
 
 def _gh_sw(t: float, alpha: int) -> float:
-    """Eq. (7)."""
+    """Eq. (7), alpha −2 to 2."""
     if alpha == 2:
         return -abs(t)
     if alpha == 1:
@@ -311,11 +311,7 @@ def _gh_sw(t: float, alpha: int) -> float:
         return abs(pow(t, 3))
     if alpha == -1:
         return 0.0 if t == 0 else pow(t, 4) * math.log(abs(t))
-    if alpha == -2:
-        return abs(pow(t, 5))
-    if alpha == -3:
-        return 0.0 if t == 0 else pow(t, 6) * math.log(abs(t))
-    return abs(pow(t, 7))  # alpha = -4
+    return abs(pow(t, 5))  # alpha = -2 (greenhall_edf admits −2 to 2)
 
 
 def _gh_sx(t: float, f: float, alpha: int) -> float:
