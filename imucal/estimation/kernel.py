@@ -15,7 +15,8 @@ Where the reference multiplies dense matrices, the kernel exploits their structu
   model), so ``U = H P`` and ``S = U Hᵀ`` are sparse sums over those columns;
 - E = F − I is a list of (row, column) entries (``e_row``/``e_col``), so ``E P`` and
   ``(F P) Eᵀ`` cost a few hundred row operations;
-- the triangular solves for Kᵀ = S⁻¹ U are loops over contiguous rows;
+- the triangular solves for Kᵀ = S⁻¹ U are blocked: substitution (loops over
+  contiguous rows) inside diagonal blocks, the off-diagonal blocks through BLAS;
 - the expanded Joseph form ``P − K U − (K U)ᵀ + K S Kᵀ``, symmetrised as in the
   reference, is evaluated as ``sym(P + K (S Kᵀ − 2 U))``: the same expression after the
   symmetrisation, for any K, with one n × m × n product (BLAS, through numpy.dot)
@@ -687,6 +688,53 @@ def _inject(
                 u[j, q] += acc
 
 
+#: Rows per diagonal block of the triangular solves (see :func:`_cholesky_solve`).
+SOLVE_BLOCK = 16
+
+
+@numba.njit(cache=True)
+def _cholesky_solve(chol: FloatArray, rhs: FloatArray) -> None:
+    """rhs ← S⁻¹ rhs for S = L Lᵀ (L lower triangular): forward then back substitution.
+
+    Blocked: substitution inside diagonal blocks of ``SOLVE_BLOCK`` rows, the products
+    with the off-diagonal blocks (most of the work for larger models) through BLAS.
+
+    Parameters
+    ----------
+    chol
+        Shape (m, m), L (upper triangle ignored).
+    rhs
+        Shape (m, q), right-hand sides, overwritten with the solution.
+    """
+    m = chol.shape[0]
+    width = rhs.shape[1]
+    starts = np.arange(0, m, SOLVE_BLOCK)
+    for b0 in starts:
+        b1 = min(b0 + SOLVE_BLOCK, m)
+        if b0 > 0:
+            rhs[b0:b1] -= np.dot(np.ascontiguousarray(chol[b0:b1, :b0]), rhs[:b0])
+        for i in range(b0, b1):
+            for k in range(b0, i):
+                f = chol[i, k]
+                for j in range(width):
+                    rhs[i, j] -= f * rhs[k, j]
+            d = chol[i, i]
+            for j in range(width):
+                rhs[i, j] /= d
+    for b0 in starts[::-1]:
+        b1 = min(b0 + SOLVE_BLOCK, m)
+        if b1 < m:
+            rhs[b0:b1] -= np.dot(np.ascontiguousarray(chol[b1:, b0:b1].T), rhs[b1:])
+        for i in range(b1 - 1, b0 - 1, -1):
+            for k in range(i + 1, b1):
+                f = chol[k, i]
+                for j in range(width):
+                    rhs[i, j] -= f * rhs[k, j]
+            d = chol[i, i]
+            for j in range(width):
+                rhs[i, j] /= d
+
+
 @numba.njit(cache=True)
 def update_into(
     km: KernelModel,
@@ -839,22 +887,7 @@ def update_into(
         for j in range(n):
             rhs[i, j] = umat[i, j]
         rhs[i, n] = innovation[i]
-    for i in range(m):
-        for k in range(i):
-            f = chol[i, k]
-            for j in range(n + 1):
-                rhs[i, j] -= f * rhs[k, j]
-        d = chol[i, i]
-        for j in range(n + 1):
-            rhs[i, j] /= d
-    for i in range(m - 1, -1, -1):
-        for k in range(i + 1, m):
-            f = chol[k, i]
-            for j in range(n + 1):
-                rhs[i, j] -= f * rhs[k, j]
-        d = chol[i, i]
-        for j in range(n + 1):
-            rhs[i, j] /= d
+    _cholesky_solve(chol, rhs)
     nis = 0.0
     for i in range(m):
         nis += innovation[i] * rhs[i, n]
