@@ -11,11 +11,19 @@ Times, in one run so that the ratios are meaningful on a shared machine:
 3. the baseline, measured on the same models and steps: a straightforward dense EKF
    step (P = F P Fᵀ + Q with the dense F; K from ``numpy.linalg.solve``; the product
    Joseph form ``(I − KH) P (I − KH)ᵀ + K R Kᵀ``), with the same process and observation
-   functions, so the ratio isolates the linear-algebra structure.
+   functions, so the ratio isolates the linear-algebra structure;
+4. the numpy path (:func:`imucal.estimation.run.run_filter_reference`: the same filter,
+   one numpy call per block and step instead of the compiled loop) on the first
+   ``--numpy-steps`` steps of the pendulum, against the compiled loop on the same steps
+   (the better of two runs);
+5. the one-off cost of the compiled loop in a fresh process: importing numba and
+   compiling the kernel (empty ``NUMBA_CACHE_DIR``), then importing numba and loading
+   the kernel from that cache.
 
 Usage::
 
     python benchmarks/estimate.py [--minutes 6] [--chains 2,4,8] [--repeats 3]
+        [--numpy-steps 6000] [--no-jit]
 """
 
 from __future__ import annotations
@@ -23,7 +31,9 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 from typing import Any
@@ -42,6 +52,7 @@ from imucal.estimation.run import (
     jacobian_rates,
     noise_from_error_model,
     run_filter,
+    run_filter_reference,
 )
 from imucal.estimation.state import inject
 from imucal.kinematics.mechanism import Mechanism, parse_mechanism
@@ -203,6 +214,44 @@ def filter_steps(
     return result.runtime_s / t_ns.size, t_ns.size
 
 
+_JIT_PROBE = """
+import sys, time
+sys.path.insert(0, sys.argv[1])
+import estimate
+from imucal.estimation.run import FilterSettings, run_filter
+mech, inputs, t_ns, _ = estimate.chain_case(2, 3.0)
+walls = []
+for _ in range(2):
+    start = time.perf_counter()
+    result = run_filter(mech, inputs, t_ns, FilterSettings())
+    walls.append(time.perf_counter() - start - result.runtime_s)
+# the first run's overhead beyond the second's: importing numba, compiling or loading
+print(walls[0] - walls[1])
+"""
+
+
+def jit_seconds() -> tuple[float, float]:
+    """One-off seconds of the compiled loop in a fresh process: (compile, load from cache).
+
+    Both include importing numba. The first process gets an empty ``NUMBA_CACHE_DIR``
+    (compiles and writes the cache), the second the same directory (loads it).
+    """
+    out = []
+    with tempfile.TemporaryDirectory() as cache:
+        env = dict(os.environ, NUMBA_CACHE_DIR=cache)
+        here = str(Path(__file__).resolve().parent)
+        for _ in range(2):
+            done = subprocess.run(
+                [sys.executable, "-c", _JIT_PROBE, here],
+                env=env,
+                check=True,
+                capture_output=True,
+                text=True,
+            )
+            out.append(float(done.stdout.strip().splitlines()[-1]))
+    return out[0], out[1]
+
+
 def truncated(
     inputs: dict[str, UnitInput], t_ns: np.ndarray, count: int
 ) -> tuple[dict[str, UnitInput], np.ndarray]:
@@ -254,6 +303,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--baseline-steps", type=int, default=500, help="dense-baseline steps per repetition"
     )
+    parser.add_argument(
+        "--numpy-steps", type=int, default=6000, help="pendulum steps for the numpy path"
+    )
+    parser.add_argument("--no-jit", action="store_true", help="skip the compile-time probe")
     args = parser.parse_args(argv)
     print(f"load average before: {os.getloadavg()} on {os.cpu_count()} cores")
     mech, inputs, t_ns = pendulum_case(args.minutes)
@@ -266,6 +319,21 @@ def main(argv: list[str] | None = None) -> int:
         print(
             f"pendulum {label}: {count * per_step:.2f} s for {count} steps = "
             f"{1 / per_step:.0f} steps/s = {0.01 / per_step:.0f}x real time"
+        )
+    count = min(args.numpy_steps, t_ns.size)
+    seg_inputs, seg_t = truncated(inputs, t_ns, count)
+    numpy_s = run_filter_reference(mech, seg_inputs, seg_t, FilterSettings()).runtime_s
+    compiled_s = min(run_filter(mech, seg_inputs, seg_t, FilterSettings()).runtime_s for _ in "ab")
+    print(
+        f"pendulum KF1 numpy path (first {count} steps): {numpy_s:.2f} s = "
+        f"{count / numpy_s:.0f} steps/s = {0.01 * count / numpy_s:.0f}x real time; "
+        f"compiled loop on the same steps {compiled_s:.2f} s, {numpy_s / compiled_s:.1f}x faster"
+    )
+    if not args.no_jit:
+        compile_s, load_s = jit_seconds()
+        print(
+            f"compiled loop, once per process: {compile_s:.1f} s to import numba and compile "
+            f"(empty cache), {load_s:.1f} s to import numba and load the cache"
         )
     print(
         f"== interleaved medians of {args.repeats} repetitions "
