@@ -185,6 +185,8 @@ def estimate(
     failed_without_result: tuple[Path, str, Any] | None = None
     for label, folder, run_settings in runs:
         progress(f"{label}: {inputs.t_ns.size} steps ...")
+        if not run_module.compiled_loop_cached():
+            progress(run_module.COMPILING_NOTICE)
         reporter = _Progress(label)
         try:
             result = run_module.run_filter(

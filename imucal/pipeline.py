@@ -495,7 +495,7 @@ def _estimate_step(
         mechanism = load()
         from imucal.estimation.evaluation import evaluate_run
         from imucal.estimation.inputs import filter_settings, load_inputs, read_true_vectors
-        from imucal.estimation.run import run_filter
+        from imucal.estimation.run import COMPILING_NOTICE, compiled_loop_cached, run_filter
         from imucal.io.reference import read_reference
         from imucal.io.states import write_states, write_summary
 
@@ -506,6 +506,8 @@ def _estimate_step(
         reference = None if mechanism.reference is None else read_reference(mechanism.reference)
         label = "KF1" if filter_cfg.estimate_vectors else "KF2"
         progress(f"estimate: {label}, {inputs.t_ns.size} steps ...")
+        if not compiled_loop_cached():
+            progress(f"estimate: {COMPILING_NOTICE}")
         result = run_filter(
             mechanism, inputs.units, inputs.t_ns, filter_cfg, progress=_FilterProgress(progress)
         )

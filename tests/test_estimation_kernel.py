@@ -335,3 +335,25 @@ def test_progress_is_reported_as_by_the_reference(moving_run: PendulumRun) -> No
     run_filter_reference(mech, inputs, t_ns, FilterSettings(), progress=seen[1].append)
     assert seen[0] == seen[1]
     assert len(seen[0]) > 50
+
+
+def test_cache_probe_follows_the_kernel_source(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import os
+
+    import imucal.estimation.run as run_module
+
+    # the package folder's layout: a kernel source and numba's __pycache__ beside it
+    fake = tmp_path / "estimation"
+    (fake / "__pycache__").mkdir(parents=True)
+    (fake / "kernel.py").write_text("# source\n")
+    monkeypatch.setattr(run_module, "__file__", str(fake / "run.py"))
+    assert not run_module.compiled_loop_cached()
+    index = fake / "__pycache__" / "kernel.run_steps-1178.py311.nbi"
+    index.write_bytes(b"")
+    assert run_module.compiled_loop_cached()
+    # a kernel source newer than the index: numba will compile again
+    later = index.stat().st_mtime + 10
+    os.utime(fake / "kernel.py", (later, later))
+    assert not run_module.compiled_loop_cached()

@@ -11,6 +11,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 import numpy.typing as npt
@@ -960,6 +961,31 @@ def run_filter(
     """
     with single_threaded_blas():
         return _run(mechanism, inputs, t_ns, settings, progress, covariance_observer)
+
+
+def compiled_loop_cached() -> bool:
+    """Whether numba's disk cache next to :mod:`kernel` holds the compiled filter loop.
+
+    The first run on a machine compiles it (about a minute); later runs load it in about
+    a second. For telling the user before a run; best effort: ``False`` when the cache
+    sits elsewhere (numba's user-wide cache for a read-only install) or is older than
+    the kernel's source.
+    """
+    source = Path(__file__).with_name("kernel.py")
+    try:
+        built = source.stat().st_mtime
+        return any(
+            index.stat().st_mtime >= built
+            for index in source.with_name("__pycache__").glob("kernel.run_steps-*.nbi")
+        )
+    except OSError:
+        return False
+
+
+#: Told before a run when :func:`compiled_loop_cached` is false.
+COMPILING_NOTICE = (
+    "compiling the filter's loop for this machine (first run only, about a minute) ..."
+)
 
 
 def run_filter_reference(
