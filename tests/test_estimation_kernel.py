@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
+from test_estimation_filter_errors import inputs_of
 from test_estimation_filter_jacobians import random_state, rest_inputs, tree_mechanism
 
 from imucal.estimation import kernel
@@ -25,9 +26,7 @@ from imucal.estimation.run import (
     FilterDivergedError,
     FilterModel,
     FilterSettings,
-    UnitInput,
     build_model,
-    noise_from_error_model,
     run_filter,
     run_filter_reference,
 )
@@ -44,20 +43,7 @@ NAMES = ("r", "v", "ba", "att", "bg", "u")
 
 
 def pendulum(run: PendulumRun, count: int | None = None) -> tuple[Mechanism, dict, np.ndarray]:
-    mech = parse_mechanism(run.mechanism, base_dir=Path("/nonexistent"))
-    accel = noise_from_error_model(run.config.accel_model)
-    gyro = noise_from_error_model(run.config.gyro_model)
-    cut = slice(0, count)
-    inputs = {
-        u: UnitInput(
-            accel_m_s2=log.accel[cut].copy(),
-            gyro_rad_s=None if log.gyro is None else log.gyro[cut],
-            accel_noise=accel,
-            gyro_noise=gyro,
-        )
-        for u, log in run.logs.items()
-    }
-    return mech, inputs, run.logs["imu0"].t_ns[cut]
+    return inputs_of(run, count)
 
 
 @pytest.fixture(scope="module")
