@@ -2,9 +2,7 @@
 
 from __future__ import annotations
 
-import importlib
 import time
-from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -30,19 +28,6 @@ class _Taus(click.ParamType):
         if not taus or any(t <= 0 for t in taus):
             self.fail(f"taus must be positive seconds, got {value!r}")
         return taus
-
-
-def _prepare(plot: bool) -> None:
-    """Load the analysis' modules (scipy; matplotlib for a plot) and compiled loops (numba).
-
-    About two seconds of start-up, mostly single-threaded Python; :func:`allan` runs it on
-    a second thread while the first log is read (pyarrow's decoding and numpy's copies
-    release the GIL).
-    """
-    analysis = importlib.import_module("imucal.noise.analysis")
-    analysis.load_kernels()
-    if plot:
-        importlib.import_module("imucal.plots.allan")
 
 
 def _targets(
@@ -124,6 +109,9 @@ def allan(
     from imucal.io.atomic import atomic_open, check_writable
     from imucal.io.logs import unit_name_from_path
     from imucal.io.readers import read_log
+    from imucal.noise.analysis import analyse_log
+    from imucal.noise.export import kalibr_text
+    from imucal.noise.files import write_noise
 
     if unit is not None and len(logs) > 1:
         raise click.UsageError("--unit names the unit of a single log; give one LOG with it")
@@ -141,35 +129,23 @@ def allan(
             check_writable(target, force=force)
     kwargs = read_kwargs(**options)
     analyses = []
-    with ThreadPoolExecutor(max_workers=1) as pool:
-        ready: Future[None] | None = pool.submit(_prepare, plot is not None)
-        for path, name in zip(logs, names, strict=True):
-            started = time.perf_counter()
-            progress(f"reading {path} ...")
-            log = read_log(path, unit=name, **kwargs)
-            progress(
-                f"{name}: {log.n_samples} samples, {log.duration_s:.1f} s at {log.rate_hz:.4g} Hz"
-            )
-            if ready is not None:
-                ready.result()  # re-raises whatever failed there
-                ready = None
-            from imucal.noise.analysis import analyse_log
-
-            analysis = analyse_log(
-                log,
-                taus=taus,
-                per_decade=per_decade,
-                allow_gaps=kwargs["allow_gaps"],
-                max_interval_factor=kwargs["max_interval_factor"],
-                progress=progress,
-            )
-            for note in analysis.notes:
-                progress(f"{name}: {note}")
-            progress(f"{name}: done in {time.perf_counter() - started:.1f} s")
-            analyses.append(analysis)
-    from imucal.noise.export import kalibr_text
-    from imucal.noise.files import write_noise
-
+    for path, name in zip(logs, names, strict=True):
+        started = time.perf_counter()
+        progress(f"reading {path} ...")
+        log = read_log(path, unit=name, **kwargs)
+        progress(f"{name}: {log.n_samples} samples, {log.duration_s:.1f} s at {log.rate_hz:.4g} Hz")
+        analysis = analyse_log(
+            log,
+            taus=taus,
+            per_decade=per_decade,
+            allow_gaps=kwargs["allow_gaps"],
+            max_interval_factor=kwargs["max_interval_factor"],
+            progress=progress,
+        )
+        for note in analysis.notes:
+            progress(f"{name}: {note}")
+        progress(f"{name}: done in {time.perf_counter() - started:.1f} s")
+        analyses.append(analysis)
     kalibr_texts = [
         None if target is None else kalibr_text(analysis, rostopic=rostopic)
         for analysis, target in zip(analyses, kalibr_paths, strict=True)
