@@ -341,7 +341,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     header = (
         f"{'case':<18}{'states':>7}{'rows':>6}{'us/step':>9}{'steps/s':>9}{'x real':>8}"
-        f"{'dense us':>10}{'speedup':>9}{'cost vs first':>15}"
+        f"{'dense us':>10}{'speedup':>9}{'cost vs first':>15}{'per m n^2 vs first':>20}"
     )
     print(header)
     cases: list[tuple[str, Mechanism, dict[str, UnitInput], np.ndarray]] = [
@@ -350,16 +350,21 @@ def main(argv: list[str] | None = None) -> int:
     for bodies in [int(x) for x in args.chains.split(",") if x]:
         mc, ic, tc, _ = chain_case(bodies, max(10.0, 1.5 * args.steps / 100.0))
         cases.append((f"chain {bodies} bodies", mc, ic, tc))
-    first = None
+    # the exact EKF's covariance is dense (bodies correlate through the joints), so the
+    # update costs O(m n^2); the last column divides that out: constant = O(m n^2) growth
+    first: float | None = None
+    first_mn2 = 1.0
     for label, mc, ic, tc in cases:
         print(f"timing {label} ...", file=sys.stderr)
         ours, base, n, m = interleaved(
             mc, ic, tc, FilterSettings(), args.steps, args.baseline_steps, args.repeats
         )
-        first = ours if first is None else first
+        if first is None:
+            first, first_mn2 = ours, float(m * n * n)
+        per_mn2 = (ours / (m * n * n)) / (first / first_mn2)
         print(
             f"{label:<18}{n:>7}{m:>6}{ours * 1e6:>9.0f}{1 / ours:>9.0f}{0.01 / ours:>8.0f}"
-            f"{base * 1e6:>10.0f}{base / ours:>9.2f}{ours / first:>15.2f}"
+            f"{base * 1e6:>10.0f}{base / ours:>9.2f}{ours / first:>15.2f}{per_mn2:>20.2f}"
         )
     print(f"load average after: {os.getloadavg()}")
     return 0
