@@ -229,6 +229,28 @@ def test_single_update_and_prediction_far_from_rest(misaligned: bool, seed: int)
         assert_close(got, want, f"predicted {name}")
 
 
+def test_triangular_substitutions_match_dense_solves() -> None:
+    """Forward, back and combined substitution against numpy.linalg.solve; the upper
+    triangle of the factor holds garbage, which the substitutions must not read."""
+    rng = np.random.default_rng(5)
+    m, q = 34, 61
+    a = rng.standard_normal((m, m))
+    s = a @ a.T + m * np.eye(m)
+    low = np.linalg.cholesky(s).astype(np.float64)
+    chol = (low + np.triu(np.full((m, m), 7.0), 1)).astype(np.float64)
+    rhs = rng.standard_normal((m, q))
+    acc = np.empty(q)
+    got = rhs.copy()
+    kernel._forward_solve(chol, got, acc)
+    np.testing.assert_allclose(got, np.linalg.solve(low, rhs), rtol=1e-12, atol=1e-14)
+    got = rhs.copy()
+    kernel._back_solve(chol, got, acc)
+    np.testing.assert_allclose(got, np.linalg.solve(low.T, rhs), rtol=1e-12, atol=1e-14)
+    got = rhs.copy()
+    kernel._cholesky_solve(chol, got)
+    np.testing.assert_allclose(got, np.linalg.solve(s, rhs), rtol=1e-10, atol=1e-14)
+
+
 def test_orthonormalisation_matches_quaternion_round_trip() -> None:
     """All four branches of Shepperd's method (trace, x, y, z pivot) on non-orthonormal
     matrices."""

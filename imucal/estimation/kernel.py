@@ -15,12 +15,14 @@ Where the reference multiplies dense matrices, the kernel exploits their structu
   model), so ``U = H P`` and ``S = U Hᵀ`` are sparse sums over those columns;
 - E = F − I is a list of (row, column) entries (``e_row``/``e_col``), so ``E P`` and
   ``(F P) Eᵀ`` cost a few hundred row operations;
-- the triangular solves for Kᵀ = S⁻¹ U are blocked: substitution (loops over
-  contiguous rows) inside diagonal blocks, the off-diagonal blocks through BLAS;
+- with S = L Lᵀ, Kᵀ = S⁻¹ U is W = L⁻¹ U (forward substitution) then Kᵀ = L⁻ᵀ W (back
+  substitution), and S Kᵀ = L W; S⁻¹ ν goes through its own two vector substitutions;
 - the expanded Joseph form ``P − K U − (K U)ᵀ + K S Kᵀ``, symmetrised as in the
   reference, is evaluated as ``sym(P + K (S Kᵀ − 2 U))``: the same expression after the
   symmetrisation, for any K, with one n × m × n product (BLAS, through numpy.dot)
-  instead of two.
+  instead of two;
+- the work arrays of the update and the prediction are allocated once per
+  :func:`run_steps` call (:class:`UpdateWork`, :class:`PredictWork`), not per step.
 
 The module imports numba at import time; :mod:`run` imports it lazily, inside the filter
 loop, so that ``import imucal`` does not load numba. Compiled code is cached on disk
@@ -688,51 +690,116 @@ def _inject(
                 u[j, q] += acc
 
 
-#: Rows per diagonal block of the triangular solves (see :func:`_cholesky_solve`).
-SOLVE_BLOCK = 16
-
-
 @numba.njit(cache=True)
-def _cholesky_solve(chol: FloatArray, rhs: FloatArray) -> None:
-    """rhs ← S⁻¹ rhs for S = L Lᵀ (L lower triangular): forward then back substitution.
+def _forward_solve(chol: FloatArray, rhs: FloatArray, acc: FloatArray) -> None:
+    """rhs ← L⁻¹ rhs (L lower triangular): forward substitution.
 
-    Blocked: substitution inside diagonal blocks of ``SOLVE_BLOCK`` rows, the products
-    with the off-diagonal blocks (most of the work for larger models) through BLAS.
+    Row by row into the accumulator ``acc`` (a separate array, so that the compiler
+    vectorises the inner loop over the contiguous row without aliasing checks).
 
     Parameters
     ----------
     chol
         Shape (m, m), L (upper triangle ignored).
     rhs
-        Shape (m, q), right-hand sides, overwritten with the solution.
+        Shape (m, q), C-contiguous right-hand sides, overwritten with the solution.
+    acc
+        Shape (q,), work array.
     """
     m = chol.shape[0]
     width = rhs.shape[1]
-    starts = np.arange(0, m, SOLVE_BLOCK)
-    for b0 in starts:
-        b1 = min(b0 + SOLVE_BLOCK, m)
-        if b0 > 0:
-            rhs[b0:b1] -= np.dot(np.ascontiguousarray(chol[b0:b1, :b0]), rhs[:b0])
-        for i in range(b0, b1):
-            for k in range(b0, i):
-                f = chol[i, k]
-                for j in range(width):
-                    rhs[i, j] -= f * rhs[k, j]
-            d = chol[i, i]
+    for i in range(m):
+        for j in range(width):
+            acc[j] = rhs[i, j]
+        for k in range(i):
+            f = chol[i, k]
             for j in range(width):
-                rhs[i, j] /= d
-    for b0 in starts[::-1]:
-        b1 = min(b0 + SOLVE_BLOCK, m)
-        if b1 < m:
-            rhs[b0:b1] -= np.dot(np.ascontiguousarray(chol[b1:, b0:b1].T), rhs[b1:])
-        for i in range(b1 - 1, b0 - 1, -1):
-            for k in range(i + 1, b1):
-                f = chol[k, i]
-                for j in range(width):
-                    rhs[i, j] -= f * rhs[k, j]
-            d = chol[i, i]
+                acc[j] -= f * rhs[k, j]
+        d = chol[i, i]
+        for j in range(width):
+            rhs[i, j] = acc[j] / d
+
+
+@numba.njit(cache=True)
+def _back_solve(chol: FloatArray, rhs: FloatArray, acc: FloatArray) -> None:
+    """rhs ← L⁻ᵀ rhs (L lower triangular): back substitution, as :func:`_forward_solve`."""
+    m = chol.shape[0]
+    width = rhs.shape[1]
+    for i in range(m - 1, -1, -1):
+        for j in range(width):
+            acc[j] = rhs[i, j]
+        for k in range(i + 1, m):
+            f = chol[k, i]
             for j in range(width):
-                rhs[i, j] /= d
+                acc[j] -= f * rhs[k, j]
+        d = chol[i, i]
+        for j in range(width):
+            rhs[i, j] = acc[j] / d
+
+
+@numba.njit(cache=True)
+def _cholesky_solve(chol: FloatArray, rhs: FloatArray) -> None:
+    """rhs ← S⁻¹ rhs for S = L Lᵀ (L lower triangular): forward then back substitution.
+
+    Parameters
+    ----------
+    chol
+        Shape (m, m), L (upper triangle ignored).
+    rhs
+        Shape (m, q), C-contiguous right-hand sides, overwritten with the solution.
+    """
+    acc = np.empty(rhs.shape[1])
+    _forward_solve(chol, rhs, acc)
+    _back_solve(chol, rhs, acc)
+
+
+class UpdateWork(NamedTuple):
+    """Work arrays of one update (:func:`update_work`), reused from step to step.
+
+    Shapes: ``h``, ``solved`` (m,); ``hmat``, ``umat``, ``kt``, ``vmat`` (m, n);
+    ``vals`` (len(flat_index),); ``ut`` (n, m); ``st``, ``rmat``, ``chol`` (m, m);
+    ``hbg_t`` (len(bg_cols), m); ``dx``, ``acc`` (n,); ``x`` (n, n). The upper triangle of
+    ``chol`` stays zero (the Cholesky factorisation writes only the lower one).
+    """
+
+    h: FloatArray
+    hmat: FloatArray
+    vals: FloatArray
+    umat: FloatArray
+    ut: FloatArray
+    st: FloatArray
+    hbg_t: FloatArray
+    rmat: FloatArray
+    chol: FloatArray
+    kt: FloatArray
+    solved: FloatArray
+    vmat: FloatArray
+    dx: FloatArray
+    acc: FloatArray
+    x: FloatArray
+
+
+@numba.njit(cache=True)
+def update_work(km: KernelModel) -> UpdateWork:
+    """Allocate the work arrays of :func:`update_into` for the model's sizes."""
+    n, m = km.n, km.m
+    return UpdateWork(
+        np.zeros(m),
+        np.zeros((m, n)),
+        np.zeros(km.flat_index.shape[0]),
+        np.zeros((m, n)),
+        np.zeros((n, m)),
+        np.zeros((m, m)),
+        np.zeros((km.bg_cols.shape[0], m)),
+        np.zeros((m, m)),
+        np.zeros((m, m)),
+        np.zeros((m, n)),
+        np.zeros(m),
+        np.zeros((m, n)),
+        np.zeros(n),
+        np.zeros(n),
+        np.zeros((n, n)),
+    )
 
 
 @numba.njit(cache=True)
@@ -779,18 +846,45 @@ def update_into(
     -------
     The NIS νᵀ S⁻¹ ν, ``nan`` when S is not positive definite (state not corrected).
     """
+    work = update_work(km)
+    return update_work_into(
+        km, r, v, ba, att, bg, u, p, gyro, gyro_jac, adaptive, p_new, innovation, s, mu, work
+    )
+
+
+@numba.njit(cache=True)
+def update_work_into(
+    km: KernelModel,
+    r: FloatArray,
+    v: FloatArray,
+    ba: FloatArray,
+    att: FloatArray,
+    bg: FloatArray,
+    u: FloatArray,
+    p: FloatArray,
+    gyro: FloatArray,
+    gyro_jac: FloatArray,
+    adaptive: int,
+    p_new: FloatArray,
+    innovation: FloatArray,
+    s: FloatArray,
+    mu: FloatArray,
+    work: UpdateWork,
+) -> float:
+    """:func:`update_into` with its work arrays ``work`` (from :func:`update_work`)."""
     n, m = km.n, km.m
-    h = np.empty(m)
-    hmat = np.empty((m, n))
-    vals = np.empty(km.flat_index.shape[0])
-    evaluate_into(km, r, v, att, bg, u, gyro, gyro_jac, h, hmat, vals)
+    h = work.h
+    hmat = work.hmat
+    evaluate_into(km, r, v, att, bg, u, gyro, gyro_jac, h, hmat, work.vals)
     for i in range(m):
         innovation[i] = -h[i]
     hp = km.h_ptr
     hc = km.h_cols
     # U = H P over the non-zeros of each row of H
-    umat = np.zeros((m, n))
+    umat = work.umat
     for i in range(m):
+        for j in range(n):
+            umat[i, j] = 0.0
         for e in range(hp[i], hp[i + 1]):
             col = hc[e]
             a = hmat[i, col]
@@ -798,20 +892,28 @@ def update_into(
                 umat[i, j] += a * p[col, j]
     # S = U Hᵀ + R, R = diag(row_var) + H_bω Σ_ω H_bωᵀ; (U Hᵀ)ᵀ row by row from the
     # non-zeros of H and the rows of Uᵀ (contiguous)
-    ut = np.ascontiguousarray(umat.T)
-    st = np.zeros((m, m))
+    ut = work.ut
+    for i in range(m):
+        for j in range(n):
+            ut[j, i] = umat[i, j]
+    st = work.st
     for j in range(m):
+        for i in range(m):
+            st[j, i] = 0.0
         for e in range(hp[j], hp[j + 1]):
             col = hc[e]
             f = hmat[j, col]
             for i in range(m):
                 st[j, i] += f * ut[col, i]
     nbg = km.bg_cols.shape[0]
-    hbg_t = np.empty((nbg, m))
+    hbg_t = work.hbg_t
     for q in range(nbg):
         for i in range(m):
             hbg_t[q, i] = hmat[i, km.bg_cols[q]]
-    rmat = np.zeros((m, m))
+    rmat = work.rmat
+    for i in range(m):
+        for j in range(m):
+            rmat[i, j] = 0.0
     for i in range(m):
         for q in range(nbg):
             # only the rows that involve a gyro bias (the velocity rows) contribute
@@ -868,8 +970,8 @@ def update_into(
                             col = km.adapt_cols[e]
                             acc += hmat[i, col] * hmat[j, col]
                         s[i, j] += f * acc
-    # Cholesky S = L Lᵀ
-    chol = np.zeros((m, m))
+    # Cholesky S = L Lᵀ (the upper triangle of chol is never read)
+    chol = work.chol
     for j in range(m):
         for i in range(j, m):
             acc = s[i, j]
@@ -881,44 +983,77 @@ def update_into(
                 chol[j, j] = math.sqrt(acc)
             else:
                 chol[i, j] = acc / chol[j, j]
-    # one pair of triangular solves for Kᵀ = S⁻¹ U and S⁻¹ ν
-    rhs = np.empty((m, n + 1))
+    # S⁻¹ ν (NIS and correction): one vector through both substitutions
+    solved = work.solved
     for i in range(m):
-        for j in range(n):
-            rhs[i, j] = umat[i, j]
-        rhs[i, n] = innovation[i]
-    _cholesky_solve(chol, rhs)
+        acc = innovation[i]
+        for k in range(i):
+            acc -= chol[i, k] * solved[k]
+        solved[i] = acc / chol[i, i]
+    for i in range(m - 1, -1, -1):
+        acc = solved[i]
+        for k in range(i + 1, m):
+            acc -= chol[k, i] * solved[k]
+        solved[i] = acc / chol[i, i]
     nis = 0.0
     for i in range(m):
-        nis += innovation[i] * rhs[i, n]
-    dx = np.zeros(n)
+        nis += innovation[i] * solved[i]
+    dx = work.dx
+    dx[:] = 0.0
     for i in range(m):
-        f = rhs[i, n]
+        f = solved[i]
         for j in range(n):
             dx[j] += umat[i, j] * f
     _inject(km, r, v, ba, att, bg, u, dx)
-    # expanded Joseph form P − K U − (K U)ᵀ + K S Kᵀ with K = rhs[:, :n]ᵀ, symmetrised.
-    # After the symmetrisation it equals P + sym(K (S Kᵀ − 2 U)) for any K (the two terms
-    # in K U combine), which takes one n × m × n product instead of two; the dense
-    # products go to BLAS (numpy.dot), several times faster than loops at these sizes.
-    kt = np.ascontiguousarray(rhs[:, :n])
-    vmat = np.dot(s, kt)
+    # Kᵀ = S⁻¹ U = L⁻ᵀ W with W = L⁻¹ U; then S Kᵀ = L Lᵀ Kᵀ = L W, with vmat = S Kᵀ − 2 U.
+    # L W through BLAS (numpy.dot; the upper triangle of chol is zero): several times
+    # faster per multiplication than loops at these sizes, so the dense product beats a
+    # triangular loop of half the multiplications.
+    kt = work.kt
+    kt[:, :] = umat
+    _forward_solve(chol, kt, work.acc)
+    vmat = work.vmat
+    np.dot(chol, kt, vmat)
     for i in range(m):
         for j in range(n):
             vmat[i, j] -= 2.0 * umat[i, j]
-    x = np.dot(kt.T, vmat)
-    for i in range(n):
-        for j in range(n):
-            x[i, j] += p_new[i, j]
+    _back_solve(chol, kt, work.acc)
+    # expanded Joseph form P − K U − (K U)ᵀ + K S Kᵀ with K = ktᵀ, symmetrised. After the
+    # symmetrisation it equals P + sym(K (S Kᵀ − 2 U)) for any K (the two terms in K U
+    # combine), which takes one n × m × n product (BLAS, through numpy.dot) instead of two.
+    x = work.x
+    np.dot(kt.T, vmat, x)
     for i in range(n):
         for j in range(i, n):
-            val = (x[i, j] + x[j, i]) * 0.5
+            val = ((x[i, j] + p_new[i, j]) + (x[j, i] + p_new[j, i])) * 0.5
             p_new[i, j] = val
             p_new[j, i] = val
     return nis
 
 
 # ------------------------------------------------------------------------------ prediction
+
+
+class PredictWork(NamedTuple):
+    """Work arrays of one prediction (:func:`predict_work`), reused from step to step.
+
+    Shapes: ``e_val`` (ne,); ``ep``, ``me_t`` (core, n); ``mt`` (core, n), the columns
+    ``first … core − 1`` of M transposed (rows below ``first`` unused).
+    """
+
+    e_val: FloatArray
+    ep: FloatArray
+    mt: FloatArray
+    me_t: FloatArray
+
+
+@numba.njit(cache=True)
+def predict_work(km: KernelModel) -> PredictWork:
+    """Allocate the work arrays of :func:`predict_into` for the model's sizes."""
+    n, core = km.n, km.core
+    return PredictWork(
+        np.zeros(km.e_row.shape[0]), np.zeros((core, n)), np.zeros((core, n)), np.zeros((core, n))
+    )
 
 
 @numba.njit(cache=True)
@@ -949,6 +1084,24 @@ def predict_into(
     dt
         Step, s.
     """
+    predict_work_into(km, r, v, ba, att, bg, p, accel_body, gyro, dt, predict_work(km))
+
+
+@numba.njit(cache=True)
+def predict_work_into(
+    km: KernelModel,
+    r: FloatArray,
+    v: FloatArray,
+    ba: FloatArray,
+    att: FloatArray,
+    bg: FloatArray,
+    p: FloatArray,
+    accel_body: FloatArray,
+    gyro: FloatArray,
+    dt: float,
+    work: PredictWork,
+) -> None:
+    """:func:`predict_into` with its work arrays ``work`` (from :func:`predict_work`)."""
     nu, nb, n, core = km.nu, km.nb, km.n, km.core
     ub = km.unit_body
     ident = km.identity_alignment
@@ -995,7 +1148,7 @@ def predict_into(
         for q in range(3):
             phi_g[b, q] = math.exp(-km.gyro_beta[b, q] * dt)
     # Jacobian blocks (E = F − I), in the order of ProcessModel.e_index
-    e_val = np.empty(km.e_row.shape[0])
+    e_val = work.e_val
     pos = 0
     for _ in range(3 * nu):
         e_val[pos] = dt
@@ -1093,7 +1246,8 @@ def predict_into(
             bg[b, q] = bg[b, q] * phi_g[b, q]
     # P⁻ = F P Fᵀ + Q with F = I + E: M = P + E P[first:core], M += M[:, first:core] Eᵀ
     ne = e_val.shape[0]
-    ep = np.zeros((core, n))
+    ep = work.ep
+    ep[:, :] = 0.0
     for e in range(ne):
         row = km.e_row[e]
         col = km.e_col[e]
@@ -1103,9 +1257,15 @@ def predict_into(
     for i in range(core):
         for j in range(n):
             p[i, j] += ep[i, j]
-    # (M[:, first:core] Eᵀ)ᵀ = E M[:, first:core]ᵀ as row operations on Mᵀ
-    mt = np.ascontiguousarray(p.T)
-    me_t = np.zeros((core, n))
+    # (M[:, first:core] Eᵀ)ᵀ = E M[:, first:core]ᵀ as row operations on Mᵀ (E reads only
+    # the columns first … core − 1 of M, so only those are transposed)
+    first = 3 * nu
+    mt = work.mt
+    for j in range(n):
+        for i in range(first, core):
+            mt[i, j] = p[j, i]
+    me_t = work.me_t
+    me_t[:, :] = 0.0
     for e in range(ne):
         row = km.e_row[e]
         col = km.e_col[e]
@@ -1257,11 +1417,29 @@ def run_steps(
     k_total = gyro.shape[0]
     p_new = np.empty((n, n))
     mu = np.empty(km.adapt_trnn.shape[0])
+    # work arrays allocated once per call, not per step
+    u_work = update_work(km)
+    p_work = predict_work(km)
     window_sum = status[0]
     status[1] = 0.0
     for k in range(k0, k1):
-        nis = update_into(
-            km, r, v, ba, att, bg, u, p, gyro[k], gyro_jac[k], adaptive, p_new, innovation, s, mu
+        nis = update_work_into(
+            km,
+            r,
+            v,
+            ba,
+            att,
+            bg,
+            u,
+            p,
+            gyro[k],
+            gyro_jac[k],
+            adaptive,
+            p_new,
+            innovation,
+            s,
+            mu,
+            u_work,
         )
         finite = True
         for i in range(r.shape[0]):
@@ -1288,7 +1466,7 @@ def run_steps(
         rec_u[k] = u
         rec_nis[k] = nis
         if k + 1 < k_total:
-            predict_into(km, r, v, ba, att, bg, p, accel_mid[k], gyro_mid[k], dt[k])
+            predict_work_into(km, r, v, ba, att, bg, p, accel_mid[k], gyro_mid[k], dt[k], p_work)
             if k % 1000 == 999:
                 _orthonormalise(att)
     status[0] = window_sum
