@@ -205,7 +205,10 @@ def test_single_update_and_prediction_far_from_rest(misaligned: bool, seed: int)
         innovation = np.empty(m)
         s = np.empty((m, m))
         mu = np.empty(len(model.observations.adapt_bodies))
-        nis = kernel.update_into(km, *arrays, p.copy(), gyro, gyro_jac, 1, p_new, innovation, s, mu)
+        work = kernel.update_work(km)
+        nis = kernel.update_into(
+            km, *arrays, p.copy(), gyro, gyro_jac, 1, p_new, innovation, s, mu, work
+        )
     assert np.all(res.mu >= 0) and np.any(res.mu > 0)
     assert_close(mu, res.mu, "μ")
     assert_close(innovation, res.innovation, "ν")
@@ -223,7 +226,7 @@ def test_single_update_and_prediction_far_from_rest(misaligned: bool, seed: int)
     new_state, terms = step(model.process, ref_state, accel, fast, dt)
     want_p = propagate_covariance(model.process, model.noise, p_prior, terms)
     got_p = p_new.copy()
-    kernel.predict_into(km, *arrays[:5], got_p, accel, fast, dt)
+    kernel.predict_into(km, *arrays[:5], got_p, accel, fast, dt, kernel.predict_work(km))
     assert_cov_close(got_p, want_p, "predicted P")
     for got, want, name in zip(arrays[:5], state_arrays(new_state)[:5], NAMES[:5], strict=True):
         assert_close(got, want, f"predicted {name}")
@@ -247,7 +250,8 @@ def test_triangular_substitutions_match_dense_solves() -> None:
     kernel._back_solve(chol, got, acc)
     np.testing.assert_allclose(got, np.linalg.solve(low.T, rhs), rtol=1e-12, atol=1e-14)
     got = rhs.copy()
-    kernel._cholesky_solve(chol, got)
+    kernel._forward_solve(chol, got, acc)
+    kernel._back_solve(chol, got, acc)
     np.testing.assert_allclose(got, np.linalg.solve(s, rhs), rtol=1e-10, atol=1e-14)
 
 

@@ -737,22 +737,6 @@ def _back_solve(chol: FloatArray, rhs: FloatArray, acc: FloatArray) -> None:
             rhs[i, j] = acc[j] / d
 
 
-@numba.njit(cache=True)
-def _cholesky_solve(chol: FloatArray, rhs: FloatArray) -> None:
-    """rhs ← S⁻¹ rhs for S = L Lᵀ (L lower triangular): forward then back substitution.
-
-    Parameters
-    ----------
-    chol
-        Shape (m, m), L (upper triangle ignored).
-    rhs
-        Shape (m, q), C-contiguous right-hand sides, overwritten with the solution.
-    """
-    acc = np.empty(rhs.shape[1])
-    _forward_solve(chol, rhs, acc)
-    _back_solve(chol, rhs, acc)
-
-
 class UpdateWork(NamedTuple):
     """Work arrays of one update (:func:`update_work`), reused from step to step.
 
@@ -819,6 +803,7 @@ def update_into(
     innovation: FloatArray,
     s: FloatArray,
     mu: FloatArray,
+    work: UpdateWork,
 ) -> float:
     """ekf.update: apply all constraints (state corrected in place), return the NIS.
 
@@ -841,37 +826,13 @@ def update_into(
         Shape (m,) and (m, m), out: ν and S (including the adapted Q_u).
     mu
         Shape (len(adapt_bodies),), out: the adapted factors.
+    work
+        Work arrays from :func:`update_work` (reused from step to step).
 
     Returns
     -------
     The NIS νᵀ S⁻¹ ν, ``nan`` when S is not positive definite (state not corrected).
     """
-    work = update_work(km)
-    return update_work_into(
-        km, r, v, ba, att, bg, u, p, gyro, gyro_jac, adaptive, p_new, innovation, s, mu, work
-    )
-
-
-@numba.njit(cache=True)
-def update_work_into(
-    km: KernelModel,
-    r: FloatArray,
-    v: FloatArray,
-    ba: FloatArray,
-    att: FloatArray,
-    bg: FloatArray,
-    u: FloatArray,
-    p: FloatArray,
-    gyro: FloatArray,
-    gyro_jac: FloatArray,
-    adaptive: int,
-    p_new: FloatArray,
-    innovation: FloatArray,
-    s: FloatArray,
-    mu: FloatArray,
-    work: UpdateWork,
-) -> float:
-    """:func:`update_into` with its work arrays ``work`` (from :func:`update_work`)."""
     n, m = km.n, km.m
     h = work.h
     hmat = work.hmat
@@ -1068,6 +1029,7 @@ def predict_into(
     accel_body: FloatArray,
     gyro: FloatArray,
     dt: float,
+    work: PredictWork,
 ) -> None:
     """process.step and process.propagate_covariance, in place (u is constant).
 
@@ -1083,25 +1045,9 @@ def predict_into(
         Shape (nu, 3) / (nb, 3), the step's inputs (means of both ends).
     dt
         Step, s.
+    work
+        Work arrays from :func:`predict_work` (reused from step to step).
     """
-    predict_work_into(km, r, v, ba, att, bg, p, accel_body, gyro, dt, predict_work(km))
-
-
-@numba.njit(cache=True)
-def predict_work_into(
-    km: KernelModel,
-    r: FloatArray,
-    v: FloatArray,
-    ba: FloatArray,
-    att: FloatArray,
-    bg: FloatArray,
-    p: FloatArray,
-    accel_body: FloatArray,
-    gyro: FloatArray,
-    dt: float,
-    work: PredictWork,
-) -> None:
-    """:func:`predict_into` with its work arrays ``work`` (from :func:`predict_work`)."""
     nu, nb, n, core = km.nu, km.nb, km.n, km.core
     ub = km.unit_body
     ident = km.identity_alignment
@@ -1423,7 +1369,7 @@ def run_steps(
     window_sum = status[0]
     status[1] = 0.0
     for k in range(k0, k1):
-        nis = update_work_into(
+        nis = update_into(
             km,
             r,
             v,
@@ -1466,7 +1412,7 @@ def run_steps(
         rec_u[k] = u
         rec_nis[k] = nis
         if k + 1 < k_total:
-            predict_work_into(km, r, v, ba, att, bg, p, accel_mid[k], gyro_mid[k], dt[k], p_work)
+            predict_into(km, r, v, ba, att, bg, p, accel_mid[k], gyro_mid[k], dt[k], p_work)
             if k % 1000 == 999:
                 _orthonormalise(att)
     status[0] = window_sum
