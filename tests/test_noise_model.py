@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from imucal.noise.model import (
@@ -86,6 +86,8 @@ def _curve(tau: np.ndarray, dt: float, **p: float) -> np.ndarray:
     gm_ratio=st.floats(2.0, 10.0),
     tau_c=st.floats(30.0, 3000.0),
 )
+# once ran scipy's NNLS out of iterations (badly scaled columns)
+@example(n=0.0078125, k_ratio=0.75, gm_ratio=5.0, tau_c=2446.0)
 def test_exact_curve_recovered(n: float, k_ratio: float, gm_ratio: float, tau_c: float) -> None:
     """A noise-free model curve gives back its parameters (edf large)."""
     dt = 0.01

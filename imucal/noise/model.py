@@ -316,7 +316,14 @@ def _linear_start(
     a = problem.columns(names, tau_c)
     level = np.exp(problem.target)
     weight = 1.0 / (problem.scale * level)
-    coef, _ = nnls(a * weight[:, None], weight * level)
+    design = a * weight[:, None]
+    # The columns span many decades (quantization ~1/τ² against ramp ~τ²): scaled to
+    # unit norm (the same NNLS solution, coefficients rescaled) scipy's active-set
+    # solver converges instead of running out of iterations.
+    norms = np.linalg.norm(design, axis=0)
+    norms[norms == 0.0] = 1.0
+    scaled, _ = nnls(design / norms, weight * level, maxiter=50 * max(1, design.shape[1]))
+    coef = scaled / norms
     model = a @ coef
     chi2 = float(
         np.sum(((np.log(np.maximum(model, 1e-300)) - problem.target) / problem.scale) ** 2)
