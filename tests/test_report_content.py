@@ -184,18 +184,18 @@ def test_report_is_self_contained_and_embeds_every_figure(out_dir: Path) -> None
 def test_report_tables_show_the_files_numbers(out_dir: Path) -> None:
     cells = _parse(build_report(out_dir)).cells
     gyro_x = _row(cells, "gyroscope", "x")
-    assert gyro_x[2] == "1.500e-04"  # N, rad/s/√Hz
-    assert gyro_x[4] == f"{GYRO_N * 180 / math.pi * 60:.4g}" == "0.5157"  # °/√h
+    assert gyro_x[2] == "1.500e-04 rad/s/√Hz"  # N
+    assert gyro_x[4] == f"{GYRO_N * 180 / math.pi * 60:.4g} °/√h" == "0.5157 °/√h"
     assert gyro_x[5] == "—"  # B absent
-    assert gyro_x[8:10] == ["4.500e-05", "310"]  # GM σ, τc
+    assert gyro_x[8:10] == ["4.500e-05 rad/s", "310"]  # GM σ, τc
     accel_z = _row(cells, "accelerometer", "z")
-    assert accel_z[4] == "153"  # 1.5e-3 m/s²/√Hz = 153 µg/√Hz
-    assert accel_z[6] == "20.39"  # 2e-4 m/s² = 20.39 µg
-    accel = _row(cells, "imu0", "accelerometer")
+    assert accel_z[4] == "153 µg/√Hz"  # 1.5e-3 m/s²/√Hz
+    assert accel_z[6] == "20.39 µg"  # 2e-4 m/s²
+    accel = _row(cells, "imu0", "accel")
     assert accel[3] == "[1.01, 0.99, 1.02]"
     assert "0.2039 mg" in accel[5]
-    gyro = _row(cells, "imu0", "gyroscope")
-    assert gyro[5] == "0.05 °"
+    gyro = _row(cells, "imu0", "gyro")
+    assert gyro[5] == "0.05°"
     alignment = _row(cells, "rod1", "imu0")
     assert alignment[3] == "[10, -5, 2]"  # A = Rz(10°) Ry(-5°) Rx(2°)
     assert alignment[4:6] == ["[0.004, 0.005, 0.006]", "0.0321"]

@@ -2,15 +2,22 @@
 
 The page is made only from what the steps wrote (``noise/*.yaml``, ``calibration.yaml``,
 ``estimate/summary.yaml`` and the PNG figures beside them), so it describes skipped
-steps as faithfully as the ones that just ran. Sections:
+steps as faithfully as the ones that just ran. Every string taken from those files is
+plain text for the template (:mod:`imucal.report.html`), which escapes it; figures are
+embedded only from inside the output folder. Sections:
 
+0. the answers: three questions a user asks (is the sensor as good as its datasheet?
+   did the filter converge? how far can I trust the joint angles?), each with a
+   pass / doubt / fail mark against a stated threshold (:mod:`imucal.report.verdicts`);
 1. the run: status (with the failing step and why), the step table, the input layout;
-2. noise per unit and axis (SPEC §3 terms with 1σ, and in datasheet units), Allan figures;
+2. noise per unit and axis (the ``imucal.noise/1`` terms of ``docs/formats.md`` with
+   1σ, and in datasheet units), Allan figures;
 3. calibration per unit (bias, scale, non-orthogonality, residuals) and the alignments
    A_mn (Euler angles, 1σ, residual), figures;
-4. the estimate: errors against the reference (joint angles, unit positions and
-   velocities, body orientations), the joint vectors u (initial, final, 1σ, errors
-   against known vectors), the filter's consistency (NIS), notes, figures.
+4. the estimate: errors against what the summary says they are measured against (the
+   simulation's truth, or the encoders through the nominal geometry), the joint
+   vectors u (initial, final, 1σ, errors against known vectors), the filter's
+   consistency (NIS), notes, figures.
 """
 
 from __future__ import annotations
@@ -23,7 +30,24 @@ from typing import TYPE_CHECKING, Any
 from imucal.errors import ImucalError
 from imucal.io.atomic import atomic_open
 from imucal.io.yamlfile import read_yaml
-from imucal.report.html import bullet_list, esc, figure, number, page, table, vector
+from imucal.report.html import (
+    Banner,
+    Block,
+    Cell,
+    Details,
+    Heading,
+    Section,
+    Text,
+    bullets,
+    embed_figure,
+    note,
+    number,
+    page,
+    paragraph,
+    table,
+    vector,
+)
+from imucal.report.verdicts import answers_section, reference_label
 
 if TYPE_CHECKING:
     from imucal.pipeline import PipelineLayout, StepOutcome
@@ -31,6 +55,8 @@ if TYPE_CHECKING:
 G = 9.80665  # m/s² per g, for the datasheet columns
 RAD_TO_DEG = 180.0 / math.pi
 AXES = ("x", "y", "z")
+#: Longest note shown in the step table; the full text is in the step's own section.
+STEP_NOTE_CHARS = 160
 
 STEP_PURPOSE = {
     "allan": "Allan deviation and noise terms of a unit at rest (imucal allan)",
@@ -39,19 +65,23 @@ STEP_PURPOSE = {
 }
 
 CALIBRATION_FIGURES = (
-    ("static_intervals", "static intervals found by the detector"),
-    ("pose_residuals", "accelerometer residual | |a| − g | per pose, before and after"),
-    ("move_residuals", "gyroscope residual per move, before and after"),
-)
-
-ESTIMATE_FIGURES = (
-    ("joint_angles.png", "Joint angles: estimate and reference"),
-    ("angle_errors.png", "Joint angle errors against the reference"),
-    ("position_errors.png", "Unit position errors against the reference geometry"),
-    ("velocity_errors.png", "Unit velocity errors against the reference geometry"),
-    ("vectors.png", "Estimated joint vectors u over time"),
-    ("vector_errors.png", "Joint vector errors against the known vectors"),
-    ("biases.png", "Estimated accelerometer and gyroscope biases"),
+    (
+        "static_intervals",
+        "Where the detector found the unit at rest: raw accelerometer per axis (m/s², "
+        "as logged) over time, the static poses shaded green. Each pose is one "
+        "equation of the calibration; poses should cover many orientations.",
+    ),
+    (
+        "pose_residuals",
+        "Is the accelerometer calibrated? Per static pose, | |a| − g | in mg before "
+        "(raw) and after calibration; after should be near the sensor's noise.",
+    ),
+    (
+        "move_residuals",
+        "Is the gyroscope calibrated? Per move between poses, the angle between the "
+        "gravity direction predicted by integrating the rate and the one measured "
+        "at the next pose, degrees, before and after calibration.",
+    ),
 )
 
 
@@ -60,60 +90,103 @@ def _read(path: Path) -> dict[str, Any] | None:
     if not path.is_file():
         return None
     try:
-        return read_yaml(path)
+        data = read_yaml(path)
     except ImucalError:
         return None
+    return data if isinstance(data, dict) else None
+
+
+def _mapping(value: Any) -> Mapping[str, Any]:
+    """``value`` when it is a mapping, else an empty one (foreign files may hold anything)."""
+    return value if isinstance(value, Mapping) else {}
+
+
+def _items(value: Any) -> list[Any]:
+    return list(value) if isinstance(value, list | tuple) else []
+
+
+def _plain_name(name: Any) -> str | None:
+    """``name`` when it can be part of a file name (no folders, no leading dot), else None."""
+    text = str(name)
+    if not text or text.startswith(".") or Path(text).name != text or "\\" in text:
+        return None
+    return text
+
+
+def _short(text: str, limit: int = STEP_NOTE_CHARS) -> str:
+    text = " ".join(str(text).split())
+    return text if len(text) <= limit else text[: limit - 1].rstrip() + "…"
 
 
 # ------------------------------------------------------------------------------ run
 
 
+def _step_note(step: StepOutcome) -> str:
+    if step.message:
+        return _short(step.message, 2 * STEP_NOTE_CHARS)
+    if not step.notes:
+        return ""
+    first = _short(step.notes[0])
+    more = len(step.notes) - 1
+    return first + (f" (+{more} more note{'s' if more > 1 else ''} below)" if more else "")
+
+
 def _run_section(
     out_dir: Path, layout: PipelineLayout | None, steps: Sequence[StepOutcome] | None
-) -> str:
-    parts: list[str] = []
+) -> Section:
+    blocks: list[Block] = []
     if steps is not None:
         failed = [s for s in steps if s.status == "failed"]
         if failed:
-            parts.append(
-                '<div class="banner failed"><b>The pipeline failed at step '
-                f"{esc(failed[0].name)}.</b> {esc(failed[0].message or '')}<br>"
-                "The outputs of the steps before it are intact; the later steps did not "
-                "run, and any of their results shown below are from an earlier run.</div>"
+            blocks.append(
+                Banner(
+                    "failed",
+                    f"The pipeline failed at step {failed[0].name}.",
+                    failed[0].message or "",
+                    (
+                        "The outputs of the steps before it are intact; the later steps did "
+                        "not run, and any of their results shown below are from an earlier "
+                        "run.",
+                    ),
+                )
             )
         else:
-            parts.append(
-                '<div class="banner complete"><b>All steps succeeded</b> '
-                f"({sum(s.status == 'ran' for s in steps)} ran, "
-                f"{sum(s.status == 'skipped' for s in steps)} skipped because their inputs "
-                "had not changed).</div>"
+            blocks.append(
+                Banner(
+                    "complete",
+                    "All steps succeeded",
+                    f"({sum(s.status == 'ran' for s in steps)} ran, "
+                    f"{sum(s.status == 'skipped' for s in steps)} skipped because their "
+                    "inputs had not changed).",
+                )
             )
-    rows = []
-    where = [f"Output folder: <code>{esc(out_dir.resolve())}</code>."]
+    where: list[str | Text] = []
     if layout is not None:
-        where.insert(0, f"Input folder: <code>{esc(layout.root.resolve())}</code>.")
-    parts.append(f"<p>{' '.join(where)}</p>")
+        where += ["Input folder: ", Text(str(layout.root.resolve()), code=True), ". "]
+    where += ["Output folder: ", Text(str(out_dir.resolve()), code=True), "."]
+    blocks.append(paragraph(*where))
     if steps is not None:
+        rows: list[list[str | Cell]] = []
         for step in steps:
             kind = step.name.split(":")[0]
-            status = step.status.replace(" ", "-")
-            detail = step.message or "; ".join(step.notes)
+            outputs = ", ".join(step.outputs[:3]) + (" …" if len(step.outputs) > 3 else "")
             rows.append(
                 [
-                    esc(step.name),
-                    esc(STEP_PURPOSE.get(kind, "")),
-                    f'<span class="status-{status}">{esc(step.status)}</span>',
+                    step.name,
+                    STEP_PURPOSE.get(kind, ""),
+                    Cell(step.status, f"status-{step.status.replace(' ', '-')}"),
                     number(step.seconds, 3) if step.status == "ran" else "—",
-                    esc(", ".join(step.outputs[:4]) + (" …" if len(step.outputs) > 4 else "")),
-                    esc(detail),
+                    outputs,
+                    _step_note(step),
                 ]
             )
-        parts.append("<h3>Steps</h3>")
-        parts.append(
+        blocks.append(Heading("Steps"))
+        blocks.append(
             table(
                 ["step", "what", "status", "time [s]", "outputs", "notes / message"],
                 rows,
-                text_columns=6,
+                text_columns=2,
+                wrap_columns=(4, 5),
             )
         )
     if layout is not None:
@@ -127,8 +200,9 @@ def _run_section(
             items.append("mechanism/mechanism.yaml → estimate")
         if layout.true_vectors is not None:
             items.append("mechanism/truth.yaml → known joint vectors for the u errors")
-        parts.append("<h3>Input layout</h3>" + bullet_list(items))
-    return "<h2>1. The run</h2>\n" + "".join(parts)
+        blocks.append(Heading("Input layout"))
+        blocks += bullets(items)
+    return Section("1. The run", tuple(blocks))
 
 
 # ------------------------------------------------------------------------------ noise
@@ -138,12 +212,12 @@ _DATASHEET = {
     "gyroscope": (RAD_TO_DEG * 60.0, RAD_TO_DEG * 3600.0),  # rad/s/√Hz -> °/√h, rad/s -> °/h
     "accelerometer": (1e6 / G, 1e6 / G),  # m/s²/√Hz -> µg/√Hz, m/s² -> µg
 }
-
-NOISE_LEGEND = (
-    "Units: gyroscope N rad/s/√Hz, B and GM σ rad/s, K rad/s²/√Hz; accelerometer N "
-    "m/s²/√Hz, B and GM σ m/s², K m/s³/√Hz. Datasheet columns: gyroscope N in °/√h "
-    "(angle random walk) and B in °/h; accelerometer N in µg/√Hz and B in µg."
-)
+#: sensor -> the SI units of N, B and GM σ, K
+_SI_UNITS = {
+    "gyroscope": ("rad/s/√Hz", "rad/s", "rad/s²/√Hz"),
+    "accelerometer": ("m/s²/√Hz", "m/s²", "m/s³/√Hz"),
+}
+_DATASHEET_UNITS = {"gyroscope": ("°/√h", "°/h"), "accelerometer": ("µg/√Hz", "µg")}
 
 
 def _noise_rows(data: Mapping[str, Any]) -> tuple[list[list[str]], list[str]]:
@@ -154,56 +228,76 @@ def _noise_rows(data: Mapping[str, Any]) -> tuple[list[list[str]], list[str]]:
         if not isinstance(axes, Mapping):
             continue
         n_factor, b_factor = _DATASHEET[sensor]
+        n_unit, b_unit, k_unit = _SI_UNITS[sensor]
+        ds_n, ds_b = _DATASHEET_UNITS[sensor]
         for axis in AXES:
-            entry = axes.get(axis) or {}
-            gm = entry.get("gauss_markov") or {}
-            sigma = (entry.get("uncertainty") or {}).get("white_noise_density")
-            n = entry.get("white_noise_density")
-            b = entry.get("bias_instability")
+            entry = _mapping(axes.get(axis))
+            gm = _mapping(entry.get("gauss_markov"))
+            sigma = _mapping(entry.get("uncertainty")).get("white_noise_density")
+            n = _float(entry.get("white_noise_density"))
+            b = _float(entry.get("bias_instability"))
             rows.append(
                 [
-                    esc(sensor),
-                    esc(axis),
-                    number(n),
-                    number(sigma, 2),
-                    number(None if n is None else n * n_factor),
-                    number(b),
-                    number(None if b is None else b * b_factor),
-                    number(entry.get("random_walk")),
-                    number(gm.get("sigma")),
+                    sensor,
+                    axis,
+                    _with_unit(number(n), n_unit),
+                    _with_unit(number(sigma, 2), n_unit),
+                    _with_unit(number(None if n is None else n * n_factor), ds_n),
+                    _with_unit(number(b), b_unit),
+                    _with_unit(number(None if b is None else b * b_factor), ds_b),
+                    _with_unit(number(entry.get("random_walk")), k_unit),
+                    _with_unit(number(gm.get("sigma")), b_unit),
                     number(gm.get("tau_c")),
                 ]
             )
-            for term, why in (entry.get("absent") or {}).items():
+            for term, why in _mapping(entry.get("absent")).items():
                 absent.append(f"{sensor} {axis} {term}: {why}")
     return rows, absent
 
 
-def _noise_section(out_dir: Path, units: Sequence[str]) -> str:
-    parts: list[str] = [
-        "<p>Continuous-time noise terms (SPEC §3) fitted to the overlapping Allan "
-        "deviation: N white noise density (angle / velocity random walk), B bias "
-        "instability (IEEE-952 coefficient: Allan deviation floor = 0.664 B), K random "
-        "walk, and a first-order Gauss-Markov bias (σ stationary, τc correlation time). "
-        "— : the term is not supported by the data (reasons below each table).</p>",
-        f'<p class="note">{esc(NOISE_LEGEND)}</p>',
+def _with_unit(text: str, unit: str) -> str:
+    return text if text == "—" else f"{text} {unit}"
+
+
+def _float(value: Any) -> float | None:
+    try:
+        x = float(value)
+    except (TypeError, ValueError, OverflowError):
+        return None
+    return x if math.isfinite(x) else None
+
+
+def _noise_section(out_dir: Path, units: Sequence[str]) -> Section | None:
+    if not units:
+        return None
+    blocks: list[Block] = [
+        paragraph(
+            "Is each sensor as good as its datasheet? Continuous-time noise terms (the "
+            "imucal.noise/1 file of ",
+            Text("docs/formats.md", code=True),
+            ") fitted to the overlapping Allan deviation: N white noise density (angle / "
+            "velocity random walk), B bias instability (IEEE-952 coefficient: Allan "
+            "deviation floor = 0.664 B), K random walk, and a first-order Gauss-Markov "
+            "bias (σ stationary, τc correlation time). Every value carries its unit; the "
+            "datasheet columns give N and B in the units datasheets use. — : the term is "
+            "not supported by the data (the reasons are folded under each table).",
+        )
     ]
-    shown = 0
     for unit in units:
         data = _read(out_dir / "noise" / f"{unit}.yaml")
+        blocks.append(Heading(unit))
         if data is None:
-            parts.append(f'<h3>{esc(unit)}</h3><p class="note">No noise file.</p>')
+            blocks.append(note("No noise file."))
             continue
-        shown += 1
-        source = data.get("source") or {}
+        source = _mapping(data.get("source"))
         rows, absent = _noise_rows(data)
-        parts.append(f"<h3>{esc(unit)}</h3>")
-        parts.append(
-            f'<p class="note">{esc(source.get("path", ""))}: {number(source.get("samples"), 9)} '
-            f"samples, {number(source.get('duration_s'))} s at {number(source.get('rate_hz'))} "
-            "Hz.</p>"
+        blocks.append(
+            note(
+                f"{source.get('path', '')}: {number(source.get('samples'), 9)} samples, "
+                f"{number(source.get('duration_s'))} s at {number(source.get('rate_hz'))} Hz."
+            )
         )
-        parts.append(
+        blocks.append(
             table(
                 [
                     "sensor",
@@ -222,15 +316,19 @@ def _noise_section(out_dir: Path, units: Sequence[str]) -> str:
             )
         )
         if absent:
-            parts.append(
-                "<details><summary>Terms not supported by the data, and why</summary>"
-                + bullet_list(absent)
-                + "</details>"
+            blocks.append(Details("Terms not supported by the data, and why", tuple(absent)))
+        name = _plain_name(unit)
+        if name is not None:
+            blocks += embed_figure(
+                out_dir / "noise" / f"{name}.png",
+                f"{unit}: overlapping Allan deviation per axis (points, with the shaded "
+                "confidence band), the fitted model (solid) and each fitted term (thin "
+                "lines, labelled Q, N, B, K, R, GM); open markers show where N, B, K and the "
+                "Gauss-Markov peak are read. A sensor as good as its datasheet has its N "
+                "point at or below the datasheet's noise density.",
+                root=out_dir,
             )
-        parts.append(figure(out_dir / "noise" / f"{unit}.png", f"{unit}: Allan deviation"))
-    if not units:
-        return ""
-    return "<h2>2. Noise (allan)</h2>\n" + "".join(parts)
+    return Section("2. Noise (allan)", tuple(blocks))
 
 
 # ------------------------------------------------------------------------------ calibration
@@ -239,53 +337,53 @@ def _noise_section(out_dir: Path, units: Sequence[str]) -> str:
 def _diag(matrix: Any) -> list[float] | None:
     try:
         return [float(matrix[i][i]) for i in range(3)]
-    except (TypeError, IndexError, ValueError):
+    except (TypeError, IndexError, ValueError, KeyError):
         return None
 
 
-def _calibration_section(out_dir: Path) -> str:
-    data = _read(out_dir / "calibration.yaml")
-    if data is None:
-        return ""
-    parts = [
-        "<p>Per unit and sensor: calibrated = M @ (raw − bias). Accelerometer residual: "
-        "RMS of |calibrated| − g over the static poses; gyroscope residual: RMS angle "
-        "between the gravity direction predicted by integrating the calibrated rate over "
-        "each move and the one measured at the next pose.</p>"
-    ]
+def _calibration_rows(data: Mapping[str, Any]) -> list[list[str]]:
     rows = []
-    for unit, sensors in (data.get("units") or {}).items():
+    for unit, sensors in _mapping(data.get("units")).items():
         for sensor in ("accelerometer", "gyroscope"):
-            entry = (sensors or {}).get(sensor)
+            entry = _mapping(_mapping(sensors).get(sensor))
             if not entry:
                 continue
-            residual = entry.get("residual_rms")
+            residual = _float(entry.get("residual_rms"))
             if sensor == "accelerometer":
-                resid = (
-                    "—"
-                    if residual is None
-                    else f"{number(residual)} m/s² ({number(residual / G * 1e3)} mg)"
-                )
-                count = f"{entry.get('poses', '—')} poses"
+                resid = "—" if residual is None else f"{number(residual / G * 1e3)} mg"
+                count = f"{number(entry.get('poses'))} poses"
                 non_orth = vector(entry.get("non_orthogonality_deg"))
             else:
-                resid = "—" if residual is None else f"{number(residual * RAD_TO_DEG)} °"
-                count = f"{entry.get('moves', '—')} moves ({esc(entry.get('mode', ''))})"
+                resid = "—" if residual is None else f"{number(residual * RAD_TO_DEG)}°"
+                count = f"{number(entry.get('moves'))} moves ({entry.get('mode', '')})"
                 non_orth = "—"
             scale = entry.get("scale") or _diag(entry.get("matrix"))
             rows.append(
                 [
-                    esc(unit),
-                    esc(sensor),
-                    vector(entry.get("bias")) + f" {esc(entry.get('raw_unit', ''))}",
+                    str(unit),
+                    "accel" if sensor == "accelerometer" else "gyro",
+                    f"{vector(entry.get('bias'))} {entry.get('raw_unit', '')}",
                     vector(scale, 5),
                     non_orth,
                     resid,
                     count,
                 ]
             )
-    parts.append("<h3>Sensor calibration</h3>")
-    parts.append(
+    return rows
+
+
+def _calibration_section(out_dir: Path) -> Section | None:
+    data = _read(out_dir / "calibration.yaml")
+    if data is None:
+        return None
+    blocks: list[Block] = [
+        paragraph(
+            "Per unit and sensor: calibrated = M @ (raw − bias). Accelerometer residual: "
+            "RMS of |calibrated| − g over the static poses; gyroscope residual: RMS angle "
+            "between the gravity direction predicted by integrating the calibrated rate over "
+            "each move and the one measured at the next pose."
+        ),
+        Heading("Sensor calibration"),
         table(
             [
                 "unit",
@@ -296,17 +394,18 @@ def _calibration_section(out_dir: Path) -> str:
                 "residual RMS",
                 "from",
             ],
-            rows,
+            _calibration_rows(data),
             text_columns=2,
-        )
-    )
-    alignments = data.get("alignments") or []
+            wrap_columns=(2, 3, 4, 6),
+        ),
+    ]
+    alignments = [a for a in _items(data.get("alignments")) if isinstance(a, Mapping)]
     if alignments:
         rows = [
             [
-                esc(a.get("body", "")),
-                esc(a.get("reference", "")),
-                esc(a.get("unit", "")),
+                str(a.get("body", "")),
+                str(a.get("reference", "")),
+                str(a.get("unit", "")),
                 vector(a.get("euler_zyx_deg")),
                 vector(a.get("sigma_deg"), 2),
                 number(a.get("residual_deg")),
@@ -314,13 +413,15 @@ def _calibration_section(out_dir: Path) -> str:
             ]
             for a in alignments
         ]
-        parts.append("<h3>Alignment of the units on each body (A_mn)</h3>")
-        parts.append(
-            '<p class="note">A_mn maps a vector in unit n\'s calibrated frame to reference '
-            "unit m's; Euler angles [z, y, x] with A_mn = Rz(z) Ry(y) Rx(x) (degrees); 1σ "
-            "about the reference unit's x, y, z axes.</p>"
+        blocks.append(Heading("Alignment of the units on each body (A_mn)"))
+        blocks.append(
+            note(
+                "A_mn maps a vector in unit n's calibrated frame to reference unit m's; Euler "
+                "angles [z, y, x] with A_mn = Rz(z) Ry(y) Rx(x) (degrees); 1σ about the "
+                "reference unit's x, y, z axes."
+            )
         )
-        parts.append(
+        blocks.append(
             table(
                 [
                     "body",
@@ -335,210 +436,261 @@ def _calibration_section(out_dir: Path) -> str:
                 text_columns=3,
             )
         )
-    poses = data.get("static_poses") or {}
-    if poses:
-        parts.append(
-            bullet_list(
-                f"body {body}: {info.get('count')} static poses found (threshold "
-                f"k = {info.get('threshold_k')} × the initial-rest variance)"
-                for body, info in poses.items()
-            )
-        )
-    warnings = data.get("warnings") or []
+    poses = _mapping(data.get("static_poses"))
+    blocks += bullets(
+        f"body {body}: {number(_mapping(info).get('count'))} static poses found (threshold "
+        f"k = {number(_mapping(info).get('threshold_k'))} × the initial-rest variance)"
+        for body, info in poses.items()
+    )
+    warnings = [str(w) for w in _items(data.get("warnings"))]
     if warnings:
-        parts.append("<h3>Warnings</h3>" + bullet_list(warnings))
+        blocks.append(Heading("Warnings"))
+        blocks += bullets(warnings)
     folder = out_dir / "calibration"
-    for body in poses or sorted({p.stem.split("_")[0] for p in folder.glob("*.png")}):
+    names = list(poses) or sorted({p.stem.split("_")[0] for p in folder.glob("*.png")})
+    for body in names:
+        plain = _plain_name(body)
+        if plain is None:
+            blocks.append(note(f"body {body!r}: not a plain name; its figures are not embedded."))
+            continue
         for suffix, caption in CALIBRATION_FIGURES:
-            parts.append(figure(folder / f"{body}_{suffix}.png", f"body {body}: {caption}"))
-    return "<h2>3. Calibration (align)</h2>\n" + "".join(parts)
+            blocks += embed_figure(
+                folder / f"{plain}_{suffix}.png", f"body {body}: {caption}", root=out_dir
+            )
+    return Section("3. Calibration (align)", tuple(blocks))
 
 
 # ------------------------------------------------------------------------------ estimate
 
 
-def _estimate_section(out_dir: Path) -> str:
-    folder = out_dir / "estimate"
-    data = _read(folder / "summary.yaml")
-    if data is None:
-        return ""
-    run = data.get("run") or {}
-    parts = [
-        f"<p>Filter {esc(data.get('filter', ''))}: <b>{esc(data.get('status', ''))}</b>, "
-        f"{number(run.get('steps'), 9)} steps over {number(run.get('duration_s'))} s, "
-        f"run time {number(run.get('runtime_s'), 3)} s "
-        f"({number(run.get('realtime_factor'), 3)} × real time).</p>"
-    ]
-    if data.get("message"):
-        parts.append(f'<p class="note">{esc(data["message"])}</p>')
-    joints = data.get("reference_errors") or {}
-    if joints:
-        parts.append("<h3>Errors against the reference (encoders)</h3>")
-        parts.append(
-            table(
-                ["joint", "angle error RMS [°]", "max [°]"],
+def estimate_figures(measured_against: str) -> tuple[tuple[str, str], ...]:
+    """(file name, caption) of the estimate's figures, captions naming the reference."""
+    return (
+        (
+            "joint_angles.png",
+            "How far can I trust the joint angles? Top of each joint: the angle error "
+            f"θ_est − θ_ref in degrees against {measured_against} over the whole run; below: "
+            "the estimated and the reference angle over the first and the last seconds, "
+            "where a drift or a start-up transient would show (Fig. 7 of the paper).",
+        ),
+        (
+            "position_errors.png",
+            f"Unit position error |r_est − r_ref| in mm against {measured_against} "
+            "(Fig. 8); dashed: without the component along the joint axis, which the joint "
+            "constraints cannot observe.",
+        ),
+        (
+            "velocity_errors.png",
+            f"Unit velocity error |v_est − v_ref| in mm/s against {measured_against} (Fig. 9).",
+        ),
+        (
+            "angle_errors.png",
+            "Orientation error of each body, degrees (Fig. 10): the component of the error "
+            "rotation R_est R_refᵀ about the body's joint axis (revolute joints; otherwise "
+            f"the error rotation's angle), against {measured_against}.",
+        ),
+        (
+            "vectors.png",
+            "Did the joint vectors settle? Each u estimate's components (m, unit frame) over "
+            "time, with the final ±1σ as error bars at the end.",
+        ),
+        (
+            "vector_errors.png",
+            "Sum of the absolute errors of the u components against the known (simulated) "
+            "vectors, m, log scale (Fig. 11): all components, without the along-axis ones "
+            "(observable), and the along-axis ones alone; the markers at t = 0 are the "
+            "mechanism's initial vectors.",
+        ),
+        (
+            "biases.png",
+            "Estimated accelerometer (m/s², per unit) and gyroscope (deg/s, per body) biases "
+            "over time (Fig. 12); a bias that keeps drifting at the end has not converged.",
+        ),
+    )
+
+
+def _milli(value: Any) -> float | None:
+    x = _float(value)
+    return None if x is None else 1e3 * x
+
+
+def _reference_tables(data: Mapping[str, Any], against: str) -> list[Block]:
+    joints = _mapping(data.get("reference_errors"))
+    if not joints:
+        return []
+    blocks: list[Block] = [
+        Heading(f"Errors against {against}"),
+        table(
+            ["joint", "angle error RMS [°]", "max [°]"],
+            [
                 [
-                    [esc(j), number(e.get("angle_rms_deg")), number(e.get("angle_max_deg"))]
-                    for j, e in joints.items()
+                    str(j),
+                    number(_mapping(e).get("angle_rms_deg")),
+                    number(_mapping(e).get("angle_max_deg")),
+                ]
+                for j, e in joints.items()
+            ],
+        ),
+    ]
+    units = _mapping(data.get("reference_unit_errors"))
+    if units:
+        blocks.append(
+            table(
+                [
+                    "unit",
+                    "position RMS [mm]",
+                    "max [mm]",
+                    "across the joint axis RMS [mm]",
+                    "velocity RMS [mm/s]",
+                    "max [mm/s]",
+                ],
+                [
+                    [
+                        str(u),
+                        number(_milli(_mapping(e).get("position_rms_m"))),
+                        number(_milli(_mapping(e).get("position_max_m"))),
+                        number(_milli(_mapping(e).get("position_rms_across_axis_m"))),
+                        number(_milli(_mapping(e).get("velocity_rms_m_s"))),
+                        number(_milli(_mapping(e).get("velocity_max_m_s"))),
+                    ]
+                    for u, e in units.items()
                 ],
             )
         )
-        units = data.get("reference_unit_errors") or {}
-        if units:
-            parts.append(
-                table(
-                    [
-                        "unit",
-                        "position RMS [mm]",
-                        "max [mm]",
-                        "across the joint axis RMS [mm]",
-                        "velocity RMS [mm/s]",
-                        "max [mm/s]",
-                    ],
-                    [
-                        [
-                            esc(u),
-                            number(_milli(e.get("position_rms_m"))),
-                            number(_milli(e.get("position_max_m"))),
-                            number(_milli(e.get("position_rms_across_axis_m"))),
-                            number(_milli(e.get("velocity_rms_m_s"))),
-                            number(_milli(e.get("velocity_max_m_s"))),
-                        ]
-                        for u, e in units.items()
-                    ],
-                )
-            )
-        bodies = data.get("reference_body_errors") or {}
-        if bodies:
-            parts.append(
-                table(
-                    ["body", "orientation error RMS [°]", "max [°]"],
-                    [
-                        [
-                            esc(b),
-                            number(e.get("orientation_rms_deg")),
-                            number(e.get("orientation_max_deg")),
-                        ]
-                        for b, e in bodies.items()
-                    ],
-                )
-            )
-        parts.append(bullet_list(data.get("reference_notes") or []))
-    vectors = data.get("joint_vectors") or {}
-    if vectors:
-        initial = data.get("joint_vectors_initial") or {}
-        sigma = data.get("joint_vector_sigma_m") or {}
-        errors = (data.get("joint_vector_errors") or {}).get("final_errors") or {}
-        rows = []
-        for joint, per_unit in vectors.items():
-            for unit, value in per_unit.items():
-                rows.append(
-                    [
-                        esc(joint),
-                        esc(unit),
-                        vector((initial.get(joint) or {}).get(unit)),
-                        vector(value),
-                        vector((sigma.get(joint) or {}).get(unit), 2),
-                        vector((errors.get(joint) or {}).get(unit), 2),
-                    ]
-                )
-        parts.append("<h3>Joint vectors u (from each unit to the joint, unit frame, m)</h3>")
-        parts.append(
+    bodies = _mapping(data.get("reference_body_errors"))
+    if bodies:
+        blocks.append(
             table(
-                ["joint", "unit", "initial (mechanism)", "final estimate", "final 1σ", "error"],
-                rows,
-                text_columns=2,
+                ["body", "orientation error RMS [°]", "max [°]"],
+                [
+                    [
+                        str(b),
+                        number(_mapping(e).get("orientation_rms_deg")),
+                        number(_mapping(e).get("orientation_max_deg")),
+                    ]
+                    for b, e in bodies.items()
+                ],
             )
         )
-        summary = data.get("joint_vector_errors")
-        if summary:
-            parts.append(
-                f'<p class="note">Sum of the absolute error components over all vectors: '
-                f"{number(summary.get('initial_sum_m'))} m initially → "
+    blocks += bullets(str(n) for n in _items(data.get("reference_notes")))
+    return blocks
+
+
+def _vector_blocks(data: Mapping[str, Any]) -> list[Block]:
+    vectors = _mapping(data.get("joint_vectors"))
+    if not vectors:
+        return []
+    initial = _mapping(data.get("joint_vectors_initial"))
+    sigma = _mapping(data.get("joint_vector_sigma_m"))
+    summary = _mapping(data.get("joint_vector_errors"))
+    errors = _mapping(summary.get("final_errors"))
+    rows = []
+    for joint, per_unit in vectors.items():
+        for unit, value in _mapping(per_unit).items():
+            rows.append(
+                [
+                    str(joint),
+                    str(unit),
+                    vector(_mapping(initial.get(joint)).get(unit)),
+                    vector(value),
+                    vector(_mapping(sigma.get(joint)).get(unit), 2),
+                    vector(_mapping(errors.get(joint)).get(unit), 2),
+                ]
+            )
+    truth = "the known (simulated) vectors" if summary else "known vectors (none given)"
+    blocks: list[Block] = [
+        Heading("Joint vectors u (from each unit to the joint, unit frame, m)"),
+        table(
+            [
+                "joint",
+                "unit",
+                "initial (mechanism)",
+                "final estimate",
+                "final 1σ",
+                f"error against {truth}",
+            ],
+            rows,
+            text_columns=2,
+        ),
+    ]
+    if summary:
+        blocks.append(
+            note(
+                "Sum of the absolute error components over all vectors, against the known "
+                f"vectors: {number(summary.get('initial_sum_m'))} m initially → "
                 f"{number(summary.get('final_sum_m'))} m at the end "
                 f"({number(summary.get('final_sum_observable_m'))} m without the components "
-                "along the joint axes, which the joint constraints cannot observe).</p>"
+                "along the joint axes, which the joint constraints cannot observe)."
             )
-    nis = data.get("nis") or {}
-    if nis.get("steps"):
-        parts.append(
-            f'<p class="note">Consistency: normalised innovation squared per degree of freedom '
-            f"mean {number(nis.get('mean_per_dof'), 3)}, median "
-            f"{number(nis.get('median_per_dof'), 3)} (about 1 for a consistent filter); "
-            f"{number(100 * float(nis.get('fraction_in_95', 0.0)), 3)} % of the steps inside "
-            "the two-sided 95 % interval.</p>"
         )
-    inputs = data.get("inputs") or {}
-    notes = [*(data.get("unobservable") or []), *(inputs.get("notes") or [])]
-    defaulted = inputs.get("defaulted") or {}
-    notes += [f"{u}: default noise for {', '.join(t)}" for u, t in defaulted.items() if t]
+    return blocks
+
+
+def _nis_block(data: Mapping[str, Any]) -> list[Block]:
+    nis = _mapping(data.get("nis"))
+    if not nis.get("steps"):
+        return []
+    fraction = _float(nis.get("fraction_in_95"))
+    return [
+        note(
+            "Consistency of the filter (did its own uncertainty match its errors?): the "
+            "normalised innovation squared per degree of freedom has mean "
+            f"{number(nis.get('mean_per_dof'), 3)} and median "
+            f"{number(nis.get('median_per_dof'), 3)}; "
+            f"{number(None if fraction is None else 100 * fraction, 3)} % of the steps lie "
+            "inside the two-sided 95 % interval. A consistent filter gives a mean near 1 "
+            "and about 95 % inside; much below 1 means the filter's noise settings are "
+            "pessimistic (it trusts the constraints less than it could), much above 1 "
+            "optimistic (its stated 1σ are too small)."
+        )
+    ]
+
+
+def _estimate_notes(data: Mapping[str, Any]) -> list[Block]:
+    inputs = _mapping(data.get("inputs"))
+    notes = [str(n) for n in [*_items(data.get("unobservable")), *_items(inputs.get("notes"))]]
+    defaulted = _mapping(inputs.get("defaulted"))
+    notes += [
+        f"{u}: default noise for {', '.join(map(str, _items(t)))}"
+        for u, t in defaulted.items()
+        if t
+    ]
     if inputs:
         notes.insert(
             0,
             f"inputs: calibration {inputs.get('calibration')}, noise {inputs.get('noise')}, "
             f"reference {inputs.get('reference')}",
         )
-    if notes:
-        parts.append("<h3>Notes</h3>" + bullet_list(notes))
-    for name, caption in ESTIMATE_FIGURES:
-        parts.append(figure(folder / "plots" / name, caption))
-    return "<h2>4. Estimate</h2>\n" + "".join(parts)
+    if not notes:
+        return []
+    return [Heading("Notes"), *bullets(dict.fromkeys(notes))]
 
 
-def _key_results(out_dir: Path, units: Sequence[str]) -> str:
-    """The few numbers a reader wants first, from the step files."""
-    items: list[str] = []
-    for unit in units:
-        data = _read(out_dir / "noise" / f"{unit}.yaml")
-        if data is None:
-            continue
-        words = []
-        for sensor, factor, label in (
-            ("gyroscope", RAD_TO_DEG * 60.0, "°/√h"),
-            ("accelerometer", 1e6 / G, "µg/√Hz"),
-        ):
-            axes = data.get(sensor)
-            if isinstance(axes, Mapping):
-                values = [(axes.get(a) or {}).get("white_noise_density") for a in AXES]
-                text = ", ".join(number(None if v is None else v * factor, 3) for v in values)
-                words.append(f"{sensor} white noise x, y, z [{text}] {label}")
-        items.append(f"noise {unit}: " + "; ".join(words))
-    calibration = _read(out_dir / "calibration.yaml")
-    if calibration is not None:
-        for unit, sensors in (calibration.get("units") or {}).items():
-            accel = (sensors or {}).get("accelerometer") or {}
-            gyro = (sensors or {}).get("gyroscope") or {}
-            text = f"calibration {unit}: accelerometer residual RMS "
-            rms = accel.get("residual_rms")
-            text += "—" if rms is None else f"{number(rms / G * 1e3, 3)} mg"
-            if gyro.get("residual_rms") is not None:
-                text += f", gyroscope {number(gyro['residual_rms'] * RAD_TO_DEG, 3)}°"
-            items.append(text)
-        for a in calibration.get("alignments") or []:
-            items.append(
-                f"alignment {a.get('body')}: A({a.get('reference')}, {a.get('unit')}) Euler z, y, "
-                f"x {vector(a.get('euler_zyx_deg'))}°, residual {number(a.get('residual_deg'), 3)}°"
-            )
-    summary = _read(out_dir / "estimate" / "summary.yaml")
-    if summary is not None:
-        for joint, e in (summary.get("reference_errors") or {}).items():
-            items.append(
-                f"estimate ({summary.get('status')}): joint {joint} angle error RMS "
-                f"{number(e.get('angle_rms_deg'), 3)}° (max {number(e.get('angle_max_deg'), 3)}°) "
-                "against the encoders"
-            )
-        errors = summary.get("joint_vector_errors")
-        if errors:
-            items.append(
-                f"estimate: sum of |u error| {number(errors.get('initial_sum_m'), 3)} m → "
-                f"{number(errors.get('final_sum_m'), 3)} m "
-                f"({number(errors.get('final_sum_observable_m'), 3)} m across the joint axes)"
-            )
-    return ("<h3>Key results</h3>" + bullet_list(items)) if items else ""
-
-
-def _milli(value: Any) -> float | None:
-    return None if value is None else 1e3 * float(value)
+def _estimate_section(out_dir: Path) -> Section | None:
+    folder = out_dir / "estimate"
+    data = _read(folder / "summary.yaml")
+    if data is None:
+        return None
+    run = _mapping(data.get("run"))
+    against = reference_label(data)
+    blocks: list[Block] = [
+        paragraph(
+            f"Filter {data.get('filter', '')}: ",
+            Text(str(data.get("status", "")), bold=True),
+            f", {number(run.get('steps'), 9)} steps over {number(run.get('duration_s'))} s, "
+            f"run time {number(run.get('runtime_s'), 3)} s "
+            f"({number(run.get('realtime_factor'), 3)} × real time).",
+        )
+    ]
+    if data.get("message"):
+        blocks.append(note(str(data["message"])))
+    blocks += _reference_tables(data, against)
+    blocks += _vector_blocks(data)
+    blocks += _nis_block(data)
+    blocks += _estimate_notes(data)
+    for name, caption in estimate_figures(against):
+        blocks += embed_figure(folder / "plots" / name, caption, root=out_dir)
+    return Section("4. Estimate", tuple(blocks))
 
 
 # ------------------------------------------------------------------------------ page
@@ -570,16 +722,19 @@ def build_report(
         units = list(layout.static_logs)
     else:
         units = sorted(p.stem for p in (out_dir / "noise").glob("*.yaml"))
-    body = "".join(
-        [
-            _run_section(out_dir, layout, steps),
-            _key_results(out_dir, units),
-            _noise_section(out_dir, units),
-            _calibration_section(out_dir),
-            _estimate_section(out_dir),
-        ]
-    )
-    return page(title, body)
+    noise = {u: d for u in units if (d := _read(out_dir / "noise" / f"{u}.yaml")) is not None}
+    sections = [
+        answers_section(
+            noise,
+            _read(out_dir / "calibration.yaml"),
+            _read(out_dir / "estimate" / "summary.yaml"),
+        ),
+        _run_section(out_dir, layout, steps),
+        _noise_section(out_dir, units),
+        _calibration_section(out_dir),
+        _estimate_section(out_dir),
+    ]
+    return page(title, [s for s in sections if s is not None])
 
 
 def write_report(
