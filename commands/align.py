@@ -173,11 +173,11 @@ def align(
     from imucal.calibration.accelerometer import normal_gravity
     from imucal.calibration.files import write_calibration
     from imucal.calibration.procedure import AlignSettings, calibrate
+    from imucal.constants import STANDARD_GRAVITY
     from imucal.errors import InputError
     from imucal.io.atomic import check_writable
     from imucal.io.logs import unit_name_from_path
     from imucal.io.readers import read_log
-    from imucal.simulate.sensors import STANDARD_GRAVITY
 
     if turntable_rate is not None and turntable_angle is not None:
         raise click.UsageError("give at most one of --turntable-rate and --turntable-angle")

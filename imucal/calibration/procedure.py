@@ -53,10 +53,10 @@ from imucal.calibration.static import (
     rolling_variance_norm,
     static_runs,
 )
+from imucal.constants import STANDARD_GRAVITY
 from imucal.errors import CalibrationError
 from imucal.io.logs import ImuLog
 from imucal.io.validation import find_gaps, find_saturation
-from imucal.simulate.sensors import STANDARD_GRAVITY
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]

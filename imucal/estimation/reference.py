@@ -259,6 +259,19 @@ def compare_to_reference(
         derivative_window_s=derivative_window_s,
         source=source,
     )
+    return compare_kinematics(mechanism, estimate, ref, index, notes)
+
+
+def compare_kinematics(
+    mechanism: Mechanism,
+    estimate: Trajectory,
+    ref: ForwardKinematics,
+    index: IntArray,
+    notes: list[str],
+) -> ReferenceComparison:
+    """Errors of ``estimate`` (its samples ``index``, (M,)) against reference kinematics
+    ``ref`` on those samples (the encoders' through the geometry, or a simulation's truth).
+    """
     angle_error: dict[str, FloatArray] = {}
     joints: dict[str, JointError] = {}
     phi0 = initial_joint_angles(mechanism)

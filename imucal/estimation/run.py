@@ -46,7 +46,7 @@ from imucal.kinematics.rotations import (
     rotvec_to_matrix,
     skew,
 )
-from imucal.simulate.sensors import SensorErrorModel
+from imucal.sensors import SensorErrorModel
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]

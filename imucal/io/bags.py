@@ -18,7 +18,7 @@ import numpy.typing as npt
 from imucal.errors import LogError
 from imucal.io.layout import LogLayout
 from imucal.io.logs import FloatArray, IntArray
-from imucal.io.readers import RawLog, RowLocator, check_increasing
+from imucal.io.raw import RawLog, RowLocator, check_increasing
 
 IMU_TYPES = ("sensor_msgs/msg/Imu", "sensor_msgs/Imu")
 

@@ -13,6 +13,7 @@ import re
 from dataclasses import dataclass
 from typing import Literal
 
+from imucal.constants import STANDARD_GRAVITY as STANDARD_GRAVITY  # re-exported
 from imucal.io.logs import ACCEL_COLUMNS, GYRO_COLUMNS, TEMPERATURE_COLUMN, TIMESTAMP_COLUMN
 
 Column = str | int
@@ -24,7 +25,6 @@ GyroInputUnit = Literal["rad/s", "deg/s", "counts"]
 AccelInputUnit = Literal["m/s^2", "g", "counts"]
 TimeSource = Literal["header", "record"]
 
-STANDARD_GRAVITY = 9.80665  # m/s², the conversion of the "g" accelerometer unit
 DEG_TO_RAD = math.pi / 180.0
 
 TIME_UNITS_NS = {"s": 1_000_000_000, "ms": 1_000_000, "us": 1_000, "ns": 1}

@@ -29,7 +29,6 @@ import pandas as pd
 from imucal.errors import InputError
 from imucal.io.atomic import atomic_path
 from imucal.io.yamlfile import write_yaml
-from imucal.kinematics.mechanism import Mechanism
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
@@ -38,6 +37,28 @@ TIMESTAMP_COLUMN = "#timestamp [ns]"
 SUMMARY_SCHEMA = "imucal.estimate/1"
 AXES = ("x", "y", "z")
 QUAT = ("w", "x", "y", "z")
+
+
+class JointLike(Protocol):
+    """What the writers read of a joint: its units' vectors u (unit -> (3,) m)."""
+
+    @property
+    def vectors_m(self) -> Mapping[str, FloatArray]: ...
+
+
+class MechanismLike(Protocol):
+    """What the writers read of a mechanism (``imucal.kinematics.mechanism.Mechanism``
+    provides it; this layer does not import the kinematics)."""
+
+    @property
+    def joints(self) -> Mapping[str, JointLike]: ...
+    @property
+    def bodies(self) -> Mapping[str, Any]: ...
+    def units(self) -> list[str]: ...
+
+
+#: The annotations below name the protocol as they named the class before.
+Mechanism = MechanismLike
 
 
 class StatesLike(Protocol):

@@ -28,12 +28,13 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from imucal.constants import STANDARD_GRAVITY
 from imucal.errors import SimulationError
 
 FloatArray = npt.NDArray[np.float64]
 ArrayOrFloat = FloatArray | float
 
-STANDARD_GRAVITY = 9.80665  # m/s²
+__all__ = ["STANDARD_GRAVITY", "DoublePendulum", "Rod"]
 
 
 @dataclass(frozen=True)

@@ -41,18 +41,12 @@ from imucal.calibration.files import (
     UnitCalibration,
     write_calibration,
 )
+from imucal.constants import DEG, STANDARD_GRAVITY
 from imucal.errors import SimulationError
 from imucal.io.atomic import check_writable
 from imucal.io.logs import ImuLog, write_log
-from imucal.simulate.sensors import (
-    DEG,
-    STANDARD_GRAVITY,
-    SensorErrorModel,
-    corrupt,
-    initial_state,
-    preset,
-    scale_misalignment,
-)
+from imucal.sensors import SensorErrorModel, preset
+from imucal.simulate.sensors import corrupt, initial_state, scale_misalignment
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]

@@ -24,17 +24,13 @@ from typing import Literal
 import numpy as np
 import numpy.typing as npt
 
+from imucal.constants import STANDARD_GRAVITY
 from imucal.errors import SimulationError
 from imucal.io.atomic import check_writable
 from imucal.io.logs import LogWriter
 from imucal.noise.files import AxisNoise, GaussMarkov, UnitNoise, write_noise
-from imucal.simulate.sensors import (
-    STANDARD_GRAVITY,
-    SensorErrorModel,
-    corrupt,
-    initial_state,
-    preset,
-)
+from imucal.sensors import SensorErrorModel, preset
+from imucal.simulate.sensors import corrupt, initial_state
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
