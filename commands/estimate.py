@@ -131,7 +131,7 @@ def estimate(
 
     from imucal.errors import EstimationError
     from imucal.estimation import run as run_module
-    from imucal.estimation.evaluation import evaluate_run
+    from imucal.estimation.evaluation import evaluate_run, find_simulation_truth
     from imucal.estimation.inputs import filter_settings, load_inputs, read_true_vectors
     from imucal.io.atomic import check_writable
     from imucal.io.reference import read_reference
@@ -164,8 +164,12 @@ def estimate(
     for _, folder, _ in runs:
         for name in ("states.csv", "summary.yaml"):
             check_writable(folder / name, force=force)
+    simulation = find_simulation_truth(mechanism)  # errors against it when present
     if plot:
-        for name in _planned_plots(mechanism.reference is not None, true_vectors is not None):
+        for name in _planned_plots(
+            mechanism.reference is not None or simulation is not None,
+            true_vectors is not None or simulation is not None,
+        ):
             check_writable(output / "plots" / name, force=force)
     if compare:
         check_writable(output / "comparison.yaml", force=force)
@@ -209,6 +213,7 @@ def estimate(
             settings=run_settings,
             reference=reference,
             true_vectors_m=truth,
+            truth=simulation,
             status=status,
             message=message,
             time_tolerance_ns=time_tolerance,

@@ -481,6 +481,11 @@ def _estimate_inputs(mechanism: Any, layout: PipelineLayout) -> dict[str, Path]:
             files["noise"] = noise
     if layout.true_vectors is not None:
         files["true vectors"] = layout.true_vectors
+    from imucal.io.reference import find_truth_csv
+
+    truth_csv = find_truth_csv(Path(mechanism.source).parent)
+    if truth_csv is not None:  # the errors are measured against a simulation's truth
+        files["simulation truth"] = truth_csv
     return files
 
 
@@ -493,7 +498,7 @@ def _estimate_step(
 ) -> Callable[[_Outputs], tuple[list[Path], list[str]]]:
     def run(outputs: _Outputs) -> tuple[list[Path], list[str]]:
         mechanism = load()
-        from imucal.estimation.evaluation import evaluate_run
+        from imucal.estimation.evaluation import evaluate_run, find_simulation_truth
         from imucal.estimation.inputs import filter_settings, load_inputs, read_true_vectors
         from imucal.estimation.run import COMPILING_NOTICE, compiled_loop_cached, run_filter
         from imucal.io.reference import read_reference
@@ -519,6 +524,7 @@ def _estimate_step(
             settings=filter_cfg,
             reference=reference,
             true_vectors_m=truth,
+            truth=find_simulation_truth(mechanism),
             time_tolerance_ns=settings.time_tolerance_ns,
         )
         notes: list[str] = list(inputs.notes)

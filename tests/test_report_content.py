@@ -183,14 +183,20 @@ def test_report_is_self_contained_and_embeds_every_figure(out_dir: Path) -> None
 
 def test_report_tables_show_the_files_numbers(out_dir: Path) -> None:
     cells = _parse(build_report(out_dir)).cells
-    gyro_x = _row(cells, "gyroscope", "x")
-    assert gyro_x[2] == "1.500e-04 rad/s/√Hz"  # N
-    assert gyro_x[4] == f"{GYRO_N * 180 / math.pi * 60:.4g} °/√h" == "0.5157 °/√h"
-    assert gyro_x[5] == "—"  # B absent
-    assert gyro_x[8:10] == ["4.500e-05 rad/s", "310"]  # GM σ, τc
-    accel_z = _row(cells, "accelerometer", "z")
-    assert accel_z[4] == "153 µg/√Hz"  # 1.5e-3 m/s²/√Hz
-    assert accel_z[6] == "20.39 µg"  # 2e-4 m/s²
+    gyro = _row(cells, "gyroscope")  # the gyroscope table: header, then x, y, z
+    assert gyro[1:4] == ["N [rad/s/√Hz]", "N 1σ [rad/s/√Hz]", "N [°/√h]"]
+    gyro_x = gyro[9:18]
+    assert gyro_x[0] == "x"
+    assert gyro_x[1] == "1.500e-04"  # N, rad/s/√Hz
+    assert gyro_x[3] == f"{GYRO_N * 180 / math.pi * 60:.4g}" == "0.5157"  # °/√h
+    assert gyro_x[4] == "—"  # B absent
+    assert gyro_x[7:9] == ["4.500e-05", "310"]  # GM σ, τc
+    accel_table = _row(cells, "accelerometer", "N [m/s²/√Hz]")
+    assert accel_table[3] == "N [µg/√Hz]" and accel_table[5] == "B [µg]"
+    accel_z = accel_table[27:36]
+    assert accel_z[0] == "z"
+    assert accel_z[3] == "153"  # 1.5e-3 m/s²/√Hz = 153 µg/√Hz
+    assert accel_z[5] == "20.39"  # 2e-4 m/s² = 20.39 µg
     accel = _row(cells, "imu0", "accel")
     assert accel[3] == "[1.01, 0.99, 1.02]"
     assert "0.2039 mg" in accel[5]

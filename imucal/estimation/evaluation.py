@@ -1,33 +1,174 @@
 """A filter run judged against what is known: the reference angles and the true vectors.
 
 ``imucal estimate`` and ``imucal pipeline`` both evaluate a finished (or diverged) run
-the same way, through :func:`evaluate_run`: errors against the encoder reference
-through the nominal geometry (the paper's Figs. 8–10), the u-vector errors over time
-against a simulation's truth (Fig. 11), and the ``summary.yaml`` mapping (SPEC §6).
+the same way, through :func:`evaluate_run`: errors against a reference (the paper's
+Figs. 8–10), the u-vector errors over time against known vectors (Fig. 11), and the
+``summary.yaml`` mapping (``docs/formats.md``).
+
+What the errors are measured against, in order of preference, is stated in the
+summary's ``errors_measured_against`` (and in every caption of the report):
+
+1. a simulation's truth: when the mechanism file sits beside the ``truth.yaml``
+   (``imucal.pendulum-truth/1``) and ``truth.csv`` of ``imucal simulate pendulum``
+   (:func:`find_simulation_truth`), the exact positions, velocities, orientations and
+   unquantised joint angles, and the true vectors u for the u errors;
+2. the encoder angles through the nominal geometry (the true vectors when given, else
+   the mechanism's), the velocities from a cubic Savitzky-Golay derivative of the
+   angles over :data:`~imucal.kinematics.forward.DERIVATIVE_WINDOW_S`.
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
-from imucal.estimation.inputs import FilterInputs, describe_noise_source, settings_to_dict
+from imucal.errors import ImucalError, InputError
+from imucal.estimation.inputs import (
+    FilterInputs,
+    describe_noise_source,
+    read_true_vectors,
+    settings_to_dict,
+)
 from imucal.estimation.reference import (
     ReferenceComparison,
     VectorErrors,
+    compare_kinematics,
     compare_to_reference,
     vector_errors,
 )
 from imucal.estimation.run import EstimateResult, FilterSettings
-from imucal.io.reference import JointAngles
+from imucal.io.reference import JointAngles, TruthKinematics, find_truth_csv, read_truth_kinematics
 from imucal.io.states import build_summary
+from imucal.io.yamlfile import read_yaml
+from imucal.kinematics.forward import DERIVATIVE_WINDOW_S, ForwardKinematics
 from imucal.kinematics.mechanism import Mechanism
 
 FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.int64]
+
+#: Schema of the ``truth.yaml`` that ``imucal simulate pendulum`` writes.
+PENDULUM_TRUTH_SCHEMA = "imucal.pendulum-truth/1"
+
+
+@dataclass(frozen=True)
+class SimulationTruth:
+    """What a simulated run's folder knows exactly.
+
+    Attributes
+    ----------
+    yaml_path, csv_path
+        ``truth.yaml`` (true vectors) and ``truth.csv`` (exact kinematics).
+    vectors_m
+        Joint -> unit -> (3,) true u, m, unit frame.
+    kinematics
+        The exact kinematics on the simulation's timestamps.
+    """
+
+    yaml_path: Path
+    csv_path: Path
+    vectors_m: dict[str, dict[str, FloatArray]]
+    kinematics: TruthKinematics
+
+    @property
+    def label(self) -> str:
+        """What errors against it are measured against, for summaries and captions."""
+        return (
+            f"the simulation's truth ({self.csv_path.name}: exact positions, velocities, "
+            "orientations and unquantised joint angles)"
+        )
+
+
+def find_simulation_truth(mechanism: Mechanism) -> SimulationTruth | None:
+    """The truth beside the mechanism file of an ``imucal simulate pendulum`` run, if any.
+
+    Returns ``None`` unless the mechanism file's folder holds a ``truth.yaml`` whose
+    schema is ``imucal.pendulum-truth/1`` and a ``truth.csv`` (or ``.csv.gz``).
+
+    Raises
+    ------
+    InputError
+        Those files exist but cannot be read (naming the file).
+    """
+    if mechanism.source is None:
+        return None
+    folder = Path(mechanism.source).parent
+    yaml_path, csv_path = folder / "truth.yaml", find_truth_csv(folder)
+    if csv_path is None or not yaml_path.is_file():
+        return None
+    try:
+        schema = read_yaml(yaml_path).get("schema")
+    except ImucalError:
+        return None
+    if schema != PENDULUM_TRUTH_SCHEMA:
+        return None
+    return SimulationTruth(
+        yaml_path, csv_path, read_true_vectors(yaml_path), read_truth_kinematics(csv_path)
+    )
+
+
+def encoder_label(mechanism: Mechanism, *, true_vectors: bool) -> str:
+    """What errors against the encoder reference are measured against."""
+    name = (
+        "the encoder angles"
+        if mechanism.reference is None
+        else (f"the encoder angles ({Path(mechanism.reference).name})")
+    )
+    geometry = "the known vectors" if true_vectors else "the mechanism's (initial) vectors"
+    return (
+        f"{name} through the geometry of {geometry}, velocities from a cubic "
+        f"Savitzky-Golay derivative over {DERIVATIVE_WINDOW_S:g} s"
+    )
+
+
+def _truth_comparison(
+    mechanism: Mechanism, result: EstimateResult, truth: SimulationTruth, tolerance_ns: int
+) -> ReferenceComparison:
+    """The run against the simulation's exact kinematics on their common timestamps."""
+    exact = truth.kinematics
+    pos = np.clip(np.searchsorted(exact.t_ns, result.t_ns), 0, exact.t_ns.size - 1)
+    before = np.clip(pos - 1, 0, exact.t_ns.size - 1)
+    nearest = np.where(
+        np.abs(exact.t_ns[before] - result.t_ns) < np.abs(exact.t_ns[pos] - result.t_ns),
+        before,
+        pos,
+    )
+    matched = np.abs(exact.t_ns[nearest] - result.t_ns) <= tolerance_ns
+    index: IntArray = np.flatnonzero(matched).astype(np.int64)
+    if index.size < 2:
+        raise InputError(
+            "the simulation's truth shares fewer than two timestamps with the logs",
+            path=truth.csv_path,
+        )
+    rows = nearest[index]
+    missing = [u for u in mechanism.units() if u not in exact.positions_m]
+    missing += [b for b in mechanism.bodies if b not in exact.orientations]
+    if missing:
+        raise InputError(
+            f"the simulation's truth has no columns for {', '.join(missing)}",
+            path=truth.csv_path,
+        )
+    ref = ForwardKinematics(
+        t_ns=result.t_ns[index],
+        joint_angles_rad={j: a[rows] for j, a in exact.joint_angles_rad.items()},
+        joint_rates_rad_s={},
+        positions_m={u: exact.positions_m[u][rows] for u in mechanism.units()},
+        velocities_m_s={u: exact.velocities_m_s[u][rows] for u in mechanism.units()},
+        orientations={b: exact.orientations[b][rows] for b in mechanism.bodies},
+        angular_velocities_rad_s={},
+        joint_centres_m={},
+    )
+    notes = [f"errors against {truth.label}"]
+    if index.size < result.t_ns.size:
+        notes.append(
+            f"{result.t_ns.size - index.size} of {result.t_ns.size} steps have no truth "
+            "sample at their timestamp and are not compared"
+        )
+    return compare_kinematics(mechanism, result, ref, index, notes)
 
 
 @dataclass(frozen=True)
@@ -91,6 +232,7 @@ def evaluate_run(
     settings: FilterSettings,
     reference: JointAngles | None = None,
     true_vectors_m: Mapping[str, Mapping[str, FloatArray]] | None = None,
+    truth: SimulationTruth | None = None,
     status: str = "complete",
     message: str | None = None,
     time_tolerance_ns: int = 0,
@@ -112,7 +254,11 @@ def evaluate_run(
     reference
         Encoder joint angles (SPEC §2), or ``None``.
     true_vectors_m
-        Joint -> unit -> shape (3,) true u, m, unit frame (simulation), or ``None``.
+        Joint -> unit -> shape (3,) true u, m, unit frame (simulation), or ``None``; with
+        ``truth`` and no ``true_vectors_m``, the truth's vectors.
+    truth
+        A simulation's truth (:func:`find_simulation_truth`): the errors are then
+        measured against its exact kinematics instead of the encoders.
     status, message
         ``"complete"`` or ``"diverged"``, and the divergence message.
     time_tolerance_ns
@@ -123,8 +269,16 @@ def evaluate_run(
     The comparisons and the ``summary.yaml`` mapping.
     """
     alignments = {unit: u.alignment for unit, u in inputs.units.items()}
+    vectors_from_truth = true_vectors_m is None and truth is not None
+    if vectors_from_truth and truth is not None:
+        true_vectors_m = truth.vectors_m
     comparison = None
-    if reference is not None and result.t_ns.size >= 2:
+    against = None
+    if truth is not None and result.t_ns.size >= 2:
+        comparison = _truth_comparison(mechanism, result, truth, time_tolerance_ns)
+        against = truth.label
+    elif reference is not None and result.t_ns.size >= 2:
+        against = encoder_label(mechanism, true_vectors=true_vectors_m is not None)
         comparison = compare_to_reference(
             mechanism,
             result,
@@ -149,4 +303,12 @@ def evaluate_run(
         vector_errors=None if errors is None else errors.summary(),
         inputs=inputs_summary(mechanism, inputs, true_vectors_given=true_vectors_m is not None),
     )
+    if against is not None:
+        summary["errors_measured_against"] = against
+    if errors is not None:
+        summary["vector_errors_measured_against"] = (
+            f"the true vectors of the simulation ({truth.yaml_path.name})"
+            if vectors_from_truth and truth is not None
+            else "the given true vectors"
+        )
     return RunEvaluation(label, result, comparison, errors, summary)

@@ -283,3 +283,102 @@ def joint_angles(t_ns: IntArray, angles_rad: Mapping[str, FloatArray]) -> JointA
         t_ns=np.asarray(t_ns, dtype=np.int64),
         angles_rad={k: np.asarray(v, dtype=np.float64) for k, v in angles_rad.items()},
     )
+
+
+# ------------------------------------------------------------------------------ truth
+
+#: File names of a simulation's exact kinematics beside its ``mechanism.yaml``.
+TRUTH_CSV_NAMES = ("truth.csv", "truth.csv.gz")
+
+
+@dataclass(frozen=True)
+class TruthKinematics:
+    """Exact kinematics of a simulated run (``truth.csv`` of ``imucal simulate pendulum``).
+
+    The columns are those of ``states.csv`` (``docs/formats.md``): ``<joint>.angle
+    [rad]``, ``<unit>.r_x [m]`` .. ``<unit>.v_z [m s^-1]``, ``<body>.q_w`` .. ``q_z``.
+
+    Attributes
+    ----------
+    path
+        The file read.
+    t_ns
+        Shape (K,), int64 ns, strictly increasing.
+    joint_angles_rad
+        Joint -> (K,) true relative angle (unquantised), rad.
+    positions_m, velocities_m_s
+        Unit -> (K, 3) position (m) and velocity (m/s) in the reference frame.
+    orientations
+        Body -> (K, 4) body-to-reference quaternion (w, x, y, z).
+    """
+
+    path: Path
+    t_ns: IntArray
+    joint_angles_rad: dict[str, FloatArray]
+    positions_m: dict[str, FloatArray]
+    velocities_m_s: dict[str, FloatArray]
+    orientations: dict[str, FloatArray]
+
+
+def read_truth_kinematics(path: Path) -> TruthKinematics:
+    """Read a simulation's ``truth.csv`` (or ``.csv.gz``).
+
+    Raises
+    ------
+    InputError
+        Missing file, a header without a timestamp column, a non-numeric cell (naming the
+        line) or timestamps that do not strictly increase.
+    """
+    import pandas as pd
+
+    path = Path(path)
+    if not path.is_file():
+        raise InputError("no such file", path=path)
+    try:
+        frame = pd.read_csv(path, dtype={TIMESTAMP_COLUMN: np.int64})
+    except (OSError, ValueError, EOFError, UnicodeDecodeError) as exc:
+        raise InputError(f"cannot read the simulation's truth: {exc}", path=path) from exc
+    if TIMESTAMP_COLUMN not in frame.columns or len(frame) < 2:
+        raise InputError(
+            f"expected a {TIMESTAMP_COLUMN!r} column and at least two rows", path=path, line=1
+        )
+    t_ns = frame[TIMESTAMP_COLUMN].to_numpy(dtype=np.int64)
+    if np.any(np.diff(t_ns) <= 0):
+        k = int(np.flatnonzero(np.diff(t_ns) <= 0)[0]) + 1
+        raise InputError("timestamps must strictly increase", path=path, line=k + 2)
+    values = frame.drop(columns=[TIMESTAMP_COLUMN])
+    try:
+        numbers = values.to_numpy(dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"non-numeric cells in the simulation's truth: {exc}", path=path) from exc
+    bad = ~np.isfinite(numbers)
+    if bad.any():
+        row = int(np.flatnonzero(bad.any(axis=1))[0])
+        raise InputError("non-finite value", path=path, line=row + 2)
+    columns = list(values.columns)
+
+    def block(names: list[str]) -> FloatArray:
+        out: FloatArray = values[names].to_numpy(dtype=np.float64)
+        return out
+
+    angles = {
+        c[: -len(".angle [rad]")]: block([c])[:, 0] for c in columns if c.endswith(".angle [rad]")
+    }
+    positions, velocities, orientations = {}, {}, {}
+    for column in columns:
+        if column.endswith(".r_x [m]") and column.count(".") == 1:
+            unit = column[: -len(".r_x [m]")]
+            positions[unit] = block([f"{unit}.r_{a} [m]" for a in "xyz"])
+            velocities[unit] = block([f"{unit}.v_{a} [m s^-1]" for a in "xyz"])
+        elif column.endswith(".q_w"):
+            body = column[: -len(".q_w")]
+            orientations[body] = block([f"{body}.q_{a}" for a in "wxyz"])
+    return TruthKinematics(path, t_ns, angles, positions, velocities, orientations)
+
+
+def find_truth_csv(folder: Path) -> Path | None:
+    """``folder/truth.csv`` or ``folder/truth.csv.gz`` when one exists, else None."""
+    for name in TRUTH_CSV_NAMES:
+        if (Path(folder) / name).is_file():
+            return Path(folder) / name
+    return None

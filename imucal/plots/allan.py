@@ -29,6 +29,15 @@ TERM_STYLES = {
 }
 
 
+#: (matplotlib marker, meaning) of the open markers on every axis's curve.
+MARKER_KEYS = (
+    ("v", "N: model at τ = 1 s"),
+    ("s", "B: the Allan floor (0.664 B)"),
+    ("^", "K: model at τ = 3 s"),
+    ("D", "GM: Gauss-Markov peak"),
+)
+
+
 def _panel(ax: Axes, sensor: SensorAnalysis) -> None:
     allan = sensor.allan
     tau = allan.tau_s
@@ -73,16 +82,11 @@ def _panel(ax: Axes, sensor: SensorAnalysis) -> None:
     ax.set_ylabel(f"Allan deviation [{unit}]")
     ax.set_title(f"{sensor.sensor} (band: {100 * allan.ci:.0f} % confidence)")
     ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=7, ncol=3, loc="upper right")
-    ax.text(
-        0.01,
-        0.02,
-        "open markers: N at tau=1 s (v), B floor (s), K at tau=3 s (^), GM peak (D)\n"
-        "thin lines: each fitted term (Q, N, B, K, R, GM)",
-        transform=ax.transAxes,
-        fontsize=7,
-        va="bottom",
-    )
+    # the marker codes are legend entries of their own (grey: they apply to every axis)
+    for marker, text in MARKER_KEYS:
+        ax.plot([], [], marker, color="0.4", mfc="white", ms=6, label=text)
+    ax.plot([], [], ls=(0, (5, 2)), color="0.4", lw=0.8, label="thin: each fitted term")
+    ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.12), ncols=3, frameon=False)
 
 
 def allan_figure(analysis: UnitAnalysis) -> Figure:

@@ -9,19 +9,22 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 from matplotlib.figure import Figure
 
 from imucal.calibration.procedure import AlignResult, BodyResult
-from imucal.io.atomic import atomic_path
+from imucal.plots.style import legend_outside
+from imucal.plots.style import save_figure as save_figure
 
 MG = 9.80665e-3  # m/s² per milli-g
 
 
-def static_intervals_figure(body: BodyResult) -> Figure:
-    """Raw accelerometer of each unit of ``body`` with its static intervals shaded."""
+def static_intervals_figure(body: BodyResult, raw_units: dict[str, str] | None = None) -> Figure:
+    """Raw accelerometer of each unit of ``body`` with its static intervals shaded.
+
+    ``raw_units``: unit -> the log's accelerometer unit (``m/s^2`` or ``counts``) for the
+    axis labels (default ``m/s^2``).
+    """
     n = len(body.units)
     fig = Figure(figsize=(11, 2.6 * n + 0.6), layout="constrained")
     axes = fig.subplots(n, 1, sharex=True, squeeze=False)[:, 0]
@@ -38,8 +41,9 @@ def static_intervals_figure(body: BodyResult) -> Figure:
                 alpha=0.15,
                 label="static" if i == 0 else None,
             )
-        ax.set_ylabel(f"{unit} raw accel")
-        ax.legend(loc="upper right", fontsize="small", ncols=4)
+        shown = (raw_units or {}).get(unit, "m/s^2").replace("m/s^2", "m/s²")
+        ax.set_ylabel(f"{unit} raw accelerometer [{shown}]")
+        legend_outside(ax)
         ax.grid(alpha=0.3)
     axes[-1].set_xlabel("time [s]")
     fig.suptitle(
@@ -58,9 +62,9 @@ def pose_residuals_figure(result: AlignResult, units: list[str]) -> Figure:
         ax.bar(poses - 0.2, fit.pose_residual_before_m_s2 / MG, 0.4, label="before")
         ax.bar(poses + 0.2, fit.pose_residual_m_s2 / MG, 0.4, label="after")
         ax.set_yscale("symlog", linthresh=0.1)
-        ax.set_ylabel(f"{unit}: |a| - g [mg]")
+        ax.set_ylabel(f"{unit}: |a| − g [mg]")
         ax.set_title(f"{unit}: RMS after {fit.residual_rms_m_s2 / MG:.3f} mg", fontsize="small")
-        ax.legend(fontsize="small")
+        legend_outside(ax)
         ax.grid(alpha=0.3)
     axes[-1].set_xlabel("static pose")
     return fig
@@ -86,7 +90,7 @@ def move_residuals_figure(result: AlignResult, units: list[str]) -> Figure | Non
         ax.set_ylabel(f"{unit} [deg]")
         rms = float(np.sqrt(np.mean(gyro.move_residual_deg**2)))
         ax.set_title(f"{unit}: gyro ({gyro.mode}), RMS after {rms:.4f} deg", fontsize="small")
-        ax.legend(fontsize="small")
+        legend_outside(ax)
         ax.grid(alpha=0.3, which="both")
     axes[-1].set_xlabel(
         "move"
@@ -100,16 +104,11 @@ def calibration_figures(result: AlignResult) -> dict[str, Figure]:
     """All figures of a calibration, keyed by file name (``*.png``)."""
     figures: dict[str, Figure] = {}
     for body in result.bodies:
-        figures[f"{body.name}_static_intervals.png"] = static_intervals_figure(body)
+        raw_units = {u: result.units[u].accel_raw_unit for u in body.units if u in result.units}
+        figures[f"{body.name}_static_intervals.png"] = static_intervals_figure(body, raw_units)
         units = list(body.units)
         figures[f"{body.name}_pose_residuals.png"] = pose_residuals_figure(result, units)
         moves = move_residuals_figure(result, units)
         if moves is not None:
             figures[f"{body.name}_move_residuals.png"] = moves
     return figures
-
-
-def save_figure(figure: Figure, path: Path, *, force: bool = False, dpi: int = 110) -> None:
-    """Write ``figure`` as PNG to ``path`` atomically (refusing to overwrite unless force)."""
-    with atomic_path(Path(path), force=force) as tmp:
-        figure.savefig(tmp, format="png", dpi=dpi)

@@ -22,7 +22,6 @@ atomically.
 from __future__ import annotations
 
 from collections.abc import Mapping
-from pathlib import Path
 
 import numpy as np
 import numpy.typing as npt
@@ -31,8 +30,9 @@ from matplotlib.figure import Figure
 from imucal.estimation.evaluation import RunEvaluation
 from imucal.estimation.reference import ReferenceComparison, VectorErrors
 from imucal.estimation.run import EstimateResult
-from imucal.io.atomic import atomic_path
 from imucal.kinematics.mechanism import Mechanism
+from imucal.plots.style import legend_outside
+from imucal.plots.style import save_figure as save_figure
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
@@ -48,10 +48,34 @@ def _first(mapping: Mapping[str, ReferenceComparison]) -> ReferenceComparison:
     return next(iter(mapping.values()))
 
 
+#: Length of the zoomed windows of the joint-angle figure, s.
+ZOOM_S = 10.0
+#: A joint "moves" once its reference leaves its initial angle by more than this, rad.
+MOVE_THRESHOLD_RAD = float(np.radians(0.5))
+
+
+def _zoom_windows(t: FloatArray, ref: FloatArray | None) -> list[tuple[float, float]]:
+    """The first seconds after the motion starts and the last seconds of the run, s."""
+    span = float(t[-1] - t[0])
+    length = min(ZOOM_S, span / 3.0) if span > 0 else 1.0
+    start = float(t[0])
+    if ref is not None and ref.size:
+        moved = np.flatnonzero(np.abs(ref - ref[0]) > MOVE_THRESHOLD_RAD)
+        if moved.size:
+            start = max(float(t[0]), float(t[moved[0]]) - 0.2 * length)
+    return [(start, min(start + length, float(t[-1]))), (float(t[-1]) - length, float(t[-1]))]
+
+
 def joint_angles_figure(
     results: Mapping[str, EstimateResult], comparisons: Mapping[str, ReferenceComparison]
 ) -> Figure:
-    """Joint angles (deg) of each filter over time, with the reference when given.
+    """Per joint: the angle error over the whole run, and zooms on its start and end (deg).
+
+    With a reference, each joint has a full-width panel of θ_est − θ_ref (deg) over the
+    whole run, and below it the estimated and the reference angle over the first
+    :data:`ZOOM_S` seconds after the joint starts moving and over the last ones, where a
+    start-up transient or a drift shows (the whole run at 100 Hz would draw as a solid
+    band). Without a reference, the estimated angles over the whole run.
 
     Parameters
     ----------
@@ -61,26 +85,72 @@ def joint_angles_figure(
         Label -> comparison with the reference (may be empty).
     """
     first = next(iter(results.values()))
-    joints = list(first.joint_angles_rad)
-    n = max(len(joints), 1)
-    fig = Figure(figsize=(11, 2.8 * n + 0.6), layout="constrained")
-    axes = fig.subplots(n, 1, sharex=True, squeeze=False)[:, 0]
+    joints = list(first.joint_angles_rad) or ["(none)"]
     t0 = int(first.t_ns[0])
-    for ax, joint in zip(axes, joints, strict=False):
-        if comparisons:
-            cmp = _first(comparisons)
-            ref = cmp.reference.joint_angles_rad.get(joint)
+    if not comparisons:
+        fig = Figure(figsize=(11, 2.8 * len(joints) + 0.6), layout="constrained")
+        axes = fig.subplots(len(joints), 1, sharex=True, squeeze=False)[:, 0]
+        for ax, joint in zip(axes, joints, strict=True):
+            for label, res in results.items():
+                if joint in res.joint_angles_rad:
+                    angle = np.degrees(res.joint_angles_rad[joint])
+                    ax.plot(_t_s(res.t_ns, t0), angle, lw=0.8, label=label)
+            ax.set_ylabel(f"{joint} angle [deg]")
+            ax.grid(alpha=0.3)
+            legend_outside(ax)
+        axes[-1].set_xlabel("time [s]")
+        fig.suptitle("Joint angles (Fig. 7; no reference to compare with)")
+        return fig
+    cmp0 = _first(comparisons)
+    fig = Figure(figsize=(11, 4.6 * len(joints) + 0.6), layout="constrained")
+    grid = fig.add_gridspec(2 * len(joints), 2)
+    t_ref = _t_s(cmp0.t_ns, t0)
+    for k, joint in enumerate(joints):
+        ref = cmp0.reference.joint_angles_rad.get(joint)
+        top = fig.add_subplot(grid[2 * k, :])
+        for label, cmp in comparisons.items():
+            err = cmp.angle_error_rad.get(joint)
+            if err is not None:
+                top.plot(_t_s(cmp.t_ns, t0), np.degrees(err), lw=0.6, label=f"{label} error")
+        top.axhline(0.0, color="k", lw=0.6)
+        top.set_ylabel(f"{joint} θ_est − θ_ref [deg]", fontsize="small")
+        top.set_xlabel("time [s]")
+        top.grid(alpha=0.3)
+        legend_outside(top)
+        for c, (lo, hi) in enumerate(_zoom_windows(t_ref, ref)):
+            ax = fig.add_subplot(grid[2 * k + 1, c])
             if ref is not None:
-                ax.plot(_t_s(cmp.t_ns, t0), np.degrees(ref), color="k", lw=1.2, label="reference")
-        for label, res in results.items():
-            angle = res.joint_angles_rad[joint]
-            ax.plot(_t_s(res.t_ns, t0), np.degrees(angle), lw=0.8, label=label)
-        ax.set_ylabel(f"{joint} angle [deg]")
-        ax.grid(alpha=0.3)
-        ax.legend(loc="upper right", fontsize="small")
-    axes[-1].set_xlabel("time [s]")
-    fig.suptitle("Joint angles (Fig. 7)")
+                inside = (t_ref >= lo) & (t_ref <= hi)
+                ax.plot(
+                    t_ref[inside], np.degrees(ref[inside]), color="k", lw=1.6, label="reference"
+                )
+            for label, res in results.items():
+                t = _t_s(res.t_ns, t0)
+                inside = (t >= lo) & (t <= hi)
+                angle = res.joint_angles_rad[joint][inside] + _phi0(cmp0, res, joint)
+                ax.plot(t[inside], np.degrees(angle), lw=0.9, ls="--", label=label)
+            ax.set_xlim(lo, hi)
+            ax.set_title(
+                f"{joint}: {'first' if c == 0 else 'last'} {hi - lo:.0f} s", fontsize="small"
+            )
+            ax.set_ylabel("angle [deg]", fontsize="small")
+            ax.set_xlabel("time [s]")
+            ax.grid(alpha=0.3)
+            if c == 1:
+                legend_outside(ax)
+    fig.suptitle("Joint angles (Fig. 7): error over the run, and the first and last seconds")
     return fig
+
+
+def _phi0(cmp: ReferenceComparison, res: EstimateResult, joint: str) -> float:
+    """The angle of the initial pose (what the estimate's angle is measured from), rad."""
+    err = cmp.angle_error_rad.get(joint)
+    ref = cmp.reference.joint_angles_rad.get(joint)
+    if err is None or ref is None or not err.size:
+        return 0.0
+    # err = θ_est + φ0 − θ_ref at the compared samples; φ0 is the same at every one
+    i = int(cmp.index[0])
+    return float(err[0] + ref[0] - res.joint_angles_rad[joint][i])
 
 
 def _error_figure(
@@ -113,7 +183,7 @@ def _error_figure(
                 )
         ax.set_ylabel(f"{unit} {ylabel}")
         ax.grid(alpha=0.3)
-        ax.legend(loc="upper right", fontsize="small")
+        legend_outside(ax)
     axes[-1].set_xlabel("time [s]")
     fig.suptitle(title)
     return fig
@@ -169,7 +239,7 @@ def angle_error_figure(comparisons: Mapping[str, ReferenceComparison]) -> Figure
             ax.plot(_t_s(cmp.t_ns, t0), np.degrees(err), lw=0.7, label=label)
         ax.set_ylabel(f"{body} {'Δθ about axis' if about_axis else '|Δθ|'} [deg]")
         ax.grid(alpha=0.3)
-        ax.legend(loc="upper right", fontsize="small")
+        legend_outside(ax)
     axes[-1].set_xlabel("time [s]")
     fig.suptitle("Orientation error (Fig. 10)")
     return fig
@@ -225,7 +295,7 @@ def vector_error_figure(errors: Mapping[str, VectorErrors], t_ns: Mapping[str, I
     ax.set_xlabel("time [s]")
     ax.set_ylabel("Σ |Δu| [m]")
     ax.grid(alpha=0.3, which="both")
-    ax.legend(fontsize="small")
+    legend_outside(ax)
     fig.suptitle("Sum of the absolute errors of the u-vector components (Fig. 11)")
     return fig
 
@@ -246,7 +316,7 @@ def vector_estimates_figure(result: EstimateResult) -> Figure:
                 ax.errorbar(t[-1], values[-1, i], yerr=sigma[i], color=line.get_color(), capsize=3)
         ax.set_ylabel(f"{joint}.{unit} [m]", fontsize="small")
         ax.grid(alpha=0.3)
-        ax.legend(loc="upper right", fontsize="x-small", ncols=3)
+        legend_outside(ax, fontsize="x-small")
     axes[-1].set_xlabel("time [s]")
     fig.suptitle("Joint vector estimates u (unit frames), final ±1σ at the end")
     return fig
@@ -281,7 +351,7 @@ def bias_figure(results: Mapping[str, EstimateResult]) -> Figure:
         unit = "[m/s²]" if kind == "accel" else "[deg/s]"
         ax.set_ylabel(f"{name} b_{'a' if kind == 'accel' else 'ω'} {unit}", fontsize="small")
         ax.grid(alpha=0.3)
-        ax.legend(loc="upper right", fontsize="x-small", ncols=3 * len(results))
+        legend_outside(ax, fontsize="x-small", ncols=len(results))
     axes[-1].set_xlabel("time [s]")
     fig.suptitle("Bias estimates (Fig. 12)")
     return fig
@@ -320,9 +390,3 @@ def run_figures(mechanism: Mechanism, runs: Mapping[str, RunEvaluation]) -> dict
     made["vectors.png"] = vector_estimates_figure(next(iter(results.values())))
     made["biases.png"] = bias_figure(results)
     return made
-
-
-def save_figure(fig: Figure, path: Path, *, force: bool = False, dpi: int = 110) -> None:
-    """Write ``fig`` as PNG to ``path`` atomically."""
-    with atomic_path(Path(path), force=force) as tmp:
-        fig.savefig(tmp, format="png", dpi=dpi)

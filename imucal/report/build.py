@@ -57,6 +57,8 @@ RAD_TO_DEG = 180.0 / math.pi
 AXES = ("x", "y", "z")
 #: Longest note shown in the step table; the full text is in the step's own section.
 STEP_NOTE_CHARS = 160
+#: Notes longer than this are folded (``<details>``) under their first words.
+LONG_NOTE_CHARS = 300
 
 STEP_PURPOSE = {
     "allan": "Allan deviation and noise terms of a unit at rest (imucal allan)",
@@ -220,8 +222,9 @@ _SI_UNITS = {
 _DATASHEET_UNITS = {"gyroscope": ("°/√h", "°/h"), "accelerometer": ("µg/√Hz", "µg")}
 
 
-def _noise_rows(data: Mapping[str, Any]) -> tuple[list[list[str]], list[str]]:
-    rows: list[list[str]] = []
+def _noise_tables(data: Mapping[str, Any]) -> tuple[list[Block], list[str]]:
+    """One table per sensor (units in the column headers), and the absent terms' reasons."""
+    blocks: list[Block] = []
     absent: list[str] = []
     for sensor in ("gyroscope", "accelerometer"):
         axes = data.get(sensor)
@@ -230,29 +233,44 @@ def _noise_rows(data: Mapping[str, Any]) -> tuple[list[list[str]], list[str]]:
         n_factor, b_factor = _DATASHEET[sensor]
         n_unit, b_unit, k_unit = _SI_UNITS[sensor]
         ds_n, ds_b = _DATASHEET_UNITS[sensor]
+        rows: list[list[str]] = []
         for axis in AXES:
             entry = _mapping(axes.get(axis))
             gm = _mapping(entry.get("gauss_markov"))
-            sigma = _mapping(entry.get("uncertainty")).get("white_noise_density")
             n = _float(entry.get("white_noise_density"))
             b = _float(entry.get("bias_instability"))
             rows.append(
                 [
-                    sensor,
                     axis,
-                    _with_unit(number(n), n_unit),
-                    _with_unit(number(sigma, 2), n_unit),
-                    _with_unit(number(None if n is None else n * n_factor), ds_n),
-                    _with_unit(number(b), b_unit),
-                    _with_unit(number(None if b is None else b * b_factor), ds_b),
-                    _with_unit(number(entry.get("random_walk")), k_unit),
-                    _with_unit(number(gm.get("sigma")), b_unit),
+                    number(n),
+                    number(_mapping(entry.get("uncertainty")).get("white_noise_density"), 2),
+                    number(None if n is None else n * n_factor),
+                    number(b),
+                    number(None if b is None else b * b_factor),
+                    number(entry.get("random_walk")),
+                    number(gm.get("sigma")),
                     number(gm.get("tau_c")),
                 ]
             )
             for term, why in _mapping(entry.get("absent")).items():
                 absent.append(f"{sensor} {axis} {term}: {why}")
-    return rows, absent
+        blocks.append(
+            table(
+                [
+                    sensor,
+                    f"N [{n_unit}]",
+                    f"N 1σ [{n_unit}]",
+                    f"N [{ds_n}]",
+                    f"B [{b_unit}]",
+                    f"B [{ds_b}]",
+                    f"K [{k_unit}]",
+                    f"GM σ [{b_unit}]",
+                    "GM τc [s]",
+                ],
+                rows,
+            )
+        )
+    return blocks, absent
 
 
 def _with_unit(text: str, unit: str) -> str:
@@ -278,8 +296,8 @@ def _noise_section(out_dir: Path, units: Sequence[str]) -> Section | None:
             ") fitted to the overlapping Allan deviation: N white noise density (angle / "
             "velocity random walk), B bias instability (IEEE-952 coefficient: Allan "
             "deviation floor = 0.664 B), K random walk, and a first-order Gauss-Markov "
-            "bias (σ stationary, τc correlation time). Every value carries its unit; the "
-            "datasheet columns give N and B in the units datasheets use. — : the term is "
+            "bias (σ stationary, τc correlation time). Each column names its unit; N and B are "
+            "given twice, in SI units and in the units datasheets use. — : the term is "
             "not supported by the data (the reasons are folded under each table).",
         )
     ]
@@ -290,31 +308,14 @@ def _noise_section(out_dir: Path, units: Sequence[str]) -> Section | None:
             blocks.append(note("No noise file."))
             continue
         source = _mapping(data.get("source"))
-        rows, absent = _noise_rows(data)
+        tables, absent = _noise_tables(data)
         blocks.append(
             note(
                 f"{source.get('path', '')}: {number(source.get('samples'), 9)} samples, "
                 f"{number(source.get('duration_s'))} s at {number(source.get('rate_hz'))} Hz."
             )
         )
-        blocks.append(
-            table(
-                [
-                    "sensor",
-                    "axis",
-                    "N",
-                    "N 1σ",
-                    "N (datasheet)",
-                    "B",
-                    "B (datasheet)",
-                    "K",
-                    "GM σ",
-                    "GM τc [s]",
-                ],
-                rows,
-                text_columns=2,
-            )
-        )
+        blocks += tables
         if absent:
             blocks.append(Details("Terms not supported by the data, and why", tuple(absent)))
         name = _plain_name(unit)
@@ -504,7 +505,9 @@ def estimate_figures(measured_against: str) -> tuple[tuple[str, str], ...]:
         (
             "biases.png",
             "Estimated accelerometer (m/s², per unit) and gyroscope (deg/s, per body) biases "
-            "over time (Fig. 12); a bias that keeps drifting at the end has not converged.",
+            "over time (Fig. 12). The filter models them as Gauss-Markov processes, so they "
+            "wander slowly; a jump, or a bias running off beyond a few times its prior σ, "
+            "points at a sensor or calibration problem.",
         ),
     )
 
@@ -663,7 +666,21 @@ def _estimate_notes(data: Mapping[str, Any]) -> list[Block]:
         )
     if not notes:
         return []
-    return [Heading("Notes"), *bullets(dict.fromkeys(notes))]
+    unique = list(dict.fromkeys(notes))
+    short = [n for n in unique if len(n) <= LONG_NOTE_CHARS]
+    blocks: list[Block] = [Heading("Notes"), *bullets(short)]
+    for text in unique:
+        if len(text) > LONG_NOTE_CHARS:  # long lists (e.g. every bias term taken as zero)
+            head, _, rest = text.rpartition(": ")
+            if not head:
+                head, rest = text, ""
+            blocks.append(
+                Details(
+                    _short(head, STEP_NOTE_CHARS) + " (unfold for the list)",
+                    tuple(p.strip() for p in rest.split(";")) if rest else (text,),
+                )
+            )
+    return blocks
 
 
 def _estimate_section(out_dir: Path) -> Section | None:

@@ -41,7 +41,7 @@ th, td { border: 1px solid #ccc; padding: .25em .45em; text-align: right; }
 td { white-space: nowrap; } th { white-space: normal; }
 th { background: #eef1f5; }
 td.text, th.text { text-align: left; white-space: normal; }
-td.wrap { white-space: normal; max-width: 28em; }
+td.wrap { white-space: normal; text-align: left; max-width: 28em; }
 tr:nth-child(even) td { background: #fafbfc; }
 .banner { padding: .6em 1em; border-radius: 4px; margin: 1em 0; }
 .failed { background: #fde2e1; border: 1px solid #d33; }
