@@ -59,6 +59,7 @@ figcaption { font-size: .85em; color: #444; max-width: 60em; }
 .note { font-size: .88em; color: #333; } code { background: #f3f3f3; padding: 0 .2em;
         overflow-wrap: anywhere; }
 details { margin: .3em 0 1em; font-size: .88em; }
+p, li, summary, figcaption, td.text, td.wrap, .banner { overflow-wrap: anywhere; }
 """
 
 TEMPLATE = """{% macro render(block) -%}
