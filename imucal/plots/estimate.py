@@ -275,22 +275,12 @@ def vector_error_figure(errors: Mapping[str, VectorErrors], t_ns: Mapping[str, I
             color=line.get_color(),
             label=f"{label}: mechanism's initial vectors",
         )
-        ax.plot(
-            t,
-            full(err.sum_observable_m),
-            lw=1.0,
-            ls="--",
-            color=line.get_color(),
-            label=f"{label}: without along-axis",
-        )
-        ax.plot(
-            t,
-            full(err.sum_along_axis_m),
-            lw=0.8,
-            ls=":",
-            color=line.get_color(),
-            label=f"{label}: along joint axes",
-        )
+        for values, style, width, what in (
+            (err.sum_observable_m, "--", 1.0, "without along-axis"),
+            (err.sum_along_axis_m, ":", 0.8, "along joint axes"),
+        ):
+            colour = line.get_color()
+            ax.plot(t, full(values), lw=width, ls=style, color=colour, label=f"{label}: {what}")
     ax.set_yscale("log")
     ax.set_xlabel("time [s]")
     ax.set_ylabel("Σ |Δu| [m]")

@@ -40,6 +40,7 @@ from imucal.report.html import (
     Text,
     bullets,
     embed_figure,
+    finite,
     note,
     number,
     page,
@@ -237,8 +238,8 @@ def _noise_tables(data: Mapping[str, Any]) -> tuple[list[Block], list[str]]:
         for axis in AXES:
             entry = _mapping(axes.get(axis))
             gm = _mapping(entry.get("gauss_markov"))
-            n = _float(entry.get("white_noise_density"))
-            b = _float(entry.get("bias_instability"))
+            n = finite(entry.get("white_noise_density"))
+            b = finite(entry.get("bias_instability"))
             rows.append(
                 [
                     axis,
@@ -275,14 +276,6 @@ def _noise_tables(data: Mapping[str, Any]) -> tuple[list[Block], list[str]]:
 
 def _with_unit(text: str, unit: str) -> str:
     return text if text == "—" else f"{text} {unit}"
-
-
-def _float(value: Any) -> float | None:
-    try:
-        x = float(value)
-    except (TypeError, ValueError, OverflowError):
-        return None
-    return x if math.isfinite(x) else None
 
 
 def _noise_section(out_dir: Path, units: Sequence[str]) -> Section | None:
@@ -349,7 +342,7 @@ def _calibration_rows(data: Mapping[str, Any]) -> list[list[str]]:
             entry = _mapping(_mapping(sensors).get(sensor))
             if not entry:
                 continue
-            residual = _float(entry.get("residual_rms"))
+            residual = finite(entry.get("residual_rms"))
             if sensor == "accelerometer":
                 resid = "—" if residual is None else f"{number(residual / G * 1e3)} mg"
                 count = f"{number(entry.get('poses'))} poses"
@@ -513,7 +506,7 @@ def estimate_figures(measured_against: str) -> tuple[tuple[str, str], ...]:
 
 
 def _milli(value: Any) -> float | None:
-    x = _float(value)
+    x = finite(value)
     return None if x is None else 1e3 * x
 
 
@@ -633,7 +626,7 @@ def _nis_block(data: Mapping[str, Any]) -> list[Block]:
     nis = _mapping(data.get("nis"))
     if not nis.get("steps"):
         return []
-    fraction = _float(nis.get("fraction_in_95"))
+    fraction = finite(nis.get("fraction_in_95"))
     return [
         note(
             "Consistency of the filter (did its own uncertainty match its errors?): the "

@@ -280,6 +280,15 @@ def number(value: Any, digits: int = 4) -> str:
     return "0" if float(text) == 0 else text
 
 
+def finite(value: Any) -> float | None:
+    """``value`` as a finite float, or None (foreign files may hold anything there)."""
+    try:
+        x = float(value)
+    except (TypeError, ValueError, OverflowError):
+        return None
+    return x if math.isfinite(x) else None
+
+
 def vector(values: Any, digits: int = 4) -> str:
     """``[a, b, c]`` with :func:`number` formatting (``—`` when not a sequence of numbers)."""
     if values is None:

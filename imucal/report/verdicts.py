@@ -20,12 +20,11 @@ line, computed from the step files, with its threshold stated next to it:
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any, Literal
 
-from imucal.report.html import Cell, Section, note, number, table
+from imucal.report.html import Cell, Section, finite, note, number, table
 
 Mark = Literal["pass", "doubt", "fail", "—"]
 
@@ -49,14 +48,6 @@ class Answer:
     mark: Mark
     answer: str
     threshold: str
-
-
-def _float(value: Any) -> float | None:
-    try:
-        x = float(value)
-    except (TypeError, ValueError, OverflowError):
-        return None
-    return x if math.isfinite(x) else None
 
 
 def _worst(marks: list[Mark]) -> Mark:
@@ -95,7 +86,7 @@ def sensor_answer(noise: Mapping[str, Mapping[str, Any]]) -> Answer | None:
             ratios = []
             for axis, reference in zip("xyz", values, strict=True):
                 entry = axes.get(axis)
-                n = _float(entry.get("white_noise_density")) if isinstance(entry, Mapping) else None
+                n = finite(entry.get("white_noise_density")) if isinstance(entry, Mapping) else None
                 if n is not None and reference > 0:
                     ratios.append(n / reference)
             if ratios:
@@ -126,7 +117,7 @@ def calibration_answer(calibration: Mapping[str, Any]) -> Answer | None:
     words = []
     for unit, sensors in units.items():
         accel = sensors.get("accelerometer") if isinstance(sensors, Mapping) else None
-        rms = _float(accel.get("residual_rms")) if isinstance(accel, Mapping) else None
+        rms = finite(accel.get("residual_rms")) if isinstance(accel, Mapping) else None
         if rms is None:
             continue
         mg = rms / G * 1e3
@@ -147,8 +138,8 @@ def convergence_answer(summary: Mapping[str, Any]) -> Answer:
     status = str(summary.get("status", ""))
     nis = summary.get("nis") if isinstance(summary.get("nis"), Mapping) else {}
     assert isinstance(nis, Mapping)
-    mean = _float(nis.get("mean_per_dof"))
-    fraction = _float(nis.get("fraction_in_95"))
+    mean = finite(nis.get("mean_per_dof"))
+    fraction = finite(nis.get("fraction_in_95"))
     if status != "complete":
         mark: Mark = "fail"
         text = f"No: the filter stopped ({status or 'no status'})."
@@ -192,8 +183,8 @@ def angle_answer(summary: Mapping[str, Any]) -> Answer | None:
     marks: list[Mark] = []
     words = []
     for joint, errors in joints.items():
-        rms = _float(errors.get("angle_rms_deg")) if isinstance(errors, Mapping) else None
-        peak = _float(errors.get("angle_max_deg")) if isinstance(errors, Mapping) else None
+        rms = finite(errors.get("angle_rms_deg")) if isinstance(errors, Mapping) else None
+        peak = finite(errors.get("angle_max_deg")) if isinstance(errors, Mapping) else None
         if rms is None:
             continue
         marks.append(_grade(rms, ANGLE_PASS_DEG, ANGLE_DOUBT_DEG))

@@ -1,24 +1,18 @@
-"""Error models of MEMS inertial sensors, for simulation with known truth.
+"""Noise processes of the sensor error model, drawn for simulation with known truth.
 
-A sensor axis triple turns true values (specific force in m/s², or angular rate in
-rad/s, in the sensor's ideal frame) into raw output::
+The model itself (``raw = S @ (true + b_turn_on + b_gm[k] + b_rw[k] + w[k]) + offset``,
+its units and presets) is :class:`imucal.sensors.SensorErrorModel`, re-exported here
+under its old name. This module draws its random parts:
 
-    raw = S @ (true + b_turn_on + b_gm[k] + b_rw[k] + w[k]) + offset
+- ``w``: white noise of density N (unit/√Hz); the discrete standard deviation at rate
+  f is N·√f;
+- ``b_gm``: first-order Gauss-Markov bias with the exact discrete recursion
+  b[k+1] = φ b[k] + q[k], φ = exp(−Δt/τc), Var q = σ²(1 − φ²), started from its
+  stationary distribution;
+- ``b_rw``: random walk of density K (unit/s/√Hz), increments of standard deviation
+  K·√Δt;
 
-then quantised to ``lsb`` and clipped at ``±full_scale`` (both in output units). The
-noise terms are in physical units:
-
-- ``w``: white noise given as a continuous density N (unit/√Hz); the discrete standard
-  deviation at rate f is N·√f.
-- ``b_gm``: first-order Gauss-Markov bias, stationary σ and correlation time τc, with
-  the exact discrete recursion b[k+1] = φ b[k] + q[k], φ = exp(−Δt/τc),
-  Var q = σ²(1 − φ²); started from its stationary distribution.
-- ``b_rw``: random walk (rate random walk for a gyro), density K (unit/s/√Hz);
-  increments have standard deviation K·√Δt.
-- ``b_turn_on``: a constant bias.
-
-Calibration truth follows directly: the imucal.calibration/1 ``bias`` is ``offset`` and
-its ``matrix`` is ``inv(S)``, since calibrated = inv(S) @ (raw − offset) = true + noise.
+and :func:`corrupt` applies the whole model, quantisation and clipping included.
 """
 
 from __future__ import annotations
