@@ -257,3 +257,56 @@ def test_empty_output_folder_gives_a_page(tmp_path: Path) -> None:
 )
 def test_number_format(value: object, text: str) -> None:
     assert number(value) == text
+
+
+def test_reasons_once_for_all_units_with_axes_merged(out_dir: Path) -> None:
+    text = "".join(_parse(build_report(out_dir)).text)
+    assert text.count("hump too small") == 1
+    assert "imu0 gyroscope bias_instability (x, y, z): hump too small" in text
+
+
+def test_opening_answers_against_their_thresholds(out_dir: Path) -> None:
+    cells = _parse(build_report(out_dir)).cells
+    # N = 1.5e-4 rad/s/√Hz is 0.506× the LY510 datasheet (0.017 °/s/√Hz = 2.97e-4);
+    # 1.5e-3 m/s²/√Hz is 1.02× the ADXL335's 150 µg/√Hz on x, y but 0.51× on z
+    sensor = _row(cells, "Is my sensor as good as its datasheet?")
+    assert sensor[1] == "pass"
+    assert "gyroscope 0.51–0.51×" in sensor[2]
+    assert "accelerometer 0.51–1×" in sensor[2]
+    calibration = _row(cells, "Is the calibration good?")
+    assert calibration[1] == "pass" and "imu0 0.204 mg" in calibration[2]
+    converged = _row(cells, "Did the filter converge?")
+    assert converged[1] == "pass" and "mean 0.9" in converged[2]  # NIS 0.9 per dof
+    angles = _row(cells, "How far can I trust the joint angles?")
+    assert angles[1] == "pass" and "base ±0.123° RMS" in angles[2]
+    assert "the encoder angles through the mechanism's nominal geometry" in angles[2]
+
+
+@pytest.mark.parametrize(
+    ("summary", "mark"),
+    [
+        ({"status": "complete", "nis": {"mean_per_dof": 0.231}}, "doubt"),
+        ({"status": "complete", "nis": {"mean_per_dof": 1.3}}, "pass"),
+        ({"status": "complete", "nis": {"mean_per_dof": 12.0}}, "fail"),
+        ({"status": "diverged", "nis": {"mean_per_dof": 1.0}}, "fail"),
+    ],
+)
+def test_convergence_marks(summary: dict[str, object], mark: str) -> None:
+    from imucal.report.verdicts import convergence_answer
+
+    assert convergence_answer(summary).mark == mark
+
+
+@pytest.mark.parametrize(("rms", "mark"), [(0.4, "pass"), (1.9, "doubt"), (2.5, "fail")])
+def test_angle_marks(rms: float, mark: str) -> None:
+    from imucal.report.verdicts import angle_answer
+
+    answer = angle_answer({"reference_errors": {"base": {"angle_rms_deg": rms}}})
+    assert answer is not None and answer.mark == mark
+
+
+def test_no_negative_zero() -> None:
+    assert number(-0.00001, 1) == "-1e-05"
+    assert number(-0.04, 1) == "-0.04"
+    assert number(-1e-20) == "-1.000e-20"
+    assert number(-0.0) == "0"

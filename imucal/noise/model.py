@@ -466,8 +466,13 @@ def _select(
                 reasons[name] = f"never more than {100 * share:.1f} % of the Allan variance {span}"
             elif delta < KEEP_DCHI2[n_par]:
                 reasons[name] = (
-                    f"not supported by the curve: adding it lowers the misfit by only "
-                    f"{delta:.1f} (threshold {KEEP_DCHI2[n_par]:.1f}, 3 sigma)"
+                    "not supported by the curve: adding it "
+                    + (
+                        f"lowers the misfit by only {delta:.1f}"
+                        if delta >= 0.05
+                        else "does not lower the misfit"
+                    )
+                    + f" (threshold {KEEP_DCHI2[n_par]:.1f}, 3 sigma)"
                 )
             else:
                 trials.append((delta, name, names, th, c2, jc))
@@ -487,8 +492,13 @@ def _select(
             delta = (c2 - chi2) / inflation / correlation
             if delta < KEEP_DCHI2[n_par]:
                 reasons[name] = (
-                    f"made redundant by the other terms: dropping it raises the misfit by "
-                    f"only {delta:.1f} (threshold {KEEP_DCHI2[n_par]:.1f}, 3 sigma)"
+                    "made redundant by the other terms: dropping it "
+                    + (
+                        f"raises the misfit by only {delta:.1f}"
+                        if delta >= 0.05
+                        else "does not raise the misfit"
+                    )
+                    + f" (threshold {KEEP_DCHI2[n_par]:.1f}, 3 sigma)"
                 )
                 active, theta, chi2, jac = rest, th, c2, jc
                 changed = True

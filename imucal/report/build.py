@@ -223,10 +223,15 @@ _SI_UNITS = {
 _DATASHEET_UNITS = {"gyroscope": ("°/√h", "°/h"), "accelerometer": ("µg/√Hz", "µg")}
 
 
-def _noise_tables(data: Mapping[str, Any]) -> tuple[list[Block], list[str]]:
-    """One table per sensor (units in the column headers), and the absent terms' reasons."""
+#: (sensor, term, reason) -> the axes a reason applies to.
+Reasons = dict[tuple[str, str, str], list[str]]
+
+
+def _noise_tables(data: Mapping[str, Any]) -> tuple[list[Block], Reasons]:
+    """One table per sensor (units in the column headers), and the absent terms' reasons:
+    (sensor, term, reason) -> the axes it applies to."""
     blocks: list[Block] = []
-    absent: list[str] = []
+    absent: Reasons = {}
     for sensor in ("gyroscope", "accelerometer"):
         axes = data.get(sensor)
         if not isinstance(axes, Mapping):
@@ -254,7 +259,7 @@ def _noise_tables(data: Mapping[str, Any]) -> tuple[list[Block], list[str]]:
                 ]
             )
             for term, why in _mapping(entry.get("absent")).items():
-                absent.append(f"{sensor} {axis} {term}: {why}")
+                absent.setdefault((sensor, str(term), str(why)), []).append(axis)
         blocks.append(
             table(
                 [
@@ -294,6 +299,7 @@ def _noise_section(out_dir: Path, units: Sequence[str]) -> Section | None:
             "not supported by the data (the reasons are folded under each table).",
         )
     ]
+    reasons: list[str] = []
     for unit in units:
         data = _read(out_dir / "noise" / f"{unit}.yaml")
         blocks.append(Heading(unit))
@@ -302,6 +308,8 @@ def _noise_section(out_dir: Path, units: Sequence[str]) -> Section | None:
             continue
         source = _mapping(data.get("source"))
         tables, absent = _noise_tables(data)
+        for (sensor, term, why), axes in absent.items():
+            reasons.append(f"{unit} {sensor} {term} ({', '.join(axes)}): {why}")
         blocks.append(
             note(
                 f"{source.get('path', '')}: {number(source.get('samples'), 9)} samples, "
@@ -309,8 +317,6 @@ def _noise_section(out_dir: Path, units: Sequence[str]) -> Section | None:
             )
         )
         blocks += tables
-        if absent:
-            blocks.append(Details("Terms not supported by the data, and why", tuple(absent)))
         name = _plain_name(unit)
         if name is not None:
             blocks += embed_figure(
@@ -322,6 +328,10 @@ def _noise_section(out_dir: Path, units: Sequence[str]) -> Section | None:
                 "point at or below the datasheet's noise density.",
                 root=out_dir,
             )
+    if reasons:  # once for every unit, identical reasons of the three axes merged
+        blocks.append(
+            Details("Terms not supported by the data, and why (every unit)", tuple(reasons))
+        )
     return Section("2. Noise (allan)", tuple(blocks))
 
 
