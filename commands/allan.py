@@ -185,14 +185,19 @@ def _summary(analysis: Any) -> None:
     ):
         if fits is None:
             continue
+        si = "rad/s" if sensor == "gyroscope" else "m/s²"  # the sensor's SI unit
+        k_unit = "rad/s²/√Hz" if sensor == "gyroscope" else "m/s³/√Hz"
         for axis, noise in fits.items():
             gm = noise.gauss_markov
 
-            def fmt(value: float | None) -> str:
-                return "absent" if value is None else f"{value:.3g}"
+            def fmt(value: float | None, unit: str) -> str:
+                return "absent" if value is None else f"{value:.3g} {unit}"
 
-            gm_text = "absent" if gm is None else f"sigma {gm.sigma:.3g}, tau_c {gm.tau_c:.3g} s"
+            gm_text = (
+                "absent" if gm is None else f"sigma {gm.sigma:.3g} {si}, tau_c {gm.tau_c:.3g} s"
+            )
             click.echo(
-                f"  {sensor} {axis}: N {fmt(noise.white_noise_density)}, "
-                f"B {fmt(noise.bias_instability)}, K {fmt(noise.random_walk)}, GM {gm_text}"
+                f"  {sensor} {axis}: N {fmt(noise.white_noise_density, si + '/√Hz')}, "
+                f"B {fmt(noise.bias_instability, si)}, K {fmt(noise.random_walk, k_unit)}, "
+                f"GM {gm_text}"
             )
