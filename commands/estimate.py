@@ -164,7 +164,7 @@ def estimate(
     for _, folder, _ in runs:
         for name in ("states.csv", "summary.yaml"):
             check_writable(folder / name, force=force)
-    simulation = find_simulation_truth(mechanism)  # errors against it when present
+    simulation = find_simulation_truth(mechanism, true_vectors)  # errors against it if any
     if plot:
         for name in _planned_plots(
             mechanism.reference is not None or simulation is not None,

@@ -483,9 +483,13 @@ def _estimate_inputs(mechanism: Any, layout: PipelineLayout) -> dict[str, Path]:
         files["true vectors"] = layout.true_vectors
     from imucal.io.reference import find_truth_csv
 
-    truth_csv = find_truth_csv(Path(mechanism.source).parent)
-    if truth_csv is not None:  # the errors are measured against a simulation's truth
-        files["simulation truth"] = truth_csv
+    folders = {Path(mechanism.source).parent}
+    if layout.true_vectors is not None:
+        folders.add(layout.true_vectors.parent)
+    for folder in sorted(folders):  # errors are measured against a simulation's truth
+        truth_csv = find_truth_csv(folder)
+        if truth_csv is not None:
+            files[f"simulation truth {len(files)}"] = truth_csv
     return files
 
 
@@ -524,7 +528,7 @@ def _estimate_step(
             settings=filter_cfg,
             reference=reference,
             true_vectors_m=truth,
-            truth=find_simulation_truth(mechanism),
+            truth=find_simulation_truth(mechanism, layout.true_vectors),
             time_tolerance_ns=settings.time_tolerance_ns,
         )
         notes: list[str] = list(inputs.notes)

@@ -218,9 +218,10 @@ def test_options_override_the_filter_section(
     assert settings.adaptive is False and settings.estimate_vectors is False
     summary = yaml.safe_load((tmp_path / "o" / "summary.yaml").read_text())
     assert summary["filter"] == "KF2"
-    # without true vectors the reference goes through the mechanism's (perturbed) vectors
-    assert any("mechanism's vectors" in n for n in summary["reference_notes"])
-    assert "joint_vector_errors" not in summary
+    # without --true-vectors, beside a simulation's truth.yaml and truth.csv: the errors
+    # are measured against that truth (not the mechanism's perturbed vectors)
+    assert "simulation's truth" in summary["errors_measured_against"]
+    assert "joint_vector_errors" in summary
     data["filter"] = {"sigma_placment_m": 0.001}
     mech.write_text(yaml.safe_dump(data, sort_keys=False))
     bad = cli_runner.invoke(cli, ["estimate", str(mech), "-o", str(tmp_path / "p")])

@@ -83,32 +83,37 @@ class SimulationTruth:
         )
 
 
-def find_simulation_truth(mechanism: Mechanism) -> SimulationTruth | None:
-    """The truth beside the mechanism file of an ``imucal simulate pendulum`` run, if any.
+def find_simulation_truth(
+    mechanism: Mechanism, true_vectors: Path | None = None
+) -> SimulationTruth | None:
+    """The truth of an ``imucal simulate pendulum`` run, if the files point at one.
 
-    Returns ``None`` unless the mechanism file's folder holds a ``truth.yaml`` whose
-    schema is ``imucal.pendulum-truth/1`` and a ``truth.csv`` (or ``.csv.gz``).
+    Looked for first beside ``true_vectors`` (the ``truth.yaml`` given as
+    ``--true-vectors``), then beside the mechanism file: a ``truth.yaml`` whose schema is
+    ``imucal.pendulum-truth/1`` with a ``truth.csv`` (or ``.csv.gz``) in the same folder.
+    Returns ``None`` when neither folder holds both.
 
     Raises
     ------
     InputError
         Those files exist but cannot be read (naming the file).
     """
-    if mechanism.source is None:
-        return None
-    folder = Path(mechanism.source).parent
-    yaml_path, csv_path = folder / "truth.yaml", find_truth_csv(folder)
-    if csv_path is None or not yaml_path.is_file():
-        return None
-    try:
-        schema = read_yaml(yaml_path).get("schema")
-    except ImucalError:
-        return None
-    if schema != PENDULUM_TRUTH_SCHEMA:
-        return None
-    return SimulationTruth(
-        yaml_path, csv_path, read_true_vectors(yaml_path), read_truth_kinematics(csv_path)
-    )
+    candidates = [] if true_vectors is None else [Path(true_vectors)]
+    if mechanism.source is not None:
+        candidates.append(Path(mechanism.source).parent / "truth.yaml")
+    for yaml_path in candidates:
+        csv_path = find_truth_csv(yaml_path.parent)
+        if csv_path is None or not yaml_path.is_file():
+            continue
+        try:
+            schema = read_yaml(yaml_path).get("schema")
+        except ImucalError:
+            continue
+        if schema == PENDULUM_TRUTH_SCHEMA:
+            return SimulationTruth(
+                yaml_path, csv_path, read_true_vectors(yaml_path), read_truth_kinematics(csv_path)
+            )
+    return None
 
 
 def encoder_label(mechanism: Mechanism, *, true_vectors: bool) -> str:
