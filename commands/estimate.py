@@ -261,6 +261,8 @@ def _echo(label: str, s: dict[str, Any]) -> None:
             text = ", ".join(f"{v:+.4f}" for v in vector)
             extra = "" if sigma is None else " ± " + ", ".join(f"{v:.4f}" for v in sigma)
             click.echo(f"  u {joint}.{unit} = [{text}]{extra} m")
+    if s.get("errors_measured_against"):
+        click.echo(f"  errors against {s['errors_measured_against']}:")
     for joint, errors in s.get("reference_errors", {}).items():
         click.echo(
             f"  {joint}: angle error RMS {errors['angle_rms_deg']:.3f} deg, "
@@ -275,7 +277,8 @@ def _echo(label: str, s: dict[str, Any]) -> None:
     vector_errors = s.get("joint_vector_errors")
     if vector_errors:
         click.echo(
-            f"  sum |u error|: {vector_errors['initial_sum_m']:.4f} -> "
+            f"  sum |u error| against {s.get('vector_errors_measured_against', 'known vectors')}: "
+            f"{vector_errors['initial_sum_m']:.4f} -> "
             f"{vector_errors['final_sum_m']:.4f} m "
             f"(without along-axis {vector_errors['final_sum_observable_m']:.4f} m)"
         )

@@ -62,6 +62,8 @@ def test_estimate_without_true_vectors_uses_the_truth(
     assert res.exit_code == 0, res.output + res.stderr
     summary = _summary(out / "summary.yaml")
     assert "simulation's truth" in summary["errors_measured_against"]
+    assert "errors against the simulation's truth (truth.csv" in res.output  # printed too
+    assert "sum |u error| against the true vectors of the simulation" in res.output
     assert "truth.yaml" in summary["vector_errors_measured_against"]
     # the initial u errors are the simulator's own record of how it perturbed them
     recorded = sum(
