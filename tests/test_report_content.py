@@ -279,7 +279,7 @@ def test_opening_answers_against_their_thresholds(out_dir: Path) -> None:
     assert converged[1] == "pass" and "mean 0.9" in converged[2]  # NIS 0.9 per dof
     angles = _row(cells, "How far can I trust the joint angles?")
     assert angles[1] == "pass" and "base ±0.123° RMS" in angles[2]
-    assert "the encoder angles through the mechanism's nominal geometry" in angles[2]
+    assert "the joint-angle reference through the mechanism's nominal geometry" in angles[2]
 
 
 @pytest.mark.parametrize(

@@ -81,7 +81,9 @@ def test_estimate_without_true_vectors_uses_the_truth(
     res = cli_runner.invoke(cli, ["estimate", str(bare / "mechanism.yaml"), "-o", str(out2)])
     assert res.exit_code == 0, res.output + res.stderr
     encoders = _summary(out2 / "summary.yaml")
-    assert encoders["errors_measured_against"].startswith("the encoder angles (encoders.csv)")
+    assert encoders["errors_measured_against"].startswith(
+        "the joint-angle reference (encoders.csv)"
+    )
     assert "joint_vector_errors" not in encoders  # no truth, no --true-vectors: no u errors
     # identical filter runs (the same states), different references: the exact velocities
     # leave only the filter's error, the differentiated 12-bit encoders add their own

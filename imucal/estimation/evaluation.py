@@ -12,9 +12,10 @@ summary's ``errors_measured_against`` (and in every caption of the report):
    (``imucal.pendulum-truth/1``) and ``truth.csv`` of ``imucal simulate pendulum``
    (:func:`find_simulation_truth`), the exact positions, velocities, orientations and
    unquantised joint angles, and the true vectors u for the u errors;
-2. the encoder angles through the nominal geometry (the true vectors when given, else
-   the mechanism's), the velocities from a cubic Savitzky-Golay derivative of the
-   angles over :data:`~imucal.kinematics.forward.DERIVATIVE_WINDOW_S`.
+2. the joint-angle reference (encoders, or angles from optical markers) through the
+   nominal geometry (the true vectors when given, else the mechanism's), the velocities
+   from a cubic Savitzky-Golay derivative of the angles over
+   :data:`~imucal.kinematics.forward.DERIVATIVE_WINDOW_S`.
 """
 
 from __future__ import annotations
@@ -117,11 +118,12 @@ def find_simulation_truth(
 
 
 def encoder_label(mechanism: Mechanism, *, true_vectors: bool) -> str:
-    """What errors against the encoder reference are measured against."""
+    """What errors against the joint-angle reference (encoders or optical markers) are
+    measured against."""
     name = (
-        "the encoder angles"
+        "the joint-angle reference"
         if mechanism.reference is None
-        else (f"the encoder angles ({Path(mechanism.reference).name})")
+        else f"the joint-angle reference ({Path(mechanism.reference).name})"
     )
     geometry = "the known vectors" if true_vectors else "the mechanism's (initial) vectors"
     return (

@@ -15,7 +15,7 @@ embedded only from inside the output folder. Sections:
 3. calibration per unit (bias, scale, non-orthogonality, residuals) and the alignments
    A_mn (Euler angles, 1σ, residual), figures;
 4. the estimate: errors against what the summary says they are measured against (the
-   simulation's truth, or the encoders through the nominal geometry), the joint
+   simulation's truth, or the joint-angle reference through the nominal geometry), the joint
    vectors u (initial, final, 1σ, errors against known vectors), the filter's
    consistency (NIS), notes, figures.
 """

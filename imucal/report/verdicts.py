@@ -37,7 +37,7 @@ NIS_DOUBT = (0.2, 5.0)
 ANGLE_PASS_DEG = 0.5
 ANGLE_DOUBT_DEG = 2.0
 G = 9.80665
-ENCODERS = "the encoder angles through the mechanism's nominal geometry"
+ENCODERS = "the joint-angle reference through the mechanism's nominal geometry"
 
 
 @dataclass(frozen=True)
