@@ -59,7 +59,8 @@ figcaption { font-size: .85em; color: #444; max-width: 60em; }
 .note { font-size: .88em; color: #333; } code { background: #f3f3f3; padding: 0 .2em;
         overflow-wrap: anywhere; }
 details { margin: .3em 0 1em; font-size: .88em; }
-p, li, summary, figcaption, td.text, td.wrap, .banner { overflow-wrap: anywhere; }
+p, li, summary, figcaption, td.wrap, .banner { overflow-wrap: anywhere; }
+td.text { overflow-wrap: break-word; }
 """
 
 TEMPLATE = """{% macro render(block) -%}
@@ -77,7 +78,8 @@ TEMPLATE = """{% macro render(block) -%}
 {% elif block.kind == "table" %}<div class="scroll">
 <table{% if block.css %} class="{{ block.css }}"{% endif %}><thead><tr>
 {%- for h in block.header -%}
-<th{% if loop.index0 < block.text_columns %} class="text"{% endif %}>{{ h }}</th>
+<th{% if loop.index0 < block.text_columns or loop.index0 in block.wrap_columns %}
+ class="text"{% endif %}>{{ h }}</th>
 {%- endfor %}</tr></thead><tbody>
 {%- for row in block.rows %}<tr>
 {%- for cell in row %}{{ render_cell(block, loop.index0, cell) }}{% endfor %}</tr>
