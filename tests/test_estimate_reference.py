@@ -55,7 +55,11 @@ def test_truth_as_estimate_has_quantisation_level_errors() -> None:
     sim = run()
     step = 2 * math.pi / 2**sim.config.encoder_bits
     cmp = compare_to_reference(mechanism(), sim.truth, sim.reference, vectors_m=sim.truth.vectors_m)
-    assert cmp.index.size == sim.truth.t_ns.size
+    # all but the first and last half derivative window (0.1 s = 10 samples at 100 Hz each),
+    # where the reference velocity would be a one-sided extrapolation
+    assert cmp.index.size == sim.truth.t_ns.size - 20
+    assert np.array_equal(cmp.index, np.arange(10, sim.truth.t_ns.size - 10))
+    assert any("first and last 0.1 s are not compared" in n for n in cmp.notes)
     for joint in ("base", "elbow"):
         assert cmp.joints[joint].angle_max_deg <= math.degrees(step / 2) * 1.001
         # uniform quantisation error: RMS = step / sqrt(12) (when the angle moves)

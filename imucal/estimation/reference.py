@@ -259,7 +259,36 @@ def compare_to_reference(
         derivative_window_s=derivative_window_s,
         source=source,
     )
+    # Within half a window of either end the Savitzky-Golay derivative is a one-sided
+    # extrapolation (its noise gain there is many times the centred one's): not compared.
+    t_s = (ref.t_ns - ref.t_ns[0]).astype(np.float64) * 1e-9
+    half = 0.5 * derivative_window_s
+    keep = (t_s >= half - 1e-9) & (t_s[-1] - t_s >= half - 1e-9)
+    if np.count_nonzero(keep) >= 2 and not keep.all():
+        notes.append(
+            f"the first and last {half:g} s are not compared: the reference velocities there "
+            "would be a one-sided extrapolation of the Savitzky-Golay derivative"
+        )
+        ref, index = _subset(ref, keep), index[keep]
     return compare_kinematics(mechanism, estimate, ref, index, notes)
+
+
+def _subset(ref: ForwardKinematics, keep: npt.NDArray[np.bool_]) -> ForwardKinematics:
+    """The samples ``keep`` (shape (K,), bool) of ``ref``."""
+
+    def cut(values: dict[str, FloatArray]) -> dict[str, FloatArray]:
+        return {name: array[keep] for name, array in values.items()}
+
+    return ForwardKinematics(
+        t_ns=ref.t_ns[keep],
+        joint_angles_rad=cut(ref.joint_angles_rad),
+        joint_rates_rad_s=cut(ref.joint_rates_rad_s),
+        positions_m=cut(ref.positions_m),
+        velocities_m_s=cut(ref.velocities_m_s),
+        orientations=cut(ref.orientations),
+        angular_velocities_rad_s=cut(ref.angular_velocities_rad_s),
+        joint_centres_m=cut(ref.joint_centres_m),
+    )
 
 
 def compare_kinematics(

@@ -485,7 +485,13 @@ def estimate_figures(measured_against: str) -> tuple[tuple[str, str], ...]:
         ),
         (
             "velocity_errors.png",
-            f"Unit velocity error |v_est − v_ref| in mm/s against {measured_against} (Fig. 9).",
+            f"Unit velocity error |v_est − v_ref| in mm/s against {measured_against} (Fig. 9)."
+            + (
+                " The reference velocities are differentiated angles: their own noise (the "
+                "angle resolution through the derivative) is part of this error."
+                if "derivative" in measured_against
+                else ""
+            ),
         ),
         (
             "angle_errors.png",
