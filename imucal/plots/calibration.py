@@ -87,7 +87,7 @@ def move_residuals_figure(result: AlignResult, units: list[str]) -> Figure | Non
         ax.bar(moves - 0.2, gyro.move_residual_before_deg, 0.4, label="before")
         ax.bar(moves + 0.2, gyro.move_residual_deg, 0.4, label="after")
         ax.set_yscale("log")
-        ax.set_ylabel(f"{unit} [deg]")
+        ax.set_ylabel(f"{unit}: gravity direction error [deg]", fontsize="small")
         rms = float(np.sqrt(np.mean(gyro.move_residual_deg**2)))
         ax.set_title(f"{unit}: gyro ({gyro.mode}), RMS after {rms:.4f} deg", fontsize="small")
         legend_outside(ax)

@@ -359,14 +359,18 @@ def _calibration_rows(data: Mapping[str, Any]) -> list[list[str]]:
                 non_orth = vector(entry.get("non_orthogonality_deg"))
             else:
                 resid = "—" if residual is None else f"{number(residual * RAD_TO_DEG)}°"
-                count = f"{number(entry.get('moves'))} moves ({entry.get('mode', '')})"
+                mode = str(entry.get("mode", "moves"))
+                count = f"{number(entry.get('moves'))} moves" + (
+                    "" if mode == "moves" else f" ({mode})"
+                )
                 non_orth = "—"
             scale = entry.get("scale") or _diag(entry.get("matrix"))
+            raw_unit = str(entry.get("raw_unit", "")).replace("^2", "²")
             rows.append(
                 [
                     str(unit),
                     "accel" if sensor == "accelerometer" else "gyro",
-                    f"{vector(entry.get('bias'))} {entry.get('raw_unit', '')}",
+                    f"{vector(entry.get('bias'))} {raw_unit}",
                     vector(scale, 5),
                     non_orth,
                     resid,
