@@ -22,9 +22,11 @@ atomically.
 from __future__ import annotations
 
 from collections.abc import Mapping
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
+from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
 from imucal.estimation.evaluation import RunEvaluation
@@ -37,6 +39,13 @@ from imucal.plots.style import save_figure as save_figure
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
 AXES = ("x", "y", "z")
+
+
+def _panel(ax: Axes, ylabel: str, *, small: bool = False, **legend: Any) -> None:
+    """Label a panel's y axis, draw its grid and put its legend beside it."""
+    ax.set_ylabel(ylabel, fontsize="small" if small else None)
+    ax.grid(alpha=0.3)
+    legend_outside(ax, **legend)
 
 
 def _t_s(t_ns: IntArray, t0_ns: int) -> FloatArray:
@@ -95,9 +104,7 @@ def joint_angles_figure(
                 if joint in res.joint_angles_rad:
                     angle = np.degrees(res.joint_angles_rad[joint])
                     ax.plot(_t_s(res.t_ns, t0), angle, lw=0.8, label=label)
-            ax.set_ylabel(f"{joint} angle [deg]")
-            ax.grid(alpha=0.3)
-            legend_outside(ax)
+            _panel(ax, f"{joint} angle [deg]")
         axes[-1].set_xlabel("time [s]")
         fig.suptitle("Joint angles (Fig. 7; no reference to compare with)")
         return fig
@@ -181,9 +188,7 @@ def _error_figure(
                     color=line.get_color(),
                     label=f"{label} {secondary_label}",
                 )
-        ax.set_ylabel(f"{unit} {ylabel}")
-        ax.grid(alpha=0.3)
-        legend_outside(ax)
+        _panel(ax, f"{unit} {ylabel}")
     axes[-1].set_xlabel("time [s]")
     fig.suptitle(title)
     return fig
@@ -237,9 +242,7 @@ def angle_error_figure(comparisons: Mapping[str, ReferenceComparison]) -> Figure
                 else np.linalg.norm(cmp.orientation_error_rad[body], axis=1)
             )
             ax.plot(_t_s(cmp.t_ns, t0), np.degrees(err), lw=0.7, label=label)
-        ax.set_ylabel(f"{body} {'Δθ about axis' if about_axis else '|Δθ|'} [deg]")
-        ax.grid(alpha=0.3)
-        legend_outside(ax)
+        _panel(ax, f"{body} {'Δθ about axis' if about_axis else '|Δθ|'} [deg]")
     axes[-1].set_xlabel("time [s]")
     fig.suptitle("Orientation error (Fig. 10)")
     return fig
@@ -304,9 +307,7 @@ def vector_estimates_figure(result: EstimateResult) -> Figure:
             line = ax.plot(t, values[:, i], lw=0.8, label=f"u_{name}")[0]
             if sigma is not None:
                 ax.errorbar(t[-1], values[-1, i], yerr=sigma[i], color=line.get_color(), capsize=3)
-        ax.set_ylabel(f"{joint}.{unit} [m]", fontsize="small")
-        ax.grid(alpha=0.3)
-        legend_outside(ax, fontsize="x-small")
+        _panel(ax, f"{joint}.{unit} [m]", small=True, fontsize="x-small")
     axes[-1].set_xlabel("time [s]")
     fig.suptitle("Joint vector estimates u (unit frames), final ±1σ at the end")
     return fig
