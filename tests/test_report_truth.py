@@ -104,3 +104,28 @@ def test_estimate_without_true_vectors_uses_the_truth(
     text = build_report(report_dir)
     assert "Errors against the simulation&#39;s truth (truth.csv" in text
     assert "measured against the simulation&#39;s truth" in text
+
+
+def test_truth_is_used_only_when_both_files_are_the_simulator_s(
+    sim_dir: Path, tmp_path: Path
+) -> None:
+    from imucal.errors import InputError
+    from imucal.estimation.evaluation import find_simulation_truth
+    from imucal.kinematics.mechanism import load_mechanism
+
+    folder = tmp_path / "copy"
+    shutil.copytree(sim_dir, folder)
+    mechanism = load_mechanism(folder / "mechanism.yaml")
+    assert find_simulation_truth(mechanism) is not None
+    truth = yaml.safe_load((folder / "truth.yaml").read_text(encoding="utf-8"))
+    (folder / "truth.yaml").write_text(yaml.safe_dump({**truth, "schema": "other/1"}))
+    assert find_simulation_truth(mechanism) is None  # not the simulator's truth.yaml
+    (folder / "truth.yaml").write_text(yaml.safe_dump(truth))
+    lines = (folder / "truth.csv").read_text(encoding="utf-8").splitlines()
+    cells = lines[5].split(",")
+    cells[3] = "oops"
+    lines[5] = ",".join(cells)
+    (folder / "truth.csv").write_text("\n".join(lines) + "\n", encoding="utf-8")
+    with pytest.raises(InputError, match="truth") as info:
+        find_simulation_truth(mechanism)
+    assert info.value.line == 6 and "is not a finite number" in str(info.value)

@@ -347,14 +347,14 @@ def read_truth_kinematics(path: Path) -> TruthKinematics:
         k = int(np.flatnonzero(np.diff(t_ns) <= 0)[0]) + 1
         raise InputError("timestamps must strictly increase", path=path, line=k + 2)
     values = frame.drop(columns=[TIMESTAMP_COLUMN])
-    try:
-        numbers = values.to_numpy(dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise InputError(f"non-numeric cells in the simulation's truth: {exc}", path=path) from exc
+    numbers = values.apply(pd.to_numeric, errors="coerce").to_numpy(dtype=np.float64)
     bad = ~np.isfinite(numbers)
     if bad.any():
         row = int(np.flatnonzero(bad.any(axis=1))[0])
-        raise InputError("non-finite value", path=path, line=row + 2)
+        column = values.columns[int(np.flatnonzero(bad[row])[0])]
+        raise InputError(
+            f"simulation truth: column {column!r} is not a finite number", path=path, line=row + 2
+        )
     columns = list(values.columns)
 
     def block(names: list[str]) -> FloatArray:
