@@ -34,7 +34,7 @@ def _planned_plots(has_reference: bool, has_truth: bool) -> list[str]:
         names += ["position_errors.png", "velocity_errors.png", "angle_errors.png"]
     if has_truth:
         names.append("vector_errors.png")
-    return [*names, "vectors.png", "biases.png"]
+    return [*names, "nis.png", "vectors.png", "biases.png"]
 
 
 def _deviation(name: str, unit: str, default: float, help_text: str) -> Any:

@@ -173,6 +173,7 @@ def test_estimate_writes_states_summary_and_plots(
             "velocity_errors.png",
             "angle_errors.png",
             "vector_errors.png",
+            "nis.png",
             "vectors.png",
             "biases.png",
         ]

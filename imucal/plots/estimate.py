@@ -12,7 +12,8 @@ can show both filters of ``--compare``:
   over time (needs the true vectors);
 - :func:`vector_estimates_figure`: the u estimates over time with their final 1σ (when
   the true vectors are unknown);
-- :func:`bias_figure` (Fig. 12): accelerometer and gyroscope bias estimates.
+- :func:`bias_figure` (Fig. 12): accelerometer and gyroscope bias estimates;
+- :func:`nis_figure`: the filter's consistency, NIS per degree of freedom over time.
 
 :func:`run_figures` makes every figure that applies to evaluated runs (as ``imucal
 estimate --plot`` and ``imucal pipeline`` draw them); :func:`save_figure` writes a PNG
@@ -348,6 +349,60 @@ def bias_figure(results: Mapping[str, EstimateResult]) -> Figure:
     return fig
 
 
+#: Width of the running median of the NIS figure, s.
+NIS_MEDIAN_S = 5.0
+
+
+def nis_figure(results: Mapping[str, EstimateResult]) -> Figure:
+    """Did the filter converge? NIS per degree of freedom over time.
+
+    Each step's normalised innovation squared divided by its degrees of freedom (thin),
+    its median over consecutive blocks of :data:`NIS_MEDIAN_S` (thick), the consistent
+    value 1 and the band in which 95 % of the steps of a consistent filter fall
+    (two-sided χ² bounds at the run's median number of degrees of freedom, divided by it).
+    """
+    from scipy.stats import chi2
+
+    fig = Figure(figsize=(11, 3.8), layout="constrained")
+    ax = fig.subplots()
+    first = next(iter(results.values()))
+    t0 = int(first.t_ns[0])
+    for label, res in results.items():
+        dof = np.asarray(res.nis_dof, dtype=np.float64)
+        valid = (dof > 0) & np.isfinite(res.nis)
+        if not np.any(valid):
+            continue
+        t = _t_s(res.t_ns, t0)[valid]
+        ratio = np.asarray(res.nis, dtype=np.float64)[valid] / dof[valid]
+        line = ax.plot(t, ratio, lw=0.3, alpha=0.35, label=f"{label}: each step")[0]
+        step_s = float(np.median(np.diff(t))) if t.size > 1 else 1.0
+        width = max(1, min(round(NIS_MEDIAN_S / step_s), ratio.size))
+        blocks = ratio.size // width
+        medians = np.median(ratio[: blocks * width].reshape(blocks, width), axis=1)
+        centres = t[: blocks * width].reshape(blocks, width).mean(axis=1)
+        colour = line.get_color()
+        label_median = f"{label}: median per {NIS_MEDIAN_S:g} s"
+        ax.plot(centres, medians, lw=1.6, marker=".", color=colour, label=label_median)
+        d = float(np.median(dof[valid]))
+        ax.axhspan(
+            chi2.ppf(0.025, d) / d,
+            chi2.ppf(0.975, d) / d,
+            color="tab:green",
+            alpha=0.12,
+            label=f"95 % of a consistent filter ({d:.0f} dof)",
+        )
+    ax.axhline(1.0, color="k", lw=0.8, label="consistent: 1")
+    ax.set_yscale("log")
+    ax.set_xlabel("time [s]")
+    _panel(ax, "NIS / degrees of freedom")
+    fig.suptitle(
+        "Filter consistency: NIS per degree of freedom (near 1 and inside the band when the "
+        "filter's own uncertainty matches its errors)",
+        fontsize="medium",
+    )
+    return fig
+
+
 def run_figures(mechanism: Mechanism, runs: Mapping[str, RunEvaluation]) -> dict[str, Figure]:
     """Every figure that applies to the evaluated runs, by PNG file name.
 
@@ -361,7 +416,7 @@ def run_figures(mechanism: Mechanism, runs: Mapping[str, RunEvaluation]) -> dict
 
     Returns
     -------
-    ``joint_angles.png`` and ``biases.png`` always, ``vectors.png`` (the first run's u
+    ``joint_angles.png``, ``nis.png`` and ``biases.png`` always, ``vectors.png`` (the first run's u
     estimates), the error figures of Figs. 8–10 when a reference was compared and
     ``vector_errors.png`` when the true vectors were known.
     """
@@ -378,6 +433,7 @@ def run_figures(mechanism: Mechanism, runs: Mapping[str, RunEvaluation]) -> dict
         made["vector_errors.png"] = vector_error_figure(
             errors, {label: results[label].t_ns for label in errors}
         )
+    made["nis.png"] = nis_figure(results)
     made["vectors.png"] = vector_estimates_figure(next(iter(results.values())))
     made["biases.png"] = bias_figure(results)
     return made

@@ -504,6 +504,14 @@ def estimate_figures(measured_against: str) -> tuple[tuple[str, str], ...]:
             f"the error rotation's angle), against {measured_against}.",
         ),
         (
+            "nis.png",
+            "Did the filter converge? Its normalised innovation squared per degree of freedom "
+            "over time (each step, and its median over 5-s blocks): a consistent filter stays "
+            "near 1, with 95 % of the steps inside the green band; far below, its noise "
+            "settings are pessimistic; far above, its stated 1σ are too small. A median that "
+            "settles after the start shows the filter converging.",
+        ),
+        (
             "vectors.png",
             "Did the joint vectors settle? Each u estimate's components (m, unit frame) over "
             "time, with the final ±1σ as error bars at the end.",
