@@ -81,6 +81,14 @@ def _targets(
 )
 @click.option("--unit", default=None, help="Unit name (one log only) [default: the file stem].")
 @log_layout_options
+@click.option(
+    "--jobs",
+    type=click.IntRange(min=1),
+    default=1,
+    show_default=True,
+    help="Analyse several logs at once on this many processes (results identical to one "
+    "process; each holds its log in memory).",
+)
 @force_option
 @handle_errors
 def allan(
@@ -92,6 +100,7 @@ def allan(
     taus: Any,
     per_decade: int,
     unit: str | None,
+    jobs: int,
     force: bool,
     **options: Any,
 ) -> None:
@@ -105,11 +114,11 @@ def allan(
     Logs that are too short, have gaps (unless --allow-gaps: the gap-free segments are
     pooled), move or saturate are refused with exit status 1 and nothing is written.
     """
+    from imucal.batch import AnalysisJob, analyse_file, run_jobs
+    from imucal.compilation import watch_compilation
     from imucal.errors import NoiseError
     from imucal.io.atomic import atomic_open, check_writable
     from imucal.io.logs import unit_name_from_path
-    from imucal.io.readers import read_log
-    from imucal.noise.analysis import analyse_log
     from imucal.noise.export import kalibr_text
     from imucal.noise.files import write_noise
 
@@ -128,24 +137,41 @@ def allan(
         if target is not None:
             check_writable(target, force=force)
     kwargs = read_kwargs(**options)
-    analyses = []
-    for path, name in zip(logs, names, strict=True):
-        started = time.perf_counter()
-        progress(f"reading {path} ...")
-        log = read_log(path, unit=name, **kwargs)
-        progress(f"{name}: {log.n_samples} samples, {log.duration_s:.1f} s at {log.rate_hz:.4g} Hz")
-        analysis = analyse_log(
-            log,
-            taus=taus,
-            per_decade=per_decade,
-            allow_gaps=kwargs["allow_gaps"],
-            max_interval_factor=kwargs["max_interval_factor"],
-            progress=progress,
+    watch_compilation(progress)  # a line every few seconds while numba compiles
+    batch = [
+        AnalysisJob(
+            path,
+            name,
+            kwargs["layout"],
+            taus,
+            per_decade,
+            kwargs["allow_gaps"],
+            kwargs["max_interval_factor"],
         )
-        for note in analysis.notes:
-            progress(f"{name}: {note}")
-        progress(f"{name}: done in {time.perf_counter() - started:.1f} s")
-        analyses.append(analysis)
+        for path, name in zip(logs, names, strict=True)
+    ]
+    analyses = []
+    if jobs == 1:
+        for job in batch:
+            started = time.perf_counter()
+            progress(f"reading {job.path} ...")
+            analysis = analyse_file(job, progress)
+            for note in analysis.notes:
+                progress(f"{analysis.unit}: {note}")
+            progress(f"{analysis.unit}: done in {time.perf_counter() - started:.1f} s")
+            analyses.append(analysis)
+    else:
+        progress(f"analysing {len(batch)} logs on {min(jobs, len(batch))} processes ...")
+        outcomes = run_jobs(
+            analyse_file, batch, jobs=jobs, done=lambda k, _: progress(f"{names[k]}: done")
+        )
+        for outcome in outcomes:
+            if outcome.error is not None:
+                raise outcome.error
+            assert outcome.value is not None
+            for note in outcome.value.notes:
+                progress(f"{outcome.value.unit}: {note}")
+            analyses.append(outcome.value)
     kalibr_texts = [
         None if target is None else kalibr_text(analysis, rostopic=rostopic)
         for analysis, target in zip(analyses, kalibr_paths, strict=True)

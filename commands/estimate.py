@@ -94,6 +94,22 @@ def _deviation(name: str, unit: str, default: float, help_text: str) -> Any:
     help="Largest accepted timestamp difference between the units' logs (and between the "
     "logs and the reference, which is otherwise interpolated onto them), ns.",
 )
+@click.option(
+    "--states-format",
+    type=click.Choice(["csv", "parquet"]),
+    default="csv",
+    show_default=True,
+    help="File of the per-step states: states.csv, or states.parquet (same columns, "
+    "smaller and faster to write and read).",
+)
+@click.option(
+    "--states-every",
+    type=click.IntRange(min=1),
+    default=1,
+    show_default=True,
+    help="Write every N-th filter step to the states file (steps 0, N, 2N, ...); the "
+    "summary and plots still use every step.",
+)
 @force_option
 @handle_errors
 def estimate(
@@ -111,6 +127,8 @@ def estimate(
     sigma_vector_initial: float | None,
     initial_rest: float | None,
     time_tolerance: int,
+    states_format: str,
+    states_every: int,
     force: bool,
 ) -> None:
     """Track a mechanism with the joint-constrained EKF (Žumer et al. 2014) and estimate
@@ -129,6 +147,7 @@ def estimate(
     """
     from dataclasses import replace
 
+    from imucal.compilation import watch_compilation
     from imucal.errors import EstimationError
     from imucal.estimation import run as run_module
     from imucal.estimation.evaluation import evaluate_run
@@ -161,8 +180,9 @@ def estimate(
         ]
     else:
         runs = [("KF1" if settings.estimate_vectors else "KF2", output, settings)]
+    states_name = f"states.{states_format}"
     for _, folder, _ in runs:
-        for name in ("states.csv", "summary.yaml"):
+        for name in (states_name, "summary.yaml"):
             check_writable(folder / name, force=force)
     if plot:
         for name in _planned_plots(mechanism.reference is not None, true_vectors is not None):
@@ -185,8 +205,7 @@ def estimate(
     failed_without_result: tuple[Path, str, Any] | None = None
     for label, folder, run_settings in runs:
         progress(f"{label}: {inputs.t_ns.size} steps ...")
-        if not run_module.compiled_loop_cached():
-            progress(run_module.COMPILING_NOTICE)
+        watch_compilation(progress)  # a line every few seconds while numba compiles
         reporter = _Progress(label)
         try:
             result = run_module.run_filter(
@@ -217,9 +236,15 @@ def estimate(
         if failure is not None:
             break
     for label, outcome in outcomes.items():
-        write_states(folders[label] / "states.csv", mechanism, outcome.result, force=force)
+        write_states(
+            folders[label] / states_name,
+            mechanism,
+            outcome.result,
+            force=force,
+            every=states_every,
+        )
         write_summary(folders[label] / "summary.yaml", outcome.summary, force=force)
-        progress(f"{label}: wrote {folders[label] / 'states.csv'}, summary.yaml")
+        progress(f"{label}: wrote {folders[label] / states_name}, summary.yaml")
     if failed_without_result is not None and failure is not None:
         folder, label, run_settings = failed_without_result
         _write_failure(folder, mechanism, label, run_settings, str(failure), inputs, force)

@@ -12,11 +12,12 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
-from scipy.stats import chi2
 
+from imucal import chi2
 from imucal.errors import EstimationError
 from imucal.estimation.ekf import group_nis, single_threaded_blas, update
 from imucal.estimation.observations import (
@@ -46,7 +47,9 @@ from imucal.kinematics.rotations import (
     rotvec_to_matrix,
     skew,
 )
-from imucal.simulate.sensors import SensorErrorModel
+
+if TYPE_CHECKING:  # the simulator imports scipy.signal (0.7 s, with scipy.stats)
+    from imucal.simulate.sensors import SensorErrorModel
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]

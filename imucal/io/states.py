@@ -13,6 +13,11 @@
 
 Floats are written in the shortest form that reads back to the same float64. The file
 is written whole or not at all.
+
+Options for long runs (SPEC §6): ``states.parquet`` (the same columns, int64 timestamp
+and float64 values, uncompressed Parquet: about 2.5x smaller than the CSV and written
+several times faster) and decimation (``every`` = N keeps the steps 0, N, 2N, ...).
+CSV stays the default; :func:`read_states` reads both.
 """
 
 from __future__ import annotations
@@ -24,8 +29,8 @@ from typing import Any, Protocol
 
 import numpy as np
 import numpy.typing as npt
-import pandas as pd
 
+from imucal import chi2
 from imucal.errors import InputError
 from imucal.io.atomic import atomic_path
 from imucal.io.yamlfile import write_yaml
@@ -133,40 +138,96 @@ def states_columns(mechanism: Mechanism, result: StatesLike) -> list[str]:
     return [TIMESTAMP_COLUMN] + [n for names, _ in state_blocks(mechanism, result) for n in names]
 
 
+def _arrow(values: IntArray | FloatArray) -> Any:
+    """A pyarrow array of one int64 or float64 column, without copying a contiguous
+    one (``pa.array`` on a numpy array imports pandas, 0.4 s)."""
+    import pyarrow as pa
+
+    column = np.ascontiguousarray(values)
+    kind = pa.int64() if column.dtype == np.int64 else pa.float64()
+    return pa.Array.from_buffers(kind, column.shape[0], [None, pa.py_buffer(column)])
+
+
+#: File suffixes :func:`write_states` and :func:`read_states` know.
+STATES_FORMATS = {".csv": "csv", ".parquet": "parquet"}
+
+
+def states_format(path: Path) -> str:
+    """``"csv"`` or ``"parquet"``, from the file's suffix.
+
+    Raises
+    ------
+    InputError
+        Any other suffix.
+    """
+    kind = STATES_FORMATS.get(Path(path).suffix.lower())
+    if kind is None:
+        raise InputError(
+            f"a states file must end in .csv or .parquet, got {Path(path).suffix or 'no suffix'!r}",
+            path=Path(path),
+        )
+    return kind
+
+
 def write_states(
-    path: Path, mechanism: Mechanism, result: StatesLike, *, force: bool = False
+    path: Path,
+    mechanism: Mechanism,
+    result: StatesLike,
+    *,
+    force: bool = False,
+    every: int = 1,
 ) -> list[str]:
-    """Write ``states.csv`` (see the module notes) atomically.
+    """Write the states file (see the module notes) atomically.
 
     Parameters
     ----------
     path
-        Output file.
+        Output file; ``.csv`` (SPEC §6 ``states.csv``) or ``.parquet`` (same columns).
     mechanism
         The mechanism (column order and names).
     result
         The filter's result (``EstimateResult``), arrays over K steps.
     force
         Overwrite an existing file.
+    every
+        Decimation, ≥ 1: write the steps 0, every, 2·every, ... (K/every rows, rounded
+        up); 1 writes every step.
 
     Returns
     -------
     list of str
         The column names written.
+
+    Raises
+    ------
+    InputError
+        An unknown suffix or ``every`` < 1.
     """
     import pyarrow as pa
-    import pyarrow.csv as pacsv
 
+    kind = states_format(path)
+    if isinstance(every, bool) or not isinstance(every, int) or every < 1:
+        raise InputError(f"states decimation must be an integer >= 1, got {every!r}", path=path)
     blocks = state_blocks(mechanism, result)
     names = [TIMESTAMP_COLUMN] + [n for ns, _ in blocks for n in ns]
-    t_ns = np.asarray(result.t_ns, dtype=np.int64)
-    arrays = [pa.array(t_ns)]
+    rows = slice(None, None, every)
+    arrays = [_arrow(np.asarray(result.t_ns, dtype=np.int64)[rows])]
     for _, values in blocks:
-        arrays.extend(pa.array(np.ascontiguousarray(values[:, j])) for j in range(values.shape[1]))
-    table = pa.Table.from_arrays(arrays, names=[f"c{i}" for i in range(len(names))])
-    with atomic_path(Path(path), force=force) as tmp, tmp.open("wb") as handle:
-        handle.write((",".join(names) + "\n").encode("utf-8"))
-        pacsv.write_csv(table, handle, pacsv.WriteOptions(include_header=False))
+        picked = values[rows]
+        arrays.extend(_arrow(picked[:, j]) for j in range(picked.shape[1]))
+    with atomic_path(Path(path), force=force) as tmp:
+        if kind == "parquet":
+            import pyarrow.parquet as pq
+
+            table = pa.Table.from_arrays(arrays, names=names)
+            pq.write_table(table, tmp, compression="none")
+        else:
+            import pyarrow.csv as pacsv
+
+            table = pa.Table.from_arrays(arrays, names=[f"c{i}" for i in range(len(names))])
+            with tmp.open("wb") as handle:
+                handle.write((",".join(names) + "\n").encode("utf-8"))
+                pacsv.write_csv(table, handle, pacsv.WriteOptions(include_header=False))
     return names
 
 
@@ -221,17 +282,22 @@ class StatesTable:
 
 
 def read_states(path: Path) -> StatesTable:
-    """Read a ``states.csv`` back.
+    """Read a ``states.csv`` (or ``states.parquet``) back.
 
     Raises
     ------
     InputError
-        Missing file, a first column other than ``#timestamp [ns]``, or a cell that is
-        not a number (naming the line).
+        Missing file, an unknown suffix, a first column other than ``#timestamp [ns]``,
+        a cell that is not a number (naming the line), or a Parquet file with columns
+        of other types.
     """
     path = Path(path)
     if not path.exists():
         raise InputError("no such file", path=path)
+    if states_format(path) == "parquet":
+        return _read_states_parquet(path)
+    import pandas as pd
+
     frame = pd.read_csv(path, dtype=str, keep_default_na=False)
     names = [c.strip() for c in frame.columns]
     if not names or names[0] != TIMESTAMP_COLUMN:
@@ -253,6 +319,28 @@ def read_states(path: Path) -> StatesTable:
             )
         columns[name] = values
     return StatesTable(t_ns=t.to_numpy(dtype=np.int64), columns=columns)
+
+
+def _read_states_parquet(path: Path) -> StatesTable:
+    """:func:`read_states` of a Parquet file (int64 timestamp, float64 columns)."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    try:
+        table = pq.read_table(path)
+    except (OSError, pa.ArrowException) as exc:
+        raise InputError(f"not a readable Parquet file: {exc}", path=path) from None
+    names = table.column_names
+    if not names or names[0] != TIMESTAMP_COLUMN:
+        raise InputError(f"first column must be {TIMESTAMP_COLUMN!r}", path=path)
+    if table.schema.field(0).type != pa.int64():
+        raise InputError(f"column {TIMESTAMP_COLUMN!r} must be int64", path=path)
+    columns: dict[str, FloatArray] = {}
+    for name, column in zip(names[1:], table.columns[1:], strict=True):
+        if column.type != pa.float64():
+            raise InputError(f"column {name!r} must be float64, got {column.type}", path=path)
+        columns[name] = column.to_numpy()
+    return StatesTable(t_ns=table.column(0).to_numpy(), columns=columns)
 
 
 def write_summary(path: Path, summary: Mapping[str, Any], *, force: bool = False) -> None:
@@ -298,8 +386,6 @@ def nis_statistics(nis: FloatArray, nis_dof: IntArray) -> dict[str, float | int]
         ``steps`` (counted), ``mean_per_dof``, ``median_per_dof``, ``max_per_dof``,
         ``fraction_in_95``, ``fraction_above_99`` (upper 1 % tail).
     """
-    from scipy.stats import chi2
-
     nis = np.asarray(nis, dtype=np.float64)
     dof = np.asarray(nis_dof)
     valid = (dof > 0) & np.isfinite(nis)

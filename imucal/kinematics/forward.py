@@ -40,7 +40,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
-from scipy.signal import savgol_filter
 
 from imucal.errors import InputError, MechanismError
 from imucal.io.reference import JointAngles
@@ -105,6 +104,30 @@ def twist_angle(rotation: FloatArray, axis: FloatArray) -> float:
     return float(2.0 * np.arctan2(float(np.dot(q[1:], axis)), float(q[0])))
 
 
+def savgol_derivative(y: FloatArray, window: int, order: int, delta: float) -> FloatArray:
+    """First derivative of ``y`` (K,) by a Savitzky-Golay filter, per unit of ``delta``.
+
+    The numbers of ``scipy.signal.savgol_filter(y, window, order, deriv=1, delta=delta,
+    mode="interp")`` (to round-off), without importing scipy.signal (0.4 s of CPU, with
+    scipy.stats, at every ``imucal estimate`` that has a reference): in the interior
+    the least-squares polynomial of degree ``order`` over the ``window`` (odd) samples
+    centred on each sample, differentiated at the centre (one correlation); within half
+    a window of either end the derivative of the polynomial fitted to the first (last)
+    ``window`` samples. Requires ``order < window <= K``.
+    """
+    n, half = y.shape[0], window // 2
+    offsets = np.arange(-half, half + 1, dtype=np.float64)
+    weights = np.linalg.pinv(offsets[:, None] ** np.arange(order + 1))[1] / delta
+    out = np.empty(n)
+    out[half : n - half] = np.correlate(y, weights, mode="valid")
+    x = np.arange(window, dtype=np.float64)
+    poly = np.polynomial.polynomial
+    for fit, at in ((slice(0, window), slice(0, half)), (slice(n - window, n), slice(n - half, n))):
+        slope = poly.polyder(poly.polyfit(x, y[fit], order))
+        out[at] = poly.polyval(x[:half] if at.start == 0 else x[window - half :], slope) / delta
+    return out
+
+
 def angle_rate(t_ns: IntArray, angle_rad: FloatArray, window_s: float) -> FloatArray:
     """Time derivative (rad/s) of an angle series (K,), see the module notes."""
     n = angle_rad.shape[0]
@@ -118,10 +141,7 @@ def angle_rate(t_ns: IntArray, angle_rad: FloatArray, window_s: float) -> FloatA
     window += 1 - window % 2  # odd
     uniform = bool(np.all(np.abs(dt - median) <= 1e-3 * median))
     if uniform and window > SAVGOL_ORDER + 1 and n >= window:
-        rate: FloatArray = savgol_filter(
-            theta, window, SAVGOL_ORDER, deriv=1, delta=median, mode="interp"
-        )
-        return rate
+        return savgol_derivative(theta, window, SAVGOL_ORDER, median)
     gradient: FloatArray = np.gradient(theta, t_s)
     return gradient
 

@@ -1,0 +1,321 @@
+"""Many logs at once: the same library calls on several processes, or on Dask.
+
+A lab characterises a batch of units (tens of 24-hour logs); each log is independent of
+the others, so they can be analysed side by side. :func:`run_jobs` maps a top-level
+function over its inputs on ``jobs`` worker processes (``spawn``: a fresh interpreter,
+no state shared with the caller) and returns the results in input order, so the
+outputs are the same, bit for bit, as a serial run: every job runs the same code on
+the same input. :func:`analyse_file` (read one static log, then its Allan analysis) and
+:func:`inspect_file` (``imucal info``'s summary of one log) are such functions, used by
+``imucal allan --jobs`` and ``imucal info --jobs``.
+
+Beyond one machine the same functions run on Dask (the optional ``dask`` extra)::
+
+    import dask
+    from imucal.batch import analyse_file
+
+    tasks = [dask.delayed(analyse_file)(path) for path in paths]
+    analyses = dask.compute(*tasks)  # or client.compute(tasks) on a cluster
+
+:func:`run_jobs_dask` does this for any job function, on the scheduler given (a
+``dask.distributed.Client``'s, or one of dask's local schedulers).
+
+Memory: each job holds its log (a 24-hour 100 Hz 6-axis log is about 0.5 GB), so N jobs
+need N times that.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Generic, TypeVar
+
+from imucal.errors import ImucalError
+
+if TYPE_CHECKING:
+    from imucal.io.layout import LogLayout
+    from imucal.noise.adev import TauSpec
+    from imucal.noise.analysis import UnitAnalysis
+
+A = TypeVar("A")
+R = TypeVar("R")
+
+
+@dataclass(frozen=True)
+class JobOutcome(Generic[R]):
+    """What one job gave: its value, or the imucal error it raised.
+
+    Attributes
+    ----------
+    value
+        The job function's result; ``None`` when it failed.
+    error
+        The :class:`~imucal.errors.ImucalError` it raised (bad input), else ``None``.
+        Any other exception is a bug and propagates out of :func:`run_jobs`.
+    """
+
+    value: R | None
+    error: ImucalError | None
+
+
+def _call(func: Callable[[A], R], item: A) -> JobOutcome[R]:
+    try:
+        return JobOutcome(func(item), None)
+    except ImucalError as exc:
+        return JobOutcome(None, exc)
+
+
+def run_jobs(
+    func: Callable[[A], R],
+    items: Sequence[A],
+    *,
+    jobs: int = 1,
+    done: Callable[[int, JobOutcome[R]], None] | None = None,
+) -> list[JobOutcome[R]]:
+    """``[func(item) for item in items]`` on ``jobs`` processes, in input order.
+
+    Parameters
+    ----------
+    func
+        A module-level function (it is pickled to the workers), one argument.
+    items
+        Its inputs (picklable).
+    jobs
+        Worker processes, ≥ 1; 1 runs in this process, one item after another. More
+        processes than items are not started.
+    done
+        Called in this process as each outcome is available, with its index (in input
+        order with one job; in completion order otherwise).
+
+    Returns
+    -------
+    list of JobOutcome
+        One per item, in input order.
+
+    Raises
+    ------
+    ValueError
+        ``jobs`` < 1.
+    """
+    if jobs < 1:
+        raise ValueError(f"jobs must be at least 1, got {jobs!r}")
+    outcomes: list[JobOutcome[R] | None] = [None] * len(items)
+    workers = min(jobs, len(items))
+    if workers <= 1:
+        for k, item in enumerate(items):
+            outcomes[k] = _call(func, item)
+            if done is not None:
+                done(k, outcomes[k])  # type: ignore[arg-type]
+    else:
+        context = multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
+            futures = {pool.submit(_call, func, item): k for k, item in enumerate(items)}
+            from concurrent.futures import as_completed
+
+            for future in as_completed(futures):
+                k = futures[future]
+                outcomes[k] = future.result()
+                if done is not None:
+                    done(k, outcomes[k])  # type: ignore[arg-type]
+    return [o for o in outcomes if o is not None]
+
+
+def run_jobs_dask(
+    func: Callable[[A], R], items: Sequence[A], *, scheduler: Any = None
+) -> list[JobOutcome[R]]:
+    """:func:`run_jobs` on Dask: one delayed task per item, computed on ``scheduler``.
+
+    Parameters
+    ----------
+    func, items
+        As for :func:`run_jobs`.
+    scheduler
+        Anything ``dask.compute(scheduler=...)`` takes: ``"threads"``, ``"processes"``,
+        ``"sync"`` (dask's local schedulers) or a ``dask.distributed.Client``; ``None``:
+        dask's default (the active client if there is one, else threads).
+
+    Returns
+    -------
+    list of JobOutcome
+        One per item, in input order.
+
+    Raises
+    ------
+    ImportError
+        Dask is not installed (``pip install 'imucal-suite[dask]'``).
+    """
+    try:
+        import dask
+    except ImportError as exc:  # pragma: no cover - depends on the installation
+        raise ImportError("run_jobs_dask needs dask: pip install 'imucal-suite[dask]'") from exc
+    tasks = [dask.delayed(_call)(func, item) for item in items]
+    results = dask.compute(*tasks, scheduler=scheduler)
+    return list(results)
+
+
+# ------------------------------------------------------------------ the job functions
+
+
+@dataclass(frozen=True)
+class AnalysisJob:
+    """One static log for :func:`analyse_file` (picklable, for the workers).
+
+    Attributes
+    ----------
+    path
+        The log file (any layout :func:`imucal.io.readers.read_log` reads).
+    unit
+        Unit name; ``None``: the file stem.
+    layout
+        Layout of a non-EuRoC file, ``None`` for EuRoC.
+    taus
+        Tau specification of the Allan deviation.
+    per_decade
+        Points per decade of ``taus="dense"``.
+    allow_gaps
+        Pool the gap-free segments instead of refusing a log with gaps.
+    max_interval_factor
+        An interval longer than this many median intervals is a gap.
+    """
+
+    path: Path
+    unit: str | None = None
+    layout: LogLayout | None = None
+    taus: TauSpec = "octave"
+    per_decade: int = 50
+    allow_gaps: bool = False
+    max_interval_factor: float = 1.5
+
+
+def analyse_file(
+    job: AnalysisJob | Path | str, progress: Callable[[str], None] | None = None
+) -> UnitAnalysis:
+    """Read one static log and analyse it (``imucal allan``'s work for one LOG).
+
+    Parameters
+    ----------
+    job
+        The log and options, or just a path (EuRoC layout, octave taus).
+    progress
+        Called with progress lines (``None`` in worker processes).
+
+    Returns
+    -------
+    UnitAnalysis
+        As :func:`imucal.noise.analysis.analyse_log` returns it.
+
+    Raises
+    ------
+    ImucalError
+        The log cannot be read, or cannot be analysed (gaps, motion, saturation, too
+        short); the message names the file.
+    """
+    from imucal.io.readers import read_log
+    from imucal.noise.analysis import analyse_log
+
+    if not isinstance(job, AnalysisJob):
+        job = AnalysisJob(Path(job))
+    log = read_log(
+        job.path,
+        unit=job.unit,
+        layout=job.layout,
+        allow_gaps=job.allow_gaps,
+        max_interval_factor=job.max_interval_factor,
+    )
+    if progress is not None:
+        progress(
+            f"{log.unit}: {log.n_samples} samples, {log.duration_s:.1f} s at {log.rate_hz:.4g} Hz"
+        )
+    return analyse_log(
+        log,
+        taus=job.taus,
+        per_decade=job.per_decade,
+        allow_gaps=job.allow_gaps,
+        max_interval_factor=job.max_interval_factor,
+        progress=progress,
+    )
+
+
+@dataclass(frozen=True)
+class InspectionJob:
+    """One log for :func:`inspect_file` (``imucal info``'s options).
+
+    Attributes
+    ----------
+    path
+        The log file.
+    layout
+        Layout of a non-EuRoC file, ``None`` for EuRoC.
+    max_interval_factor
+        An interval longer than this many median intervals is a gap.
+    allow_gaps
+        Whether a gap is acceptable (otherwise it is reported as the log's error).
+    accel_full_scale, gyro_full_scale
+        Saturation levels in the log's units, ``None`` to judge from the data.
+    """
+
+    path: Path
+    layout: LogLayout | None = None
+    max_interval_factor: float = 1.5
+    allow_gaps: bool = False
+    accel_full_scale: float | None = None
+    gyro_full_scale: float | None = None
+
+
+@dataclass(frozen=True)
+class Inspection:
+    """:func:`inspect_file`'s result.
+
+    Attributes
+    ----------
+    text
+        The printed summary (:func:`imucal.io.summary.format_summary`).
+    gap_error
+        Why the log's gaps make it unusable (``None`` without gaps or with
+        ``allow_gaps``).
+    """
+
+    text: str
+    gap_error: str | None
+
+
+def inspect_file(job: InspectionJob) -> Inspection:
+    """Validate one log and summarise it (``imucal info``'s work for one LOG).
+
+    Raises
+    ------
+    ImucalError
+        The log cannot be read (a ``LogError`` naming the file and line).
+    """
+    from imucal.io.readers import inspect_log
+    from imucal.io.summary import format_summary, summarize
+
+    inspection = inspect_log(
+        job.path, layout=job.layout, max_interval_factor=job.max_interval_factor
+    )
+    summary = summarize(
+        inspection.log,
+        max_interval_factor=job.max_interval_factor,
+        gap_lines=inspection.gap_lines,
+        accel_full_scale=job.accel_full_scale,
+        gyro_full_scale=job.gyro_full_scale,
+    )
+    gap_error = None
+    if inspection.gap_error is not None and not job.allow_gaps:
+        gap_error = str(inspection.gap_error)
+    return Inspection(format_summary(summary), gap_error)
+
+
+__all__ = [
+    "AnalysisJob",
+    "Inspection",
+    "InspectionJob",
+    "JobOutcome",
+    "analyse_file",
+    "inspect_file",
+    "run_jobs",
+    "run_jobs_dask",
+]
