@@ -29,11 +29,19 @@ from commands.options import handle_errors
     help="Gyroscope full scale in the log's units (rad/s or counts) [default: judge from "
     "flat runs at the extremes].",
 )
+@click.option(
+    "--jobs",
+    type=click.IntRange(min=1),
+    default=1,
+    show_default=True,
+    help="Inspect several logs at once on this many processes (same output, same order).",
+)
 @handle_errors
 def info(
     logs: tuple[Path, ...],
     accel_range: float | None,
     gyro_range: float | None,
+    jobs: int,
     **options: Any,
 ) -> None:
     """Validate IMU logs and print their summary.
@@ -44,34 +52,35 @@ def info(
     its file and line, and the exit status is 1. A gap is such a problem unless
     --allow-gaps is given (the summary lists the gaps either way).
     """
-    from imucal.errors import LogError
-    from imucal.io.readers import inspect_log
-    from imucal.io.summary import format_summary, summarize
+    from imucal.batch import Inspection, InspectionJob, JobOutcome, inspect_file, run_jobs
 
     layout = layout_from_options(**options)
     allow_gaps = bool(options.get("allow_gaps"))
     factor = float(options.get("max_interval_factor") or 1.5)
+    batch = [
+        InspectionJob(path, layout, factor, allow_gaps, accel_range, gyro_range) for path in logs
+    ]
     failed = 0
-    for k, path in enumerate(logs):
+
+    def show(k: int, outcome: JobOutcome[Inspection]) -> None:
+        nonlocal failed
         if k:
             click.echo("")
-        try:
-            inspection = inspect_log(path, layout=layout, max_interval_factor=factor)
-        except LogError as exc:
-            click.echo(f"Error: {exc}", err=True)
+        if outcome.error is not None:
+            click.echo(f"Error: {outcome.error}", err=True)
             failed += 1
-            continue
-        summary = summarize(
-            inspection.log,
-            max_interval_factor=factor,
-            gap_lines=inspection.gap_lines,
-            accel_full_scale=accel_range,
-            gyro_full_scale=gyro_range,
-        )
-        click.echo(format_summary(summary))
-        if inspection.gap_error is not None and not allow_gaps:
-            click.echo(f"Error: {inspection.gap_error}", err=True)
+            return
+        assert outcome.value is not None
+        click.echo(outcome.value.text)
+        if outcome.value.gap_error is not None:
+            click.echo(f"Error: {outcome.value.gap_error}", err=True)
             failed += 1
+
+    # one process: each summary as soon as it is ready; several: in the order given
+    outcomes = run_jobs(inspect_file, batch, jobs=jobs, done=show if jobs == 1 else None)
+    if jobs > 1:
+        for k, outcome in enumerate(outcomes):
+            show(k, outcome)
     if failed:
         if len(logs) > 1:
             click.echo(f"{failed} of {len(logs)} logs cannot be used", err=True)

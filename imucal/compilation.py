@@ -116,7 +116,7 @@ def remaining_text(elapsed_s: float, used_cpu_s: float, expected_s: float) -> st
     """
     left_cpu = expected_s - used_cpu_s
     if left_cpu <= 0:
-        return f"longer than the {expected_s:.0f} s of CPU it took before, nearly done"
+        return f"past the {expected_s:.0f} s of CPU expected, nearly done"
     share = min(1.0, max(0.05, used_cpu_s / elapsed_s)) if elapsed_s > 0.5 else 1.0
     return f"about {left_cpu / share:.0f} s left"
 

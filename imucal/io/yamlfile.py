@@ -95,7 +95,8 @@ def read_yaml(path: Path, *, schema: str | None = None) -> dict[str, Any]:
         raise SchemaError("no such file", path=path)
     try:
         with path.open(encoding="utf-8") as handle:
-            data = yaml.safe_load(handle)
+            # libyaml's parser when present: the same data, 10x faster than pure Python
+            data = yaml.load(handle, Loader=getattr(yaml, "CSafeLoader", yaml.SafeLoader))
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         line = None if mark is None else mark.line + 1
