@@ -37,6 +37,7 @@ def test_a_long_compile_is_reported_every_interval_and_its_time_stored(tmp_path:
     reporter.report = lines.append
     reporter.interval_s = 0.05
     dispatcher = _fake_dispatcher(tmp_path)
+    cpu_before = time.thread_time()
     reporter.on_start(dispatcher)
     reporter.on_start(dispatcher)  # a nested compile (a callee) is part of the outer one
     busy = time.perf_counter() + 0.4
@@ -45,6 +46,7 @@ def test_a_long_compile_is_reported_every_interval_and_its_time_stored(tmp_path:
     reporter.on_end()
     assert len(lines) == 1 or lines[1].startswith("still compiling")
     reporter.on_end()
+    cpu_used = time.thread_time() - cpu_before
     assert lines[0].startswith("compiling the filter's loop for this machine")
     assert "about 29 s of CPU" in lines[0]  # the development machine's figure
     ticks = [ln for ln in lines if ln.startswith("still compiling the filter's loop")]
@@ -53,7 +55,7 @@ def test_a_long_compile_is_reported_every_interval_and_its_time_stored(tmp_path:
     assert lines[-1].startswith("compiled in")
     stored = json.loads((tmp_path / STORE_NAME).read_text())
     cpu = stored["imucal.estimation.kernel.run_steps"]
-    assert 0.2 <= cpu <= 1.0
+    assert cpu == pytest.approx(cpu_used, abs=0.02)  # this thread's CPU, not the wall time
     # the next compile of the function expects this machine's own figure
     store = compilation._read_store(tmp_path / STORE_NAME)
     assert compilation.expected_cpu_s("imucal.estimation.kernel.run_steps", store) == cpu
