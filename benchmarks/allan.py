@@ -24,6 +24,7 @@ import tempfile
 import time
 import tracemalloc
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -63,6 +64,7 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--repeat", type=int, default=3, help="interleaved repetitions")
     parser.add_argument("--command", action="store_true", help="also time `imucal allan`")
+    parser.add_argument("--csv", action="store_true", help="with --command, also from CSV")
     args = parser.parse_args()
 
     import allantools
@@ -134,29 +136,121 @@ def main() -> None:
 
         with tempfile.TemporaryDirectory() as tmp:
             log_path = Path(tmp) / "imu0.parquet"
-            write_log(log_path, ImuLog("imu0", sim.t_ns, sim.accel, sim.gyro))
-            del data, columns, sim
-            out = Path(tmp) / "imu0.yaml"
-            cmd = [sys.executable, "-m", "imucal", "allan", str(log_path), "-o", str(out)]
-            cmd += ["--plot", str(Path(tmp) / "imu0.png"), "--kalibr", str(Path(tmp) / "k.yaml")]
-            started = time.perf_counter()
-            timed = ["/usr/bin/time", "-v", *cmd] if Path("/usr/bin/time").exists() else cmd
-            proc = subprocess.run(timed, capture_output=True, text=True, cwd=ROOT, check=False)
-            elapsed = time.perf_counter() - started
-            if proc.returncode != 0:
-                print(proc.stderr, file=sys.stderr)
-                raise SystemExit(proc.returncode)
-            rss = [ln for ln in proc.stderr.splitlines() if "Maximum resident" in ln]
+            log = ImuLog("imu0", sim.t_ns, sim.accel, sim.gyro)
+            write_log(log_path, log)
+            csv_path = None
+            if args.csv:
+                csv_path = Path(tmp) / "imu0.csv"
+                write_log(csv_path, log)
+            del data, columns, sim, log
+            with_t = raw_mb + n * 8 / 1e6  # the int64 timestamps too
             print()
-            print(f"imucal allan on a {args.hours:g}-h Parquet log (YAML + plot + Kalibr):")
-            print(f"  wall time {elapsed:.2f} s")
-            if rss:
-                kb = int(rss[0].split(":")[1])
-                with_t = raw_mb + n * 8 / 1e6  # the int64 timestamps too
+            print(f"whole commands on the {args.hours:g}-h log, fresh processes (CPU = user + sys)")
+            rows = [("parquet", log_path)] + ([("csv", csv_path)] if csv_path else [])
+            for kind, path in rows:
+                assert path is not None
+                floors = [
+                    child(_FLOOR, str(path), kind, variant) for variant in ("table", "batches")
+                ]
+                floor = min(floors, key=lambda r: r.cpu_s)
+                out = Path(tmp) / f"out-{kind}"
+                cmd = [
+                    sys.executable,
+                    "-m",
+                    "imucal",
+                    "allan",
+                    str(path),
+                    "-o",
+                    str(out / "a.yaml"),
+                ]
+                bare = child(None, *cmd)
+                full_cmd = [*cmd, "--plot", str(out / "a.png"), "--kalibr", str(out / "k.yaml")]
+                full = child(None, *full_cmd, "--force")
+                print(f"  {kind}: floor = read the file + one cumulative sum per channel")
+                for label, r in (
+                    ("floor, pyarrow table", floors[0]),
+                    ("floor, batches", floors[1]),
+                ):
+                    print(f"    {label:<28}{r.text()}")
+                for label, r in (("imucal allan", bare), ("  + plot + Kalibr", full)):
+                    print(
+                        f"    {label:<28}{r.text()}   ratio to floor: "
+                        f"CPU {r.cpu_s / floor.cpu_s:4.2f}x, wall {r.wall_s / floor.wall_s:4.2f}x"
+                    )
                 print(
-                    f"  peak RSS {kb / 1e3:.0f} MB = {kb / 1e3 / raw_mb:.2f}x the raw arrays "
-                    f"({kb / 1e3 / with_t:.2f}x with the timestamps, {with_t:.0f} MB)"
+                    f"    imucal allan against allantools.oadev alone ({t_theirs:.2f} s, above): "
+                    f"{t_theirs / bare.cpu_s:4.1f}x less CPU, "
+                    f"{t_theirs / bare.wall_s:4.1f}x less wall"
                 )
+                print(
+                    f"    peak RSS {bare.rss_mb:.0f} MB = {bare.rss_mb / with_t:.2f}x the raw data "
+                    f"with timestamps ({with_t:.0f} MB), {bare.rss_mb / raw_mb:.2f}x the 6 channels"
+                )
+            print(f"  load average now: {os.getloadavg()[0]:.2f}")
+
+
+_FLOOR = """
+import sys
+import numpy as np
+path, kind, variant = sys.argv[1:4]
+if kind == "parquet":
+    import pyarrow.parquet as pq
+    if variant == "table":
+        table = pq.read_table(path)
+        cols = [table.column(i).to_numpy() for i in range(table.num_columns)]
+    else:
+        f = pq.ParquetFile(path, pre_buffer=False)
+        n = f.metadata.num_rows
+        width = f.metadata.num_columns
+        cols = [np.empty(n, dtype=np.int64)] + [np.empty(n) for _ in range(width - 1)]
+        row = 0
+        for batch in f.iter_batches(batch_size=65536, use_threads=False):
+            k = batch.num_rows
+            for c, column in enumerate(batch.columns):
+                cols[c][row : row + k] = column.to_numpy()
+            row += k
+else:
+    import pyarrow.csv as pacsv
+    if variant == "table":
+        table = pacsv.read_csv(path)
+        cols = [table.column(i).to_numpy() for i in range(table.num_columns)]
+    else:
+        parts = [[] for _ in range(7)]
+        for batch in pacsv.open_csv(path):
+            for c, column in enumerate(batch.columns[:7]):
+                parts[c].append(column.to_numpy())
+        cols = [np.concatenate(p) for p in parts]
+buf = np.empty(cols[0].shape[0])
+for x in cols[1:7]:
+    np.cumsum(x, out=buf)
+"""
+
+
+@dataclass(frozen=True)
+class Child:
+    """CPU (user + sys) and wall seconds and peak RSS (MB) of a child process."""
+
+    cpu_s: float
+    wall_s: float
+    rss_mb: float
+
+    def text(self) -> str:
+        return f"CPU {self.cpu_s:6.2f} s  wall {self.wall_s:6.2f} s  RSS {self.rss_mb:5.0f} MB"
+
+
+def child(script: str | None, *args: str) -> Child:
+    """Run ``python -c script args`` (or the command ``args``) in a fresh process; its
+    CPU time (user + sys), wall time and peak RSS, from ``/usr/bin/time`` (a child
+    forked from this big process would inherit its peak RSS)."""
+    cmd = [sys.executable, "-c", script, *args] if script is not None else list(args)
+    with tempfile.NamedTemporaryFile("r") as report:
+        timed = ["/usr/bin/time", "-o", report.name, "-f", "%e %U %S %M", *cmd]
+        proc = subprocess.run(timed, capture_output=True, text=True, cwd=ROOT, check=False)
+        if proc.returncode != 0:
+            print(proc.stderr, file=sys.stderr)
+            raise SystemExit(proc.returncode)
+        wall, user, system, kb = report.read().split()[-4:]
+    return Child(float(user) + float(system), float(wall), int(kb) / 1e3)
 
 
 if __name__ == "__main__":

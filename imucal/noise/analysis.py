@@ -426,6 +426,7 @@ def analyse_log(
         keep[[g.index for g in gaps]] = False
         intervals = intervals[keep]
     rate_hz = 1e9 / float(np.median(intervals))
+    del intervals  # 8 bytes a sample, not to be held through the Allan deviation
     sensors: dict[str, SensorAnalysis] = {}
     data: list[tuple[str, FloatArray, str]] = [("accelerometer", log.accel, log.accel_unit)]
     if log.gyro is not None:
