@@ -297,7 +297,7 @@ def interleaved(
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--minutes", type=float, default=6.0, help="pendulum length, min")
-    parser.add_argument("--chains", default="2,4,8", help="chain sizes (bodies)")
+    parser.add_argument("--chains", default="2,4,8,16", help="chain sizes (bodies)")
     parser.add_argument("--repeats", type=int, default=3, help="interleaved repetitions")
     parser.add_argument("--steps", type=int, default=2000, help="filter steps per repetition")
     parser.add_argument(
@@ -307,6 +307,11 @@ def main(argv: list[str] | None = None) -> int:
         "--numpy-steps", type=int, default=6000, help="pendulum steps for the numpy path"
     )
     parser.add_argument("--no-jit", action="store_true", help="skip the compile-time probe")
+    parser.add_argument(
+        "--command",
+        action="store_true",
+        help="also time the whole `imucal estimate` on sample_logs/ (first run and warm)",
+    )
     args = parser.parse_args(argv)
     print(f"load average before: {os.getloadavg()} on {os.cpu_count()} cores")
     mech, inputs, t_ns = pendulum_case(args.minutes)
@@ -356,8 +361,17 @@ def main(argv: list[str] | None = None) -> int:
     first_mn2 = 1.0
     for label, mc, ic, tc in cases:
         print(f"timing {label} ...", file=sys.stderr)
+        # fewer steps for the big chains (the cost per step grows about as bodies^3)
+        bodies = len(mc.bodies)
+        scale = min(1.0, (4.0 / bodies) ** 2)
         ours, base, n, m = interleaved(
-            mc, ic, tc, FilterSettings(), args.steps, args.baseline_steps, args.repeats
+            mc,
+            ic,
+            tc,
+            FilterSettings(),
+            max(200, int(args.steps * scale)),
+            max(50, int(args.baseline_steps * scale)),
+            args.repeats,
         )
         if first is None:
             first, first_mn2 = ours, float(m * n * n)
@@ -366,8 +380,52 @@ def main(argv: list[str] | None = None) -> int:
             f"{label:<18}{n:>7}{m:>6}{ours * 1e6:>9.0f}{1 / ours:>9.0f}{0.01 / ours:>8.0f}"
             f"{base * 1e6:>10.0f}{base / ours:>9.2f}{ours / first:>15.2f}{per_mn2:>20.2f}"
         )
+    if args.command:
+        command_figures()
     print(f"load average after: {os.getloadavg()}")
     return 0
+
+
+def timed_process(cmd: list[str], env: dict[str, str]) -> tuple[float, float, float]:
+    """(CPU = user + sys, wall, peak RSS MB) of one process, from ``/usr/bin/time``."""
+    with tempfile.NamedTemporaryFile("r") as report:
+        timed = ["/usr/bin/time", "-o", report.name, "-f", "%e %U %S %M", *cmd]
+        done = subprocess.run(timed, env=env, capture_output=True, text=True, check=False)
+        if done.returncode != 0:
+            print(done.stderr, file=sys.stderr)
+            raise SystemExit(done.returncode)
+        wall, user, system, kb = report.read().split()[-4:]
+    return float(user) + float(system), float(wall), int(kb) / 1e3
+
+
+def command_figures() -> None:
+    """The whole ``imucal estimate`` on the bundled 6-minute pendulum, in fresh processes:
+    a first run (empty ``NUMBA_CACHE_DIR``) and warm runs; CPU against real time and the
+    first run's extra CPU against the warm run."""
+    root = Path(__file__).resolve().parents[1]
+    mechanism = root / "sample_logs" / "mechanism" / "mechanism.yaml"
+    duration_s = 360.0
+    print("== whole command: imucal estimate sample_logs/mechanism/mechanism.yaml (KF1)")
+    with tempfile.TemporaryDirectory() as tmp:
+        env = dict(os.environ, NUMBA_CACHE_DIR=str(Path(tmp) / "numba"))
+        runs: dict[str, list[tuple[float, float, float]]] = {}
+        plan = [("first run (empty cache)", []), ("warm", []), ("warm", [])]
+        plan += [("warm, --states-format parquet", ["--states-format", "parquet"])]
+        plan += [("warm, --states-every 10", ["--states-every", "10"])]
+        for k, (label, extra) in enumerate(plan):
+            out = Path(tmp) / f"out{k}"
+            cmd = [sys.executable, "-m", "imucal", "estimate", str(mechanism), "-o", str(out)]
+            runs.setdefault(label, []).append(timed_process([*cmd, *extra], env))
+        warm_cpu = min(r[0] for r in runs["warm"])
+        for label, results in runs.items():
+            for cpu, wall, rss in results:
+                print(
+                    f"  {label:<32} CPU {cpu:6.2f} s = {duration_s / cpu:5.0f}x real time; "
+                    f"wall {wall:6.2f} s; RSS {rss:4.0f} MB; "
+                    f"CPU {cpu / warm_cpu:5.2f}x the warm run"
+                )
+        cold_cpu = runs["first run (empty cache)"][0][0]
+        print(f"  first run's extra CPU over the best warm run: {cold_cpu - warm_cpu:.1f} s")
 
 
 if __name__ == "__main__":

@@ -62,9 +62,11 @@ def pipeline(
     status is 1. OUTDIR/report.html is a single self-contained page of every table and
     figure.
     """
+    from imucal.compilation import watch_compilation
     from imucal.pipeline import PipelineSettings, run_pipeline
 
     settings = PipelineSettings(time_tolerance_ns=time_tolerance, figures=not no_plots)
+    watch_compilation(progress)  # a line every few seconds while numba compiles
     result = run_pipeline(
         folder, output, settings=settings, force=force, report=not no_report, progress=progress
     )
