@@ -6,17 +6,22 @@ from __future__ import annotations
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
+import test_estimate_cli as cli_tests
 from scipy import stats
 from scipy.signal import savgol_filter
 from test_estimate_states import mechanism, result
 
+from commands.main import cli
 from imucal import chi2
 from imucal.errors import InputError
+from imucal.estimation import run as run_module
 from imucal.io.states import read_states, write_states
 from imucal.kinematics.forward import savgol_derivative
+from imucal.simulate.pendulum import write_pendulum
 
 
 def test_parquet_holds_the_same_columns_and_numbers_as_the_csv(tmp_path: Path) -> None:
@@ -106,3 +111,42 @@ def test_estimate_imports_neither_scipy_stats_nor_pandas_nor_scipy_signal() -> N
         [sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=root
     )
     assert done.stdout.strip() == "[]"
+
+
+@pytest.fixture
+def pendulum_dir(tmp_path: Path) -> Path:
+    folder = tmp_path / "sim"
+    write_pendulum(cli_tests.sim(), folder)
+    return folder
+
+
+@pytest.fixture
+def stand_in(monkeypatch: pytest.MonkeyPatch) -> cli_tests.StandIn:
+    fake = cli_tests.StandIn()
+    monkeypatch.setattr(run_module, "run_filter", fake, raising=False)
+    return fake
+
+
+def test_estimate_writes_parquet_and_decimated_states(
+    cli_runner: Any, pendulum_dir: Path, tmp_path: Path, stand_in: Any
+) -> None:
+    """``--states-format parquet`` and ``--states-every`` through the command (the filter
+    is the stand-in of test_estimate_cli: the simulated truth)."""
+    mech = str(pendulum_dir / "mechanism.yaml")
+    full = tmp_path / "full"
+    assert cli_runner.invoke(cli, ["estimate", mech, "-o", str(full)]).exit_code == 0
+    every = tmp_path / "every"
+    args = ["estimate", mech, "-o", str(every), "--states-format", "parquet"]
+    res = cli_runner.invoke(cli, [*args, "--states-every", "7"])
+    assert res.exit_code == 0, res.output + res.stderr
+    assert sorted(p.name for p in every.iterdir()) == ["states.parquet", "summary.yaml"]
+    reference = read_states(full / "states.csv")
+    table = read_states(every / "states.parquet")
+    np.testing.assert_array_equal(table.t_ns, reference.t_ns[::7])
+    for name, values in reference.columns.items():
+        np.testing.assert_array_equal(table.columns[name], values[::7])
+    # the summary still comes from every step
+    assert (every / "summary.yaml").read_text().count("steps:") >= 1
+    args = ["estimate", mech, "-o", str(tmp_path / "x"), "--states-every", "0"]
+    bad = cli_runner.invoke(cli, args)
+    assert bad.exit_code == 2
