@@ -97,11 +97,13 @@ def main() -> None:
 
     # interleaved repetitions: the load of a shared machine drifts; medians are compared
     taus = np.asarray(2.0 ** np.arange(0, (n // 4).bit_length())) / args.rate
-    t_ours_all, t_theirs_all, t_ours1_all = [], [], []
+    t_ours_all, t_theirs_all, t_ours1_all, cpu_theirs_all = [], [], [], []
     for _ in range(args.repeat):
         ours, t, _ = measured(lambda: allan_deviation(data, args.rate, "octave"), memory=False)
         t_ours_all.append(t)
+        cpu0 = time.process_time()
         theirs, t, _ = measured(lambda: baseline(taus), memory=False)
+        cpu_theirs_all.append(time.process_time() - cpu0)
         t_theirs_all.append(t)
         ours1, t, _ = measured(
             lambda: allan_deviation(data, args.rate, "octave", workers=1), memory=False
@@ -110,6 +112,7 @@ def main() -> None:
     t_ours, t_theirs, t_ours1 = (
         float(np.median(v)) for v in (t_ours_all, t_theirs_all, t_ours1_all)
     )
+    cpu_theirs = float(np.median(cpu_theirs_all))
     assert np.allclose(ours.tau_s, taus)
     _, _, mem_ours = measured(lambda: allan_deviation(data, args.rate, "octave"))
     _, _, mem_theirs = measured(lambda: baseline(taus))
@@ -118,7 +121,10 @@ def main() -> None:
     diff1 = float(np.max(np.abs(ours1.adev - theirs) / theirs))
     print()
     print("overlapping ADEV, 6 channels, octave taus")
-    print(f"  allantools.oadev          {t_theirs:8.2f} s   peak +{mem_theirs:7.0f} MB")
+    print(
+        f"  allantools.oadev          {t_theirs:8.2f} s   peak +{mem_theirs:7.0f} MB"
+        f"   (CPU {cpu_theirs:.2f} s)"
+    )
     print(
         f"  imucal (2 threads)        {t_ours:8.2f} s   peak +{mem_ours:7.0f} MB"
         f"   ratio {t_theirs / t_ours:5.1f}x"
@@ -178,9 +184,9 @@ def main() -> None:
                         f"CPU {r.cpu_s / floor.cpu_s:4.2f}x, wall {r.wall_s / floor.wall_s:4.2f}x"
                     )
                 print(
-                    f"    imucal allan against allantools.oadev alone ({t_theirs:.2f} s, above): "
-                    f"{t_theirs / bare.cpu_s:4.1f}x less CPU, "
-                    f"{t_theirs / bare.wall_s:4.1f}x less wall"
+                    f"    imucal allan against allantools.oadev alone (above: CPU "
+                    f"{cpu_theirs:.2f} s, wall {t_theirs:.2f} s): {cpu_theirs / bare.cpu_s:4.1f}x "
+                    f"less CPU, {t_theirs / bare.wall_s:4.1f}x less wall"
                 )
                 print(
                     f"    peak RSS {bare.rss_mb:.0f} MB = {bare.rss_mb / with_t:.2f}x the raw data "
