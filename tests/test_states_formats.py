@@ -150,3 +150,31 @@ def test_estimate_writes_parquet_and_decimated_states(
     args = ["estimate", mech, "-o", str(tmp_path / "x"), "--states-every", "0"]
     bad = cli_runner.invoke(cli, args)
     assert bad.exit_code == 2
+
+
+def test_parquet_reader_names_the_first_non_finite_cell_by_row_then_column(
+    tmp_path: Path,
+) -> None:
+    """The Parquet reader checks each column of a batch separately (no row-major copy);
+    the cell it names is still the first by row, then by column (gyroscope x, y, z, then
+    accelerometer x, y, z)."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from imucal.errors import LogError
+    from imucal.io.readers import read_log
+
+    n = 200_000  # several 64 k-row batches
+    rng = np.random.default_rng(2)
+    names = [f"w_RS_S_{a} [rad s^-1]" for a in "xyz"] + [f"a_RS_S_{a} [m s^-2]" for a in "xyz"]
+    columns = {"#timestamp [ns]": np.arange(n, dtype=np.int64) * 10_000_000}
+    columns.update({name: rng.normal(size=n) for name in names})
+    path = tmp_path / "imu0.parquet"
+    pq.write_table(pa.table(columns), path)
+    assert read_log(path).n_samples == n
+    columns[names[4]][150_000] = np.nan  # accelerometer y, later row
+    columns[names[3]][140_001] = np.inf  # accelerometer x, earlier row
+    columns[names[5]][140_001] = np.nan  # same row, later column
+    pq.write_table(pa.table(columns), path)
+    with pytest.raises(LogError, match=r"row 140002: column 'a_RS_S_x \[m s\^-2\]': .* got inf"):
+        read_log(path)

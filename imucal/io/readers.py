@@ -1113,7 +1113,9 @@ def _read_parquet(path: Path, layout: LogLayout | None) -> RawLog:
             raise LogError(f"row {index + 1}: empty timestamp", path=path)
         t_ns = _parquet_time(t_col, tick, plan.names[plan.time], path, notes)
         k = len(plan.value_columns)
-        values = np.empty((t_ns.size, k))
+        # the batch's columns as numpy views of arrow's buffers (no copy for float64):
+        # the sink copies each once into the log's arrays
+        values: list[FloatArray] = []
         for j in range(k):
             col = batch.column(1 + j)
             name = plan.names[plan.value_columns[j]]
@@ -1128,20 +1130,26 @@ def _read_parquet(path: Path, layout: LogLayout | None) -> RawLog:
                     "expected a number",
                     path=path,
                 )
-            values[:, j] = arrow_to_numpy(col.cast(pa.float64()), np.float64)
-        bad = ~np.isfinite(values)
-        if bad.any():
-            row, j = (int(v) for v in np.argwhere(bad)[0])
+            values.append(arrow_to_numpy(col.cast(pa.float64()), np.float64))
+        finite = [bool(np.isfinite(x).all()) for x in values]
+        if not all(finite):
+            # the first bad cell by row, then column (as in the text readers)
+            firsts = [
+                (int(np.flatnonzero(~np.isfinite(x))[0]), j)
+                for j, (x, ok) in enumerate(zip(values, finite, strict=True))
+                if not ok
+            ]
+            row, j = min(firsts)
             name = plan.names[plan.value_columns[j]]
             raise LogError(
                 f"row {sink.rows + row + 1}: column {name!r}: expected a finite number, "
-                f"got {values[row, j]!r}",
+                f"got {float(values[j][row])!r}",
                 path=path,
             )
         check_increasing(t_ns, previous, sink.rows, locator, path)
         if t_ns.size:
             previous = int(t_ns[-1])
-            sink.append(t_ns, [values[:, j] for j in range(k)])
+            sink.append(t_ns, values)
     raw = sink.finish(plan, locator)
     raw.notes.extend(notes)
     return raw
