@@ -15,8 +15,8 @@ from pathlib import Path
 
 import numpy as np
 import numpy.typing as npt
-from scipy.stats import chi2
 
+from imucal import chi2
 from imucal.errors import EstimationError
 from imucal.estimation.ekf import group_nis, single_threaded_blas, update
 from imucal.estimation.observations import (
