@@ -10,7 +10,10 @@ Outputs (SPEC §6) under OUTDIR:
 
 Every file is written whole (temporary file, then rename) and only after the filter has
 run; ``summary.yaml`` is written last. When the filter diverges, what it computed up to
-then is written (``status: diverged`` in the summary) and the command exits with 1.
+then is written (``status: diverged`` in the summary, with the time and reason) and the
+command exits with 1. A run refused before its first step (unusable input, no way to
+start) writes only a summary with ``status: refused`` and the reason (no estimates), and
+exits with 1.
 """
 
 from __future__ import annotations
@@ -194,12 +197,14 @@ def estimate(
             )
             status, message = "complete", None
         except EstimationError as exc:
-            failure = exc
-            status, message = "diverged", str(exc)
             partial = getattr(exc, "partial", None)
             if partial is None:
+                # nothing ran: the run is refused, before its first step
+                failure = EstimationError(f"{label} refused at t = 0.000 s (no step run): {exc}")
                 failed_without_result = (folder, label, run_settings)
                 break
+            failure = exc
+            status, message = "diverged", str(exc)
             result = partial
         outcomes[label] = evaluate_run(
             mechanism,
@@ -289,12 +294,16 @@ def _write_failure(
     from imucal.estimation.inputs import settings_to_dict
     from imucal.io.states import write_summary
 
+    # a refused run claims no result: no vectors, biases, errors or NIS, only the reason
     write_summary(
         folder / "summary.yaml",
         {
             "filter": label,
-            "status": "diverged",
+            "status": "refused",
             "message": message,
+            "reason": message,
+            "time_s": 0.0,
+            "steps_run": 0,
             "settings": settings_to_dict(settings),
             "inputs": inputs_summary(mechanism, inputs, true_vectors_given=False),
         },

@@ -285,13 +285,19 @@ def test_divergence_writes_what_it_had_and_exits_1(
     assert res.exit_code == 1
     assert "diverged at t = 3.00 s: joint position constraint of 'elbow'" in res.stderr
     summary = yaml.safe_load((out / "summary.yaml").read_text())
-    assert summary["status"] == "diverged"
     assert "diverged at t = 3.00 s" in summary["message"]
     if partial:
+        assert summary["status"] == "diverged"
         assert read_states(out / "states.csv").t_ns.size == 300
         assert summary["run"]["steps"] == 300
         assert "reference_errors" in summary
     else:
+        # nothing ran: refused, with the reason and the time, and no claimed result
+        assert summary["status"] == "refused"
+        assert "refused at t = 0.000 s" in res.stderr
+        assert summary["steps_run"] == 0 and summary["time_s"] == 0.0
+        for claim in ("joint_vectors", "nis", "reference_errors", "run"):
+            assert claim not in summary
         assert not (out / "states.csv").exists()
 
 
