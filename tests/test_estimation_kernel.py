@@ -207,7 +207,7 @@ def test_single_update_and_prediction_far_from_rest(misaligned: bool, seed: int)
         mu = np.empty(len(model.observations.adapt_bodies))
         work = kernel.update_work(km)
         nis = kernel.update_into(
-            km, *arrays, p.copy(), gyro, gyro_jac, 1, p_new, innovation, s, mu, work
+            km, *arrays, p.copy(), gyro, gyro_jac, 1, p_new, innovation, s, mu, work, np.ones(m)
         )
     assert np.all(res.mu >= 0) and np.any(res.mu > 0)
     assert_close(mu, res.mu, "μ")
@@ -334,6 +334,11 @@ def test_not_positive_definite_innovation_covariance_is_reported() -> None:
         np.zeros((m, m)),
         np.zeros((1, n, n)),
         0,
+        np.zeros(m),
+        np.ones(m),
+        np.zeros(2),
+        np.ones(m),
+        np.ones((k, len(model.observations.group_names))),
     )
     assert failed == 3
     assert status[1] == kernel.FAILED_NOT_FINITE

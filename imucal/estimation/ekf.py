@@ -56,7 +56,9 @@ class UpdateResult:
     innovation
         Shape (m,), ν.
     innovation_cov
-        Shape (m, m), S (including the adapted Q_u).
+        Shape (m, m), S (including the adapted Q_u and the scaled R).
+    measurement_var
+        Shape (m,), the diagonal of the unscaled R (for :func:`match_measurement_noise`).
     """
 
     covariance: FloatArray
@@ -64,6 +66,7 @@ class UpdateResult:
     mu: FloatArray
     innovation: FloatArray
     innovation_cov: FloatArray
+    measurement_var: FloatArray | None = None
 
 
 def measurement_noise(model: ObservationModel, hmat: FloatArray) -> FloatArray:
@@ -102,6 +105,7 @@ def update(
     *,
     adaptive: bool,
     gyro_jacobian: FloatArray | None = None,
+    noise_scale: FloatArray | None = None,
 ) -> UpdateResult:
     """Apply all constraints at one step (state modified in place).
 
@@ -120,13 +124,20 @@ def update(
     gyro_jacobian
         Shape (nb, 3), the rate for the velocity rows' u-Jacobian (see
         :func:`observations.evaluate`); default ``gyro``.
+    noise_scale
+        Shape (m,), λ_i: R enters S as D R D, D = diag(√λ) (see
+        :func:`match_measurement_noise`); default all ones.
     """
     h, hmat = evaluate(model, state, gyro, gyro_jacobian)
     nu = -h
     p = covariance
     u = hmat @ p
     s = u @ hmat.T
-    s += measurement_noise(model, hmat)
+    rmat = measurement_noise(model, hmat)
+    r_diag = np.diag(rmat).copy()
+    if noise_scale is not None:
+        rmat = rmat * np.sqrt(np.outer(noise_scale, noise_scale))
+    s += rmat
     mu = np.zeros(len(model.adapt_bodies))
     if adaptive and model.adapt_bodies:
         mu = adaptive_factors(model, nu, s)
@@ -141,7 +152,14 @@ def update(
                 s += mu[i] * (hu @ hu.T)
     chol, info = lapack.dpotrf(s, lower=0, clean=0)
     if info != 0:
-        return UpdateResult(covariance=p, nis=float("nan"), mu=mu, innovation=nu, innovation_cov=s)
+        return UpdateResult(
+            covariance=p,
+            nis=float("nan"),
+            mu=mu,
+            innovation=nu,
+            innovation_cov=s,
+            measurement_var=r_diag,
+        )
     n = p.shape[0]
     rhs = np.empty((u.shape[0], n + 1), order="F")
     rhs[:, :n] = u
@@ -159,7 +177,79 @@ def update(
     p_new += ksk
     p_new += p_new.T
     p_new *= 0.5
-    return UpdateResult(covariance=p_new, nis=nis, mu=mu, innovation=nu, innovation_cov=s)
+    return UpdateResult(
+        covariance=p_new,
+        nis=nis,
+        mu=mu,
+        innovation=nu,
+        innovation_cov=s,
+        measurement_var=r_diag,
+    )
+
+
+def match_measurement_noise(
+    model: ObservationModel,
+    result: UpdateResult,
+    scale: FloatArray,
+    match: FloatArray,
+    *,
+    alpha: float,
+    lowest: float,
+    cap: FloatArray,
+) -> None:
+    """Covariance matching of the constraints' R after one update (in place).
+
+    The innovation of row i has variance ``(H P⁻ Hᵀ)_ii + R_ii`` for a consistent filter
+    (Mehra 1972; Mohamed & Schwarz 1999). Its part that the predicted state does not
+    explain, ``ν_i² − (S_ii − λ_i R_ii)``, enters ``match_i`` at once when it is larger
+    (a rig's constraint errors come in bursts: a swing, an impact) and decays from there
+    with forgetting factor α, ``match_i ← max(sample, (1 − α) match_i + α sample)``; per
+    constraint group g the scale of R for the next step is
+    ``λ_g = clip(Σ_g match_i / Σ_g R_ii, lowest, min_g cap_i / R_ii)`` (a group whose R
+    diagonal is zero keeps its scale). The cap is what a constraint of that kind can
+    physically be off by; beyond it the NIS grows and the divergence check stops the
+    run (a unit that came loose is not absorbed into R). The constraints of a real rig
+    hold only to the accuracy of its joints and unit mountings (millimetres, not the
+    nominal 0.1 mm), which this finds.
+
+    Parameters
+    ----------
+    model
+        Observation structure (``row_group``).
+    result
+        The update (ν, S with the scaled R, the unscaled R diagonal).
+    scale
+        Shape (m,), λ_i used in that update; replaced by the next step's.
+    match
+        Shape (m,), the running estimate, same units as R_ii; updated.
+    alpha
+        Forgetting factor per step (Δt / time constant).
+    lowest
+        Lower bound of λ.
+    cap
+        Shape (m,), the largest adapted variance of each row (same units as R_ii).
+    """
+    assert result.measurement_var is not None
+    r_diag = result.measurement_var
+    s_diag = np.diag(result.innovation_cov)
+    for i in range(model.rows):
+        predicted = s_diag[i] - scale[i] * r_diag[i]
+        sample = result.innovation[i] * result.innovation[i] - predicted
+        # at once up to what the step demands, down with the forgetting factor
+        match[i] = max(sample, (1.0 - alpha) * match[i] + alpha * sample)
+    groups = len(model.group_names)
+    num = np.zeros(groups)
+    den = np.zeros(groups)
+    hi = np.full(groups, np.inf)
+    np.add.at(num, model.row_group, match)
+    np.add.at(den, model.row_group, r_diag)
+    pos = r_diag > 0.0
+    np.minimum.at(hi, model.row_group[pos], cap[pos] / r_diag[pos])
+    g = model.row_group
+    ok = den[g] > 0.0
+    ratio = np.divide(num[g], den[g], out=np.ones_like(match), where=ok)
+    upper = np.maximum(hi[g], lowest)
+    scale[ok] = np.minimum(np.maximum(ratio[ok], lowest), upper[ok])
 
 
 def group_nis(model: ObservationModel, innovation: FloatArray, s: FloatArray) -> list[float]:

@@ -149,4 +149,9 @@ def evaluate_run(
         vector_errors=None if errors is None else errors.summary(),
         inputs=inputs_summary(mechanism, inputs, true_vectors_given=true_vectors_m is not None),
     )
+    # issue 9: how the run was started and how the constraint noise was adapted
+    from imucal.estimation.run import noise_adaptation_summary
+
+    summary["start"] = dict(result.start)
+    summary["noise_adaptation"] = noise_adaptation_summary(result, settings)
     return RunEvaluation(label, result, comparison, errors, summary)

@@ -86,6 +86,8 @@ class KernelModel(NamedTuple):
     h_ptr, h_cols
         Sparsity pattern of H: row i may be non-zero in columns
         ``h_cols[h_ptr[i]:h_ptr[i + 1]]`` (increasing).
+    row_group, n_row_groups
+        Constraint group of each row (``ObservationModel.row_group``) and their number.
     """
 
     nu: int
@@ -154,6 +156,8 @@ class KernelModel(NamedTuple):
     adapt_ptr: IntArray
     h_ptr: IntArray
     h_cols: IntArray
+    row_group: IntArray
+    n_row_groups: int
 
 
 def _f(a: object, ndim: int) -> FloatArray:
@@ -267,6 +271,8 @@ def pack_model(process: ProcessModel, noise: NoiseIndex, obs: ObservationModel) 
         adapt_ptr=adapt_ptr,
         h_ptr=h_ptr,
         h_cols=_i(cols),
+        row_group=_i(obs.row_group),
+        n_row_groups=len(obs.group_names),
     )
 
 
@@ -804,6 +810,7 @@ def update_into(
     s: FloatArray,
     mu: FloatArray,
     work: UpdateWork,
+    noise_scale: FloatArray,
 ) -> float:
     """ekf.update: apply all constraints (state corrected in place), return the NIS.
 
@@ -827,7 +834,10 @@ def update_into(
     mu
         Shape (len(adapt_bodies),), out: the adapted factors.
     work
-        Work arrays from :func:`update_work` (reused from step to step).
+        Work arrays from :func:`update_work` (reused from step to step); on return
+        ``work.rmat`` holds the unscaled R.
+    noise_scale
+        Shape (m,), λ_i: R enters S as D R D with D = diag(√λ) (all ones: the nominal R).
 
     Returns
     -------
@@ -885,7 +895,7 @@ def update_into(
         rmat[i, i] += km.row_var[i]
     for i in range(m):
         for j in range(m):
-            s[i, j] = st[j, i] + rmat[i, j]
+            s[i, j] = st[j, i] + math.sqrt(noise_scale[i] * noise_scale[j]) * rmat[i, j]
     p_new[:, :] = p
     na = km.adapt_trnn.shape[0]
     mu[:] = 0.0
@@ -1278,6 +1288,49 @@ def _orthonormalise(att: FloatArray) -> None:
         att[b] = out
 
 
+# ------------------------------------------------------------- measurement-noise matching
+
+
+@numba.njit(cache=True)
+def adapt_noise_scale(
+    km: KernelModel,
+    innovation: FloatArray,
+    s: FloatArray,
+    rmat: FloatArray,
+    scale: FloatArray,
+    match: FloatArray,
+    settings: FloatArray,
+    cap: FloatArray,
+) -> None:
+    """ekf.match_measurement_noise: covariance matching of R after one update, in place.
+
+    Per row, with the part of ν_i² the predicted state does not explain,
+    ``sample = ν_i² − (S_ii − λ_i R_ii)``: ``match_i ← max(sample, (1 − α) match_i + α
+    sample)``; then per group
+    ``λ_g = clip(Σ_g match_i / Σ_g R_ii, lo, min_g cap_i / R_ii)`` (``settings = [α, lo]``,
+    ``cap`` the largest variance per row; a group whose R diagonal is zero keeps its
+    scale), the scale of the next step's R.
+    """
+    alpha = settings[0]
+    ng = km.n_row_groups
+    num = np.zeros(ng)
+    den = np.zeros(ng)
+    hi = np.full(ng, np.inf)
+    for i in range(km.m):
+        predicted = s[i, i] - scale[i] * rmat[i, i]
+        sample = innovation[i] * innovation[i] - predicted
+        match[i] = max(sample, (1.0 - alpha) * match[i] + alpha * sample)
+        g = km.row_group[i]
+        num[g] += match[i]
+        den[g] += rmat[i, i]
+        if rmat[i, i] > 0.0:
+            hi[g] = min(hi[g], cap[i] / rmat[i, i])
+    for i in range(km.m):
+        g = km.row_group[i]
+        if den[g] > 0.0:
+            scale[i] = min(max(num[g] / den[g], settings[1]), max(hi[g], settings[1]))
+
+
 # --------------------------------------------------------------------------------- the loop
 
 
@@ -1313,6 +1366,11 @@ def run_steps(
     s: FloatArray,
     posteriors: FloatArray,
     store_posteriors: int,
+    noise_match: FloatArray,
+    noise_scale: FloatArray,
+    noise_settings: FloatArray,
+    noise_cap: FloatArray,
+    rec_scale: FloatArray,
 ) -> int:
     """Steps ``k0 … k1 − 1`` of the filter loop of :func:`run.run_filter`, in place.
 
@@ -1354,6 +1412,16 @@ def run_steps(
         of step k in ``posteriors[k − k0]``; else any shape.
     store_posteriors
         1 to fill ``posteriors``.
+    noise_match, noise_scale
+        Shape (m,), in and out: the running covariance-matching estimate of each row's
+        measurement variance and the scale λ_i of its R (see :func:`adapt_noise_scale`).
+    noise_settings
+        Shape (2,): forgetting factor α per step (0: R held at ``noise_scale``) and the
+        lowest scale.
+    noise_cap
+        Shape (m,): the largest adapted variance of each row.
+    rec_scale
+        Shape (K, n_row_groups), out: the scale of R per group used at each step.
 
     Returns
     -------
@@ -1386,6 +1454,7 @@ def run_steps(
             s,
             mu,
             u_work,
+            noise_scale,
         )
         finite = True
         for i in range(r.shape[0]):
@@ -1411,6 +1480,12 @@ def run_steps(
         rec_bg[k] = bg
         rec_u[k] = u
         rec_nis[k] = nis
+        for i in range(km.m):
+            rec_scale[k, km.row_group[i]] = noise_scale[i]
+        if noise_settings[0] > 0.0:
+            adapt_noise_scale(
+                km, innovation, s, u_work.rmat, noise_scale, noise_match, noise_settings, noise_cap
+            )
         if k + 1 < k_total:
             predict_into(km, r, v, ba, att, bg, p, accel_mid[k], gyro_mid[k], dt[k], p_work)
             if k % 1000 == 999:

@@ -62,10 +62,18 @@ class Trajectory(Protocol):
 
 @dataclass(frozen=True)
 class JointError:
-    """Angle error statistics of one joint, deg."""
+    """Angle error statistics of one joint, deg.
+
+    ``*_offset_removed_deg``: after removing the mean error (a reference whose zero is
+    arbitrary, such as marker inverse kinematics, differs from the estimate by a
+    constant).
+    """
 
     angle_rms_deg: float
     angle_max_deg: float
+    angle_rms_offset_removed_deg: float = float("nan")
+    angle_max_offset_removed_deg: float = float("nan")
+    angle_offset_deg: float = float("nan")
 
 
 @dataclass(frozen=True)
@@ -268,9 +276,13 @@ def compare_to_reference(
         est_angle = np.asarray(estimate.joint_angles_rad[name])[index] + phi0[name]
         err = wrap_angle(est_angle - ref_angle)
         angle_error[name] = err
+        centred = err - float(np.mean(err))
         joints[name] = JointError(
             angle_rms_deg=float(np.degrees(np.sqrt(np.mean(err**2)))),
             angle_max_deg=float(np.degrees(np.max(np.abs(err)))),
+            angle_rms_offset_removed_deg=float(np.degrees(np.sqrt(np.mean(centred**2)))),
+            angle_max_offset_removed_deg=float(np.degrees(np.max(np.abs(centred)))),
+            angle_offset_deg=float(np.degrees(np.mean(err))),
         )
     position_error: dict[str, FloatArray] = {}
     position_across: dict[str, FloatArray] = {}

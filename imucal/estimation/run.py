@@ -10,8 +10,9 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -127,7 +128,9 @@ class FilterSettings:
     sigma_vector_initial_m
         Initial 1σ of each component of u, m (paper: 2.5 cm).
     initial_rest_s
-        Length of the initial rest used to initialise attitude and biases, s.
+        Length of the initial rest used to initialise attitude and biases, s; 0 (the
+        default): the longest leading quasi-static window found in the data (down to a
+        single sample, or none; see :func:`detect_initial_window`).
     sigma_initial_tilt_rad
         Prior 1σ of the initial attitude about each axis around the mechanism's
         initial orientation, rad (paper: the reference frame is known to 0.5°).
@@ -135,7 +138,14 @@ class FilterSettings:
         Prior 1σ of the accelerometer biases, m/s², when the noise gives no
         Gauss-Markov σ.
     sigma_velocity_initial_m_s
-        Initial velocity 1σ at the rest, m/s.
+        Initial velocity 1σ at the rest, m/s (a moving start adds what follows from the
+        rate and lever-arm uncertainty).
+    sigma_gyro_bias_initial_rad_s
+        Prior 1σ of the gyroscope biases before the initial window, rad/s (consumer MEMS
+        turn-on bias, 0.5 °/s); the window's mean rate is fused with it.
+    sigma_tilt_no_window_rad
+        Prior 1σ of the initial attitude when no quasi-static window exists (the
+        accelerometers cannot give the tilt), rad.
     sigma_position_initial_m
         Initial position 1σ besides what follows from u and attitude, m.
     divergence_window_s
@@ -144,6 +154,19 @@ class FilterSettings:
         The filter has diverged when the NIS summed over the window exceeds this many
         times its chi-square bound (the 1 − 10⁻⁶ quantile for rows × steps degrees of
         freedom, about rows × steps for long windows).
+    adapt_measurement_noise
+        Scale the constraints' R per constraint group online by covariance matching of
+        the innovations (:func:`ekf.match_measurement_noise`): a real rig's joints and
+        mountings hold to millimetres, not to the nominal deviations.
+    noise_adapt_time_s
+        Time constant with which the matched R decays after a burst, s.
+    noise_scale_min
+        Lower bound of the scale of R (1: never below the nominal deviations).
+    sigma_adapted_max_m, sigma_adapted_max_m_s, sigma_adapted_max_rad
+        The largest deviation the matching may give a position-type row (joint position,
+        placement, u consistency; m), a velocity row (m/s) and an orientation row (rad):
+        what a joint of a real rig can be off by. A unit that comes loose exceeds it, and
+        the divergence check stops the run instead of the filter absorbing the fault.
     """
 
     estimate_vectors: bool = True
@@ -153,13 +176,21 @@ class FilterSettings:
     sigma_orientation_rad: float = math.radians(0.1)
     sigma_velocity_floor_m_s: float = 1e-4
     sigma_vector_initial_m: float = 0.025
-    initial_rest_s: float = 2.0
+    initial_rest_s: float = 0.0
     sigma_initial_tilt_rad: float = math.radians(0.5)
     sigma_accel_bias_initial_m_s2: float = 0.05
     sigma_velocity_initial_m_s: float = 1e-3
+    sigma_gyro_bias_initial_rad_s: float = math.radians(0.5)
+    sigma_tilt_no_window_rad: float = math.radians(5.0)
     sigma_position_initial_m: float = 1e-4
     divergence_window_s: float = 2.0
     divergence_nis_ratio: float = 1e4
+    adapt_measurement_noise: bool = True
+    noise_adapt_time_s: float = 3.0
+    noise_scale_min: float = 1.0
+    sigma_adapted_max_m: float = 0.05
+    sigma_adapted_max_m_s: float = 0.5
+    sigma_adapted_max_rad: float = math.radians(10.0)
 
 
 @dataclass(frozen=True)
@@ -196,6 +227,12 @@ class EstimateResult:
         Human-readable notes: held components, what the motion did not excite.
     runtime_s
         Wall-clock time of the filter loop, s.
+    noise_scale
+        Constraint group -> (K,), the scale of its measurement variance R used at each
+        step (1: the nominal deviations; see ``FilterSettings.adapt_measurement_noise``).
+    start
+        How the run was started (window, what each part of the initial state came from,
+        initial σ); the ``start`` section of ``summary.yaml``.
     """
 
     t_ns: IntArray
@@ -211,6 +248,8 @@ class EstimateResult:
     nis_dof: IntArray
     unobservable: list[str]
     runtime_s: float
+    noise_scale: dict[str, FloatArray] = field(default_factory=dict)
+    start: dict[str, Any] = field(default_factory=dict)
 
 
 class FilterDivergedError(EstimationError):
@@ -276,6 +315,81 @@ MAX_INITIAL_TILT_DEG = 10.0
 #: Rest checks: per-axis standard deviations above these mean the unit moved.
 MAX_REST_GYRO_STD_RAD_S = 0.05
 MAX_REST_ACCEL_STD_M_S2 = 0.5
+#: Quasi-static window: every sample of every unit stays within these (per axis) of the
+#: window's running mean (or within 5σ of its white noise per sample, when larger). A
+#: constant rate below the gyro bound cannot be told from a bias: it is carried in the
+#: window's σ of the gyro bias (see :func:`detect_initial_window`).
+QUASI_STATIC_GYRO_RAD_S = 0.02
+QUASI_STATIC_ACCEL_M_S2 = 0.2
+#: ... and the first sample's specific force within this of |g| (else no window).
+QUASI_STATIC_GRAVITY_M_S2 = 0.5
+
+
+@dataclass(frozen=True)
+class InitialWindow:
+    """The leading stretch of the log the initial state is taken from.
+
+    Attributes
+    ----------
+    samples
+        Samples in the window (0: none).
+    duration_s
+        ``samples / rate``, s.
+    how
+        ``"detected"`` or ``"given"`` (``initial_rest_s``).
+    gyro_bound_rad_s, accel_bound_m_s2
+        Per-axis bounds the window's samples kept (for its σ), rad/s and m/s².
+    """
+
+    samples: int
+    duration_s: float
+    how: str
+    gyro_bound_rad_s: float
+    accel_bound_m_s2: float
+
+
+def detect_initial_window(
+    units: list[UnitInput], gravity_m_s2: float, rate_hz: float
+) -> InitialWindow:
+    """The longest leading quasi-static window, down to one sample, or none.
+
+    A sample k is in the window when, for every unit and axis, it lies within the bound
+    of the running mean of samples 0…k (gyro: :data:`QUASI_STATIC_GYRO_RAD_S`, accel:
+    :data:`QUASI_STATIC_ACCEL_M_S2`, or 5σ of the unit's white noise per sample when
+    larger), and so did every sample before it; no window when the first sample's
+    specific force differs from |g| by more than :data:`QUASI_STATIC_GRAVITY_M_S2`.
+
+    Parameters
+    ----------
+    units
+        The units' data (accel (K, 3) m/s², gyro (K, 3) rad/s or ``None``, noise).
+    gravity_m_s2
+        |g|, m/s².
+    rate_hz
+        Sample rate, Hz.
+    """
+    k_total = units[0].accel_m_s2.shape[0]
+    ok = np.ones(k_total, dtype=bool)
+    g_bound = QUASI_STATIC_GYRO_RAD_S
+    a_bound = QUASI_STATIC_ACCEL_M_S2
+    count = np.arange(1, k_total + 1, dtype=np.float64)[:, None]
+    for unit in units:
+        a_sigma = float(np.max(unit.accel_noise.white_noise_density)) * math.sqrt(rate_hz)
+        bound_a = max(a_bound, 5.0 * a_sigma)
+        a = unit.accel_m_s2
+        if abs(float(np.linalg.norm(a[0])) - gravity_m_s2) > QUASI_STATIC_GRAVITY_M_S2:
+            ok[:] = False
+        ok &= np.all(np.abs(a - np.cumsum(a, axis=0) / count) <= bound_a, axis=1)
+        a_bound = max(a_bound, bound_a)
+        if unit.gyro_rad_s is not None and unit.gyro_noise is not None:
+            w = unit.gyro_rad_s
+            w_sigma = float(np.max(unit.gyro_noise.white_noise_density)) * math.sqrt(rate_hz)
+            bound_w = max(QUASI_STATIC_GYRO_RAD_S, 5.0 * w_sigma)
+            ok &= np.all(np.abs(w - np.cumsum(w, axis=0) / count) <= bound_w, axis=1)
+            g_bound = max(g_bound, bound_w)
+    bad = np.nonzero(~ok)[0]
+    samples = int(bad[0]) if bad.size else k_total
+    return InitialWindow(samples, samples / rate_hz, "detected", g_bound, a_bound)
 
 
 @dataclass(frozen=True)
@@ -318,6 +432,7 @@ class FilterModel:
     initial_rel: dict[str, FloatArray]
     vector_prior_sigma_m: float
     notes: tuple[str, ...]
+    start: dict[str, Any] = field(default_factory=dict)
 
 
 def _noise_arrays(params: list[SensorNoiseParams]) -> dict[str, FloatArray]:
@@ -360,8 +475,18 @@ def _check_inputs(
             data.gyro_rad_s is not None and not np.all(np.isfinite(data.gyro_rad_s))
         ):
             raise EstimationError(f"unit {unit}: non-finite samples in the input")
-    if settings.initial_rest_s <= 0:
-        raise EstimationError("initial_rest_s must be positive")
+    rest = settings.initial_rest_s
+    if not math.isfinite(rest) or rest < 0:
+        raise EstimationError(
+            f"initial_rest_s (--initial-rest) must be a finite number of seconds ≥ 0 "
+            f"(0: detect the window), got {rest!r}"
+        )
+    duration = float(t[-1] - t[0]) * 1e-9
+    if rest > duration:
+        raise EstimationError(
+            f"initial_rest_s (--initial-rest) = {rest:g} s is longer than the log "
+            f"({duration:.3f} s)"
+        )
     return dt
 
 
@@ -370,16 +495,19 @@ def _rest_attitude(
     inputs: dict[str, UnitInput],
     nominal: FloatArray,
     gravity: FloatArray,
-    n_rest: int,
-    t_rest_s: float,
+    window: InitialWindow,
+    rate_hz: float,
     settings: FilterSettings,
     body: str,
     notes: list[str],
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """Attitude and accel biases of one body from the initial rest (Gaussian LS).
+    """Attitude and accel biases of one body from the initial window (Gaussian LS).
 
     Model per unit n: mean specific force f̄_n = A_1nᵀ Aᵀ(−g) + b_n, A = A_nom exp([δθ]×);
-    priors δθ ~ N(0, σ_tilt² I) and b_n ~ N(0, σ_b²); noise N_a²/T_rest per axis.
+    priors δθ ~ N(0, σ_tilt² I) and b_n ~ N(0, σ_b²); noise of the mean per axis
+    (N_a² f + B²/3) / n over the window's n samples (white noise plus motion within the
+    window's bound B, uniform). Without a window: the mechanism's orientation with
+    σ = ``sigma_tilt_no_window_rad`` and the bias priors.
 
     Returns
     -------
@@ -387,6 +515,17 @@ def _rest_attitude(
         (3, 3) attitude, (k, 3) biases, ((3 + 3k), (3 + 3k)) covariance of [δθ, b].
     """
     k = len(body_units)
+    n_rest = window.samples
+    sig_b = []
+    for u in body_units:
+        gm = np.asarray(inputs[u].accel_noise.gm_sigma, dtype=np.float64)
+        sig_b.append(np.where(gm > 0, gm, settings.sigma_accel_bias_initial_m_s2))
+    sig_b_arr = np.asarray(sig_b)
+    if n_rest == 0:
+        prior0 = np.concatenate(
+            (np.full(3, settings.sigma_tilt_no_window_rad**2), (sig_b_arr**2).ravel())
+        )
+        return nominal.copy(), np.zeros((k, 3)), np.diag(prior0)
     means = np.array([inputs[u].accel_m_s2[:n_rest].mean(axis=0) for u in body_units])
     first = inputs[body_units[0]]
     f_body = first.alignment @ means[0]
@@ -399,11 +538,6 @@ def _rest_attitude(
             f"mechanism's initial orientation (more than {MAX_INITIAL_TILT_DEG:.0f}°); give "
             "the body an initial_orientation or start the log at rest"
         )
-    sig_b = []
-    for u in body_units:
-        gm = np.asarray(inputs[u].accel_noise.gm_sigma, dtype=np.float64)
-        sig_b.append(np.where(gm > 0, gm, settings.sigma_accel_bias_initial_m_s2))
-    sig_b_arr = np.asarray(sig_b)
     expected_dev = math.degrees(
         math.hypot(
             settings.sigma_initial_tilt_rad, float(np.max(sig_b_arr)) / np.linalg.norm(gravity)
@@ -435,8 +569,10 @@ def _rest_attitude(
         jac[3 * i : 3 * i + 3, :3] = a1n.T @ skew(gamma)
         jac[3 * i : 3 * i + 3, 3 + 3 * i : 6 + 3 * i] = np.eye(3)
         res[3 * i : 3 * i + 3] = means[i] - a1n.T @ gamma
-        # variance of the rest mean of white noise: N² f / n_rest = N² / T_rest
-        rvar[3 * i : 3 * i + 3] = noise_var[i] / t_rest_s
+        # variance of the window mean: white noise N² f / n plus motion within the bound
+        rvar[3 * i : 3 * i + 3] = (
+            noise_var[i] * rate_hz + window.accel_bound_m_s2**2 / 3.0
+        ) / n_rest
     prior = np.concatenate((np.full(3, settings.sigma_initial_tilt_rad**2), (sig_b_arr**2).ravel()))
     info = np.diag(1.0 / prior) + jac.T @ (jac / rvar[:, None])
     cov = np.linalg.solve(info, np.eye(dim))
@@ -515,26 +651,26 @@ def build_model(
     t = np.asarray(t_ns, dtype=np.int64)
     rate_hz = 1.0 / float(np.median(dt))
     gravity = np.asarray(mechanism.gravity_m_s2, dtype=np.float64)
-    n_rest = int(np.count_nonzero(t - t[0] < settings.initial_rest_s * 1e9))
-    if n_rest < 10:
-        raise EstimationError(
-            f"the initial rest of {settings.initial_rest_s} s holds only {n_rest} samples "
-            "(at least 10 are needed)"
-        )
-    t_rest_s = n_rest / rate_hz
+    units_in_order = [inputs[u] for u in mechanism.units()]
+    window = detect_initial_window(units_in_order, float(np.linalg.norm(gravity)), rate_hz)
     notes: list[str] = []
-    for unit in mechanism.units():
-        data = inputs[unit]
-        a_std = np.std(data.accel_m_s2[:n_rest], axis=0)
-        if np.any(a_std > MAX_REST_ACCEL_STD_M_S2) or (
-            data.gyro_rad_s is not None
-            and np.any(np.std(data.gyro_rad_s[:n_rest], axis=0) > MAX_REST_GYRO_STD_RAD_S)
-        ):
-            raise EstimationError(
-                f"unit {unit} moves during the initial rest (the first "
-                f"{settings.initial_rest_s} s): the filter is initialised from a rest; "
-                "start the log at rest or shorten initial_rest_s"
-            )
+    if settings.initial_rest_s > 0:
+        n_given = int(np.count_nonzero(t - t[0] < settings.initial_rest_s * 1e9))
+        window = replace(window, samples=n_given, duration_s=n_given / rate_hz, how="given")
+        for unit in mechanism.units():
+            data = inputs[unit]
+            a_std = np.std(data.accel_m_s2[:n_given], axis=0)
+            if np.any(a_std > MAX_REST_ACCEL_STD_M_S2) or (
+                data.gyro_rad_s is not None
+                and np.any(np.std(data.gyro_rad_s[:n_given], axis=0) > MAX_REST_GYRO_STD_RAD_S)
+            ):
+                raise EstimationError(
+                    f"unit {unit} moves during the initial rest (the first "
+                    f"{settings.initial_rest_s} s, --initial-rest): the filter would take "
+                    "its attitude and biases from a moving window; leave initial_rest_s "
+                    "at 0 to detect the quasi-static window from the data"
+                )
+    n_rest = window.samples
     bodies = list(mechanism.bodies.values())
     gyro_units: list[str] = []
     for body in bodies:
@@ -562,8 +698,8 @@ def build_model(
             inputs,
             nominal,
             gravity,
-            n_rest,
-            t_rest_s,
+            window,
+            rate_hz,
             settings,
             body.name,
             notes,
@@ -684,10 +820,27 @@ def build_model(
     gyro = np.stack(
         [np.asarray(inputs[g].gyro_rad_s, dtype=np.float64) for g in gyro_units], axis=1
     )
-    bg0 = gyro[:n_rest].mean(axis=0)
+    gyro_white = _noise_arrays(gyro_params)["white_var"]
+    # gyro biases: the prior (turn-on bias) fused with the window's mean rate, whose
+    # variance is white noise plus any rate within the window's bound (uniform)
+    prior_bg = settings.sigma_gyro_bias_initial_rad_s**2
+    if n_rest > 0:
+        w_var = (gyro_white * rate_hz + window.gyro_bound_rad_s**2 / 3.0) / n_rest
+        bg_var = 1.0 / (1.0 / prior_bg + 1.0 / w_var)
+        bg0 = bg_var * (gyro[:n_rest].mean(axis=0) / w_var)
+    else:
+        bg_var = np.full((nb_all := len(bodies), 3), prior_bg)
+        bg0 = np.zeros((nb_all, 3))
+    # velocities from the joint constraints at the first sample: each body turns at its
+    # measured rate (bias removed) about its parent joint point
+    omega_n = np.einsum("bij,bjk,bk->bi", att0, gyro_align, gyro[0] - bg0)
+    v0, lever = _initial_velocities(
+        mechanism, layout, att0, u_arr, alignment, offsets, vec_of, omega_n
+    )
+    rate_sigma = np.sqrt(np.max(bg_var, axis=1) + np.max(gyro_white, axis=1) * rate_hz)
     state = NominalState(
         r=r0,
-        v=np.zeros_like(r0),
+        v=v0,
         ba=np.asarray([bias0[u] for u in layout.units]),
         att=att0.copy(),
         bg=bg0,
@@ -734,10 +887,13 @@ def build_model(
         tmap[col_index, 3 * nb + 3 * nu + j] = 1.0
     p0 = tmap @ pz @ tmap.T
     p0[layout.r.ravel(), layout.r.ravel()] += settings.sigma_position_initial_m**2
-    p0[layout.v.ravel(), layout.v.ravel()] += settings.sigma_velocity_initial_m_s**2
-    gyro_white = _noise_arrays(gyro_params)["white_var"]
-    p0[layout.bg.ravel(), layout.bg.ravel()] += (gyro_white / t_rest_s).ravel()
+    # velocity σ: the rest value plus the rate uncertainty over the lever arms up the chain
+    # (sums over bodies, bounded by the largest rate σ), plus the motion the window allows
+    v_sigma = np.hypot(settings.sigma_velocity_initial_m_s, float(np.max(rate_sigma)) * lever)
+    p0[layout.v.ravel(), layout.v.ravel()] += np.repeat(v_sigma**2, 3)
+    p0[layout.bg.ravel(), layout.bg.ravel()] += np.asarray(bg_var).ravel()
     p0 = 0.5 * (p0 + p0.T)
+    start = _start_section(window, bodies, layout, p0, v0, settings)
     # ---- notes on held components
     for joint in mechanism.joints.values():
         if not settings.estimate_vectors:
@@ -781,7 +937,113 @@ def build_model(
         initial_rel=initial_rel,
         vector_prior_sigma_m=settings.sigma_vector_initial_m,
         notes=tuple(notes),
+        start=start,
     )
+
+
+def _initial_velocities(
+    mechanism: Mechanism,
+    layout: StateLayout,
+    att: FloatArray,
+    u: FloatArray,
+    alignment: FloatArray,
+    offsets: FloatArray,
+    vec_of: dict[tuple[str, str], int],
+    omega_n: FloatArray,
+) -> tuple[FloatArray, FloatArray]:
+    """Unit velocities (nu, 3), m/s, that satisfy the joint constraints at one sample.
+
+    Ground joints are at rest; a body turning at ``omega_n[b]`` (rad/s, reference frame)
+    moves its units at ``v_J + ω × (r − J)`` with J its parent joint point (the mean over
+    the parent's units, as in :func:`_place`). Also returns, per unit, the summed lever
+    arms |r − J| up the chain, m (for the velocity σ).
+    """
+    r = _place(mechanism, layout, att, u, alignment, offsets, vec_of)
+    unit_index = {name: i for i, name in enumerate(layout.units)}
+    v = np.zeros_like(r)
+    lever = np.zeros(len(layout.units))
+    point_v: dict[str, FloatArray] = {}
+    for b, body in enumerate(mechanism.bodies.values()):
+        joint = mechanism.parent_joint(body.name)
+        if joint.parent == "ground":
+            jv, jl = np.zeros(3), 0.0
+        else:
+            pb = layout.bodies.index(joint.parent)
+            parent_units = mechanism.bodies[joint.parent].units
+            arms = [
+                att[pb] @ (alignment[unit_index[m]] @ u[vec_of[(joint.name, m)]])
+                for m in parent_units
+            ]
+            jv = np.mean(
+                [
+                    v[unit_index[m]] + np.cross(omega_n[pb], arm)
+                    for m, arm in zip(parent_units, arms, strict=True)
+                ],
+                axis=0,
+            )
+            jl = float(
+                np.mean(
+                    [
+                        lever[unit_index[m]] + np.linalg.norm(arm)
+                        for m, arm in zip(parent_units, arms, strict=True)
+                    ]
+                )
+            )
+        point_v[body.name] = jv
+        for n in body.units:
+            i = unit_index[n]
+            arm = -att[b] @ (alignment[i] @ u[vec_of[(joint.name, n)]])
+            v[i] = jv + np.cross(omega_n[b], arm)
+            lever[i] = jl + float(np.linalg.norm(arm))
+    return v, lever
+
+
+def _start_section(
+    window: InitialWindow,
+    bodies: list[Any],
+    layout: StateLayout,
+    p0: FloatArray,
+    v0: FloatArray,
+    settings: FilterSettings,
+) -> dict[str, Any]:
+    """The ``start`` section of ``summary.yaml``: how the initial state was obtained."""
+    n = window.samples
+    sd = np.sqrt(np.diag(p0))
+    if n == 0:
+        attitude = "the mechanism's frames (initial_orientation or aligned); no window"
+        gyro_bias = "prior (no window)"
+        accel_bias = "prior (no window)"
+    else:
+        attitude = f"gravity over the window ({n} samples), around the mechanism's frames"
+        gyro_bias = f"window mean rate ({n} samples) fused with the prior"
+        accel_bias = f"gravity fit over the window ({n} samples) with the prior"
+    return {
+        "window": window.how if n > 0 else "none",
+        "window_samples": n,
+        "window_s": float(window.duration_s) if n > 0 else 0.0,
+        "window_bounds": {
+            "gyro_rad_s": float(window.gyro_bound_rad_s),
+            "accel_m_s2": float(window.accel_bound_m_s2),
+        },
+        "attitude": attitude,
+        "gyro_bias": gyro_bias,
+        "accel_bias": accel_bias,
+        "velocity": "joint constraints at the first sample (measured rates, bias removed)",
+        "moving_start": bool(
+            float(np.max(np.linalg.norm(v0, axis=1))) > 10 * settings.sigma_velocity_initial_m_s
+        ),
+        "initial_velocity_m_s": {u: v0[i].tolist() for i, u in enumerate(layout.units)},
+        "sigma": {
+            "attitude_deg": {
+                b.name: np.degrees(sd[layout.theta[i]]).tolist() for i, b in enumerate(bodies)
+            },
+            "gyro_bias_rad_s": {b.name: sd[layout.bg[i]].tolist() for i, b in enumerate(bodies)},
+            "accel_bias_m_s2": {u: sd[layout.ba[i]].tolist() for i, u in enumerate(layout.units)},
+            "velocity_m_s": {u: sd[layout.v[i]].tolist() for i, u in enumerate(layout.units)},
+            "position_m": {u: sd[layout.r[i]].tolist() for i, u in enumerate(layout.units)},
+            "vector_m": settings.sigma_vector_initial_m,
+        },
+    }
 
 
 @dataclass(frozen=True)
@@ -802,6 +1064,7 @@ class _Record:
     u: FloatArray
     nis: FloatArray
     dof: int
+    scale: FloatArray
 
 
 def _joint_angles(model: FilterModel, att: FloatArray) -> dict[str, FloatArray]:
@@ -869,6 +1132,11 @@ def _result(
         nis_dof=np.full(count, rec.dof, dtype=np.int64),
         unobservable=list(model.notes) + extra_notes,
         runtime_s=runtime_s,
+        noise_scale={
+            name: rec.scale[:count, g].copy()
+            for g, name in enumerate(model.observations.group_names)
+        },
+        start=dict(model.start),
     )
 
 
@@ -1023,6 +1291,9 @@ class _Loop:
     gyro_mid: FloatArray
     gyro_jac: FloatArray
     report_every: int
+    noise_settings: FloatArray
+    noise_match: FloatArray
+    noise_cap: FloatArray
 
 
 def _run(
@@ -1049,6 +1320,7 @@ def _run(
         u=np.empty((k_total, nv, 3)),
         nis=np.empty(k_total),
         dof=dof,
+        scale=np.ones((k_total, len(model.observations.group_names))),
     )
     gyro = model.gyro
     accel = model.accel_body
@@ -1068,10 +1340,47 @@ def _run(
         gyro_mid=0.5 * (gyro[:-1] + gyro[1:]),
         gyro_jac=jacobian_rates(gyro),
         report_every=max(1, k_total // 100),
+        noise_settings=np.array(
+            [
+                float(np.median(dt)) / settings.noise_adapt_time_s
+                if settings.adapt_measurement_noise and settings.noise_adapt_time_s > 0
+                else 0.0,
+                settings.noise_scale_min,
+            ]
+        ),
+        noise_match=_nominal_noise(model),
+        noise_cap=_noise_cap(model.observations, settings),
     )
     if compiled:
         return _loop_compiled(model, loop, progress, observer)
     return _loop_numpy(model, loop, progress, observer)
+
+
+def _noise_cap(obs: ObservationModel, settings: FilterSettings) -> FloatArray:
+    """The largest adapted variance of each constraint row, shape (m,)."""
+    per_group = []
+    for name in obs.group_names:
+        if name.endswith("velocity"):
+            per_group.append(settings.sigma_adapted_max_m_s**2)
+        elif name.endswith("orientation"):
+            per_group.append(settings.sigma_adapted_max_rad**2)
+        else:
+            per_group.append(settings.sigma_adapted_max_m**2)
+    out: FloatArray = np.asarray(per_group, dtype=np.float64)[obs.row_group]
+    return out
+
+
+def _nominal_noise(model: FilterModel) -> FloatArray:
+    """Diagonal of R at the initial state, shape (m,): the matching's starting value."""
+    # local imports: the module's import block is left to other changes
+    from imucal.estimation.ekf import measurement_noise
+    from imucal.estimation.observations import evaluate as evaluate_constraints
+
+    _, hmat = evaluate_constraints(
+        model.observations, model.initial_state, model.gyro[0], jacobian_rates(model.gyro[:2])[0]
+    )
+    out: FloatArray = np.diag(measurement_noise(model.observations, hmat)).copy()
+    return out
 
 
 def _failure_text(
@@ -1129,6 +1438,8 @@ def _loop_numpy(
     observer: Callable[[int, FloatArray], None] | None,
 ) -> EstimateResult:
     """The filter loop through the numpy reference functions, one step per iteration."""
+    from imucal.estimation.ekf import match_measurement_noise
+
     t, rec, window = loop.t, loop.rec, loop.window
     k_total = t.size
     state = model.initial_state.copy()
@@ -1139,9 +1450,20 @@ def _loop_numpy(
     gyro = model.gyro
     dt = model.dt_s
     window_sum = 0.0
+    scale = np.ones(obs.rows)
+    match = loop.noise_match.copy()
+    alpha, lowest = (float(x) for x in loop.noise_settings)
     start = time.perf_counter()
     for k in range(k_total):
-        res = update(obs, state, p, gyro[k], adaptive=loop.adaptive, gyro_jacobian=loop.gyro_jac[k])
+        res = update(
+            obs,
+            state,
+            p,
+            gyro[k],
+            adaptive=loop.adaptive,
+            gyro_jacobian=loop.gyro_jac[k],
+            noise_scale=scale,
+        )
         nis = res.nis
         failure = None
         if not math.isfinite(nis) or not np.all(np.isfinite(state.r)):
@@ -1170,6 +1492,11 @@ def _loop_numpy(
         rec.bg[k] = state.bg
         rec.u[k] = state.u
         rec.nis[k] = nis
+        rec.scale[k, obs.row_group] = scale
+        if alpha > 0.0:
+            match_measurement_noise(
+                obs, res, scale, match, alpha=alpha, lowest=lowest, cap=loop.noise_cap
+            )
         if observer is not None:
             observer(k, p)
         if k + 1 < k_total:
@@ -1227,6 +1554,10 @@ def _loop_compiled(
     s = np.zeros((m, m))
     posteriors = np.zeros((_OBSERVED_CHUNK if observer is not None else 1, n, n))
     adaptive = int(loop.adaptive)
+    noise_match = own(loop.noise_match)
+    noise_scale = np.ones(m)
+    noise_settings = own(loop.noise_settings)
+    noise_cap = own(loop.noise_cap)
 
     def run(k0: int, k1: int) -> int:
         failed: int = kernel.run_steps(
@@ -1260,6 +1591,11 @@ def _loop_compiled(
             s,
             posteriors,
             int(observer is not None),
+            noise_match,
+            noise_scale,
+            noise_settings,
+            noise_cap,
+            rec.scale,
         )
         return failed
 
@@ -1291,6 +1627,41 @@ def _loop_compiled(
     if progress is not None:
         progress(1.0)
     return _result(model, rec, t, k_total, p, runtime, _excitation_notes(model, p))
+
+
+def noise_adaptation_summary(result: EstimateResult, settings: FilterSettings) -> dict[str, Any]:
+    """The ``noise_adaptation`` section of ``summary.yaml``: when and how much R grew.
+
+    Per constraint group: the largest and the final scale of its R (variance factor; its
+    square root multiplies the deviations), the fraction of steps with a scale above 1.5
+    and the first time it exceeded that, s.
+    """
+    t = np.asarray(result.t_ns)
+    groups: dict[str, Any] = {}
+    for name, scale in result.noise_scale.items():
+        if scale.size == 0:
+            continue
+        above = np.nonzero(scale > 1.5)[0]
+        groups[name] = {
+            "max_scale": float(np.max(scale)),
+            "final_scale": float(scale[-1]),
+            "max_sigma_factor": float(math.sqrt(np.max(scale))),
+            "fraction_inflated": float(above.size / scale.size),
+            "first_inflated_s": None if above.size == 0 else float((t[above[0]] - t[0]) * 1e-9),
+        }
+    return {
+        "method": "covariance matching of the innovations per constraint group"
+        if settings.adapt_measurement_noise
+        else "off (nominal deviations)",
+        "time_constant_s": settings.noise_adapt_time_s,
+        "scale_min": settings.noise_scale_min,
+        "sigma_max": {
+            "position_m": settings.sigma_adapted_max_m,
+            "velocity_m_s": settings.sigma_adapted_max_m_s,
+            "orientation_deg": math.degrees(settings.sigma_adapted_max_rad),
+        },
+        "groups": groups,
+    }
 
 
 def noise_from_error_model(model: SensorErrorModel) -> SensorNoiseParams:
