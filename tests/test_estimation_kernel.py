@@ -19,7 +19,7 @@ from test_estimation_filter_errors import inputs_of
 from test_estimation_filter_jacobians import random_state, rest_inputs, tree_mechanism
 
 from imucal.estimation import kernel
-from imucal.estimation.ekf import single_threaded_blas, update
+from imucal.estimation.ekf import NoiseMatching, single_threaded_blas, update
 from imucal.estimation.process import propagate_covariance, step
 from imucal.estimation.run import (
     EstimateResult,
@@ -199,7 +199,20 @@ def test_single_update_and_prediction_far_from_rest(misaligned: bool, seed: int)
     gyro_jac = gyro + 0.01 * rng.standard_normal((nb, 3))
     with single_threaded_blas():
         ref_state = state.copy()
-        res = update(model.observations, ref_state, p, gyro, adaptive=True, gyro_jacobian=gyro_jac)
+        # a running estimate of R well above the nominal for some rows, capped for others
+        match0 = 1e-4 * rng.random(m) ** 2
+        cap = np.where(np.arange(m) % 3 == 0, 1e-6, 1.0)
+        matching = NoiseMatching(extra=np.zeros(m), match=match0.copy(), alpha=0.3, cap=cap)
+        got_extra, got_match = np.zeros(m), match0.copy()
+        res = update(
+            model.observations,
+            ref_state,
+            p,
+            gyro,
+            adaptive=True,
+            gyro_jacobian=gyro_jac,
+            matching=matching,
+        )
         arrays = state_arrays(state)
         p_new = np.empty((n, n))
         innovation = np.empty(m)
@@ -207,8 +220,26 @@ def test_single_update_and_prediction_far_from_rest(misaligned: bool, seed: int)
         mu = np.empty(len(model.observations.adapt_bodies))
         work = kernel.update_work(km)
         nis = kernel.update_into(
-            km, *arrays, p.copy(), gyro, gyro_jac, 1, p_new, innovation, s, mu, work, np.ones(m)
+            km,
+            *arrays,
+            p.copy(),
+            gyro,
+            gyro_jac,
+            1,
+            p_new,
+            innovation,
+            s,
+            mu,
+            work,
+            got_extra,
+            got_match,
+            np.array([0.3]),
+            cap,
         )
+    # the covariance matching of R ran in both, from the same running estimate
+    assert np.any(matching.extra > 0) and np.any(matching.extra == cap)
+    assert_close(got_extra, matching.extra, "ε")
+    assert_close(got_match, matching.match, "matched variance")
     assert np.all(res.mu >= 0) and np.any(res.mu > 0)
     assert_close(mu, res.mu, "μ")
     assert_close(innovation, res.innovation, "ν")
@@ -339,6 +370,9 @@ def test_not_positive_definite_innovation_covariance_is_reported() -> None:
         np.zeros(2),
         np.ones(m),
         np.ones((k, len(model.observations.group_names))),
+        np.zeros((nv, 3)),
+        0.0,
+        np.zeros(nv, dtype=np.int64),
     )
     assert failed == 3
     assert status[1] == kernel.FAILED_NOT_FINITE

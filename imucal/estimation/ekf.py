@@ -56,9 +56,9 @@ class UpdateResult:
     innovation
         Shape (m,), ν.
     innovation_cov
-        Shape (m, m), S (including the adapted Q_u and the scaled R).
+        Shape (m, m), S (including the adapted Q_u and R).
     measurement_var
-        Shape (m,), the diagonal of the unscaled R (for :func:`match_measurement_noise`).
+        Shape (m,), the diagonal of the nominal R.
     """
 
     covariance: FloatArray
@@ -105,7 +105,7 @@ def update(
     *,
     adaptive: bool,
     gyro_jacobian: FloatArray | None = None,
-    noise_scale: FloatArray | None = None,
+    matching: NoiseMatching | None = None,
 ) -> UpdateResult:
     """Apply all constraints at one step (state modified in place).
 
@@ -124,9 +124,9 @@ def update(
     gyro_jacobian
         Shape (nb, 3), the rate for the velocity rows' u-Jacobian (see
         :func:`observations.evaluate`); default ``gyro``.
-    noise_scale
-        Shape (m,), λ_i: R enters S as D R D, D = diag(√λ) (see
-        :func:`match_measurement_noise`); default all ones.
+    matching
+        Covariance matching of R (:func:`match_noise`, applied first); its ε is added to
+        R's diagonal. Default: the nominal R.
     """
     h, hmat = evaluate(model, state, gyro, gyro_jacobian)
     nu = -h
@@ -135,8 +135,10 @@ def update(
     s = u @ hmat.T
     rmat = measurement_noise(model, hmat)
     r_diag = np.diag(rmat).copy()
-    if noise_scale is not None:
-        rmat = rmat * np.sqrt(np.outer(noise_scale, noise_scale))
+    if matching is not None:
+        if matching.alpha > 0.0:
+            match_noise(model, nu, np.diag(s).copy(), r_diag, matching)
+        rmat.flat[:: model.rows + 1] += matching.extra
     s += rmat
     mu = np.zeros(len(model.adapt_bodies))
     if adaptive and model.adapt_bodies:
@@ -187,69 +189,76 @@ def update(
     )
 
 
-def match_measurement_noise(
+@dataclass
+class NoiseMatching:
+    """State of the covariance matching of the constraints' R (see :func:`match_noise`).
+
+    Attributes
+    ----------
+    extra
+        Shape (m,), ε_i, the variance added to row i's R (its group's ε_g).
+    match
+        Shape (m,), the running estimate of each row's measurement variance, units of R_ii.
+    alpha
+        Forgetting factor per step (Δt / time constant); 0: R held.
+    cap
+        Shape (m,), the largest ε of each row (units of R_ii).
+    """
+
+    extra: FloatArray
+    match: FloatArray
+    alpha: float
+    cap: FloatArray
+
+
+def match_noise(
     model: ObservationModel,
-    result: UpdateResult,
-    scale: FloatArray,
-    match: FloatArray,
-    *,
-    alpha: float,
-    lowest: float,
-    cap: FloatArray,
+    innovation: FloatArray,
+    predicted: FloatArray,
+    r_diag: FloatArray,
+    matching: NoiseMatching,
 ) -> None:
-    """Covariance matching of the constraints' R after one update (in place).
+    """Covariance matching of the constraints' R at one update, before it is used (in place).
 
     The innovation of row i has variance ``(H P⁻ Hᵀ)_ii + R_ii`` for a consistent filter
-    (Mehra 1972; Mohamed & Schwarz 1999). Its part that the predicted state does not
-    explain, ``ν_i² − (S_ii − λ_i R_ii)``, enters ``match_i`` at once when it is larger
-    (a rig's constraint errors come in bursts: a swing, an impact) and decays from there
-    with forgetting factor α, ``match_i ← max(sample, (1 − α) match_i + α sample)``; per
-    constraint group g the scale of R for the next step is
-    ``λ_g = clip(Σ_g match_i / Σ_g R_ii, lowest, min_g cap_i / R_ii)`` (a group whose R
-    diagonal is zero keeps its scale). The cap is what a constraint of that kind can
-    physically be off by; beyond it the NIS grows and the divergence check stops the
-    run (a unit that came loose is not absorbed into R). The constraints of a real rig
-    hold only to the accuracy of its joints and unit mountings (millimetres, not the
-    nominal 0.1 mm), which this finds.
+    (Mehra 1970; Mohamed & Schwarz 1999). The part the predicted state does not explain,
+    ``sample_i = ν_i² − (H P⁻ Hᵀ)_ii``, enters the estimate at once when it is larger (a
+    rig's constraint errors come in bursts: a swing, an impact) and decays from there
+    with the forgetting factor α: ``match_i ← max(sample_i, (1 − α) match_i + α sample_i)``.
+    Per constraint group g the variance ``ε_g = clip(mean_g(match_i − R_ii), 0, min_g
+    cap_i)`` is added to each of its rows' R: an isotropic looseness of the joint (a real
+    rig's joints and unit mountings hold to millimetres, not the nominal 0.1 mm), also
+    along directions the nominal R hardly covers (the radial velocity of a unit). The cap
+    is what a constraint of that kind can physically be off by; beyond it the NIS grows
+    and the divergence check stops the run (a unit that came loose is not absorbed).
 
     Parameters
     ----------
     model
         Observation structure (``row_group``).
-    result
-        The update (ν, S with the scaled R, the unscaled R diagonal).
-    scale
-        Shape (m,), λ_i used in that update; replaced by the next step's.
-    match
-        Shape (m,), the running estimate, same units as R_ii; updated.
-    alpha
-        Forgetting factor per step (Δt / time constant).
-    lowest
-        Lower bound of λ.
-    cap
-        Shape (m,), the largest adapted variance of each row (same units as R_ii).
+    innovation
+        Shape (m,), ν.
+    predicted
+        Shape (m,), the diagonal of H P⁻ Hᵀ.
+    r_diag
+        Shape (m,), the diagonal of the nominal R.
+    matching
+        The running state; ``match`` and ``extra`` are updated.
     """
-    assert result.measurement_var is not None
-    r_diag = result.measurement_var
-    s_diag = np.diag(result.innovation_cov)
+    alpha = matching.alpha
+    match = matching.match
     for i in range(model.rows):
-        predicted = s_diag[i] - scale[i] * r_diag[i]
-        sample = result.innovation[i] * result.innovation[i] - predicted
-        # at once up to what the step demands, down with the forgetting factor
+        sample = innovation[i] * innovation[i] - predicted[i]
         match[i] = max(sample, (1.0 - alpha) * match[i] + alpha * sample)
     groups = len(model.group_names)
     num = np.zeros(groups)
-    den = np.zeros(groups)
+    cnt = np.zeros(groups)
     hi = np.full(groups, np.inf)
-    np.add.at(num, model.row_group, match)
-    np.add.at(den, model.row_group, r_diag)
-    pos = r_diag > 0.0
-    np.minimum.at(hi, model.row_group[pos], cap[pos] / r_diag[pos])
+    np.add.at(num, model.row_group, match - r_diag)
+    np.add.at(cnt, model.row_group, 1.0)
+    np.minimum.at(hi, model.row_group, matching.cap)
     g = model.row_group
-    ok = den[g] > 0.0
-    ratio = np.divide(num[g], den[g], out=np.ones_like(match), where=ok)
-    upper = np.maximum(hi[g], lowest)
-    scale[ok] = np.minimum(np.maximum(ratio[ok], lowest), upper[ok])
+    matching.extra[:] = np.minimum(np.maximum(num[g] / cnt[g], 0.0), hi[g])
 
 
 def group_nis(model: ObservationModel, innovation: FloatArray, s: FloatArray) -> list[float]:

@@ -88,6 +88,8 @@ class KernelModel(NamedTuple):
         ``h_cols[h_ptr[i]:h_ptr[i + 1]]`` (increasing).
     row_group, n_row_groups
         Constraint group of each row (``ObservationModel.row_group``) and their number.
+    u_basis, u_index, u_dims
+        The layout's bases B (nv, 3, 3), δξ indices (nv, 3) and estimated dimensions.
     """
 
     nu: int
@@ -158,6 +160,9 @@ class KernelModel(NamedTuple):
     h_cols: IntArray
     row_group: IntArray
     n_row_groups: int
+    u_basis: FloatArray
+    u_index: IntArray
+    u_dims: IntArray
 
 
 def _f(a: object, ndim: int) -> FloatArray:
@@ -273,6 +278,9 @@ def pack_model(process: ProcessModel, noise: NoiseIndex, obs: ObservationModel) 
         h_cols=_i(cols),
         row_group=_i(obs.row_group),
         n_row_groups=len(obs.group_names),
+        u_basis=_f(np.asarray(layout.u_basis).reshape(-1, 3, 3), 3),
+        u_index=_i(np.asarray(layout.u_index).reshape(-1, 3), 2),
+        u_dims=_i(np.asarray([spec.estimated_dims for spec in layout.vectors], dtype=np.int64)),
     )
 
 
@@ -811,6 +819,9 @@ def update_into(
     mu: FloatArray,
     work: UpdateWork,
     noise_scale: FloatArray,
+    noise_match: FloatArray,
+    noise_settings: FloatArray,
+    noise_cap: FloatArray,
 ) -> float:
     """ekf.update: apply all constraints (state corrected in place), return the NIS.
 
@@ -836,8 +847,10 @@ def update_into(
     work
         Work arrays from :func:`update_work` (reused from step to step); on return
         ``work.rmat`` holds the unscaled R.
-    noise_scale
-        Shape (m,), λ_i: R enters S as D R D with D = diag(√λ) (all ones: the nominal R).
+    noise_scale, noise_match, noise_settings, noise_cap
+        Covariance matching of R (:func:`adapt_noise_scale`, applied first when
+        ``noise_settings[0] > 0``): the variance ε_i added to R's diagonal and the running
+        estimate (both (m,), in and out), ``[α]``, the largest ε per row (m,).
 
     Returns
     -------
@@ -893,9 +906,18 @@ def update_into(
                 for j in range(m):
                     rmat[i, j] += f * hbg_t[q, j]
         rmat[i, i] += km.row_var[i]
+    if noise_settings[0] > 0.0:
+        # work.h and work.solved are free here: diag(H P Hᵀ) and diag(R)
+        for i in range(m):
+            work.h[i] = st[i, i]
+            work.solved[i] = rmat[i, i]
+        adapt_noise_scale(
+            km, innovation, work.h, work.solved, noise_scale, noise_match, noise_settings, noise_cap
+        )
     for i in range(m):
         for j in range(m):
-            s[i, j] = st[j, i] + math.sqrt(noise_scale[i] * noise_scale[j]) * rmat[i, j]
+            s[i, j] = st[j, i] + rmat[i, j]
+        s[i, i] += noise_scale[i]
     p_new[:, :] = p
     na = km.adapt_trnn.shape[0]
     mu[:] = 0.0
@@ -1295,40 +1317,71 @@ def _orthonormalise(att: FloatArray) -> None:
 def adapt_noise_scale(
     km: KernelModel,
     innovation: FloatArray,
-    s: FloatArray,
-    rmat: FloatArray,
-    scale: FloatArray,
+    predicted: FloatArray,
+    r_diag: FloatArray,
+    extra: FloatArray,
     match: FloatArray,
     settings: FloatArray,
     cap: FloatArray,
 ) -> None:
-    """ekf.match_measurement_noise: covariance matching of R after one update, in place.
+    """ekf.match_noise: covariance matching of R at one update, in place.
 
-    Per row, with the part of ν_i² the predicted state does not explain,
-    ``sample = ν_i² − (S_ii − λ_i R_ii)``: ``match_i ← max(sample, (1 − α) match_i + α
-    sample)``; then per group
-    ``λ_g = clip(Σ_g match_i / Σ_g R_ii, lo, min_g cap_i / R_ii)`` (``settings = [α, lo]``,
-    ``cap`` the largest variance per row; a group whose R diagonal is zero keeps its
-    scale), the scale of the next step's R.
+    ``sample_i = ν_i² − (H P Hᵀ)_ii``, ``match_i ← max(sample_i, (1 − α) match_i + α
+    sample_i)``, then per group ``ε_g = clip(mean_g(match_i − R_ii), 0, min_g cap_i)``
+    (``settings = [α]``), the variance added to each of the group's rows.
     """
     alpha = settings[0]
     ng = km.n_row_groups
     num = np.zeros(ng)
-    den = np.zeros(ng)
+    cnt = np.zeros(ng)
     hi = np.full(ng, np.inf)
     for i in range(km.m):
-        predicted = s[i, i] - scale[i] * rmat[i, i]
-        sample = innovation[i] * innovation[i] - predicted
+        sample = innovation[i] * innovation[i] - predicted[i]
         match[i] = max(sample, (1.0 - alpha) * match[i] + alpha * sample)
         g = km.row_group[i]
-        num[g] += match[i]
-        den[g] += rmat[i, i]
-        if rmat[i, i] > 0.0:
-            hi[g] = min(hi[g], cap[i] / rmat[i, i])
+        num[g] += match[i] - r_diag[i]
+        cnt[g] += 1.0
+        hi[g] = min(hi[g], cap[i])
     for i in range(km.m):
         g = km.row_group[i]
-        if den[g] > 0.0:
-            scale[i] = min(max(num[g] / den[g], settings[1]), max(hi[g], settings[1]))
+        extra[i] = min(max(num[g] / cnt[g], 0.0), hi[g])
+
+
+@numba.njit(cache=True)
+def _project_vectors(
+    km: KernelModel,
+    u: FloatArray,
+    p: FloatArray,
+    reference: FloatArray,
+    bound: float,
+    clipped: IntArray,
+) -> None:
+    """state.project_vectors: keep each u within ``bound`` of its reference (in place)."""
+    coords = np.zeros(3)
+    for v in range(km.nv):
+        dims = km.u_dims[v]
+        if dims == 0:
+            continue
+        norm2 = 0.0
+        for j in range(dims):
+            acc = 0.0
+            for q in range(3):
+                acc += km.u_basis[v, q, j] * (u[v, q] - reference[v, q])
+            coords[j] = acc
+            norm2 += acc * acc
+        norm = math.sqrt(norm2)
+        if norm <= bound:
+            continue
+        f = bound / norm - 1.0
+        for q in range(3):
+            acc = 0.0
+            for j in range(dims):
+                acc += km.u_basis[v, q, j] * (coords[j] * f)
+            u[v, q] += acc
+        clipped[v] += 1
+        for j in range(dims):
+            col = km.u_index[v, j]
+            p[col, col] = max(p[col, col], bound * bound / 3.0)
 
 
 # --------------------------------------------------------------------------------- the loop
@@ -1371,6 +1424,9 @@ def run_steps(
     noise_settings: FloatArray,
     noise_cap: FloatArray,
     rec_scale: FloatArray,
+    vector_reference: FloatArray,
+    vector_bound: float,
+    vector_clipped: IntArray,
 ) -> int:
     """Steps ``k0 … k1 − 1`` of the filter loop of :func:`run.run_filter`, in place.
 
@@ -1414,14 +1470,17 @@ def run_steps(
         1 to fill ``posteriors``.
     noise_match, noise_scale
         Shape (m,), in and out: the running covariance-matching estimate of each row's
-        measurement variance and the scale λ_i of its R (see :func:`adapt_noise_scale`).
+        measurement variance and the variance ε_i added to its R (see
+        :func:`adapt_noise_scale`).
     noise_settings
-        Shape (2,): forgetting factor α per step (0: R held at ``noise_scale``) and the
-        lowest scale.
+        Shape (1,): forgetting factor α per step (0: R held).
     noise_cap
-        Shape (m,): the largest adapted variance of each row.
+        Shape (m,): the largest ε of each row.
     rec_scale
-        Shape (K, n_row_groups), out: the scale of R per group used at each step.
+        Shape (K, n_row_groups), out: the ε of each group used at each step.
+    vector_reference, vector_bound, vector_clipped
+        The plausible range of u (:func:`_project_vectors`, after each update): the
+        reference vectors (nv, 3), the bound (m, 0: none) and the clip counts (nv,).
 
     Returns
     -------
@@ -1455,6 +1514,9 @@ def run_steps(
             mu,
             u_work,
             noise_scale,
+            noise_match,
+            noise_settings,
+            noise_cap,
         )
         finite = True
         for i in range(r.shape[0]):
@@ -1471,8 +1533,10 @@ def run_steps(
             status[1] = FAILED_WINDOWED_NIS
             return k
         p[:, :] = p_new
+        if vector_bound > 0.0:
+            _project_vectors(km, u, p, vector_reference, vector_bound, vector_clipped)
         if store_posteriors:
-            posteriors[k - k0] = p_new
+            posteriors[k - k0] = p
         rec_r[k] = r
         rec_v[k] = v
         rec_ba[k] = ba
@@ -1482,10 +1546,6 @@ def run_steps(
         rec_nis[k] = nis
         for i in range(km.m):
             rec_scale[k, km.row_group[i]] = noise_scale[i]
-        if noise_settings[0] > 0.0:
-            adapt_noise_scale(
-                km, innovation, s, u_work.rmat, noise_scale, noise_match, noise_settings, noise_cap
-            )
         if k + 1 < k_total:
             predict_into(km, r, v, ba, att, bg, p, accel_mid[k], gyro_mid[k], dt[k], p_work)
             if k % 1000 == 999:

@@ -160,10 +160,12 @@ class FilterSettings:
         mountings hold to millimetres, not to the nominal deviations.
     noise_adapt_time_s
         Time constant with which the matched R decays after a burst, s.
-    noise_scale_min
-        Lower bound of the scale of R (1: never below the nominal deviations).
+    vector_range_sigmas
+        KF1: each u stays within this many ``sigma_vector_initial_m`` of the mechanism's
+        value in its estimated directions (the physically plausible range; see
+        :func:`state.project_vectors`); 0: unbounded.
     sigma_adapted_max_m, sigma_adapted_max_m_s, sigma_adapted_max_rad
-        The largest deviation the matching may give a position-type row (joint position,
+        The largest deviation the matching may add to a position-type row (joint position,
         placement, u consistency; m), a velocity row (m/s) and an orientation row (rad):
         what a joint of a real rig can be off by. A unit that comes loose exceeds it, and
         the divergence check stops the run instead of the filter absorbing the fault.
@@ -187,7 +189,7 @@ class FilterSettings:
     divergence_nis_ratio: float = 1e4
     adapt_measurement_noise: bool = True
     noise_adapt_time_s: float = 3.0
-    noise_scale_min: float = 1.0
+    vector_range_sigmas: float = 3.0
     sigma_adapted_max_m: float = 0.05
     sigma_adapted_max_m_s: float = 0.5
     sigma_adapted_max_rad: float = math.radians(10.0)
@@ -227,12 +229,16 @@ class EstimateResult:
         Human-readable notes: held components, what the motion did not excite.
     runtime_s
         Wall-clock time of the filter loop, s.
-    noise_scale
-        Constraint group -> (K,), the scale of its measurement variance R used at each
-        step (1: the nominal deviations; see ``FilterSettings.adapt_measurement_noise``).
+    noise_added_sigma
+        Constraint group -> (K,), the deviation added (in quadrature) to each of its rows
+        at each step, in the rows' unit (m, m/s or rad; 0: the nominal R; see
+        ``FilterSettings.adapt_measurement_noise``).
     start
         How the run was started (window, what each part of the initial state came from,
         initial σ); the ``start`` section of ``summary.yaml``.
+    vectors_clipped
+        Joint -> unit -> number of steps at which u was held at the edge of its
+        plausible range (``FilterSettings.vector_range_sigmas``).
     """
 
     t_ns: IntArray
@@ -248,8 +254,9 @@ class EstimateResult:
     nis_dof: IntArray
     unobservable: list[str]
     runtime_s: float
-    noise_scale: dict[str, FloatArray] = field(default_factory=dict)
+    noise_added_sigma: dict[str, FloatArray] = field(default_factory=dict)
     start: dict[str, Any] = field(default_factory=dict)
+    vectors_clipped: dict[str, dict[str, int]] = field(default_factory=dict)
 
 
 class FilterDivergedError(EstimationError):
@@ -1065,6 +1072,7 @@ class _Record:
     nis: FloatArray
     dof: int
     scale: FloatArray
+    clipped: IntArray
 
 
 def _joint_angles(model: FilterModel, att: FloatArray) -> dict[str, FloatArray]:
@@ -1118,6 +1126,9 @@ def _result(
             cov = cov + prior_var * np.eye(3)
         sigmas.setdefault(spec.joint, {})[spec.unit] = np.sqrt(np.diag(cov))
     del n
+    clipped: dict[str, dict[str, int]] = {}
+    for i, spec in enumerate(layout.vectors):
+        clipped.setdefault(spec.joint, {})[spec.unit] = int(rec.clipped[i])
     return EstimateResult(
         t_ns=np.asarray(t_ns[:count], dtype=np.int64),
         positions_m={u: rec.r[:count, i].copy() for i, u in enumerate(layout.units)},
@@ -1132,11 +1143,12 @@ def _result(
         nis_dof=np.full(count, rec.dof, dtype=np.int64),
         unobservable=list(model.notes) + extra_notes,
         runtime_s=runtime_s,
-        noise_scale={
-            name: rec.scale[:count, g].copy()
+        noise_added_sigma={
+            name: np.sqrt(rec.scale[:count, g])
             for g, name in enumerate(model.observations.group_names)
         },
         start=dict(model.start),
+        vectors_clipped=clipped,
     )
 
 
@@ -1294,6 +1306,8 @@ class _Loop:
     noise_settings: FloatArray
     noise_match: FloatArray
     noise_cap: FloatArray
+    vector_reference: FloatArray
+    vector_bound: float
 
 
 def _run(
@@ -1320,7 +1334,8 @@ def _run(
         u=np.empty((k_total, nv, 3)),
         nis=np.empty(k_total),
         dof=dof,
-        scale=np.ones((k_total, len(model.observations.group_names))),
+        scale=np.zeros((k_total, len(model.observations.group_names))),
+        clipped=np.zeros(nv, dtype=np.int64),
     )
     gyro = model.gyro
     accel = model.accel_body
@@ -1345,11 +1360,14 @@ def _run(
                 float(np.median(dt)) / settings.noise_adapt_time_s
                 if settings.adapt_measurement_noise and settings.noise_adapt_time_s > 0
                 else 0.0,
-                settings.noise_scale_min,
             ]
         ),
         noise_match=_nominal_noise(model),
         noise_cap=_noise_cap(model.observations, settings),
+        vector_reference=np.ascontiguousarray(model.initial_state.u, dtype=np.float64).copy(),
+        vector_bound=settings.vector_range_sigmas * settings.sigma_vector_initial_m
+        if settings.estimate_vectors
+        else 0.0,
     )
     if compiled:
         return _loop_compiled(model, loop, progress, observer)
@@ -1438,7 +1456,8 @@ def _loop_numpy(
     observer: Callable[[int, FloatArray], None] | None,
 ) -> EstimateResult:
     """The filter loop through the numpy reference functions, one step per iteration."""
-    from imucal.estimation.ekf import match_measurement_noise
+    from imucal.estimation.ekf import NoiseMatching
+    from imucal.estimation.state import project_vectors
 
     t, rec, window = loop.t, loop.rec, loop.window
     k_total = t.size
@@ -1450,9 +1469,13 @@ def _loop_numpy(
     gyro = model.gyro
     dt = model.dt_s
     window_sum = 0.0
-    scale = np.ones(obs.rows)
-    match = loop.noise_match.copy()
-    alpha, lowest = (float(x) for x in loop.noise_settings)
+    alpha = float(loop.noise_settings[0])
+    matching = NoiseMatching(
+        extra=np.zeros(obs.rows),
+        match=loop.noise_match.copy(),
+        alpha=alpha,
+        cap=loop.noise_cap,
+    )
     start = time.perf_counter()
     for k in range(k_total):
         res = update(
@@ -1462,7 +1485,7 @@ def _loop_numpy(
             gyro[k],
             adaptive=loop.adaptive,
             gyro_jacobian=loop.gyro_jac[k],
-            noise_scale=scale,
+            matching=matching,
         )
         nis = res.nis
         failure = None
@@ -1485,6 +1508,9 @@ def _loop_numpy(
                 time.perf_counter() - start,
             )
         p = res.covariance
+        project_vectors(
+            state, model.layout, p, loop.vector_reference, loop.vector_bound, rec.clipped
+        )
         rec.r[k] = state.r
         rec.v[k] = state.v
         rec.ba[k] = state.ba
@@ -1492,11 +1518,7 @@ def _loop_numpy(
         rec.bg[k] = state.bg
         rec.u[k] = state.u
         rec.nis[k] = nis
-        rec.scale[k, obs.row_group] = scale
-        if alpha > 0.0:
-            match_measurement_noise(
-                obs, res, scale, match, alpha=alpha, lowest=lowest, cap=loop.noise_cap
-            )
+        rec.scale[k, obs.row_group] = matching.extra
         if observer is not None:
             observer(k, p)
         if k + 1 < k_total:
@@ -1555,7 +1577,7 @@ def _loop_compiled(
     posteriors = np.zeros((_OBSERVED_CHUNK if observer is not None else 1, n, n))
     adaptive = int(loop.adaptive)
     noise_match = own(loop.noise_match)
-    noise_scale = np.ones(m)
+    noise_scale = np.zeros(m)
     noise_settings = own(loop.noise_settings)
     noise_cap = own(loop.noise_cap)
 
@@ -1596,6 +1618,9 @@ def _loop_compiled(
             noise_settings,
             noise_cap,
             rec.scale,
+            loop.vector_reference,
+            loop.vector_bound,
+            rec.clipped,
         )
         return failed
 
@@ -1632,35 +1657,40 @@ def _loop_compiled(
 def noise_adaptation_summary(result: EstimateResult, settings: FilterSettings) -> dict[str, Any]:
     """The ``noise_adaptation`` section of ``summary.yaml``: when and how much R grew.
 
-    Per constraint group: the largest and the final scale of its R (variance factor; its
-    square root multiplies the deviations), the fraction of steps with a scale above 1.5
-    and the first time it exceeded that, s.
+    Per constraint group (deviations in the rows' unit: m, m/s or rad): the largest and
+    the final deviation added in quadrature to its rows, the fraction of steps at which
+    one was added and the first time, s; and how often each u was held at the edge of
+    its plausible range.
     """
     t = np.asarray(result.t_ns)
     groups: dict[str, Any] = {}
-    for name, scale in result.noise_scale.items():
-        if scale.size == 0:
+    for name, added in result.noise_added_sigma.items():
+        if added.size == 0:
             continue
-        above = np.nonzero(scale > 1.5)[0]
+        on = np.nonzero(added > 0.0)[0]
         groups[name] = {
-            "max_scale": float(np.max(scale)),
-            "final_scale": float(scale[-1]),
-            "max_sigma_factor": float(math.sqrt(np.max(scale))),
-            "fraction_inflated": float(above.size / scale.size),
-            "first_inflated_s": None if above.size == 0 else float((t[above[0]] - t[0]) * 1e-9),
+            "max_added_sigma": float(np.max(added)),
+            "final_added_sigma": float(added[-1]),
+            "fraction_adapted": float(on.size / added.size),
+            "first_adapted_s": None if on.size == 0 else float((t[on[0]] - t[0]) * 1e-9),
         }
     return {
         "method": "covariance matching of the innovations per constraint group"
         if settings.adapt_measurement_noise
         else "off (nominal deviations)",
         "time_constant_s": settings.noise_adapt_time_s,
-        "scale_min": settings.noise_scale_min,
         "sigma_max": {
             "position_m": settings.sigma_adapted_max_m,
             "velocity_m_s": settings.sigma_adapted_max_m_s,
             "orientation_deg": math.degrees(settings.sigma_adapted_max_rad),
         },
         "groups": groups,
+        "vector_range": {
+            "bound_m": settings.vector_range_sigmas * settings.sigma_vector_initial_m
+            if settings.estimate_vectors
+            else None,
+            "steps_at_bound": {j: dict(units) for j, units in result.vectors_clipped.items()},
+        },
     }
 
 

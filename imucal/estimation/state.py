@@ -315,3 +315,52 @@ def exp_so3(phi: FloatArray) -> FloatArray:
 _SKEW_FLAT = np.array([1, 2, 3, 5, 6, 7])
 _SKEW_SRC = np.array([2, 1, 2, 0, 1, 0])
 _SKEW_SIGN = np.array([-1.0, 1.0, 1.0, -1.0, -1.0, 1.0])
+
+
+def project_vectors(
+    state: NominalState,
+    layout: StateLayout,
+    covariance: FloatArray,
+    reference_m: FloatArray,
+    bound_m: float,
+    clipped: IntArray,
+) -> None:
+    """Keep each u within ``bound_m`` of its reference in the estimated directions (in place).
+
+    The deviation ``d = Bᵀ (u − u_ref)`` over the estimated columns of B (the plane ⊥ the
+    axis of a revolute joint, all three for a spherical one) is shortened to
+    ``bound_m`` when longer (estimate projection onto the plausible range, Simon & Chia
+    2002), and the variance of those δξ raised to at least ``bound_m² / 3`` (uniform
+    over the range): a vector at the edge of its range is not determined by the data.
+
+    Parameters
+    ----------
+    state
+        Nominal state; ``u`` (nv, 3) corrected in place, m, unit frames.
+    layout
+        State layout (bases, δξ indices).
+    covariance
+        Shape (n, n), posterior P; diagonal raised in place where clipped.
+    reference_m
+        Shape (nv, 3), the mechanism's vectors, m.
+    bound_m
+        Largest deviation, m (0: no projection).
+    clipped
+        Shape (nv,), steps each vector was clipped at; incremented.
+    """
+    if bound_m <= 0:
+        return
+    for i, spec in enumerate(layout.vectors):
+        dims = spec.estimated_dims
+        if dims == 0:
+            continue
+        basis = layout.u_basis[i][:, :dims]
+        coords = basis.T @ (state.u[i] - reference_m[i])
+        norm = float(np.sqrt(coords @ coords))
+        if norm <= bound_m:
+            continue
+        state.u[i] += basis @ (coords * (bound_m / norm - 1.0))
+        clipped[i] += 1
+        for j in range(dims):
+            col = int(layout.u_index[i][j])
+            covariance[col, col] = max(covariance[col, col], bound_m * bound_m / 3.0)
