@@ -272,6 +272,25 @@ def _echo(label: str, s: dict[str, Any]) -> None:
             f"({errors['position_rms_across_axis_m'] * 1e3:.2f} mm across the joint axis), "
             f"velocity error RMS {errors['velocity_rms_m_s'] * 1e3:.2f} mm/s"
         )
+    start = s.get("start") or {}
+    if start:
+        click.echo(
+            f"  start: {start['window']} window of {start['window_samples']} samples "
+            f"({start['window_s']:.3f} s); attitude from {start['attitude']}"
+        )
+    adaptation = s.get("noise_adaptation") or {}
+    for group, info in (adaptation.get("groups") or {}).items():
+        if info["first_adapted_s"] is None:
+            continue
+        click.echo(
+            f"  adapted R of {group}: up to +{info['max_added_sigma']:.3g} (1-sigma, "
+            f"{100 * info['fraction_adapted']:.0f} % of the steps, from t = "
+            f"{info['first_adapted_s']:.2f} s)"
+        )
+    for joint, units in (adaptation.get("vector_range") or {}).get("steps_at_bound", {}).items():
+        for unit, steps in units.items():
+            if steps:
+                click.echo(f"  u {joint}.{unit} held at its plausible range for {steps} steps")
     vector_errors = s.get("joint_vector_errors")
     if vector_errors:
         click.echo(

@@ -1,0 +1,192 @@
+"""KF1 and KF2 on the real development trials, beside the published TCMA figures.
+
+Runs ``imucal estimate``'s filter with its defaults (no options, no padding: the run is
+started from whatever quasi-static window the recording offers) on each trial folder
+(``mechanism.yaml``, ``model_vectors.yaml``, ``run/`` logs and reference) and prints,
+per trial and filter:
+
+- per joint: the angle error RMS and maximum against the reference with its mean
+  offset removed (the reference's zero is arbitrary: encoder zero, marker IK), deg;
+- u: the final distance of each estimated joint vector from the model's vector
+  perpendicular to the joint axis (the along-axis component is not observable and held),
+  median and maximum, mm, and how many lie within 2σ of the model (σ of the estimate);
+- NIS: mean per degree of freedom and the fraction of updates above their 99 % bound;
+- the start (window length) and the filter's run time.
+
+The published figures (Osman et al., "Tightly coupled motion capture", arXiv 2505.08193;
+IMU only, RMS joint angle) are ≤ 3.24° for the KUKA arm and ≤ 3.75° for the pendulum;
+they may come from other recordings of the same rigs.
+
+Usage::
+
+    python benchmarks/real_trials.py [TRIAL_DIR ...]   # default: the two trials under
+                                                     # ../shared/real/tcma/
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+from scipy.stats import chi2
+
+from imucal.errors import EstimationError
+from imucal.estimation import run as run_module
+from imucal.estimation.evaluation import evaluate_run
+from imucal.estimation.inputs import filter_settings, load_inputs, read_true_vectors
+from imucal.io.reference import read_reference
+from imucal.kinematics.mechanism import load_mechanism
+
+#: Published IMU-only RMS joint-angle errors (TCMA paper), deg, by rig.
+PUBLISHED_DEG = {"kuka": 3.24, "pend": 3.75}
+
+
+def default_trials() -> list[Path]:
+    """``shared/real/tcma/{kuka1,pend4}`` in the nearest folder above this file."""
+    for parent in Path(__file__).resolve().parents:
+        root = parent / "shared" / "real" / "tcma"
+        if root.is_dir():
+            return [root / "kuka1", root / "pend4"]
+    return []
+
+
+@dataclass(frozen=True)
+class TrialRow:
+    """One filter on one trial (angles deg, u mm)."""
+
+    trial: str
+    label: str
+    status: str
+    joints: dict[str, tuple[float, float]]
+    u_median_mm: float
+    u_max_mm: float
+    u_within_2sigma: int
+    u_count: int
+    nis_mean_per_dof: float
+    nis_above_99: float
+    window_samples: int
+    window_s: float
+    runtime_s: float
+
+
+def run_trial(folder: Path, estimate_vectors: bool) -> TrialRow:
+    """The default filter (KF1 or KF2) on one trial folder."""
+    mechanism = load_mechanism(folder / "mechanism.yaml")
+    inputs = load_inputs(mechanism)
+    settings = replace(
+        filter_settings(mechanism.filter, {}, path=mechanism.source),
+        estimate_vectors=estimate_vectors,
+    )
+    label = "KF1" if estimate_vectors else "KF2"
+    status = "complete"
+    try:
+        result = run_module.run_filter(mechanism, inputs.units, inputs.t_ns, settings)
+    except run_module.FilterDivergedError as exc:
+        result, status = exc.partial, f"diverged at {exc.time_s:.2f} s"
+    truth = read_true_vectors(folder / "model_vectors.yaml")
+    reference = None if mechanism.reference is None else read_reference(mechanism.reference)
+    outcome = evaluate_run(
+        mechanism,
+        result,
+        inputs,
+        label=label,
+        settings=settings,
+        reference=reference,
+        true_vectors_m=truth,
+        status=status,
+    )
+    joints: dict[str, tuple[float, float]] = {}
+    if outcome.comparison is not None:
+        for name, err in outcome.comparison.joints.items():
+            joints[name] = (err.angle_rms_offset_removed_deg, err.angle_max_offset_removed_deg)
+    distances, within = [], 0
+    assert outcome.vector_errors is not None
+    for joint, units in outcome.vector_errors.final_m.items():
+        for unit, error in units.items():
+            axis = outcome.vector_errors.axis_in_unit.get(joint, {}).get(unit)
+            perp = error if axis is None else error - axis * float(error @ axis)
+            sigma = np.asarray(result.vector_sigma_m[joint][unit])
+            sigma_perp = math.sqrt(
+                float(np.sum(sigma**2 * (1.0 - (0.0 if axis is None else axis**2))))
+            )
+            distance = float(np.linalg.norm(perp))
+            distances.append(distance)
+            within += distance <= 2.0 * sigma_perp
+    dof = np.asarray(result.nis_dof)
+    nis = np.asarray(result.nis)
+    start = result.start
+    return TrialRow(
+        trial=folder.name,
+        label=label,
+        status=status,
+        joints=joints,
+        u_median_mm=1e3 * float(np.median(distances)),
+        u_max_mm=1e3 * float(np.max(distances)),
+        u_within_2sigma=int(within),
+        u_count=len(distances),
+        nis_mean_per_dof=float(np.mean(nis / dof)),
+        nis_above_99=float(np.mean(nis > chi2.ppf(0.99, dof))),
+        window_samples=int(start.get("window_samples", 0)),
+        window_s=float(start.get("window_s", 0.0)),
+        runtime_s=float(result.runtime_s),
+    )
+
+
+def _published(trial: str) -> str:
+    for key, value in PUBLISHED_DEG.items():
+        if trial.startswith(key):
+            return f"≤ {value:.2f}"
+    return "-"
+
+
+def print_table(rows: list[TrialRow]) -> None:
+    """The per-joint table, then the u / NIS / time table."""
+    print("joint angle error, mean offset removed (deg): RMS / max")
+    print(f"{'trial':8} {'filter':6} {'joint':6} {'RMS':>7} {'max':>7}  published RMS (TCMA)")
+    for row in rows:
+        for joint, (rms, peak) in row.joints.items():
+            print(
+                f"{row.trial:8} {row.label:6} {joint:6} {rms:7.2f} {peak:7.2f}  "
+                f"{_published(row.trial)}"
+            )
+        worst = max(r for r, _ in row.joints.values()) if row.joints else math.nan
+        print(f"{row.trial:8} {row.label:6} {'worst':6} {worst:7.2f}")
+    print()
+    print(
+        f"{'trial':8} {'filter':6} {'status':10} {'|du_perp| med':>13} {'max':>7} "
+        f"{'<=2sigma':>8} {'NIS/dof':>8} {'>99%':>6} {'window':>12} {'time s':>7}"
+    )
+    for row in rows:
+        print(
+            f"{row.trial:8} {row.label:6} {row.status:10} {row.u_median_mm:10.1f} mm "
+            f"{row.u_max_mm:7.1f} {row.u_within_2sigma:>4}/{row.u_count:<3} "
+            f"{row.nis_mean_per_dof:8.3f} {100 * row.nis_above_99:5.1f}% "
+            f"{row.window_samples:4d} {row.window_s:5.2f} s {row.runtime_s:7.2f}"
+        )
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("trials", nargs="*", type=Path)
+    args = parser.parse_args(argv)
+    if not args.trials:
+        args.trials = default_trials()
+        if not args.trials:
+            parser.error("no trial folders given and no shared/real/tcma/ above this file")
+    rows: list[TrialRow] = []
+    for folder in args.trials:
+        for estimate_vectors in (True, False):
+            try:
+                rows.append(run_trial(folder, estimate_vectors))
+            except EstimationError as exc:
+                print(f"{folder.name}: refused: {exc}", file=sys.stderr)
+    print_table(rows)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
