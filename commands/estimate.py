@@ -87,7 +87,9 @@ def _deviation(name: str, unit: str, default: float, help_text: str) -> Any:
     "--initial-rest",
     type=click.FloatRange(min=0.0, min_open=True),
     default=None,
-    help="Initial rest used for attitude and biases, s [default: filter: section, else 2].",
+    help="Initial rest used for attitude and biases, s; must hold still [default: filter: "
+    "section, else the longest leading quasi-static window found in the data, down to one "
+    "sample or none].",
 )
 @click.option(
     "--time-tolerance",

@@ -1,0 +1,183 @@
+"""``imucal estimate`` on real recordings: a start without rest, consistency, refusals.
+
+The data are the first 3 s of the two TCMA development trials (``tests/data/tcma/``, see
+its README for the source, licence and changes): the KUKA arm moves from its first
+sample, the pendulum rests about 0.27 s. The truth is independent of the filter: the
+joint encoders (KUKA) and the optical-marker inverse kinematics (pendulum), compared
+with their constant offset removed (the reference's zero is arbitrary).
+"""
+
+from __future__ import annotations
+
+import math
+import shutil
+from dataclasses import replace
+from functools import lru_cache
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import yaml
+from scipy.stats import chi2
+
+from commands.main import cli
+from imucal.errors import EstimationError
+from imucal.estimation.evaluation import RunEvaluation, evaluate_run
+from imucal.estimation.inputs import FilterInputs, filter_settings, load_inputs
+from imucal.estimation.run import FilterSettings, run_filter
+from imucal.io.reference import read_reference
+from imucal.kinematics.mechanism import Mechanism, load_mechanism
+
+DATA = Path(__file__).parent / "data" / "tcma"
+
+
+@lru_cache(maxsize=2)
+def trial(name: str) -> tuple[Mechanism, FilterInputs]:
+    mechanism = load_mechanism(DATA / name / "mechanism.yaml")
+    return mechanism, load_inputs(mechanism)
+
+
+def run(name: str, **changes: Any) -> RunEvaluation:
+    mechanism, inputs = trial(name)
+    settings = replace(filter_settings(mechanism.filter, {}), **changes)
+    result = run_filter(mechanism, inputs.units, inputs.t_ns, settings)
+    assert mechanism.reference is not None
+    return evaluate_run(
+        mechanism,
+        result,
+        inputs,
+        label="KF1" if settings.estimate_vectors else "KF2",
+        settings=settings,
+        reference=read_reference(mechanism.reference),
+    )
+
+
+def worst_joint_deg(outcome: RunEvaluation) -> float:
+    assert outcome.comparison is not None
+    return max(e.angle_rms_offset_removed_deg for e in outcome.comparison.joints.values())
+
+
+def fraction_above_99(outcome: RunEvaluation) -> float:
+    nis, dof = outcome.result.nis, outcome.result.nis_dof
+    return float(np.mean(nis > chi2.ppf(0.99, dof)))
+
+
+def test_kuka_starts_while_moving() -> None:
+    """No rest at all: the default start takes the few quasi-static samples the
+    recording offers and tracks the encoders."""
+    outcome = run("kuka1")
+    start = outcome.summary["start"]
+    assert start["window"] == "detected"
+    assert 1 <= start["window_samples"] <= 10
+    assert start["gyro_bias"].startswith("window mean rate")
+    # the initial state follows from the first sample; velocities from the joints
+    assert set(start["initial_velocity_m_s"]) == set(trial("kuka1")[0].units())
+    assert worst_joint_deg(outcome) <= 1.5
+    assert fraction_above_99(outcome) <= 0.05
+    # u stays in its plausible range: 3 prior sigma of the mechanism's value ⊥ the axis
+    mechanism = trial("kuka1")[0]
+    for joint, units in outcome.result.vectors_m.items():
+        for unit, series in units.items():
+            step = series[-1] - np.asarray(mechanism.joints[joint].vectors_m[unit])
+            assert np.linalg.norm(step) <= 3 * 0.025 + 0.025 + 1e-9
+
+
+def test_kuka_given_rest_is_refused() -> None:
+    """The old default (a 2 s rest) on a log that moves at once: refused, with a reason."""
+    mechanism, inputs = trial("kuka1")
+    with pytest.raises(EstimationError, match="moves during the initial rest"):
+        run_filter(mechanism, inputs.units, inputs.t_ns, FilterSettings(initial_rest_s=2.0))
+
+
+def test_pendulum_window_and_consistency() -> None:
+    """The pendulum's short rest is found from the data; the adapted constraint noise
+    keeps NIS within its bounds where the nominal deviations do not."""
+    outcome = run("pend4")
+    start = outcome.summary["start"]
+    # the recording rests about 0.27 s (27-35 samples at 128 Hz) before it swings
+    assert 20 <= start["window_samples"] <= 45
+    assert start["attitude"].startswith("gravity over the window")
+    assert worst_joint_deg(outcome) <= 1.5
+    assert fraction_above_99(outcome) <= 0.05
+    mean = float(np.mean(outcome.result.nis / outcome.result.nis_dof))
+    assert 0.1 < mean < 2.0
+    adapted = outcome.summary["noise_adaptation"]["groups"]
+    assert any(g["first_adapted_s"] is not None for g in adapted.values())
+    nominal = run("pend4", adapt_measurement_noise=False)
+    assert fraction_above_99(nominal) > 0.3
+    assert not any(
+        g["first_adapted_s"] is not None
+        for g in nominal.summary["noise_adaptation"]["groups"].values()
+    )
+
+
+@pytest.fixture
+def kuka_dir(tmp_path: Path) -> Path:
+    folder = tmp_path / "kuka1"
+    shutil.copytree(DATA / "kuka1", folder)
+    return folder
+
+
+def _summary(folder: Path) -> dict[str, Any] | None:
+    path = folder / "summary.yaml"
+    return yaml.safe_load(path.read_text()) if path.exists() else None
+
+
+@pytest.mark.parametrize(
+    ("rest", "reason"),
+    [
+        ("2", "moves during the initial rest"),
+        ("1e9", "longer than the log"),
+        ("nan", "finite number of seconds"),
+    ],
+)
+def test_refused_runs_write_no_result(
+    cli_runner: Any, kuka_dir: Path, tmp_path: Path, rest: str, reason: str
+) -> None:
+    out = tmp_path / f"out_{rest}"
+    res = cli_runner.invoke(
+        cli, ["estimate", str(kuka_dir / "mechanism.yaml"), "-o", str(out), "--initial-rest", rest]
+    )
+    assert res.exit_code in (1, 2), res.output
+    summary = _summary(out)
+    if res.exit_code == 1:
+        assert reason in res.stderr
+        assert "refused at t = 0.000 s" in res.stderr
+        assert summary is not None and summary["status"] == "refused"
+        assert reason in summary["reason"]
+    for claim in ("joint_vectors", "nis", "reference_errors", "run"):
+        assert summary is None or claim not in summary
+    assert not (out / "states.csv").exists()
+
+
+def test_one_row_logs_write_no_result(cli_runner: Any, kuka_dir: Path, tmp_path: Path) -> None:
+    import gzip
+
+    for log in (kuka_dir / "run").glob("imu*.csv.gz"):
+        with gzip.open(log, "rt") as handle:
+            lines = handle.readlines()[:2]
+        with gzip.open(log, "wt") as handle:
+            handle.writelines(lines)
+    out = tmp_path / "one"
+    res = cli_runner.invoke(cli, ["estimate", str(kuka_dir / "mechanism.yaml"), "-o", str(out)])
+    assert res.exit_code == 1
+    summary = _summary(out)
+    assert summary is None or (summary["status"] == "refused" and "joint_vectors" not in summary)
+    assert not (out / "states.csv").exists()
+
+
+def test_default_command_on_the_pendulum(cli_runner: Any, tmp_path: Path) -> None:
+    out = tmp_path / "pend"
+    res = cli_runner.invoke(
+        cli, ["estimate", str(DATA / "pend4" / "mechanism.yaml"), "-o", str(out)]
+    )
+    assert res.exit_code == 0, res.stderr
+    summary = _summary(out)
+    assert summary is not None and summary["status"] == "complete"
+    assert summary["start"]["window"] == "detected"
+    assert "start: detected window" in res.output
+    for joint, errors in summary["reference_errors"].items():
+        assert errors["angle_rms_offset_removed_deg"] <= 1.5, joint
+        assert math.isfinite(errors["angle_offset_deg"])
+    assert summary["nis"]["fraction_above_99"] <= 0.05
