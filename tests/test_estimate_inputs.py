@@ -303,7 +303,7 @@ def test_filter_settings_from_section_and_overrides() -> None:
     assert s.adaptive is False
     assert s.sigma_orientation_rad == pytest.approx(math.radians(0.2))
     assert s.sigma_placement_m == 2e-3  # override wins
-    assert s.initial_rest_s == 2.0  # None override skipped: default kept
+    assert s.initial_rest_s == 0.0  # None override skipped: default (detect) kept
     assert settings_to_dict(s)["sigma_orientation_deg"] == pytest.approx(0.2)
     for section, pattern in (
         ({"adaptiv": True}, r"filter\.adaptiv: unknown filter option"),

@@ -67,7 +67,19 @@ def test_truth_as_estimate_has_quantisation_level_errors() -> None:
     for body in ("rod1", "rod2"):
         assert cmp.bodies[body].orientation_max_deg <= math.degrees(step) * 1.001
     summary = cmp.summary()
-    assert set(summary["joints"]["base"]) == {"angle_rms_deg", "angle_max_deg"}
+    assert set(summary["joints"]["base"]) == {
+        "angle_rms_deg",
+        "angle_max_deg",
+        "angle_rms_offset_removed_deg",
+        "angle_max_offset_removed_deg",
+        "angle_offset_deg",
+    }
+    for joint in ("base", "elbow"):
+        err = cmp.joints[joint]
+        # the mean offset removed: RMS² = RMS_centred² + offset², exactly
+        assert err.angle_rms_deg**2 == pytest.approx(
+            err.angle_rms_offset_removed_deg**2 + err.angle_offset_deg**2, rel=1e-9
+        )
     assert set(summary["units"]["imu0"]) == {
         "position_rms_m",
         "position_max_m",
