@@ -840,10 +840,13 @@ def build_model(
         bg0 = np.zeros((nb_all, 3))
     # velocities from the joint constraints at the first sample: each body turns at its
     # measured rate (bias removed) about its parent joint point
-    omega_n = np.einsum("bij,bjk,bk->bi", att0, gyro_align, gyro[0] - bg0)
-    v0, lever = _initial_velocities(
-        mechanism, layout, att0, u_arr, alignment, offsets, vec_of, omega_n
-    )
+    omega_b = np.einsum("bjk,bk->bj", gyro_align, gyro[0] - bg0)
+
+    def velocities(att: FloatArray, u: FloatArray) -> tuple[FloatArray, FloatArray]:
+        omega_n = np.einsum("bij,bj->bi", att, omega_b)
+        return _initial_velocities(mechanism, layout, att, u, alignment, offsets, vec_of, omega_n)
+
+    v0, lever = velocities(att0, u_arr)
     rate_sigma = np.sqrt(np.max(bg_var, axis=1) + np.max(gyro_white, axis=1) * rate_hz)
     state = NominalState(
         r=r0,
@@ -883,6 +886,9 @@ def build_model(
                 - _place(mechanism, layout, minus, u_arr, alignment, offsets, vec_of)
             ) / (2 * eps)
             tmap[layout.r.ravel(), 3 * b + i] = col.ravel()
+            # the initial velocities turn with the attitudes (rates and arms)
+            col = (velocities(plus, u_arr)[0] - velocities(minus, u_arr)[0]) / (2 * eps)
+            tmap[layout.v.ravel(), 3 * b + i] = col.ravel()
             tmap[layout.theta[b, i], 3 * b + i] = 1.0
     tmap[layout.ba.ravel(), 3 * nb + np.arange(3 * nu)] = 1.0
     for j, col_index in enumerate(xi_cols):
@@ -891,11 +897,15 @@ def build_model(
         du[vec] = layout.u_basis[vec][:, slot] * 1e-3
         col = (_place(mechanism, layout, att0, u_arr + du, alignment, offsets, vec_of) - r0) / 1e-3
         tmap[layout.r.ravel(), 3 * nb + 3 * nu + j] = col.ravel()
+        # ... and with u, the lever arms of the joint constraints
+        col = (velocities(att0, u_arr + du)[0] - v0) / 1e-3
+        tmap[layout.v.ravel(), 3 * nb + 3 * nu + j] = col.ravel()
         tmap[col_index, 3 * nb + 3 * nu + j] = 1.0
     p0 = tmap @ pz @ tmap.T
     p0[layout.r.ravel(), layout.r.ravel()] += settings.sigma_position_initial_m**2
-    # velocity σ: the rest value plus the rate uncertainty over the lever arms up the chain
-    # (sums over bodies, bounded by the largest rate σ), plus the motion the window allows
+    # velocity σ besides the part from attitude and u (mapped above, so velocities start
+    # correlated with them): the rest value plus the rate uncertainty (bias and noise)
+    # over the lever arms up the chain, bounded by the largest rate σ
     v_sigma = np.hypot(settings.sigma_velocity_initial_m_s, float(np.max(rate_sigma)) * lever)
     p0[layout.v.ravel(), layout.v.ravel()] += np.repeat(v_sigma**2, 3)
     p0[layout.bg.ravel(), layout.bg.ravel()] += np.asarray(bg_var).ravel()
