@@ -831,13 +831,14 @@ def build_model(
     # gyro biases: the prior (turn-on bias) fused with the window's mean rate, whose
     # variance is white noise plus any rate within the window's bound (uniform)
     prior_bg = settings.sigma_gyro_bias_initial_rad_s**2
-    if n_rest > 0:
+    if n_rest > 0 and prior_bg > 0:
         w_var = (gyro_white * rate_hz + window.gyro_bound_rad_s**2 / 3.0) / n_rest
         bg_var = 1.0 / (1.0 / prior_bg + 1.0 / w_var)
         bg0 = bg_var * (gyro[:n_rest].mean(axis=0) / w_var)
     else:
-        bg_var = np.full((nb_all := len(bodies), 3), prior_bg)
-        bg0 = np.zeros((nb_all, 3))
+        # no window, or a bias declared known (prior σ 0): the prior
+        bg_var = np.full((len(bodies), 3), prior_bg)
+        bg0 = np.zeros((len(bodies), 3))
     # velocities from the joint constraints at the first sample: each body turns at its
     # measured rate (bias removed) about its parent joint point
     omega_b = np.einsum("bjk,bk->bj", gyro_align, gyro[0] - bg0)
