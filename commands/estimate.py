@@ -284,8 +284,15 @@ def _echo(label: str, s: dict[str, Any]) -> None:
     for group, info in (adaptation.get("groups") or {}).items():
         if info["first_adapted_s"] is None:
             continue
+        added = float(info["max_added_sigma"])
+        if group.endswith("velocity"):
+            amount = f"{1e3 * added:.3g} mm/s"
+        elif group.endswith("orientation"):
+            amount = f"{math.degrees(added):.3g} deg"
+        else:
+            amount = f"{1e3 * added:.3g} mm"
         click.echo(
-            f"  adapted R of {group}: up to +{info['max_added_sigma']:.3g} (1-sigma, "
+            f"  adapted R of {group}: up to {amount} added (1-sigma, "
             f"{100 * info['fraction_adapted']:.0f} % of the steps, from t = "
             f"{info['first_adapted_s']:.2f} s)"
         )
