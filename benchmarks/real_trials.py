@@ -9,7 +9,8 @@ per trial and filter:
   offset removed (the reference's zero is arbitrary: encoder zero, marker IK), deg;
 - u: the final distance of each estimated joint vector from the model's vector
   perpendicular to the joint axis (the along-axis component is not observable and held),
-  median and maximum, mm, and how many lie within 2σ of the model (σ of the estimate);
+  median and maximum, mm, and how many lie within 1σ and 2σ of the model (σ of the
+  estimate ⊥ the axis);
 - NIS: mean per degree of freedom and the fraction of updates above their 99 % bound;
 - the start (window length) and the filter's run time.
 
@@ -64,6 +65,7 @@ class TrialRow:
     joints: dict[str, tuple[float, float]]
     u_median_mm: float
     u_max_mm: float
+    u_within_1sigma: int
     u_within_2sigma: int
     u_count: int
     nis_mean_per_dof: float
@@ -103,7 +105,7 @@ def run_trial(folder: Path, estimate_vectors: bool) -> TrialRow:
     if outcome.comparison is not None:
         for name, err in outcome.comparison.joints.items():
             joints[name] = (err.angle_rms_offset_removed_deg, err.angle_max_offset_removed_deg)
-    distances, within = [], 0
+    distances, within, within1 = [], 0, 0
     assert outcome.vector_errors is not None
     for joint, units in outcome.vector_errors.final_m.items():
         for unit, error in units.items():
@@ -116,6 +118,7 @@ def run_trial(folder: Path, estimate_vectors: bool) -> TrialRow:
             distance = float(np.linalg.norm(perp))
             distances.append(distance)
             within += distance <= 2.0 * sigma_perp
+            within1 += distance <= sigma_perp
     dof = np.asarray(result.nis_dof)
     nis = np.asarray(result.nis)
     start = result.start
@@ -126,6 +129,7 @@ def run_trial(folder: Path, estimate_vectors: bool) -> TrialRow:
         joints=joints,
         u_median_mm=1e3 * float(np.median(distances)),
         u_max_mm=1e3 * float(np.max(distances)),
+        u_within_1sigma=int(within1),
         u_within_2sigma=int(within),
         u_count=len(distances),
         nis_mean_per_dof=float(np.mean(nis / dof)),
@@ -158,12 +162,13 @@ def print_table(rows: list[TrialRow]) -> None:
     print()
     print(
         f"{'trial':8} {'filter':6} {'status':10} {'|du_perp| med':>13} {'max':>7} "
-        f"{'<=2sigma':>8} {'NIS/dof':>8} {'>99%':>6} {'window':>12} {'time s':>7}"
+        f"{'<=1sig':>6} {'<=2sig':>6} {'NIS/dof':>8} {'>99%':>6} {'window':>12} {'time s':>7}"
     )
     for row in rows:
         print(
             f"{row.trial:8} {row.label:6} {row.status:10} {row.u_median_mm:10.1f} mm "
-            f"{row.u_max_mm:7.1f} {row.u_within_2sigma:>4}/{row.u_count:<3} "
+            f"{row.u_max_mm:7.1f} {row.u_within_1sigma:>3}/{row.u_count:<2} "
+            f"{row.u_within_2sigma:>3}/{row.u_count:<2} "
             f"{row.nis_mean_per_dof:8.3f} {100 * row.nis_above_99:5.1f}% "
             f"{row.window_samples:4d} {row.window_s:5.2f} s {row.runtime_s:7.2f}"
         )

@@ -181,3 +181,19 @@ def test_default_command_on_the_pendulum(cli_runner: Any, tmp_path: Path) -> Non
         assert errors["angle_rms_offset_removed_deg"] <= 1.5, joint
         assert math.isfinite(errors["angle_offset_deg"])
     assert summary["nis"]["fraction_above_99"] <= 0.05
+
+
+@pytest.mark.parametrize("phi", [0.0, 0.5, 0.9])
+def test_correlation_factor_against_ar1(phi: float) -> None:
+    """τ of an AR(1) sequence is (1 + φ) / (1 − φ) (closed form)."""
+    from imucal.estimation.run import correlation_factor
+
+    rng = np.random.default_rng(3)
+    x = np.empty(200_000)
+    x[0] = 0.0
+    noise = rng.standard_normal(x.size)
+    for k in range(1, x.size):
+        x[k] = phi * x[k - 1] + noise[k]
+    want = math.sqrt((1 + phi) / (1 - phi))
+    assert correlation_factor(x) == pytest.approx(want, rel=0.1)
+    assert correlation_factor(x[:50]) == 1.0  # too short to say

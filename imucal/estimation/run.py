@@ -216,7 +216,8 @@ class EstimateResult:
         Joint -> unit -> (K, 3), u in the unit frame, m.
     vector_sigma_m
         Joint -> unit -> (3,), final 1σ of u per unit-frame axis, m (held components
-        keep their prior σ).
+        keep their prior σ; the estimated ones are the filter's times
+        ``vector_sigma_factor``).
     accel_bias_m_s2
         Unit -> (K, 3), accelerometer bias, unit frame, m/s².
     gyro_bias_rad_s
@@ -239,6 +240,10 @@ class EstimateResult:
     vectors_clipped
         Joint -> unit -> number of steps at which u was held at the edge of its
         plausible range (``FilterSettings.vector_range_sigmas``).
+    vector_sigma_factor
+        The factor (≥ 1, :func:`correlation_factor`) applied to the filter's σ of the
+        estimated u directions in ``vector_sigma_m`` (at most up to the σ of the
+        plausible range): the constraint errors' correlation in time.
     """
 
     t_ns: IntArray
@@ -257,6 +262,7 @@ class EstimateResult:
     noise_added_sigma: dict[str, FloatArray] = field(default_factory=dict)
     start: dict[str, Any] = field(default_factory=dict)
     vectors_clipped: dict[str, dict[str, int]] = field(default_factory=dict)
+    vector_sigma_factor: float = 1.0
 
 
 class FilterDivergedError(EstimationError):
@@ -440,6 +446,7 @@ class FilterModel:
     vector_prior_sigma_m: float
     notes: tuple[str, ...]
     start: dict[str, Any] = field(default_factory=dict)
+    vector_range_m: float = 0.0
 
 
 def _noise_arrays(params: list[SensorNoiseParams]) -> dict[str, FloatArray]:
@@ -956,6 +963,9 @@ def build_model(
         vector_prior_sigma_m=settings.sigma_vector_initial_m,
         notes=tuple(notes),
         start=start,
+        vector_range_m=settings.vector_range_sigmas * settings.sigma_vector_initial_m
+        if settings.estimate_vectors
+        else 0.0,
     )
 
 
@@ -1125,12 +1135,24 @@ def _result(
     sigmas: dict[str, dict[str, FloatArray]] = {}
     n = layout.size
     prior_var = model.vector_prior_sigma_m**2
+    factor = correlation_factor(rec.nis[:count])
     for i, spec in enumerate(layout.vectors):
         vectors.setdefault(spec.joint, {})[spec.unit] = rec.u[:count, i].copy()
         dims = spec.estimated_dims
         basis = layout.u_basis[i][:, :dims]
         idx = layout.u_index[i][:dims]
         cov = basis @ covariance[np.ix_(idx, idx)] @ basis.T if dims else np.zeros((3, 3))
+        if dims:
+            # correlated constraint errors: the information of n steps is that of
+            # n / τ independent ones; at most the σ of the plausible range
+            scaled = cov * factor**2
+            if model.vector_range_m > 0:
+                top = np.maximum(np.diag(cov), model.vector_range_m**2 / 3.0)
+                ratio = np.sqrt(
+                    np.minimum(np.diag(scaled), top) / np.maximum(np.diag(scaled), 1e-300)
+                )
+                scaled = scaled * np.outer(ratio, ratio)
+            cov = scaled
         if dims == 2 and spec.axis_unit is not None:
             cov = cov + prior_var * np.outer(spec.axis_unit, spec.axis_unit)
         elif dims == 0:
@@ -1160,7 +1182,39 @@ def _result(
         },
         start=dict(model.start),
         vectors_clipped=clipped,
+        vector_sigma_factor=factor,
     )
+
+
+#: Fewer steps than this: no correlation factor (the estimate would be noise).
+_MIN_STEPS_FOR_CORRELATION = 100
+
+
+def correlation_factor(nis: FloatArray) -> float:
+    """√τ, τ the integrated autocorrelation time of the NIS sequence (steps), at least 1.
+
+    The filter counts every update as independent information; when the constraint
+    errors are correlated over τ steps, n updates carry the information of about n / τ
+    independent ones (the effective sample size), so the σ of a quantity estimated from
+    them is √τ times the filter's. τ = 1 + 2 Σ ρ_k over the autocorrelations ρ_k of the
+    NIS sequence up to the first that is not positive (Geyer's initial positive sequence,
+    simplified); 1 with fewer than 100 steps or a constant sequence.
+    """
+    x = np.asarray(nis, dtype=np.float64)
+    x = x[np.isfinite(x)]
+    if x.size < _MIN_STEPS_FOR_CORRELATION:
+        return 1.0
+    x = x - x.mean()
+    n = x.size
+    spec = np.fft.rfft(x, 2 * n)
+    acf = np.fft.irfft(spec * np.conj(spec))[:n]
+    if not acf[0] > 0:
+        return 1.0
+    acf = acf / acf[0]
+    negative = np.nonzero(acf[1:] <= 0.0)[0]
+    stop = int(negative[0]) + 1 if negative.size else n
+    tau = 1.0 + 2.0 * float(np.sum(acf[1:stop]))
+    return math.sqrt(max(1.0, tau))
 
 
 def _excitation_notes(model: FilterModel, covariance: FloatArray) -> list[str]:
@@ -1702,6 +1756,7 @@ def noise_adaptation_summary(result: EstimateResult, settings: FilterSettings) -
             else None,
             "steps_at_bound": {j: dict(units) for j, units in result.vectors_clipped.items()},
         },
+        "vector_sigma_correlation_factor": float(result.vector_sigma_factor),
     }
 
 
