@@ -320,12 +320,14 @@ def _write_failure(
 ) -> None:
     from imucal.estimation.evaluation import inputs_summary
     from imucal.estimation.inputs import settings_to_dict
-    from imucal.io.states import write_summary
+    from imucal.io.states import SUMMARY_SCHEMA
+    from imucal.io.yamlfile import write_yaml
 
     # a refused run claims no result: no vectors, biases, errors or NIS, only the reason
-    write_summary(
+    write_yaml(
         folder / "summary.yaml",
         {
+            "schema": SUMMARY_SCHEMA,
             "filter": label,
             "status": "refused",
             "message": message,
@@ -336,6 +338,7 @@ def _write_failure(
             "inputs": inputs_summary(mechanism, inputs, true_vectors_given=False),
         },
         force=force,
+        header="imucal estimate: refused before its first step; no estimates (see reason)",
     )
 
 
