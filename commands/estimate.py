@@ -10,7 +10,10 @@ Outputs (SPEC §6) under OUTDIR:
 
 Every file is written whole (temporary file, then rename) and only after the filter has
 run; ``summary.yaml`` is written last. When the filter diverges, what it computed up to
-then is written (``status: diverged`` in the summary) and the command exits with 1.
+then is written (``status: diverged`` in the summary, with the time and reason) and the
+command exits with 1. A run refused before its first step (unusable input, no way to
+start) writes only a summary with ``status: refused`` and the reason (no estimates), and
+exits with 1.
 """
 
 from __future__ import annotations
@@ -84,7 +87,9 @@ def _deviation(name: str, unit: str, default: float, help_text: str) -> Any:
     "--initial-rest",
     type=click.FloatRange(min=0.0, min_open=True),
     default=None,
-    help="Initial rest used for attitude and biases, s [default: filter: section, else 2].",
+    help="Initial rest used for attitude and biases, s; must hold still [default: filter: "
+    "section, else the longest leading quasi-static window found in the data, down to one "
+    "sample or none].",
 )
 @click.option(
     "--time-tolerance",
@@ -217,12 +222,14 @@ def estimate(
             )
             status, message = "complete", None
         except EstimationError as exc:
-            failure = exc
-            status, message = "diverged", str(exc)
             partial = getattr(exc, "partial", None)
             if partial is None:
+                # nothing ran: the run is refused, before its first step
+                failure = EstimationError(f"{label} refused at t = 0.000 s (no step run): {exc}")
                 failed_without_result = (folder, label, run_settings)
                 break
+            failure = exc
+            status, message = "diverged", str(exc)
             result = partial
         outcomes[label] = evaluate_run(
             mechanism,
@@ -299,6 +306,32 @@ def _echo(label: str, s: dict[str, Any]) -> None:
             f"({errors['position_rms_across_axis_m'] * 1e3:.2f} mm across the joint axis), "
             f"velocity error RMS {errors['velocity_rms_m_s'] * 1e3:.2f} mm/s"
         )
+    start = s.get("start") or {}
+    if start:
+        click.echo(
+            f"  start: {start['window']} window of {start['window_samples']} samples "
+            f"({start['window_s']:.3f} s); attitude from {start['attitude']}"
+        )
+    adaptation = s.get("noise_adaptation") or {}
+    for group, info in (adaptation.get("groups") or {}).items():
+        if info["first_adapted_s"] is None:
+            continue
+        added = float(info["max_added_sigma"])
+        if group.endswith("velocity"):
+            amount = f"{1e3 * added:.3g} mm/s"
+        elif group.endswith("orientation"):
+            amount = f"{math.degrees(added):.3g} deg"
+        else:
+            amount = f"{1e3 * added:.3g} mm"
+        click.echo(
+            f"  adapted R of {group}: up to {amount} added (1-sigma, "
+            f"{100 * info['fraction_adapted']:.0f} % of the steps, from t = "
+            f"{info['first_adapted_s']:.2f} s)"
+        )
+    for joint, units in (adaptation.get("vector_range") or {}).get("steps_at_bound", {}).items():
+        for unit, steps in units.items():
+            if steps:
+                click.echo(f"  u {joint}.{unit} held at its plausible range for {steps} steps")
     vector_errors = s.get("joint_vector_errors")
     if vector_errors:
         click.echo(
@@ -320,18 +353,25 @@ def _write_failure(
 ) -> None:
     from imucal.estimation.evaluation import inputs_summary
     from imucal.estimation.inputs import settings_to_dict
-    from imucal.io.states import write_summary
+    from imucal.io.states import SUMMARY_SCHEMA
+    from imucal.io.yamlfile import write_yaml
 
-    write_summary(
+    # a refused run claims no result: no vectors, biases, errors or NIS, only the reason
+    write_yaml(
         folder / "summary.yaml",
         {
+            "schema": SUMMARY_SCHEMA,
             "filter": label,
-            "status": "diverged",
+            "status": "refused",
             "message": message,
+            "reason": message,
+            "time_s": 0.0,
+            "steps_run": 0,
             "settings": settings_to_dict(settings),
             "inputs": inputs_summary(mechanism, inputs, true_vectors_given=False),
         },
         force=force,
+        header="imucal estimate: refused before its first step; no estimates (see reason)",
     )
 
 

@@ -56,7 +56,9 @@ class UpdateResult:
     innovation
         Shape (m,), ν.
     innovation_cov
-        Shape (m, m), S (including the adapted Q_u).
+        Shape (m, m), S (including the adapted Q_u and R).
+    measurement_var
+        Shape (m,), the diagonal of the nominal R.
     """
 
     covariance: FloatArray
@@ -64,6 +66,7 @@ class UpdateResult:
     mu: FloatArray
     innovation: FloatArray
     innovation_cov: FloatArray
+    measurement_var: FloatArray | None = None
 
 
 def measurement_noise(model: ObservationModel, hmat: FloatArray) -> FloatArray:
@@ -102,6 +105,7 @@ def update(
     *,
     adaptive: bool,
     gyro_jacobian: FloatArray | None = None,
+    matching: NoiseMatching | None = None,
 ) -> UpdateResult:
     """Apply all constraints at one step (state modified in place).
 
@@ -120,13 +124,22 @@ def update(
     gyro_jacobian
         Shape (nb, 3), the rate for the velocity rows' u-Jacobian (see
         :func:`observations.evaluate`); default ``gyro``.
+    matching
+        Covariance matching of R (:func:`match_noise`, applied first); its ε is added to
+        R's diagonal. Default: the nominal R.
     """
     h, hmat = evaluate(model, state, gyro, gyro_jacobian)
     nu = -h
     p = covariance
     u = hmat @ p
     s = u @ hmat.T
-    s += measurement_noise(model, hmat)
+    rmat = measurement_noise(model, hmat)
+    r_diag = np.diag(rmat).copy()
+    if matching is not None:
+        if matching.alpha > 0.0:
+            match_noise(model, nu, np.diag(s).copy(), r_diag, matching)
+        rmat.flat[:: model.rows + 1] += matching.extra
+    s += rmat
     mu = np.zeros(len(model.adapt_bodies))
     if adaptive and model.adapt_bodies:
         mu = adaptive_factors(model, nu, s)
@@ -141,7 +154,14 @@ def update(
                 s += mu[i] * (hu @ hu.T)
     chol, info = lapack.dpotrf(s, lower=0, clean=0)
     if info != 0:
-        return UpdateResult(covariance=p, nis=float("nan"), mu=mu, innovation=nu, innovation_cov=s)
+        return UpdateResult(
+            covariance=p,
+            nis=float("nan"),
+            mu=mu,
+            innovation=nu,
+            innovation_cov=s,
+            measurement_var=r_diag,
+        )
     n = p.shape[0]
     rhs = np.empty((u.shape[0], n + 1), order="F")
     rhs[:, :n] = u
@@ -159,7 +179,86 @@ def update(
     p_new += ksk
     p_new += p_new.T
     p_new *= 0.5
-    return UpdateResult(covariance=p_new, nis=nis, mu=mu, innovation=nu, innovation_cov=s)
+    return UpdateResult(
+        covariance=p_new,
+        nis=nis,
+        mu=mu,
+        innovation=nu,
+        innovation_cov=s,
+        measurement_var=r_diag,
+    )
+
+
+@dataclass
+class NoiseMatching:
+    """State of the covariance matching of the constraints' R (see :func:`match_noise`).
+
+    Attributes
+    ----------
+    extra
+        Shape (m,), ε_i, the variance added to row i's R (its group's ε_g).
+    match
+        Shape (m,), the running estimate of each row's measurement variance, units of R_ii.
+    alpha
+        Forgetting factor per step (Δt / time constant); 0: R held.
+    cap
+        Shape (m,), the largest ε of each row (units of R_ii).
+    """
+
+    extra: FloatArray
+    match: FloatArray
+    alpha: float
+    cap: FloatArray
+
+
+def match_noise(
+    model: ObservationModel,
+    innovation: FloatArray,
+    predicted: FloatArray,
+    r_diag: FloatArray,
+    matching: NoiseMatching,
+) -> None:
+    """Covariance matching of the constraints' R at one update, before it is used (in place).
+
+    The innovation of row i has variance ``(H P⁻ Hᵀ)_ii + R_ii`` for a consistent filter
+    (Mehra 1970; Mohamed & Schwarz 1999). The part the predicted state does not explain,
+    ``sample_i = ν_i² − (H P⁻ Hᵀ)_ii``, enters the estimate at once when it is larger (a
+    rig's constraint errors come in bursts: a swing, an impact) and decays from there
+    with the forgetting factor α: ``match_i ← max(sample_i, (1 − α) match_i + α sample_i)``.
+    Per constraint group g the variance ``ε_g = clip(mean_g(match_i − R_ii), 0, min_g
+    cap_i)`` is added to each of its rows' R: an isotropic looseness of the joint (a real
+    rig's joints and unit mountings hold to millimetres, not the nominal 0.1 mm), also
+    along directions the nominal R hardly covers (the radial velocity of a unit). The cap
+    is what a constraint of that kind can physically be off by; beyond it the NIS grows
+    and the divergence check stops the run (a unit that came loose is not absorbed).
+
+    Parameters
+    ----------
+    model
+        Observation structure (``row_group``).
+    innovation
+        Shape (m,), ν.
+    predicted
+        Shape (m,), the diagonal of H P⁻ Hᵀ.
+    r_diag
+        Shape (m,), the diagonal of the nominal R.
+    matching
+        The running state; ``match`` and ``extra`` are updated.
+    """
+    alpha = matching.alpha
+    match = matching.match
+    for i in range(model.rows):
+        sample = innovation[i] * innovation[i] - predicted[i]
+        match[i] = max(sample, (1.0 - alpha) * match[i] + alpha * sample)
+    groups = len(model.group_names)
+    num = np.zeros(groups)
+    cnt = np.zeros(groups)
+    hi = np.full(groups, np.inf)
+    np.add.at(num, model.row_group, match - r_diag)
+    np.add.at(cnt, model.row_group, 1.0)
+    np.minimum.at(hi, model.row_group, matching.cap)
+    g = model.row_group
+    matching.extra[:] = np.minimum(np.maximum(num[g] / cnt[g], 0.0), hi[g])
 
 
 def group_nis(model: ObservationModel, innovation: FloatArray, s: FloatArray) -> list[float]:

@@ -42,7 +42,7 @@ from imucal.estimation.reference import (
     compare_to_reference,
     vector_errors,
 )
-from imucal.estimation.run import EstimateResult, FilterSettings
+from imucal.estimation.run import EstimateResult, FilterSettings, noise_adaptation_summary
 from imucal.io.reference import JointAngles, TruthKinematics, find_truth_csv, read_truth_kinematics
 from imucal.io.states import build_summary
 from imucal.io.yamlfile import read_yaml
@@ -318,4 +318,7 @@ def evaluate_run(
             if vectors_from_truth and truth is not None
             else "the given true vectors"
         )
+    # how the run was started and how the constraint noise was adapted
+    summary["start"] = dict(result.start)
+    summary["noise_adaptation"] = noise_adaptation_summary(result, settings)
     return RunEvaluation(label, result, comparison, errors, summary)

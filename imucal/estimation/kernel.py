@@ -86,6 +86,10 @@ class KernelModel(NamedTuple):
     h_ptr, h_cols
         Sparsity pattern of H: row i may be non-zero in columns
         ``h_cols[h_ptr[i]:h_ptr[i + 1]]`` (increasing).
+    row_group, n_row_groups
+        Constraint group of each row (``ObservationModel.row_group``) and their number.
+    u_basis, u_index, u_dims
+        The layout's bases B (nv, 3, 3), δξ indices (nv, 3) and estimated dimensions.
     """
 
     nu: int
@@ -154,6 +158,11 @@ class KernelModel(NamedTuple):
     adapt_ptr: IntArray
     h_ptr: IntArray
     h_cols: IntArray
+    row_group: IntArray
+    n_row_groups: int
+    u_basis: FloatArray
+    u_index: IntArray
+    u_dims: IntArray
 
 
 def _f(a: object, ndim: int) -> FloatArray:
@@ -267,6 +276,11 @@ def pack_model(process: ProcessModel, noise: NoiseIndex, obs: ObservationModel) 
         adapt_ptr=adapt_ptr,
         h_ptr=h_ptr,
         h_cols=_i(cols),
+        row_group=_i(obs.row_group),
+        n_row_groups=len(obs.group_names),
+        u_basis=_f(np.asarray(layout.u_basis).reshape(-1, 3, 3), 3),
+        u_index=_i(np.asarray(layout.u_index).reshape(-1, 3), 2),
+        u_dims=_i(np.asarray([spec.estimated_dims for spec in layout.vectors], dtype=np.int64)),
     )
 
 
@@ -804,6 +818,10 @@ def update_into(
     s: FloatArray,
     mu: FloatArray,
     work: UpdateWork,
+    noise_scale: FloatArray,
+    noise_match: FloatArray,
+    noise_settings: FloatArray,
+    noise_cap: FloatArray,
 ) -> float:
     """ekf.update: apply all constraints (state corrected in place), return the NIS.
 
@@ -827,7 +845,12 @@ def update_into(
     mu
         Shape (len(adapt_bodies),), out: the adapted factors.
     work
-        Work arrays from :func:`update_work` (reused from step to step).
+        Work arrays from :func:`update_work` (reused from step to step); on return
+        ``work.rmat`` holds the unscaled R.
+    noise_scale, noise_match, noise_settings, noise_cap
+        Covariance matching of R (:func:`adapt_noise_scale`, applied first when
+        ``noise_settings[0] > 0``): the variance ε_i added to R's diagonal and the running
+        estimate (both (m,), in and out), ``[α]``, the largest ε per row (m,).
 
     Returns
     -------
@@ -883,9 +906,18 @@ def update_into(
                 for j in range(m):
                     rmat[i, j] += f * hbg_t[q, j]
         rmat[i, i] += km.row_var[i]
+    if noise_settings[0] > 0.0:
+        # work.h and work.solved are free here: diag(H P Hᵀ) and diag(R)
+        for i in range(m):
+            work.h[i] = st[i, i]
+            work.solved[i] = rmat[i, i]
+        adapt_noise_scale(
+            km, innovation, work.h, work.solved, noise_scale, noise_match, noise_settings, noise_cap
+        )
     for i in range(m):
         for j in range(m):
             s[i, j] = st[j, i] + rmat[i, j]
+        s[i, i] += noise_scale[i]
     p_new[:, :] = p
     na = km.adapt_trnn.shape[0]
     mu[:] = 0.0
@@ -1278,6 +1310,80 @@ def _orthonormalise(att: FloatArray) -> None:
         att[b] = out
 
 
+# ------------------------------------------------------------- measurement-noise matching
+
+
+@numba.njit(cache=True)
+def adapt_noise_scale(
+    km: KernelModel,
+    innovation: FloatArray,
+    predicted: FloatArray,
+    r_diag: FloatArray,
+    extra: FloatArray,
+    match: FloatArray,
+    settings: FloatArray,
+    cap: FloatArray,
+) -> None:
+    """ekf.match_noise: covariance matching of R at one update, in place.
+
+    ``sample_i = ν_i² − (H P Hᵀ)_ii``, ``match_i ← max(sample_i, (1 − α) match_i + α
+    sample_i)``, then per group ``ε_g = clip(mean_g(match_i − R_ii), 0, min_g cap_i)``
+    (``settings = [α]``), the variance added to each of the group's rows.
+    """
+    alpha = settings[0]
+    ng = km.n_row_groups
+    num = np.zeros(ng)
+    cnt = np.zeros(ng)
+    hi = np.full(ng, np.inf)
+    for i in range(km.m):
+        sample = innovation[i] * innovation[i] - predicted[i]
+        match[i] = max(sample, (1.0 - alpha) * match[i] + alpha * sample)
+        g = km.row_group[i]
+        num[g] += match[i] - r_diag[i]
+        cnt[g] += 1.0
+        hi[g] = min(hi[g], cap[i])
+    for i in range(km.m):
+        g = km.row_group[i]
+        extra[i] = min(max(num[g] / cnt[g], 0.0), hi[g])
+
+
+@numba.njit(cache=True)
+def _project_vectors(
+    km: KernelModel,
+    u: FloatArray,
+    p: FloatArray,
+    reference: FloatArray,
+    bound: float,
+    clipped: IntArray,
+) -> None:
+    """state.project_vectors: keep each u within ``bound`` of its reference (in place)."""
+    coords = np.zeros(3)
+    for v in range(km.nv):
+        dims = km.u_dims[v]
+        if dims == 0:
+            continue
+        norm2 = 0.0
+        for j in range(dims):
+            acc = 0.0
+            for q in range(3):
+                acc += km.u_basis[v, q, j] * (u[v, q] - reference[v, q])
+            coords[j] = acc
+            norm2 += acc * acc
+        norm = math.sqrt(norm2)
+        if norm <= bound:
+            continue
+        f = bound / norm - 1.0
+        for q in range(3):
+            acc = 0.0
+            for j in range(dims):
+                acc += km.u_basis[v, q, j] * (coords[j] * f)
+            u[v, q] += acc
+        clipped[v] += 1
+        for j in range(dims):
+            col = km.u_index[v, j]
+            p[col, col] = max(p[col, col], bound * bound / 3.0)
+
+
 # --------------------------------------------------------------------------------- the loop
 
 
@@ -1313,6 +1419,14 @@ def run_steps(
     s: FloatArray,
     posteriors: FloatArray,
     store_posteriors: int,
+    noise_match: FloatArray,
+    noise_scale: FloatArray,
+    noise_settings: FloatArray,
+    noise_cap: FloatArray,
+    rec_scale: FloatArray,
+    vector_reference: FloatArray,
+    vector_bound: float,
+    vector_clipped: IntArray,
 ) -> int:
     """Steps ``k0 … k1 − 1`` of the filter loop of :func:`run.run_filter`, in place.
 
@@ -1354,6 +1468,19 @@ def run_steps(
         of step k in ``posteriors[k − k0]``; else any shape.
     store_posteriors
         1 to fill ``posteriors``.
+    noise_match, noise_scale
+        Shape (m,), in and out: the running covariance-matching estimate of each row's
+        measurement variance and the variance ε_i added to its R (see
+        :func:`adapt_noise_scale`).
+    noise_settings
+        Shape (1,): forgetting factor α per step (0: R held).
+    noise_cap
+        Shape (m,): the largest ε of each row.
+    rec_scale
+        Shape (K, n_row_groups), out: the ε of each group used at each step.
+    vector_reference, vector_bound, vector_clipped
+        The plausible range of u (:func:`_project_vectors`, after each update): the
+        reference vectors (nv, 3), the bound (m, 0: none) and the clip counts (nv,).
 
     Returns
     -------
@@ -1386,6 +1513,10 @@ def run_steps(
             s,
             mu,
             u_work,
+            noise_scale,
+            noise_match,
+            noise_settings,
+            noise_cap,
         )
         finite = True
         for i in range(r.shape[0]):
@@ -1402,8 +1533,10 @@ def run_steps(
             status[1] = FAILED_WINDOWED_NIS
             return k
         p[:, :] = p_new
+        if vector_bound > 0.0:
+            _project_vectors(km, u, p, vector_reference, vector_bound, vector_clipped)
         if store_posteriors:
-            posteriors[k - k0] = p_new
+            posteriors[k - k0] = p
         rec_r[k] = r
         rec_v[k] = v
         rec_ba[k] = ba
@@ -1411,6 +1544,8 @@ def run_steps(
         rec_bg[k] = bg
         rec_u[k] = u
         rec_nis[k] = nis
+        for i in range(km.m):
+            rec_scale[k, km.row_group[i]] = noise_scale[i]
         if k + 1 < k_total:
             predict_into(km, r, v, ba, att, bg, p, accel_mid[k], gyro_mid[k], dt[k], p_work)
             if k % 1000 == 999:
