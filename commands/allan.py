@@ -82,6 +82,20 @@ def _targets(
 @click.option("--unit", default=None, help="Unit name (one log only) [default: the file stem].")
 @log_layout_options
 @force_option
+@click.option(
+    "--assume-static",
+    is_flag=True,
+    help="Skip the check that the unit was at rest (rate and specific-force direction "
+    "within what the noise allows); a warning goes to the log and the noise file. For a "
+    "unit known to be at rest, or a series that is not an IMU channel.",
+)
+@click.option(
+    "--assume-units",
+    is_flag=True,
+    help="Skip the check that the values fit their units (specific force at rest near "
+    "g, rates within physical limits); a warning goes to the log and the noise file. For "
+    "a series that is not an IMU channel.",
+)
 @handle_errors
 def allan(
     logs: tuple[Path, ...],
@@ -93,6 +107,8 @@ def allan(
     per_decade: int,
     unit: str | None,
     force: bool,
+    assume_static: bool,
+    assume_units: bool,
     **options: Any,
 ) -> None:
     """Overlapping Allan deviation and noise terms of static IMU logs.
@@ -109,6 +125,7 @@ def allan(
     from imucal.io.atomic import atomic_open, check_writable
     from imucal.io.logs import unit_name_from_path
     from imucal.io.readers import read_log
+    from imucal.io.validation import require_plausible_units
     from imucal.noise.analysis import analyse_log
     from imucal.noise.export import kalibr_text
     from imucal.noise.files import write_noise
@@ -134,6 +151,12 @@ def allan(
         progress(f"reading {path} ...")
         log = read_log(path, unit=name, **kwargs)
         progress(f"{name}: {log.n_samples} samples, {log.duration_s:.1f} s at {log.rate_hz:.4g} Hz")
+        unit_warnings = require_plausible_units(
+            log,
+            declared_accel_unit=options.get("accel_unit"),
+            declared_gyro_unit=options.get("gyro_unit"),
+            assume_units=assume_units,
+        )
         analysis = analyse_log(
             log,
             taus=taus,
@@ -141,9 +164,13 @@ def allan(
             allow_gaps=kwargs["allow_gaps"],
             max_interval_factor=kwargs["max_interval_factor"],
             progress=progress,
+            assume_static=assume_static,
+            warnings=unit_warnings,
         )
         for note in analysis.notes:
             progress(f"{name}: {note}")
+        for warning in analysis.noise.warnings:
+            click.echo(f"Warning: {name}: {warning}", err=True)
         progress(f"{name}: done in {time.perf_counter() - started:.1f} s")
         analyses.append(analysis)
     kalibr_texts = [

@@ -1,4 +1,4 @@
-"""Checks of IMU samples: gaps, sampling rate and jitter, saturation (SPEC §1).
+"""Checks of IMU samples: gaps, sampling rate and jitter, saturation, units (SPEC §1).
 
 These functions work on arrays and know nothing of files; :func:`imucal.io.readers.read_log`
 turns what they find into errors that name the file and line.
@@ -7,10 +7,17 @@ turns what they find into errors that name the file and line.
 from __future__ import annotations
 
 import itertools
+import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
+
+from imucal.errors import LogError
+
+if TYPE_CHECKING:
+    from imucal.io.logs import ImuLog
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
@@ -284,3 +291,236 @@ def find_saturation(
             idx = int(np.argmax(flagged))
             first = idx if first is None else min(first, idx)
     return Saturation(count / n, first, count, low, high)
+
+
+# ------------------------------------------------------------------ unit plausibility
+
+#: Standard gravity, m/s² (the "g" of the accelerometer unit option).
+GRAVITY_M_S2 = 9.80665
+#: The specific force at rest may differ from g by this fraction (an uncalibrated MEMS
+#: accelerometer's scale error, local gravity) before the unit is doubted.
+GRAVITY_TOLERANCE = 0.25
+#: The largest rate a MEMS gyroscope measures (4000 °/s full scale), rad/s.
+GYRO_LIMIT_RAD_S = math.radians(4000.0)
+#: The largest bias a gyroscope shows at rest, rad/s (60 °/s: far beyond any MEMS
+#: part's zero-rate offset, which is a few °/s at most).
+GYRO_REST_LIMIT_RAD_S = math.radians(60.0)
+#: Windows of the rest search: this long, at least ``UNIT_WINDOW_MIN_SAMPLES``; the
+#: quietest ``UNIT_QUIET_FRACTION`` of them stand for "at rest".
+UNIT_WINDOW_S = 0.5
+UNIT_WINDOW_MIN_SAMPLES = 10
+UNIT_QUIET_FRACTION = 0.1
+
+
+@dataclass(frozen=True)
+class UnitCheck:
+    """What a log's values say about their units (:func:`check_units`).
+
+    Attributes
+    ----------
+    specific_force_at_rest
+        Median norm of the accelerometer's mean over the quietest windows, in the
+        units the values are held in (m/s² after conversion, or counts); ``nan`` when
+        the log is too short.
+    rate_at_rest
+        The same for the gyroscope's mean rate (rad/s or counts); ``None`` without one.
+    rate_p999
+        99.9th percentile of the gyroscope rate norm over the whole log; ``None``
+        without a gyroscope.
+    problems
+        One sentence per implausible sensor: the value found, the likely unit and the
+        option that declares it. Empty when both sensors are plausible.
+    """
+
+    specific_force_at_rest: float
+    rate_at_rest: float | None
+    rate_p999: float | None
+    problems: tuple[str, ...]
+
+    @property
+    def plausible(self) -> bool:
+        """Whether no problem was found."""
+        return not self.problems
+
+
+def _quiet_means(
+    accel: FloatArray, gyro: FloatArray | None, window: int
+) -> tuple[FloatArray, FloatArray | None]:
+    """Window means of the quietest windows (lowest accelerometer + gyro variance)."""
+    n = (accel.shape[0] // window) * window
+    a = np.asarray(accel[:n], dtype=np.float64).reshape(-1, window, 3)
+    score = np.linalg.norm(a.var(axis=1), axis=1) / max(float(np.median(np.abs(a))), 1e-300)
+    g = None
+    if gyro is not None:
+        g = np.asarray(gyro[:n], dtype=np.float64).reshape(-1, window, 3)
+        g_score = np.linalg.norm(g.var(axis=1), axis=1)
+        score = score + g_score / max(float(np.median(g_score)), 1e-300) * float(np.median(score))
+    count = max(1, round(UNIT_QUIET_FRACTION * a.shape[0]))
+    quiet = np.argsort(score, kind="stable")[:count]
+    return a[quiet].mean(axis=1), None if g is None else g[quiet].mean(axis=1)
+
+
+def check_units(
+    accel: FloatArray,
+    gyro: FloatArray | None,
+    *,
+    rate_hz: float,
+    accel_unit: str = "m/s^2",
+    gyro_unit: str | None = "rad/s",
+    declared_accel_unit: str | None = None,
+    declared_gyro_unit: str | None = None,
+) -> UnitCheck:
+    """Compare a log's specific force at rest with gravity and its rates with physical limits.
+
+    Units are judged from the values as held (after the reader's conversions):
+
+    - accelerometer in m/s²: the median norm of the mean specific force over the
+      quietest tenth of half-second windows (at least ``UNIT_WINDOW_MIN_SAMPLES``
+      samples) must lie within ``GRAVITY_TOLERANCE`` of g. This holds at rest and, for
+      a unit on a moving mechanism, in its quietest moments too (the accelerations of a
+      linkage are well below g most of the time). About 1 means g given as m/s²; tens
+      to thousands means raw counts (or mg);
+    - gyroscope in rad/s: the rate at rest (the same quiet windows) must stay below
+      ``GYRO_REST_LIMIT_RAD_S`` and the 99.9th percentile of the rate below
+      ``GYRO_LIMIT_RAD_S`` (4000 °/s); beyond them the values are counts or deg/s.
+
+    Logs declared in counts are not judged (the scale is unknown until calibrated).
+
+    Parameters
+    ----------
+    accel
+        Shape (N, 3), the accelerometer as held (m/s² or counts).
+    gyro
+        Shape (N, 3), the gyroscope as held (rad/s or counts), or ``None``.
+    rate_hz
+        Sampling rate, Hz.
+    accel_unit, gyro_unit
+        Units the values are held in (``ImuLog.accel_unit``/``gyro_unit``).
+    declared_accel_unit, declared_gyro_unit
+        The unit the user declared for the columns (``m/s^2``/``g``/``counts``,
+        ``rad/s``/``deg/s``/``counts``); default: the held unit.
+
+    Returns
+    -------
+    UnitCheck
+    """
+    declared_accel = declared_accel_unit or accel_unit
+    declared_gyro = declared_gyro_unit or gyro_unit
+    window = max(UNIT_WINDOW_MIN_SAMPLES, round(UNIT_WINDOW_S * rate_hz))
+    if accel.shape[0] < window:
+        window = max(1, accel.shape[0])
+    if accel.shape[0] == 0:
+        return UnitCheck(float("nan"), None, None, ())
+    a_means, g_means = _quiet_means(accel, gyro, window)
+    f_rest = float(np.median(np.linalg.norm(a_means, axis=1)))
+    problems: list[str] = []
+    gyro_counts_too = False
+    rate_rest: float | None = None
+    p999: float | None = None
+    if gyro is not None and g_means is not None:
+        rate_rest = float(np.median(np.linalg.norm(g_means, axis=1)))
+        p999 = float(np.percentile(np.linalg.norm(gyro, axis=1), 99.9))
+    if gyro is not None and gyro_unit == "rad/s" and rate_rest is not None and p999 is not None:
+        as_declared = "rad/s" if declared_gyro != "deg/s" else "rad/s (converted from deg/s)"
+        if rate_rest > GYRO_REST_LIMIT_RAD_S:
+            gyro_counts_too = True
+            # as deg/s the values would be 180/pi times smaller: plausible below 60
+            if declared_gyro == "deg/s" or rate_rest > GYRO_REST_LIMIT_RAD_S * 180.0 / math.pi:
+                hint = "raw counts: give --gyro-unit counts"
+            else:
+                hint = "deg/s or raw counts: give --gyro-unit deg/s (or --gyro-unit counts)"
+            problems.append(
+                f"the gyroscope reads {rate_rest:.4g} {as_declared} at rest (no gyroscope's "
+                f"bias exceeds {GYRO_REST_LIMIT_RAD_S:.3g} rad/s = 60 deg/s): the values "
+                f"are likely {hint}"
+            )
+        elif p999 > GYRO_LIMIT_RAD_S:
+            hint = (
+                "raw counts: give --gyro-unit counts"
+                if declared_gyro == "deg/s"
+                else "deg/s or raw counts: give --gyro-unit deg/s (or --gyro-unit counts)"
+            )
+            problems.append(
+                f"the gyroscope's rate reaches {p999:.4g} {as_declared} (99.9th percentile; "
+                f"no MEMS gyroscope measures beyond {GYRO_LIMIT_RAD_S:.3g} rad/s = 4000 "
+                f"deg/s): the values are likely {hint}"
+            )
+    if accel_unit == "m/s^2" and math.isfinite(f_rest):
+        ratio = f_rest / GRAVITY_M_S2
+        if abs(ratio - 1.0) > GRAVITY_TOLERANCE:
+            raw = f_rest / GRAVITY_M_S2 if declared_accel == "g" else f_rest
+            shown = (
+                f"{raw:.4g} g (= {f_rest:.4g} m/s^2)"
+                if declared_accel == "g"
+                else f"{f_rest:.4g} m/s^2"
+            )
+            if declared_accel == "g" and abs(raw / GRAVITY_M_S2 - 1.0) <= GRAVITY_TOLERANCE:
+                hint = "already in m/s^2: give --accel-unit m/s^2 (not g)"
+            elif declared_accel != "g" and abs(raw - 1.0) <= GRAVITY_TOLERANCE:
+                hint = "in g: give --accel-unit g"
+            elif ratio > 1.0 + GRAVITY_TOLERANCE:
+                hint = "raw counts (or mg): give --accel-unit counts"
+                if gyro_counts_too:
+                    hint = "raw counts: give --accel-unit counts --gyro-unit counts"
+            else:
+                hint = (
+                    "in an unknown scaled unit (or not a specific force): convert the "
+                    "column to m/s^2, or give --accel-unit counts"
+                )
+            problems.append(
+                f"the specific force at rest is {shown}, not gravity ({GRAVITY_M_S2} m/s^2 "
+                f"within {100 * GRAVITY_TOLERANCE:.0f} %): the values are likely {hint}"
+            )
+    return UnitCheck(f_rest, rate_rest, p999, tuple(problems))
+
+
+def require_plausible_units(
+    log: ImuLog,
+    *,
+    declared_accel_unit: str | None = None,
+    declared_gyro_unit: str | None = None,
+    assume_units: bool = False,
+) -> list[str]:
+    """Refuse a log whose values contradict their units (:func:`check_units`).
+
+    Every command that reads logs calls this before using them.
+
+    Parameters
+    ----------
+    log
+        The log as read.
+    declared_accel_unit, declared_gyro_unit
+        The units given by the user's options (``None``: the defaults).
+    assume_units
+        Do not refuse (``--assume-units``): the problems come back as warnings.
+
+    Returns
+    -------
+    list of str
+        Warnings (the problems found, when ``assume_units``), else empty.
+
+    Raises
+    ------
+    LogError
+        The values are implausible for their units; the message names the log, the
+        value found, the likely unit and the option to give.
+    """
+    check = check_units(
+        log.accel,
+        log.gyro,
+        rate_hz=log.rate_hz if log.n_samples > 1 else 1.0,
+        accel_unit=log.accel_unit,
+        gyro_unit=log.gyro_unit if log.gyro is not None else None,
+        declared_accel_unit=declared_accel_unit,
+        declared_gyro_unit=declared_gyro_unit,
+    )
+    if check.plausible:
+        return []
+    if assume_units:
+        where = f"{log.source}: " if log.source is not None else f"{log.unit}: "
+        return [f"{where}units not checked (--assume-units), although {p}" for p in check.problems]
+    raise LogError(
+        f"{'; '.join(check.problems)} (--assume-units skips this check, e.g. for a series "
+        f"that is not an IMU channel)",
+        path=log.source,
+    )

@@ -9,7 +9,7 @@ noise model (:mod:`imucal.noise.model`) to each.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -31,15 +31,19 @@ from imucal.noise.model import NoiseFit, fit_noise
 
 FloatArray = npt.NDArray[np.float64]
 
-#: Window of the motion check, s.
+#: Window of the motion check, s, and its fewest samples: the window scales with the
+#: sample rate (1 s at 100 Hz is 100 samples, at 1 Hz it is stretched to 10 s).
 MOTION_WINDOW_S = 1.0
-#: A window is moving when its mean rate departs from the record's median by more than
-#: max(MOTION_SIGMAS robust standard deviations of the window means, GYRO_FLOOR_RAD_S).
+MOTION_MIN_SAMPLES = 10
+#: A window moves when its mean rate (or mean specific-force direction) departs from the
+#: record's median by more than MOTION_SIGMAS times what the noise allows for a window
+#: mean: the larger of the robust scatter of all window means (white noise averaged
+#: over the window plus slow bias drift) and the white noise alone, σ/√W, with σ from
+#: the sample-to-sample differences.
 MOTION_SIGMAS = 8.0
-GYRO_FLOOR_RAD_S = math.radians(0.2)
-#: ... or its mean specific force turns away from the median direction by more than
-#: max(MOTION_SIGMAS robust deviations, TILT_FLOOR_DEG).
-TILT_FLOOR_DEG = 1.0
+#: Window means are compared with the running median of this many neighbouring windows,
+#: so that slow bias drift (a random walk over hours) is not taken for motion.
+MOTION_NEIGHBOURS = 31
 #: Fewest Allan points a fit needs.
 MIN_FIT_POINTS = 6
 
@@ -126,8 +130,10 @@ class UnitAnalysis:
         return out
 
 
-def _round(value: float | None) -> float | None:
-    return None if value is None else float(f"{value:.6g}")
+def _full(value: float | None) -> float | None:
+    """``value`` as a plain float, unrounded: YAML writes it as the shortest decimal that
+    reads back to the same double (Python's ``repr``)."""
+    return None if value is None else float(value)
 
 
 def axis_extras(fit: NoiseFit, allan: AllanResult, channel: int) -> dict[str, Any]:
@@ -135,44 +141,44 @@ def axis_extras(fit: NoiseFit, allan: AllanResult, channel: int) -> dict[str, An
     terms = fit.terms
     gm = fit.gauss_markov
     uncertainty: dict[str, Any] = {
-        name: _round(terms[name].sigma)
+        name: _full(terms[name].sigma)
         for name in ("white_noise_density", "bias_instability", "random_walk")
     }
     uncertainty["gauss_markov"] = (
         None
         if gm.sigma is None
-        else {"sigma": _round(gm.sigma_sigma), "tau_c": _round(gm.tau_c_sigma)}
+        else {"sigma": _full(gm.sigma_sigma), "tau_c": _full(gm.tau_c_sigma)}
     )
     tangent = fit.tangent
     return {
-        "quantization": _round(terms["quantization"].value),
-        "rate_ramp": _round(terms["rate_ramp"].value),
+        "quantization": _full(terms["quantization"].value),
+        "rate_ramp": _full(terms["rate_ramp"].value),
         "uncertainty": {
             **uncertainty,
-            "quantization": _round(terms["quantization"].sigma),
-            "rate_ramp": _round(terms["rate_ramp"].sigma),
+            "quantization": _full(terms["quantization"].sigma),
+            "rate_ramp": _full(terms["rate_ramp"].sigma),
             "level": "1 sigma",
         },
         "tangent": {
-            "white_noise_density": _round(tangent.white_noise_density),
-            "white_noise_tau_s": _round(tangent.white_noise_tau_s),
-            "bias_instability": _round(tangent.bias_instability),
-            "bias_instability_tau_s": _round(tangent.bias_instability_tau_s),
-            "random_walk": _round(tangent.random_walk),
-            "random_walk_tau_s": _round(tangent.random_walk_tau_s),
+            "white_noise_density": _full(tangent.white_noise_density),
+            "white_noise_tau_s": _full(tangent.white_noise_tau_s),
+            "bias_instability": _full(tangent.bias_instability),
+            "bias_instability_tau_s": _full(tangent.bias_instability_tau_s),
+            "random_walk": _full(tangent.random_walk),
+            "random_walk_tau_s": _full(tangent.random_walk_tau_s),
             "gauss_markov_shortcut": {
-                "sigma": _round(tangent.gauss_markov_sigma),
-                "tau_c": _round(tangent.gauss_markov_tau_c),
+                "sigma": _full(tangent.gauss_markov_sigma),
+                "tau_c": _full(tangent.gauss_markov_tau_c),
             },
         },
-        "fit": {"chi2": _round(fit.chi2), "dof": fit.dof},
+        "fit": {"chi2": _full(fit.chi2), "dof": fit.dof},
         "allan": {
-            "tau_s": [_round(float(v)) for v in allan.tau_s],
-            "adev": [_round(float(v)) for v in allan.adev[:, channel]],
-            "ci_low": [_round(float(v)) for v in allan.ci_low[:, channel]],
-            "ci_high": [_round(float(v)) for v in allan.ci_high[:, channel]],
-            "edf": [_round(float(v)) for v in allan.edf[:, channel]],
-            "ci": round(allan.ci, 4),
+            "tau_s": [_full(float(v)) for v in allan.tau_s],
+            "adev": [_full(float(v)) for v in allan.adev[:, channel]],
+            "ci_low": [_full(float(v)) for v in allan.ci_low[:, channel]],
+            "ci_high": [_full(float(v)) for v in allan.ci_high[:, channel]],
+            "edf": [_full(float(v)) for v in allan.edf[:, channel]],
+            "ci": float(allan.ci),
         },
     }
 
@@ -199,41 +205,107 @@ def _robust_sd(x: FloatArray) -> FloatArray:
     return sd
 
 
+def motion_window(rate_hz: float, window_s: float = MOTION_WINDOW_S) -> int:
+    """Samples per window of the motion check: ``window_s`` at ``rate_hz`` Hz, at least
+    ``MOTION_MIN_SAMPLES``."""
+    return max(MOTION_MIN_SAMPLES, round(window_s * rate_hz))
+
+
+def _white_sd(values: FloatArray) -> FloatArray:
+    """Per-column white-noise standard deviation from first differences (robust), (C,).
+
+    The difference of two white samples has variance 2σ²; slow processes (drift, bias
+    walk) barely change a difference. Falls back to the plain standard deviation of the
+    differences where more than half of them are zero (coarse quantisation)."""
+    diff = np.diff(values, axis=0)
+    robust = _robust_sd(diff)
+    plain = np.std(diff, axis=0)
+    sd: FloatArray = np.where(robust > 0, robust, plain) / math.sqrt(2.0)
+    return sd
+
+
+def _local_median(means: FloatArray) -> FloatArray:
+    """Running median of window means over ``MOTION_NEIGHBOURS`` windows, same shape."""
+    from scipy.ndimage import median_filter
+
+    size = min(MOTION_NEIGHBOURS, means.shape[0] | 1)
+    out: FloatArray = median_filter(means, size=(size, 1), mode="nearest")
+    return out
+
+
 def find_motion(log: ImuLog, *, window_s: float = MOTION_WINDOW_S) -> list[MotionSpan]:
     """Stretches of ``log`` in which the unit was not at rest.
 
-    The log is cut into windows of ``window_s``; a window moves when its mean angular
-    rate departs from the median of all window means by more than
-    max(8 robust sd, 0.2 °/s) on any axis, or when its mean specific force points away
-    from the median direction by more than max(8 robust sd, 1°). Bias drift of a resting
-    unit moves the window means slowly and little; a turn, a tilt or a knock moves them
-    far. Neighbouring moving windows are merged into one span.
+    The log is cut into windows of :func:`motion_window` samples (``window_s`` at the
+    log's rate, at least ``MOTION_MIN_SAMPLES``: 1 s at 100 Hz, 10 s at 1 Hz). A window
+    moves when, on any axis, its mean angular rate departs from the running median of
+    ``MOTION_NEIGHBOURS`` window means by more than ``MOTION_SIGMAS`` × the scatter the
+    noise allows (the larger of the robust sd of those departures and the white noise
+    σ/√W), or when the direction of its mean specific force turns away from the running
+    median direction by more than ``MOTION_SIGMAS`` × the larger of the Rayleigh scale
+    of those angles (median/√(2 ln 2)) and the white noise σ/(√W |f|), and from the
+    record's median direction likewise (a lasting tilt). Drift of a resting unit's bias
+    is part of the robust scatter; a turn, a tilt or a knock departs from it. The rule
+    has no absolute floor, so it holds for any grade of sensor and any rate. Neighbouring
+    moving windows are merged into one span. Logs shorter than four windows are not judged.
     """
-    rate = log.rate_hz
-    window = max(2, round(window_s * rate))
+    window = motion_window(log.rate_hz, window_s)
     if log.n_samples < 4 * window:
         return []
-    flags = np.zeros(log.n_samples // window, dtype=bool)
-    detail = np.zeros(flags.shape[0])
+    n_windows = log.n_samples // window
+    flags = np.zeros(n_windows, dtype=bool)
     labels: list[str] = []
+    detail: list[str] = []
+
+    def judge(means: FloatArray, white: FloatArray) -> FloatArray:
+        # a move is a transient of the rate: judged against the running median, with the
+        # robust sd of the departures (1.4826 median |departure|) as their scatter
+        dev = np.abs(means - _local_median(means))
+        allowed = np.maximum(1.4826 * np.median(dev, axis=0), white / math.sqrt(window))
+        limit = MOTION_SIGMAS * np.maximum(allowed, 1e-300)
+        excess: FloatArray = np.max(dev / limit, axis=1)
+        return excess
+
     if log.gyro is not None:
         means = _window_means(log.gyro, window)
-        dev = np.abs(means - np.median(means, axis=0))
-        limit = np.maximum(MOTION_SIGMAS * _robust_sd(means), GYRO_FLOOR_RAD_S)
-        excess = np.max(dev / limit, axis=1)
+        excess = judge(means, _white_sd(log.gyro))
+        if np.any(excess > 1.0):
+            worst = int(np.argmax(excess))
+            dev = float(np.max(np.abs(means[worst] - _local_median(means)[worst])))
+            detail.append(
+                f"angular rate off its median by {math.degrees(dev):.3g} deg/s "
+                f"({dev:.3g} {log.gyro_unit}), {excess[worst] * MOTION_SIGMAS:.3g} times the "
+                f"scatter the noise allows"
+            )
+            labels.append("angular rate")
         flags |= excess > 1.0
-        detail = np.maximum(detail, excess)
-        labels.append("angular rate")
     accel = _window_means(log.accel, window)
     norm = np.linalg.norm(accel, axis=1, keepdims=True)
     if np.all(norm > 0):
         direction = accel / norm
-        ref = np.median(direction, axis=0)
-        ref /= np.linalg.norm(ref)
-        angle = np.degrees(np.arccos(np.clip(direction @ ref, -1.0, 1.0)))
-        limit_deg = max(MOTION_SIGMAS * float(_robust_sd(angle[:, None])[0]), TILT_FLOOR_DEG)
-        flags |= angle > limit_deg
-        labels.append("gravity direction")
+        white = float(np.max(_white_sd(log.accel))) / float(np.median(norm))
+        excess = np.zeros(direction.shape[0])
+        angle = np.zeros(direction.shape[0])
+        # a tilt is a transient or a step of the direction: judged against the running
+        # median and against the record's median
+        for ref in (_local_median(direction), np.median(direction, axis=0)[None, :]):
+            ref = ref / np.linalg.norm(ref, axis=1, keepdims=True)
+            turned = np.arccos(np.clip(np.sum(direction * ref, axis=1), -1.0, 1.0))
+            # the angle from the reference is Rayleigh-distributed for a resting unit (two
+            # Gaussian tilt components): its scale is median/sqrt(2 ln 2)
+            scale = float(np.median(turned)) / math.sqrt(2.0 * math.log(2.0))
+            allowed = max(scale, white / math.sqrt(window), 1e-300)
+            ratio = turned / (MOTION_SIGMAS * allowed)
+            angle = np.where(ratio > excess, turned, angle)
+            excess = np.maximum(excess, ratio)
+        if np.any(excess > 1.0):
+            worst = int(np.argmax(excess))
+            detail.append(
+                f"specific force turned by {math.degrees(float(angle[worst])):.3g} deg, "
+                f"{excess[worst] * MOTION_SIGMAS:.3g} times the scatter the noise allows"
+            )
+            labels.append("gravity direction")
+        flags |= excess > 1.0
     if not flags.any():
         return []
     padded = np.concatenate(([False], flags, [False])).astype(np.int8)
@@ -241,6 +313,7 @@ def find_motion(log: ImuLog, *, window_s: float = MOTION_WINDOW_S) -> list[Motio
     stops = np.flatnonzero(np.diff(padded) == -1)
     spans = []
     t0 = int(log.t_ns[0])
+    what = f"{' or '.join(labels)} changed: {'; '.join(detail)}; windows of {window} samples"
     for a, b in zip(starts, stops, strict=True):
         i0, i1 = int(a) * window, min(int(b) * window, log.n_samples) - 1
         spans.append(
@@ -249,7 +322,7 @@ def find_motion(log: ImuLog, *, window_s: float = MOTION_WINDOW_S) -> list[Motio
                 end_s=(int(log.t_ns[i1]) - t0) * 1e-9,
                 start_ns=int(log.t_ns[i0]),
                 end_ns=int(log.t_ns[i1]),
-                what=f"{' or '.join(labels)} changed",
+                what=what,
             )
         )
     return spans
@@ -287,8 +360,9 @@ def load_kernels() -> None:
     adev.load_kernels()
 
 
-def check_log(log: ImuLog) -> None:
-    """Refuse a log that is saturated or not static (the message names where).
+def check_log(log: ImuLog, *, motion: bool = True) -> None:
+    """Refuse a log that is saturated or (with ``motion``) not static (the message names
+    where).
 
     Raises
     ------
@@ -313,7 +387,7 @@ def check_log(log: ImuLog) -> None:
                 f"the {axis} samples sit at the clipping level, the first at {t_s:.3f} s "
                 f"(sample {first}); clipped samples bias the Allan curve"
             )
-    spans = find_motion(log)
+    spans = find_motion(log) if motion else []
     if spans:
         listed = "; ".join(
             f"{s.start_s:.1f} s to {s.end_s:.1f} s (t_ns {s.start_ns} to {s.end_ns})"
@@ -322,7 +396,8 @@ def check_log(log: ImuLog) -> None:
         more = f" and {len(spans) - 5} more" if len(spans) > 5 else ""
         raise NoiseError(
             f"{where}the unit is not static: it moves from {listed}{more} after the first "
-            f"sample ({spans[0].what}); Allan analysis needs a unit at rest"
+            f"sample ({spans[0].what}); Allan analysis needs a unit at rest (if it was at "
+            f"rest, or the series is not an IMU channel, --assume-static skips this check)"
         )
 
 
@@ -346,15 +421,15 @@ def _axis_noise(fit: NoiseFit) -> AxisNoise:
     if gm.sigma is None:
         absent["gauss_markov"] = gm.reason or ""
     return AxisNoise(
-        white_noise_density=_round(terms["white_noise_density"].value),
-        bias_instability=_round(terms["bias_instability"].value),
-        random_walk=_round(terms["random_walk"].value),
+        white_noise_density=_full(terms["white_noise_density"].value),
+        bias_instability=_full(terms["bias_instability"].value),
+        random_walk=_full(terms["random_walk"].value),
         gauss_markov=None
         if gm.sigma is None or gm.tau_c is None
         else GaussMarkov(
-            sigma=float(f"{gm.sigma:.6g}"),
-            tau_c=float(f"{gm.tau_c:.6g}"),
-            beta=float(f"{1.0 / float(f'{gm.tau_c:.6g}'):.6g}"),
+            sigma=float(gm.sigma),
+            tau_c=float(gm.tau_c),
+            beta=1.0 / float(gm.tau_c),
         ),
         absent=absent,
     )
@@ -369,6 +444,8 @@ def analyse_log(
     max_interval_factor: float = 1.5,
     check: bool = True,
     progress: Callable[[str], None] | None = None,
+    assume_static: bool = False,
+    warnings: Sequence[str] = (),
 ) -> UnitAnalysis:
     """Allan deviation and noise terms of every axis of a static log.
 
@@ -388,6 +465,11 @@ def analyse_log(
         Refuse saturated and moving logs (:func:`check_log`).
     progress
         Called with progress lines.
+    assume_static
+        Skip the motion check (saturation is still refused): the warning goes into
+        ``notes`` and into the noise file's ``warnings``.
+    warnings
+        Further warnings for the noise file (e.g. units not checked).
 
     Returns
     -------
@@ -418,8 +500,15 @@ def analyse_log(
             f"{len(gaps)} gap(s): {len(segments)} segments pooled (longest {max(lengths)} "
             f"samples); the longest tau is set by the longest segment"
         )
+    file_warnings = list(warnings)
     if check:
-        check_log(log)
+        check_log(log, motion=not assume_static)
+        if assume_static:
+            file_warnings.append(
+                "static check skipped (--assume-static): the curve is valid only if the "
+                "unit was at rest (or the series is not an IMU channel)"
+            )
+
     intervals = np.diff(log.t_ns)
     if gaps:
         keep = np.ones(intervals.shape[0], dtype=bool)
@@ -474,6 +563,7 @@ def analyse_log(
             "duration_s": round(log.duration_s, 9),
             "segments": len(segments),
         },
+        warnings=tuple(file_warnings),
     )
     return UnitAnalysis(
         unit=log.unit,

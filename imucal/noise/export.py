@@ -116,12 +116,12 @@ def kalibr_text(analysis: UnitAnalysis, *, rostopic: str | None = None) -> str:
         "# Bias instability is not a random walk and is not written here.",
     ]
     data = {
-        "accelerometer_noise_density": float(f"{acc_n.value:.6g}"),
-        "accelerometer_random_walk": float(f"{acc_k.value:.6g}"),
-        "gyroscope_noise_density": float(f"{gyr_n.value:.6g}"),
-        "gyroscope_random_walk": float(f"{gyr_k.value:.6g}"),
+        "accelerometer_noise_density": float(acc_n.value),
+        "accelerometer_random_walk": float(acc_k.value),
+        "gyroscope_noise_density": float(gyr_n.value),
+        "gyroscope_random_walk": float(gyr_k.value),
         "rostopic": topic,
-        "update_rate": float(f"{analysis.rate_hz:.6g}"),
+        "update_rate": float(analysis.rate_hz),
     }
     units = {
         "accelerometer_noise_density": "m/s^2/sqrt(Hz)",

@@ -99,12 +99,16 @@ class UnitNoise:
         Axis name -> noise, m/s² based.
     source
         The ``source:`` mapping (path, samples, rate_hz, duration_s), if any.
+    warnings
+        What the user must know about these numbers (a check skipped, a model that does
+        not describe the curve), written as the top-level ``warnings:`` list.
     """
 
     unit: str
     gyroscope: dict[str, AxisNoise] | None
     accelerometer: dict[str, AxisNoise]
     source: dict[str, Any] | None = None
+    warnings: tuple[str, ...] = ()
 
 
 # ---------------------------------------------------------------------------- reading
@@ -175,11 +179,15 @@ def parse_noise(data: Mapping[str, Any], *, path: Path | None = None) -> UnitNoi
         raise top.error("source", "expected a mapping")
     accelerometer = _sensor(top, "accelerometer", required=True)
     assert accelerometer is not None
+    warnings = top.get("warnings") or []
+    if not isinstance(warnings, list):
+        raise top.error("warnings", "expected a list of strings")
     return UnitNoise(
         unit=unit,
         gyroscope=_sensor(top, "gyroscope", required=False),
         accelerometer=accelerometer,
         source=None if source is None else dict(source),
+        warnings=tuple(str(w) for w in warnings),
     )
 
 
@@ -271,6 +279,8 @@ def noise_to_dict(
     data: dict[str, Any] = {"schema": SCHEMA, "unit": noise.unit}
     if noise.source is not None:
         data["source"] = dict(noise.source)
+    if noise.warnings:
+        data["warnings"] = list(noise.warnings)
     for name in SENSORS:
         sensor = noise.gyroscope if name == "gyroscope" else noise.accelerometer
         if sensor is None:
