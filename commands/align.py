@@ -70,9 +70,10 @@ def _parse_body(
 @click.option(
     "--initial-rest-s",
     type=click.FloatRange(min=0, min_open=True),
-    default=10.0,
-    show_default=True,
-    help="Initial rest (Tinit) at the start of every log, s.",
+    default=None,
+    help="Initial rest (Tinit) at the start of every log, s [default: found from the data: "
+    "the samples before the first window whose variance exceeds 10x the session's static "
+    "level].",
 )
 @click.option(
     "--min-rest-s",
@@ -141,6 +142,18 @@ def _parse_body(
 )
 @force_option
 @log_layout_options
+@click.option(
+    "--assume-units",
+    is_flag=True,
+    help="Skip the check that the values fit their units (specific force at rest near "
+    "g, rates within physical limits); a warning goes to stderr and the file.",
+)
+@click.option(
+    "--keep-poor-fit",
+    is_flag=True,
+    help="Write a calibration whose residuals are far above what the noise explains "
+    "(otherwise exit 1 with the figures); the warning goes to stderr and the file.",
+)
 @handle_errors
 def align(
     logs: tuple[Path, ...],
@@ -150,7 +163,7 @@ def align(
     gravity: float | None,
     latitude: float | None,
     height: float,
-    initial_rest_s: float,
+    initial_rest_s: float | None,
     min_rest_s: float,
     window_s: float,
     min_poses: int,
@@ -161,6 +174,8 @@ def align(
     min_axis_rotation_deg: float,
     alignment_rates: bool,
     force: bool,
+    assume_units: bool,
+    keep_poor_fit: bool,
     **layout: Any,
 ) -> None:
     """Calibrate accelerometers and gyros from multi-position LOGs; A_mn between units.
@@ -172,11 +187,12 @@ def align(
     """
     from imucal.calibration.accelerometer import normal_gravity
     from imucal.calibration.files import write_calibration
-    from imucal.calibration.procedure import AlignSettings, calibrate
-    from imucal.errors import InputError
+    from imucal.calibration.procedure import AlignSettings, calibrate, poor_fits
+    from imucal.errors import CalibrationError, InputError
     from imucal.io.atomic import check_writable
     from imucal.io.logs import unit_name_from_path
     from imucal.io.readers import read_log
+    from imucal.io.validation import require_plausible_units
     from imucal.simulate.sensors import STANDARD_GRAVITY
 
     if turntable_rate is not None and turntable_angle is not None:
@@ -210,11 +226,27 @@ def align(
     )
     kwargs = read_kwargs(**layout)
     read = {}
+    file_warnings: list[str] = []
     for path, name in zip(logs, names, strict=True):
         progress(f"reading {path} ...")
         read[name] = read_log(path, unit=name, **kwargs)
+        file_warnings += require_plausible_units(
+            read[name],
+            declared_accel_unit=layout.get("accel_unit"),
+            declared_gyro_unit=layout.get("gyro_unit"),
+            assume_units=assume_units,
+        )
     progress("calibrating ...")
     result = calibrate(read, bodies, settings)
+    poor = poor_fits(result)
+    if poor and not keep_poor_fit:
+        raise CalibrationError(
+            "the calibration does not describe the data: "
+            + "; ".join(poor)
+            + ". Check the units (--accel-unit, --gyro-unit), the initial rest "
+            "(--initial-rest-s) and the poses; --keep-poor-fit writes it anyway"
+        )
+    file_warnings += [f"kept although poor (--keep-poor-fit): {p}" for p in poor]
     figures = {}
     if plot_dir is not None:
         from imucal.plots.calibration import calibration_figures
@@ -222,10 +254,12 @@ def align(
         figures = calibration_figures(result)
         for file_name in figures:
             check_writable(plot_dir / file_name, force=force)
-    for warning in result.warnings:
+    for warning in [*result.warnings, *file_warnings]:
         click.echo(f"Warning: {warning}", err=True)
     calibration = result.to_calibration_file()
     calibration.extra.update(result.provenance(dict(zip(names, logs, strict=True)), settings))
+    if file_warnings:
+        calibration.extra["warnings"] = file_warnings
     write_calibration(output, calibration, force=force)
     progress(f"wrote {output}")
     if plot_dir is not None:

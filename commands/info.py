@@ -47,6 +47,7 @@ def info(
     from imucal.errors import LogError
     from imucal.io.readers import inspect_log
     from imucal.io.summary import format_summary, summarize
+    from imucal.io.validation import require_plausible_units
 
     layout = layout_from_options(**options)
     allow_gaps = bool(options.get("allow_gaps"))
@@ -69,6 +70,15 @@ def info(
             gyro_full_scale=gyro_range,
         )
         click.echo(format_summary(summary))
+        # info summarises: values that contradict their units are reported as a
+        # warning (allan and align refuse them)
+        for warning in require_plausible_units(
+            inspection.log,
+            declared_accel_unit=options.get("accel_unit"),
+            declared_gyro_unit=options.get("gyro_unit"),
+            assume_units=True,
+        ):
+            click.echo(f"Warning: {warning}", err=True)
         if inspection.gap_error is not None and not allow_gaps:
             click.echo(f"Error: {inspection.gap_error}", err=True)
             failed += 1

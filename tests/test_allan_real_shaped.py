@@ -77,7 +77,7 @@ def test_series_curve_written_at_full_precision(tmp_path: Path, cli_runner) -> N
     assert isinstance(n, float) and len(repr(n).replace("0.", "").lstrip("0")) > 7
     # both skipped checks are said, in the file and on stderr
     warnings = " ".join(data["warnings"])
-    assert "--assume-static" in warnings and "--assume-units" in warnings
+    assert "--assume-static" in warnings and "units not checked" in warnings
     assert "static check skipped" in result.stderr
 
 

@@ -50,6 +50,7 @@ from imucal.calibration.static import (
     check_initial_rest,
     check_pose_spread,
     detect_static,
+    find_initial_rest,
     rolling_variance_norm,
     static_runs,
 )
@@ -80,7 +81,9 @@ class AlignSettings:
     gravity_m_s2
         Local gravity magnitude, m/s².
     initial_rest_s
-        Length of the initial rest Tinit, s.
+        Length of the initial rest Tinit, s; ``None`` (default): found from the data
+        (:func:`imucal.calibration.static.find_initial_rest`, the shortest over a body's
+        units).
     window_s
         Length of the detector's centred variance window, s.
     min_rest_s
@@ -107,7 +110,7 @@ class AlignSettings:
     """
 
     gravity_m_s2: float = STANDARD_GRAVITY
-    initial_rest_s: float = 10.0
+    initial_rest_s: float | None = None
     window_s: float = 1.0
     min_rest_s: float = 2.0
     thresholds: tuple[float, ...] = (2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0, 10.0)
@@ -180,6 +183,13 @@ class BodyResult:
         Further unit -> its A_mn relative to the reference unit.
     raw_accel
         Unit -> shape (K, 3) raw accelerometer samples on the common timeline (for plots).
+    initial_rest_s
+        The initial rest used, s (given, or found from the data).
+    gyro_noise_rad_s
+        Unit -> norm of the gyroscope's per-axis standard deviation over the initial
+        rest, converted to rad/s with the gain the poses alone give (net gravity-direction
+        change over the raw rotation path of the moves), so that it does not depend on
+        the units declared nor on the gyro fit (units with a gyroscope).
     """
 
     name: str
@@ -190,6 +200,8 @@ class BodyResult:
     sweep: dict[float, tuple[int, float]]
     alignments: dict[str, AlignmentFit]
     raw_accel: dict[str, FloatArray]
+    initial_rest_s: float = 0.0
+    gyro_noise_rad_s: dict[str, float] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -264,11 +276,15 @@ class AlignResult:
             source["bodies"] = {body: list(units) for body, units in bodies.items()}
         source.update(
             gravity_m_s2=settings.gravity_m_s2,
-            initial_rest_s=settings.initial_rest_s,
+            initial_rest_s=settings.initial_rest_s
+            if settings.initial_rest_s is not None
+            else min((b.initial_rest_s for b in self.bodies), default=0.0),
+            initial_rest_found=settings.initial_rest_s is None,
             min_rest_s=settings.min_rest_s,
         )
         static_poses = {
             body.name: {
+                "initial_rest_s": body.initial_rest_s,
                 "count": len(body.intervals),
                 "threshold_k": body.threshold,
                 "sweep": [
@@ -450,9 +466,17 @@ def calibrate_body(
     rests: dict[str, InitialRest] = {}
     norms: list[FloatArray] = []
     refs: list[float] = []
+    rest_s = settings.initial_rest_s
+    if rest_s is None:
+        rest_s = min(
+            find_initial_rest(
+                t_ns, body.accel[unit], body.gyro[unit], window_s=settings.window_s, unit=unit
+            )
+            for unit in body.units
+        )
     for unit in body.units:
         gyro = body.gyro[unit]
-        rest = check_initial_rest(t_ns, body.accel[unit], gyro, settings.initial_rest_s, unit=unit)
+        rest = check_initial_rest(t_ns, body.accel[unit], gyro, rest_s, unit=unit)
         rests[unit] = rest
         norms.append(rolling_variance_norm(body.accel[unit], half_window))
         refs.append(rest.reference_variance_norm)
@@ -664,6 +688,12 @@ def calibrate_body(
         sweep=sweep,
         alignments=alignments,
         raw_accel=body.accel,
+        initial_rest_s=rest_s,
+        gyro_noise_rad_s={
+            u: _gyro_noise_rad_s(t_ns, g, rests[u].n_samples, intervals, fits[u].directions)
+            for u in body.units
+            if (g := body.gyro[u]) is not None
+        },
     )
     return result, results, warnings
 
@@ -813,6 +843,98 @@ def _check_saturation(
                 f"{miss[pose] / fit.gravity_m_s2 * 1e3:.1f} mg when fitted without it; use a "
                 "larger range or leave that pose out"
             )
+
+
+def _gyro_noise_rad_s(
+    t_ns: IntArray,
+    gyro: FloatArray,
+    n_rest: int,
+    intervals: list[StaticInterval],
+    directions: FloatArray,
+) -> float:
+    """Rest noise of a gyroscope in rad/s whatever its raw unit (see ``BodyResult``)."""
+    raw = np.asarray(gyro, dtype=np.float64)
+    bias = raw[:n_rest].mean(axis=0)
+    sd = float(np.linalg.norm(raw[:n_rest].std(axis=0)))
+    dt = np.diff(t_ns) * 1e-9
+    net = 0.0
+    path = 0.0
+    for p, (a, b) in enumerate(itertools.pairwise(intervals)):
+        seg = slice(a.stop - 1, b.start)
+        path += float(np.sum(np.linalg.norm(raw[seg] - bias, axis=1) * dt[seg]))
+        cos = float(np.clip(directions[p] @ directions[p + 1], -1.0, 1.0))
+        net += math.acos(cos)
+    return sd * net / path if path > 0 else float("nan")
+
+
+#: A calibration is poor when its residual exceeds this many times what the noise of
+#: the poses (accelerometer) or of the rates and the poses (gyroscope) explains ...
+POOR_FIT_FACTOR = 10.0
+#: ... and this absolute level (real sessions show model and drift errors well above the
+#: white-noise level: imu_tk-class results are 0.1 mg and 0.5 deg per move).
+POOR_ACCEL_FLOOR_MG = 5.0
+POOR_GYRO_FLOOR_DEG = 2.0
+
+
+def poor_fits(result: AlignResult) -> list[str]:
+    """Units whose residuals are far above what their noise explains, with the figures.
+
+    Accelerometer: the RMS of ``g − |calibrated|`` over the poses against the noise of a
+    pose mean, ‖σ_rest‖·scale/√n (n the median pose length in samples). Gyroscope (moves
+    mode): the RMS gravity-direction miss per move against the angle random walk of
+    the rest noise over a median move, ‖σ_rest‖·√(τ0·T_move) (σ_rest in rad/s by the gain
+    the poses give, see ``BodyResult.gyro_noise_rad_s``), and the two poses' direction
+    noise. A unit is poor when the residual exceeds ``POOR_FIT_FACTOR`` times
+    that and ``POOR_ACCEL_FLOOR_MG`` / ``POOR_GYRO_FLOOR_DEG``.
+
+    Returns
+    -------
+    list of str
+        One sentence per poor sensor (empty when all are explained).
+    """
+    problems = []
+    g = result.gravity_m_s2
+    for body in result.bodies:
+        lengths = [iv.n_samples for iv in body.intervals]
+        n_pose = float(np.median(lengths)) if lengths else 1.0
+        dt = float(np.median(np.diff(body.t_ns))) * 1e-9
+        moves = [b.start - a.stop for a, b in itertools.pairwise(body.intervals)]
+        t_move = float(np.median(moves)) * dt if moves else 0.0
+        for unit in body.units:
+            r = result.units[unit]
+            fit = r.accel
+            noise = float(np.linalg.norm(r.initial_rest.accel_noise))
+            noise = max(noise, r.initial_rest.quantum / math.sqrt(12.0))
+            pose_noise = noise * float(np.mean(fit.scale)) / math.sqrt(n_pose)
+            explained = max(pose_noise, 1e-12)
+            residual = fit.residual_rms_m_s2
+            if residual > max(POOR_FIT_FACTOR * explained, POOR_ACCEL_FLOOR_MG * 1e-3 * g):
+                problems.append(
+                    f"{unit}: accelerometer residual RMS {residual / g * 1e3:.3g} mg over "
+                    f"{fit.pose_residual_m_s2.size} poses, {residual / explained:.3g} times "
+                    f"the {explained / g * 1e3:.3g} mg that the noise of a pose mean explains"
+                )
+            gyro = r.gyro
+            if gyro is None or gyro.mode != "moves" or gyro.correction.residual_rms is None:
+                continue
+            rate_sd = body.gyro_noise_rad_s.get(unit)
+            if rate_sd is None:
+                continue
+            walk = rate_sd * math.sqrt(dt * t_move)
+            direction = math.sqrt(2.0) * pose_noise / g
+            explained_rad = max(math.hypot(walk, direction), 1e-12)
+            residual_rad = float(gyro.correction.residual_rms)
+            if residual_rad > max(
+                POOR_FIT_FACTOR * explained_rad, math.radians(POOR_GYRO_FLOOR_DEG)
+            ):
+                problems.append(
+                    f"{unit}: gyroscope residual RMS {math.degrees(residual_rad):.3g} deg per "
+                    f"move over {gyro.move_residual_deg.size} moves, "
+                    f"{residual_rad / explained_rad:.3g} times the "
+                    f"{math.degrees(explained_rad):.3g} deg that the rate and pose noise "
+                    "explain"
+                )
+    return problems
 
 
 def calibrate(

@@ -338,3 +338,82 @@ def check_pose_spread(
             f"{unit}: only {count} static poses; {recommended_poses} or more are recommended"
         )
     return warnings
+
+
+#: A sample belongs to the initial rest while the variance norm of its window stays
+#: below this many times the session's static level (the 25th percentile of the
+#: window variance norms: a multi-position session rests most of the time).
+REST_FACTOR = 10.0
+#: Percentile of the window variance norms taken as the session's static level.
+REST_PERCENTILE = 25.0
+
+
+def find_initial_rest(
+    t_ns: IntArray,
+    accel: FloatArray,
+    gyro: FloatArray | None,
+    *,
+    window_s: float = 1.0,
+    unit: str,
+) -> float:
+    """Length of the initial rest Tinit, found from the data, s.
+
+    The rolling variance norm of a centred window (:func:`rolling_variance_norm`) of
+    the accelerometer, and of the gyroscope when there is one, is compared with the
+    session's static level (its ``REST_PERCENTILE`` percentile, floored at the ADC step
+    q as q²/8 per axis); the rest lasts from the first sample to the last sample before
+    the first window that exceeds ``REST_FACTOR`` times that level. A window centred
+    half a window before a move already sees it, so the rest found ends about half a
+    window before the move (conservative).
+
+    Parameters
+    ----------
+    t_ns
+        Shape (N,), timestamps, ns.
+    accel, gyro
+        Shape (N, 3), raw samples (any unit), gyro ``None`` for accelerometer-only units.
+    window_s
+        Length of the variance window, s.
+    unit
+        Unit name for the messages.
+
+    Returns
+    -------
+    float
+        Duration of the initial rest, s.
+
+    Raises
+    ------
+    CalibrationError
+        The log does not start with a rest of at least two seconds.
+    """
+    t = np.asarray(t_ns, dtype=np.int64)
+    if t.shape[0] < 20:
+        raise CalibrationError(f"{unit}: too few samples to find an initial rest")
+    dt = float(np.median(np.diff(t))) * 1e-9
+    half = max(2, round(0.5 * window_s / dt))
+    quiet = np.ones(t.shape[0], dtype=bool)
+    for values in (accel, gyro):
+        if values is None:
+            continue
+        v = np.asarray(values, dtype=np.float64)
+        norm = rolling_variance_norm(v, half)
+        steps = np.abs(np.diff(v[: min(v.shape[0], 20 * half)], axis=0))
+        quantum = float(steps[steps > 0].min()) if np.any(steps > 0) else 0.0
+        level = max(
+            float(np.percentile(norm, REST_PERCENTILE)),
+            math.sqrt(3.0) * quantum**2 / 8.0,
+            1e-30,
+        )
+        quiet &= norm < REST_FACTOR * level
+    moving = np.flatnonzero(~quiet)
+    end = int(moving[0]) if moving.size else t.shape[0]
+    rest_s = (int(t[max(end - 1, 0)]) - int(t[0])) * 1e-9
+    if rest_s < 2.0:
+        raise CalibrationError(
+            f"{unit}: no initial rest found: the unit moves {rest_s:.2f} s after the first "
+            "sample (the variance of a window rises above "
+            f"{REST_FACTOR:g} x the session's static level); a multi-position log must "
+            "start at rest (give its length with --initial-rest-s if the detector is wrong)"
+        )
+    return rest_s

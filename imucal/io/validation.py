@@ -319,11 +319,12 @@ class UnitCheck:
     Attributes
     ----------
     specific_force_at_rest
-        Median norm of the accelerometer's mean over the quietest windows, in the
-        units the values are held in (m/s² after conversion, or counts); ``nan`` when
-        the log is too short.
+        Norm of the accelerometer's mean over the quietest windows, the one nearest g,
+        in the units the values are held in (m/s² after conversion, or counts); ``nan``
+        when the log is empty.
     rate_at_rest
-        The same for the gyroscope's mean rate (rad/s or counts); ``None`` without one.
+        The lowest norm of the gyroscope's mean rate over those windows (rad/s or
+        counts); ``None`` without a gyroscope.
     rate_p999
         99.9th percentile of the gyroscope rate norm over the whole log; ``None``
         without a gyroscope.
@@ -346,7 +347,8 @@ class UnitCheck:
 def _quiet_means(
     accel: FloatArray, gyro: FloatArray | None, window: int
 ) -> tuple[FloatArray, FloatArray | None]:
-    """Window means of the quietest windows (lowest accelerometer + gyro variance)."""
+    """Window means of the quietest windows (lowest accelerometer + gyro variance), shapes
+    (Q, 3); windows held flat at an axis' extreme (clipping) are not taken for rest."""
     n = (accel.shape[0] // window) * window
     a = np.asarray(accel[:n], dtype=np.float64).reshape(-1, window, 3)
     score = np.linalg.norm(a.var(axis=1), axis=1) / max(float(np.median(np.abs(a))), 1e-300)
@@ -355,7 +357,21 @@ def _quiet_means(
         g = np.asarray(gyro[:n], dtype=np.float64).reshape(-1, window, 3)
         g_score = np.linalg.norm(g.var(axis=1), axis=1)
         score = score + g_score / max(float(np.median(g_score)), 1e-300) * float(np.median(score))
-    count = max(1, round(UNIT_QUIET_FRACTION * a.shape[0]))
+    # a window touching an axis' clipping level (an extreme value that repeats) is not
+    # at rest, however flat it is
+    for values in (a, g):
+        if values is None:
+            continue
+        flat = values.reshape(-1, 3)
+        touches = np.zeros(values.shape[0], dtype=bool)
+        for axis in range(3):
+            for level in (flat[:, axis].max(), flat[:, axis].min()):
+                at = values[:, :, axis] == level
+                if int(np.count_nonzero(at)) >= 3:
+                    touches |= np.any(at, axis=1)
+        if not np.all(touches):
+            score = np.where(touches, np.inf, score)
+    count = max(1, round(UNIT_QUIET_FRACTION * int(np.count_nonzero(np.isfinite(score)))))
     quiet = np.argsort(score, kind="stable")[:count]
     return a[quiet].mean(axis=1), None if g is None else g[quiet].mean(axis=1)
 
@@ -374,9 +390,9 @@ def check_units(
 
     Units are judged from the values as held (after the reader's conversions):
 
-    - accelerometer in m/s²: the median norm of the mean specific force over the
-      quietest tenth of half-second windows (at least ``UNIT_WINDOW_MIN_SAMPLES``
-      samples) must lie within ``GRAVITY_TOLERANCE`` of g. This holds at rest and, for
+    - accelerometer in m/s²: the norm of the mean specific force over the quietest
+      tenth of half-second windows (at least ``UNIT_WINDOW_MIN_SAMPLES`` samples; the
+      window nearest g) must lie within ``GRAVITY_TOLERANCE`` of g. This holds at rest and, for
       a unit on a moving mechanism, in its quietest moments too (the accelerations of a
       linkage are well below g most of the time). About 1 means g given as m/s²; tens
       to thousands means raw counts (or mg);
@@ -412,13 +428,17 @@ def check_units(
     if accel.shape[0] == 0:
         return UnitCheck(float("nan"), None, None, ())
     a_means, g_means = _quiet_means(accel, gyro, window)
-    f_rest = float(np.median(np.linalg.norm(a_means, axis=1)))
+    # of the quiet windows, the one whose specific force is nearest g (and the lowest
+    # rate): a unit that moves all the time still passes near rest now and then, while
+    # a wrong unit is wrong in every window
+    norms = np.linalg.norm(a_means, axis=1)
+    f_rest = float(norms[np.argmin(np.abs(norms - GRAVITY_M_S2))])
     problems: list[str] = []
     gyro_counts_too = False
     rate_rest: float | None = None
     p999: float | None = None
     if gyro is not None and g_means is not None:
-        rate_rest = float(np.median(np.linalg.norm(g_means, axis=1)))
+        rate_rest = float(np.min(np.linalg.norm(g_means, axis=1)))
         p999 = float(np.percentile(np.linalg.norm(gyro, axis=1), 99.9))
     if gyro is not None and gyro_unit == "rad/s" and rate_rest is not None and p999 is not None:
         as_declared = "rad/s" if declared_gyro != "deg/s" else "rad/s (converted from deg/s)"
