@@ -187,8 +187,9 @@ def allan(
             analysis.noise,
             extras=analysis.extras(),
             header="Written by imucal allan. Continuous-time densities; bias_instability B "
-            "is the IEEE-952 coefficient\n(Allan deviation floor = 0.664 B); null terms "
-            "are not supported by the data (see absent).",
+            "is the IEEE-952 coefficient\n(Allan deviation floor = 0.664 B); null terms: see "
+            "absent (ruled out, with upper_bound, when the\nmodel describes the curve; not "
+            "identified when it does not: fit.adequate, fit.failing_tau_s).",
             force=force,
         )
         progress(f"wrote {yaml_path}")

@@ -34,10 +34,10 @@ REST_S = 20.0
 
 @pytest.fixture(scope="module")
 def counts_session(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """A 12-bit counts session whose header claims SI units (as a converted Xsens file)."""
+    """A 16-bit counts session whose header claims SI units (as a converted Xsens file)."""
     folder = tmp_path_factory.mktemp("counts")
     config = MultiposConfig(
-        poses=24, seed=7, initial_rest_s=REST_S, pose_s=4.0, move_s=2.5, adc_bits=12
+        poses=24, seed=7, initial_rest_s=REST_S, pose_s=4.0, move_s=2.5, adc_bits=16
     )
     write_multipos(simulate_multipos(config), folder, force=True)
     for unit in ("imu0", "imu1"):

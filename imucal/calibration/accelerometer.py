@@ -288,7 +288,11 @@ def fit_accelerometer(
     dof = max(x.shape[0] - 9, 1)
     s2 = float(residual @ residual) / dof
     jtj = jac.T @ jac
-    if np.linalg.cond(jtj) > 1e14:
+    # identifiability judged on unit-norm columns: bias (counts ~1e4) and scale (~1e-3
+    # m/s² per count) differ by many decades in raw counts without being degenerate
+    norms = np.linalg.norm(jac, axis=0)
+    scaled = jac / np.where(norms > 0, norms, 1.0)
+    if np.linalg.cond(scaled.T @ scaled) > 1e14:
         raise CalibrationError(
             f"{unit}: accelerometer fit is singular: the poses do not determine all 9 "
             "parameters (add poses with every axis up and down)"

@@ -136,6 +136,41 @@ def _full(value: float | None) -> float | None:
     return None if value is None else float(value)
 
 
+def _fit_keys(fit: NoiseFit) -> dict[str, Any]:
+    out: dict[str, Any] = {"chi2": _full(fit.chi2), "dof": fit.dof}
+    a = fit.adequacy
+    if a is not None:
+        out.update(
+            chi2_per_dof=a.chi2_per_dof,
+            inside_1sigma=a.inside_1sigma,
+            inside_3sigma=a.inside_3sigma,
+            within_10_percent=a.within_10_percent,
+            failing_tau_s=list(a.failing_tau_s),
+            adequate=a.adequate,
+            criterion="adequate when the model lies inside the curve's 3-sigma interval "
+            "(exact chi-square tail of each estimate) at all but 10 % of the taus",
+        )
+    return out
+
+
+def inadequate_axes(sensors: dict[str, SensorAnalysis]) -> list[str]:
+    """One warning per axis whose model does not describe its curve, with the taus."""
+    out = []
+    for name, analysis in sensors.items():
+        for axis in AXES:
+            a = analysis.fits[axis].adequacy
+            if a is not None and not a.adequate:
+                taus = ", ".join(f"{t:.4g}" for t in a.failing_tau_s)
+                out.append(
+                    f"{name} {axis}: the noise model does not describe the Allan curve: "
+                    f"outside its 3-sigma interval at tau {taus} s "
+                    f"({100 * (1 - a.inside_3sigma):.0f} % of the taus; chi2/dof "
+                    f"{a.chi2_per_dof:.3g}); absent terms there are not identified, not "
+                    "ruled out"
+                )
+    return out
+
+
 def axis_extras(fit: NoiseFit, allan: AllanResult, channel: int) -> dict[str, Any]:
     """The extra YAML keys of one axis (see :meth:`UnitAnalysis.extras`)."""
     terms = fit.terms
@@ -150,7 +185,23 @@ def axis_extras(fit: NoiseFit, allan: AllanResult, channel: int) -> dict[str, An
         else {"sigma": _full(gm.sigma_sigma), "tau_c": _full(gm.tau_c_sigma)}
     )
     tangent = fit.tangent
+    more = [
+        {
+            "sigma": _full(g.sigma),
+            "tau_c": _full(g.tau_c),
+            "beta": None if g.tau_c is None else 1.0 / g.tau_c,
+            "sigma_uncertainty": _full(g.sigma_sigma),
+            "tau_c_uncertainty": _full(g.tau_c_sigma),
+        }
+        for g in fit.more_gauss_markov
+    ]
+    extra: dict[str, Any] = {}
+    if more:
+        extra["gauss_markov_more"] = more
+    if fit.bounds:
+        extra["upper_bound"] = {name: _full(value) for name, value in fit.bounds.items()}
     return {
+        **extra,
         "quantization": _full(terms["quantization"].value),
         "rate_ramp": _full(terms["rate_ramp"].value),
         "uncertainty": {
@@ -171,7 +222,7 @@ def axis_extras(fit: NoiseFit, allan: AllanResult, channel: int) -> dict[str, An
                 "tau_c": _full(tangent.gauss_markov_tau_c),
             },
         },
-        "fit": {"chi2": _full(fit.chi2), "dof": fit.dof},
+        "fit": _fit_keys(fit),
         "allan": {
             "tau_s": [_full(float(v)) for v in allan.tau_s],
             "adev": [_full(float(v)) for v in allan.adev[:, channel]],
@@ -550,6 +601,7 @@ def analyse_log(
             allan=allan,
             fits=fits,
         )
+    file_warnings += inadequate_axes(sensors)
     noise = UnitNoise(
         unit=log.unit,
         gyroscope=None

@@ -44,7 +44,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import numpy.typing as npt
 from scipy.optimize import least_squares, nnls
-from scipy.special import digamma, polygamma
+from scipy.special import chdtr, chdtrc, chdtri, digamma, polygamma
 
 from imucal.errors import NoiseError
 
@@ -63,13 +63,18 @@ KEEP_DCHI2 = {1: 9.0, 2: 11.83}
 #: uncertainties against the spread of many runs); denser tau grids multiply it by the
 #: points per octave. Δχ² is divided by it and the covariance multiplied by it.
 CORRELATION_FACTOR = 3.0
+SELECTION_CORRELATION = 1.0
 #: A term whose share of the model AVAR stays below this at every tau is dropped.
 MIN_SHARE = 0.05
 
 #: A term tried only once another is in the model: a ramp shows beyond a random walk,
 #: quantization below white noise (otherwise a ramp would stand in for a random walk on
 #: the few long-tau points where they compete).
-PREREQUISITE = {"rate_ramp": "random_walk", "quantization": "white_noise_density"}
+PREREQUISITE = {
+    "rate_ramp": "random_walk",
+    "quantization": "white_noise_density",
+    "gauss_markov_2": "gauss_markov",
+}
 
 IEEE_TERMS = (
     "quantization",
@@ -78,7 +83,14 @@ IEEE_TERMS = (
     "random_walk",
     "rate_ramp",
 )
-ALL_TERMS = (*IEEE_TERMS, "gauss_markov")
+#: Gauss-Markov processes, in order of increasing correlation time (a second one enters
+#: only on top of the first, with a longer τc).
+GM_TERMS = ("gauss_markov", "gauss_markov_2")
+ALL_TERMS = (*IEEE_TERMS, *GM_TERMS)
+#: Adequacy: a tau fails when the model lies outside the curve's 3σ interval there
+#: (the estimate's exact χ²_ν tail probability given the model below 0.135 %, one-sided);
+#: the model is adequate when at most ADEQUACY_FAIL_FRACTION of the taus fail.
+ADEQUACY_FAIL_FRACTION = 0.1
 
 
 # ---------------------------------------------------------------- analytic Allan variances
@@ -213,6 +225,35 @@ class TangentReadings:
 
 
 @dataclass(frozen=True)
+class Adequacy:
+    """How well the fitted model describes the measured curve.
+
+    Attributes
+    ----------
+    chi2_per_dof
+        χ²/dof of the bias-corrected log misfit (1 for a model that explains the curve
+        to its scatter; neighbouring octave points are correlated, so values up to a few
+        are still consistent).
+    inside_1sigma, inside_3sigma
+        Fractions of the taus where the model lies inside the curve's 68.3 % and 99.73 %
+        intervals (about 0.68 and 1.0 for an exact model).
+    within_10_percent
+        Fraction of the taus where the model's deviation is within 10 % of the curve.
+    failing_tau_s
+        Taus where the model lies outside the 3σ interval, s.
+    adequate
+        At most ``ADEQUACY_FAIL_FRACTION`` of the taus fail.
+    """
+
+    chi2_per_dof: float
+    inside_1sigma: float
+    inside_3sigma: float
+    within_10_percent: float
+    failing_tau_s: tuple[float, ...]
+    adequate: bool
+
+
+@dataclass(frozen=True)
 class NoiseFit:
     """Noise terms of one axis.
 
@@ -230,6 +271,13 @@ class NoiseFit:
         Misfit of the final model and its degrees of freedom.
     notes
         Human-readable remarks (e.g. why a term was dropped).
+    adequacy
+        How well the model describes the curve (:class:`Adequacy`).
+    more_gauss_markov
+        Further Gauss-Markov processes (longer τc) beyond ``gauss_markov``.
+    bounds
+        Absent IEEE term -> the largest coefficient the curve allows: the value at which
+        the term alone would exceed the curve's 3σ upper bound at some tau.
     """
 
     terms: dict[str, TermEstimate]
@@ -239,6 +287,15 @@ class NoiseFit:
     chi2: float
     dof: int
     notes: tuple[str, ...] = field(default=())
+    adequacy: Adequacy | None = None
+    more_gauss_markov: tuple[GaussMarkovEstimate, ...] = field(default=())
+    bounds: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def all_gauss_markov(self) -> tuple[GaussMarkovEstimate, ...]:
+        """Every Gauss-Markov process present (the main one first)."""
+        main = () if self.gauss_markov.sigma is None else (self.gauss_markov,)
+        return main + tuple(g for g in self.more_gauss_markov if g.sigma is not None)
 
     def term_avar(self, tau_s: FloatArray) -> dict[str, FloatArray]:
         """AVAR of each present term at ``tau_s``, unit² (same shape)."""
@@ -247,9 +304,12 @@ class NoiseFit:
         for name, term in self.terms.items():
             if term.value is not None:
                 out[name] = term.value**2 * ieee_shape(name, tau)
-        gm = self.gauss_markov
-        if gm.sigma is not None and gm.tau_c is not None:
-            out["gauss_markov"] = gauss_markov_avar_discrete(tau, gm.sigma, gm.tau_c, self.dt_s)
+        total = np.zeros_like(tau)
+        for gm in self.all_gauss_markov:
+            if gm.sigma is not None and gm.tau_c is not None:
+                total = total + gauss_markov_avar_discrete(tau, gm.sigma, gm.tau_c, self.dt_s)
+        if self.all_gauss_markov:
+            out["gauss_markov"] = total  # all Gauss-Markov processes together
         return out
 
     def model_avar(self, tau_s: FloatArray) -> FloatArray:
@@ -288,29 +348,44 @@ class _Problem:
     scale: FloatArray  # standard deviation of log AVAR
     dt_s: float
     tau_c_bounds: tuple[float, float]
+    avar: FloatArray  # the estimates themselves, unit²
+    edf: FloatArray  # their degrees of freedom
 
-    def columns(self, names: Sequence[str], tau_c: float | None) -> FloatArray:
+    def columns(self, names: Sequence[str], tau_c: float | Sequence[float] | None) -> FloatArray:
+        """AVAR per unit squared coefficient of each term, shape (T, len(names)); the
+        Gauss-Markov terms take the correlation times ``tau_c`` in order."""
+        if tau_c is None:
+            tcs: list[float] = []
+        elif isinstance(tau_c, (int, float)):
+            tcs = [float(tau_c)]
+        else:
+            tcs = [float(t) for t in tau_c]
         cols = []
+        k = 0
         for name in names:
-            if name == "gauss_markov":
-                assert tau_c is not None
-                cols.append(gauss_markov_avar_discrete(self.tau, 1.0, tau_c, self.dt_s))
+            if name in GM_TERMS:
+                cols.append(gauss_markov_avar_discrete(self.tau, 1.0, tcs[k], self.dt_s))
+                k += 1
             else:
                 cols.append(ieee_shape(name, self.tau))
         return np.column_stack(cols) if cols else np.zeros((self.tau.size, 0))
 
     def model(self, names: Sequence[str], theta: FloatArray) -> FloatArray:
         coef = np.exp(theta[: len(names)])
-        tau_c = math.exp(theta[len(names)]) if "gauss_markov" in names else None
-        return np.asarray(self.columns(names, tau_c) @ coef)
+        tau_cs = [float(v) for v in np.exp(theta[len(names) :])]
+        return np.asarray(self.columns(names, tau_cs) @ coef)
 
     def residual(self, names: Sequence[str], theta: FloatArray) -> FloatArray:
         model = np.maximum(self.model(names, theta), 1e-300)
         return np.asarray((np.log(model) - self.target) / self.scale)
 
 
+def _n_gm(names: Sequence[str]) -> int:
+    return sum(1 for n in names if n in GM_TERMS)
+
+
 def _linear_start(
-    problem: _Problem, names: Sequence[str], tau_c: float | None
+    problem: _Problem, names: Sequence[str], tau_c: Sequence[float] | None
 ) -> tuple[FloatArray, float]:
     """NNLS in relative error for fixed τc: coefficients (squared) and its χ²."""
     a = problem.columns(names, tau_c)
@@ -331,35 +406,44 @@ def _linear_start(
     return coef, chi2
 
 
+def _tau_c_grid(problem: _Problem, n_gm: int) -> list[tuple[float, ...]]:
+    """Start values of the correlation times: a log grid, increasing for several."""
+    if n_gm == 0:
+        return [()]
+    if n_gm == 1:
+        return [(float(t),) for t in np.geomspace(*problem.tau_c_bounds, 25)]
+    grid = np.geomspace(*problem.tau_c_bounds, 12)
+    return [(float(a), float(b)) for i, a in enumerate(grid) for b in grid[i + 2 :]]
+
+
 def _fit(
     problem: _Problem, names: Sequence[str], start: dict[str, float] | None = None
 ) -> tuple[FloatArray, float, FloatArray]:
-    """Fit the active ``names``; returns θ (log coef², then log τc), χ², Jacobian."""
+    """Fit the active ``names``; returns θ (log coef², then log τc of each Gauss-Markov
+    term in order), χ², Jacobian."""
     names = list(names)
-    has_gm = "gauss_markov" in names
+    gm_names = [n for n in names if n in GM_TERMS]
     floor = float(np.exp(problem.target).min()) * 1e-6
     if start is None:
-        grid = np.geomspace(*problem.tau_c_bounds, 25) if has_gm else np.array([float("nan")])
-        best: tuple[float, FloatArray, float] | None = None
-        for tau_c in grid:
-            coef, chi2 = _linear_start(problem, names, None if not has_gm else float(tau_c))
+        best: tuple[float, FloatArray, tuple[float, ...]] | None = None
+        for tau_cs in _tau_c_grid(problem, len(gm_names)):
+            coef, chi2 = _linear_start(problem, names, tau_cs)
             if best is None or chi2 < best[0]:
-                best = (chi2, coef, float(tau_c))
+                best = (chi2, coef, tau_cs)
         assert best is not None
         _, coef, tau_c0 = best
         start = {}
-        for name, c in zip(names, coef, strict=True):
-            shape_max = float(problem.columns([name], tau_c0 if has_gm else None).max())
-            start[name] = max(float(c), floor / shape_max)
-        if has_gm:
-            start["tau_c"] = tau_c0
+        for name, c, col in zip(names, coef, problem.columns(names, tau_c0).T, strict=True):
+            start[name] = max(float(c), floor / float(col.max()))
+        for name, tc in zip(gm_names, tau_c0, strict=True):
+            start[f"tau_c:{name}"] = tc
     # each squared coefficient between "1e-12 of the smallest variance" and "1e3 times the
     # largest one" wherever the term peaks: keeps exp() finite without constraining fits
     v_min, v_max = float(np.exp(problem.target).min()), float(np.exp(problem.target).max())
-    tau_c_ref = start.get("tau_c", math.sqrt(problem.tau_c_bounds[0] * problem.tau_c_bounds[1]))
+    mid = math.sqrt(problem.tau_c_bounds[0] * problem.tau_c_bounds[1])
+    ref_tcs = [start.get(f"tau_c:{n}", mid) for n in gm_names]
     lower, upper, theta0 = [], [], []
-    for name in names:
-        col = problem.columns([name], tau_c_ref if name == "gauss_markov" else None)[:, 0]
+    for name, col in zip(names, problem.columns(names, ref_tcs).T, strict=True):
         lo_t = math.log(v_min * 1e-12 / float(col.max()))
         hi_t = math.log(v_max * 1e3 / float(col.max()))
         lower.append(lo_t)
@@ -367,9 +451,9 @@ def _fit(
         value = start[name]
         guess = math.log(value) if value > 0 and math.isfinite(value) else lo_t + 1.0
         theta0.append(min(max(guess, lo_t + 1e-6), hi_t - 1e-6))
-    if has_gm:
-        lo, hi = problem.tau_c_bounds
-        theta0.append(math.log(min(max(start["tau_c"], lo * 1.0001), hi * 0.9999)))
+    lo, hi = problem.tau_c_bounds
+    for tc in ref_tcs:
+        theta0.append(math.log(min(max(tc, lo * 1.0001), hi * 0.9999)))
         lower.append(math.log(lo))
         upper.append(math.log(hi))
     lower_a, upper_a = np.array(lower), np.array(upper)
@@ -387,52 +471,106 @@ def _fit(
 
 def _theta_dict(names: Sequence[str], theta: FloatArray) -> dict[str, float]:
     out = {n: math.exp(t) for n, t in zip(names, theta[: len(names)], strict=True)}
-    if "gauss_markov" in names:
-        out["tau_c"] = math.exp(theta[len(names)])
+    gm_names = [n for n in names if n in GM_TERMS]
+    for name, t in zip(gm_names, theta[len(names) :], strict=True):
+        out[f"tau_c:{name}"] = math.exp(t)
     return out
 
 
 def _start_without(current: dict[str, float], rest: Sequence[str]) -> dict[str, float]:
     start = {n: current[n] for n in rest}
-    if "gauss_markov" in rest:
-        start["tau_c"] = current["tau_c"]
+    for name in rest:
+        if name in GM_TERMS:
+            start[f"tau_c:{name}"] = current[f"tau_c:{name}"]
     return start
 
 
-def _gm_at_edge(problem: _Problem, tau_c: float) -> bool:
+def _gm_at_edge(problem: _Problem, names: Sequence[str], theta: FloatArray) -> str | None:
+    """The first Gauss-Markov term whose τc sits at the edge of what the taus show (or
+    whose τc is not above the previous one's), else ``None``."""
     lo, hi = problem.tau_c_bounds
-    return tau_c <= lo * 1.001 or tau_c >= hi * 0.999
+    gm_names = [n for n in names if n in GM_TERMS]
+    previous = 0.0
+    for name, t in zip(gm_names, theta[len(names) :], strict=True):
+        tau_c = math.exp(t)
+        if tau_c <= lo * 1.001 or tau_c >= hi * 0.999 or tau_c <= previous * 1.5:
+            return name
+        previous = tau_c
+    return None
 
 
 def _shares(problem: _Problem, names: Sequence[str], theta: FloatArray) -> dict[str, float]:
     """Largest share of the model AVAR each term reaches over the taus."""
     current = _theta_dict(names, theta)
     model = np.maximum(problem.model(names, theta), 1e-300)
-    out = {}
-    for name in names:
-        tc = current.get("tau_c") if name == "gauss_markov" else None
-        column = problem.columns([name], tc)[:, 0]
-        out[name] = float(np.max(current[name] * column / model))
+    tcs = [current[f"tau_c:{n}"] for n in names if n in GM_TERMS]
+    cols = problem.columns(names, tcs)
+    return {name: float(np.max(current[name] * cols[:, i] / model)) for i, name in enumerate(names)}
+
+
+def _tail(model_avar: FloatArray, avar: FloatArray, edf: FloatArray) -> FloatArray:
+    """Smaller tail probability of each estimate given the model: AVAR̂·ν/AVAR is χ²_ν,
+    so P(χ²_ν ≥ x) or P(χ²_ν ≤ x), x = ν·AVAR̂/model (exact, not the log-normal
+    approximation, whose tails are far too light at the few degrees of freedom of the
+    longest taus)."""
+    nu = np.maximum(np.asarray(edf, dtype=np.float64), 1.0)
+    x = nu * avar / np.maximum(model_avar, 1e-300)
+    out: FloatArray = np.minimum(chdtrc(nu, x), chdtr(nu, x))
     return out
+
+
+#: One-sided tail probabilities of 1σ and 3σ.
+TAIL_1SIGMA = 0.158655
+TAIL_3SIGMA = 0.0013499
+
+
+def _failing(problem: _Problem, names: Sequence[str], theta: FloatArray) -> int:
+    """Number of taus where the model lies outside the curve's 3σ interval."""
+    tail = _tail(problem.model(names, theta), problem.avar, problem.edf)
+    return int(np.count_nonzero(tail < TAIL_3SIGMA))
+
+
+def _ordered(names: Sequence[str]) -> list[str]:
+    return [n for n in ALL_TERMS if n in names]
+
+
+def _edge_reason(problem: _Problem, names: Sequence[str], theta: FloatArray, name: str) -> str:
+    tcs = [t for n, t in zip([n for n in names if n in GM_TERMS], theta[len(names) :], strict=True)]
+    shown = ", ".join(f"{math.exp(t):.3g} s" for t in tcs)
+    return (
+        f"no further Gauss-Markov hump inside the curve: the best correlation time(s) "
+        f"({shown}) run to the edge of what the taus show or coincide"
+        if name == "gauss_markov_2"
+        else f"no Gauss-Markov hump inside the curve: the best correlation time ({shown}) "
+        "runs to the edge of what the taus show"
+    )
 
 
 def _select(
     problem: _Problem, candidates: Sequence[str], tau: FloatArray, correlation: float
 ) -> tuple[list[str], FloatArray, float, FloatArray, dict[str, str]]:
-    """Stepwise model selection: add terms while they pay, then drop any that do not.
+    """Model selection: add terms while they pay, drop any that do not, then repair.
 
-    A term is added when it lowers χ² by more than ``KEEP_DCHI2`` (3σ likelihood ratio,
-    χ² scaled by the misfit when χ²/dof > 1), reaches ``MIN_SHARE`` of the curve
-    somewhere and, for the Gauss-Markov term, puts its hump inside the curve. Forward
-    selection prefers the plain explanation (a random walk) over an equivalent pair
-    (a long Gauss-Markov plus a ramp).
+    1. Forward: from the best single term, add the term that lowers χ² most while it
+       lowers it by more than ``KEEP_DCHI2`` (3σ likelihood ratio, χ² divided by the
+       correlation of neighbouring points and scaled by the misfit when χ²/dof > 1),
+       reaches ``MIN_SHARE`` of the curve somewhere and, for a Gauss-Markov term, puts
+       its hump inside the curve. Forward selection prefers the plain explanation (a
+       random walk) over an equivalent pair (a long Gauss-Markov plus a ramp).
+    2. Backward: drop any term the others made redundant by the same threshold.
+    3. Adequacy repair: while the model lies outside the curve's 3σ interval at some
+       tau, add the term that removes most of those failures, if one does: the
+       correlated-points threshold must not leave the model contradicting the data
+       (e.g. a random walk seen only at the last few taus).
     """
     span = f"between tau {tau[0]:.3g} s and {tau[-1]:.3g} s"
     reasons: dict[str, str] = {}
     best: tuple[float, list[str], FloatArray, FloatArray] | None = None
     for name in candidates:
+        if name in PREREQUISITE and PREREQUISITE[name] in candidates:
+            continue
         th, c2, jc = _fit(problem, [name])
-        if name == "gauss_markov" and _gm_at_edge(problem, math.exp(th[1])):
+        if name in GM_TERMS and _gm_at_edge(problem, [name], th) is not None:
             continue
         if best is None or c2 < best[0]:
             best = (c2, [name], th, jc)
@@ -442,38 +580,58 @@ def _select(
     # misfit scale from the most flexible model: a poor intermediate model must not
     # make every improvement look small
     _, chi2_full, _ = _fit(problem, list(candidates))
-    inflation = max(1.0, chi2_full / max(1, tau.size - len(candidates) - 1))
+    n_full = len(candidates) + _n_gm(candidates)
+    inflation = max(1.0, chi2_full / max(1, tau.size - n_full))
+
+    def trial(name: str) -> tuple[list[str], FloatArray, float, FloatArray, str | None]:
+        names = _ordered([*active, name])
+        th, c2, jc = _fit(problem, names)
+        if name in GM_TERMS and _gm_at_edge(problem, names, th) is not None:
+            return names, th, c2, jc, _edge_reason(problem, names, th, name)
+        share = _shares(problem, names, th)[name]
+        if share < MIN_SHARE:
+            return (
+                names,
+                th,
+                c2,
+                jc,
+                f"never more than {100 * share:.1f} % of the Allan variance {span}",
+            )
+        return names, th, c2, jc, None
+
+    def blocked(name: str) -> str | None:
+        needs = PREREQUISITE.get(name)
+        if needs is not None and needs in candidates and needs not in active:
+            return f"not tried: it enters only on top of {needs}"
+        return None
+
     while True:
         trials = []
         for name in candidates:
             if name in active:
                 continue
-            needs = PREREQUISITE.get(name)
-            if needs is not None and needs in candidates and needs not in active:
-                reasons[name] = f"not tried: it enters only on top of {needs}"
+            why = blocked(name)
+            if why is not None:
+                reasons[name] = why
                 continue
-            names = [n for n in ALL_TERMS if n in active or n == name]
-            th, c2, jc = _fit(problem, names)
+            names, th, c2, jc, why = trial(name)
+            n_par = 2 if name in GM_TERMS else 1
             delta = (chi2 - c2) / inflation / correlation
-            n_par = 2 if name == "gauss_markov" else 1
-            share = _shares(problem, names, th)[name]
-            if name == "gauss_markov" and _gm_at_edge(problem, math.exp(th[-1])):
-                reasons[name] = (
-                    f"no Gauss-Markov hump inside the curve: the best correlation time "
-                    f"({math.exp(th[-1]):.3g} s) runs to the edge of what the taus show"
-                )
-            elif share < MIN_SHARE:
-                reasons[name] = f"never more than {100 * share:.1f} % of the Allan variance {span}"
+            if why is not None:
+                reasons[name] = why
             elif delta < KEEP_DCHI2[n_par]:
                 reasons[name] = (
-                    f"not supported by the curve: adding it lowers the misfit by only "
-                    f"{delta:.1f} (threshold {KEEP_DCHI2[n_par]:.1f}, 3 sigma)"
+                    f"not needed: adding it lowers the misfit by only {delta:.1f} "
+                    f"(threshold {KEEP_DCHI2[n_par]:.1f}, 3 sigma)"
                 )
             else:
                 trials.append((delta, name, names, th, c2, jc))
         if not trials:
             break
-        _, name, active, theta, chi2, jac = max(trials, key=lambda t: t[0])
+        # a second Gauss-Markov process only when no simpler term pays (it would stand
+        # in for a random walk or a ramp)
+        plain = [t for t in trials if t[1] != "gauss_markov_2"]
+        _, name, active, theta, chi2, jac = max(plain or trials, key=lambda t: t[0])
         reasons.pop(name, None)
     # backward check: a term made redundant by later ones goes again
     changed = True
@@ -482,31 +640,92 @@ def _select(
         current = _theta_dict(active, theta)
         for name in list(active):
             rest = [n for n in active if n != name]
+            if any(PREREQUISITE.get(n) == name for n in rest):
+                continue
             th, c2, jc = _fit(problem, rest, _start_without(current, rest))
-            n_par = 2 if name == "gauss_markov" else 1
+            n_par = 2 if name in GM_TERMS else 1
             delta = (c2 - chi2) / inflation / correlation
             if delta < KEEP_DCHI2[n_par]:
                 reasons[name] = (
-                    f"made redundant by the other terms: dropping it raises the misfit by "
-                    f"only {delta:.1f} (threshold {KEEP_DCHI2[n_par]:.1f}, 3 sigma)"
+                    f"not needed: the other terms explain it (dropping it raises the "
+                    f"misfit by only {delta:.1f}, threshold {KEEP_DCHI2[n_par]:.1f}, 3 sigma)"
                 )
                 active, theta, chi2, jac = rest, th, c2, jc
                 changed = True
                 break
-    if "gauss_markov" in active and _gm_at_edge(problem, math.exp(theta[-1])):
-        # the hump slid out of the curve while other terms were fitted: select again
-        # without it
-        rest = [n for n in candidates if n != "gauss_markov"]
-        edge = math.exp(theta[-1])
+    edge = _gm_at_edge(problem, active, theta)
+    if edge is not None:
+        # a hump slid out of the curve while other terms were fitted: select again
+        # without that Gauss-Markov term (and those after it)
+        cut = GM_TERMS.index(edge)
+        rest = [n for n in candidates if n not in GM_TERMS[cut:]]
+        reason = _edge_reason(problem, active, theta, edge)
         active, theta, chi2, jac, reasons = _select(problem, rest, tau, correlation)
-        reasons["gauss_markov"] = (
-            f"no Gauss-Markov hump inside the curve: the best correlation time "
-            f"({edge:.3g} s) runs to the edge of what the taus show"
+        for name in GM_TERMS[cut:]:
+            reasons[name] = reason
+    # adequacy repair: any tau outside the 3-sigma interval asks for a term that removes it
+    failing = _failing(problem, active, theta)
+    while failing > 0:
+        options = []
+        for name in candidates:
+            if name in active or blocked(name) is not None:
+                continue
+            names, th, c2, jc, why = trial(name)
+            if why is not None:
+                continue
+            options.append((_failing(problem, names, th), c2, name, names, th, jc))
+        if not options:
+            break
+        fails, c2, name, names, th, jc = min(
+            options, key=lambda o: (o[0], o[2] == "gauss_markov_2", o[1])
         )
+        if fails >= failing:
+            break
+        active, theta, chi2, jac, failing = names, th, c2, jc, fails
+        reasons.pop(name, None)
     for name in candidates:
         if name not in active and name not in reasons:
-            reasons[name] = "not supported by the curve"
+            reasons[name] = "not needed by the curve"
     return active, theta, chi2, jac, reasons
+
+
+def adequacy(
+    problem_tau: FloatArray,
+    model_avar: FloatArray,
+    avar: FloatArray,
+    edf: FloatArray,
+    *,
+    n_parameters: int,
+) -> Adequacy:
+    """How well ``model_avar`` describes the curve ``avar`` (all shape (T,), unit²) whose
+    estimates have ``edf`` degrees of freedom (see :class:`Adequacy`)."""
+    half = np.maximum(np.asarray(edf, dtype=np.float64), 1.0) / 2.0
+    target = np.log(avar) - (digamma(half) - np.log(half))
+    z = (np.log(np.maximum(model_avar, 1e-300)) - target) / np.sqrt(polygamma(1, half))
+    dof = max(1, avar.size - n_parameters)
+    tail = _tail(model_avar, avar, edf)
+    failing = tail < TAIL_3SIGMA
+    ratio = np.sqrt(np.maximum(model_avar, 0.0) / avar)
+    return Adequacy(
+        chi2_per_dof=float(np.sum(z**2)) / dof,
+        inside_1sigma=float(np.mean(tail >= TAIL_1SIGMA)),
+        inside_3sigma=float(np.mean(~failing)),
+        within_10_percent=float(np.mean(np.abs(ratio - 1.0) <= 0.1)),
+        failing_tau_s=tuple(float(t) for t in problem_tau[failing]),
+        adequate=int(np.count_nonzero(failing)) <= math.floor(ADEQUACY_FAIL_FRACTION * avar.size),
+    )
+
+
+def upper_bounds(tau_s: FloatArray, avar: FloatArray, edf: FloatArray) -> dict[str, float]:
+    """The largest coefficient of each IEEE term the curve allows: the value at which
+    the term alone would exceed the curve's 3σ (99.87 % one-sided) upper bound at some
+    tau, ``AVAR̂·ν/χ²_ν(0.00135)`` (units of the coefficients, see the module)."""
+    nu = np.maximum(np.asarray(edf, dtype=np.float64), 1.0)
+    upper = avar * nu / chdtri(nu, 1.0 - 0.00135)
+    return {
+        name: float(math.sqrt(float(np.min(upper / ieee_shape(name, tau_s)))))
+        for name in IEEE_TERMS
+    }
 
 
 def fit_noise(
@@ -563,6 +782,8 @@ def fit_noise(
         # the Gauss-Markov hump (peak at 1.8926 tau_c) must lie inside the curve, with
         # points on both sides: otherwise it is a random walk or white noise by another name
         tau_c_bounds=(float(tau[2]) / GM_PEAK_TAU_RATIO, float(tau[-2]) / GM_PEAK_TAU_RATIO),
+        avar=var,
+        edf=nu,
     )
     if points_per_octave is None:
         span = math.log2(tau[-1] / tau[0]) if tau[-1] > tau[0] else 1.0
@@ -571,7 +792,9 @@ def fit_noise(
     if not candidates:
         raise NoiseError("no noise terms to fit")
     correlation = CORRELATION_FACTOR * points_per_octave
-    active, theta, chi2, jac, absent = _select(problem, candidates, tau, correlation)
+    active, theta, chi2, jac, absent = _select(
+        problem, candidates, tau, SELECTION_CORRELATION * points_per_octave
+    )
     for name in ALL_TERMS:
         if name not in active and name not in absent:
             absent[name] = "not fitted (excluded by the caller)"
@@ -583,6 +806,25 @@ def fit_noise(
     except np.linalg.LinAlgError:
         sd = np.full(len(theta), np.nan)
     values = _theta_dict(active, theta)
+    model = problem.model(active, theta)
+    fit_adequacy = adequacy(tau, model, var, nu, n_parameters=len(theta))
+    bounds = upper_bounds(tau, var, nu)
+    if fit_adequacy.adequate:
+
+        def why(name: str, reason: str) -> str:
+            bound = f"; the curve rules out {bounds[name]:.3g} or more" if name in bounds else ""
+            return f"ruled out as a separate term: {reason}{bound}"
+    else:
+        failing = ", ".join(f"{t:.3g}" for t in fit_adequacy.failing_tau_s)
+
+        def why(name: str, reason: str) -> str:
+            bound = f" (at most {bounds[name]:.3g})" if name in bounds else ""
+            return (
+                f"not identified{bound}: the model does not describe the curve (outside "
+                f"its 3-sigma interval at tau {failing} s), so the data do not rule this "
+                f"term out ({reason})"
+            )
+
     out_terms: dict[str, TermEstimate] = {}
     for name in IEEE_TERMS:
         if name in active:
@@ -590,20 +832,37 @@ def fit_noise(
             coef = math.sqrt(values[name])
             out_terms[name] = TermEstimate(name, coef, coef * float(sd[i]) / 2.0)
         else:
-            out_terms[name] = TermEstimate(name, None, None, absent[name])
-    if "gauss_markov" in active:
-        i = active.index("gauss_markov")
-        sigma = math.sqrt(values["gauss_markov"])
-        tau_c = values["tau_c"]
-        gm = GaussMarkovEstimate(
-            sigma=sigma,
-            sigma_sigma=sigma * float(sd[i]) / 2.0,
-            tau_c=tau_c,
-            tau_c_sigma=tau_c * float(sd[len(active)]),
+            out_terms[name] = TermEstimate(name, None, None, why(name, absent[name]))
+    gms: list[GaussMarkovEstimate] = []
+    gm_active = [n for n in active if n in GM_TERMS]
+    for k, name in enumerate(gm_active):
+        i = active.index(name)
+        sigma = math.sqrt(values[name])
+        tau_c = values[f"tau_c:{name}"]
+        gms.append(
+            GaussMarkovEstimate(
+                sigma=sigma,
+                sigma_sigma=sigma * float(sd[i]) / 2.0,
+                tau_c=tau_c,
+                tau_c_sigma=tau_c * float(sd[len(active) + k]),
+            )
         )
+    if gms:
+        # the main process is the largest one (the SPEC's single gauss_markov key)
+        gms.sort(key=lambda g: -(g.sigma or 0.0))
+        gm = gms[0]
     else:
         gm = GaussMarkovEstimate(
-            None, reason=f"no Gauss-Markov signature: {absent['gauss_markov']}"
+            None,
+            reason=f"no Gauss-Markov signature: {why('gauss_markov', absent['gauss_markov'])}",
+        )
+    notes = [f"{k}: {v}" for k, v in absent.items()]
+    if not fit_adequacy.adequate:
+        notes.insert(
+            0,
+            f"the noise model does not describe the curve: outside its 3-sigma interval at "
+            f"tau {', '.join(f'{t:.3g}' for t in fit_adequacy.failing_tau_s)} s "
+            f"(chi2/dof {fit_adequacy.chi2_per_dof:.3g})",
         )
     return NoiseFit(
         terms=out_terms,
@@ -612,5 +871,8 @@ def fit_noise(
         dt_s=dt_s,
         chi2=chi2,
         dof=dof,
-        notes=tuple(f"{k}: {v}" for k, v in absent.items()),
+        notes=tuple(notes),
+        adequacy=fit_adequacy,
+        more_gauss_markov=tuple(gms[1:]),
+        bounds={n: b for n, b in bounds.items() if n not in active},
     )
