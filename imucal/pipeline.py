@@ -356,6 +356,9 @@ def _allan_step(
 
         progress(f"allan {unit}: reading {log_path} ...")
         log = read_log(log_path, unit=unit)
+        from imucal.io.validation import require_plausible_units
+
+        require_plausible_units(log)  # values that contradict their units: stop here
         taus: Any = list(settings.taus) if isinstance(settings.taus, tuple) else settings.taus
         analysis = analyse_log(log, taus=taus, progress=progress)
         yaml_path = out_dir / "noise" / f"{unit}.yaml"
@@ -405,7 +408,16 @@ def _align_step(
         bodies = {body: list(units) for body, units in layout.multipos.items()}
         named = ", ".join(f"{body}={','.join(units)}" for body, units in bodies.items())
         progress(f"align: calibrating {named} ...")
+        from imucal.calibration.procedure import poor_fits
+        from imucal.errors import CalibrationError
+        from imucal.io.validation import require_plausible_units
+
+        for log in logs.values():
+            require_plausible_units(log)
         result = calibrate(logs, bodies, settings.align)
+        poor = poor_fits(result)
+        if poor:
+            raise CalibrationError("the calibration does not describe the data: " + "; ".join(poor))
         calibration = result.to_calibration_file()
         calibration.extra.update(result.provenance(paths, settings.align, bodies))
         if result.warnings:
