@@ -223,6 +223,7 @@ def align(
         turntable_angle_rad=None if turntable_angle is None else math.radians(turntable_angle),
         min_axis_rotation_deg=min_axis_rotation_deg,
         alignment_rates=alignment_rates,
+        check_gyro_unit=not assume_units,
     )
     kwargs = read_kwargs(**layout)
     read = {}

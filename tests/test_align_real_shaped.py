@@ -165,3 +165,36 @@ def test_unit_mistakes_named_on_a_real_trial() -> None:
         require_plausible_units(replace(log, accel=log.accel / 9.80665))
     rest = check_units(log.accel, log.gyro, **kw).specific_force_at_rest  # type: ignore[arg-type]
     assert math.isclose(rest, 9.80665, rel_tol=0.02)
+
+
+def test_deg_s_under_rad_s_names_caught_by_the_moves(cli_runner, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    """At rest deg/s and rad/s look alike; the moves tell them apart: integrated over the
+    moves, a deg/s gyro read as rad/s turns ~57 x as far as the gravity direction does."""
+    from dataclasses import replace
+
+    from imucal.io.logs import write_log
+
+    run = simulate_multipos(
+        MultiposConfig(poses=16, seed=3, initial_rest_s=8.0, pose_s=3.0, move_s=2.0)
+    )
+    for unit, log in run.logs.items():
+        write_log(tmp_path / f"{unit}.csv", replace(log, gyro=np.degrees(log.gyro)))
+    out = tmp_path / "cal.yaml"
+    refused = _align(cli_runner, tmp_path, out)
+    assert refused.exit_code == 1 and "--gyro-unit deg/s" in refused.stderr
+    assert not out.exists()
+    # the moves check alone (the rate magnitude check above also fires on these fast moves)
+    from imucal.calibration.procedure import AlignSettings, calibrate
+
+    deg = {u: replace(log, gyro=np.degrees(log.gyro)) for u, log in run.logs.items()}
+    with pytest.raises(CalibrationError, match="times as far as the gravity direction"):
+        calibrate(deg, {"b": list(deg)}, AlignSettings())
+    rad = {u: replace(log, gyro=np.radians(log.gyro)) for u, log in run.logs.items()}
+    with pytest.raises(CalibrationError, match="converted as if deg/s"):
+        calibrate(rad, {"b": list(rad)}, AlignSettings())
+    fixed = _align(cli_runner, tmp_path, out, "--gyro-unit", "deg/s")
+    assert fixed.exit_code == 0, fixed.output
+    truth = run.truth.units["imu0"].gyroscope
+    assert truth is not None
+    got = np.array(yaml.safe_load(out.read_text())["units"]["imu0"]["gyroscope"]["matrix"])
+    assert np.allclose(got, truth.matrix, atol=3e-3)

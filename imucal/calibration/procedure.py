@@ -107,6 +107,9 @@ class AlignSettings:
         Each gyro axis must turn at least this much in total during the moves, degrees.
     alignment_rates
         Use the gyro rates during the moves in the A_mn estimate.
+    check_gyro_unit
+        Refuse a gyro declared in rad/s whose moves disagree with the poses by a unit
+        factor (:func:`gyro_gain_from_poses`, ``GYRO_GAIN_RANGE``).
     """
 
     gravity_m_s2: float = STANDARD_GRAVITY
@@ -122,6 +125,7 @@ class AlignSettings:
     turntable_angle_rad: float | None = None
     min_axis_rotation_deg: float = MIN_AXIS_ROTATION_DEG
     alignment_rates: bool = True
+    check_gyro_unit: bool = True
 
 
 @dataclass(frozen=True)
@@ -552,6 +556,14 @@ def calibrate_body(
         )
         _check_saturation(unit, body.accel[unit], intervals, fits[unit], "accelerometer")
 
+    if settings.gyro_mode in ("moves", "bias") and settings.check_gyro_unit:
+        for unit in body.units:
+            gyro = body.gyro[unit]
+            if gyro is not None:
+                gain = gyro_gain_from_poses(
+                    t_ns, gyro, rests[unit].n_samples, intervals, fits[unit].directions
+                )
+                _check_gyro_unit(unit, gain, log_of[unit].gyro_unit)
     results: dict[str, UnitResult] = {}
     for unit in body.units:
         gyro = body.gyro[unit]
@@ -845,6 +857,67 @@ def _check_saturation(
             )
 
 
+def gyro_gain_from_poses(
+    t_ns: IntArray,
+    gyro: FloatArray,
+    n_rest: int,
+    intervals: list[StaticInterval],
+    directions: FloatArray,
+) -> float:
+    """The gyroscope's gain the poses alone give, rad per raw unit of angle.
+
+    Over all moves: the net change of the gravity direction between consecutive poses
+    (from the calibrated accelerometer) divided by the raw rotation path length
+    ∫‖raw − b‖ dt (b the initial rest's mean). A rotation partly about gravity turns the
+    gyro more than the gravity direction, so the gain of a gyro in rad/s is at most about
+    1 (0.5–1 for well spread poses); deg/s read as rad/s gives about 1/57, raw counts far
+    less. ``nan`` when the gyro shows no rotation.
+    """
+    raw = np.asarray(gyro, dtype=np.float64)
+    bias = raw[:n_rest].mean(axis=0)
+    dt = np.diff(t_ns) * 1e-9
+    net = 0.0
+    path = 0.0
+    for p, (a, b) in enumerate(itertools.pairwise(intervals)):
+        seg = slice(a.stop - 1, b.start)
+        path += float(np.sum(np.linalg.norm(raw[seg] - bias, axis=1) * dt[seg]))
+        cos = float(np.clip(directions[p] @ directions[p + 1], -1.0, 1.0))
+        net += math.acos(cos)
+    return net / path if path > 0 else float("nan")
+
+
+#: Gain from the poses (rad per raw unit) outside which a gyro declared in rad/s is not.
+GYRO_GAIN_RANGE = (0.1, 2.0)
+
+
+def _check_gyro_unit(unit: str, gain: float, raw_unit: str | None) -> None:
+    """Refuse a gyro in rad/s whose rotation disagrees with the poses' gravity directions
+    by a unit factor (deg/s taken for rad/s, rad/s converted as if deg/s, counts)."""
+    if raw_unit != "rad/s" or not math.isfinite(gain):
+        return
+    low, high = GYRO_GAIN_RANGE
+    if gain < low:
+        factor = 1.0 / gain
+        likely = (
+            "deg/s: give --gyro-unit deg/s"
+            if factor < 200.0
+            else "raw counts: give --gyro-unit counts"
+        )
+        raise CalibrationError(
+            f"{unit}: the gyroscope's rates, integrated over the moves, turn {factor:.3g} "
+            f"times as far as the gravity direction between the poses does (a rad/s gyro "
+            f"turns 1-2 times as far): the values are likely {likely} (--assume-units "
+            "skips this check)"
+        )
+    if gain > high:
+        raise CalibrationError(
+            f"{unit}: the gyroscope's rates, integrated over the moves, turn only "
+            f"{1.0 / gain:.3g} of the way the gravity direction turns between the poses: "
+            "the values are likely rad/s converted as if deg/s (give --gyro-unit rad/s; "
+            "--assume-units skips this check)"
+        )
+
+
 def _gyro_noise_rad_s(
     t_ns: IntArray,
     gyro: FloatArray,
@@ -854,17 +927,8 @@ def _gyro_noise_rad_s(
 ) -> float:
     """Rest noise of a gyroscope in rad/s whatever its raw unit (see ``BodyResult``)."""
     raw = np.asarray(gyro, dtype=np.float64)
-    bias = raw[:n_rest].mean(axis=0)
     sd = float(np.linalg.norm(raw[:n_rest].std(axis=0)))
-    dt = np.diff(t_ns) * 1e-9
-    net = 0.0
-    path = 0.0
-    for p, (a, b) in enumerate(itertools.pairwise(intervals)):
-        seg = slice(a.stop - 1, b.start)
-        path += float(np.sum(np.linalg.norm(raw[seg] - bias, axis=1) * dt[seg]))
-        cos = float(np.clip(directions[p] @ directions[p + 1], -1.0, 1.0))
-        net += math.acos(cos)
-    return sd * net / path if path > 0 else float("nan")
+    return sd * gyro_gain_from_poses(t_ns, gyro, n_rest, intervals, directions)
 
 
 #: A calibration is poor when its residual exceeds this many times what the noise of
