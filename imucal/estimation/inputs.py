@@ -150,6 +150,10 @@ def load_inputs(
         A log, calibration or noise file that cannot be read or used.
     """
     logs = {unit: read_log(mechanism.logs[unit], unit=unit) for unit in mechanism.units()}
+    from imucal.io.validation import require_plausible_units
+
+    for log in logs.values():
+        require_plausible_units(log)  # values that contradict their units: stop here
     calibration = None if mechanism.calibration is None else read_calibration(mechanism.calibration)
     noise, noise_notes = _read_noise(mechanism)
     built = build_inputs(
