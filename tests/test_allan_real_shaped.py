@@ -142,3 +142,25 @@ def test_assume_static_accepts_a_moving_log_with_a_warning(tmp_path: Path, cli_r
     plain = cli_runner.invoke(cli, ["allan", str(static), "-o", str(tmp_path / "imu1.yaml")])
     assert plain.exit_code == 0, plain.output
     assert "warnings" not in yaml.safe_load((tmp_path / "imu1.yaml").read_text())
+
+
+REPO = Path(__file__).resolve().parents[1]
+REAL_LOGS = sorted(Path("/work/shared/real/tcma").glob("*/run/*imu*.csv"))
+STATIC_SAMPLES = sorted((REPO / "sample_logs" / "static").glob("imu*.csv.gz"))
+
+
+@pytest.mark.parametrize("path", REAL_LOGS, ids=lambda p: f"{p.parent.parent.name}/{p.name}")
+def test_real_moving_units_are_not_taken_for_static(path: Path) -> None:
+    """The TCMA robot arm moves slowly from its first sample and the pendulum swings: a
+    check whose scale came only from the record itself would accept the arm (its rate
+    departs everywhere); the drift allowance is capped by the white noise."""
+    from imucal.io.readers import read_log
+
+    assert find_motion(read_log(path))
+
+
+@pytest.mark.parametrize("path", STATIC_SAMPLES, ids=lambda p: p.name)
+def test_static_sample_logs_pass(path: Path) -> None:
+    from imucal.io.readers import read_log
+
+    assert find_motion(read_log(path)) == []

@@ -41,6 +41,12 @@ MOTION_MIN_SAMPLES = 10
 #: over the window plus slow bias drift) and the white noise alone, σ/√W, with σ from
 #: the sample-to-sample differences.
 MOTION_SIGMAS = 8.0
+#: Against the running median, the drift part of the allowed scatter is at most this many
+#: times the white-noise scatter σ/√W: a resting unit's bias moves little between
+#: neighbouring windows (measured: at most 1.4x for the rate and 6.6x for the direction on
+#: simulated resting logs of two grades at 1-100 Hz), while a unit that moves all the time
+#: (a robot arm, a pendulum) departs by 14-2000x and would otherwise set its own scale.
+MOTION_DRIFT_CAP = 10.0
 #: Window means are compared with the running median of this many neighbouring windows,
 #: so that slow bias drift (a random walk over hours) is not taken for motion.
 MOTION_NEIGHBOURS = 31
@@ -312,7 +318,8 @@ def find_motion(log: ImuLog, *, window_s: float = MOTION_WINDOW_S) -> list[Motio
         # a move is a transient of the rate: judged against the running median, with the
         # robust sd of the departures (1.4826 median |departure|) as their scatter
         dev = np.abs(means - _local_median(means))
-        allowed = np.maximum(1.4826 * np.median(dev, axis=0), white / math.sqrt(window))
+        floor = white / math.sqrt(window)
+        allowed = np.clip(1.4826 * np.median(dev, axis=0), floor, MOTION_DRIFT_CAP * floor)
         limit = MOTION_SIGMAS * np.maximum(allowed, 1e-300)
         excess: FloatArray = np.max(dev / limit, axis=1)
         return excess
@@ -339,13 +346,19 @@ def find_motion(log: ImuLog, *, window_s: float = MOTION_WINDOW_S) -> list[Motio
         angle = np.zeros(direction.shape[0])
         # a tilt is a transient or a step of the direction: judged against the running
         # median and against the record's median
-        for ref in (_local_median(direction), np.median(direction, axis=0)[None, :]):
+        for local, ref in (
+            (True, _local_median(direction)),
+            (False, np.median(direction, axis=0)[None, :]),
+        ):
             ref = ref / np.linalg.norm(ref, axis=1, keepdims=True)
             turned = np.arccos(np.clip(np.sum(direction * ref, axis=1), -1.0, 1.0))
             # the angle from the reference is Rayleigh-distributed for a resting unit (two
             # Gaussian tilt components): its scale is median/sqrt(2 ln 2)
             scale = float(np.median(turned)) / math.sqrt(2.0 * math.log(2.0))
-            allowed = max(scale, white / math.sqrt(window), 1e-300)
+            floor = white / math.sqrt(window)
+            if local:
+                scale = min(scale, MOTION_DRIFT_CAP * floor)
+            allowed = max(scale, floor, 1e-300)
             ratio = turned / (MOTION_SIGMAS * allowed)
             angle = np.where(ratio > excess, turned, angle)
             excess = np.maximum(excess, ratio)
