@@ -579,8 +579,9 @@ def _select(
     chi2, active, theta, jac = best
     # misfit scale from the most flexible model: a poor intermediate model must not
     # make every improvement look small
-    _, chi2_full, _ = _fit(problem, list(candidates))
-    n_full = len(candidates) + _n_gm(candidates)
+    flexible = [c for c in candidates if c != "gauss_markov_2"]
+    _, chi2_full, _ = _fit(problem, flexible)
+    n_full = len(flexible) + _n_gm(flexible)
     inflation = max(1.0, chi2_full / max(1, tau.size - n_full))
 
     def trial(name: str) -> tuple[list[str], FloatArray, float, FloatArray, str | None]:
@@ -607,8 +608,13 @@ def _select(
 
     while True:
         trials = []
-        for name in candidates:
+        # a second Gauss-Markov process only when no simpler term pays (it would stand
+        # in for a random walk or a ramp): it is tried last, and only then
+        for name in sorted(candidates, key=lambda n: n == "gauss_markov_2"):
             if name in active:
+                continue
+            if name == "gauss_markov_2" and trials:
+                reasons[name] = "not tried: a simpler term explains the curve better"
                 continue
             why = blocked(name)
             if why is not None:
@@ -628,10 +634,7 @@ def _select(
                 trials.append((delta, name, names, th, c2, jc))
         if not trials:
             break
-        # a second Gauss-Markov process only when no simpler term pays (it would stand
-        # in for a random walk or a ramp)
-        plain = [t for t in trials if t[1] != "gauss_markov_2"]
-        _, name, active, theta, chi2, jac = max(plain or trials, key=lambda t: t[0])
+        _, name, active, theta, chi2, jac = max(trials, key=lambda t: t[0])
         reasons.pop(name, None)
     # backward check: a term made redundant by later ones goes again
     changed = True
