@@ -607,7 +607,7 @@ def _select(
         return None
 
     while True:
-        trials = []
+        trials: list[tuple[float, str, list[str], FloatArray, float, FloatArray]] = []
         # a second Gauss-Markov process only when no simpler term pays (it would stand
         # in for a random walk or a ramp): it is tried last, and only then
         for name in sorted(candidates, key=lambda n: n == "gauss_markov_2"):
