@@ -8,7 +8,7 @@ Gauss-Markov (exponentially correlated) bias::
             + (2 ln2/π) B²      bias instability     B  unit
             + K²τ/3             random walk          K  unit/s/√Hz
             + R²τ²/2            ramp                 R  unit/s
-            + GM(τ; σ, τc)      Gauss-Markov         σ  unit, τc s
+            + Σ GM(τ; σ, τc)    Gauss-Markov (1-2)   σ  unit, τc s
 
 Convention for B: the IEEE-952 flicker coefficient, so that the flat part of the Allan
 *deviation* is B·√(2 ln2/π) ≈ 0.664·B (the "min/0.664" reading).
@@ -25,13 +25,19 @@ log misfit divided by that standard deviation. Given τc the model is linear in 
 squared coefficients, so the start comes from non-negative least squares over a τc grid;
 :func:`scipy.optimize.least_squares` refines all log-parameters jointly.
 
-Terms are chosen stepwise (:func:`_select`): from the best single term, add the term
-that lowers χ² most, while it lowers it by more than a 3σ likelihood-ratio threshold,
-reaches ``MIN_SHARE`` of the curve somewhere and (Gauss-Markov) keeps its hump inside
-the measured taus; then drop any term the others made redundant. A ramp is tried only on
-top of a random walk and quantization on top of white noise. Each term left out is
-reported as absent with the reason. Uncertainties come from the Jacobian, scaled by the
-misfit when χ²/dof > 1 and by ``CORRELATION_FACTOR`` (neighbouring overlapping
+Terms are chosen by a stated criterion (:func:`_select`): forward from the best single
+term, adding the term that lowers χ² most while it lowers it by more than a 3σ
+likelihood-ratio threshold, reaches ``MIN_SHARE`` of the curve somewhere and
+(Gauss-Markov) keeps its hump inside the measured taus; backward, dropping any term the
+others made redundant; then, while the model lies outside the curve's 3σ interval at some
+tau, adding the term that removes most of those failures. A ramp is tried only on top of
+a random walk, quantization on top of white noise, a second Gauss-Markov process (longer
+τc) on top of the first and only when no simpler term pays. The fit's adequacy
+(:class:`Adequacy`: χ²/dof, fractions of taus inside the 1σ and 3σ intervals by the exact
+χ²_ν tail of each estimate, failing taus) is reported; a term left out is "ruled out"
+(with the largest value the curve allows, :func:`upper_bounds`) only when the model is
+adequate, "not identified" otherwise. Uncertainties come from the Jacobian, scaled by
+the misfit when χ²/dof > 1 and by ``CORRELATION_FACTOR`` (neighbouring overlapping
 estimates are correlated).
 """
 
@@ -535,8 +541,7 @@ def _ordered(names: Sequence[str]) -> list[str]:
 
 
 def _edge_reason(problem: _Problem, names: Sequence[str], theta: FloatArray, name: str) -> str:
-    tcs = [t for n, t in zip([n for n in names if n in GM_TERMS], theta[len(names) :], strict=True)]
-    shown = ", ".join(f"{math.exp(t):.3g} s" for t in tcs)
+    shown = ", ".join(f"{math.exp(t):.3g} s" for t in theta[len(names) :])
     return (
         f"no further Gauss-Markov hump inside the curve: the best correlation time(s) "
         f"({shown}) run to the edge of what the taus show or coincide"
