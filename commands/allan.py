@@ -90,6 +90,20 @@ def _targets(
     "process; each holds its log in memory).",
 )
 @force_option
+@click.option(
+    "--assume-static",
+    is_flag=True,
+    help="Skip the check that the unit was at rest (rate and specific-force direction "
+    "within what the noise allows); a warning goes to the log and the noise file. For a "
+    "unit known to be at rest, or a series that is not an IMU channel.",
+)
+@click.option(
+    "--assume-units",
+    is_flag=True,
+    help="Skip the check that the values fit their units (specific force at rest near "
+    "g, rates within physical limits); a warning goes to the log and the noise file. For "
+    "a series that is not an IMU channel.",
+)
 @handle_errors
 def allan(
     logs: tuple[Path, ...],
@@ -102,6 +116,8 @@ def allan(
     unit: str | None,
     jobs: int,
     force: bool,
+    assume_static: bool,
+    assume_units: bool,
     **options: Any,
 ) -> None:
     """Overlapping Allan deviation and noise terms of static IMU logs.
@@ -147,6 +163,10 @@ def allan(
             per_decade,
             kwargs["allow_gaps"],
             kwargs["max_interval_factor"],
+            declared_accel_unit=options.get("accel_unit"),
+            declared_gyro_unit=options.get("gyro_unit"),
+            assume_static=assume_static,
+            assume_units=assume_units,
         )
         for path, name in zip(logs, names, strict=True)
     ]
@@ -172,6 +192,9 @@ def allan(
             for note in outcome.value.notes:
                 progress(f"{outcome.value.unit}: {note}")
             analyses.append(outcome.value)
+    for analysis in analyses:
+        for warning in analysis.noise.warnings:
+            click.echo(f"Warning: {analysis.unit}: {warning}", err=True)
     kalibr_texts = [
         None if target is None else kalibr_text(analysis, rostopic=rostopic)
         for analysis, target in zip(analyses, kalibr_paths, strict=True)
@@ -186,8 +209,9 @@ def allan(
             analysis.noise,
             extras=analysis.extras(),
             header="Written by imucal allan. Continuous-time densities; bias_instability B "
-            "is the IEEE-952 coefficient\n(Allan deviation floor = 0.664 B); null terms "
-            "are not supported by the data (see absent).",
+            "is the IEEE-952 coefficient\n(Allan deviation floor = 0.664 B); null terms: see "
+            "absent (ruled out, with upper_bound, when the\nmodel describes the curve; not "
+            "identified when it does not: fit.adequate, fit.failing_tau_s).",
             force=force,
         )
         progress(f"wrote {yaml_path}")

@@ -58,7 +58,17 @@ def info(
     allow_gaps = bool(options.get("allow_gaps"))
     factor = float(options.get("max_interval_factor") or 1.5)
     batch = [
-        InspectionJob(path, layout, factor, allow_gaps, accel_range, gyro_range) for path in logs
+        InspectionJob(
+            path,
+            layout,
+            factor,
+            allow_gaps,
+            accel_range,
+            gyro_range,
+            declared_accel_unit=options.get("accel_unit"),
+            declared_gyro_unit=options.get("gyro_unit"),
+        )
+        for path in logs
     ]
     failed = 0
 
@@ -72,6 +82,8 @@ def info(
             return
         assert outcome.value is not None
         click.echo(outcome.value.text)
+        for warning in outcome.value.unit_warnings:
+            click.echo(f"Warning: {warning}", err=True)
         if outcome.value.gap_error is not None:
             click.echo(f"Error: {outcome.value.gap_error}", err=True)
             failed += 1

@@ -179,6 +179,13 @@ class AnalysisJob:
         Pool the gap-free segments instead of refusing a log with gaps.
     max_interval_factor
         An interval longer than this many median intervals is a gap.
+    declared_accel_unit, declared_gyro_unit
+        The units the user's options gave (``None``: the defaults), for the check that
+        the values fit their units.
+    assume_static
+        Skip the check that the unit was at rest (a warning in the result).
+    assume_units
+        Skip the check that the values fit their units (a warning in the result).
     """
 
     path: Path
@@ -188,6 +195,10 @@ class AnalysisJob:
     per_decade: int = 50
     allow_gaps: bool = False
     max_interval_factor: float = 1.5
+    declared_accel_unit: str | None = None
+    declared_gyro_unit: str | None = None
+    assume_static: bool = False
+    assume_units: bool = False
 
 
 def analyse_file(
@@ -214,6 +225,7 @@ def analyse_file(
         short); the message names the file.
     """
     from imucal.io.readers import read_log
+    from imucal.io.validation import require_plausible_units
     from imucal.noise.analysis import analyse_log
 
     if not isinstance(job, AnalysisJob):
@@ -229,6 +241,12 @@ def analyse_file(
         progress(
             f"{log.unit}: {log.n_samples} samples, {log.duration_s:.1f} s at {log.rate_hz:.4g} Hz"
         )
+    unit_warnings = require_plausible_units(
+        log,
+        declared_accel_unit=job.declared_accel_unit,
+        declared_gyro_unit=job.declared_gyro_unit,
+        assume_units=job.assume_units,
+    )
     return analyse_log(
         log,
         taus=job.taus,
@@ -236,6 +254,8 @@ def analyse_file(
         allow_gaps=job.allow_gaps,
         max_interval_factor=job.max_interval_factor,
         progress=progress,
+        assume_static=job.assume_static,
+        warnings=unit_warnings,
     )
 
 
@@ -255,6 +275,9 @@ class InspectionJob:
         Whether a gap is acceptable (otherwise it is reported as the log's error).
     accel_full_scale, gyro_full_scale
         Saturation levels in the log's units, ``None`` to judge from the data.
+    declared_accel_unit, declared_gyro_unit
+        The units the user's options gave (``None``: the defaults), for the check that
+        the values fit their units.
     """
 
     path: Path
@@ -263,6 +286,8 @@ class InspectionJob:
     allow_gaps: bool = False
     accel_full_scale: float | None = None
     gyro_full_scale: float | None = None
+    declared_accel_unit: str | None = None
+    declared_gyro_unit: str | None = None
 
 
 @dataclass(frozen=True)
@@ -276,10 +301,14 @@ class Inspection:
     gap_error
         Why the log's gaps make it unusable (``None`` without gaps or with
         ``allow_gaps``).
+    unit_warnings
+        Values that contradict their units (``info`` summarises, so these are warnings;
+        ``allan`` and ``align`` refuse such a log).
     """
 
     text: str
     gap_error: str | None
+    unit_warnings: tuple[str, ...] = ()
 
 
 def inspect_file(job: InspectionJob) -> Inspection:
@@ -292,6 +321,7 @@ def inspect_file(job: InspectionJob) -> Inspection:
     """
     from imucal.io.readers import inspect_log
     from imucal.io.summary import format_summary, summarize
+    from imucal.io.validation import require_plausible_units
 
     inspection = inspect_log(
         job.path, layout=job.layout, max_interval_factor=job.max_interval_factor
@@ -306,7 +336,13 @@ def inspect_file(job: InspectionJob) -> Inspection:
     gap_error = None
     if inspection.gap_error is not None and not job.allow_gaps:
         gap_error = str(inspection.gap_error)
-    return Inspection(format_summary(summary), gap_error)
+    unit_warnings = require_plausible_units(
+        inspection.log,
+        declared_accel_unit=job.declared_accel_unit,
+        declared_gyro_unit=job.declared_gyro_unit,
+        assume_units=True,
+    )
+    return Inspection(format_summary(summary), gap_error, tuple(unit_warnings))
 
 
 __all__ = [
