@@ -30,6 +30,7 @@ SUBCOMMANDS: dict[str, tuple[str, str, str]] = {
         "estimate",
         "Joint-constrained EKF on a mechanism -> states, summary.",
     ),
+    "identify": ("commands.identify", "identify", "Joint axes and vectors from a recording."),
     "simulate": (
         "commands.simulate",
         "simulate",

@@ -86,3 +86,7 @@ class EstimationError(ImucalError):
 
 class SimulationError(ImucalError):
     """Simulation parameters that cannot be simulated."""
+
+
+class IdentifyError(ImucalError):
+    """The joint geometry cannot be identified (no motion, no usable samples, ...)."""

@@ -55,6 +55,7 @@ TOP_LEVEL_KEYS: tuple[str, ...] = (
     "noise",
     "calibration",
     "filter",
+    "identify",
 )
 BODY_KEYS: tuple[str, ...] = ("units", "offsets", "initial_orientation")
 JOINT_KEYS: tuple[str, ...] = ("type", "parent", "child", "axis", "vectors")
@@ -150,6 +151,9 @@ class Mechanism:
         The file the mechanism was read from, or ``None``.
     noise_files
         Unit -> resolved noise file when ``noise:`` is a mapping, else empty.
+    identify
+        The raw ``identify:`` section written by ``imucal identify`` (the σ and
+        excitation of the identified geometry, for people and the report), or ``{}``.
     """
 
     gravity_m_s2: FloatArray
@@ -162,6 +166,7 @@ class Mechanism:
     filter: dict[str, Any]
     source: Path | None
     noise_files: dict[str, Path] = field(default_factory=dict)
+    identify: dict[str, Any] = field(default_factory=dict)
 
     def units(self) -> list[str]:
         """All unit names, body by body in body order, each body's units in file order."""
@@ -215,8 +220,43 @@ def load_mechanism(path: Path) -> Mechanism:
     return parse_mechanism(data, path=path, base_dir=path.parent)
 
 
+def load_sketch(path: Path) -> Mechanism:
+    """Read a mechanism *sketch*: an ``imucal.mechanism/1`` file whose axes and vectors
+    may be missing (the input of ``imucal identify``).
+
+    A revolute joint without ``axis`` has ``Joint.axis = None``; ``Joint.vectors_m``
+    holds only the vectors that are given (rough guesses). Everything else is validated
+    as by :func:`load_mechanism`.
+
+    Raises
+    ------
+    SchemaError, MechanismError
+        As :func:`load_mechanism`.
+    """
+    path = Path(path)
+    data = read_yaml(path, schema=SCHEMA)
+    return parse_mechanism(data, path=path, base_dir=path.parent, require_geometry=False)
+
+
+def missing_geometry(mechanism: Mechanism) -> list[str]:
+    """Keys a sketch lacks to be a complete mechanism (``joints.base.axis``, ...)."""
+    missing: list[str] = []
+    for joint in mechanism.joints.values():
+        if joint.type == "revolute" and joint.axis is None:
+            missing.append(f"joints.{joint.name}.axis")
+        units = list(mechanism.bodies[joint.child].units)
+        if joint.parent != GROUND:
+            units = list(mechanism.bodies[joint.parent].units) + units
+        missing += [f"joints.{joint.name}.vectors.{u}" for u in units if u not in joint.vectors_m]
+    return missing
+
+
 def parse_mechanism(
-    data: Mapping[str, Any], *, path: Path | None = None, base_dir: Path | None = None
+    data: Mapping[str, Any],
+    *,
+    path: Path | None = None,
+    base_dir: Path | None = None,
+    require_geometry: bool = True,
 ) -> Mechanism:
     """Validate a mechanism mapping (the content of an ``imucal.mechanism/1`` file).
 
@@ -229,6 +269,9 @@ def parse_mechanism(
     base_dir
         Folder that relative paths are resolved against; default: ``path``'s folder, or
         the current directory.
+    require_geometry
+        ``False`` for a sketch (:func:`load_sketch`): revolute axes and joint vectors may
+        be missing.
 
     Raises
     ------
@@ -250,7 +293,7 @@ def parse_mechanism(
         raise _mech(top, "gravity", "expected a non-zero vector (m/s^2, reference frame)")
 
     bodies = _parse_bodies(top)
-    joints = _parse_joints(top, bodies)
+    joints = _parse_joints(top, bodies, require_geometry)
     order = _body_order(top, bodies, joints)
     ordered = {name: bodies[name] for name in order}
 
@@ -260,6 +303,8 @@ def parse_mechanism(
     noise, noise_files = _parse_noise(top, ordered, base_dir)
     filter_section = top.section("filter", required=False)
     filter_data = {} if filter_section is None else dict(filter_section.data)
+    identify_section = top.section("identify", required=False)
+    identify_data = {} if identify_section is None else dict(identify_section.data)
 
     return Mechanism(
         gravity_m_s2=gravity,
@@ -272,6 +317,7 @@ def parse_mechanism(
         filter=filter_data,
         source=path,
         noise_files=noise_files,
+        identify=identify_data,
     )
 
 
@@ -384,7 +430,9 @@ def _quaternion(section: Section, name: str) -> FloatArray:
     return q / norm
 
 
-def _parse_joints(top: Section, bodies: dict[str, Body]) -> dict[str, Joint]:
+def _parse_joints(
+    top: Section, bodies: dict[str, Body], require_geometry: bool = True
+) -> dict[str, Joint]:
     section = top.section("joints")
     assert section is not None
     if not section.keys():
@@ -417,7 +465,9 @@ def _parse_joints(top: Section, bodies: dict[str, Body]) -> dict[str, Joint]:
         if child == parent:
             raise _mech(sec, "child", f"a joint cannot connect body {child!r} to itself")
         axis: FloatArray | None = None
-        if kind == "revolute":
+        if kind == "revolute" and not require_geometry and not sec.has("axis"):
+            axis = None
+        elif kind == "revolute":
             if not sec.has("axis"):
                 raise _mech(
                     sec,
@@ -431,7 +481,7 @@ def _parse_joints(top: Section, bodies: dict[str, Body]) -> dict[str, Joint]:
             axis = axis / norm
         elif sec.has("axis"):
             raise _mech(sec, "axis", f"a {kind} joint has no axis; remove the key")
-        vectors = _parse_vectors(sec, bodies, parent, child)
+        vectors = _parse_vectors(sec, bodies, parent, child, require_geometry)
         joints[name] = Joint(
             name=name,
             type=cast(JointType, kind),
@@ -444,12 +494,14 @@ def _parse_joints(top: Section, bodies: dict[str, Body]) -> dict[str, Joint]:
 
 
 def _parse_vectors(
-    sec: Section, bodies: dict[str, Body], parent: str, child: str
+    sec: Section, bodies: dict[str, Body], parent: str, child: str, required: bool = True
 ) -> dict[str, FloatArray]:
     expected: list[str] = []
     if parent != GROUND:
         expected += list(bodies[parent].units)
     expected += list(bodies[child].units)
+    if not required and not sec.has("vectors"):
+        return {}
     vectors = sec.section("vectors")
     assert vectors is not None
     for key in _keys(vectors):
@@ -462,6 +514,8 @@ def _parse_vectors(
             )
     out: dict[str, FloatArray] = {}
     for unit in expected:
+        if not required and not vectors.has(unit):
+            continue
         if not vectors.has(unit):
             raise _mech(
                 vectors,

@@ -1,0 +1,98 @@
+"""``imucal identify``: a complete mechanism file from a sketch and its recording."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+from commands.options import force_option, handle_errors, output_option, progress
+
+
+@click.command("identify")
+@click.argument(
+    "sketch_file", metavar="SKETCH.yaml", type=click.Path(path_type=Path, dir_okay=False)
+)
+@output_option(help="The complete mechanism file to write (imucal.mechanism/1).")
+@click.option(
+    "--from",
+    "from_s",
+    type=click.FloatRange(min=0.0),
+    default=None,
+    help="Start of the stretch to fit, s since the first sample [default: found "
+    "automatically from the motion].",
+)
+@click.option(
+    "--to",
+    "to_s",
+    type=click.FloatRange(min=0.0),
+    default=None,
+    help="End of the stretch to fit, s since the first sample [default: automatic].",
+)
+@click.option(
+    "--window",
+    "window_s",
+    type=click.FloatRange(min=0.5),
+    default=4.0,
+    show_default=True,
+    help="Length of the windows over which the gyro rates are integrated, s.",
+)
+@click.option(
+    "--time-tolerance",
+    type=click.IntRange(min=0),
+    default=0,
+    show_default=True,
+    help="Largest accepted timestamp difference between the units' logs, ns.",
+)
+@force_option
+@handle_errors
+def identify(
+    sketch_file: Path,
+    output: Path,
+    from_s: float | None,
+    to_s: float | None,
+    window_s: float,
+    time_tolerance: int,
+    force: bool,
+) -> None:
+    """Identify the joint axes and joint vectors u of a mechanism from its recording.
+
+    SKETCH.yaml is an imucal.mechanism/1 file whose axes and vectors may be missing or
+    rough guesses (bodies, units, joints and logs must be there). Writes a complete
+    mechanism file that `imucal estimate` reads, with every body's
+    initial_orientation, the axes (reference frame, initial pose), the vectors (unit
+    frames), their 1-sigma and excitation under identify:, and the largest 1-sigma of
+    u as filter.sigma_vector_initial_m. Warnings name joints that did not move enough.
+    """
+    from imucal.estimation.inputs import load_inputs
+    from imucal.identify import IdentifySettings, mechanism_mapping
+    from imucal.identify import identify as run_identify
+    from imucal.io.atomic import check_writable
+    from imucal.io.yamlfile import read_yaml, write_yaml
+    from imucal.kinematics.mechanism import SCHEMA, load_sketch
+
+    if from_s is not None and to_s is not None and to_s <= from_s:
+        raise click.UsageError(f"--to ({to_s} s) must be after --from ({from_s} s)")
+    check_writable(output, force=force)
+    sketch = load_sketch(sketch_file)
+    inputs = load_inputs(sketch, time_tolerance_ns=time_tolerance)
+    progress(f"identify: {len(sketch.joints)} joints, {inputs.t_ns.size} samples")
+    settings = IdentifySettings(from_s=from_s, to_s=to_s, window_s=window_s)
+    result = run_identify(sketch, inputs.units, inputs.t_ns, settings)
+    data = mechanism_mapping(read_yaml(sketch_file, schema=SCHEMA), result, sketch, output.parent)
+    write_yaml(
+        output,
+        data,
+        force=force,
+        header=f"Written by imucal identify from {sketch_file.name} (see docs/identify.md).",
+    )
+    click.echo(f"stretch {result.stretch_s[0]:.2f}-{result.stretch_s[1]:.2f} s")
+    for name, joint in result.joints.items():
+        axis = "" if joint.axis_sigma_deg is None else f" axis ±{joint.axis_sigma_deg:.3f} deg"
+        sig = [float(s.max()) for s in joint.vector_sigmas_m.values()]
+        vec = f" u ±{1e3 * max(sig):.1f} mm" if sig else ""
+        state = "" if joint.identified else " (not identified: sketch kept)"
+        click.echo(f"{name} ({joint.type}):{axis}{vec}{state}")
+    for warning in result.warnings:
+        click.echo(f"warning: {warning}", err=True)
+    click.echo(f"wrote {output}")

@@ -1,0 +1,575 @@
+"""Least-squares identification of one joint from the two adjacent bodies' signals.
+
+Conventions (see ``docs/identify.md``):
+
+- A *side* is a body seen through its first unit: the body's angular rate ω (rad/s)
+  and its derivative ω̇ (rad/s²) in the body frame, and the first unit's specific force
+  f (m/s², body frame). The ground is a side with ω = ω̇ = 0 and f = −g, whose frame is
+  the reference frame n.
+- u is the vector from the unit to the joint centre in the unit's frame (SPEC §5). The
+  joint centre's specific force seen from a side is f + Γ_ω(u),
+  Γ_ω(u) = ω × (ω × u) + ω̇ × u.
+- For a revolute joint j_p (parent frame) and j_c (child frame) are the same physical
+  axis. The child's rotation relative to the parent about it has the rate
+  θ̇ = ω_c·j_c − ω_p·j_p, and a vector fixed in the parent appears in the child's
+  axis-perpendicular plane rotated by φ(t) = φ_w − θ(t) (θ integrated from the start of
+  window w; one constant φ_w per window keeps gyro drift out).
+
+Residuals (Seel, Raisch & Schauer 2014, in their vector form): the axis-perpendicular
+components of the two rates must map onto each other by φ(t) (they have the same
+norm — Seel's gyroscope constraint — and the same direction), and the two joint-centre
+specific forces must be the same vector (along the axis and, rotated by φ(t),
+perpendicular to it; Seel's accelerometer constraint is their norms). For a spherical
+joint no relative rotation is known and only Seel's norm constraint is used.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import numpy.typing as npt
+from scipy import sparse
+from scipy.optimize import least_squares
+
+FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.int64]
+
+#: Robust loss of the fit (outliers): soft L1 with this scale, in whitened units.
+ROBUST_SCALE = 3.0
+#: Weight of the prior (1 / rad, whitened) that fixes the gauge of the nuisance angles.
+NUISANCE_WEIGHT = 1.0
+#: Prior 1σ of the accelerometer biases estimated with the vectors, m/s².
+ACCEL_BIAS_PRIOR = 0.1
+#: Largest number of samples entering the residuals of the final fit.
+MAX_SAMPLES = 4000
+#: Starts refined after ranking all of them by their initial cost.
+N_REFINED_STARTS = 4
+#: Samples of the quick multi-start fits.
+START_SAMPLES = 600
+
+
+@dataclass(frozen=True)
+class Side:
+    """One body of a joint (or the ground) on the stretch's time base.
+
+    Attributes
+    ----------
+    omega
+        Shape (K, 3), body rate, rad/s, body frame (zeros for the ground).
+    domega
+        Shape (K, 3), its derivative, rad/s².
+    force
+        Shape (K, 3), the first unit's specific force, m/s², body frame (−g for ground).
+    ground
+        Whether this side is the ground.
+    """
+
+    omega: FloatArray
+    domega: FloatArray
+    force: FloatArray
+    ground: bool = False
+
+
+@dataclass(frozen=True)
+class JointFit:
+    """Result of one joint's fit.
+
+    Attributes
+    ----------
+    axis_parent, axis_child
+        Shape (3,) unit axis in the parent's body frame (reference frame n for the
+        ground) and in the child's body frame; ``None`` for a spherical joint.
+    u_parent, u_child
+        Shape (3,) m, from the sides' first units to the joint centre (``u_parent`` is
+        ``None`` for the ground). Along-axis: Seel's convention (the point on the axis
+        closest to the midpoint of the two units; to the unit for a ground joint).
+    cov
+        Covariance of the parameters (axis tangent angles in rad², u in m²), keyed by
+        ``"axis_parent"``, ``"axis_child"`` (2 × 2, tangent plane), ``"u_parent"``,
+        ``"u_child"`` (3 × 3, along-axis component removed).
+    information_sv
+        Per key, the singular values of the block's information matrix (inverse
+        covariance), ascending: the excitation of each direction (1/rad², 1/m²).
+    residual_rms
+        ``"gyro"`` (rad/s) and ``"accel"`` (m/s²) robust RMS of the final residuals.
+    correlation_factor
+        Variance inflation applied for the residuals' autocorrelation (≥ 1).
+    angle_range_deg, rate_rms_rad_s
+        Range of the integrated joint angle over the stretch, deg, and RMS joint rate.
+    phi0_rad
+        Per window, the axis-perpendicular rotation from parent to child at the start.
+    cost
+        Final cost (robust, whitened).
+    basis_parent, basis_child
+        Shape (3, 3), columns (j, e1, e2) of each side (revolute joints): a parent
+        vector v appears in the child frame as B_c diag(1, R(φ)) B_pᵀ v.
+    """
+
+    axis_parent: FloatArray | None
+    axis_child: FloatArray | None
+    u_parent: FloatArray | None
+    u_child: FloatArray
+    cov: dict[str, FloatArray]
+    information_sv: dict[str, FloatArray]
+    residual_rms: dict[str, float]
+    correlation_factor: float
+    angle_range_deg: float
+    rate_rms_rad_s: float
+    phi0_rad: FloatArray = field(default_factory=lambda: np.zeros(0))
+    cost: float = 0.0
+    basis_parent: FloatArray | None = None
+    basis_child: FloatArray | None = None
+
+
+def perpendicular_basis(j: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Two unit vectors e1, e2 with (j, e1, e2) right-handed orthonormal."""
+    j = j / np.linalg.norm(j)
+    trial = np.eye(3)[int(np.argmin(np.abs(j)))]
+    e1 = trial - (trial @ j) * j
+    e1 /= np.linalg.norm(e1)
+    return e1, np.cross(j, e1)
+
+
+class _Chart:
+    """Unit vectors near j0: j(a, b) = normalise(j0 + a e1 + b e2) (a, b in rad)."""
+
+    def __init__(self, j0: FloatArray) -> None:
+        self.j0 = j0 / np.linalg.norm(j0)
+        self.e1, self.e2 = perpendicular_basis(self.j0)
+
+    def at(self, a: float, b: float) -> tuple[FloatArray, FloatArray, FloatArray]:
+        j = self.j0 + a * self.e1 + b * self.e2
+        j /= np.linalg.norm(j)
+        e1 = self.e1 - (self.e1 @ j) * j
+        e1 /= np.linalg.norm(e1)
+        return j, e1, np.cross(j, e1)
+
+
+def _gamma(omega: FloatArray, domega: FloatArray, u: FloatArray) -> FloatArray:
+    return np.cross(omega, np.cross(omega, u)) + np.cross(domega, u)
+
+
+def _rot(phi: FloatArray, x: FloatArray, y: FloatArray) -> tuple[FloatArray, FloatArray]:
+    c, s = np.cos(phi), np.sin(phi)
+    return c * x - s * y, s * x + c * y
+
+
+@dataclass
+class _Problem:
+    parent: Side
+    child: Side
+    windows: list[tuple[int, int]]
+    idx: IntArray
+    win: IntArray
+    dt: float
+    sigma_gyro: float
+    sigma_accel: float
+    chart_p: _Chart
+    chart_c: _Chart
+
+    @property
+    def n_w(self) -> int:
+        return len(self.windows)
+
+    @property
+    def n_x(self) -> int:
+        return 4 + self.n_w + (6 if self.parent.ground else 12)
+
+    def split(self, x: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+        n_w = self.n_w
+        angles = x[:4]
+        phi0 = x[4 : 4 + n_w]
+        rest = x[4 + n_w :]
+        if self.parent.ground:
+            return angles, phi0, np.zeros(3), rest[:3]
+        return angles, phi0, rest[:3], rest[3:6]
+
+    def biases(self, x: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """(b_p, b_c): accelerometer biases of the sides' first units, m/s²."""
+        if self.parent.ground:
+            return np.zeros(3), x[-3:]
+        return x[-6:-3], x[-3:]
+
+    def theta(self, jp: FloatArray, jc: FloatArray) -> FloatArray:
+        """Integrated joint angle at every sample of the stretch, restarted per window."""
+        rel = self.child.omega @ jc - self.parent.omega @ jp
+        c = np.concatenate([[0.0], np.cumsum(0.5 * (rel[1:] + rel[:-1]) * self.dt)])
+        starts = np.array([s for s, _ in self.windows])
+        return np.asarray(c[self.idx] - c[starts[self.win]])
+
+    def parts(self, x: FloatArray) -> dict[str, FloatArray]:
+        angles, phi0, u_p, u_c = self.split(x)
+        b_p, b_c = self.biases(x)
+        jp, e1p, e2p = self.chart_p.at(angles[0], angles[1])
+        jc, e1c, e2c = self.chart_c.at(angles[2], angles[3])
+        phi = phi0[self.win] - self.theta(jp, jc)
+        i = self.idx
+        wc, wp = self.child.omega[i], self.parent.omega[i]
+        gx, gy = _rot(phi, wp @ e1p, wp @ e2p)
+        r_gyro = np.concatenate([wc @ e1c - gx, wc @ e2c - gy]) / self.sigma_gyro
+        ac = self.child.force[i] - b_c + _gamma(wc, self.child.domega[i], u_c)
+        ap = self.parent.force[i]
+        if not self.parent.ground:
+            ap = ap - b_p + _gamma(wp, self.parent.domega[i], u_p)
+        ax, ay = _rot(phi, ap @ e1p, ap @ e2p)
+        r_acc = np.concatenate([ac @ jc - ap @ jp, ac @ e1c - ax, ac @ e2c - ay]) / self.sigma_accel
+        # Gauge: the joint point on the axis (Seel's convention), exactly.
+        gauge = u_c @ jc if self.parent.ground else 0.5 * (u_p @ jp + u_c @ jc)
+        extra = [np.array([gauge / 1e-4]), NUISANCE_WEIGHT * phi0]
+        if self.parent.ground:
+            extra.append(NUISANCE_WEIGHT * angles[:2])
+            extra.append(b_c / ACCEL_BIAS_PRIOR)
+        else:
+            extra.append(np.concatenate([b_p, b_c]) / ACCEL_BIAS_PRIOR)
+        return {"gyro": r_gyro, "accel": r_acc, "extra": np.concatenate(extra)}
+
+    def fun(self, x: FloatArray) -> FloatArray:
+        p = self.parts(x)
+        return np.concatenate([p["gyro"], p["accel"], p["extra"]])
+
+    def sparsity(self) -> sparse.csr_matrix:
+        """Jacobian structure: φ_w touches only window w's rows (and its prior row)."""
+        n_s = self.idx.size
+        n_w = self.n_w
+        n_x = self.n_x
+        n_extra = 1 + n_w + (5 if self.parent.ground else 6)
+        m = 5 * n_s + n_extra
+        dense_cols = [k for k in range(n_x) if not 4 <= k < 4 + n_w]
+        rows: list[IntArray] = []
+        cols: list[IntArray] = []
+        all_rows = np.arange(m, dtype=np.int64)
+        for k in dense_cols:
+            rows.append(all_rows)
+            cols.append(np.full(m, k, dtype=np.int64))
+
+        for w in range(n_w):
+            samples = np.flatnonzero(self.win == w)
+            r = np.concatenate(
+                [samples + q * n_s for q in range(5)] + [np.array([5 * n_s + 1 + w])]
+            )
+            rows.append(r.astype(np.int64))
+            cols.append(np.full(r.size, 4 + w, dtype=np.int64))
+        rr = np.concatenate(rows)
+        cc = np.concatenate(cols)
+        return sparse.csr_matrix((np.ones(rr.size), (rr, cc)), shape=(m, n_x))
+
+
+def _phi0_start(problem: _Problem, x: FloatArray) -> FloatArray:
+    """Closed-form φ_w for given axes and u (complex least squares per window)."""
+    angles, _, u_p, u_c = problem.split(x)
+    jp, e1p, e2p = problem.chart_p.at(angles[0], angles[1])
+    jc, e1c, e2c = problem.chart_c.at(angles[2], angles[3])
+    theta = problem.theta(jp, jc)
+    i = problem.idx
+    wc, wp = problem.child.omega[i], problem.parent.omega[i]
+    ac = problem.child.force[i] + _gamma(wc, problem.child.domega[i], u_c)
+    ap = problem.parent.force[i]
+    if not problem.parent.ground:
+        ap = ap + _gamma(wp, problem.parent.domega[i], u_p)
+    s_a, s_g = problem.sigma_accel, problem.sigma_gyro
+    zc = ((ac @ e1c) + 1j * (ac @ e2c)) / s_a
+    zp = ((ap @ e1p) + 1j * (ap @ e2p)) / s_a * np.exp(-1j * theta)
+    zc_g = ((wc @ e1c) + 1j * (wc @ e2c)) / s_g
+    zp_g = ((wp @ e1p) + 1j * (wp @ e2p)) / s_g * np.exp(-1j * theta)
+    prod = zc * np.conj(zp) + zc_g * np.conj(zp_g)
+    sums = np.bincount(problem.win, weights=prod.real, minlength=problem.n_w) + 1j * np.bincount(
+        problem.win, weights=prod.imag, minlength=problem.n_w
+    )
+    return np.asarray(np.angle(sums), dtype=np.float64)
+
+
+def _subsample(windows: list[tuple[int, int]], n_max: int) -> tuple[IntArray, IntArray]:
+    total = sum(e - s for s, e in windows)
+    step = max(int(np.ceil(total / n_max)), 1)
+    idx: list[IntArray] = []
+    win: list[IntArray] = []
+    for w, (s, e) in enumerate(windows):
+        k = np.arange(s, e, step, dtype=np.int64)
+        idx.append(k)
+        win.append(np.full(k.size, w, dtype=np.int64))
+    return np.concatenate(idx), np.concatenate(win)
+
+
+def _robust_rms(r: FloatArray) -> float:
+    return float(1.4826 * np.median(np.abs(r - np.median(r)))) if r.size else 0.0
+
+
+def _correlation_factor(r: FloatArray, n_channels: int, max_lag: int = 200) -> float:
+    """Integrated autocorrelation time of a residual series (channels stacked)."""
+    if r.size < 20:
+        return 1.0
+    per = r.reshape(n_channels, -1)
+    total = 1.0
+    rhos = []
+    for ch in per:
+        ch = ch - ch.mean()
+        var = float(ch @ ch)
+        if var <= 0.0:
+            continue
+        tau = 1.0
+        for lag in range(1, min(max_lag, ch.size // 4)):
+            rho = float(ch[:-lag] @ ch[lag:]) / var
+            if rho < 0.05:
+                break
+            tau += 2.0 * rho
+        rhos.append(tau)
+    if rhos:
+        total = float(np.mean(rhos))
+    return max(total, 1.0)
+
+
+def _fit(problem: _Problem, x0: FloatArray, max_nfev: int | None = None) -> FloatArray:
+    res = least_squares(
+        problem.fun,
+        x0,
+        jac_sparsity=problem.sparsity(),
+        loss="soft_l1",
+        f_scale=ROBUST_SCALE,
+        x_scale="jac",
+        max_nfev=max_nfev,
+    )
+    return np.asarray(res.x, dtype=np.float64)
+
+
+def _recentre(problem: _Problem, x: FloatArray) -> FloatArray:
+    angles = x[:4]
+    jp = problem.chart_p.at(angles[0], angles[1])[0]
+    jc = problem.chart_c.at(angles[2], angles[3])[0]
+    problem.chart_p = _Chart(jp)
+    problem.chart_c = _Chart(jc)
+    x = x.copy()
+    x[:4] = 0.0
+    return x
+
+
+def _cost(problem: _Problem, x: FloatArray) -> float:
+    r = problem.fun(x)
+    z = (r / ROBUST_SCALE) ** 2
+    return float(np.sum(2.0 * (np.sqrt(1.0 + z) - 1.0)))
+
+
+def principal_directions(omega: FloatArray) -> list[FloatArray]:
+    """Eigenvectors of Σ ω ωᵀ (largest first): candidate axes of a body's rotation."""
+    vals, vecs = np.linalg.eigh(omega.T @ omega)
+    order = np.argsort(vals)[::-1]
+    return [vecs[:, k] for k in order]
+
+
+def fit_revolute(
+    parent: Side,
+    child: Side,
+    windows: list[tuple[int, int]],
+    rate_hz: float,
+    *,
+    axis_parent_guesses: list[FloatArray],
+    axis_child_guesses: list[FloatArray],
+    u_parent0: FloatArray | None,
+    u_child0: FloatArray,
+    gravity_n: FloatArray,
+) -> JointFit:
+    """Axis in both frames and the vectors u of a revolute joint.
+
+    Parameters
+    ----------
+    parent, child
+        The two sides (``parent.ground`` for a joint to the fixed base).
+    windows
+        (start, stop) sample ranges of clean data; each gets its own φ_w.
+    rate_hz
+        Sample rate, Hz.
+    axis_parent_guesses, axis_child_guesses
+        Candidate starting axes, shape (3,) each (parent: frame n for the ground); every
+        pair (and the child's opposite sign) is tried briefly, the best is refined.
+    u_parent0, u_child0
+        Starting u, m (``u_parent0`` ignored for the ground).
+    gravity_n
+        Shape (3,), gravity in n, m/s² (used for the ground's starting axis tilt).
+    """
+    dt = 1.0 / rate_hz
+    idx_s, win_s = _subsample(windows, START_SAMPLES)
+    n_u = 3 if parent.ground else 6
+    u0 = (
+        u_child0
+        if parent.ground
+        else np.concatenate([u_parent0 if u_parent0 is not None else np.zeros(3), u_child0])
+    )
+    best: tuple[float, _Problem, FloatArray] | None = None
+    g_hat = gravity_n / np.linalg.norm(gravity_n)
+    starts: list[tuple[FloatArray, FloatArray]] = []
+    for jc0 in axis_child_guesses:
+        for sign in (1.0, -1.0):
+            jc = sign * jc0 / np.linalg.norm(jc0)
+            if parent.ground:
+                # Tilt of the axis from gravity: f·j_c = −g·j_n on average.
+                cos_b = float(
+                    np.clip(-np.mean(child.force @ jc) / np.linalg.norm(gravity_n), -1, 1)
+                )
+                for guess in axis_parent_guesses:
+                    h = guess - (guess @ g_hat) * g_hat
+                    if np.linalg.norm(h) < 1e-6:
+                        h = perpendicular_basis(g_hat)[0]
+                    h /= np.linalg.norm(h)
+                    starts.append((cos_b * g_hat + np.sqrt(1 - cos_b**2) * h, jc))
+            else:
+                for jp0 in axis_parent_guesses:
+                    starts.append((jp0 / np.linalg.norm(jp0), jc))
+    # Rank the starts by their cost with closed-form φ_w, refine the best few briefly.
+    ranked: list[tuple[float, _Problem, FloatArray]] = []
+    for jp0, jc0 in starts:
+        problem = _Problem(
+            parent, child, windows, idx_s, win_s, dt, 0.02, 0.3, _Chart(jp0), _Chart(jc0)
+        )
+        x0 = np.concatenate([np.zeros(4), np.zeros(len(windows)), u0, np.zeros(n_u)])
+        x0[4 : 4 + len(windows)] = _phi0_start(problem, x0)
+        ranked.append((_cost(problem, x0), problem, x0))
+    ranked.sort(key=lambda item: item[0])
+    for _, problem, x0 in ranked[:N_REFINED_STARTS]:
+        x = _fit(problem, x0, max_nfev=20)
+        cost = _cost(problem, x)
+        if best is None or cost < best[0]:
+            best = (cost, problem, x)
+    assert best is not None
+    _, problem, x = best
+    x = _recentre(problem, x)
+    x = _fit(problem, x)
+    # Whitening from the residuals, then the final fit on more samples.
+    parts = problem.parts(x)
+    problem.sigma_gyro = max(_robust_rms(parts["gyro"]) * problem.sigma_gyro, 1e-5)
+    problem.sigma_accel = max(_robust_rms(parts["accel"]) * problem.sigma_accel, 1e-4)
+    idx, win = _subsample(windows, MAX_SAMPLES)
+    problem.idx, problem.win = idx, win
+    x = _recentre(problem, x)
+    x = _fit(problem, x)
+    x = _recentre(problem, x)
+    parts = problem.parts(x)
+    problem.sigma_gyro = max(_robust_rms(parts["gyro"]) * problem.sigma_gyro, 1e-5)
+    problem.sigma_accel = max(_robust_rms(parts["accel"]) * problem.sigma_accel, 1e-4)
+    x = _fit(problem, x)
+    x = _recentre(problem, x)
+    res = least_squares(
+        problem.fun,
+        x,
+        jac_sparsity=problem.sparsity(),
+        loss="soft_l1",
+        f_scale=ROBUST_SCALE,
+        max_nfev=1,
+    )
+    jac = res.jac.toarray() if sparse.issparse(res.jac) else np.asarray(res.jac)
+    parts = problem.parts(x)
+    factor = _correlation_factor(parts["accel"], 3)
+    info = jac.T @ jac
+    cov_all = np.linalg.pinv(info, rcond=1e-14) * factor
+    _, phi0, u_p, u_c = problem.split(x)
+    jp = problem.chart_p.j0
+    jc = problem.chart_c.j0
+    n_w = len(windows)
+    cols = {"axis_parent": slice(0, 2), "axis_child": slice(2, 4)}
+    base = 4 + n_w
+    if parent.ground:
+        cols["u_child"] = slice(base, base + 3)
+    else:
+        cols["u_parent"] = slice(base, base + 3)
+        cols["u_child"] = slice(base + 3, base + 6)
+    assert n_u == cols["u_child"].stop - base
+    cov: dict[str, FloatArray] = {}
+    sv: dict[str, FloatArray] = {}
+    for key, sl in cols.items():
+        block = cov_all[sl, sl]
+        if key.startswith("u_"):
+            j = jp if key == "u_parent" else jc
+            proj = np.eye(3) - np.outer(j, j)
+            block = proj @ block @ proj
+            vals = np.linalg.eigvalsh(block)
+            # the along-axis direction is the gauge: drop it
+            vals = np.sort(vals)[1:]
+        else:
+            vals = np.linalg.eigvalsh(block)
+        cov[key] = block
+        sv[key] = np.sort(1.0 / np.maximum(vals, 1e-300))
+    rel = child.omega @ jc - parent.omega @ jp
+    mask = np.zeros(rel.size, dtype=bool)
+    for s, e in windows:
+        mask[s:e] = True
+    theta = np.cumsum(np.where(mask, rel, 0.0)) * dt
+    return JointFit(
+        axis_parent=jp,
+        axis_child=jc,
+        u_parent=None if parent.ground else u_p,
+        u_child=u_c,
+        cov=cov,
+        information_sv=sv,
+        residual_rms={
+            "gyro": _robust_rms(parts["gyro"]) * problem.sigma_gyro,
+            "accel": _robust_rms(parts["accel"]) * problem.sigma_accel,
+        },
+        correlation_factor=factor,
+        angle_range_deg=float(np.degrees(np.ptp(theta[mask]))) if mask.any() else 0.0,
+        rate_rms_rad_s=float(np.sqrt(np.mean(rel[mask] ** 2))) if mask.any() else 0.0,
+        phi0_rad=phi0,
+        cost=float(res.cost),
+        basis_parent=np.column_stack([jp, problem.chart_p.e1, problem.chart_p.e2]),
+        basis_child=np.column_stack([jc, problem.chart_c.e1, problem.chart_c.e2]),
+    )
+
+
+def fit_spherical(
+    parent: Side,
+    child: Side,
+    windows: list[tuple[int, int]],
+    *,
+    u_parent0: FloatArray | None,
+    u_child0: FloatArray,
+    gravity_norm: float,
+) -> JointFit:
+    """The vectors u of a spherical joint from Seel's accelerometer norm constraint.
+
+    ‖f_p + Γ_p(u_p)‖ = ‖f_c + Γ_c(u_c)‖ for a joint between bodies, ‖f_c + Γ_c(u_c)‖ = g
+    for a joint to the ground (the fixed point's specific force is −g).
+    """
+    idx, _ = _subsample(windows, MAX_SAMPLES)
+    sigma = [0.3]
+
+    def fun(x: FloatArray) -> FloatArray:
+        u_c = x[-3:]
+        ac = child.force[idx] + _gamma(child.omega[idx], child.domega[idx], u_c)
+        if parent.ground:
+            other = np.full(idx.size, gravity_norm)
+        else:
+            ap = parent.force[idx] + _gamma(parent.omega[idx], parent.domega[idx], x[:3])
+            other = np.linalg.norm(ap, axis=1)
+        return np.asarray((np.linalg.norm(ac, axis=1) - other) / sigma[0])
+
+    x0 = (
+        u_child0.copy()
+        if parent.ground
+        else np.concatenate([u_parent0 if u_parent0 is not None else np.zeros(3), u_child0])
+    )
+    res = least_squares(fun, x0, loss="soft_l1", f_scale=ROBUST_SCALE)
+    sigma[0] = max(_robust_rms(fun(res.x)) * sigma[0], 1e-4)
+    res = least_squares(fun, res.x, loss="soft_l1", f_scale=ROBUST_SCALE)
+    r = fun(res.x)
+    factor = _correlation_factor(r, 1)
+    jac = np.asarray(res.jac)
+    cov_all = np.linalg.pinv(jac.T @ jac, rcond=1e-14) * factor
+    cov: dict[str, FloatArray] = {}
+    sv: dict[str, FloatArray] = {}
+    keys = ["u_child"] if parent.ground else ["u_parent", "u_child"]
+    for k, key in enumerate(keys):
+        block = cov_all[3 * k : 3 * k + 3, 3 * k : 3 * k + 3]
+        cov[key] = block
+        sv[key] = np.sort(1.0 / np.maximum(np.linalg.eigvalsh(block), 1e-300))
+    x = np.asarray(res.x)
+    return JointFit(
+        axis_parent=None,
+        axis_child=None,
+        u_parent=None if parent.ground else x[:3],
+        u_child=x[-3:],
+        cov=cov,
+        information_sv=sv,
+        residual_rms={"accel": _robust_rms(r) * sigma[0]},
+        correlation_factor=factor,
+        angle_range_deg=float("nan"),
+        rate_rms_rad_s=float("nan"),
+        cost=float(res.cost),
+    )
