@@ -25,11 +25,11 @@ joint no relative rotation is known and only Seel's norm constraint is used.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
 import numpy.typing as npt
-from scipy import sparse
 from scipy.optimize import least_squares
 
 FloatArray = npt.NDArray[np.float64]
@@ -40,9 +40,11 @@ ROBUST_SCALE = 3.0
 #: Weight of the prior (1 / rad, whitened) that fixes the gauge of the nuisance angles.
 NUISANCE_WEIGHT = 1.0
 #: Prior 1σ of the accelerometer biases estimated with the vectors, m/s².
-ACCEL_BIAS_PRIOR = 0.1
+ACCEL_BIAS_PRIOR = 0.03
+#: Prior 1σ of the gyro biases left after the rest means, rad/s.
+GYRO_BIAS_PRIOR = 0.02
 #: Largest number of samples entering the residuals of the final fit.
-MAX_SAMPLES = 4000
+MAX_SAMPLES = 2500
 #: Starts refined after ranking all of them by their initial cost.
 N_REFINED_STARTS = 4
 #: Samples of the quick multi-start fits.
@@ -134,9 +136,14 @@ def perpendicular_basis(j: FloatArray) -> tuple[FloatArray, FloatArray]:
 class _Chart:
     """Unit vectors near j0: j(a, b) = normalise(j0 + a e1 + b e2) (a, b in rad)."""
 
-    def __init__(self, j0: FloatArray) -> None:
+    def __init__(self, j0: FloatArray, e1: FloatArray | None = None) -> None:
         self.j0 = j0 / np.linalg.norm(j0)
-        self.e1, self.e2 = perpendicular_basis(self.j0)
+        if e1 is None:
+            self.e1, self.e2 = perpendicular_basis(self.j0)
+        else:  # keep the angle reference of φ (recentring must not turn the basis)
+            e1 = e1 - (e1 @ self.j0) * self.j0
+            self.e1 = e1 / np.linalg.norm(e1)
+            self.e2 = np.cross(self.j0, self.e1)
 
     def at(self, a: float, b: float) -> tuple[FloatArray, FloatArray, FloatArray]:
         j = self.j0 + a * self.e1 + b * self.e2
@@ -146,8 +153,23 @@ class _Chart:
         return j, e1, np.cross(j, e1)
 
 
+def _cross(a: FloatArray, b: FloatArray) -> FloatArray:
+    """Row-wise a × b for (K, 3) arrays (either may be a (3,) vector)."""
+    a = np.broadcast_to(a, np.broadcast_shapes(np.shape(a), np.shape(b)))
+    b = np.broadcast_to(b, a.shape)
+    return np.stack(
+        [
+            a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1],
+            a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2],
+            a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0],
+        ],
+        axis=-1,
+    )
+
+
 def _gamma(omega: FloatArray, domega: FloatArray, u: FloatArray) -> FloatArray:
-    return np.cross(omega, np.cross(omega, u)) + np.cross(domega, u)
+    """Γ_ω(u) = ω × (ω × u) + ω̇ × u, rows (K, 3)."""
+    return _cross(omega, _cross(omega, u)) + _cross(domega, u)
 
 
 def _rot(phi: FloatArray, x: FloatArray, y: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -174,7 +196,12 @@ class _Problem:
 
     @property
     def n_x(self) -> int:
-        return 4 + self.n_w + (6 if self.parent.ground else 12)
+        return 4 + self.n_w + 9 * self.n_sides
+
+    @property
+    def n_sides(self) -> int:
+        """Sides with a unit (1 for a joint to the ground, else 2)."""
+        return 1 if self.parent.ground else 2
 
     def split(self, x: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
         n_w = self.n_w
@@ -185,27 +212,33 @@ class _Problem:
             return angles, phi0, np.zeros(3), rest[:3]
         return angles, phi0, rest[:3], rest[3:6]
 
-    def biases(self, x: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """(b_p, b_c): accelerometer biases of the sides' first units, m/s²."""
+    def biases(self, x: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+        """(b_p, b_c, bw_p, bw_c): accelerometer (m/s²) and gyro (rad/s) biases left in
+        the sides' data (zeros for the ground)."""
+        k = self.n_sides
+        acc = x[4 + self.n_w + 3 * k : 4 + self.n_w + 6 * k]
+        gyr = x[4 + self.n_w + 6 * k :]
         if self.parent.ground:
-            return np.zeros(3), x[-3:]
-        return x[-6:-3], x[-3:]
+            return np.zeros(3), acc, np.zeros(3), gyr
+        return acc[:3], acc[3:], gyr[:3], gyr[3:]
 
-    def theta(self, jp: FloatArray, jc: FloatArray) -> FloatArray:
-        """Integrated joint angle at every sample of the stretch, restarted per window."""
+    def theta(self, jp: FloatArray, jc: FloatArray, bias_rate: float = 0.0) -> FloatArray:
+        """Integrated joint angle at every sample of the stretch, restarted per window
+        (``bias_rate``, rad/s, is subtracted from the joint rate)."""
         rel = self.child.omega @ jc - self.parent.omega @ jp
         c = np.concatenate([[0.0], np.cumsum(0.5 * (rel[1:] + rel[:-1]) * self.dt)])
         starts = np.array([s for s, _ in self.windows])
-        return np.asarray(c[self.idx] - c[starts[self.win]])
+        elapsed = (self.idx - starts[self.win]) * self.dt
+        return np.asarray(c[self.idx] - c[starts[self.win]] - bias_rate * elapsed)
 
     def parts(self, x: FloatArray) -> dict[str, FloatArray]:
         angles, phi0, u_p, u_c = self.split(x)
-        b_p, b_c = self.biases(x)
+        b_p, b_c, bw_p, bw_c = self.biases(x)
         jp, e1p, e2p = self.chart_p.at(angles[0], angles[1])
         jc, e1c, e2c = self.chart_c.at(angles[2], angles[3])
-        phi = phi0[self.win] - self.theta(jp, jc)
+        phi = phi0[self.win] - self.theta(jp, jc, float(bw_c @ jc - bw_p @ jp))
         i = self.idx
-        wc, wp = self.child.omega[i], self.parent.omega[i]
+        wc, wp = self.child.omega[i] - bw_c, self.parent.omega[i] - bw_p
         gx, gy = _rot(phi, wp @ e1p, wp @ e2p)
         r_gyro = np.concatenate([wc @ e1c - gx, wc @ e2c - gy]) / self.sigma_gyro
         ac = self.child.force[i] - b_c + _gamma(wc, self.child.domega[i], u_c)
@@ -220,39 +253,41 @@ class _Problem:
         if self.parent.ground:
             extra.append(NUISANCE_WEIGHT * angles[:2])
             extra.append(b_c / ACCEL_BIAS_PRIOR)
+            extra.append(bw_c / GYRO_BIAS_PRIOR)
         else:
             extra.append(np.concatenate([b_p, b_c]) / ACCEL_BIAS_PRIOR)
+            extra.append(np.concatenate([bw_p, bw_c]) / GYRO_BIAS_PRIOR)
         return {"gyro": r_gyro, "accel": r_acc, "extra": np.concatenate(extra)}
 
     def fun(self, x: FloatArray) -> FloatArray:
         p = self.parts(x)
         return np.concatenate([p["gyro"], p["accel"], p["extra"]])
 
-    def sparsity(self) -> sparse.csr_matrix:
-        """Jacobian structure: φ_w touches only window w's rows (and its prior row)."""
-        n_s = self.idx.size
+    def jac(self, x: FloatArray) -> FloatArray:
+        """Forward-difference Jacobian, dense; all φ_w are stepped at once (each touches
+        only its window's rows and its prior row)."""
+        f0 = self.fun(x)
         n_w = self.n_w
-        n_x = self.n_x
-        n_extra = 1 + n_w + (5 if self.parent.ground else 6)
-        m = 5 * n_s + n_extra
-        dense_cols = [k for k in range(n_x) if not 4 <= k < 4 + n_w]
-        rows: list[IntArray] = []
-        cols: list[IntArray] = []
-        all_rows = np.arange(m, dtype=np.int64)
-        for k in dense_cols:
-            rows.append(all_rows)
-            cols.append(np.full(m, k, dtype=np.int64))
-
-        for w in range(n_w):
-            samples = np.flatnonzero(self.win == w)
-            r = np.concatenate(
-                [samples + q * n_s for q in range(5)] + [np.array([5 * n_s + 1 + w])]
-            )
-            rows.append(r.astype(np.int64))
-            cols.append(np.full(r.size, 4 + w, dtype=np.int64))
-        rr = np.concatenate(rows)
-        cc = np.concatenate(cols)
-        return sparse.csr_matrix((np.ones(rr.size), (rr, cc)), shape=(m, n_x))
+        out = np.zeros((f0.size, x.size))
+        for k in range(x.size):
+            if 4 <= k < 4 + n_w:
+                continue
+            h = 1e-7 * max(1.0, abs(float(x[k])))
+            xp = x.copy()
+            xp[k] += h
+            out[:, k] = (self.fun(xp) - f0) / h
+        if n_w:
+            h = 1e-7
+            xp = x.copy()
+            xp[4 : 4 + n_w] += h
+            df = (self.fun(xp) - f0) / h
+            n_s = self.idx.size
+            rows = np.concatenate([self.win + 0 * n_s] * 5)
+            samples = np.concatenate([np.arange(n_s) + q * n_s for q in range(5)])
+            out[samples, 4 + rows] = df[samples]
+            prior = 5 * n_s + 1 + np.arange(n_w)
+            out[prior, 4 + np.arange(n_w)] = df[prior]
+        return out
 
 
 def _phi0_start(problem: _Problem, x: FloatArray) -> FloatArray:
@@ -319,25 +354,74 @@ def _correlation_factor(r: FloatArray, n_channels: int, max_lag: int = 200) -> f
     return max(total, 1.0)
 
 
+def _soft_l1_cost(r: FloatArray) -> float:
+    z = (r / ROBUST_SCALE) ** 2
+    return float(np.sum(2.0 * ROBUST_SCALE**2 * (np.sqrt(1.0 + z) - 1.0)))
+
+
+def _weighted_normal(r: FloatArray, jac: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """JᵀWJ and JᵀWr with the soft-L1 weights w = (1 + (r/c)²)^(-1/2) (IRLS)."""
+    w = 1.0 / np.sqrt(1.0 + (r / ROBUST_SCALE) ** 2)
+    wj = jac * w[:, None]
+    return jac.T @ wj, wj.T @ r
+
+
+def levenberg_marquardt(
+    fun: Callable[[FloatArray], FloatArray],
+    jac: Callable[[FloatArray], FloatArray],
+    x0: FloatArray,
+    max_iter: int = 100,
+    tol: float = 1e-10,
+) -> tuple[FloatArray, FloatArray]:
+    """Robust (soft-L1, scale :data:`ROBUST_SCALE`) Levenberg-Marquardt on the normal
+    equations. Returns the solution and the final JᵀWJ (the Gauss-Newton information)."""
+    x = x0.astype(np.float64).copy()
+    r = fun(x)
+    cost = _soft_l1_cost(r)
+    lam = 1e-3
+    info = np.eye(x.size)
+    for _ in range(max_iter):
+        j = jac(x)
+        info, grad = _weighted_normal(r, j)
+        improved = False
+        for _ in range(20):
+            damp = info + lam * np.diag(np.maximum(np.diag(info), 1e-12))
+            try:
+                step = -np.linalg.solve(damp, grad)
+            except np.linalg.LinAlgError:
+                lam *= 10.0
+                continue
+            x_new = x + step
+            r_new = fun(x_new)
+            cost_new = _soft_l1_cost(r_new)
+            if np.isfinite(cost_new) and cost_new <= cost:
+                improved = True
+                break
+            lam *= 4.0
+        if not improved:
+            break
+        done = cost - cost_new <= tol * max(cost, 1e-300) or np.linalg.norm(step) <= tol * (
+            1.0 + np.linalg.norm(x)
+        )
+        x, r, cost = x_new, r_new, cost_new
+        lam = max(lam / 3.0, 1e-12)
+        if done:
+            break
+    info, _ = _weighted_normal(r, jac(x))
+    return x, info
+
+
 def _fit(problem: _Problem, x0: FloatArray, max_nfev: int | None = None) -> FloatArray:
-    res = least_squares(
-        problem.fun,
-        x0,
-        jac_sparsity=problem.sparsity(),
-        loss="soft_l1",
-        f_scale=ROBUST_SCALE,
-        x_scale="jac",
-        max_nfev=max_nfev,
-    )
-    return np.asarray(res.x, dtype=np.float64)
+    x, _ = levenberg_marquardt(problem.fun, problem.jac, x0, max_iter=max_nfev or 100)
+    return x
 
 
 def _recentre(problem: _Problem, x: FloatArray) -> FloatArray:
     angles = x[:4]
-    jp = problem.chart_p.at(angles[0], angles[1])[0]
-    jc = problem.chart_c.at(angles[2], angles[3])[0]
-    problem.chart_p = _Chart(jp)
-    problem.chart_c = _Chart(jc)
+    jp, e1p, _ = problem.chart_p.at(angles[0], angles[1])
+    jc, e1c, _ = problem.chart_c.at(angles[2], angles[3])
+    problem.chart_p = _Chart(jp, e1p)
+    problem.chart_c = _Chart(jc, e1c)
     x = x.copy()
     x[:4] = 0.0
     return x
@@ -370,6 +454,10 @@ def fit_revolute(
 ) -> JointFit:
     """Axis in both frames and the vectors u of a revolute joint.
 
+    The axes (and the rotation about them) come from the vector fit of gyro and
+    accelerometer residuals; u is then refined with Seel's norm constraint, which does
+    not rely on the integrated rotation.
+
     Parameters
     ----------
     parent, child
@@ -387,6 +475,7 @@ def fit_revolute(
         Shape (3,), gravity in n, m/s² (used for the ground's starting axis tilt).
     """
     dt = 1.0 / rate_hz
+    gravity_norm = float(np.linalg.norm(gravity_n))
     idx_s, win_s = _subsample(windows, START_SAMPLES)
     n_u = 3 if parent.ground else 6
     u0 = (
@@ -420,7 +509,7 @@ def fit_revolute(
         problem = _Problem(
             parent, child, windows, idx_s, win_s, dt, 0.02, 0.3, _Chart(jp0), _Chart(jc0)
         )
-        x0 = np.concatenate([np.zeros(4), np.zeros(len(windows)), u0, np.zeros(n_u)])
+        x0 = np.concatenate([np.zeros(4), np.zeros(len(windows)), u0, np.zeros(2 * n_u)])
         x0[4 : 4 + len(windows)] = _phi0_start(problem, x0)
         ranked.append((_cost(problem, x0), problem, x0))
     ranked.sort(key=lambda item: item[0])
@@ -447,18 +536,10 @@ def fit_revolute(
     problem.sigma_accel = max(_robust_rms(parts["accel"]) * problem.sigma_accel, 1e-4)
     x = _fit(problem, x)
     x = _recentre(problem, x)
-    res = least_squares(
-        problem.fun,
-        x,
-        jac_sparsity=problem.sparsity(),
-        loss="soft_l1",
-        f_scale=ROBUST_SCALE,
-        max_nfev=1,
-    )
-    jac = res.jac.toarray() if sparse.issparse(res.jac) else np.asarray(res.jac)
+    r_final = problem.fun(x)
+    info, _ = _weighted_normal(r_final, problem.jac(x))
     parts = problem.parts(x)
     factor = _correlation_factor(parts["accel"], 3)
-    info = jac.T @ jac
     cov_all = np.linalg.pinv(info, rcond=1e-14) * factor
     _, phi0, u_p, u_c = problem.split(x)
     jp = problem.chart_p.j0
@@ -472,18 +553,28 @@ def fit_revolute(
         cols["u_parent"] = slice(base, base + 3)
         cols["u_child"] = slice(base + 3, base + 6)
     assert n_u == cols["u_child"].stop - base
+    # u refined with Seel's norm constraint (no integrated rotation), from the vector
+    # fit's u; then moved along the axis to Seel's point.
+    nf = _norm_fit(parent, child, windows, None if parent.ground else u_p, u_c, gravity_norm)
+    u_c = nf.u_child
+    if parent.ground:
+        u_c = u_c - (u_c @ jc) * jc
+    else:
+        assert nf.u_parent is not None
+        shift = 0.5 * (nf.u_parent @ jp + u_c @ jc)
+        u_p = nf.u_parent - shift * jp
+        u_c = u_c - shift * jc
     cov: dict[str, FloatArray] = {}
     sv: dict[str, FloatArray] = {}
     for key, sl in cols.items():
-        block = cov_all[sl, sl]
         if key.startswith("u_"):
             j = jp if key == "u_parent" else jc
             proj = np.eye(3) - np.outer(j, j)
-            block = proj @ block @ proj
-            vals = np.linalg.eigvalsh(block)
+            block = proj @ nf.cov[key] @ proj
             # the along-axis direction is the gauge: drop it
-            vals = np.sort(vals)[1:]
+            vals = np.sort(np.linalg.eigvalsh(block))[1:]
         else:
+            block = cov_all[sl, sl]
             vals = np.linalg.eigvalsh(block)
         cov[key] = block
         sv[key] = np.sort(1.0 / np.maximum(vals, 1e-300))
@@ -501,15 +592,84 @@ def fit_revolute(
         information_sv=sv,
         residual_rms={
             "gyro": _robust_rms(parts["gyro"]) * problem.sigma_gyro,
-            "accel": _robust_rms(parts["accel"]) * problem.sigma_accel,
+            "accel_vector": _robust_rms(parts["accel"]) * problem.sigma_accel,
+            "accel": nf.rms,
         },
         correlation_factor=factor,
         angle_range_deg=float(np.degrees(np.ptp(theta[mask]))) if mask.any() else 0.0,
         rate_rms_rad_s=float(np.sqrt(np.mean(rel[mask] ** 2))) if mask.any() else 0.0,
         phi0_rad=phi0,
-        cost=float(res.cost),
+        cost=_soft_l1_cost(r_final),
         basis_parent=np.column_stack([jp, problem.chart_p.e1, problem.chart_p.e2]),
         basis_child=np.column_stack([jc, problem.chart_c.e1, problem.chart_c.e2]),
+    )
+
+
+@dataclass(frozen=True)
+class _NormFit:
+    u_parent: FloatArray | None
+    u_child: FloatArray
+    cov: dict[str, FloatArray]
+    rms: float
+    factor: float
+    cost: float
+
+
+def _norm_fit(
+    parent: Side,
+    child: Side,
+    windows: list[tuple[int, int]],
+    u_parent0: FloatArray | None,
+    u_child0: FloatArray,
+    gravity_norm: float,
+) -> _NormFit:
+    """u from Seel's accelerometer constraint with the accelerometer biases.
+
+    ‖f_p − b_p + Γ_p(u_p)‖ = ‖f_c − b_c + Γ_c(u_c)‖ between bodies,
+    ‖f_c − b_c + Γ_c(u_c)‖ = g to the ground (the fixed point's specific force is −g).
+    It uses only simultaneous samples (no integrated rotation), so gyro scale and
+    drift errors do not enter.
+    """
+    idx, _ = _subsample(windows, MAX_SAMPLES)
+    sigma = [0.3]
+    n_u = 3 if parent.ground else 6
+
+    def fun(x: FloatArray) -> FloatArray:
+        u_c, b_c = x[n_u - 3 : n_u], x[-3:]
+        ac = child.force[idx] - b_c + _gamma(child.omega[idx], child.domega[idx], u_c)
+        if parent.ground:
+            other = np.full(idx.size, gravity_norm)
+        else:
+            ap = parent.force[idx] - x[n_u : n_u + 3]
+            ap = ap + _gamma(parent.omega[idx], parent.domega[idx], x[:3])
+            other = np.linalg.norm(ap, axis=1)
+        r = (np.linalg.norm(ac, axis=1) - other) / sigma[0]
+        return np.concatenate([r, x[n_u:] / ACCEL_BIAS_PRIOR])
+
+    u0 = (
+        [u_child0]
+        if parent.ground
+        else [u_parent0 if u_parent0 is not None else np.zeros(3), u_child0]
+    )
+    x0 = np.concatenate([*u0, np.zeros(n_u)])
+    res = least_squares(fun, x0, loss="soft_l1", f_scale=ROBUST_SCALE)
+    sigma[0] = max(_robust_rms(fun(res.x)[: idx.size]) * sigma[0], 1e-4)
+    res = least_squares(fun, res.x, loss="soft_l1", f_scale=ROBUST_SCALE)
+    r = fun(res.x)[: idx.size]
+    factor = _correlation_factor(r, 1)
+    jac = np.asarray(res.jac)
+    cov_all = np.linalg.pinv(jac.T @ jac, rcond=1e-12) * factor
+    x = np.asarray(res.x)
+    cov = {"u_child": cov_all[n_u - 3 : n_u, n_u - 3 : n_u]}
+    if not parent.ground:
+        cov["u_parent"] = cov_all[:3, :3]
+    return _NormFit(
+        u_parent=None if parent.ground else x[:3],
+        u_child=x[n_u - 3 : n_u],
+        cov=cov,
+        rms=_robust_rms(r) * sigma[0],
+        factor=factor,
+        cost=float(res.cost),
     )
 
 
@@ -522,54 +682,20 @@ def fit_spherical(
     u_child0: FloatArray,
     gravity_norm: float,
 ) -> JointFit:
-    """The vectors u of a spherical joint from Seel's accelerometer norm constraint.
-
-    ‖f_p + Γ_p(u_p)‖ = ‖f_c + Γ_c(u_c)‖ for a joint between bodies, ‖f_c + Γ_c(u_c)‖ = g
-    for a joint to the ground (the fixed point's specific force is −g).
-    """
-    idx, _ = _subsample(windows, MAX_SAMPLES)
-    sigma = [0.3]
-
-    def fun(x: FloatArray) -> FloatArray:
-        u_c = x[-3:]
-        ac = child.force[idx] + _gamma(child.omega[idx], child.domega[idx], u_c)
-        if parent.ground:
-            other = np.full(idx.size, gravity_norm)
-        else:
-            ap = parent.force[idx] + _gamma(parent.omega[idx], parent.domega[idx], x[:3])
-            other = np.linalg.norm(ap, axis=1)
-        return np.asarray((np.linalg.norm(ac, axis=1) - other) / sigma[0])
-
-    x0 = (
-        u_child0.copy()
-        if parent.ground
-        else np.concatenate([u_parent0 if u_parent0 is not None else np.zeros(3), u_child0])
-    )
-    res = least_squares(fun, x0, loss="soft_l1", f_scale=ROBUST_SCALE)
-    sigma[0] = max(_robust_rms(fun(res.x)) * sigma[0], 1e-4)
-    res = least_squares(fun, res.x, loss="soft_l1", f_scale=ROBUST_SCALE)
-    r = fun(res.x)
-    factor = _correlation_factor(r, 1)
-    jac = np.asarray(res.jac)
-    cov_all = np.linalg.pinv(jac.T @ jac, rcond=1e-14) * factor
-    cov: dict[str, FloatArray] = {}
-    sv: dict[str, FloatArray] = {}
-    keys = ["u_child"] if parent.ground else ["u_parent", "u_child"]
-    for k, key in enumerate(keys):
-        block = cov_all[3 * k : 3 * k + 3, 3 * k : 3 * k + 3]
-        cov[key] = block
-        sv[key] = np.sort(1.0 / np.maximum(np.linalg.eigvalsh(block), 1e-300))
-    x = np.asarray(res.x)
+    """The vectors u of a spherical joint from Seel's accelerometer norm constraint
+    (:func:`_norm_fit`)."""
+    nf = _norm_fit(parent, child, windows, u_parent0, u_child0, gravity_norm)
+    sv = {k: np.sort(1.0 / np.maximum(np.linalg.eigvalsh(v), 1e-300)) for k, v in nf.cov.items()}
     return JointFit(
         axis_parent=None,
         axis_child=None,
-        u_parent=None if parent.ground else x[:3],
-        u_child=x[-3:],
-        cov=cov,
+        u_parent=nf.u_parent,
+        u_child=nf.u_child,
+        cov=nf.cov,
         information_sv=sv,
-        residual_rms={"accel": _robust_rms(r) * sigma[0]},
-        correlation_factor=factor,
+        residual_rms={"accel": nf.rms},
+        correlation_factor=nf.factor,
         angle_range_deg=float("nan"),
         rate_rms_rad_s=float("nan"),
-        cost=float(res.cost),
+        cost=nf.cost,
     )

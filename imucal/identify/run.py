@@ -92,8 +92,10 @@ class IdentifiedJoint:
     axis_units
         Unit -> shape (3,) axis in that unit's frame (revolute; units of both bodies).
     axis_sigma_deg
-        1σ of the axis direction (largest of the two tangent directions, child frame),
-        deg, or ``None``.
+        1σ of the axis direction, deg (the largest over the tangent directions and both
+        bodies), or ``None``.
+    axis_sigmas_deg
+        Unit -> that 1σ in the unit's body frame, deg.
     vectors_m
         Unit -> shape (3,) u, m, unit frame (every unit of the joint's bodies).
     vector_sigmas_m
@@ -123,6 +125,7 @@ class IdentifiedJoint:
     axis_units: dict[str, FloatArray]
     axis_sigma_deg: float | None
     vectors_m: dict[str, FloatArray]
+    axis_sigmas_deg: dict[str, float]
     vector_sigmas_m: dict[str, FloatArray]
     excitation: dict[str, float]
     angle_range_deg: float
@@ -536,6 +539,7 @@ def _report_joint(
             axis_n=None,
             axis_units={},
             axis_sigma_deg=None,
+            axis_sigmas_deg={},
             vectors_m=dict(joint.vectors_m),
             vector_sigmas_m={},
             excitation={},
@@ -575,12 +579,20 @@ def _report_joint(
                 axis_units[unit] = a.T @ per_body_axis[body_name]
     axis_sigma = None
     excitation: dict[str, float] = {}
+    axis_sigmas: dict[str, float] = {}
     if revolute:
-        cov_a = fit.cov["axis_child"]
-        axis_sigma = math.degrees(math.sqrt(max(float(np.linalg.eigvalsh(cov_a).max()), 0.0)))
-        sv = fit.information_sv["axis_child"]
-        excitation["axis_condition"] = float(math.sqrt(sv[-1] / max(sv[0], 1e-300)))
-        excitation["axis_information_min"] = float(sv[0])
+        sides = [("axis_child", joint.child)]
+        if joint.parent != GROUND:
+            sides.append(("axis_parent", joint.parent))
+        for key, body_name in sides:
+            worst = float(np.linalg.eigvalsh(fit.cov[key]).max())
+            sigma_deg = math.degrees(math.sqrt(max(worst, 0.0)))
+            for unit in mechanism.bodies[body_name].units:
+                axis_sigmas[unit] = sigma_deg
+        axis_sigma = max(axis_sigmas.values())
+        sv = np.concatenate([fit.information_sv[k] for k, _ in sides])
+        excitation["axis_condition"] = float(math.sqrt(sv.max() / max(sv.min(), 1e-300)))
+        excitation["axis_information_min"] = float(sv.min())
         unobservable.append(
             "the component of every u along the axis (Seel's convention: the point on the "
             "axis closest to the "
@@ -599,10 +611,12 @@ def _report_joint(
             "speed" + ("" if identified else "; the sketch's axis and vectors are kept")
         )
     if revolute and identified and axis_sigma is not None and axis_sigma > AXIS_SIGMA_WARN_DEG:
+        worst_unit = max(axis_sigmas, key=lambda u: axis_sigmas[u])
+        body_name = mechanism.body_of(worst_unit)
         warnings.append(
-            f"joint {name}: axis poorly determined (1 sigma {axis_sigma:.2f} deg): turn the "
-            f"joint through larger angles, faster, while {joint.parent} also moves about "
-            "other axes"
+            f"joint {name}: axis poorly determined in the frame of {worst_unit} (1 sigma "
+            f"{axis_sigma:.2f} deg): turn the joint through larger angles, faster, while "
+            f"{body_name} also turns about axes other than gravity and the joint's"
         )
     if identified and u_sigma_max > VECTOR_SIGMA_WARN_M:
         motion = (
@@ -626,6 +640,7 @@ def _report_joint(
         axis_n=axis_n,
         axis_units=axis_units,
         axis_sigma_deg=axis_sigma,
+        axis_sigmas_deg=axis_sigmas,
         vectors_m=vectors,
         vector_sigmas_m=sigmas,
         excitation=excitation,
@@ -659,7 +674,8 @@ def mechanism_mapping(
     (logs, reference, noise, calibration) are rewritten relative to ``output_dir``, the
     folder the file will be written to.
     """
-    data = dict(sketch_data)
+    data: dict[str, Any] = {"schema": "imucal.mechanism/1"}
+    data.update((k, v) for k, v in sketch_data.items() if k != "schema")
     data["logs"] = {u: _relative(p, output_dir) for u, p in mechanism.logs.items()}
     for key in ("reference", "calibration"):
         value = getattr(mechanism, key)
@@ -669,7 +685,6 @@ def mechanism_mapping(
         data["noise"] = _relative(mechanism.noise, output_dir)
     elif mechanism.noise_files:
         data["noise"] = {u: _relative(p, output_dir) for u, p in mechanism.noise_files.items()}
-    data["schema"] = "imucal.mechanism/1"
     bodies = {k: dict(v) for k, v in data["bodies"].items()}
     for name, q in result.initial_orientations.items():
         bodies[name]["initial_orientation"] = _vec(q, 9)
@@ -687,6 +702,7 @@ def mechanism_mapping(
         entry: dict[str, Any] = {"identified": ident.identified}
         if ident.axis_sigma_deg is not None:
             entry["axis_sigma_deg"] = round(ident.axis_sigma_deg, 4)
+            entry["axis_sigmas_deg"] = {u: round(v, 4) for u, v in ident.axis_sigmas_deg.items()}
         if ident.axis_units:
             entry["axis_units"] = {u: _vec(v, 6) for u, v in ident.axis_units.items()}
         if ident.vector_sigmas_m:

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
-from scipy.ndimage import binary_dilation, uniform_filter1d
+from scipy.ndimage import binary_dilation, median_filter, uniform_filter1d
 from scipy.signal import savgol_filter
 
 FloatArray = npt.NDArray[np.float64]
@@ -24,6 +24,8 @@ REST_ACCEL_TOLERANCE = 0.3
 MOTION_RATE_THRESHOLD = 0.1
 #: Spikes: deviation from a 5-sample running median above this many robust σ.
 SPIKE_SIGMAS = 8.0
+#: Samples of the running median that sets the local spike scale.
+SPIKE_WINDOW = 51
 #: Saturation: at least this many consecutive samples at a channel's extreme value.
 SATURATION_RUN = 3
 
@@ -66,13 +68,17 @@ def spikes(x: FloatArray) -> BoolArray:
 
     The test statistic is the second difference x[k] − (x[k−1] + x[k+1]) / 2 (near zero
     for a smooth signal, whatever its slope); a sample is a spike when it exceeds
-    :data:`SPIKE_SIGMAS` robust σ (1.4826 MAD) of that channel's statistic.
+    :data:`SPIKE_SIGMAS` robust σ of that channel's statistic (1.4826 × its running
+    median over :data:`SPIKE_WINDOW` samples, at least the overall median).
     """
     out = np.zeros(x.shape[0], dtype=bool)
     if x.shape[0] < 3:
         return out
     d = np.abs(x[1:-1] - 0.5 * (x[:-2] + x[2:]))
-    scale = 1.4826 * np.median(d, axis=0) + 1e-12
+    # the scale is local (fast motion has larger second differences than a rest) but
+    # never below the channel's overall one
+    local = median_filter(d, size=(SPIKE_WINDOW, 1), mode="nearest")
+    scale = 1.4826 * np.maximum(local, np.median(d, axis=0)) + 1e-12
     out[1:-1] = np.any(d > SPIKE_SIGMAS * scale, axis=1)
     return out
 
