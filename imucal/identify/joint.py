@@ -94,7 +94,10 @@ class JointFit:
         Per key, the singular values of the block's information matrix (inverse
         covariance), ascending: the excitation of each direction (1/rad², 1/m²).
     residual_rms
-        ``"gyro"`` (rad/s) and ``"accel"`` (m/s²) robust RMS of the final residuals.
+        Robust RMS of the final residuals: ``"gyro"`` (rad/s, vector fit),
+        ``"accel_vector"`` (m/s², vector fit), ``"accel"`` (m/s², norm constraint) and
+        ``"accel_without_u"`` (the norm constraint's residual with u = 0 and no biases:
+        how much the joint model explains).
     correlation_factor
         Variance inflation applied for the residuals' autocorrelation (≥ 1).
     angle_range_deg, rate_rms_rad_s
@@ -594,6 +597,7 @@ def fit_revolute(
             "gyro": _robust_rms(parts["gyro"]) * problem.sigma_gyro,
             "accel_vector": _robust_rms(parts["accel"]) * problem.sigma_accel,
             "accel": nf.rms,
+            "accel_without_u": nf.rms_without_u,
         },
         correlation_factor=factor,
         angle_range_deg=float(np.degrees(np.ptp(theta[mask]))) if mask.any() else 0.0,
@@ -613,6 +617,7 @@ class _NormFit:
     rms: float
     factor: float
     cost: float
+    rms_without_u: float
 
 
 def _norm_fit(
@@ -656,6 +661,7 @@ def _norm_fit(
     sigma[0] = max(_robust_rms(fun(res.x)[: idx.size]) * sigma[0], 1e-4)
     res = least_squares(fun, res.x, loss="soft_l1", f_scale=ROBUST_SCALE)
     r = fun(res.x)[: idx.size]
+    rms_without_u = _robust_rms(fun(np.zeros_like(res.x))[: idx.size]) * sigma[0]
     factor = _correlation_factor(r, 1)
     jac = np.asarray(res.jac)
     cov_all = np.linalg.pinv(jac.T @ jac, rcond=1e-12) * factor
@@ -670,6 +676,7 @@ def _norm_fit(
         rms=_robust_rms(r) * sigma[0],
         factor=factor,
         cost=float(res.cost),
+        rms_without_u=rms_without_u,
     )
 
 
@@ -693,7 +700,7 @@ def fit_spherical(
         u_child=nf.u_child,
         cov=nf.cov,
         information_sv=sv,
-        residual_rms={"accel": nf.rms},
+        residual_rms={"accel": nf.rms, "accel_without_u": nf.rms_without_u},
         correlation_factor=nf.factor,
         angle_range_deg=float("nan"),
         rate_rms_rad_s=float("nan"),

@@ -50,6 +50,10 @@ IntArray = npt.NDArray[np.int64]
 AXIS_SIGMA_WARN_DEG = 0.5
 VECTOR_SIGMA_WARN_M = 0.005
 MIN_RANGE_DEG = 5.0
+#: Model check: warn when the accelerometer residual is above this fraction of the
+#: residual with u = 0 and above this absolute level, m/s².
+MAX_RESIDUAL_RATIO = 0.5
+MIN_MODEL_ERROR_M_S2 = 0.1
 #: A joint whose angle range is below this is not identified (the sketch is kept).
 NO_MOTION_RANGE_DEG = 1.0
 #: Floor of the filter's initial u deviation written to the mechanism, m.
@@ -604,6 +608,15 @@ def _report_joint(
     excitation["vectors_condition"] = float(math.sqrt(svs.max() / max(svs.min(), 1e-300)))
     excitation["vectors_information_min"] = float(svs.min())
     u_sigma_max = max(float(np.max(s)) for s in sigmas.values())
+    ratio = fit.residual_rms["accel"] / max(fit.residual_rms["accel_without_u"], 1e-12)
+    excitation["residual_ratio"] = ratio
+    if ratio > MAX_RESIDUAL_RATIO and fit.residual_rms["accel"] > MIN_MODEL_ERROR_M_S2:
+        warnings.append(
+            f"joint {name}: the joint model explains little of the accelerometer data "
+            f"(residual {fit.residual_rms['accel']:.3f} m/s^2, {100 * ratio:.0f} % of that "
+            f"with u = 0): check that the logs belong to the units of {joint.parent} and "
+            f"{joint.child} (not swapped) and that the joint type is right"
+        )
     if revolute and fit.angle_range_deg < MIN_RANGE_DEG:
         warnings.append(
             f"joint {name} hardly moved (angle range {fit.angle_range_deg:.1f} deg, RMS rate "
