@@ -445,10 +445,10 @@ class _FilterProgress:
 def _estimate_mechanism(
     layout: PipelineLayout, noise_files: dict[str, Path], calibration: Path | None
 ) -> Any:
-    from imucal.kinematics.mechanism import load_mechanism
+    from imucal.kinematics.mechanism import load_sketch
 
     assert layout.mechanism is not None
-    mechanism = load_mechanism(layout.mechanism)
+    mechanism = load_sketch(layout.mechanism)  # complete, or a sketch for identify
     if layout.static_logs:
         units = set(mechanism.units())
         mechanism = replace(
@@ -498,7 +498,16 @@ def _estimate_step(
         from imucal.estimation.run import COMPILING_NOTICE, compiled_loop_cached, run_filter
         from imucal.io.reference import read_reference
         from imucal.io.states import write_states, write_summary
+        from imucal.kinematics.mechanism import missing_geometry
 
+        identified: dict[str, Any] | None = None
+        if missing_geometry(mechanism):  # a sketch: identify its axes and vectors first
+            from imucal.identify.run import complete_mechanism
+
+            progress("estimate: the mechanism lacks axes or vectors; identify ...")
+            mechanism, identified, _ = complete_mechanism(
+                mechanism, out_dir / "estimate", time_tolerance_ns=settings.time_tolerance_ns
+            )
         filter_cfg = filter_settings(mechanism.filter, {}, path=mechanism.source)
         truth = None if layout.true_vectors is None else read_true_vectors(layout.true_vectors)
         progress(f"estimate: reading {len(mechanism.logs)} logs ...")
@@ -532,7 +541,10 @@ def _estimate_step(
                 for name, figure in run_figures(mechanism, {label: evaluation}).items()
             }
         states_path, summary_path = folder / "states.csv", folder / "summary.yaml"
-        flags = outputs.plan([states_path, *figures, summary_path])
+        extra = [] if identified is None else [mechanism.source]
+        flags = outputs.plan([*extra, states_path, *figures, summary_path])
+        if identified is not None:
+            write_yaml(mechanism.source, identified, force=flags[mechanism.source])
         write_states(states_path, mechanism, result, force=flags[states_path])
         if figures:
             from imucal.plots.estimate import save_figure
@@ -540,7 +552,7 @@ def _estimate_step(
             for path, figure in figures.items():
                 save_figure(figure, path, force=flags[path])
         write_summary(summary_path, evaluation.summary, force=flags[summary_path])
-        return [states_path, summary_path, *figures], notes
+        return [*extra, states_path, summary_path, *figures], notes
 
     return run
 

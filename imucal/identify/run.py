@@ -747,3 +747,46 @@ def mechanism_mapping(
         section["warnings"] = list(result.warnings)
     data["identify"] = section
     return data
+
+
+def complete_mechanism(
+    mechanism: Mechanism,
+    output_dir: Path,
+    *,
+    time_tolerance_ns: int = 0,
+    settings: IdentifySettings | None = None,
+) -> tuple[Mechanism, dict[str, Any], IdentifyResult]:
+    """Identify a sketch's geometry and return the complete mechanism.
+
+    For callers that hold a sketch in memory (``imucal pipeline``): the logs, noise
+    and calibration it names (possibly replaced by the caller) are read with
+    ``load_inputs``, identified, and the result is returned three ways: the
+    :class:`Mechanism` (paths resolved against ``output_dir``, its ``source`` the file
+    ``output_dir / "mechanism.identified.yaml"`` that the caller may write), the mapping
+    to write there, and the :class:`IdentifyResult`.
+
+    Raises
+    ------
+    IdentifyError, InputError
+        As :func:`identify` and ``load_inputs``.
+    """
+    from imucal.estimation.inputs import load_inputs
+    from imucal.io.yamlfile import read_yaml
+    from imucal.kinematics.mechanism import SCHEMA, parse_mechanism
+
+    inputs = load_inputs(mechanism, time_tolerance_ns=time_tolerance_ns)
+    result = identify(mechanism, inputs.units, inputs.t_ns, settings)
+    if mechanism.source is None:
+        raise IdentifyError("the sketch has no source file to take its keys from")
+    data = mechanism_mapping(
+        read_yaml(mechanism.source, schema=SCHEMA), result, mechanism, output_dir
+    )
+    target = output_dir / IDENTIFIED_NAME
+    # the relative paths go through output_dir ("../run/imu0.csv"): it must exist
+    output_dir.mkdir(parents=True, exist_ok=True)
+    complete = parse_mechanism(data, path=target, base_dir=output_dir)
+    return complete, data, result
+
+
+#: File name of the mechanism that ``complete_mechanism``'s callers write.
+IDENTIFIED_NAME = "mechanism.identified.yaml"

@@ -357,6 +357,40 @@ def _calibration_section(out_dir: Path) -> str:
 # ------------------------------------------------------------------------------ estimate
 
 
+def _identified_geometry(folder: Path) -> str:
+    """The geometry ``imucal identify`` gave the estimate (the mechanism was a sketch)."""
+    data = _read(folder / "mechanism.identified.yaml")
+    if data is None:
+        return ""
+    info = (data.get("identify") or {}).get("joints") or {}
+    rows = []
+    for name, joint in (data.get("joints") or {}).items():
+        entry = info.get(name) or {}
+        for unit, value in (joint.get("vectors") or {}).items():
+            rows.append(
+                [
+                    esc(name),
+                    esc(unit),
+                    vector(joint.get("axis")),
+                    number(entry.get("axis_sigma_deg"), 3),
+                    vector(value),
+                    vector((entry.get("vector_sigmas_m") or {}).get(unit), 2),
+                ]
+            )
+    warnings = [w for e in info.values() for w in e.get("warnings") or []]
+    return (
+        "<h3>Geometry identified from the recording (imucal identify)</h3>"
+        + table(
+            ["joint", "unit", "axis (n, initial pose)", "axis 1σ [°]", "u [m]", "u 1σ [m]"],
+            rows,
+            text_columns=2,
+        )
+        + '<p class="note">The mechanism file had no axes or vectors; these are the '
+        "identified ones (estimate/mechanism.identified.yaml). The component of u along a "
+        "revolute axis is not observable (1σ left out).</p>" + bullet_list(warnings)
+    )
+
+
 def _estimate_section(out_dir: Path) -> str:
     folder = out_dir / "estimate"
     data = _read(folder / "summary.yaml")
@@ -371,6 +405,7 @@ def _estimate_section(out_dir: Path) -> str:
     ]
     if data.get("message"):
         parts.append(f'<p class="note">{esc(data["message"])}</p>')
+    parts.append(_identified_geometry(folder))
     joints = data.get("reference_errors") or {}
     if joints:
         parts.append("<h3>Errors against the reference (encoders)</h3>")
