@@ -43,6 +43,8 @@ NUISANCE_WEIGHT = 1.0
 ACCEL_BIAS_PRIOR = 0.03
 #: Prior 1σ of the gyro biases left after the rest means, rad/s.
 GYRO_BIAS_PRIOR = 0.02
+#: 1σ of the sketch's axis guesses as priors, deg (weak: only unobserved directions).
+AXIS_PRIOR_DEG = 20.0
 #: Largest number of samples entering the residuals of the final fit.
 MAX_SAMPLES = 2500
 #: Starts refined after ranking all of them by their initial cost.
@@ -192,6 +194,7 @@ class _Problem:
     sigma_accel: float
     chart_p: _Chart
     chart_c: _Chart
+    axis_priors: tuple[FloatArray | None, FloatArray | None] = (None, None)
 
     @property
     def n_w(self) -> int:
@@ -260,6 +263,12 @@ class _Problem:
         else:
             extra.append(np.concatenate([b_p, b_c]) / ACCEL_BIAS_PRIOR)
             extra.append(np.concatenate([bw_p, bw_c]) / GYRO_BIAS_PRIOR)
+        # The sketch's axes as weak priors (sign-free: sin of the angle); they only
+        # matter in directions the motion does not observe.
+        prior_sigma = np.radians(AXIS_PRIOR_DEG)
+        for j, guess in ((jp, self.axis_priors[0]), (jc, self.axis_priors[1])):
+            if guess is not None:
+                extra.append(np.cross(j, guess) / prior_sigma)
         return {"gyro": r_gyro, "accel": r_acc, "extra": np.concatenate(extra)}
 
     def fun(self, x: FloatArray) -> FloatArray:
@@ -454,6 +463,7 @@ def fit_revolute(
     u_parent0: FloatArray | None,
     u_child0: FloatArray,
     gravity_n: FloatArray,
+    axis_priors: tuple[FloatArray | None, FloatArray | None] = (None, None),
 ) -> JointFit:
     """Axis in both frames and the vectors u of a revolute joint.
 
@@ -476,6 +486,10 @@ def fit_revolute(
         Starting u, m (``u_parent0`` ignored for the ground).
     gravity_n
         Shape (3,), gravity in n, m/s² (used for the ground's starting axis tilt).
+    axis_priors
+        The sketch's axis in the parent's and child's frames (unit vectors, or
+        ``None``): weak priors of :data:`AXIS_PRIOR_DEG` for directions the motion does
+        not observe (a body that turns only about gravity).
     """
     dt = 1.0 / rate_hz
     gravity_norm = float(np.linalg.norm(gravity_n))
@@ -510,7 +524,17 @@ def fit_revolute(
     ranked: list[tuple[float, _Problem, FloatArray]] = []
     for jp0, jc0 in starts:
         problem = _Problem(
-            parent, child, windows, idx_s, win_s, dt, 0.02, 0.3, _Chart(jp0), _Chart(jc0)
+            parent,
+            child,
+            windows,
+            idx_s,
+            win_s,
+            dt,
+            0.02,
+            0.3,
+            _Chart(jp0),
+            _Chart(jc0),
+            (None if parent.ground else axis_priors[0], axis_priors[1]),
         )
         x0 = np.concatenate([np.zeros(4), np.zeros(len(windows)), u0, np.zeros(2 * n_u)])
         x0[4 : 4 + len(windows)] = _phi0_start(problem, x0)

@@ -372,6 +372,14 @@ def identify(
             u_p0 = joint.vectors_m.get(mechanism.bodies[joint.parent].units[0], np.zeros(3))
         if joint.type == "revolute":
             r_c = _guess_rotation(mechanism, joint.child)
+            priors: tuple[FloatArray | None, FloatArray | None] = (None, None)
+            if joint.axis is not None:
+                r_pg = (
+                    np.eye(3)
+                    if joint.parent == GROUND
+                    else _guess_rotation(mechanism, joint.parent)
+                )
+                priors = (r_pg.T @ joint.axis, r_c.T @ joint.axis)
             child_guesses = principal_directions(c_side.omega)
             if joint.axis is not None:
                 child_guesses.insert(0, r_c.T @ joint.axis)
@@ -394,6 +402,7 @@ def identify(
                 u_parent0=u_p0,
                 u_child0=u_c0,
                 gravity_n=g_n,
+                axis_priors=priors,
             )
         else:
             fits[joint.name] = fit_spherical(
