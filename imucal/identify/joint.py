@@ -383,7 +383,7 @@ def levenberg_marquardt(
     jac: Callable[[FloatArray], FloatArray],
     x0: FloatArray,
     max_iter: int = 100,
-    tol: float = 1e-10,
+    tol: float = 1e-9,
 ) -> tuple[FloatArray, FloatArray]:
     """Robust (soft-L1, scale :data:`ROBUST_SCALE`) Levenberg-Marquardt on the normal
     equations. Returns the solution and the final JᵀWJ (the Gauss-Newton information)."""
@@ -424,7 +424,7 @@ def levenberg_marquardt(
 
 
 def _fit(problem: _Problem, x0: FloatArray, max_nfev: int | None = None) -> FloatArray:
-    x, _ = levenberg_marquardt(problem.fun, problem.jac, x0, max_iter=max_nfev or 100)
+    x, _ = levenberg_marquardt(problem.fun, problem.jac, x0, max_iter=max_nfev or 60)
     return x
 
 
