@@ -80,7 +80,7 @@ class IdentifySettings:
     from_s: float | None = None
     to_s: float | None = None
     window_s: float = 4.0
-    derivative_s: float = 0.1
+    derivative_s: float = 0.2
 
 
 @dataclass(frozen=True)
