@@ -58,6 +58,10 @@ MIN_MODEL_ERROR_M_S2 = 0.1
 NO_MOTION_RANGE_DEG = 1.0
 #: Floor of the filter's initial u deviation written to the mechanism, m.
 SIGMA_VECTOR_FLOOR_M = 0.001
+#: A body "turned only about gravity": second rate eigenvalue below this fraction of
+#: the first, and the main rate direction within this angle of the vertical, deg.
+YAW_ONLY_RATIO = 0.01
+YAW_ONLY_DEG = 10.0
 #: TRIAD needs the axis and gravity this far from parallel, deg.
 TRIAD_MIN_ANGLE_DEG = 15.0
 
@@ -479,9 +483,10 @@ def identify(
             flipped[joint.name] = flip
             axis_n[joint.name] = -a if flip else a
 
+    yaw_only = _turned_only_about_gravity(bodies, start, stop)
     joints: dict[str, IdentifiedJoint] = {}
     for joint in mechanism.joints.values():
-        joints[joint.name] = _report_joint(
+        ident = _report_joint(
             mechanism,
             joint.name,
             fits.get(joint.name),
@@ -490,7 +495,21 @@ def identify(
             rotation,
             units,
         )
-        warnings += joints[joint.name].warnings
+        if joint.type == "revolute" and joint.parent in yaw_only and ident.identified:
+            unit = mechanism.bodies[joint.parent].units[0]
+            ident.unobservable.append(
+                f"the heading of the axis about gravity in the frame of {unit}: "
+                f"{joint.parent} turned only about gravity"
+            )
+            ident.warnings.append(
+                f"joint {joint.name}: {joint.parent} turned only about the vertical, so the "
+                f"axis's direction about gravity in {unit}'s frame rests on small dynamic "
+                "accelerations and its sigma is optimistic: tilt or turn "
+                f"{joint.parent} about another axis, or give the axis in the sketch with "
+                f"{joint.parent}'s initial_orientation"
+            )
+        joints[joint.name] = ident
+        warnings += ident.warnings
     quats = {b: matrix_to_quat(r) for b, r in rotation.items()}
     return IdentifyResult(
         joints=joints,
@@ -499,6 +518,21 @@ def identify(
         notes=notes,
         warnings=warnings,
     )
+
+
+def _turned_only_about_gravity(bodies: dict[str, _Body], start: int, stop: int) -> set[str]:
+    """Bodies whose rate over the stretch is along one direction within
+    :data:`YAW_ONLY_DEG` of the (mean) vertical in their frame."""
+    out: set[str] = set()
+    for name, body in bodies.items():
+        omega = body.omega[start:stop]
+        vals, vecs = np.linalg.eigh(omega.T @ omega)
+        if vals[-1] <= 0.0 or vals[-2] > YAW_ONLY_RATIO * vals[-1]:
+            continue
+        up = body.force[start:stop].mean(axis=0)
+        if np.linalg.norm(up) > 0 and _angle_deg(vecs[:, -1], up) < YAW_ONLY_DEG:
+            out.add(name)
+    return out
 
 
 def _relative_at_start(
