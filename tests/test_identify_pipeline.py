@@ -40,7 +40,7 @@ def test_pipeline_identifies_a_sketch_then_estimates(tmp_path: Path) -> None:
     assert summary["status"] == "complete"
     # frames aligned at the start (as the sketch says): the reference angles compare
     for errors in summary["reference_errors"].values():
-        assert errors["angle_rms_deg"] < 2.0
+        assert errors["angle_rms_deg"] < 0.5
     report = (out / "report.html").read_text()
     assert "Geometry identified from the recording" in report
     assert (
