@@ -206,3 +206,29 @@ def test_bad_sketch_names_the_key(tmp_path: Path) -> None:
     assert result.exit_code == 1
     assert "logs.imu0" in result.output
     assert not out.exists()
+
+
+def test_spherical_joint_moved_about_one_axis_only(
+    oriented: tuple[Case, Path, dict[str, Any]], tmp_path: Path
+) -> None:
+    """The base declared spherical: u across the (real) axis is found, along it the σ
+    is wide and the warning asks for rotations about all three axes."""
+    case, _, _ = oriented
+    data = yaml.safe_load(case.sketch.read_text())
+    data["joints"]["base"]["type"] = "spherical"
+    data["joints"]["base"].pop("axis")
+    data["logs"] = {u: str(case.sketch.parent / p) for u, p in data["logs"].items()}
+    data["reference"] = str(case.sketch.parent / data["reference"])
+    sketch = tmp_path / "spherical.yaml"
+    sketch.write_text(yaml.safe_dump(data, sort_keys=False))
+    result = _run(sketch)
+    base = result.joints["base"]
+    assert base.axis_n is None and base.identified
+    axis = case.axes["base"]["imu0"]
+    du = perpendicular(base.vectors_m["imu0"], axis) - perpendicular(
+        case.vectors["base"]["imu0"], axis
+    )
+    assert np.linalg.norm(du) < 0.005
+    sigma = base.vector_sigmas_m["imu0"]
+    assert float(np.abs(sigma @ axis)) > 0.01  # along the unexcited direction
+    assert any("base" in w and "all three axes" in w for w in result.warnings)
