@@ -201,10 +201,6 @@ class _Problem:
         return len(self.windows)
 
     @property
-    def n_x(self) -> int:
-        return 4 + self.n_w + 9 * self.n_sides
-
-    @property
     def n_sides(self) -> int:
         """Sides with a unit (1 for a joint to the ground, else 2)."""
         return 1 if self.parent.ground else 2
@@ -294,7 +290,7 @@ class _Problem:
             xp[4 : 4 + n_w] += h
             df = (self.fun(xp) - f0) / h
             n_s = self.idx.size
-            rows = np.concatenate([self.win + 0 * n_s] * 5)
+            rows = np.concatenate([self.win] * 5)
             samples = np.concatenate([np.arange(n_s) + q * n_s for q in range(5)])
             out[samples, 4 + rows] = df[samples]
             prior = 5 * n_s + 1 + np.arange(n_w)
