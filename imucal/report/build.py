@@ -704,6 +704,43 @@ def _estimate_notes(data: Mapping[str, Any]) -> list[Block]:
     return blocks
 
 
+def _identified_geometry(folder: Path) -> list[Block]:
+    """The geometry ``imucal identify`` gave the estimate (the mechanism was a sketch)."""
+    data = _read(folder / "mechanism.identified.yaml")
+    if data is None:
+        return []
+    info = _mapping(_mapping(data.get("identify")).get("joints"))
+    rows = []
+    for name, joint in _mapping(data.get("joints")).items():
+        entry = _mapping(info.get(name))
+        for unit, value in _mapping(_mapping(joint).get("vectors")).items():
+            rows.append(
+                [
+                    str(name),
+                    str(unit),
+                    vector(_mapping(joint).get("axis")),
+                    number(entry.get("axis_sigma_deg"), 3),
+                    vector(value),
+                    vector(_mapping(entry.get("vector_sigmas_m")).get(unit), 2),
+                ]
+            )
+    warnings = [str(w) for e in info.values() for w in _items(_mapping(e).get("warnings"))]
+    return [
+        Heading("Geometry identified from the recording (imucal identify)"),
+        table(
+            ["joint", "unit", "axis (n, initial pose)", "axis 1σ [°]", "u [m]", "u 1σ [m]"],
+            rows,
+            text_columns=2,
+        ),
+        note(
+            "The mechanism file had no axes or vectors; these are the identified ones "
+            "(estimate/mechanism.identified.yaml). The component of u along a revolute "
+            "axis is not observable (1σ left out)."
+        ),
+        *bullets(warnings),
+    ]
+
+
 def _estimate_section(out_dir: Path) -> Section | None:
     folder = out_dir / "estimate"
     data = _read(folder / "summary.yaml")
@@ -722,6 +759,7 @@ def _estimate_section(out_dir: Path) -> Section | None:
     ]
     if data.get("message"):
         blocks.append(note(str(data["message"])))
+    blocks += _identified_geometry(folder)
     blocks += _reference_tables(data, against)
     blocks += _vector_blocks(data)
     blocks += _nis_block(data)
