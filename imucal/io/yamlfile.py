@@ -15,6 +15,7 @@ import yaml
 
 from imucal.errors import SchemaError
 from imucal.io.atomic import atomic_open
+from imucal.names import check_name, short_repr
 
 
 def to_builtin(value: Any) -> Any:
@@ -84,34 +85,165 @@ def write_yaml(
         handle.write(text)
 
 
+MAX_YAML_BYTES = 64 * 1024 * 1024
+"""Largest YAML file read, bytes (imucal's own files are far smaller)."""
+
+MAX_YAML_DEPTH = 64
+"""Deepest nesting of lists and mappings accepted in a YAML file."""
+
+MAX_YAML_ALIASES = 1000
+"""Most alias references (``*name``) accepted in one YAML file."""
+
+MAX_YAML_NODES = 2_000_000
+"""Most nodes (scalars, lists, mappings) a file may expand to, aliases counted each time."""
+
+
+class _StrictLoader(yaml.SafeLoader):
+    """PyYAML's safe loader, strict and bounded.
+
+    - a key given twice in one mapping is an error (not a silent merge);
+    - keys are strings, numbers or booleans (no lists or mappings as keys);
+    - nesting is at most :data:`MAX_YAML_DEPTH` deep;
+    - at most :data:`MAX_YAML_ALIASES` aliases, and the document may expand to at most
+      :data:`MAX_YAML_NODES` nodes (an alias counts its whole subtree each time, so an
+      "alias bomb" is refused before it is built).
+    """
+
+    def __init__(self, stream: Any) -> None:
+        super().__init__(stream)
+        self._depth = 0
+        self._aliases = 0
+        self._expanded = 0
+        self._sizes: dict[int, int] = {}
+
+    def compose_node(self, parent: Any, index: Any) -> Any:
+        if self.check_event(yaml.AliasEvent):
+            self._aliases += 1
+            if self._aliases > MAX_YAML_ALIASES:
+                event = self.peek_event()
+                raise yaml.composer.ComposerError(
+                    None, None, f"more than {MAX_YAML_ALIASES} aliases", event.start_mark
+                )
+            node: Any = super().compose_node(parent, index)
+            self._count(self._sizes.get(id(node), 1), node.start_mark)
+            return node
+        self._depth += 1
+        if self._depth > MAX_YAML_DEPTH:
+            event = self.peek_event()
+            raise yaml.composer.ComposerError(
+                None, None, f"nested deeper than {MAX_YAML_DEPTH} levels", event.start_mark
+            )
+        try:
+            before = self._expanded
+            node = super().compose_node(parent, index)
+            self._count(1, getattr(node, "start_mark", None))
+            self._sizes[id(node)] = self._expanded - before
+        finally:
+            self._depth -= 1
+        return node
+
+    def _count(self, n: int, mark: Any) -> None:
+        self._expanded += n
+        if self._expanded > MAX_YAML_NODES:
+            raise yaml.composer.ComposerError(
+                None, None, f"expands to more than {MAX_YAML_NODES} values (aliases)", mark
+            )
+
+    def construct_mapping(self, node: Any, deep: bool = False) -> dict[Any, Any]:
+        if isinstance(node, yaml.MappingNode):
+            self.flatten_mapping(node)
+            seen: set[Any] = set()
+            for key_node, _ in node.value:
+                if not isinstance(key_node, yaml.ScalarNode):
+                    raise yaml.constructor.ConstructorError(
+                        None,
+                        None,
+                        "a key must be a plain name, not a list or mapping",
+                        key_node.start_mark,
+                    )
+                key = self.construct_object(key_node, deep=deep)
+                if key in seen:
+                    raise yaml.constructor.ConstructorError(
+                        None,
+                        None,
+                        f"key {short_repr(key)} is given twice in one mapping",
+                        key_node.start_mark,
+                    )
+                seen.add(key)
+        return super().construct_mapping(node, deep=deep)
+
+
+def load_yaml_text(text: str, *, path: Path | None = None) -> Any:
+    """Parse YAML text strictly (see :class:`_StrictLoader`).
+
+    Raises
+    ------
+    SchemaError
+        Not valid YAML, a duplicated key, too deep, too many aliases or too large; the
+        message names the line.
+    """
+    if len(text) > MAX_YAML_BYTES:
+        raise SchemaError(f"larger than {MAX_YAML_BYTES} bytes; not an imucal file", path=path)
+    try:
+        loader = _StrictLoader(text)
+        try:
+            return loader.get_single_data()
+        finally:
+            loader.dispose()
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        line = None if mark is None else mark.line + 1
+        problem = str(getattr(exc, "problem", None) or exc)
+        if len(problem) > 200:
+            problem = problem[:200] + "..."
+        raise SchemaError(f"not valid YAML: {problem}", path=path, line=line) from exc
+    except RecursionError as exc:  # pragma: no cover - the depth bound comes first
+        raise SchemaError("not valid YAML: nested too deeply", path=path) from exc
+
+
 def read_yaml(path: Path, *, schema: str | None = None) -> dict[str, Any]:
-    """Read a YAML mapping; check its ``schema:`` names ``schema`` (kind and major version).
+    """Read a YAML mapping strictly; check its ``schema:`` names ``schema`` (kind and
+    major version).
 
     ``schema`` is like ``"imucal.noise/1"``; a file of the same kind with the same
-    major version and a minor suffix (``imucal.noise/1.2``) is accepted.
+    major version and a minor suffix (``imucal.noise/1.2``) is accepted. Only regular
+    files of at most :data:`MAX_YAML_BYTES` are read; duplicate keys, deep nesting and
+    alias bombs are refused (see :func:`load_yaml_text`).
     """
     path = Path(path)
     if not path.exists():
         raise SchemaError("no such file", path=path)
+    if not path.is_file():
+        raise SchemaError("not a regular file", path=path)
     try:
+        if path.stat().st_size > MAX_YAML_BYTES:
+            raise SchemaError(f"larger than {MAX_YAML_BYTES} bytes; not an imucal file", path=path)
         with path.open(encoding="utf-8") as handle:
-            data = yaml.safe_load(handle)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        line = None if mark is None else mark.line + 1
-        raise SchemaError(
-            f"not valid YAML: {getattr(exc, 'problem', exc)}", path=path, line=line
-        ) from exc
+            text = handle.read(MAX_YAML_BYTES + 1)
+    except UnicodeDecodeError as exc:
+        raise SchemaError(f"not UTF-8 text (byte {exc.start})", path=path) from exc
+    except OSError as exc:
+        raise SchemaError(f"cannot read: {exc.strerror or exc}", path=path) from exc
+    data = load_yaml_text(text, path=path)
     if not isinstance(data, dict):
         raise SchemaError("expected a mapping at the top level", path=path)
+    for key in data:
+        if not isinstance(key, str):
+            raise SchemaError(f"keys are names, got {short_repr(key)}", path=path)
     if schema is not None:
         found = data.get("schema")
         if found is None:
             raise SchemaError(f"missing; expected {schema!r}", path=path, key="schema")
         kind, _, major = schema.partition("/")
-        f_kind, _, f_version = str(found).partition("/")
+        if not isinstance(found, str):
+            raise SchemaError(
+                f"expected {schema!r}, got {short_repr(found)}", path=path, key="schema"
+            )
+        f_kind, _, f_version = found.partition("/")
         if f_kind != kind or f_version.split(".")[0] != major:
-            raise SchemaError(f"expected {schema!r}, got {found!r}", path=path, key="schema")
+            raise SchemaError(
+                f"expected {schema!r}, got {short_repr(found)}", path=path, key="schema"
+            )
     return data
 
 
@@ -147,8 +279,22 @@ class Section:
         return name in self.data
 
     def keys(self) -> list[str]:
-        """Keys in file order."""
-        return [str(k) for k in self.data]
+        """Keys in file order (each must be a string: a number or ``null`` as a key is
+        an error naming it)."""
+        out: list[str] = []
+        for k in self.data:
+            if not isinstance(k, str):
+                raise self.error(None, f"keys are names, got {short_repr(k)}")
+            out.append(k)
+        return out
+
+    def name(self, key: str, what: str) -> str:
+        """A string value that obeys the name rule of :mod:`imucal.names`."""
+        return check_name(self.string(key), what, path=self.path, key=self._sub(key))
+
+    def key_names(self, what: str) -> list[str]:
+        """The keys of this mapping, each checked by the name rule (units, bodies ...)."""
+        return [check_name(k, what, path=self.path, key=self._sub(k)) for k in self.keys()]
 
     def section(self, name: str, *, required: bool = True) -> Section | None:
         """The sub-mapping ``name`` (``None`` when absent and not required)."""
@@ -173,7 +319,7 @@ class Section:
         """A string value (required unless a default is given)."""
         value = self.get(name, default, required=default is None)
         if not isinstance(value, str):
-            raise self.error(name, f"expected a string, got {value!r}")
+            raise self.error(name, f"expected a string, got {short_repr(value)}")
         return value
 
     def number(self, name: str, default: float | None = None, *, positive: bool = False) -> float:
@@ -184,9 +330,9 @@ class Section:
             or not isinstance(value, (int, float))
             or not math.isfinite(value)
         ):
-            raise self.error(name, f"expected a number, got {value!r}")
+            raise self.error(name, f"expected a number, got {short_repr(value)}")
         if positive and value <= 0:
-            raise self.error(name, f"expected a positive number, got {value!r}")
+            raise self.error(name, f"expected a positive number, got {short_repr(value)}")
         return float(value)
 
     def vector(
@@ -200,7 +346,9 @@ class Section:
         """A nested list of numbers as a float64 array of ``shape``."""
         value = self.get(name, required=True)
         if not isinstance(value, Sequence) or isinstance(value, str) or len(value) != shape[0]:
-            raise self.error(name, f"expected {shape[0]} rows of {shape[1]} numbers, got {value!r}")
+            raise self.error(
+                name, f"expected {shape[0]} rows of {shape[1]} numbers, got {short_repr(value)}"
+            )
         rows = [
             as_vector(row, shape[1], f"{self._sub(name)}[{i}]", self.path)
             for i, row in enumerate(value)
@@ -211,14 +359,16 @@ class Section:
 def as_vector(value: Any, length: int, key: str, path: Path | None) -> np.ndarray:
     """Validate ``value`` as ``length`` finite numbers; errors name ``key``."""
     if not isinstance(value, Sequence) or isinstance(value, str):
-        raise SchemaError(f"expected {length} numbers, got {value!r}", path=path, key=key)
+        raise SchemaError(f"expected {length} numbers, got {short_repr(value)}", path=path, key=key)
     if len(value) != length:
         raise SchemaError(f"expected {length} numbers, got {len(value)}", path=path, key=key)
     out = np.empty(length, dtype=np.float64)
     for i, item in enumerate(value):
         if isinstance(item, bool) or not isinstance(item, (int, float)) or not math.isfinite(item):
             raise SchemaError(
-                f"expected {length} numbers, item {i} is {item!r}", path=path, key=key
+                f"expected {length} numbers, item {i} is {short_repr(item)}",
+                path=path,
+                key=key,
             )
         out[i] = float(item)
     return out

@@ -33,6 +33,7 @@ import numpy.typing as npt
 
 from imucal.errors import MechanismError
 from imucal.io.yamlfile import Section, read_yaml
+from imucal.names import NAME_RULE, is_valid_name, short_repr
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -60,7 +61,8 @@ BODY_KEYS: tuple[str, ...] = ("units", "offsets", "initial_orientation")
 JOINT_KEYS: tuple[str, ...] = ("type", "parent", "child", "axis", "vectors")
 
 #: Names of bodies, units and joints: they become CSV column names (``imu0.r_x [m]``).
-NAME_PATTERN = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.\-]*$")
+#: Kept for callers; the rule itself is :func:`imucal.names.is_valid_name`.
+NAME_PATTERN = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.\-]{0,63}")
 
 #: Tolerance on the norm of a given quaternion (it is normalised when within it).
 QUATERNION_NORM_TOLERANCE = 1e-3
@@ -288,12 +290,12 @@ def _keys(section: Section) -> list[str]:
 
 
 def _check_name(section: Section, key: str, name: str, what: str) -> None:
-    if not NAME_PATTERN.match(name):
+    if not is_valid_name(name):
         raise _mech(
             section,
             key,
-            f"invalid {what} name {name!r}: use letters, digits, '_', '-' and '.' (no "
-            "spaces or commas; names become CSV column names)",
+            f"invalid {what} name {short_repr(name)}: use {NAME_RULE} (names become file "
+            "and CSV column names)",
         )
 
 
