@@ -9,7 +9,17 @@ from typing import Any
 import click
 
 from commands.log_options import log_layout_options, read_kwargs
-from commands.options import force_option, handle_errors, output_option, progress
+from commands.options import (
+    Count,
+    check_name_option,
+    check_outputs,
+    command,
+    force_option,
+    handle_errors,
+    output_option,
+    progress,
+    quantity,
+)
 
 
 def _parse_body(
@@ -20,7 +30,10 @@ def _parse_body(
         name, sep, units = text.partition("=")
         unit_list = [u.strip() for u in units.split(",") if u.strip()]
         if not sep or not name.strip() or not unit_list:
-            raise click.BadParameter(f"expected NAME=UNIT,UNIT,..., got {text!r}")
+            raise click.BadParameter(f"expected NAME=UNIT,UNIT,..., got {text[:80]!r}")
+        check_name_option(name.strip(), "body", param)
+        for unit in unit_list:
+            check_name_option(unit, "unit", param)
         if name.strip() in bodies:
             raise click.BadParameter(f"body {name.strip()!r} given twice")
         if len(set(unit_list)) != len(unit_list):
@@ -29,7 +42,7 @@ def _parse_body(
     return bodies
 
 
-@click.command("align")
+@command("align")
 @click.argument("logs", nargs=-1, required=True, type=click.Path(path_type=Path, dir_okay=True))
 @click.option(
     "--body",
@@ -48,58 +61,70 @@ def _parse_body(
     default=None,
     help="Folder for PNG figures: static intervals, per-pose and per-move residuals.",
 )
-@click.option(
-    "--gravity",
-    type=click.FloatRange(min=9.7, max=9.9),
-    default=None,
-    help="Local gravity, m/s^2 [default: from --latitude/--height, else 9.80665].",
+@quantity(
+    "--gravity-m-s2",
+    "m/s^2",
+    min=9.7,
+    max=9.9,
+    aliases=("--gravity",),
+    help="Local gravity [default: from --latitude-deg/--height-m, else 9.80665].",
 )
-@click.option(
-    "--latitude",
-    type=click.FloatRange(-90.0, 90.0),
-    default=None,
-    help="Geodetic latitude, deg, for WGS 84 normal gravity.",
+@quantity(
+    "--latitude-deg",
+    "deg",
+    min=-90.0,
+    max=90.0,
+    aliases=("--latitude",),
+    help="Geodetic latitude for WGS 84 normal gravity.",
 )
-@click.option(
-    "--height",
-    type=float,
+@quantity(
+    "--height-m",
+    "m",
+    min=-1000.0,
+    max=20000.0,
     default=0.0,
-    show_default=True,
-    help="Height above the ellipsoid, m (with --latitude).",
+    aliases=("--height",),
+    help="Height above the ellipsoid (with --latitude-deg).",
 )
-@click.option(
+@quantity(
     "--initial-rest-s",
-    type=click.FloatRange(min=0, min_open=True),
+    "s",
+    min=0,
+    min_open=True,
     default=10.0,
-    show_default=True,
-    help="Initial rest (Tinit) at the start of every log, s.",
+    aliases=("--initial-rest",),
+    help="Initial rest (Tinit) at the start of every log.",
 )
-@click.option(
+@quantity(
     "--min-rest-s",
-    type=click.FloatRange(min=0, min_open=True),
+    "s",
+    min=0,
+    min_open=True,
     default=2.0,
-    show_default=True,
-    help="Minimum duration of a static pose, s.",
+    help="Minimum duration of a static pose.",
 )
-@click.option(
+@quantity(
     "--window-s",
-    type=click.FloatRange(min=0, min_open=True),
+    "s",
+    min=0,
+    min_open=True,
     default=1.0,
-    show_default=True,
-    help="Length of the static detector's variance window, s.",
+    help="Length of the static detector's variance window.",
 )
 @click.option(
     "--min-poses",
-    type=click.IntRange(min=10),
+    type=Count(min=10, max=100000),
     default=12,
     show_default=True,
     help="Refuse fewer static poses than this.",
 )
-@click.option(
+@quantity(
     "--match-tolerance-ms",
-    type=click.FloatRange(min=0, min_open=True),
-    default=None,
-    help="Units' samples match when their timestamps differ by at most this, ms "
+    "ms",
+    min=0,
+    min_open=True,
+    max=1000.0,
+    help="Units' samples match when their timestamps differ by at most this "
     "[default: a quarter of a sampling interval].",
 )
 @click.option(
@@ -111,27 +136,32 @@ def _parse_body(
     help="Gyro calibration: scale and misalignment from the moves between poses, bias "
     "only (identity matrix; rad/s logs), or none. Overridden by --turntable-*.",
 )
-@click.option(
-    "--turntable-rate",
-    type=click.FloatRange(min=0, min_open=True),
-    default=None,
-    metavar="DEG_S",
-    help="Turntable mode: segments of this known constant rate about the sensor axes, deg/s.",
+@quantity(
+    "--turntable-rate-deg-s",
+    "deg/s",
+    min=0,
+    min_open=True,
+    max=1e5,
+    aliases=("--turntable-rate",),
+    help="Turntable mode: segments of this known constant rate about the sensor axes.",
 )
-@click.option(
-    "--turntable-angle",
-    type=click.FloatRange(min=0, min_open=True),
-    default=None,
-    metavar="DEG",
+@quantity(
+    "--turntable-angle-deg",
+    "deg",
+    min=0,
+    min_open=True,
+    max=3600.0,
+    aliases=("--turntable-angle",),
     help="Turntable mode: every move between poses turns by this known angle about one "
-    "sensor axis, deg.",
+    "sensor axis.",
 )
-@click.option(
+@quantity(
     "--min-axis-rotation-deg",
-    type=click.FloatRange(min=0),
+    "deg",
+    min=0,
+    max=1e6,
     default=180.0,
-    show_default=True,
-    help="Each gyro axis must turn at least this much in total during the moves, deg.",
+    help="Each gyro axis must turn at least this much in total during the moves.",
 )
 @click.option(
     "--alignment-rates/--no-alignment-rates",
@@ -147,17 +177,17 @@ def align(
     bodies: dict[str, list[str]],
     output: Path,
     plot_dir: Path | None,
-    gravity: float | None,
-    latitude: float | None,
-    height: float,
+    gravity_m_s2: float | None,
+    latitude_deg: float | None,
+    height_m: float,
     initial_rest_s: float,
     min_rest_s: float,
     window_s: float,
     min_poses: int,
     match_tolerance_ms: float | None,
     gyro_mode: str,
-    turntable_rate: float | None,
-    turntable_angle: float | None,
+    turntable_rate_deg_s: float | None,
+    turntable_angle_deg: float | None,
     min_axis_rotation_deg: float,
     alignment_rates: bool,
     force: bool,
@@ -174,17 +204,24 @@ def align(
     from imucal.calibration.files import write_calibration
     from imucal.calibration.procedure import AlignSettings, calibrate
     from imucal.errors import InputError
-    from imucal.io.atomic import check_writable
-    from imucal.io.logs import unit_name_from_path
+    from imucal.io.atomic import check_folder_writable, check_writable
     from imucal.io.readers import read_log
+    from imucal.names import unit_from_log_path
     from imucal.simulate.sensors import STANDARD_GRAVITY
 
+    gravity, latitude, height = gravity_m_s2, latitude_deg, height_m
+    turntable_rate, turntable_angle = turntable_rate_deg_s, turntable_angle_deg
     if turntable_rate is not None and turntable_angle is not None:
-        raise click.UsageError("give at most one of --turntable-rate and --turntable-angle")
+        raise click.UsageError(
+            "give at most one of --turntable-rate-deg-s and --turntable-angle-deg"
+        )
     if gravity is not None and latitude is not None:
-        raise click.UsageError("give --gravity or --latitude, not both")
+        raise click.UsageError("give --gravity-m-s2 or --latitude-deg, not both")
+    check_outputs({"-o/--output": [output]}, list(logs))
     check_writable(output, force=force)
-    names = [unit_name_from_path(p) for p in logs]
+    if plot_dir is not None:
+        check_folder_writable(plot_dir)
+    names = [unit_from_log_path(p) for p in logs]
     for name in set(names):
         if names.count(name) > 1:
             raise InputError(f"two logs name the same unit {name!r}: rename one file")
@@ -220,6 +257,10 @@ def align(
         from imucal.plots.calibration import calibration_figures
 
         figures = calibration_figures(result)
+        check_outputs(
+            {"-o/--output": [output], "--plot": [plot_dir / name for name in figures]},
+            list(logs),
+        )
         for file_name in figures:
             check_writable(plot_dir / file_name, force=force)
     for warning in result.warnings:
@@ -231,7 +272,6 @@ def align(
     if plot_dir is not None:
         from imucal.plots.calibration import save_figure
 
-        plot_dir.mkdir(parents=True, exist_ok=True)
         for file_name, figure in figures.items():
             save_figure(figure, plot_dir / file_name, force=force)
             progress(f"wrote {plot_dir / file_name}")

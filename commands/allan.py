@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import time
 from pathlib import Path
 from typing import Any
@@ -9,7 +10,16 @@ from typing import Any
 import click
 
 from commands.log_options import log_layout_options, read_kwargs
-from commands.options import force_option, handle_errors, output_option, progress
+from commands.options import (
+    Count,
+    check_outputs,
+    command,
+    force_option,
+    handle_errors,
+    name_callback,
+    output_option,
+    progress,
+)
 
 
 class _Taus(click.ParamType):
@@ -25,7 +35,7 @@ class _Taus(click.ParamType):
             taus = [float(v) for v in text.split(",") if v.strip()]
         except ValueError:
             self.fail(f"expected octave, decade, dense or comma-separated seconds, got {value!r}")
-        if not taus or any(t <= 0 for t in taus):
+        if not taus or any(not math.isfinite(t) or t <= 0 for t in taus):
             self.fail(f"taus must be positive seconds, got {value!r}")
         return taus
 
@@ -40,7 +50,7 @@ def _targets(
     return [path / f"{name}{suffix}" for name in names]
 
 
-@click.command("allan")
+@command("allan")
 @click.argument("logs", nargs=-1, required=True, type=click.Path(path_type=Path, dir_okay=True))
 @output_option(
     help="Noise YAML (imucal.noise/1); with several logs a folder that receives <unit>.yaml."
@@ -61,7 +71,8 @@ def _targets(
 @click.option(
     "--rostopic",
     default=None,
-    help="rostopic written to the Kalibr file [default: /<unit>].",
+    callback=lambda ctx, param, value: _rostopic(value),
+    help="rostopic written to the Kalibr file: '/'-separated names [default: /<unit>].",
 )
 @click.option(
     "--taus",
@@ -74,12 +85,17 @@ def _targets(
 )
 @click.option(
     "--per-decade",
-    type=click.IntRange(min=2),
+    type=Count(min=2, max=10000),
     default=50,
     show_default=True,
     help="Points per decade of --taus dense.",
 )
-@click.option("--unit", default=None, help="Unit name (one log only) [default: the file stem].")
+@click.option(
+    "--unit",
+    default=None,
+    callback=name_callback("unit"),
+    help="Unit name (one log only) [default: the file stem].",
+)
 @log_layout_options
 @force_option
 @handle_errors
@@ -107,7 +123,6 @@ def allan(
     """
     from imucal.errors import NoiseError
     from imucal.io.atomic import atomic_open, check_writable
-    from imucal.io.logs import unit_name_from_path
     from imucal.io.readers import read_log
     from imucal.noise.analysis import analyse_log
     from imucal.noise.export import kalibr_text
@@ -115,7 +130,9 @@ def allan(
 
     if unit is not None and len(logs) > 1:
         raise click.UsageError("--unit names the unit of a single log; give one LOG with it")
-    names = [unit] if unit is not None else [unit_name_from_path(p) for p in logs]
+    from imucal.names import unit_from_log_path
+
+    names = [unit] if unit is not None else [unit_from_log_path(p) for p in logs]
     duplicates = sorted({n for n in names if names.count(n) > 1})
     if duplicates:
         raise NoiseError(
@@ -124,6 +141,10 @@ def allan(
     yaml_paths = _targets(logs, names, output, ".yaml")
     plot_paths = _targets(logs, names, plot, ".png")
     kalibr_paths = _targets(logs, names, kalibr, ".kalibr.yaml")
+    check_outputs(
+        {"-o/--output": yaml_paths, "--plot": plot_paths, "--kalibr": kalibr_paths},
+        list(logs),
+    )
     for target in (*yaml_paths, *plot_paths, *kalibr_paths):
         if target is not None:
             check_writable(target, force=force)
@@ -175,6 +196,21 @@ def allan(
             write_allan_plot(plot_path, analysis, force=force)
             progress(f"wrote {plot_path}")
         _summary(analysis)
+
+
+def _rostopic(value: str | None) -> str | None:
+    """A ROS topic: '/'-separated names (letters, digits, '_'), nothing that could break
+    the Kalibr YAML line it is written on."""
+    import re
+
+    if value is not None and not re.fullmatch(
+        r"/?[A-Za-z_][A-Za-z0-9_]*(/[A-Za-z_][A-Za-z0-9_]*)*", value
+    ):
+        raise click.BadParameter(
+            f"expected a ROS topic such as /imu0 ('/'-separated names of letters, digits "
+            f"and '_'), got {value[:60]!r}"
+        )
+    return value
 
 
 def _summary(analysis: Any) -> None:

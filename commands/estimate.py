@@ -21,7 +21,16 @@ from typing import TYPE_CHECKING, Any
 
 import click
 
-from commands.options import force_option, handle_errors, output_option, progress
+from commands.options import (
+    Count,
+    command,
+    force_option,
+    handle_errors,
+    option,
+    output_option,
+    progress,
+    quantity,
+)
 
 if TYPE_CHECKING:
     from imucal.estimation.evaluation import RunEvaluation
@@ -38,15 +47,21 @@ def _planned_plots(has_reference: bool, has_truth: bool) -> list[str]:
 
 
 def _deviation(name: str, unit: str, default: float, help_text: str) -> Any:
-    return click.option(
-        name,
-        type=click.FloatRange(min=0.0, min_open=True),
-        default=None,
-        help=f"{help_text}, {unit} [default: the mechanism's filter: section, else {default:g}].",
+    """``--sigma-<what>-<unit>`` (old name ``--sigma-<what>`` kept as an alias)."""
+    suffix = {"m": "-m", "deg": "-deg", "m/s": "-m-s"}[unit]
+    return quantity(
+        f"{name}{suffix}",
+        unit,
+        min=0.0,
+        min_open=True,
+        max=1e6,
+        dest=name.removeprefix("--").replace("-", "_"),
+        aliases=(name,),
+        help=f"{help_text} [default: the mechanism's filter: section, else {default:g}].",
     )
 
 
-@click.command("estimate")
+@command("estimate")
 @click.argument(
     "mechanism_file", metavar="MECHANISM.yaml", type=click.Path(path_type=Path, dir_okay=False)
 )
@@ -80,19 +95,25 @@ def _deviation(name: str, unit: str, default: float, help_text: str) -> Any:
 @_deviation("--sigma-orientation", "deg", 0.1, "Revolute joint orientation constraint deviation")
 @_deviation("--sigma-velocity-floor", "m/s", 1e-4, "Velocity constraint deviation floor")
 @_deviation("--sigma-vector-initial", "m", 0.025, "Initial 1-sigma of each u component")
-@click.option(
-    "--initial-rest",
-    type=click.FloatRange(min=0.0, min_open=True),
-    default=None,
-    help="Initial rest used for attitude and biases, s [default: filter: section, else 2].",
+@quantity(
+    "--initial-rest-s",
+    "s",
+    min=0.0,
+    min_open=True,
+    max=1e6,
+    dest="initial_rest",
+    aliases=("--initial-rest",),
+    help="Initial rest used for attitude and biases [default: filter: section, else 2].",
 )
-@click.option(
-    "--time-tolerance",
-    type=click.IntRange(min=0),
+@option(
+    "--time-tolerance-ns",
+    "time_tolerance",
+    type=Count(min=0, max=10**12, unit="ns"),
     default=0,
     show_default=True,
+    aliases=("--time-tolerance",),
     help="Largest accepted timestamp difference between the units' logs (and between the "
-    "logs and the reference, which is otherwise interpolated onto them), ns.",
+    "logs and the reference, which is otherwise interpolated onto them).",
 )
 @force_option
 @handle_errors
@@ -133,7 +154,7 @@ def estimate(
     from imucal.estimation import run as run_module
     from imucal.estimation.evaluation import evaluate_run
     from imucal.estimation.inputs import filter_settings, load_inputs, read_true_vectors
-    from imucal.io.atomic import check_writable
+    from imucal.io.atomic import check_writable, keep_outputs
     from imucal.io.reference import read_reference
     from imucal.io.states import write_states, write_summary
     from imucal.kinematics.mechanism import load_mechanism
@@ -169,6 +190,7 @@ def estimate(
             check_writable(output / "plots" / name, force=force)
     if compare:
         check_writable(output / "comparison.yaml", force=force)
+    _check_paths(output, mechanism_file, mechanism, true_vectors, runs)
 
     truth = None if true_vectors is None else read_true_vectors(true_vectors)
     progress(f"reading {len(mechanism.logs)} logs ...")
@@ -228,9 +250,27 @@ def estimate(
     if compare and failure is None:
         _write_comparison(output / "comparison.yaml", outcomes, force=force)
     if failure is not None:
+        keep_outputs()  # the record of a diverged run is kept (status: diverged)
         raise failure
     for outcome in outcomes.values():
         _echo(outcome.label, outcome.summary)
+
+
+def _check_paths(
+    output: Path, mechanism_file: Path, mechanism: Any, true_vectors: Path | None, runs: Any
+) -> None:
+    """Refuse an output folder that is a file, or outputs that are inputs."""
+    from commands.options import check_outputs
+    from imucal.io.atomic import check_folder_writable
+
+    check_folder_writable(output)
+    inputs = [mechanism_file, *mechanism.logs.values()]
+    for extra in (mechanism.reference, mechanism.calibration, mechanism.noise, true_vectors):
+        if extra is not None:
+            inputs.append(Path(extra))
+    inputs.extend(Path(p) for p in mechanism.noise_files.values())
+    targets = [folder / name for _, folder, _ in runs for name in ("states.csv", "summary.yaml")]
+    check_outputs({"-o/--output": targets}, inputs)
 
 
 class _Progress:

@@ -9,22 +9,25 @@ from typing import Any
 import click
 
 from commands.log_options import layout_from_options, log_layout_options
-from commands.options import handle_errors
+from commands.options import Quantity, command, handle_errors
+
+MIN_SAMPLES = 2
+"""Fewest samples of a usable log (one interval, so a rate)."""
 
 
-@click.command(name="info")
+@command(name="info")
 @click.argument("logs", nargs=-1, required=True, type=click.Path(path_type=Path, dir_okay=True))
 @log_layout_options
 @click.option(
     "--accel-range",
-    type=click.FloatRange(min=0.0, min_open=True),
+    type=Quantity(None, min=0.0, min_open=True),
     default=None,
     help="Accelerometer full scale in the log's units (m/s^2 or counts); samples at or "
     "beyond it count as saturated [default: judge from flat runs at the extremes].",
 )
 @click.option(
     "--gyro-range",
-    type=click.FloatRange(min=0.0, min_open=True),
+    type=Quantity(None, min=0.0, min_open=True),
     default=None,
     help="Gyroscope full scale in the log's units (rad/s or counts) [default: judge from "
     "flat runs at the extremes].",
@@ -59,6 +62,14 @@ def info(
             inspection = inspect_log(path, layout=layout, max_interval_factor=factor)
         except LogError as exc:
             click.echo(f"Error: {exc}", err=True)
+            failed += 1
+            continue
+        if inspection.log.n_samples < MIN_SAMPLES:
+            click.echo(
+                f"Error: {path}: only {inspection.log.n_samples} sample(s); a log needs at "
+                f"least {MIN_SAMPLES} to have a rate",
+                err=True,
+            )
             failed += 1
             continue
         summary = summarize(

@@ -34,6 +34,7 @@ from typing import Any, TypeVar
 
 import click
 
+from commands.options import Count, Quantity
 from imucal.io.layout import Column, LogLayout, TimeSource, Triple, time_unit_ns
 from imucal.io.logs import ACCEL_COLUMNS, GYRO_COLUMNS, TEMPERATURE_COLUMN, TIMESTAMP_COLUMN
 
@@ -153,7 +154,7 @@ def log_layout_options(func: F) -> F:
         ),
         click.option(
             "--skip-rows",
-            type=click.IntRange(min=0),
+            type=Count(min=0, max=10**9),
             default=0,
             show_default=True,
             help="Lines to skip at the top of the file, before the header.",
@@ -183,7 +184,7 @@ def log_layout_options(func: F) -> F:
         click.option(
             "--max-gap-factor",
             "max_interval_factor",
-            type=click.FloatRange(min=1.0, min_open=True),
+            type=Quantity(None, min=1.0, min_open=True, max=1e6),
             default=1.5,
             show_default=True,
             help="An interval longer than this many median intervals is a gap.",

@@ -7,6 +7,7 @@ registered here by module path and a one-line description.
 from __future__ import annotations
 
 import importlib
+from typing import Any
 
 import click
 
@@ -60,6 +61,13 @@ class LazyGroup(click.Group):
             return command
         return super().get_command(ctx, cmd_name)
 
+    def invoke(self, ctx: click.Context) -> Any:
+        """Run the subcommand; the last resort: anything unexpected that escapes it (an
+        import error, a bug) ends in one line and the ``--debug`` hint, exit status 1."""
+        from commands.options import run_guarded
+
+        return run_guarded(super().invoke, ctx)
+
     def format_commands(self, ctx: click.Context, formatter: click.HelpFormatter) -> None:
         rows = [
             (name, SUBCOMMANDS[name][2]) for name in self.list_commands(ctx) if name in SUBCOMMANDS
@@ -77,11 +85,20 @@ def _module_exists(module_name: str) -> bool:
 
 @click.group(cls=LazyGroup, context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(__version__, prog_name="imucal")
-def cli() -> None:
+@click.option(
+    "--debug",
+    is_flag=True,
+    help="Show the full traceback of an unexpected error (also: IMUCAL_DEBUG=1).",
+)
+@click.pass_context
+def cli(ctx: click.Context, debug: bool) -> None:
     """imucal: characterise, calibrate and track MEMS inertial sensors on mechanisms.
 
     Units are SI everywhere (s, m, rad, m/s², rad/s); timestamps are integer ns.
+    Exit status 0 on success, 1 when an input cannot be used, 2 for wrong usage.
     """
+    if debug:
+        ctx.meta["imucal.debug"] = True
 
 
 def main() -> None:

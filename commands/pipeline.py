@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import click
 
-from commands.options import handle_errors, output_option, progress
+from commands.options import Count, command, handle_errors, option, output_option, progress
 
 
-@click.command("pipeline")
+@command("pipeline")
 @click.argument(
     "folder",
     metavar="[DIR]",
@@ -29,12 +30,14 @@ from commands.options import handle_errors, output_option, progress
 )
 @click.option("--no-plots", is_flag=True, help="Skip the figures (and so the report's images).")
 @click.option("--no-report", is_flag=True, help="Do not write report.html.")
-@click.option(
-    "--time-tolerance",
-    type=click.IntRange(min=0),
+@option(
+    "--time-tolerance-ns",
+    "time_tolerance",
+    type=Count(min=0, max=10**12, unit="ns"),
     default=0,
     show_default=True,
-    help="Largest accepted timestamp difference between the mechanism's logs, ns.",
+    aliases=("--time-tolerance",),
+    help="Largest accepted timestamp difference between the mechanism's logs.",
 )
 @handle_errors
 def pipeline(
@@ -62,15 +65,28 @@ def pipeline(
     status is 1. OUTDIR/report.html is a single self-contained page of every table and
     figure.
     """
-    from imucal.pipeline import PipelineSettings, run_pipeline
+    from imucal.pipeline import PipelineError, PipelineSettings, run_pipeline
 
     settings = PipelineSettings(time_tolerance_ns=time_tolerance, figures=not no_plots)
-    result = run_pipeline(
-        folder, output, settings=settings, force=force, report=not no_report, progress=progress
-    )
-    for step in result.steps:
+    try:
+        result = run_pipeline(
+            folder, output, settings=settings, force=force, report=not no_report, progress=progress
+        )
+    except PipelineError as exc:
+        _echo_steps(exc.steps)
+        click.echo(f"FAILED: step {exc.step}: {exc.cause}")
+        where = [str(p) for p in (exc.manifest, exc.report) if p is not None and p.exists()]
+        if where:
+            click.echo(f"details: {', '.join(where)}")
+        click.echo(f"Error: pipeline step {exc.step!r} failed: {exc.cause}", err=True)
+        raise SystemExit(1) from None
+    _echo_steps(result.steps)
+    if not no_report:
+        click.echo(f"report: {result.report}")
+
+
+def _echo_steps(steps: list[Any]) -> None:
+    for step in steps:
         click.echo(
             f"{step.name}: {step.status}" + (f" ({step.seconds:.1f} s)" if step.seconds else "")
         )
-    if not no_report:
-        click.echo(f"report: {result.report}")

@@ -64,7 +64,13 @@ class SchemaError(InputError):
     """A YAML file whose schema, keys or values are not what imucal expects."""
 
 
-class OutputExistsError(ImucalError):
+class OutputError(ImucalError):
+    """An output that cannot be written where it was asked for (a folder in its place,
+    a regular file among its parent folders, an output that is also an input, two
+    outputs on one path, another run writing the same folder)."""
+
+
+class OutputExistsError(OutputError):
     """An output that exists already and was not allowed to be overwritten."""
 
 

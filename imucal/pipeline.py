@@ -46,8 +46,9 @@ import numpy.typing as npt
 from imucal import __version__
 from imucal.calibration.procedure import AlignSettings
 from imucal.errors import ImucalError, InputError, OutputExistsError, SchemaError
-from imucal.io.logs import unit_name_from_path
+from imucal.io.atomic import check_folder_writable, output_lock
 from imucal.io.yamlfile import read_yaml, write_yaml
+from imucal.names import check_name, is_valid_name, short_repr, unit_from_log_path
 
 FloatArray = npt.NDArray[np.float64]
 Progress = Callable[[str], None]
@@ -70,6 +71,9 @@ class PipelineError(ImucalError):
     def __init__(self, step: str, cause: BaseException) -> None:
         self.step = step
         self.cause = cause
+        self.steps: list[StepOutcome] = []
+        self.manifest: Path | None = None
+        self.report: Path | None = None
         super().__init__(
             f"pipeline step '{step}' failed: {cause}\n"
             "(the outputs of the earlier steps are intact; the manifest and the report "
@@ -113,7 +117,7 @@ def _is_log(path: Path) -> bool:
 def _logs_in(folder: Path) -> dict[str, Path]:
     logs: dict[str, Path] = {}
     for path in sorted(p for p in folder.iterdir() if _is_log(p)):
-        unit = unit_name_from_path(path)
+        unit = unit_from_log_path(path)
         if unit in logs:
             raise InputError(
                 f"two logs for unit {unit!r}: {logs[unit].name} and {path.name}; keep one",
@@ -146,6 +150,7 @@ def find_layout(root: Path) -> PipelineLayout:
     multipos: dict[str, dict[str, Path]] = {}
     if (root / "multipos").is_dir():
         for folder in sorted(p for p in (root / "multipos").iterdir() if p.is_dir()):
+            check_name(folder.name, "body", path=folder)
             logs = _logs_in(folder)
             if not logs:
                 raise InputError("no logs for align in this body folder", path=folder)
@@ -282,18 +287,87 @@ class PipelineResult:
 def read_manifest(path: Path) -> dict[str, Any]:
     """The ``steps`` mapping of an ``imucal.pipeline/1`` manifest ({} when absent).
 
+    Every record is type-checked (see :func:`validate_manifest`).
+
     Raises
     ------
     SchemaError
-        The file exists but is not a pipeline manifest.
+        The file exists but is not a valid pipeline manifest (the key path is named).
     """
     if not Path(path).exists():
         return {}
-    data = read_yaml(path, schema=SCHEMA)
+    return validate_manifest(read_yaml(path, schema=SCHEMA), Path(path))["steps"]
+
+
+_DIGEST_LENGTH = len("sha256:") + 64
+
+
+def _safe_relative(rel: object) -> bool:
+    """Whether ``rel`` is a relative path of names (no ``..``, no absolute path)."""
+    if not isinstance(rel, str) or not rel or rel.startswith("/") or "\\" in rel:
+        return False
+    return all(is_valid_name(part) for part in rel.split("/"))
+
+
+def _is_digest(value: object) -> bool:
+    return (
+        isinstance(value, str)
+        and len(value) == _DIGEST_LENGTH
+        and value.startswith("sha256:")
+        and all(c in "0123456789abcdef" for c in value[7:])
+    )
+
+
+def validate_manifest(data: Mapping[str, Any], path: Path) -> dict[str, Any]:
+    """Type-check a manifest's mapping: ``steps`` -> step name -> record with ``status``
+    (text), ``outputs`` (relative path of names -> ``sha256:<hex>``), ``inputs`` (label ->
+    digest), ``notes`` (texts); ``output_dir`` text.
+
+    Returns
+    -------
+    dict
+        ``data`` with ``steps`` ({} when absent).
+
+    Raises
+    ------
+    SchemaError
+        The first value of a wrong type, naming its key path.
+    """
+    out = dict(data)
     steps = data.get("steps") or {}
     if not isinstance(steps, dict):
         raise SchemaError("expected a mapping of steps", path=path, key="steps")
-    return steps
+    for key in ("output_dir", "input_dir", "status"):
+        if key in data and not isinstance(data[key], str):
+            raise SchemaError(f"expected text, got {short_repr(data[key])}", path=path, key=key)
+    for name, record in steps.items():
+        where = f"steps.{name}"
+        if not isinstance(name, str) or not isinstance(record, dict):
+            raise SchemaError("expected a mapping", path=path, key=where)
+        if not isinstance(record.get("status"), str):
+            raise SchemaError("expected text", path=path, key=f"{where}.status")
+        for section in ("outputs", "inputs"):
+            entries = record.get(section) or {}
+            if not isinstance(entries, dict):
+                raise SchemaError("expected a mapping", path=path, key=f"{where}.{section}")
+            for rel, digest in entries.items():
+                if section == "outputs" and not _safe_relative(rel):
+                    raise SchemaError(
+                        f"{short_repr(rel)} is not a path inside the output folder",
+                        path=path,
+                        key=f"{where}.outputs",
+                    )
+                if not isinstance(rel, str) or not _is_digest(digest):
+                    raise SchemaError(
+                        f"expected sha256:<64 hex digits>, got {short_repr(digest)}",
+                        path=path,
+                        key=f"{where}.{section}.{short_repr(rel)}",
+                    )
+        notes = record.get("notes") or []
+        if not isinstance(notes, list) or not all(isinstance(n, str) for n in notes):
+            raise SchemaError("expected a list of texts", path=path, key=f"{where}.notes")
+    out["steps"] = steps
+    return out
 
 
 class _Outputs:
@@ -687,8 +761,23 @@ def run_pipeline(
     root = default_sample_dir() if root is None else Path(root)
     out_dir = Path(out_dir)
     layout = find_layout(root)
+    check_folder_writable(out_dir)
+    _check_folders(root, out_dir)
+    with output_lock(out_dir):
+        return _run_locked(layout, root, out_dir, settings, force, report, say)
+
+
+def _run_locked(
+    layout: PipelineLayout,
+    root: Path,
+    out_dir: Path,
+    settings: PipelineSettings,
+    force: bool,
+    report: bool,
+    say: Progress,
+) -> PipelineResult:
     manifest_path = out_dir / MANIFEST_NAME
-    previous = {} if force and not _is_manifest(manifest_path) else read_manifest(manifest_path)
+    previous = _previous_records(manifest_path, out_dir, force, say)
     owned = {
         rel: digest
         for record in previous.values()
@@ -697,6 +786,7 @@ def run_pipeline(
     }
     outputs = _Outputs(out_dir, owned, force)
     steps = plan_steps(layout, out_dir, settings, progress=say)
+    _check_foreign(out_dir, owned, _planned_outputs(layout, out_dir), force)
     stale = sorted(set(previous) - {s.name for s in steps} - {"report"})
     for name in stale:
         say(f"note: step {name} is no longer part of {root}; its files are left as they are")
@@ -775,18 +865,146 @@ def run_pipeline(
             say(f"report: FAILED: {exc}")
     _write_manifest(manifest_path, layout, out_dir, records, status)
     if failure is not None:
+        failure.steps = outcomes
+        failure.manifest = manifest_path
+        failure.report = report_path if report else None
         raise failure
     return PipelineResult(
         out_dir=out_dir, layout=layout, steps=outcomes, manifest=manifest_path, report=report_path
     )
 
 
-def _is_manifest(path: Path) -> bool:
+def _check_folders(root: Path, out_dir: Path) -> None:
+    """Refuse an output folder that is the input folder or inside its sections, and an
+    input folder inside the output's own subfolders."""
+    r, o = root.resolve(), out_dir.resolve()
+    if o == r:
+        raise InputError("the output folder is the input folder; write elsewhere", path=out_dir)
+    for section in ("static", "multipos", "mechanism"):
+        if o.is_relative_to(r / section):
+            raise InputError(
+                f"the output folder is inside the input's {section}/ folder; write elsewhere",
+                path=out_dir,
+            )
+    for section in ("noise", "calibration", "estimate"):
+        if r.is_relative_to(o / section):
+            raise InputError(
+                f"the input folder is inside the output's {section}/ folder",
+                path=root,
+            )
+
+
+def _previous_records(path: Path, out_dir: Path, force: bool, say: Progress) -> dict[str, Any]:
+    """The step records of the output folder's manifest, validated.
+
+    A manifest written for another output folder (copied in) is ignored with a warning:
+    the files it lists are then not the pipeline's, so they are not overwritten without
+    ``force``. An invalid one is an error unless ``force`` (then it is ignored).
+    """
+    if not path.exists():
+        return {}
     try:
-        read_manifest(path)
-    except SchemaError:
-        return False
-    return path.exists()
+        data = validate_manifest(read_yaml(path, schema=SCHEMA), path)
+    except SchemaError as exc:
+        if force:
+            say(f"warning: {exc}; ignored and replaced (--force)")
+            return {}
+        raise SchemaError(
+            f"{exc.message} (not a manifest this pipeline wrote; move it away or use "
+            "--force to replace it)",
+            path=exc.path,
+            line=exc.line,
+            key=exc.key,
+        ) from exc
+    recorded = data.get("output_dir")
+    if recorded is None or Path(recorded) != out_dir.resolve():
+        say(
+            f"warning: {path} was written for another output folder ({short_repr(recorded)}); "
+            "its records are ignored and the files there are not overwritten without --force"
+        )
+        return {}
+    steps: dict[str, Any] = data["steps"]
+    return steps
+
+
+def _planned_outputs(layout: PipelineLayout, out_dir: Path) -> set[Path]:
+    """The YAML files this run's steps write (the report reads them)."""
+    planned = {out_dir / "noise" / f"{unit}.yaml" for unit in layout.static_logs}
+    if layout.multipos:
+        planned.add(out_dir / "calibration.yaml")
+    if layout.mechanism is not None:
+        planned.add(out_dir / "estimate" / "summary.yaml")
+    return planned
+
+
+def _check_foreign(
+    out_dir: Path, owned: Mapping[str, str], planned: set[Path], force: bool
+) -> None:
+    """Validate, like any input, the files in the output folder that the report reads
+    but the pipeline did not write (and will not write in this run); refuse links that
+    lead out of the output folder.
+
+    Raises
+    ------
+    InputError
+        A foreign file is not valid (names, types, schema), or is a link out of the folder.
+    """
+    from imucal.calibration.files import read_calibration
+    from imucal.noise.files import read_noise
+
+    base = out_dir.resolve()
+    for folder in ("noise", "calibration", "estimate", "estimate/plots"):
+        sub = out_dir / folder
+        if not sub.is_dir():
+            continue
+        for path in sub.iterdir():
+            if path.is_symlink() and not path.resolve().is_relative_to(base):
+                raise InputError(
+                    "a link out of the output folder; the report embeds only files inside it",
+                    path=path,
+                )
+    candidates = [
+        *sorted((out_dir / "noise").glob("*.yaml")),
+        out_dir / "calibration.yaml",
+        out_dir / "estimate" / "summary.yaml",
+    ]
+    for path in candidates:
+        if not path.is_file():
+            continue
+        rel = path.relative_to(out_dir).as_posix()
+        if owned.get(rel) is not None and owned[rel] == file_digest(path):
+            continue
+        if force and path in planned:
+            continue  # replaced by its step before the report reads it
+        try:
+            if rel == "calibration.yaml":
+                read_calibration(path)
+            elif rel.startswith("noise/"):
+                read_noise(path)
+            else:
+                _check_summary(path)
+        except InputError as exc:
+            raise InputError(
+                f"a file the pipeline did not write, and not valid: {exc}; remove it or "
+                "use another output folder",
+                path=path,
+            ) from exc
+
+
+def _check_summary(path: Path) -> None:
+    data = read_yaml(path, schema="imucal.estimate/1")
+    for section in ("joint_vectors", "reference_errors", "reference_unit_errors"):
+        value = data.get(section)
+        if value is None:
+            continue
+        if not isinstance(value, dict):
+            raise SchemaError("expected a mapping", path=path, key=section)
+        for name, inner in value.items():
+            check_name(name, "joint or unit", path=path, key=section)
+            if isinstance(inner, dict):
+                for unit in inner:
+                    if section == "joint_vectors":
+                        check_name(unit, "unit", path=path, key=f"{section}.{name}")
 
 
 def _unchanged(record: Mapping[str, Any], digests: Mapping[str, str], out_dir: Path) -> bool:

@@ -216,10 +216,10 @@ def test_cli_help_states_units_and_defaults() -> None:
     assert result.exit_code == 0
     text = " ".join(result.output.split())
     for fragment in (
-        "run, s",
-        "Hz",
-        "rest before the drive, s",
-        "mechanism.yaml, m",
+        "--duration-s SECONDS",
+        "--rate-hz HZ",
+        "--rest-s SECONDS",
+        "--u-error-sigma-m METRES",
         "bits",
         "default: 360.0",
         "default: 0.025",

@@ -6,32 +6,38 @@ from pathlib import Path
 
 import click
 
-from commands.options import force_option, handle_errors, output_option, progress
+from commands.options import (
+    Count,
+    command,
+    force_option,
+    handle_errors,
+    name_callback,
+    output_option,
+    progress,
+    quantity,
+    seed_option,
+    unit_names_option,
+)
 
 
-def _units(ctx: click.Context, param: click.Parameter, value: str) -> tuple[str, ...]:
-    names = tuple(n.strip() for n in value.split(",") if n.strip())
-    if not names or len(set(names)) != len(names):
-        raise click.BadParameter(f"expected distinct comma-separated unit names, got {value!r}")
-    return names
-
-
-@click.command("multipos")
+@command("multipos")
 @click.option(
     "--poses",
-    type=click.IntRange(min=2),
+    type=Count(min=2, max=10000),
     default=24,
     show_default=True,
     help="Number of static poses, including the initial rest.",
 )
-@click.option(
-    "--units",
-    default="imu0,imu1",
-    show_default=True,
-    callback=_units,
-    help="Comma-separated unit names; the first is the body's reference unit.",
+@unit_names_option(
+    "imu0,imu1", "Comma-separated unit names; the first is the body's reference unit."
 )
-@click.option("--body", default="body", show_default=True, help="Body name in the truth.")
+@click.option(
+    "--body",
+    default="body",
+    show_default=True,
+    callback=name_callback("body"),
+    help="Body name in the truth.",
+)
 @click.option(
     "--preset",
     type=click.Choice(["adxl335", "tactical"]),
@@ -41,7 +47,7 @@ def _units(ctx: click.Context, param: click.Parameter, value: str) -> tuple[str,
 )
 @click.option(
     "--adc-bits",
-    type=click.IntRange(6, 24),
+    type=Count(6, 24),
     default=None,
     help="Write raw ADC counts of this resolution (zero at mid-scale + offset).",
 )
@@ -57,36 +63,44 @@ def _units(ctx: click.Context, param: click.Parameter, value: str) -> tuple[str,
     show_default=True,
     help="Keep the preset's Gauss-Markov and random-walk bias drift.",
 )
-@click.option(
-    "--rate",
-    "rate_hz",
-    type=click.FloatRange(min=0, min_open=True),
+@quantity(
+    "--rate-hz",
+    "Hz",
+    min=0,
+    min_open=True,
+    max=1e5,
     default=100.0,
-    show_default=True,
-    help="Sampling rate, Hz.",
+    aliases=("--rate",),
+    help="Sampling rate.",
 )
-@click.option(
+@quantity(
     "--initial-rest-s",
-    type=click.FloatRange(min=0, min_open=True),
+    "s",
+    min=0,
+    min_open=True,
+    max=1e5,
     default=30.0,
-    show_default=True,
-    help="Initial rest (Tinit), s.",
+    help="Initial rest (Tinit).",
 )
-@click.option(
+@quantity(
     "--pose-s",
-    type=click.FloatRange(min=0, min_open=True),
+    "s",
+    min=0,
+    min_open=True,
+    max=1e5,
     default=5.0,
-    show_default=True,
-    help="Duration of each further static pose, s.",
+    help="Duration of each further static pose.",
 )
-@click.option(
+@quantity(
     "--move-s",
-    type=click.FloatRange(min=0, min_open=True),
+    "s",
+    min=0,
+    min_open=True,
+    max=1e5,
     default=3.0,
-    show_default=True,
-    help="Duration of each move between poses, s.",
+    help="Duration of each move between poses.",
 )
-@click.option("--seed", type=int, default=0, show_default=True, help="Random seed.")
+@seed_option
 @output_option(help="Output folder: <unit>.csv per unit and truth.yaml.")
 @force_option
 @handle_errors

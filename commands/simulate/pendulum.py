@@ -6,68 +6,95 @@ from pathlib import Path
 
 import click
 
-from commands.options import force_option, handle_errors, output_option, progress
+from commands.options import (
+    Count,
+    command,
+    force_option,
+    handle_errors,
+    output_option,
+    progress,
+    quantity,
+    seed_option,
+)
 
 
-@click.command("pendulum")
+@command("pendulum")
 @output_option(
     help="Output directory: mechanism.yaml, run/imu0..3.csv, run/encoders.csv, "
     "noise/imu0..3.yaml (true noise), truth.yaml, truth.csv (and calibration.truth.yaml "
     "with --sensors-from).",
     file_okay=False,
 )
-@click.option(
-    "--duration",
-    type=click.FloatRange(min=0.0, min_open=True),
+@quantity(
+    "--duration-s",
+    "s",
+    min=0.0,
+    min_open=True,
+    max=1e6,
     default=360.0,
-    show_default=True,
-    help="Length of the run, s (rest, drive, then free swing).",
+    dest="duration",
+    aliases=("--duration",),
+    help="Length of the run (rest, drive, then free swing).",
 )
-@click.option(
-    "--rate",
-    type=click.FloatRange(min=0.0, min_open=True),
+@quantity(
+    "--rate-hz",
+    "Hz",
+    min=0.0,
+    min_open=True,
+    max=1e5,
     default=100.0,
-    show_default=True,
-    help="Sampling rate of the units and encoders, Hz.",
+    dest="rate",
+    aliases=("--rate",),
+    help="Sampling rate of the units and encoders.",
 )
-@click.option(
-    "--rest",
-    type=click.FloatRange(min=0.0),
+@quantity(
+    "--rest-s",
+    "s",
+    min=0.0,
+    max=1e6,
     default=10.0,
-    show_default=True,
-    help="Initial hanging rest before the drive, s.",
+    dest="rest",
+    aliases=("--rest",),
+    help="Initial hanging rest before the drive.",
 )
-@click.option(
-    "--drive",
-    "drive_s",
-    type=click.FloatRange(min=0.0),
+@quantity(
+    "--drive-s",
+    "s",
+    min=0.0,
+    max=1e6,
     default=140.0,
-    show_default=True,
-    help="Length of the driven phase after the rest, s (the amplitude schedule is "
+    dest="drive_s",
+    aliases=("--drive",),
+    help="Length of the driven phase after the rest (the amplitude schedule is "
     "stretched to it; 0 for no drive).",
 )
-@click.option(
-    "--amplitude",
-    "amplitude_deg",
-    type=click.FloatRange(0.0, 180.0, min_open=True, max_open=True),
+@quantity(
+    "--amplitude-deg",
+    "deg",
+    min=0.0,
+    max=180.0,
+    min_open=True,
+    max_open=True,
     default=45.0,
-    show_default=True,
-    help="Peak target swing amplitude of the drive schedule, deg (from about 48 deg the "
+    dest="amplitude_deg",
+    aliases=("--amplitude",),
+    help="Peak target swing amplitude of the drive schedule (from about 48 deg the "
     "outermost unit's +-3 g accelerometer saturates; a warning says so).",
 )
-@click.option(
-    "--seed", type=click.IntRange(min=0), default=0, show_default=True, help="Random seed."
-)
-@click.option(
-    "--u-error-sigma",
-    type=click.FloatRange(min=0.0),
+@seed_option
+@quantity(
+    "--u-error-sigma-m",
+    "m",
+    min=0.0,
+    max=10.0,
     default=0.025,
-    show_default=True,
-    help="1-sigma error per component of the initial joint vectors in mechanism.yaml, m.",
+    dest="u_error_sigma",
+    aliases=("--u-error-sigma",),
+    help="1-sigma error per component of the initial joint vectors in mechanism.yaml.",
 )
 @click.option(
     "--encoder-bits",
-    type=click.IntRange(1, 32),
+    type=Count(1, 32),
     default=12,
     show_default=True,
     help="Resolution of the joint encoders, bits (step 2*pi/2^bits rad).",

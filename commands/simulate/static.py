@@ -6,39 +6,42 @@ from pathlib import Path
 
 import click
 
-from commands.options import force_option, handle_errors, output_option, progress
+from commands.options import (
+    Count,
+    command,
+    force_option,
+    handle_errors,
+    output_option,
+    progress,
+    quantity,
+    seed_option,
+    unit_names_option,
+)
 
 
-def _units(ctx: click.Context, param: click.Parameter, value: str) -> tuple[str, ...]:
-    names = tuple(n.strip() for n in value.split(",") if n.strip())
-    if not names or len(set(names)) != len(names):
-        raise click.BadParameter(f"expected distinct comma-separated unit names, got {value!r}")
-    return names
-
-
-@click.command("static")
-@click.option(
-    "--hours",
-    type=click.FloatRange(min=0, min_open=True),
+@command("static")
+@quantity(
+    "--duration-h",
+    "h",
+    min=0,
+    min_open=True,
+    max=24.0 * 366,
     default=24.0,
-    show_default=True,
-    help="Length of each log, h.",
+    dest="hours",
+    aliases=("--hours",),
+    help="Length of each log.",
 )
-@click.option(
-    "--rate",
-    "rate_hz",
-    type=click.FloatRange(min=0, min_open=True),
+@quantity(
+    "--rate-hz",
+    "Hz",
+    min=0,
+    min_open=True,
+    max=1e5,
     default=100.0,
-    show_default=True,
-    help="Sampling rate, Hz.",
+    aliases=("--rate",),
+    help="Sampling rate.",
 )
-@click.option(
-    "--units",
-    default="imu0",
-    show_default=True,
-    callback=_units,
-    help="Comma-separated unit names, one log each.",
-)
+@unit_names_option("imu0", "Comma-separated unit names, one log each.")
 @click.option(
     "--preset",
     type=click.Choice(["adxl335", "tactical", "accel-only"]),
@@ -49,7 +52,7 @@ def _units(ctx: click.Context, param: click.Parameter, value: str) -> tuple[str,
 )
 @click.option(
     "--adc-bits",
-    type=click.IntRange(6, 24),
+    type=Count(6, 24),
     default=None,
     help="Quantise the output over the full range with this many bits (default: none).",
 )
@@ -61,7 +64,7 @@ def _units(ctx: click.Context, param: click.Parameter, value: str) -> tuple[str,
     show_default=True,
     help="Log file format.",
 )
-@click.option("--seed", type=int, default=0, show_default=True, help="Random seed.")
+@seed_option
 @output_option(help="Output folder: <unit>.<format> and <unit>.truth.yaml per unit.")
 @force_option
 @handle_errors
@@ -76,7 +79,7 @@ def static(
     output: Path,
     force: bool,
 ) -> None:
-    """Simulate units lying still (z up) for --hours at --rate, written in chunks.
+    """Simulate units lying still (z up) for --duration-h at --rate-hz, written in chunks.
 
     Writes OUTPUT/<unit>.<format> (EuRoC layout: m/s², rad/s) and OUTPUT/<unit>.truth.yaml
     (imucal.noise/1: the true white-noise density N, random walk K and Gauss-Markov

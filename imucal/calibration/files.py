@@ -264,9 +264,9 @@ def _read_sensor(section: Section) -> SensorCorrection:
 
 
 def _read_alignment(section: Section) -> Alignment:
-    body = section.string("body")
-    reference = section.string("reference")
-    unit = section.string("unit")
+    body = section.name("body", "body")
+    reference = section.name("reference", "unit")
+    unit = section.name("unit", "unit")
     matrix = section.matrix("matrix")
     if not np.allclose(matrix.T @ matrix, np.eye(3), atol=1e-6) or np.linalg.det(matrix) <= 0:
         raise section.error("matrix", "expected a rotation matrix (orthonormal, det +1)")
@@ -320,7 +320,7 @@ def read_calibration(path: Path) -> CalibrationFile:
     units_section = top.section("units")
     assert units_section is not None
     units: dict[str, UnitCalibration] = {}
-    for name in _keys(units_section):
+    for name in units_section.key_names("unit"):
         unit = units_section.section(name)
         assert unit is not None
         accel = unit.section("accelerometer", required=False)

@@ -149,6 +149,8 @@ def inspect_log(
     path = Path(path)
     if not path.exists():
         raise LogError("no such file or folder", path=path)
+    if not path.is_dir() and not path.is_file():
+        raise LogError("not a regular file (a device, pipe or socket cannot be a log)", path=path)
     if topic is not None:
         layout = replace(layout or LogLayout.euroc(), topic=topic)
     name = path.name.lower()

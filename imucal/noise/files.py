@@ -169,7 +169,7 @@ def _sensor(top: Section, name: str, *, required: bool) -> dict[str, AxisNoise] 
 def parse_noise(data: Mapping[str, Any], *, path: Path | None = None) -> UnitNoise:
     """Validate an ``imucal.noise/1`` mapping (already loaded) into a :class:`UnitNoise`."""
     top = Section(data, path)
-    unit = top.string("unit")
+    unit = top.name("unit", "unit")
     source = top.get("source")
     if source is not None and not isinstance(source, Mapping):
         raise top.error("source", "expected a mapping")
