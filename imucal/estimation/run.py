@@ -223,10 +223,13 @@ class FilterDivergedError(EstimationError):
     constraint
         Name of the constraint group with the largest NIS at that step.
     partial
-        The :class:`EstimateResult` of the steps before the failure.
+        The :class:`EstimateResult` of the steps before the failure (``None`` when it
+        failed at the first step).
     """
 
-    def __init__(self, message: str, *, time_s: float, constraint: str, partial: EstimateResult):
+    def __init__(
+        self, message: str, *, time_s: float, constraint: str, partial: EstimateResult | None
+    ):
         super().__init__(message)
         self.time_s = time_s
         self.constraint = constraint
@@ -1104,14 +1107,19 @@ def _diverged(
     finite = [g if math.isfinite(g) else math.inf for g in per_group]
     worst = obs.group_names[int(np.argmax(finite))] if finite else "none"
     time_s = (t[k] - t[0]) * 1e-9
-    partial = _result(
-        model,
-        loop.rec,
-        t,
-        k,
-        covariance,
-        runtime_s,
-        [f"stopped at t = {time_s:.3f} s: {failure}"],
+    # no step completed (k == 0): there is nothing to record
+    partial = (
+        None
+        if k == 0
+        else _result(
+            model,
+            loop.rec,
+            t,
+            k,
+            covariance,
+            runtime_s,
+            [f"stopped at t = {time_s:.3f} s: {failure}"],
+        )
     )
     return FilterDivergedError(
         f"the filter diverged at t = {time_s:.3f} s (sample {k}): {failure}; "

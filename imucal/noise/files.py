@@ -110,12 +110,19 @@ class UnitNoise:
 # ---------------------------------------------------------------------------- reading
 
 
+MAX_NOISE_TERM = 1e6
+"""Largest accepted noise term (SI units): far beyond any inertial sensor, and small
+enough that its square (a variance) stays finite."""
+
+
 def _optional_number(section: Section, name: str) -> float | None:
     if not section.has(name) or section.get(name) is None:
         return None
     value = section.number(name)
     if value < 0:
         raise section.error(name, f"expected a non-negative number or null, got {value!r}")
+    if value > MAX_NOISE_TERM:
+        raise section.error(name, f"implausibly large ({value:g} > {MAX_NOISE_TERM:g})")
     return value
 
 
@@ -127,6 +134,8 @@ def _gauss_markov(section: Section) -> GaussMarkov | None:
     sigma = gm.number("sigma")
     if sigma < 0:
         raise gm.error("sigma", f"expected a non-negative number, got {sigma!r}")
+    if sigma > MAX_NOISE_TERM:
+        raise gm.error("sigma", f"implausibly large ({sigma:g} > {MAX_NOISE_TERM:g})")
     tau_c = gm.number("tau_c", positive=True) if gm.has("tau_c") else None
     beta = gm.number("beta", positive=True) if gm.has("beta") else None
     if tau_c is None and beta is None:
