@@ -375,8 +375,18 @@ class _Plan:
         return cols
 
 
+def _shown(cell: str, limit: int = 40) -> str:
+    """A cell for a message: ASCII-escaped (no raw binary on a terminal), cut to ``limit``."""
+    return ascii(cell[:limit]) + ("..." if len(cell) > limit else "")
+
+
+def _binary(cell: str) -> bool:
+    """Whether a header cell holds bytes no text log has (undecodable or control)."""
+    return any(ch == "\ufffd" or (ord(ch) < 32 and ch not in "\t\r\n") for ch in cell)
+
+
 def _layout_hint(found: Sequence[str]) -> str:
-    shown = ", ".join(repr(c) for c in found[:12]) + (" ..." if len(found) > 12 else "")
+    shown = ", ".join(_shown(c) for c in found[:12]) + (" ..." if len(found) > 12 else "")
     hint = (
         f"columns found: {shown}. These are not the EuRoC columns of SPEC §1 "
         f"({TIMESTAMP_COLUMN!r}, 'w_RS_S_x [rad s^-1]'..., 'a_RS_S_x [m s^-2]'...); "
@@ -447,10 +457,16 @@ def _resolve(
         if not required:
             return None
         if not explicit or lay.is_euroc_columns():
+            if any(_binary(c) for c in stripped[:12]):
+                raise LogError(
+                    "not a text log: the first line is binary data (a corrupt or mis-named file?)",
+                    path=path,
+                    line=header_line,
+                )
             raise LogError(
                 f"missing column {col!r}; {_layout_hint(stripped)}", path=path, line=header_line
             )
-        shown = ", ".join(repr(c) for c in stripped[:20])
+        shown = ", ".join(_shown(c) for c in stripped[:20])
         raise LogError(
             f"{what} column {col!r} not in the header; columns found: {shown}",
             path=path,
@@ -501,7 +517,10 @@ def _open_binary(path: Path) -> IO[bytes]:
 def _split_cells(text: str, delimiter: str | None) -> list[str]:
     if delimiter is None:
         return text.split()
-    return next(csv.reader([text], delimiter=delimiter))
+    try:
+        return next(csv.reader([text], delimiter=delimiter))
+    except csv.Error:  # e.g. a cell beyond the csv module's field limit
+        return text.split(delimiter)
 
 
 def _is_comment(text: str, comment: str | None) -> bool:
@@ -725,7 +744,7 @@ def _nonfinite_error(path: Path, line: int, plan: _Plan, j: int, count: int) -> 
     cells = _split_cells(_line_text(path, line), plan.layout.delimiter)
     cell = cells[col].strip() if col < len(cells) else ""
     return LogError(
-        f"column {plan.names[col]!r}: expected a finite number, got {cell!r}"
+        f"column {plan.names[col]!r}: expected a finite number, got {_shown(cell)}"
         + (f" ({count} such cells in this block)" if count > 1 else ""),
         path=path,
         line=line,
@@ -1020,9 +1039,9 @@ def _float_cell(cell: str, name: str, path: Path, line: int) -> float:
         raise LogError(f"column {name!r}: empty cell, expected a number", path=path, line=line)
     if _NONFINITE.fullmatch(cell):
         raise LogError(
-            f"column {name!r}: expected a finite number, got {cell!r}", path=path, line=line
+            f"column {name!r}: expected a finite number, got {_shown(cell)}", path=path, line=line
         )
-    raise LogError(f"column {name!r}: expected a number, got {cell!r}", path=path, line=line)
+    raise LogError(f"column {name!r}: expected a number, got {_shown(cell)}", path=path, line=line)
 
 
 def _time_cell(cell: str, tick: int, name: str, path: Path, line: int) -> int:
@@ -1031,7 +1050,7 @@ def _time_cell(cell: str, tick: int, name: str, path: Path, line: int) -> int:
     if tick == 1:
         if not _INT.fullmatch(cell):
             raise LogError(
-                f"column {name!r}: expected integer nanoseconds, got {cell!r} "
+                f"column {name!r}: expected integer nanoseconds, got {_shown(cell)} "
                 "(for another time unit give it explicitly, e.g. --time-unit s)",
                 path=path,
                 line=line,
@@ -1040,7 +1059,7 @@ def _time_cell(cell: str, tick: int, name: str, path: Path, line: int) -> int:
     else:
         if not _DECIMAL.fullmatch(cell):
             raise LogError(
-                f"column {name!r}: expected a time in ticks of {tick} ns, got {cell!r}",
+                f"column {name!r}: expected a time in ticks of {tick} ns, got {_shown(cell)}",
                 path=path,
                 line=line,
             )
