@@ -28,10 +28,11 @@ def _parse_body(
     bodies: dict[str, list[str]] = {}
     for text in values:
         name, sep, units = text.partition("=")
-        unit_list = [u.strip() for u in units.split(",") if u.strip()]
-        if not sep or not name.strip() or not unit_list:
+        name = name.strip(" ")  # only spaces: a newline is part of the (refused) name
+        unit_list = [u.strip(" ") for u in units.split(",") if u.strip(" ")]
+        if not sep or not name or not unit_list:
             raise click.BadParameter(f"expected NAME=UNIT,UNIT,..., got {text[:80]!r}")
-        check_name_option(name.strip(), "body", param)
+        check_name_option(name, "body", param)
         for unit in unit_list:
             check_name_option(unit, "unit", param)
         if name.strip() in bodies:

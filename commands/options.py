@@ -255,7 +255,7 @@ def unit_names_option(default: str, help: str) -> Callable[[F], F]:
 
 def parse_unit_names(ctx: click.Context, param: click.Parameter, value: str) -> tuple[str, ...]:
     """Callback of :func:`unit_names_option`: split, check each name, refuse repeats."""
-    names = tuple(n.strip() for n in value.split(",") if n.strip())
+    names = tuple(n.strip(" ") for n in value.split(",") if n.strip(" "))
     if not names or len(set(names)) != len(names):
         raise click.BadParameter(f"expected distinct comma-separated unit names, got {value!r}")
     for name in names:
