@@ -78,7 +78,7 @@ def pipeline(
         where = [str(p) for p in (exc.manifest, exc.report) if p is not None and p.exists()]
         if where:
             click.echo(f"details: {', '.join(where)}")
-        click.echo(f"Error: pipeline step {exc.step!r} failed: {exc.cause}", err=True)
+        click.echo(f"Error: {exc}", err=True)
         raise SystemExit(1) from None
     _echo_steps(result.steps)
     if not no_report:

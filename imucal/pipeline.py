@@ -786,7 +786,6 @@ def _run_locked(
     }
     outputs = _Outputs(out_dir, owned, force)
     steps = plan_steps(layout, out_dir, settings, progress=say)
-    _check_foreign(out_dir, owned, _planned_outputs(layout, out_dir), force)
     stale = sorted(set(previous) - {s.name for s in steps} - {"report"})
     for name in stale:
         say(f"note: step {name} is no longer part of {root}; its files are left as they are")
@@ -851,6 +850,9 @@ def _run_locked(
 
         try:
             outputs.plan([report_path])
+            # the report reads what is in the folder: files of this run and the
+            # pipeline's own are trusted, anything else is validated like an input
+            _check_foreign(out_dir, _owned_now(records))
             write_report(report_path, out_dir, layout=layout, steps=outcomes, force=True)
             records["report"] = {
                 "status": "done",
@@ -927,21 +929,19 @@ def _previous_records(path: Path, out_dir: Path, force: bool, say: Progress) -> 
     return steps
 
 
-def _planned_outputs(layout: PipelineLayout, out_dir: Path) -> set[Path]:
-    """The YAML files this run's steps write (the report reads them)."""
-    planned = {out_dir / "noise" / f"{unit}.yaml" for unit in layout.static_logs}
-    if layout.multipos:
-        planned.add(out_dir / "calibration.yaml")
-    if layout.mechanism is not None:
-        planned.add(out_dir / "estimate" / "summary.yaml")
-    return planned
+def _owned_now(records: Mapping[str, Any]) -> dict[str, str]:
+    """Output path (relative) -> digest of every file the manifest's records own."""
+    return {
+        rel: digest
+        for record in records.values()
+        if isinstance(record, dict)
+        for rel, digest in (record.get("outputs") or {}).items()
+    }
 
 
-def _check_foreign(
-    out_dir: Path, owned: Mapping[str, str], planned: set[Path], force: bool
-) -> None:
+def _check_foreign(out_dir: Path, owned: Mapping[str, str]) -> None:
     """Validate, like any input, the files in the output folder that the report reads
-    but the pipeline did not write (and will not write in this run); refuse links that
+    but that no record of the manifest owns (and this run did not write); refuse links that
     lead out of the output folder.
 
     Raises
@@ -974,8 +974,6 @@ def _check_foreign(
         rel = path.relative_to(out_dir).as_posix()
         if owned.get(rel) is not None and owned[rel] == file_digest(path):
             continue
-        if force and path in planned:
-            continue  # replaced by its step before the report reads it
         try:
             if rel == "calibration.yaml":
                 read_calibration(path)
