@@ -16,6 +16,7 @@ from commands.options import (
     command,
     force_option,
     handle_errors,
+    initial_rest_option,
     output_option,
     progress,
     quantity,
@@ -87,15 +88,7 @@ def _parse_body(
     aliases=("--height",),
     help="Height above the ellipsoid (with --latitude-deg).",
 )
-@quantity(
-    "--initial-rest-s",
-    "s",
-    min=0,
-    min_open=True,
-    default=10.0,
-    aliases=("--initial-rest",),
-    help="Initial rest (Tinit) at the start of every log.",
-)
+@initial_rest_option(10.0, "Initial rest (Tinit) at the start of every log.")
 @quantity(
     "--min-rest-s",
     "s",

@@ -22,14 +22,14 @@ from typing import TYPE_CHECKING, Any
 import click
 
 from commands.options import (
-    Count,
     command,
     force_option,
     handle_errors,
-    option,
+    initial_rest_option,
     output_option,
     progress,
     quantity,
+    time_tolerance_option,
 )
 
 if TYPE_CHECKING:
@@ -95,25 +95,14 @@ def _deviation(name: str, unit: str, default: float, help_text: str) -> Any:
 @_deviation("--sigma-orientation", "deg", 0.1, "Revolute joint orientation constraint deviation")
 @_deviation("--sigma-velocity-floor", "m/s", 1e-4, "Velocity constraint deviation floor")
 @_deviation("--sigma-vector-initial", "m", 0.025, "Initial 1-sigma of each u component")
-@quantity(
-    "--initial-rest-s",
-    "s",
-    min=0.0,
-    min_open=True,
-    max=1e6,
+@initial_rest_option(
+    None,
+    "Initial rest used for attitude and biases [default: filter: section, else 2].",
     dest="initial_rest",
-    aliases=("--initial-rest",),
-    help="Initial rest used for attitude and biases [default: filter: section, else 2].",
 )
-@option(
-    "--time-tolerance-ns",
-    "time_tolerance",
-    type=Count(min=0, max=10**12, unit="ns"),
-    default=0,
-    show_default=True,
-    aliases=("--time-tolerance",),
-    help="Largest accepted timestamp difference between the units' logs (and between the "
-    "logs and the reference, which is otherwise interpolated onto them).",
+@time_tolerance_option(
+    "Largest accepted timestamp difference between the units' logs (and between the "
+    "logs and the reference, which is otherwise interpolated onto them)."
 )
 @force_option
 @handle_errors

@@ -219,6 +219,57 @@ def quantity(
     )
 
 
+def rate_option(help: str = "Sampling rate.", *, dest: str = "rate_hz") -> Callable[[F], F]:
+    """``--rate-hz`` (old name ``--rate``): a sampling rate, 0 < rate <= 100 kHz."""
+    return quantity(
+        "--rate-hz",
+        "Hz",
+        min=0.0,
+        min_open=True,
+        max=1e5,
+        default=100.0,
+        dest=dest,
+        aliases=("--rate",),
+        help=help,
+    )
+
+
+def initial_rest_option(
+    default: float | None, help: str, *, dest: str = "initial_rest_s"
+) -> Callable[[F], F]:
+    """``--initial-rest-s`` (old name ``--initial-rest``): the rest (Tinit) at the start of
+    a log, s, 0 < value <= 10^6."""
+    return quantity(
+        "--initial-rest-s",
+        "s",
+        min=0.0,
+        min_open=True,
+        max=1e6,
+        default=default,
+        dest=dest,
+        aliases=("--initial-rest",),
+        help=help,
+    )
+
+
+def time_tolerance_option(help: str) -> Callable[[F], F]:
+    """``--time-tolerance-ns`` (old name ``--time-tolerance``): integer ns, >= 0."""
+    return option(
+        "--time-tolerance-ns",
+        "time_tolerance",
+        type=Count(min=0, max=10**12, unit="ns"),
+        default=0,
+        show_default=True,
+        aliases=("--time-tolerance",),
+        help=help,
+    )
+
+
+def adc_bits_option(help: str) -> Callable[[F], F]:
+    """``--adc-bits``: a converter resolution, 6 to 24 bits (default: none)."""
+    return click.option("--adc-bits", type=Count(6, 24), default=None, help=help)
+
+
 def force_option(func: F) -> F:
     """``--force``: overwrite existing outputs."""
     return click.option("--force", is_flag=True, help="Overwrite existing outputs.")(func)

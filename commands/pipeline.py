@@ -7,7 +7,13 @@ from typing import Any
 
 import click
 
-from commands.options import Count, command, handle_errors, option, output_option, progress
+from commands.options import (
+    command,
+    handle_errors,
+    output_option,
+    progress,
+    time_tolerance_option,
+)
 
 
 @command("pipeline")
@@ -30,15 +36,7 @@ from commands.options import Count, command, handle_errors, option, output_optio
 )
 @click.option("--no-plots", is_flag=True, help="Skip the figures (and so the report's images).")
 @click.option("--no-report", is_flag=True, help="Do not write report.html.")
-@option(
-    "--time-tolerance-ns",
-    "time_tolerance",
-    type=Count(min=0, max=10**12, unit="ns"),
-    default=0,
-    show_default=True,
-    aliases=("--time-tolerance",),
-    help="Largest accepted timestamp difference between the mechanism's logs.",
-)
+@time_tolerance_option("Largest accepted timestamp difference between the mechanism's logs.")
 @handle_errors
 def pipeline(
     folder: Path | None,

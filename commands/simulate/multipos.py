@@ -8,13 +8,16 @@ import click
 
 from commands.options import (
     Count,
+    adc_bits_option,
     command,
     force_option,
     handle_errors,
+    initial_rest_option,
     name_callback,
     output_option,
     progress,
     quantity,
+    rate_option,
     seed_option,
     unit_names_option,
 )
@@ -45,12 +48,7 @@ from commands.options import (
     show_default=True,
     help="Sensor class: ADXL335 accelerometer + LY510 gyro, or tactical grade.",
 )
-@click.option(
-    "--adc-bits",
-    type=Count(6, 24),
-    default=None,
-    help="Write raw ADC counts of this resolution (zero at mid-scale + offset).",
-)
+@adc_bits_option("Write raw ADC counts of this resolution (zero at mid-scale + offset).")
 @click.option(
     "--full-errors/--scale-only",
     default=True,
@@ -63,25 +61,8 @@ from commands.options import (
     show_default=True,
     help="Keep the preset's Gauss-Markov and random-walk bias drift.",
 )
-@quantity(
-    "--rate-hz",
-    "Hz",
-    min=0,
-    min_open=True,
-    max=1e5,
-    default=100.0,
-    aliases=("--rate",),
-    help="Sampling rate.",
-)
-@quantity(
-    "--initial-rest-s",
-    "s",
-    min=0,
-    min_open=True,
-    max=1e5,
-    default=30.0,
-    help="Initial rest (Tinit).",
-)
+@rate_option("Sampling rate.")
+@initial_rest_option(30.0, "Initial rest (Tinit).")
 @quantity(
     "--pose-s",
     "s",

@@ -14,6 +14,7 @@ from commands.options import (
     output_option,
     progress,
     quantity,
+    rate_option,
     seed_option,
 )
 
@@ -36,17 +37,7 @@ from commands.options import (
     aliases=("--duration",),
     help="Length of the run (rest, drive, then free swing).",
 )
-@quantity(
-    "--rate-hz",
-    "Hz",
-    min=0.0,
-    min_open=True,
-    max=1e5,
-    default=100.0,
-    dest="rate",
-    aliases=("--rate",),
-    help="Sampling rate of the units and encoders.",
-)
+@rate_option("Sampling rate of the units and encoders.", dest="rate")
 @quantity(
     "--rest-s",
     "s",

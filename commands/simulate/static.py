@@ -7,13 +7,14 @@ from pathlib import Path
 import click
 
 from commands.options import (
-    Count,
+    adc_bits_option,
     command,
     force_option,
     handle_errors,
     output_option,
     progress,
     quantity,
+    rate_option,
     seed_option,
     unit_names_option,
 )
@@ -31,16 +32,7 @@ from commands.options import (
     aliases=("--hours",),
     help="Length of each log.",
 )
-@quantity(
-    "--rate-hz",
-    "Hz",
-    min=0,
-    min_open=True,
-    max=1e5,
-    default=100.0,
-    aliases=("--rate",),
-    help="Sampling rate.",
-)
+@rate_option("Sampling rate.")
 @unit_names_option("imu0", "Comma-separated unit names, one log each.")
 @click.option(
     "--preset",
@@ -50,12 +42,7 @@ from commands.options import (
     help="Sensor class: ADXL335 accelerometer + LY510 gyro, tactical grade, or an "
     "ADXL335 without gyroscope.",
 )
-@click.option(
-    "--adc-bits",
-    type=Count(6, 24),
-    default=None,
-    help="Quantise the output over the full range with this many bits (default: none).",
-)
+@adc_bits_option("Quantise the output over the full range with this many bits (default: none).")
 @click.option(
     "--format",
     "log_format",

@@ -98,7 +98,7 @@ def _parse_header(header: str, path: Path) -> list[str]:
                 line=1,
             )
         name = column[: -len(ANGLE_SUFFIX.strip())].strip()
-        if not _JOINT_NAME.match(name):
+        if not _JOINT_NAME.fullmatch(name):
             raise InputError(f"column {column!r}: invalid joint name {name!r}", path=path, line=1)
         if name in joints:
             raise InputError(f"joint {name!r} appears twice", path=path, line=1)
@@ -268,7 +268,7 @@ def _check_writable_reference(ref: JointAngles) -> None:
     if ref.n_samples == 0:
         raise ValueError("a joint-angle reference needs at least one sample")
     for name in ref.angles_rad:
-        if not _JOINT_NAME.match(name):
+        if not _JOINT_NAME.fullmatch(name):
             raise ValueError(f"invalid joint name {name!r}")
     for name, values in zip(ref.angles_rad, _values(ref), strict=True):
         if not np.all(np.isfinite(values)):
