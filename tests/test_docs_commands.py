@@ -10,7 +10,6 @@ are listed in :data:`USER_FILES` with the reason.
 
 from __future__ import annotations
 
-import glob
 import re
 import shlex
 from pathlib import Path
@@ -111,10 +110,11 @@ def test_command_line_is_valid(page: Path, number: int, text: str) -> None:
         return
     expanded: list[str] = []
     for arg in rest:
-        matches = sorted(glob.glob(str(ROOT / arg))) if "*" in arg else []
-        expanded.extend(
-            str(Path(m).relative_to(ROOT)) for m in matches
-        ) if matches else expanded.append(arg)
+        matches = sorted(ROOT.glob(arg)) if "*" in arg else []
+        if matches:
+            expanded.extend(str(m.relative_to(ROOT)) for m in matches)
+        else:
+            expanded.append(arg)
     try:
         ctx = command.make_context(name, list(expanded))
     except click.UsageError as exc:
