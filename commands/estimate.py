@@ -250,9 +250,11 @@ def _check_paths(
 ) -> None:
     """Refuse an output folder that is a file, or outputs that are inputs."""
     from commands.options import check_outputs
-    from imucal.io.atomic import check_folder_writable
+    from imucal.io.atomic import check_folder_writable, output_lock
 
     check_folder_writable(output)
+    # one run at a time writes this folder (released when the command ends)
+    click.get_current_context().with_resource(output_lock(output))
     inputs = [mechanism_file, *mechanism.logs.values()]
     for extra in (mechanism.reference, mechanism.calibration, mechanism.noise, true_vectors):
         if extra is not None:

@@ -20,8 +20,11 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import click
 import pytest
 from click.testing import CliRunner, Result
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from commands.main import cli
 
@@ -561,3 +564,47 @@ def test_unexpected_error_is_one_line_with_a_debug_hint(
     assert len(result.stderr.strip().splitlines()) == 2
     debug = CliRunner().invoke(cli, ["--debug", "info", "in/static/imu0.csv"])
     assert isinstance(debug.exception, ValueError)
+
+
+# ------------------------------------------------------------------------------ properties
+
+
+@settings(max_examples=300, deadline=None)
+@given(name=st.text(max_size=80))
+def test_a_name_that_passes_is_one_harmless_path_part(name: str) -> None:
+    from imucal.errors import InputError
+    from imucal.names import MAX_NAME_LENGTH, check_name
+
+    try:
+        checked = check_name(name, "unit")
+    except InputError as exc:
+        assert len(str(exc)) < 400
+        return
+    assert checked == name and 0 < len(name) <= MAX_NAME_LENGTH
+    assert Path(name).parts == (name,) and not Path(name).is_absolute()
+    assert name.isascii() and name.isprintable() and not name.startswith((".", "-"))
+    assert not set(name) & set("/\\\n\r\t <>&\"':;,$`*?")
+
+
+@settings(max_examples=200, deadline=None)
+@given(body=st.text(max_size=30), unit=st.text(max_size=30))
+def test_align_body_option_accepts_only_names(body: str, unit: str) -> None:
+    from commands.align import align
+    from imucal.names import is_valid_name
+
+    args = ["x.csv", "--body", f"{body}={unit}", "-o", "o.yaml"]
+    try:
+        ctx = align.make_context("align", args)
+    except click.UsageError:
+        return
+    for name, units in ctx.params["bodies"].items():
+        assert is_valid_name(name)
+        assert all(is_valid_name(u) for u in units)
+
+
+def test_an_output_inside_another_output_is_refused(tmp_path: Path) -> None:
+    from imucal.errors import OutputError
+    from imucal.io.atomic import check_paths
+
+    with pytest.raises(OutputError, match="needs as a folder"):
+        check_paths({"-o": [tmp_path / "a"], "--plot": [tmp_path / "a" / "p.png"]}, [])

@@ -528,6 +528,8 @@ def filter_settings(
             number = sec.number(key)
             if number < 0:
                 raise sec.error(key, f"expected a non-negative number, got {raw!r}")
+            if number > 1e9:  # far beyond any setting; larger ones overflow the filter
+                raise sec.error(key, f"implausibly large ({number:g} > 1e+09)")
             values[name] = kind(number * factor) if kind is float else int(number)
         else:
             values[name] = sec.string(key)

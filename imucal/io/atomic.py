@@ -162,6 +162,12 @@ def check_paths(
             if key in seen:
                 raise OutputError(f"{what} {path} is also the output of {seen[key]}")
             seen[key] = what
+    for key, what in seen.items():
+        for parent in key.parents:
+            if parent in seen:
+                raise OutputError(
+                    f"{seen[parent]} names a file that {what} needs as a folder ({parent})"
+                )
     for what, folder in (output_folders or {}).items():
         root = _key(folder)
         for key, original in read.items():
