@@ -10,6 +10,7 @@ filter use a 4 s pendulum at 20 Hz.
 
 from __future__ import annotations
 
+import copy
 import gzip
 import hashlib
 import os
@@ -608,3 +609,77 @@ def test_an_output_inside_another_output_is_refused(tmp_path: Path) -> None:
 
     with pytest.raises(OutputError, match="needs as a folder"):
         check_paths({"-o": [tmp_path / "a"], "--plot": [tmp_path / "a" / "p.png"]}, [])
+
+
+# ------------------------------------------------------------------------------ structure
+
+
+def _paths(node: Any, prefix: tuple[Any, ...] = ()) -> list[tuple[Any, ...]]:
+    out: list[tuple[Any, ...]] = []
+    items = (
+        node.items()
+        if isinstance(node, dict)
+        else enumerate(node)
+        if isinstance(node, list)
+        else []
+    )
+    for key, value in items:
+        out.append((*prefix, key))
+        out.extend(_paths(value, (*prefix, key)))
+    return out
+
+
+HOSTILE_VALUES: list[Any] = ["abc", "../../x", 5, None, [1, "x"], {"a": 1}, True, -1.0, 1e308, []]
+
+
+@pytest.mark.parametrize("kind", ["mechanism", "calibration", "noise", "truth"])
+def test_every_key_of_a_file_with_a_hostile_value_is_an_input_error(
+    inputs: Path, tmp_path: Path, kind: str
+) -> None:
+    """Each key path of a real file gets each of a few hostile values (a string for a
+    number, a mapping for a list, 1e308, ...): the reader either accepts it or raises
+    an :class:`ImucalError` naming the file; nothing else escapes."""
+    import yaml
+
+    from imucal.calibration.files import read_calibration
+    from imucal.errors import ImucalError
+    from imucal.estimation.inputs import filter_settings, read_true_vectors
+    from imucal.kinematics.mechanism import load_mechanism
+    from imucal.noise.files import read_noise
+
+    def read_mechanism(path: Path) -> None:
+        mechanism = load_mechanism(path)
+        filter_settings(mechanism.filter, {}, path=mechanism.source)
+
+    source, reader = {
+        "mechanism": (inputs / "pend/mechanism.yaml", read_mechanism),
+        "calibration": (inputs / "mp/truth.yaml", read_calibration),
+        "noise": (inputs / "pend/noise/imu0.yaml", read_noise),
+        "truth": (inputs / "pend/truth.yaml", read_true_vectors),
+    }[kind]
+    shutil.copytree(source.parent, tmp_path / "f", dirs_exist_ok=True)
+    target = tmp_path / "f" / source.name
+    document = yaml.safe_load(source.read_text())
+    if kind == "mechanism":
+        document["filter"] = {"adaptive": True, "sigma_placement_m": 4e-4}
+    checked = 0
+    paths = [p for p in _paths(document) if p[0] != "schema" and len(p) <= 3]
+    paths = paths[:: max(1, len(paths) // 25)]  # about 25 keys (speed)
+    for k, path in enumerate(paths):
+        # three values per key, rotating through the list (every value meets many keys)
+        for value in (HOSTILE_VALUES[(k + j) % len(HOSTILE_VALUES)] for j in (0, 3, 7)):
+            mutated = copy.deepcopy(document)
+            node = mutated
+            for key in path[:-1]:
+                node = node[key]
+            node[path[-1]] = value
+            target.write_text(
+                yaml.dump(mutated, Dumper=getattr(yaml, "CSafeDumper", yaml.SafeDumper))
+            )
+            try:
+                reader(target)
+            except ImucalError as exc:
+                assert str(target) in str(exc) or "imucal" in str(exc), str(exc)
+                assert len(str(exc)) < 1000
+            checked += 1
+    assert checked > 40
