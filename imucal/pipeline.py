@@ -224,6 +224,8 @@ def file_digest(path: Path) -> str:
     InputError
         The file does not exist or cannot be read.
     """
+    if Path(path).exists() and not Path(path).is_file():
+        raise InputError("not a regular file (a device or pipe cannot be an input)", path=path)
     try:
         with Path(path).open("rb") as handle:
             return "sha256:" + hashlib.file_digest(handle, "sha256").hexdigest()
@@ -963,6 +965,8 @@ def _check_foreign(out_dir: Path, owned: Mapping[str, str]) -> None:
                     "a link out of the output folder; the report embeds only files inside it",
                     path=path,
                 )
+            if path.exists() and not (path.is_file() or path.is_dir()):
+                raise InputError("not a regular file; the report reads only files", path=path)
     candidates = [
         *sorted((out_dir / "noise").glob("*.yaml")),
         out_dir / "calibration.yaml",

@@ -683,3 +683,18 @@ def test_every_key_of_a_file_with_a_hostile_value_is_an_input_error(
                 assert len(str(exc)) < 1000
             checked += 1
     assert checked > 40
+
+
+def test_device_as_a_mechanism_reference_or_log(box: Path) -> None:
+    mechanism = box / "in/pend/mechanism.yaml"
+    _edit(mechanism, lambda t: re.sub(r"(?m)^reference: .*$", "reference: /dev/zero", t))
+    run(
+        box,
+        ["estimate", str(mechanism.relative_to(box)), "-o", "out/e"],
+        code=1,
+        message="/dev/zero",
+    )
+    lab = box / "lab"
+    shutil.copytree(box / "in/pend", lab / "mechanism")
+    _edit(lab / "mechanism/mechanism.yaml", lambda t: t.replace("run/imu0.csv", "/dev/zero"))
+    run(box, ["pipeline", "lab", "-o", "out", "--no-plots"], code=1, message="/dev/zero")

@@ -139,6 +139,8 @@ def read_reference(path: Path) -> JointAngles:
     path = Path(path)
     if not path.exists():
         raise InputError("no such file", path=path)
+    if not path.is_file():
+        raise InputError("not a regular file (a device or pipe cannot be a reference)", path=path)
     try:
         with _open_text(path, "r") as handle:
             text = handle.read()
