@@ -33,7 +33,8 @@ import numpy.typing as npt
 
 from imucal.errors import MechanismError
 from imucal.io.yamlfile import Section, read_yaml
-from imucal.names import NAME_RULE, is_valid_name, short_repr
+from imucal.names import NAME_RULE, is_valid_name
+from imucal.names import short_repr as _r
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -244,7 +245,7 @@ def parse_mechanism(
         found = str(top.get("schema"))
         kind, _, version = found.partition("/")
         if kind != "imucal.mechanism" or version.split(".")[0] != "1":
-            raise top.error("schema", f"expected {SCHEMA!r}, got {found!r}")
+            raise top.error("schema", f"expected {SCHEMA!r}, got {_r(found)}")
     _check_keys(top, TOP_LEVEL_KEYS, "top-level key")
 
     gravity = top.vector("gravity")
@@ -294,7 +295,7 @@ def _check_name(section: Section, key: str, name: str, what: str) -> None:
         raise _mech(
             section,
             key,
-            f"invalid {what} name {short_repr(name)}: use {NAME_RULE} (names become file "
+            f"invalid {what} name {_r(name)}: use {NAME_RULE} (names become file "
             "and CSV column names)",
         )
 
@@ -308,14 +309,14 @@ def _check_keys(section: Section, allowed: tuple[str, ...], what: str) -> None:
 def _name_list(section: Section, name: str) -> list[str]:
     value = section.get(name, required=True)
     if not isinstance(value, list) or not value:
-        raise section.error(name, f"expected a non-empty list of unit names, got {value!r}")
+        raise section.error(name, f"expected a non-empty list of unit names, got {_r(value)}")
     names: list[str] = []
     for i, item in enumerate(value):
         if not isinstance(item, str) or not item:
-            raise section.error(f"{name}[{i}]", f"expected a unit name, got {item!r}")
+            raise section.error(f"{name}[{i}]", f"expected a unit name, got {_r(item)}")
         _check_name(section, f"{name}[{i}]", item, "unit")
         if item in names:
-            raise _mech(section, f"{name}[{i}]", f"unit {item!r} is listed twice")
+            raise _mech(section, f"{name}[{i}]", f"unit {_r(item)} is listed twice")
         names.append(item)
     return names
 
@@ -357,7 +358,7 @@ def _parse_offsets(body: Section, units: list[str]) -> dict[str, FloatArray]:
     given = {} if section is None else {k: section for k in _keys(section)}
     for key, sec in given.items():
         if key not in units:
-            raise _mech(sec, key, f"unit {key!r} is not on this body (units: {', '.join(units)})")
+            raise _mech(sec, key, f"unit {_r(key)} is not on this body (units: {', '.join(units)})")
         vector = sec.vector(key)
         if key == units[0]:
             if np.any(vector != 0.0):
@@ -402,7 +403,7 @@ def _parse_joints(top: Section, bodies: dict[str, Body]) -> dict[str, Joint]:
             raise _mech(
                 sec,
                 "type",
-                f"unknown joint type {kind!r}; expected one of {', '.join(JOINT_TYPES)}",
+                f"unknown joint type {_r(kind)}; expected one of {', '.join(JOINT_TYPES)}",
             )
         parent = sec.string("parent")
         child = sec.string("child")
@@ -410,14 +411,14 @@ def _parse_joints(top: Section, bodies: dict[str, Body]) -> dict[str, Joint]:
             raise _mech(
                 sec,
                 "parent",
-                f"no body {parent!r}; expected {GROUND!r} or one of {', '.join(bodies)}",
+                f"no body {_r(parent)}; expected {GROUND!r} or one of {', '.join(bodies)}",
             )
         if child == GROUND:
             raise _mech(sec, "child", f"{GROUND!r} cannot be a child; swap parent and child")
         if child not in bodies:
-            raise _mech(sec, "child", f"no body {child!r}; expected one of {', '.join(bodies)}")
+            raise _mech(sec, "child", f"no body {_r(child)}; expected one of {', '.join(bodies)}")
         if child == parent:
-            raise _mech(sec, "child", f"a joint cannot connect body {child!r} to itself")
+            raise _mech(sec, "child", f"a joint cannot connect body {_r(child)} to itself")
         axis: FloatArray | None = None
         if kind == "revolute":
             if not sec.has("axis"):
@@ -460,7 +461,7 @@ def _parse_vectors(
             raise _mech(
                 vectors,
                 key,
-                f"unit {key!r} is not on body {on}; expected vectors for {', '.join(expected)}",
+                f"unit {_r(key)} is not on body {on}; expected vectors for {', '.join(expected)}",
             )
     out: dict[str, FloatArray] = {}
     for unit in expected:
@@ -537,7 +538,7 @@ def _parse_logs(top: Section, bodies: dict[str, Body], base_dir: Path) -> dict[s
     units = [u for b in bodies.values() for u in b.units]
     for key in _keys(section):
         if key not in units:
-            raise _mech(section, key, f"unknown unit {key!r}: no body lists it")
+            raise _mech(section, key, f"unknown unit {_r(key)}: no body lists it")
     logs: dict[str, Path] = {}
     for unit in units:
         if not section.has(unit):
@@ -567,11 +568,11 @@ def _parse_noise(
         files: dict[str, Path] = {}
         for key in _keys(section):
             if key not in units:
-                raise _mech(section, key, f"unknown unit {key!r}: no body lists it")
+                raise _mech(section, key, f"unknown unit {_r(key)}: no body lists it")
             files[key] = _resolve(section.string(key), base_dir)
         return None, files
     raise top.error(
-        "noise", f"expected a path (file or folder) or a mapping unit -> file, got {value!r}"
+        "noise", f"expected a path (file or folder) or a mapping unit -> file, got {_r(value)}"
     )
 
 
