@@ -360,11 +360,14 @@ def _mechanism_with(box: Path, edit: Callable[[str], str]) -> list[str]:
         (lambda t: "!!python/object:os.system {}\n" + t, "not valid YAML"),
         (lambda t: t.replace("schema: imucal.mechanism/1", "schema: 12"), "schema"),
         (lambda t: t.replace("bodies:", "1: 2\nbodies:"), "keys are names"),
+        (lambda t: t.replace("units: [imu0, imu1]", "units: " + "x" * 1_000_000), "got 'xxx"),
+        (lambda t: t.replace("units: [imu0, imu1]", "units: [" + "1, " * 20_000 + "1]"),
+         "expected a unit name"),
     ],
     ids=[
         "alias-bomb-type", "alias-bomb-units", "20000-nested", "duplicate-key", "string-number",
         "mapping-for-vector", "body-path", "trailing-newline-unit", "list-for-string", "tag",
-        "schema-number", "number-key",
+        "schema-number", "number-key", "million-char-string", "20000-item-list",
     ],
 )  # fmt: skip
 def test_hostile_mechanism_yaml(box: Path, edit: Callable[[str], str], message: str) -> None:
