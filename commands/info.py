@@ -9,29 +9,32 @@ from typing import Any
 import click
 
 from commands.log_options import layout_from_options, log_layout_options
-from commands.options import handle_errors
+from commands.options import Count, Quantity, command, handle_errors
+
+MIN_SAMPLES = 2
+"""Fewest samples of a usable log (one interval, so a rate)."""
 
 
-@click.command(name="info")
+@command(name="info")
 @click.argument("logs", nargs=-1, required=True, type=click.Path(path_type=Path, dir_okay=True))
 @log_layout_options
 @click.option(
     "--accel-range",
-    type=click.FloatRange(min=0.0, min_open=True),
+    type=Quantity(None, min=0.0, min_open=True),
     default=None,
     help="Accelerometer full scale in the log's units (m/s^2 or counts); samples at or "
     "beyond it count as saturated [default: judge from flat runs at the extremes].",
 )
 @click.option(
     "--gyro-range",
-    type=click.FloatRange(min=0.0, min_open=True),
+    type=Quantity(None, min=0.0, min_open=True),
     default=None,
     help="Gyroscope full scale in the log's units (rad/s or counts) [default: judge from "
     "flat runs at the extremes].",
 )
 @click.option(
     "--jobs",
-    type=click.IntRange(min=1),
+    type=Count(1),
     default=1,
     show_default=True,
     help="Inspect several logs at once on this many processes (same output, same order).",

@@ -33,12 +33,15 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Generic, TypeVar
 
-from imucal.errors import ImucalError
+from imucal.errors import ImucalError, LogError
 
 if TYPE_CHECKING:
     from imucal.io.layout import LogLayout
     from imucal.noise.adev import TauSpec
     from imucal.noise.analysis import UnitAnalysis
+
+#: Fewest samples a log needs for ``imucal info`` to summarise it (one row has no rate).
+MIN_SAMPLES = 2
 
 A = TypeVar("A")
 R = TypeVar("R")
@@ -326,6 +329,12 @@ def inspect_file(job: InspectionJob) -> Inspection:
     inspection = inspect_log(
         job.path, layout=job.layout, max_interval_factor=job.max_interval_factor
     )
+    if inspection.log.n_samples < MIN_SAMPLES:
+        raise LogError(
+            f"only {inspection.log.n_samples} sample(s); a log needs at least {MIN_SAMPLES} "
+            "to have a rate",
+            path=job.path,
+        )
     summary = summarize(
         inspection.log,
         max_interval_factor=job.max_interval_factor,
