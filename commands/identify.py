@@ -6,44 +6,53 @@ from pathlib import Path
 
 import click
 
-from commands.options import force_option, handle_errors, output_option, progress
+from commands.options import (
+    check_outputs,
+    command,
+    force_option,
+    handle_errors,
+    output_option,
+    progress,
+    quantity,
+    time_tolerance_option,
+)
 
 
-@click.command("identify")
+@command(name="identify")
 @click.argument(
     "sketch_file", metavar="SKETCH.yaml", type=click.Path(path_type=Path, dir_okay=False)
 )
 @output_option(help="The complete mechanism file to write (imucal.mechanism/1).")
-@click.option(
-    "--from",
-    "from_s",
-    type=click.FloatRange(min=0.0),
-    default=None,
-    help="Start of the stretch to fit, s since the first sample [default: found "
+@quantity(
+    "--from-s",
+    "s",
+    min=0.0,
+    max=1e7,
+    dest="from_s",
+    aliases=("--from",),
+    help="Start of the stretch to fit, since the first sample [default: found "
     "automatically from the motion].",
 )
-@click.option(
-    "--to",
-    "to_s",
-    type=click.FloatRange(min=0.0),
-    default=None,
-    help="End of the stretch to fit, s since the first sample [default: automatic].",
+@quantity(
+    "--to-s",
+    "s",
+    min=0.0,
+    max=1e7,
+    dest="to_s",
+    aliases=("--to",),
+    help="End of the stretch to fit, since the first sample [default: automatic].",
 )
-@click.option(
-    "--window",
-    "window_s",
-    type=click.FloatRange(min=0.5),
+@quantity(
+    "--window-s",
+    "s",
+    min=0.5,
+    max=1e4,
     default=4.0,
-    show_default=True,
-    help="Length of the windows over which the gyro rates are integrated, s.",
+    dest="window_s",
+    aliases=("--window",),
+    help="Length of the windows over which the gyro rates are integrated.",
 )
-@click.option(
-    "--time-tolerance",
-    type=click.IntRange(min=0),
-    default=0,
-    show_default=True,
-    help="Largest accepted timestamp difference between the units' logs, ns.",
-)
+@time_tolerance_option("Largest accepted timestamp difference between the units' logs.")
 @force_option
 @handle_errors
 def identify(
@@ -75,6 +84,7 @@ def identify(
         raise click.UsageError(f"--to ({to_s} s) must be after --from ({from_s} s)")
     check_writable(output, force=force)
     sketch = load_sketch(sketch_file)
+    check_outputs({"-o/--output": [output]}, [sketch_file, *sketch.logs.values()])
     inputs = load_inputs(sketch, time_tolerance_ns=time_tolerance)
     progress(f"identify: {len(sketch.joints)} joints, {inputs.t_ns.size} samples")
     settings = IdentifySettings(from_s=from_s, to_s=to_s, window_s=window_s)

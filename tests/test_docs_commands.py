@@ -29,6 +29,7 @@ USER_FILES = {
     "imu.csv": "docs/logs.md: a mavlogdump export (tests/test_io_layouts.py makes one)",
     "plain.txt": "docs/logs.md: a plain text log (tests/test_io_layouts.py makes one)",
     "lab/2026-12-13": "docs/pipeline.md: a folder of the user's own",
+    "clock.csv": "docs/allan.md: a non-IMU series (tests/test_allan_real_shaped.py runs one)",
 }
 
 

@@ -408,10 +408,16 @@ def test_hostile_noise_files(box: Path, pattern: str, replacement: str, message:
 
 
 def test_all_zero_noise_terms_end_in_a_message(box: Path) -> None:
-    """Zero noise everywhere makes the filter fail at its first step: a message naming
-    the failure, exit 1, no traceback (was "cannot reshape array of size 0")."""
+    """Zero noise everywhere is no sensor's: refused where the file says it, exit 1, no
+    traceback (was "cannot reshape array of size 0"; a zero white noise density would
+    make the filter trust that channel exactly)."""
     _noise_edit(box, r"(white_noise_density|random_walk|sigma): [0-9.e+-]+", r"\1: 0.0")
-    run(box, ["estimate", "in/pend/mechanism.yaml", "-o", "out/e"], code=1, message="diverged")
+    run(
+        box,
+        ["estimate", "in/pend/mechanism.yaml", "-o", "out/e"],
+        code=1,
+        message="white_noise_density: expected a positive number or null",
+    )
 
 
 def test_foreign_calibration_with_strings_for_numbers(box: Path) -> None:

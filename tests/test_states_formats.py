@@ -139,7 +139,9 @@ def test_estimate_writes_parquet_and_decimated_states(
     args = ["estimate", mech, "-o", str(every), "--states-format", "parquet"]
     res = cli_runner.invoke(cli, [*args, "--states-every", "7"])
     assert res.exit_code == 0, res.output + res.stderr
-    assert sorted(p.name for p in every.iterdir()) == ["states.parquet", "summary.yaml"]
+    # the output folder's lock file (.imucal.lock) stays; it is hidden and empty
+    written = sorted(p.name for p in every.iterdir() if not p.name.startswith("."))
+    assert written == ["states.parquet", "summary.yaml"]
     reference = read_states(full / "states.csv")
     table = read_states(every / "states.parquet")
     np.testing.assert_array_equal(table.t_ns, reference.t_ns[::7])
