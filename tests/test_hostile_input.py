@@ -408,15 +408,15 @@ def test_hostile_noise_files(box: Path, pattern: str, replacement: str, message:
 
 
 def test_all_zero_noise_terms_end_in_a_message(box: Path) -> None:
-    """Zero noise everywhere is no sensor's: refused where the file says it, exit 1, no
-    traceback (was "cannot reshape array of size 0"; a zero white noise density would
-    make the filter trust that channel exactly)."""
+    """Zero noise everywhere is no real sensor's: the filter refuses it before its first
+    step, exit 1, no traceback (was "cannot reshape array of size 0"; a zero white noise
+    density would make the filter take that channel as exact)."""
     _noise_edit(box, r"(white_noise_density|random_walk|sigma): [0-9.e+-]+", r"\1: 0.0")
     run(
         box,
         ["estimate", "in/pend/mechanism.yaml", "-o", "out/e"],
         code=1,
-        message="white_noise_density: expected a positive number or null",
+        message="white_noise_density must be positive",
     )
 
 

@@ -492,6 +492,17 @@ def _check_inputs(
             data.gyro_rad_s is not None and not np.all(np.isfinite(data.gyro_rad_s))
         ):
             raise EstimationError(f"unit {unit}: non-finite samples in the input")
+        for sensor, noise in (("accelerometer", data.accel_noise), ("gyroscope", data.gyro_noise)):
+            if noise is None:
+                continue
+            density = np.asarray(noise.white_noise_density, dtype=np.float64)
+            if not np.all(np.isfinite(density) & (density > 0)):
+                # zero process noise: the filter would take this channel as exact and
+                # its covariance would be singular from the first step
+                raise EstimationError(
+                    f"unit {unit}: {sensor} white_noise_density must be positive on every "
+                    f"axis (got {density.tolist()}); check the unit's noise file"
+                )
     rest = settings.initial_rest_s
     if not math.isfinite(rest) or rest < 0:
         raise EstimationError(

@@ -158,16 +158,8 @@ def _axis(section: Section) -> AxisNoise:
     absent_raw = section.get("absent", {}) or {}
     if not isinstance(absent_raw, Mapping):
         raise section.error("absent", "expected a mapping of term -> reason")
-    white = _optional_number(section, "white_noise_density")
-    if white == 0.0:
-        # a zero density would make the filter trust this channel exactly
-        raise section.error(
-            "white_noise_density",
-            "expected a positive number or null: every inertial sensor has white noise "
-            "(null: not measured; the filter then takes its default)",
-        )
     return AxisNoise(
-        white_noise_density=white,
+        white_noise_density=_optional_number(section, "white_noise_density"),
         bias_instability=_optional_number(section, "bias_instability"),
         random_walk=_optional_number(section, "random_walk"),
         gauss_markov=_gauss_markov(section),
