@@ -199,10 +199,30 @@ def test_single_update_and_prediction_far_from_rest(misaligned: bool, seed: int)
     gyro_jac = gyro + 0.01 * rng.standard_normal((nb, 3))
     with single_threaded_blas():
         ref_state = state.copy()
-        # a running estimate of R well above the nominal for some rows, capped for others
-        match0 = 1e-4 * rng.random(m) ** 2
+        # running averages of R well above the nominal for some rows (capped for others),
+        # averaged ratios on both sides of the thresholds, a burst variance held in some
+        groups = len(model.observations.group_names)
+        match0 = np.ascontiguousarray(
+            np.stack(
+                [
+                    1e-4 * rng.random(m) ** 2,
+                    1e-4 * rng.random(m) ** 2,
+                    3.0 * rng.random(m),
+                    3.0 * rng.random(m),
+                    1e-5 * rng.random(m) * (np.arange(m) % 2),
+                ]
+            )
+        )
         cap = np.where(np.arange(m) % 3 == 0, 1e-6, 1.0)
-        matching = NoiseMatching(extra=np.zeros(m), match=match0.copy(), alpha=0.3, cap=cap)
+        settings = np.concatenate([[0.3, 0.5], np.full(groups, 1.2), np.full(groups, 1.8)])
+        matching = NoiseMatching(
+            extra=np.zeros(m),
+            match=match0.copy(),
+            alpha=0.3,
+            cap=cap,
+            alpha_fast=0.5,
+            threshold=settings[2:].reshape(2, groups),
+        )
         got_extra, got_match = np.zeros(m), match0.copy()
         res = update(
             model.observations,
@@ -233,7 +253,7 @@ def test_single_update_and_prediction_far_from_rest(misaligned: bool, seed: int)
             work,
             got_extra,
             got_match,
-            np.array([0.3]),
+            settings,
             cap,
         )
     # the covariance matching of R ran in both, from the same running estimate
@@ -365,9 +385,9 @@ def test_not_positive_definite_innovation_covariance_is_reported() -> None:
         np.zeros((m, m)),
         np.zeros((1, n, n)),
         0,
-        np.zeros(m),
+        np.zeros((5, m)),
         np.ones(m),
-        np.zeros(2),
+        np.zeros(2 + 2 * len(model.observations.group_names)),
         np.ones(m),
         np.ones((k, len(model.observations.group_names))),
         np.zeros((nv, 3)),

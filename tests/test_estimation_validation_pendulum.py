@@ -188,7 +188,11 @@ def test_nis_and_nees_statistics(runs: Runs) -> None:
     dof = runs.kf1.nis_dof[0]
     mean_nis = float(np.mean(runs.kf1.nis)) / dof
     # pseudo-measurements of exact constraints with 0.1–0.4 mm deviations: conservative
-    assert 0.05 < mean_nis < 1.0
+    # (0.23 per dof with the nominal R); the matching of R, on by default, must not make
+    # the filter more cautious where the nominal R is right (its tests rarely reject)
+    assert 0.18 < mean_nis < 1.0
+    for name, added in runs.kf1.noise_added_sigma.items():
+        assert np.mean(added > 0) < 0.25, name
     assert runs.nees.size > 500
     mean_nees = float(np.mean(runs.nees)) / runs.nees_dof
     # radial positions are over-confident by about 3x in σ (u's radial error ~0.3 mm

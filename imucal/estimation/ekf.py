@@ -189,6 +189,10 @@ def update(
     )
 
 
+#: A held burst variance below this fraction of its group's nominal R is dropped.
+HELD_NEGLIGIBLE = 0.01
+
+
 @dataclass
 class NoiseMatching:
     """State of the covariance matching of the constraints' R (see :func:`match_noise`).
@@ -198,17 +202,27 @@ class NoiseMatching:
     extra
         Shape (m,), ε_i, the variance added to row i's R (its group's ε_g).
     match
-        Shape (m,), the running estimate of each row's measurement variance, units of R_ii.
+        Shape (5, m), the running state per row: the slow and the fast average of
+        ``ν_i² − (H P⁻ Hᵀ)_ii`` (units of R_ii), the slow and the fast average of
+        ``ν_i² / (H P⁻ Hᵀ + R)_ii`` (1 for a consistent filter), and the variance held
+        since the last significant burst of the row's group (units of R_ii).
     alpha
-        Forgetting factor per step (Δt / time constant); 0: R held.
+        Forgetting factor of the slow average per step (Δt / time constant); 0: R held.
     cap
         Shape (m,), the largest ε of each row (units of R_ii).
+    alpha_fast
+        Forgetting factor of the fast average (bursts); 0: no burst detection.
+    threshold
+        Shape (2, groups): the level of the slow and of the fast group average of the
+        normalised squared innovations above which R is significantly too small.
     """
 
     extra: FloatArray
     match: FloatArray
     alpha: float
     cap: FloatArray
+    alpha_fast: float
+    threshold: FloatArray
 
 
 def match_noise(
@@ -221,14 +235,23 @@ def match_noise(
     """Covariance matching of the constraints' R at one update, before it is used (in place).
 
     The innovation of row i has variance ``(H P⁻ Hᵀ)_ii + R_ii`` for a consistent filter
-    (Mehra 1970; Mohamed & Schwarz 1999). The part the predicted state does not explain,
-    ``sample_i = ν_i² − (H P⁻ Hᵀ)_ii``, enters the estimate at once when it is larger (a
-    rig's constraint errors come in bursts: a swing, an impact) and decays from there
-    with the forgetting factor α: ``match_i ← max(sample_i, (1 − α) match_i + α sample_i)``.
-    Per constraint group g the variance ``ε_g = clip(mean_g(match_i − R_ii), 0, min_g
-    cap_i)`` is added to each of its rows' R: an isotropic looseness of the joint (a real
-    rig's joints and unit mountings hold to millimetres, not the nominal 0.1 mm), also
-    along directions the nominal R hardly covers (the radial velocity of a unit). The cap
+    (Mehra 1970; Mohamed & Schwarz 1999), so ``q_i = ν_i² / (H P⁻ Hᵀ + R)_ii`` averages
+    1 and ``sample_i = ν_i² − (H P⁻ Hᵀ)_ii`` estimates the row's measurement variance.
+    Both are averaged exponentially on two time scales, slow (α) and fast (α_fast, the
+    bursts of a rig: a swing, an impact); the fast ratio is taken against the slow level
+    of the variance (``max(R_ii, slow average of sample_i)``), so that it detects a
+    departure from it, not a steady excess. R is enlarged only where the data reject the
+    nominal R: when a constraint group's mean of the averaged q exceeds its threshold
+    (a one-sided χ² test of the hypothesis that R is right, see
+    :func:`run.noise_threshold`). A significant slow average adds its estimate
+    ``mean_g(sample_i − R_ii)`` while it stays significant; a significant fast average
+    sets a held variance (the largest of the held value, the fast average's estimate
+    ``mean_g(sample_i − R_ii)`` and the present sample's, since a burst starts faster
+    than any average follows), which decays with the slow forgetting factor and is
+    dropped below ``HELD_NEGLIGIBLE`` of the group's nominal R. Per group g the variance
+    ``ε_g = clip(max(slow, held), 0, min_g cap_i)`` is added to each of its rows' R: an
+    isotropic looseness of the joint, also along directions the nominal R hardly covers.
+    Where R is right (simulation) the tests rarely reject and R stays nominal. The cap
     is what a constraint of that kind can physically be off by; beyond it the NIS grows
     and the divergence check stops the run (a unit that came loose is not absorbed).
 
@@ -245,20 +268,44 @@ def match_noise(
     matching
         The running state; ``match`` and ``extra`` are updated.
     """
-    alpha = matching.alpha
+    alpha, alpha_fast = matching.alpha, matching.alpha_fast
     match = matching.match
-    for i in range(model.rows):
-        sample = innovation[i] * innovation[i] - predicted[i]
-        match[i] = max(sample, (1.0 - alpha) * match[i] + alpha * sample)
+    nu2 = innovation * innovation
+    sample = nu2 - predicted
+    if alpha > 0.0:
+        match[0] = (1.0 - alpha) * match[0] + alpha * sample
+        match[2] = (1.0 - alpha) * match[2] + alpha * nu2 / (predicted + r_diag)
+    if alpha_fast > 0.0:
+        # a burst: above the slow level of the measurement variance (at least the nominal)
+        ratio = nu2 / (predicted + np.maximum(r_diag, match[0]))
+        match[1] = (1.0 - alpha_fast) * match[1] + alpha_fast * sample
+        match[3] = (1.0 - alpha_fast) * match[3] + alpha_fast * ratio
     groups = len(model.group_names)
-    num = np.zeros(groups)
-    cnt = np.zeros(groups)
-    hi = np.full(groups, np.inf)
-    np.add.at(num, model.row_group, match - r_diag)
-    np.add.at(cnt, model.row_group, 1.0)
-    np.minimum.at(hi, model.row_group, matching.cap)
     g = model.row_group
-    matching.extra[:] = np.minimum(np.maximum(num[g] / cnt[g], 0.0), hi[g])
+    cnt = np.zeros(groups)
+    np.add.at(cnt, g, 1.0)
+
+    def group_mean(x: FloatArray) -> FloatArray:
+        out = np.zeros(groups)
+        np.add.at(out, g, x)
+        return out / cnt
+
+    hi = np.full(groups, np.inf)
+    np.minimum.at(hi, g, matching.cap)
+    slow = np.where(
+        group_mean(match[2]) > matching.threshold[0],
+        np.maximum(group_mean(match[0] - r_diag), 0.0),
+        0.0,
+    )
+    held = group_mean(match[4]) * (1.0 - alpha)
+    if alpha_fast > 0.0:
+        burst = np.maximum(group_mean(match[1] - r_diag), group_mean(sample - r_diag))
+        held = np.where(group_mean(match[3]) > matching.threshold[1], np.maximum(held, burst), held)
+    held = np.minimum(held, hi)
+    # decayed to a negligible part of the nominal R: gone (R back to nominal)
+    held[held < HELD_NEGLIGIBLE * group_mean(r_diag)] = 0.0
+    match[4] = held[g]
+    matching.extra[:] = np.minimum(np.maximum(np.maximum(slow, held), 0.0), hi)[g]
 
 
 def group_nis(model: ObservationModel, innovation: FloatArray, s: FloatArray) -> list[float]:

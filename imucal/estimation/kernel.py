@@ -849,8 +849,9 @@ def update_into(
         ``work.rmat`` holds the unscaled R.
     noise_scale, noise_match, noise_settings, noise_cap
         Covariance matching of R (:func:`adapt_noise_scale`, applied first when
-        ``noise_settings[0] > 0``): the variance ε_i added to R's diagonal and the running
-        estimate (both (m,), in and out), ``[α]``, the largest ε per row (m,).
+        ``noise_settings[0] > 0``): the variance ε_i added to R's diagonal ((m,), in and
+        out), the running state ((5, m), in and out), ``[α, α_fast, thresholds]`` and
+        the largest ε per row (m,).
 
     Returns
     -------
@@ -1313,6 +1314,10 @@ def _orthonormalise(att: FloatArray) -> None:
 # ------------------------------------------------------------- measurement-noise matching
 
 
+#: A held burst variance below this fraction of the group's nominal R is dropped (ekf).
+_HELD_NEGLIGIBLE = 0.01  # = ekf.HELD_NEGLIGIBLE
+
+
 @numba.njit(cache=True)
 def adapt_noise_scale(
     km: KernelModel,
@@ -1326,25 +1331,61 @@ def adapt_noise_scale(
 ) -> None:
     """ekf.match_noise: covariance matching of R at one update, in place.
 
-    ``sample_i = ν_i² − (H P Hᵀ)_ii``, ``match_i ← max(sample_i, (1 − α) match_i + α
-    sample_i)``, then per group ``ε_g = clip(mean_g(match_i − R_ii), 0, min_g cap_i)``
-    (``settings = [α]``), the variance added to each of the group's rows.
+    ``match`` (5, m): slow and fast averages of ``ν_i² − (H P Hᵀ)_ii`` and of
+    ``ν_i² / (H P Hᵀ + R)_ii`` (the fast one with ``max(R_ii, slow average)``), and the
+    held burst variance; ``settings`` =
+    ``[α, α_fast, threshold_slow (groups), threshold_fast (groups)]``. Per group
+    ``ε_g = clip(max(slow, held), 0, min_g cap_i)``, slow only where its test rejects.
     """
     alpha = settings[0]
+    alpha_fast = settings[1]
     ng = km.n_row_groups
-    num = np.zeros(ng)
     cnt = np.zeros(ng)
+    ex_s = np.zeros(ng)
+    ex_f = np.zeros(ng)
+    q_s = np.zeros(ng)
+    q_f = np.zeros(ng)
+    held = np.zeros(ng)
+    cur = np.zeros(ng)
+    rsum = np.zeros(ng)
     hi = np.full(ng, np.inf)
     for i in range(km.m):
-        sample = innovation[i] * innovation[i] - predicted[i]
-        match[i] = max(sample, (1.0 - alpha) * match[i] + alpha * sample)
+        nu2 = innovation[i] * innovation[i]
+        sample = nu2 - predicted[i]
+        if alpha > 0.0:
+            match[0, i] = (1.0 - alpha) * match[0, i] + alpha * sample
+            match[2, i] = (1.0 - alpha) * match[2, i] + alpha * nu2 / (predicted[i] + r_diag[i])
+        if alpha_fast > 0.0:
+            ratio = nu2 / (predicted[i] + max(r_diag[i], match[0, i]))
+            match[1, i] = (1.0 - alpha_fast) * match[1, i] + alpha_fast * sample
+            match[3, i] = (1.0 - alpha_fast) * match[3, i] + alpha_fast * ratio
         g = km.row_group[i]
-        num[g] += match[i] - r_diag[i]
         cnt[g] += 1.0
+        ex_s[g] += match[0, i] - r_diag[i]
+        ex_f[g] += match[1, i] - r_diag[i]
+        cur[g] += sample - r_diag[i]
+        rsum[g] += r_diag[i]
+        q_s[g] += match[2, i]
+        q_f[g] += match[3, i]
+        held[g] += match[4, i]
         hi[g] = min(hi[g], cap[i])
+    out = np.zeros(ng)
+    for g in range(ng):
+        slow = 0.0
+        if q_s[g] / cnt[g] > settings[2 + g]:
+            slow = max(ex_s[g] / cnt[g], 0.0)
+        h = held[g] / cnt[g] * (1.0 - alpha)
+        if alpha_fast > 0.0 and q_f[g] / cnt[g] > settings[2 + ng + g]:
+            h = max(h, ex_f[g] / cnt[g], cur[g] / cnt[g])
+        h = min(h, hi[g])
+        if h < _HELD_NEGLIGIBLE * rsum[g] / cnt[g]:
+            h = 0.0
+        held[g] = h
+        out[g] = min(max(max(slow, h), 0.0), hi[g])
     for i in range(km.m):
         g = km.row_group[i]
-        extra[i] = min(max(num[g] / cnt[g], 0.0), hi[g])
+        match[4, i] = held[g]
+        extra[i] = out[g]
 
 
 @numba.njit(cache=True)
@@ -1469,11 +1510,11 @@ def run_steps(
     store_posteriors
         1 to fill ``posteriors``.
     noise_match, noise_scale
-        Shape (m,), in and out: the running covariance-matching estimate of each row's
-        measurement variance and the variance ε_i added to its R (see
-        :func:`adapt_noise_scale`).
+        Shapes (5, m) and (m,), in and out: the running state of the covariance matching
+        and the variance ε_i added to each row's R (see :func:`adapt_noise_scale`).
     noise_settings
-        Shape (1,): forgetting factor α per step (0: R held).
+        Shape (2 + 2 groups,): the slow and fast forgetting factors per step (slow 0: R
+        held) and the slow and fast thresholds per group.
     noise_cap
         Shape (m,): the largest ε of each row.
     rec_scale

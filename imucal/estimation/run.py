@@ -159,7 +159,13 @@ class FilterSettings:
         the innovations (:func:`ekf.match_measurement_noise`): a real rig's joints and
         mountings hold to millimetres, not to the nominal deviations.
     noise_adapt_time_s
-        Time constant with which the matched R decays after a burst, s.
+        Time constant of the slow average of the innovations and of the decay of the
+        variance held after a burst, s.
+    noise_burst_time_s
+        Time constant of the fast average that detects bursts, s (0: none).
+    noise_false_alarm
+        Probability at which each average's χ² test rejects a right R (the significance
+        of the test; see :func:`noise_threshold`).
     vector_range_sigmas
         KF1: each u stays within this many ``sigma_vector_initial_m`` of the mechanism's
         value in its estimated directions (the physically plausible range; see
@@ -189,6 +195,8 @@ class FilterSettings:
     divergence_nis_ratio: float = 1e4
     adapt_measurement_noise: bool = True
     noise_adapt_time_s: float = 3.0
+    noise_burst_time_s: float = 0.1
+    noise_false_alarm: float = 1e-3
     vector_range_sigmas: float = 3.0
     sigma_adapted_max_m: float = 0.05
     sigma_adapted_max_m_s: float = 0.5
@@ -1434,14 +1442,8 @@ def _run(
         gyro_mid=0.5 * (gyro[:-1] + gyro[1:]),
         gyro_jac=jacobian_rates(gyro),
         report_every=max(1, k_total // 100),
-        noise_settings=np.array(
-            [
-                float(np.median(dt)) / settings.noise_adapt_time_s
-                if settings.adapt_measurement_noise and settings.noise_adapt_time_s > 0
-                else 0.0,
-            ]
-        ),
-        noise_match=_nominal_noise(model),
+        noise_settings=_noise_settings(model.observations, settings, float(np.median(dt))),
+        noise_match=_initial_matching(model),
         noise_cap=_noise_cap(model.observations, settings),
         vector_reference=np.ascontiguousarray(model.initial_state.u, dtype=np.float64).copy(),
         vector_bound=settings.vector_range_sigmas * settings.sigma_vector_initial_m
@@ -1451,6 +1453,58 @@ def _run(
     if compiled:
         return _loop_compiled(model, loop, progress, observer)
     return _loop_numpy(model, loop, progress, observer)
+
+
+def noise_threshold(alpha: float, false_alarm: float) -> float:
+    """Level of an exponential average of χ²₁ samples that a right R exceeds rarely.
+
+    The average ``q̄ ← (1 − α) q̄ + α q`` of independent ``q ~ χ²₁`` (the normalised
+    squared innovations of a consistent filter are white) has mean 1 and variance
+    ``2 α / (2 − α)``: that of ``χ²_ν / ν`` with ``ν = (2 − α) / α`` degrees of freedom
+    (Satterthwaite), whose ``1 − false_alarm`` quantile is returned. A group's rows are
+    averaged too, but they are correlated through S, so no more freedom is counted
+    (the test errs towards keeping the nominal R).
+
+    Parameters
+    ----------
+    alpha
+        Forgetting factor per step, in (0, 1].
+    false_alarm
+        Probability of exceeding the level when R is right, in (0, 1).
+
+    Returns
+    -------
+    The level (dimensionless, > 1).
+    """
+    dof = (2.0 - alpha) / alpha
+    return float(chi2.ppf(1.0 - false_alarm, dof) / dof)
+
+
+def _noise_settings(obs: ObservationModel, settings: FilterSettings, dt_s: float) -> FloatArray:
+    """``[α, α_fast, thresholds slow (groups), thresholds fast (groups)]`` of the matching."""
+    groups = len(obs.group_names)
+    on = settings.adapt_measurement_noise and settings.noise_adapt_time_s > 0
+    alpha = min(1.0, dt_s / settings.noise_adapt_time_s) if on else 0.0
+    alpha_fast = (
+        min(1.0, dt_s / settings.noise_burst_time_s)
+        if on and settings.noise_burst_time_s > 0
+        else 0.0
+    )
+    out = np.zeros(2 + 2 * groups)
+    out[0], out[1] = alpha, alpha_fast
+    if alpha > 0:
+        out[2 : 2 + groups] = noise_threshold(alpha, settings.noise_false_alarm)
+    if alpha_fast > 0:
+        out[2 + groups :] = noise_threshold(alpha_fast, settings.noise_false_alarm)
+    return out
+
+
+def _initial_matching(model: FilterModel) -> FloatArray:
+    """The matching's starting state (5, m): averages at the nominal R, nothing held."""
+    r_diag = _nominal_noise(model)
+    return np.ascontiguousarray(
+        np.stack([r_diag, r_diag, np.ones_like(r_diag), np.ones_like(r_diag), 0.0 * r_diag])
+    )
 
 
 def _noise_cap(obs: ObservationModel, settings: FilterSettings) -> FloatArray:
@@ -1553,12 +1607,14 @@ def _loop_numpy(
     gyro = model.gyro
     dt = model.dt_s
     window_sum = 0.0
-    alpha = float(loop.noise_settings[0])
+    groups = len(obs.group_names)
     matching = NoiseMatching(
         extra=np.zeros(obs.rows),
         match=loop.noise_match.copy(),
-        alpha=alpha,
+        alpha=float(loop.noise_settings[0]),
         cap=loop.noise_cap,
+        alpha_fast=float(loop.noise_settings[1]),
+        threshold=loop.noise_settings[2:].reshape(2, groups),
     )
     start = time.perf_counter()
     for k in range(k_total):
@@ -1763,6 +1819,8 @@ def noise_adaptation_summary(result: EstimateResult, settings: FilterSettings) -
         if settings.adapt_measurement_noise
         else "off (nominal deviations)",
         "time_constant_s": settings.noise_adapt_time_s,
+        "burst_time_constant_s": settings.noise_burst_time_s,
+        "false_alarm": settings.noise_false_alarm,
         "sigma_max": {
             "position_m": settings.sigma_adapted_max_m,
             "velocity_m_s": settings.sigma_adapted_max_m_s,
