@@ -91,3 +91,18 @@ def test_burst_absorbed_at_once_and_decays_to_nominal() -> None:
     assert np.max(eps[1000:1005]) > 1e-4
     # decays with the slow time constant (100 steps) to a negligible part, then dropped
     assert np.all(eps[2800:] == 0.0)
+
+
+@pytest.mark.parametrize("value", [0.0, 1.0, 2.0])
+def test_false_alarm_outside_a_probability_is_refused(value: float) -> None:
+    from pathlib import Path
+
+    from imucal.errors import EstimationError
+    from imucal.estimation.inputs import load_inputs
+    from imucal.estimation.run import FilterSettings, run_filter
+    from imucal.kinematics.mechanism import load_mechanism
+
+    mechanism = load_mechanism(Path(__file__).parent / "data" / "tcma" / "pend4" / "mechanism.yaml")
+    inputs = load_inputs(mechanism)
+    with pytest.raises(EstimationError, match="noise_false_alarm"):
+        run_filter(mechanism, inputs.units, inputs.t_ns, FilterSettings(noise_false_alarm=value))

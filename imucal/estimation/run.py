@@ -1484,6 +1484,10 @@ def _noise_settings(obs: ObservationModel, settings: FilterSettings, dt_s: float
     """``[α, α_fast, thresholds slow (groups), thresholds fast (groups)]`` of the matching."""
     groups = len(obs.group_names)
     on = settings.adapt_measurement_noise and settings.noise_adapt_time_s > 0
+    if on and not 0.0 < settings.noise_false_alarm < 1.0:
+        raise EstimationError(
+            f"noise_false_alarm must be a probability in (0, 1), got {settings.noise_false_alarm!r}"
+        )
     alpha = min(1.0, dt_s / settings.noise_adapt_time_s) if on else 0.0
     alpha_fast = (
         min(1.0, dt_s / settings.noise_burst_time_s)
