@@ -1819,7 +1819,8 @@ def noise_adaptation_summary(result: EstimateResult, settings: FilterSettings) -
             "first_adapted_s": None if on.size == 0 else float((t[on[0]] - t[0]) * 1e-9),
         }
     return {
-        "method": "covariance matching of the innovations per constraint group"
+        "method": "covariance matching of the innovations per constraint group, "
+        "where a chi-square test rejects the nominal R"
         if settings.adapt_measurement_noise
         else "off (nominal deviations)",
         "time_constant_s": settings.noise_adapt_time_s,
