@@ -20,7 +20,7 @@ import re
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import IO
+from typing import IO, Any
 
 import numpy as np
 import numpy.typing as npt
@@ -331,40 +331,55 @@ def read_truth_kinematics(path: Path) -> TruthKinematics:
         Missing file, a header without a timestamp column, a non-numeric cell (naming the
         line) or timestamps that do not strictly increase.
     """
-    import pandas as pd
+    import pyarrow as pa
+    import pyarrow.csv as pacsv
 
     path = Path(path)
     if not path.is_file():
         raise InputError("no such file", path=path)
-    try:
-        frame = pd.read_csv(path, dtype={TIMESTAMP_COLUMN: np.int64})
-    except (OSError, ValueError, EOFError, UnicodeDecodeError) as exc:
+    try:  # pyarrow's parser, not pandas (whose import alone costs the command 0.4 s)
+        table = pacsv.read_csv(
+            path, convert_options=pacsv.ConvertOptions(column_types={TIMESTAMP_COLUMN: pa.int64()})
+        )
+    except (OSError, ValueError, EOFError, UnicodeDecodeError, pa.ArrowException) as exc:
         raise InputError(f"cannot read the simulation's truth: {exc}", path=path) from exc
-    if TIMESTAMP_COLUMN not in frame.columns or len(frame) < 2:
+    if TIMESTAMP_COLUMN not in table.column_names or table.num_rows < 2:
         raise InputError(
             f"expected a {TIMESTAMP_COLUMN!r} column and at least two rows", path=path, line=1
         )
-    t_ns = frame[TIMESTAMP_COLUMN].to_numpy(dtype=np.int64)
+    t_column = table.column(TIMESTAMP_COLUMN)
+    if t_column.null_count:
+        raise InputError(f"a {TIMESTAMP_COLUMN!r} cell is empty", path=path)
+    t_ns = _chunks_to_numpy(t_column, np.int64)
     if np.any(np.diff(t_ns) <= 0):
         k = int(np.flatnonzero(np.diff(t_ns) <= 0)[0]) + 1
         raise InputError("timestamps must strictly increase", path=path, line=k + 2)
-    values = frame.drop(columns=[TIMESTAMP_COLUMN])
-    numbers = values.apply(pd.to_numeric, errors="coerce").to_numpy(dtype=np.float64)
-    bad = ~np.isfinite(numbers)
-    if bad.any():
-        row = int(np.flatnonzero(bad.any(axis=1))[0])
-        column = values.columns[int(np.flatnonzero(bad[row])[0])]
-        raise InputError(
-            f"simulation truth: column {column!r} is not a finite number", path=path, line=row + 2
-        )
-    columns = list(values.columns)
+    columns = [c for c in table.column_names if c != TIMESTAMP_COLUMN]
+    numbers: dict[str, FloatArray] = {}
+    for name in columns:
+        chunked = table.column(name)
+        if pa.types.is_integer(chunked.type) or pa.types.is_floating(chunked.type):
+            values = _chunks_to_numpy(chunked, np.float64)  # nulls become NaN
+        else:  # text in a number column: the cells that are not numbers become NaN
+            values = np.array([_as_float(v) for v in chunked.to_pylist()], dtype=np.float64)
+        numbers[name] = values
+    if columns:
+        bad = ~np.isfinite(np.column_stack([numbers[c] for c in columns]))
+        if bad.any():
+            row = int(np.flatnonzero(bad.any(axis=1))[0])
+            column = columns[int(np.flatnonzero(bad[row])[0])]
+            raise InputError(
+                f"simulation truth: column {column!r} is not a finite number",
+                path=path,
+                line=row + 2,
+            )
 
     def block(names: list[str]) -> FloatArray:
-        out: FloatArray = values[names].to_numpy(dtype=np.float64)
+        out: FloatArray = np.column_stack([numbers[n] for n in names])
         return out
 
     angles = {
-        c[: -len(".angle [rad]")]: block([c])[:, 0] for c in columns if c.endswith(".angle [rad]")
+        c[: -len(".angle [rad]")]: numbers[c].copy() for c in columns if c.endswith(".angle [rad]")
     }
     positions, velocities, orientations = {}, {}, {}
     for column in columns:
@@ -376,6 +391,35 @@ def read_truth_kinematics(path: Path) -> TruthKinematics:
             body = column[: -len(".q_w")]
             orientations[body] = block([f"{body}.q_{a}" for a in "wxyz"])
     return TruthKinematics(path, t_ns, angles, positions, velocities, orientations)
+
+
+def _chunks_to_numpy(column: Any, dtype: Any) -> npt.NDArray[Any]:
+    """A pyarrow ChunkedArray of numbers as one numpy array of ``dtype`` from its data
+    buffers (pyarrow's own ``to_numpy`` imports pandas, 0.4 s); a float column's nulls
+    (empty cells) become NaN."""
+    import pyarrow as pa
+    import pyarrow.compute as pc
+
+    column = pc.cast(column, pa.from_numpy_dtype(np.dtype(dtype)))
+    if column.null_count:
+        column = pc.fill_null(column, math.nan)
+    width = np.dtype(dtype).itemsize
+    parts = [
+        np.frombuffer(
+            chunk.buffers()[1], dtype=dtype, count=len(chunk), offset=chunk.offset * width
+        )
+        for chunk in column.chunks
+        if len(chunk)
+    ]
+    return np.concatenate(parts) if parts else np.empty(0, dtype=dtype)
+
+
+def _as_float(value: object) -> float:
+    """A cell's number, NaN when it is empty or not a number."""
+    try:
+        return float(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        return math.nan
 
 
 def find_truth_csv(folder: Path) -> Path | None:

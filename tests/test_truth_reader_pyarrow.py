@@ -1,0 +1,60 @@
+"""``read_truth_kinematics`` on pyarrow's CSV parser: the same arrays as pandas reads
+(the reference), bad cells named by line and column, and pandas not imported."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from imucal.errors import InputError
+from imucal.io.reference import read_truth_kinematics
+
+HEADER = (
+    "#timestamp [ns],base.angle [rad],imu0.r_x [m],imu0.r_y [m],imu0.r_z [m],"
+    "imu0.v_x [m s^-1],imu0.v_y [m s^-1],imu0.v_z [m s^-1],rod1.q_w,rod1.q_x,rod1.q_y,rod1.q_z\n"
+)
+
+
+def _write(path: Path, rows: list[list[object]]) -> Path:
+    path.write_text(HEADER + "".join(",".join(map(str, r)) + "\n" for r in rows))
+    return path
+
+
+def test_same_arrays_as_pandas(tmp_path: Path) -> None:
+    rng = np.random.default_rng(5)
+    values = rng.normal(size=(50, 11))
+    rows = [[1000 * (k + 1), *(repr(float(v)) for v in values[k])] for k in range(50)]
+    path = _write(tmp_path / "truth.csv", rows)
+    truth = read_truth_kinematics(path)
+    frame = pd.read_csv(path)
+    assert np.array_equal(truth.t_ns, frame["#timestamp [ns]"].to_numpy(np.int64))
+    assert np.array_equal(truth.joint_angles_rad["base"], frame["base.angle [rad]"].to_numpy())
+    assert np.array_equal(truth.positions_m["imu0"], values[:, 1:4])
+    assert np.array_equal(truth.velocities_m_s["imu0"], values[:, 4:7])
+    assert np.array_equal(truth.orientations["rod1"], values[:, 7:11])
+
+
+@pytest.mark.parametrize("cell", ["oops", "", "nan", "inf"])
+def test_a_bad_cell_names_line_and_column(tmp_path: Path, cell: str) -> None:
+    rows: list[list[object]] = [[k + 1, *[0.5] * 11] for k in range(6)]
+    rows[3][5] = cell
+    path = _write(tmp_path / "truth.csv", rows)
+    with pytest.raises(InputError, match=r"'imu0.v_x \[m s\^-1\]' is not a finite") as info:
+        read_truth_kinematics(path)
+    assert info.value.line == 5
+
+
+def test_pandas_is_not_imported() -> None:
+    root = Path(__file__).resolve().parents[1]
+    code = (
+        "import sys\n"
+        "from imucal.io.reference import read_truth_kinematics\n"
+        f"read_truth_kinematics({str(root / 'sample_logs/mechanism/truth.csv.gz')!r})\n"
+        "assert 'pandas' not in sys.modules, 'pandas imported'\n"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True, cwd=root)
