@@ -398,11 +398,15 @@ def _chunks_to_numpy(column: Any, dtype: Any) -> npt.NDArray[Any]:
     buffers (pyarrow's own ``to_numpy`` imports pandas, 0.4 s); a float column's nulls
     (empty cells) become NaN."""
     import pyarrow as pa
-    import pyarrow.compute as pc
 
-    column = pc.cast(column, pa.from_numpy_dtype(np.dtype(dtype)))
-    if column.null_count:
-        column = pc.fill_null(column, math.nan)
+    wanted = pa.from_numpy_dtype(np.dtype(dtype))
+    if column.type != wanted or column.null_count:
+        import pyarrow.compute as pc  # only then (28 ms to import)
+
+        if column.type != wanted:
+            column = pc.cast(column, wanted)
+        if column.null_count:
+            column = pc.fill_null(column, math.nan)
     width = np.dtype(dtype).itemsize
     parts = [
         np.frombuffer(
