@@ -1,7 +1,8 @@
 """Tell the user while numba compiles, with an estimate of how long is left.
 
 The compiled loops (:mod:`imucal.estimation.kernel`, :mod:`imucal.noise.adev_kernel`,
-:mod:`imucal.noise.scan_kernel`) are cached on disk; only the first run on a machine (or
+:mod:`imucal.noise.scan_kernel`, :mod:`imucal.noise.robust_kernel`) are cached on disk;
+only the first run on a machine (or
 after their source changed, or with an empty ``NUMBA_CACHE_DIR``) compiles them, which
 for the filter's loop takes tens of seconds of CPU with nothing else to show. A command
 calls :func:`watch_compilation` once with its progress function; from then on, whenever
@@ -37,6 +38,7 @@ DEFAULT_COMPILE_CPU_S = {
     "imucal.noise.adev_kernel.running_sum_into": 0.3,
     "imucal.noise.adev_kernel.sum_squares_into": 0.8,
     "imucal.noise.scan_kernel.extremes": 1.0,
+    "imucal.noise.robust_kernel.diff_median_mad": 2.0,
 }
 #: Used for a function in neither the store nor the table above, CPU s.
 FALLBACK_COMPILE_CPU_S = 5.0
@@ -55,6 +57,7 @@ LABELS = {
     "imucal.noise.adev_kernel.running_sum_into": "the Allan deviation's loops",
     "imucal.noise.adev_kernel.sum_squares_into": "the Allan deviation's loops",
     "imucal.noise.scan_kernel.extremes": "the static check's scan",
+    "imucal.noise.robust_kernel.diff_median_mad": "the motion check's medians",
 }
 
 

@@ -1,0 +1,64 @@
+"""The compiled medians of the motion check against numpy's (the reference): the same
+floating-point values on noise, quantised noise with ties, heavy tails, sorted and
+periodic data (the sample bracket misses and the full sort is used), NaN columns."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from imucal.noise.analysis import _white_sd, _white_sd_numpy
+from imucal.noise.robust_kernel import diff_median_mad
+
+
+def _numpy(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    d = np.diff(values, axis=0)
+    med = np.median(d, axis=0)
+    return med, np.median(np.abs(d - med), axis=0)
+
+
+def _case(kind: str, n: int, rng: np.random.Generator) -> np.ndarray:
+    if kind == "normal":
+        return rng.normal(size=(n, 3))
+    if kind == "quantised":
+        return np.round(rng.normal(size=(n, 3)) * 2.0) / 2.0
+    if kind == "cauchy-walk":
+        return np.cumsum(rng.standard_cauchy(size=(n, 3)), axis=0)
+    if kind == "sorted":
+        return np.sort(rng.normal(size=(n, 3)), axis=0)
+    if kind == "periodic":  # every sampled difference is the same value: bracket misses
+        x = np.zeros((n, 3))
+        x[1::2] = rng.normal(size=(n // 2, 3))
+        return x
+    if kind == "strided":
+        return rng.normal(size=(n, 6))[:, ::2]
+    raise AssertionError(kind)
+
+
+@pytest.mark.parametrize("n", [2, 3, 11, 1000, 65537, 65538, 200_001])
+@pytest.mark.parametrize(
+    "kind", ["normal", "quantised", "cauchy-walk", "sorted", "periodic", "strided"]
+)
+def test_same_values_as_numpy(kind: str, n: int) -> None:
+    values = _case(kind, n, np.random.default_rng(n))
+    med, mad = diff_median_mad(values)
+    ref_med, ref_mad = _numpy(values)
+    assert np.array_equal(med, ref_med) and np.array_equal(mad, ref_mad)
+
+
+def test_nan_column_is_nan_like_numpy() -> None:
+    values = np.random.default_rng(3).normal(size=(70_000, 3))
+    values[500, 1] = np.nan
+    med, mad = diff_median_mad(values)
+    ref_med, ref_mad = _numpy(values)
+    assert np.array_equal(med, ref_med, equal_nan=True)
+    assert np.array_equal(mad, ref_mad, equal_nan=True)
+    assert np.isnan(mad[1]) and np.isfinite(mad[[0, 2]]).all()
+
+
+@pytest.mark.parametrize("scale", [1.0, 1e-3])
+def test_white_sd_equals_the_numpy_version(scale: float) -> None:
+    rng = np.random.default_rng(4)
+    values = rng.normal(size=(100_000, 3)) * scale
+    values[:, 2] = np.round(values[:, 2] * 0.2 / scale)  # mostly zero differences: plain sd
+    assert np.array_equal(_white_sd(values), _white_sd_numpy(values))
