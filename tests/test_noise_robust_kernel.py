@@ -4,6 +4,8 @@ periodic data (the sample bracket misses and the full sort is used), NaN columns
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -62,3 +64,23 @@ def test_white_sd_equals_the_numpy_version(scale: float) -> None:
     values = rng.normal(size=(100_000, 3)) * scale
     values[:, 2] = np.round(values[:, 2] * 0.2 / scale)  # mostly zero differences: plain sd
     assert np.array_equal(_white_sd(values), _white_sd_numpy(values))
+
+
+REAL = sorted(Path("/work/shared/real/tcma").glob("*/run/*imu*.csv"))
+
+
+@pytest.mark.skipif(not REAL, reason="real recordings not available")
+def test_real_logs_tiled_past_the_sample_bracket() -> None:
+    """The real recordings (up to 5541 rows) repeated to 100 000 rows, so that the
+    bracket path (not the small-array sort) is taken, on real sensor values."""
+    from imucal.io import read_log
+
+    for path in REAL[::3]:
+        log = read_log(path)
+        for values in (log.accel, log.gyro):
+            if values is None:
+                continue
+            tiled = np.tile(values, (100_000 // values.shape[0] + 1, 1))[:100_000]
+            med, mad = diff_median_mad(tiled)
+            ref_med, ref_mad = _numpy(tiled)
+            assert np.array_equal(med, ref_med) and np.array_equal(mad, ref_mad), path

@@ -9,9 +9,9 @@ element of the data, or the mean ``(a + b) / 2`` of the two middle ones, found b
 selection, not by arithmetic). numpy needs the (N−1, C) difference and absolute
 arrays and two partitions along the strided axis, about 4 s of CPU and 400 MB for
 the six axes of a 24-h 100 Hz log; here one (N−1,) buffer is reused per column and each
-median is one pass that counts the values below a bracket taken from a regular sample
-and keeps those inside it (a small fraction), then sorts only those. When the bracket
-misses (not seen on real or simulated data; possible for adversarial data), the column
+median is one branch-free pass that counts the values below a bracket taken from a regular sample
+and keeps those inside it (a small fraction), then partitions only those. When the bracket
+misses (possible for adversarial data such as a period that aliases the sample), the column
 is sorted in full: slower, the same result. Imported lazily (numba), cached on disk.
 """
 
@@ -51,23 +51,23 @@ def _kth_pair(data: FloatArray, m: int, k: int) -> tuple[float, float]:
     lo = -np.inf if lo_i < 0 else sample[lo_i]
     hi = np.inf if hi_i >= _SAMPLE else sample[hi_i]
     capacity = m // 8 + 16
-    inside = np.empty(capacity)
+    inside = np.empty(capacity + 1)
     below = 0
     kept = 0
     overflow = False
     for i in range(m):
+        # branch-free: about half of the values fall below the bracket, at random
         x = data[i]
-        if x < lo:
-            below += 1
-        elif x <= hi:
-            if kept < capacity:
-                inside[kept] = x
-                kept += 1
-            else:
-                overflow = True
+        below += x < lo
+        inside[kept] = x
+        kept += (x >= lo) & (x <= hi)
+        if kept == capacity:
+            overflow = True
+            break
     if not overflow and below <= k and k + 1 < below + kept:
-        part = np.sort(inside[:kept])
-        return part[k - below], part[k + 1 - below]
+        j = k - below
+        part = np.partition(inside[:kept], j)
+        return part[j], part[j + 1 :].min()
     s = np.sort(data[:m])
     return s[k], s[min(k + 1, m - 1)]
 
