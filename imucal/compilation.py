@@ -39,6 +39,7 @@ DEFAULT_COMPILE_CPU_S = {
     "imucal.noise.adev_kernel.sum_squares_into": 0.8,
     "imucal.noise.scan_kernel.extremes": 1.0,
     "imucal.noise.robust_kernel.diff_median_mad": 2.0,
+    "imucal.noise.robust_kernel.abs_median": 2.0,
 }
 #: Used for a function in neither the store nor the table above, CPU s.
 FALLBACK_COMPILE_CPU_S = 5.0
@@ -58,6 +59,7 @@ LABELS = {
     "imucal.noise.adev_kernel.sum_squares_into": "the Allan deviation's loops",
     "imucal.noise.scan_kernel.extremes": "the static check's scan",
     "imucal.noise.robust_kernel.diff_median_mad": "the motion check's medians",
+    "imucal.noise.robust_kernel.abs_median": "the unit check's median",
 }
 
 

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from imucal.noise.analysis import _white_sd, _white_sd_numpy
-from imucal.noise.robust_kernel import diff_median_mad
+from imucal.noise.robust_kernel import abs_median, diff_median_mad
 
 
 def _numpy(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -84,3 +84,12 @@ def test_real_logs_tiled_past_the_sample_bracket() -> None:
             med, mad = diff_median_mad(tiled)
             ref_med, ref_mad = _numpy(tiled)
             assert np.array_equal(med, ref_med) and np.array_equal(mad, ref_mad), path
+
+
+@pytest.mark.parametrize("n", [1, 2, 1000, 70_001, 100_000])
+@pytest.mark.parametrize("kind", ["normal", "quantised", "periodic", "strided"])
+def test_abs_median_equals_numpy(kind: str, n: int) -> None:
+    values = _case(kind, max(n, 2), np.random.default_rng(n + 7))[:n] - 0.3
+    assert np.array_equal(abs_median(values), np.median(np.abs(values)))
+    values[n // 2, 0] = np.nan
+    assert np.isnan(abs_median(values)) and np.isnan(np.median(np.abs(values)))

@@ -438,11 +438,12 @@ def load_kernels() -> None:
     """Load the compiled loops of the checks and the Allan deviation (numba, ~1 s once
     per process; see :func:`imucal.noise.adev.load_kernels`)."""
     from imucal.noise import adev
-    from imucal.noise.robust_kernel import diff_median_mad
+    from imucal.noise.robust_kernel import abs_median, diff_median_mad
     from imucal.noise.scan_kernel import extremes
 
     extremes(np.zeros((4, 3)))
     diff_median_mad(np.zeros((4, 3)))
+    abs_median(np.zeros((4, 3)))
     adev.load_kernels()
 
 

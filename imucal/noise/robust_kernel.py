@@ -119,3 +119,33 @@ def diff_median_mad(values: FloatArray) -> tuple[FloatArray, FloatArray]:
         med[c] = centre
         mad[c] = _median(buffer, m)
     return med, mad
+
+
+@numba.njit(cache=True, nogil=True)
+def abs_median(values: FloatArray) -> float:
+    """``np.median(np.abs(values))`` over all elements (the same floating-point value),
+    with one buffer and one selection pass instead of numpy's absolute copy and full
+    partition.
+
+    Parameters
+    ----------
+    values
+        Shape (N, C), any strides, N·C ≥ 1.
+
+    Returns
+    -------
+    float
+        The median absolute value, in the unit of ``values``; NaN when one is NaN.
+    """
+    n, n_cols = values.shape
+    m = n * n_cols
+    buffer = np.empty(m)
+    j = 0
+    for i in range(n):
+        for c in range(n_cols):
+            x = values[i, c]
+            if x != x:
+                return np.nan
+            buffer[j] = abs(x)
+            j += 1
+    return _median(buffer, m)
