@@ -9,7 +9,8 @@ optionally, the whole ``imucal allan`` command on a simulated Parquet log.
 
 Usage::
 
-    .venv/bin/python benchmarks/allan.py [--hours 24] [--rate 100] [--command]
+    .venv/bin/python benchmarks/allan.py [--hours 24] [--rate 100] [--command [--csv]]
+        [--before REV]
 
 Timings on a shared machine are noisy; the ratio within one run is what counts.
 """
@@ -32,6 +33,7 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "benchmarks"))
 
 from imucal.noise.adev import allan_deviation  # noqa: E402
 from imucal.noise.analysis import load_kernels  # noqa: E402
@@ -65,6 +67,12 @@ def main() -> None:
     parser.add_argument("--repeat", type=int, default=3, help="interleaved repetitions")
     parser.add_argument("--command", action="store_true", help="also time `imucal allan`")
     parser.add_argument("--csv", action="store_true", help="with --command, also from CSV")
+    parser.add_argument(
+        "--before",
+        metavar="REV",
+        help="with --command, also run `imucal allan` with the library as at git REV "
+        "(benchmarks/before.py) and print the ratio",
+    )
     args = parser.parse_args()
 
     import allantools
@@ -170,6 +178,16 @@ def main() -> None:
                     str(out / "a.yaml"),
                 ]
                 bare = child(None, *cmd)
+                old = None
+                if args.before:
+                    from before import prepare
+
+                    folder = Path(tmp) / "before"
+                    folder.mkdir(exist_ok=True)
+                    prefix = prepare(args.before, folder)
+                    old = child(None, *prefix, *cmd[3:], "--force")
+                    bare2 = child(None, *cmd, "--force")
+                    bare = min(bare, bare2, key=lambda r: r.cpu_s)
                 full_cmd = [*cmd, "--plot", str(out / "a.png"), "--kalibr", str(out / "k.yaml")]
                 full = child(None, *full_cmd, "--force")
                 print(f"  {kind}: floor = read the file + one cumulative sum per channel")
@@ -182,6 +200,13 @@ def main() -> None:
                     print(
                         f"    {label:<28}{r.text()}   ratio to floor: "
                         f"CPU {r.cpu_s / floor.cpu_s:4.2f}x, wall {r.wall_s / floor.wall_s:4.2f}x"
+                    )
+                if old is not None:
+                    print(
+                        f"    {'imucal allan at ' + args.before[:10]:<28}{old.text()}   ratio to "
+                        f"floor: CPU {old.cpu_s / floor.cpu_s:4.2f}x; now "
+                        f"{old.cpu_s / bare.cpu_s:4.2f}x less CPU, "
+                        f"RSS {bare.rss_mb / old.rss_mb:4.2f}x"
                     )
                 print(
                     f"    imucal allan against allantools.oadev alone (above: CPU "

@@ -23,7 +23,7 @@ Times, in one run so that the ratios are meaningful on a shared machine:
 Usage::
 
     python benchmarks/estimate.py [--minutes 6] [--chains 2,4,8] [--repeats 3]
-        [--numpy-steps 6000] [--no-jit]
+        [--numpy-steps 6000] [--no-jit] [--command [--before REV]] [--command-only]
 """
 
 from __future__ import annotations
@@ -312,7 +312,19 @@ def main(argv: list[str] | None = None) -> int:
         action="store_true",
         help="also time the whole `imucal estimate` on sample_logs/ (first run and warm)",
     )
+    parser.add_argument(
+        "--before",
+        metavar="REV",
+        help="with --command, also time warm runs with the library as at git REV "
+        "(benchmarks/before.py; the kernel and its cache unchanged)",
+    )
+    parser.add_argument(
+        "--command-only", action="store_true", help="only the whole-command figures"
+    )
     args = parser.parse_args(argv)
+    if args.command_only:
+        command_figures(args.before)
+        return 0
     print(f"load average before: {os.getloadavg()} on {os.cpu_count()} cores")
     mech, inputs, t_ns = pendulum_case(args.minutes)
     print(f"== pendulum, full run: {t_ns.size} steps (2 bodies, 4 units, 100 Hz)")
@@ -381,7 +393,7 @@ def main(argv: list[str] | None = None) -> int:
             f"{base * 1e6:>10.0f}{base / ours:>9.2f}{ours / first:>15.2f}{per_mn2:>20.2f}"
         )
     if args.command:
-        command_figures()
+        command_figures(args.before)
     print(f"load average after: {os.getloadavg()}")
     return 0
 
@@ -398,7 +410,7 @@ def timed_process(cmd: list[str], env: dict[str, str]) -> tuple[float, float, fl
     return float(user) + float(system), float(wall), int(kb) / 1e3
 
 
-def command_figures() -> None:
+def command_figures(before: str | None = None) -> None:
     """The whole ``imucal estimate`` on the bundled 6-minute pendulum, in fresh processes:
     a first run (empty ``NUMBA_CACHE_DIR``) and warm runs; CPU against real time and the
     first run's extra CPU against the warm run."""
@@ -410,11 +422,21 @@ def command_figures() -> None:
         env = dict(os.environ, NUMBA_CACHE_DIR=str(Path(tmp) / "numba"))
         runs: dict[str, list[tuple[float, float, float]]] = {}
         plan = [("first run (empty cache)", []), ("warm", []), ("warm", [])]
+        if before:
+            plan = plan[:1] + [("warm", []), (f"warm, at {before[:10]}", [])] * 3
         plan += [("warm, --states-format parquet", ["--states-format", "parquet"])]
         plan += [("warm, --states-every 10", ["--states-every", "10"])]
+        prefix = [sys.executable, "-m", "imucal"]
+        if before:
+            sys.path.insert(0, str(root / "benchmarks"))
+            from before import prepare
+
+            (Path(tmp) / "before").mkdir()
+            old_prefix = prepare(before, Path(tmp) / "before")
         for k, (label, extra) in enumerate(plan):
             out = Path(tmp) / f"out{k}"
-            cmd = [sys.executable, "-m", "imucal", "estimate", str(mechanism), "-o", str(out)]
+            head = old_prefix if label.startswith("warm, at") else prefix
+            cmd = [*head, "estimate", str(mechanism), "-o", str(out)]
             runs.setdefault(label, []).append(timed_process([*cmd, *extra], env))
         warm_cpu = min(r[0] for r in runs["warm"])
         for label, results in runs.items():
@@ -424,6 +446,13 @@ def command_figures() -> None:
                     f"wall {wall:6.2f} s; RSS {rss:4.0f} MB; "
                     f"CPU {cpu / warm_cpu:5.2f}x the warm run"
                 )
+        if before:
+            old_cpu = min(r[0] for r in runs[f"warm, at {before[:10]}"])
+            print(
+                f"  best warm run now {warm_cpu:.2f} s CPU, at {before[:10]} {old_cpu:.2f} s: "
+                f"{old_cpu / warm_cpu:.2f}x less CPU ({duration_s / warm_cpu:.0f}x against "
+                f"{duration_s / old_cpu:.0f}x real time)"
+            )
         cold_cpu = runs["first run (empty cache)"][0][0]
         print(f"  first run's extra CPU over the best warm run: {cold_cpu - warm_cpu:.1f} s")
 
