@@ -38,8 +38,8 @@ DEFAULT_COMPILE_CPU_S = {
     "imucal.noise.adev_kernel.running_sum_into": 0.3,
     "imucal.noise.adev_kernel.sum_squares_into": 0.8,
     "imucal.noise.scan_kernel.extremes": 1.0,
-    "imucal.noise.robust_kernel.diff_median_mad": 2.0,
-    "imucal.noise.robust_kernel.abs_median": 2.0,
+    "imucal.noise.robust_kernel.diff_median_mad": 3.0,
+    "imucal.noise.robust_kernel.abs_median": 0.5,
 }
 #: Used for a function in neither the store nor the table above, CPU s.
 FALLBACK_COMPILE_CPU_S = 5.0

@@ -10,7 +10,7 @@ selection, not by arithmetic). numpy needs the (N−1, C) difference and absolut
 arrays and two partitions along the strided axis, about 4 s of CPU and 400 MB for
 the six axes of a 24-h 100 Hz log; here one (N−1,) buffer is reused per column and each
 median is one branch-free pass that counts the values below a bracket taken from a regular sample
-and keeps those inside it (a small fraction), then partitions only those. When the bracket
+and keeps those inside it (a small fraction), then selects among only those. When the bracket
 misses (possible for adversarial data such as a period that aliases the sample), the column
 is sorted in full: slower, the same result. Imported lazily (numba), cached on disk.
 """
@@ -30,6 +30,36 @@ _SAMPLE = 16384
 
 _MARGIN = 6.0
 """Half-width of the bracket in binomial standard deviations of the sample rank."""
+
+
+@numba.njit(cache=True, nogil=True)
+def _select(values: FloatArray, j: int) -> None:
+    """Reorder ``values`` (no NaN) in place so that ``values[j]`` is its j-th smallest,
+    none before it larger and none after it smaller (Hoare's selection, median of three
+    pivots; a loop that numba compiles in a fraction of a second, against about 5 s for
+    its ``np.partition``)."""
+    lo = 0
+    hi = values.size - 1
+    while lo < hi:
+        mid = (lo + hi) // 2
+        a, b, c = values[lo], values[mid], values[hi]
+        pivot = max(min(a, b), min(max(a, b), c))
+        i, k = lo, hi
+        while i <= k:
+            while values[i] < pivot:
+                i += 1
+            while values[k] > pivot:
+                k -= 1
+            if i <= k:
+                values[i], values[k] = values[k], values[i]
+                i += 1
+                k -= 1
+        if j <= k:
+            hi = k
+        elif j >= i:
+            lo = i
+        else:
+            return
 
 
 @numba.njit(cache=True, nogil=True)
@@ -66,7 +96,8 @@ def _kth_pair(data: FloatArray, m: int, k: int) -> tuple[float, float]:
             break
     if not overflow and below <= k and k + 1 < below + kept:
         j = k - below
-        part = np.partition(inside[:kept], j)
+        part = inside[:kept]
+        _select(part, j)
         return part[j], part[j + 1 :].min()
     s = np.sort(data[:m])
     return s[k], s[min(k + 1, m - 1)]
