@@ -120,6 +120,109 @@ def real(root: Path, work: Path) -> list[str]:
     return rows
 
 
+def _estimate(mechanism_file: Path, out: Path) -> dict[str, Any]:
+    """``imucal estimate MECHANISM -o OUT`` with its defaults; the written summary."""
+    from click.testing import CliRunner
+
+    from commands.main import cli
+
+    res = CliRunner().invoke(cli, ["estimate", str(mechanism_file), "-o", str(out), "--force"])
+    summary = yaml.safe_load((out / "summary.yaml").read_text())
+    summary["exit_code"] = res.exit_code
+    return dict(summary)
+
+
+def _align_signs(identified: Path, original: dict[str, Any]) -> list[str]:
+    """Flip each identified axis to the sign of the trial file's axis (the sign is a
+    convention: the reference's is the trial file's; a flip changes only the sign of the
+    joint angle). Returns the flipped joints."""
+    data = yaml.safe_load(identified.read_text())
+    flipped = []
+    for name, joint in data["joints"].items():
+        ref = original["joints"][name].get("axis")
+        if ref is not None and "axis" in joint and float(np.dot(joint["axis"], ref)) < 0.0:
+            joint["axis"] = [-float(a) for a in joint["axis"]]
+            flipped.append(name)
+    identified.write_text(yaml.safe_dump(data, sort_keys=False))
+    return flipped
+
+
+def _u_nis(summary: dict[str, Any], model: dict[str, Any], original: dict[str, Any]) -> str:
+    """Median and largest distance (mm) of the final u from the model's, perpendicular to
+    the trial file's axis (frames aligned at the initial pose: the axis in n is the axis
+    in every unit frame), and the fraction of updates above their 99 % NIS bound."""
+    distances = []
+    for joint, per_unit in (summary.get("joint_vectors") or {}).items():
+        axis = np.asarray(original["joints"][joint]["axis"], dtype=float)
+        for unit, u in per_unit.items():
+            distances.append(
+                float(np.linalg.norm(perpendicular(np.asarray(u) - model[joint][unit], axis)))
+            )
+    if not distances:
+        return "-"
+    above = 100 * float(summary["nis"]["fraction_above_99"])
+    return f"{1e3 * np.median(distances):.0f} / {1e3 * max(distances):.0f}; {above:.1f} %"
+
+
+def real_estimate(root: Path, work: Path) -> list[str]:
+    """identify -> estimate from the sketch alone, both with their default commands, beside
+    estimate on the trial's own (hand-fitted) mechanism file: per joint KF1 angle RMS and
+    maximum with the mean offset removed (as benchmarks/real_trials.py)."""
+    from click.testing import CliRunner
+
+    from commands.main import cli
+
+    rows = [
+        "| trial | joint | identify→estimate RMS / max (°) | trial's file RMS / max (°) | "
+        "target (°) |",
+        "|---|---|---|---|---|",
+    ]
+    for trial, target in (("pend4", 1.5), ("kuka1", 2.0)):
+        src = root / trial
+        original = yaml.safe_load((src / "mechanism.yaml").read_text())
+        sketch_path = work / f"{trial}.ie.sketch.yaml"
+        sketch_path.write_text(
+            yaml.safe_dump(_strip(yaml.safe_load((src / "mechanism.yaml").read_text()), src))
+        )
+        identified = work / f"{trial}.ie.mechanism.yaml"
+        start = time.perf_counter()
+        res = CliRunner().invoke(cli, ["identify", str(sketch_path), "-o", str(identified)])
+        t_identify = time.perf_counter() - start
+        if res.exit_code != 0:
+            rows.append(f"| {trial} | identify failed: {res.output.strip()[:200]} | | | |")
+            continue
+        flipped = _align_signs(identified, original)
+        start = time.perf_counter()
+        ours = _estimate(identified, work / f"{trial}.ie.est")
+        t_estimate = time.perf_counter() - start
+        theirs = _estimate(src / "mechanism.yaml", work / f"{trial}.own.est")
+
+        def cell(summary: dict[str, Any], joint: str) -> str:
+            errors = summary.get("reference_errors") or {}
+            if joint not in errors:
+                return f"{summary.get('status')} (exit {summary['exit_code']})"
+            e = errors[joint]
+            return (
+                f"{e['angle_rms_offset_removed_deg']:.2f} / {e['angle_max_offset_removed_deg']:.2f}"
+            )
+
+        for joint in original["joints"]:
+            rows.append(
+                f"| {trial} | {joint} | {cell(ours, joint)} | {cell(theirs, joint)} | {target} |"
+            )
+        model = yaml.safe_load((src / "model_vectors.yaml").read_text())["vectors"]
+        rows.append(
+            f"| {trial} | final ⊥u vs model, median / max (mm); NIS > 99 % | "
+            f"{_u_nis(ours, model, original)} | {_u_nis(theirs, model, original)} | ≤ 100 max |"
+        )
+        rows.append(
+            f"| {trial} | (identify {t_identify:.0f} s, estimate {t_estimate:.0f} s; status "
+            f"{ours.get('status')}; axes flipped to the file's sign: {flipped or 'none'}) "
+            "| | | |"
+        )
+    return rows
+
+
 def identify_then_estimate(work: Path) -> list[str]:
     from click.testing import CliRunner
 
@@ -176,6 +279,9 @@ def main() -> None:
         if args.real is not None:
             print()
             print("\n".join(real(args.real, work)), flush=True)
+            if args.estimate:
+                print()
+                print("\n".join(real_estimate(args.real, work)), flush=True)
 
 
 if __name__ == "__main__":

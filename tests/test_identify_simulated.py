@@ -232,3 +232,48 @@ def test_spherical_joint_moved_about_one_axis_only(
     sigma = base.vector_sigmas_m["imu0"]
     assert float(np.abs(sigma @ axis)) > 0.01  # along the unexcited direction
     assert any("base" in w and "all three axes" in w for w in result.warnings)
+
+
+def test_vectors_not_identifiable_from_too_little_motion(
+    oriented: tuple[Case, Path, dict[str, Any]], tmp_path: Path
+) -> None:
+    """A slow swing buried in accelerometer noise (1 m/s², 10x a consumer unit's): the
+    joints turn (10-20 deg) but their centripetal and tangential accelerations are far
+    below the noise, so u is not determined. The output says so (vectors_identified
+    false, a warning naming the joint), the σ is wide (bounded by the weak prior), the
+    sketch's vectors are kept, and the filter's initial u σ written for estimate covers
+    it."""
+    noise = np.random.default_rng(7)
+
+    def noisy(unit: str, t_s: Any, gyro: Any, accel: Any) -> tuple[Any, Any]:
+        return gyro, accel + 1.0 * noise.normal(size=accel.shape)
+
+    case = make_case(
+        tmp_path,
+        seed=6,
+        duration_s=12.0,
+        rate_hz=50.0,
+        rest_s=1.0,
+        drive_s=10.0,
+        amplitude_deg=0.5,
+        edit_logs=noisy,
+    )
+    out = tmp_path / "mechanism.yaml"
+    cli_result = CliRunner().invoke(cli, ["identify", str(case.sketch), "-o", str(out)])
+    assert cli_result.exit_code == 0, cli_result.output
+    data = yaml.safe_load(out.read_text())
+    sketch = load_sketch(case.sketch)
+    sigma_initial = data["filter"]["sigma_vector_initial_m"]
+    for name in ("base", "elbow"):
+        entry = data["identify"]["joints"][name]
+        assert entry["identified"] and not entry["vectors_identified"]
+        assert any("NOT identifiable" in w for w in entry["warnings"])
+        assert f"joint {name}: the vectors u are NOT identifiable" in cli_result.output
+        worst = max(max(s) for s in entry["vector_sigmas_m"].values())
+        assert 0.05 < worst < 1.0  # wide, but held by the 0.5 m prior
+        assert sigma_initial >= worst
+        for unit, u in data["joints"][name]["vectors"].items():
+            np.testing.assert_allclose(u, sketch.joints[name].vectors_m[unit], atol=1e-6)
+    # the well-excited case: identified, within the targets despite the prior
+    for entry in oriented[2]["identify"]["joints"].values():
+        assert entry["vectors_identified"]

@@ -43,6 +43,11 @@ NUISANCE_WEIGHT = 1.0
 ACCEL_BIAS_PRIOR = 0.03
 #: Prior 1σ of the gyro biases left after the rest means, rad/s.
 GYRO_BIAS_PRIOR = 0.02
+#: 1σ of the weak prior u ~ N(0, VECTOR_PRIOR_M² I) per component, m: a unit sits within
+#: about half a metre of its joint on a lab rig. It changes nothing where the motion
+#: determines u (σ of millimetres) and keeps u physical where it does not (a slow motion
+#: whose centripetal accelerations are below the accelerometer's noise).
+VECTOR_PRIOR_M = 0.5
 #: 1σ of the sketch's axis guesses as priors, deg (weak: only unobserved directions).
 AXIS_PRIOR_DEG = 20.0
 #: Largest number of samples entering the residuals of the final fit.
@@ -669,7 +674,7 @@ def _norm_fit(
             ap = ap + _gamma(parent.omega[idx], parent.domega[idx], x[:3])
             other = np.linalg.norm(ap, axis=1)
         r = (np.linalg.norm(ac, axis=1) - other) / sigma[0]
-        return np.concatenate([r, x[n_u:] / ACCEL_BIAS_PRIOR])
+        return np.concatenate([r, x[n_u:] / ACCEL_BIAS_PRIOR, x[:n_u] / VECTOR_PRIOR_M])
 
     u0 = (
         [u_child0]
@@ -684,7 +689,10 @@ def _norm_fit(
     rms_without_u = _robust_rms(fun(np.zeros_like(res.x))[: idx.size]) * sigma[0]
     factor = _correlation_factor(r, 1)
     jac = np.asarray(res.jac)
-    cov_all = np.linalg.pinv(jac.T @ jac, rcond=1e-12) * factor
+    # the data's information is divided by the correlation factor, the priors' is not
+    data_rows, prior_rows = jac[: idx.size], jac[idx.size :]
+    info = data_rows.T @ data_rows / factor + prior_rows.T @ prior_rows
+    cov_all = np.linalg.pinv(info, rcond=1e-12)
     x = np.asarray(res.x)
     cov = {"u_child": cov_all[n_u - 3 : n_u, n_u - 3 : n_u]}
     if not parent.ground:

@@ -38,7 +38,14 @@ import numpy.typing as npt
 
 from imucal.errors import IdentifyError
 from imucal.estimation.run import UnitInput
-from imucal.identify.joint import JointFit, Side, fit_revolute, fit_spherical, principal_directions
+from imucal.identify.joint import (
+    VECTOR_PRIOR_M,
+    JointFit,
+    Side,
+    fit_revolute,
+    fit_spherical,
+    principal_directions,
+)
 from imucal.identify.signals import clean_unit, derivative, motion_stretch, rest_mask
 from imucal.kinematics.mechanism import GROUND, Mechanism
 from imucal.kinematics.rotations import matrix_to_quat, quat_from_two_vectors, quat_to_matrix
@@ -56,6 +63,9 @@ MAX_RESIDUAL_RATIO = 0.5
 MIN_MODEL_ERROR_M_S2 = 0.1
 #: A joint whose angle range is below this is not identified (the sketch is kept).
 NO_MOTION_RANGE_DEG = 1.0
+#: u with a 1σ above this are "not identifiable from this motion", m (twice the paper's
+#: 25 mm initial error: the data then say less about u than a careful sketch would).
+VECTOR_UNIDENTIFIABLE_M = 0.05
 #: Floor of the filter's initial u deviation written to the mechanism, m.
 SIGMA_VECTOR_FLOOR_M = 0.001
 #: A body "turned only about gravity": second rate eigenvalue below this fraction of
@@ -123,6 +133,11 @@ class IdentifiedJoint:
         Poor excitation, naming the joint and the motion that would fix it.
     identified
         ``False`` when the joint did not move enough and the sketch's guess was kept.
+    vectors_identified
+        ``False`` when the motion does not determine u (some 1σ above
+        :data:`VECTOR_UNIDENTIFIABLE_M`): the u are the sketch's when it gives them, else
+        the fit's, held near zero by the weak prior (``joint.VECTOR_PRIOR_M``); their σ
+        says how little the data told.
     """
 
     name: str
@@ -142,6 +157,7 @@ class IdentifiedJoint:
     unobservable: list[str] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
     identified: bool = True
+    vectors_identified: bool = True
 
 
 @dataclass(frozen=True)
@@ -674,7 +690,29 @@ def _report_joint(
             f"{axis_sigma:.2f} deg): turn the joint through larger angles, faster, while "
             f"{body_name} also turns about axes other than gravity and the joint's"
         )
-    if identified and u_sigma_max > VECTOR_SIGMA_WARN_M:
+    vectors_identified = identified and u_sigma_max <= VECTOR_UNIDENTIFIABLE_M
+    if identified and not vectors_identified:
+        kept = all(u in joint.vectors_m for u in unit_list)
+        if kept:
+            vectors = {u: joint.vectors_m[u] for u in unit_list}
+        unobservable.append(
+            f"the vectors u (1 sigma up to {1e3 * u_sigma_max:.0f} mm): the motion's "
+            "accelerations about the joint are too small to locate it"
+        )
+        warnings.append(
+            f"joint {name}: the vectors u are NOT identifiable from this motion (1 sigma up "
+            f"to {1e3 * u_sigma_max:.0f} mm, above {1e3 * VECTOR_UNIDENTIFIABLE_M:.0f} mm; RMS "
+            f"rate {fit.rate_rms_rad_s:.3f} rad/s): "
+            + (
+                "the sketch's vectors are kept"
+                if kept
+                else "they are the fit's, held near the units by a weak prior "
+                f"(0 +- {VECTOR_PRIOR_M:g} m), so give them in the sketch if you know them"
+            )
+            + "; estimate starts from them with that sigma (filter.sigma_vector_initial_m); "
+            "swing the joint faster and change speed often to identify them"
+        )
+    elif identified and u_sigma_max > VECTOR_SIGMA_WARN_M:
         motion = (
             "rotate it about all three axes, with changes of speed"
             if joint.type == "spherical"
@@ -706,6 +744,7 @@ def _report_joint(
         unobservable=unobservable,
         warnings=warnings,
         identified=identified,
+        vectors_identified=vectors_identified,
     )
 
 
@@ -755,7 +794,10 @@ def mechanism_mapping(
         if ident.axis_n is not None:
             joints[name]["axis"] = _vec(ident.axis_n, 9)
         joints[name]["vectors"] = {u: _vec(v) for u, v in ident.vectors_m.items()}
-        entry: dict[str, Any] = {"identified": ident.identified}
+        entry: dict[str, Any] = {
+            "identified": ident.identified,
+            "vectors_identified": ident.vectors_identified,
+        }
         if ident.axis_sigma_deg is not None:
             entry["axis_sigma_deg"] = round(ident.axis_sigma_deg, 4)
             entry["axis_sigmas_deg"] = {u: round(v, 4) for u, v in ident.axis_sigmas_deg.items()}
