@@ -363,6 +363,7 @@ def identify(
     length = max(int(settings.window_s * rate_hz), 10)
     min_length = max(int(0.5 * rate_hz), 5)
     fits: dict[str, JointFit] = {}
+    split: dict[str, tuple[float, float] | None] = {}
     sides: dict[str, tuple[Side, Side]] = {}
     wins_of: dict[str, list[tuple[int, int]]] = {}
     for joint in mechanism.joints.values():
@@ -423,6 +424,9 @@ def identify(
                 u_child0=u_c0,
                 gravity_n=g_n,
                 axis_priors=priors,
+            )
+            split[joint.name] = _split_half_axes(
+                fits[joint.name], p_side, c_side, windows, rate_hz, g_n, priors
             )
         else:
             fits[joint.name] = fit_spherical(
@@ -510,6 +514,7 @@ def identify(
             flipped.get(joint.name, False),
             rotation,
             units,
+            split.get(joint.name),
         )
         if joint.type == "revolute" and joint.parent in yaw_only and ident.identified:
             unit = mechanism.bodies[joint.parent].units[0]
@@ -534,6 +539,49 @@ def identify(
         notes=notes,
         warnings=warnings,
     )
+
+
+def _split_half_axes(
+    fit: JointFit,
+    parent: Side,
+    child: Side,
+    windows: list[tuple[int, int]],
+    rate_hz: float,
+    gravity_n: FloatArray,
+    priors: tuple[FloatArray | None, FloatArray | None],
+) -> tuple[float, float] | None:
+    """Angle between the axes fitted on the first and on the second half of the windows,
+    in the parent's and in the child's frame, deg (``None`` with fewer than 2 windows).
+
+    An empirical check of the axis 1σ: the halves see different motion, so model errors
+    that the information matrix of the whole fit cannot reveal (a u the motion does not
+    determine, an axis direction excited only through them) make them disagree. Each
+    half starts from the whole fit's axes and u.
+    """
+    if len(windows) < 2 or fit.axis_parent is None or fit.axis_child is None:
+        return None
+    half = len(windows) // 2
+    axes: list[tuple[FloatArray, FloatArray]] = []
+    for part in (windows[:half], windows[half:]):
+        f = fit_revolute(
+            parent,
+            child,
+            part,
+            rate_hz,
+            axis_parent_guesses=[fit.axis_parent],
+            axis_child_guesses=[fit.axis_child],
+            u_parent0=fit.u_parent,
+            u_child0=fit.u_child,
+            gravity_n=gravity_n,
+            axis_priors=priors,
+        )
+        assert f.axis_parent is not None and f.axis_child is not None
+        axes.append((f.axis_parent, f.axis_child))
+
+    def angle(a: FloatArray, b: FloatArray) -> float:  # sign-free
+        return math.degrees(math.acos(min(1.0, abs(float(a @ b)))))
+
+    return angle(axes[0][0], axes[1][0]), angle(axes[0][1], axes[1][1])
 
 
 def _turned_only_about_gravity(bodies: dict[str, _Body], start: int, stop: int) -> set[str]:
@@ -581,6 +629,7 @@ def _report_joint(
     flipped: bool,
     rotation: dict[str, FloatArray],
     units: dict[str, UnitInput],
+    split_half_deg: tuple[float, float] | None = None,
 ) -> IdentifiedJoint:
     joint = mechanism.joints[name]
     unit_list: list[str] = []
@@ -650,12 +699,19 @@ def _report_joint(
         for key, body_name in sides:
             worst = float(np.linalg.eigvalsh(fit.cov[key]).max())
             sigma_deg = math.degrees(math.sqrt(max(worst, 0.0)))
+            if split_half_deg is not None:
+                # the two halves' estimates differ by ~2σ of the whole's (each half has
+                # √2 σ): model errors the information matrix does not see show up here
+                half = split_half_deg[0 if key == "axis_parent" else 1]
+                sigma_deg = max(sigma_deg, 0.5 * half)
             for unit in mechanism.bodies[body_name].units:
                 axis_sigmas[unit] = sigma_deg
         axis_sigma = max(axis_sigmas.values())
         sv = np.concatenate([fit.information_sv[k] for k, _ in sides])
         excitation["axis_condition"] = float(math.sqrt(sv.max() / max(sv.min(), 1e-300)))
         excitation["axis_information_min"] = float(sv.min())
+        if split_half_deg is not None:
+            excitation["axis_split_half_deg"] = float(max(split_half_deg))
         unobservable.append(
             "the component of every u along the axis (Seel's convention: the point on the "
             "axis closest to the "
