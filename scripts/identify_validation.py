@@ -14,6 +14,10 @@
   axis in n is the axis in every unit frame; without a sketch axis the sign is the
   stated convention, so the angle is taken modulo 180°), and the pendulum's
   perpendicular u against ``model_vectors.yaml``.
+- ``--real`` with ``--estimate``: identify -> estimate on each real trial from that
+  sketch with the default commands (each axis's sign set to the trial file's, a
+  convention), beside ``estimate`` on the trial's own file: KF1 joint angle RMS / max
+  with the mean offset removed, final perpendicular u against the model, NIS above 99 %.
 """
 
 from __future__ import annotations
