@@ -20,6 +20,7 @@ from commands.main import cli
 from imucal.errors import IdentifyError
 from imucal.estimation.inputs import load_inputs
 from imucal.identify import IdentifyResult, IdentifySettings, identify
+from imucal.identify.run import AXIS_SIGMA_WARN_DEG
 from imucal.kinematics.mechanism import load_mechanism, load_sketch, missing_geometry
 
 FAST = {"duration_s": 20.0, "rate_hz": 50.0, "rest_s": 1.0, "drive_s": 18.0}
@@ -275,5 +276,9 @@ def test_vectors_not_identifiable_from_too_little_motion(
         for unit, u in data["joints"][name]["vectors"].items():
             np.testing.assert_allclose(u, sketch.joints[name].vectors_m[unit], atol=1e-6)
     # the well-excited case: identified, within the targets despite the prior
+    # (the halves' axes agree, and the reported σ covers half their difference)
     for entry in oriented[2]["identify"]["joints"].values():
         assert entry["vectors_identified"]
+        split = entry["excitation"]["axis_split_half_deg"]
+        assert 0.0 < split < AXIS_SIGMA_WARN_DEG  # no warning on a well-excited joint
+        assert max(entry["axis_sigmas_deg"].values()) >= 0.5 * split - 1e-4

@@ -710,8 +710,10 @@ def _report_joint(
         sv = np.concatenate([fit.information_sv[k] for k, _ in sides])
         excitation["axis_condition"] = float(math.sqrt(sv.max() / max(sv.min(), 1e-300)))
         excitation["axis_information_min"] = float(sv.min())
-        if split_half_deg is not None:
-            excitation["axis_split_half_deg"] = float(max(split_half_deg))
+        if split_half_deg is not None:  # the frames reported (not n for the ground)
+            excitation["axis_split_half_deg"] = float(
+                max(split_half_deg[0 if k == "axis_parent" else 1] for k, _ in sides)
+            )
         unobservable.append(
             "the component of every u along the axis (Seel's convention: the point on the "
             "axis closest to the "
