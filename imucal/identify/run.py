@@ -38,7 +38,14 @@ import numpy.typing as npt
 
 from imucal.errors import IdentifyError
 from imucal.estimation.run import UnitInput
-from imucal.identify.joint import JointFit, Side, fit_revolute, fit_spherical, principal_directions
+from imucal.identify.joint import (
+    VECTOR_PRIOR_M,
+    JointFit,
+    Side,
+    fit_revolute,
+    fit_spherical,
+    principal_directions,
+)
 from imucal.identify.signals import clean_unit, derivative, motion_stretch, rest_mask
 from imucal.kinematics.mechanism import GROUND, Mechanism
 from imucal.kinematics.rotations import matrix_to_quat, quat_from_two_vectors, quat_to_matrix
@@ -56,6 +63,9 @@ MAX_RESIDUAL_RATIO = 0.5
 MIN_MODEL_ERROR_M_S2 = 0.1
 #: A joint whose angle range is below this is not identified (the sketch is kept).
 NO_MOTION_RANGE_DEG = 1.0
+#: u with a 1σ above this are "not identifiable from this motion", m (twice the paper's
+#: 25 mm initial error: the data then say less about u than a careful sketch would).
+VECTOR_UNIDENTIFIABLE_M = 0.05
 #: Floor of the filter's initial u deviation written to the mechanism, m.
 SIGMA_VECTOR_FLOOR_M = 0.001
 #: A body "turned only about gravity": second rate eigenvalue below this fraction of
@@ -123,6 +133,11 @@ class IdentifiedJoint:
         Poor excitation, naming the joint and the motion that would fix it.
     identified
         ``False`` when the joint did not move enough and the sketch's guess was kept.
+    vectors_identified
+        ``False`` when the motion does not determine u (some 1σ above
+        :data:`VECTOR_UNIDENTIFIABLE_M`): the u are the sketch's when it gives them, else
+        the fit's, held near zero by the weak prior (``joint.VECTOR_PRIOR_M``); their σ
+        says how little the data told.
     """
 
     name: str
@@ -142,6 +157,7 @@ class IdentifiedJoint:
     unobservable: list[str] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
     identified: bool = True
+    vectors_identified: bool = True
 
 
 @dataclass(frozen=True)
@@ -347,6 +363,7 @@ def identify(
     length = max(int(settings.window_s * rate_hz), 10)
     min_length = max(int(0.5 * rate_hz), 5)
     fits: dict[str, JointFit] = {}
+    split: dict[str, tuple[float, float] | None] = {}
     sides: dict[str, tuple[Side, Side]] = {}
     wins_of: dict[str, list[tuple[int, int]]] = {}
     for joint in mechanism.joints.values():
@@ -407,6 +424,9 @@ def identify(
                 u_child0=u_c0,
                 gravity_n=g_n,
                 axis_priors=priors,
+            )
+            split[joint.name] = _split_half_axes(
+                fits[joint.name], p_side, c_side, windows, rate_hz, g_n, priors
             )
         else:
             fits[joint.name] = fit_spherical(
@@ -494,6 +514,7 @@ def identify(
             flipped.get(joint.name, False),
             rotation,
             units,
+            split.get(joint.name),
         )
         if joint.type == "revolute" and joint.parent in yaw_only and ident.identified:
             unit = mechanism.bodies[joint.parent].units[0]
@@ -518,6 +539,49 @@ def identify(
         notes=notes,
         warnings=warnings,
     )
+
+
+def _split_half_axes(
+    fit: JointFit,
+    parent: Side,
+    child: Side,
+    windows: list[tuple[int, int]],
+    rate_hz: float,
+    gravity_n: FloatArray,
+    priors: tuple[FloatArray | None, FloatArray | None],
+) -> tuple[float, float] | None:
+    """Angle between the axes fitted on the first and on the second half of the windows,
+    in the parent's and in the child's frame, deg (``None`` with fewer than 2 windows).
+
+    An empirical check of the axis 1σ: the halves see different motion, so model errors
+    that the information matrix of the whole fit cannot reveal (a u the motion does not
+    determine, an axis direction excited only through them) make them disagree. Each
+    half starts from the whole fit's axes and u.
+    """
+    if len(windows) < 2 or fit.axis_parent is None or fit.axis_child is None:
+        return None
+    half = len(windows) // 2
+    axes: list[tuple[FloatArray, FloatArray]] = []
+    for part in (windows[:half], windows[half:]):
+        f = fit_revolute(
+            parent,
+            child,
+            part,
+            rate_hz,
+            axis_parent_guesses=[fit.axis_parent],
+            axis_child_guesses=[fit.axis_child],
+            u_parent0=fit.u_parent,
+            u_child0=fit.u_child,
+            gravity_n=gravity_n,
+            axis_priors=priors,
+        )
+        assert f.axis_parent is not None and f.axis_child is not None
+        axes.append((f.axis_parent, f.axis_child))
+
+    def angle(a: FloatArray, b: FloatArray) -> float:  # sign-free
+        return math.degrees(math.acos(min(1.0, abs(float(a @ b)))))
+
+    return angle(axes[0][0], axes[1][0]), angle(axes[0][1], axes[1][1])
 
 
 def _turned_only_about_gravity(bodies: dict[str, _Body], start: int, stop: int) -> set[str]:
@@ -565,6 +629,7 @@ def _report_joint(
     flipped: bool,
     rotation: dict[str, FloatArray],
     units: dict[str, UnitInput],
+    split_half_deg: tuple[float, float] | None = None,
 ) -> IdentifiedJoint:
     joint = mechanism.joints[name]
     unit_list: list[str] = []
@@ -634,12 +699,21 @@ def _report_joint(
         for key, body_name in sides:
             worst = float(np.linalg.eigvalsh(fit.cov[key]).max())
             sigma_deg = math.degrees(math.sqrt(max(worst, 0.0)))
+            if split_half_deg is not None:
+                # the two halves' estimates differ by ~2σ of the whole's (each half has
+                # √2 σ): model errors the information matrix does not see show up here
+                half = split_half_deg[0 if key == "axis_parent" else 1]
+                sigma_deg = max(sigma_deg, 0.5 * half)
             for unit in mechanism.bodies[body_name].units:
                 axis_sigmas[unit] = sigma_deg
         axis_sigma = max(axis_sigmas.values())
         sv = np.concatenate([fit.information_sv[k] for k, _ in sides])
         excitation["axis_condition"] = float(math.sqrt(sv.max() / max(sv.min(), 1e-300)))
         excitation["axis_information_min"] = float(sv.min())
+        if split_half_deg is not None:  # the frames reported (not n for the ground)
+            excitation["axis_split_half_deg"] = float(
+                max(split_half_deg[0 if k == "axis_parent" else 1] for k, _ in sides)
+            )
         unobservable.append(
             "the component of every u along the axis (Seel's convention: the point on the "
             "axis closest to the "
@@ -674,7 +748,29 @@ def _report_joint(
             f"{axis_sigma:.2f} deg): turn the joint through larger angles, faster, while "
             f"{body_name} also turns about axes other than gravity and the joint's"
         )
-    if identified and u_sigma_max > VECTOR_SIGMA_WARN_M:
+    vectors_identified = identified and u_sigma_max <= VECTOR_UNIDENTIFIABLE_M
+    if identified and not vectors_identified:
+        kept = all(u in joint.vectors_m for u in unit_list)
+        if kept:
+            vectors = {u: joint.vectors_m[u] for u in unit_list}
+        unobservable.append(
+            f"the vectors u (1 sigma up to {1e3 * u_sigma_max:.0f} mm): the motion's "
+            "accelerations about the joint are too small to locate it"
+        )
+        warnings.append(
+            f"joint {name}: the vectors u are NOT identifiable from this motion (1 sigma up "
+            f"to {1e3 * u_sigma_max:.0f} mm, above {1e3 * VECTOR_UNIDENTIFIABLE_M:.0f} mm; RMS "
+            f"rate {fit.rate_rms_rad_s:.3f} rad/s): "
+            + (
+                "the sketch's vectors are kept"
+                if kept
+                else "they are the fit's, held near the units by a weak prior "
+                f"(0 +- {VECTOR_PRIOR_M:g} m), so give them in the sketch if you know them"
+            )
+            + "; estimate starts from them with that sigma (filter.sigma_vector_initial_m); "
+            "swing the joint faster and change speed often to identify them"
+        )
+    elif identified and u_sigma_max > VECTOR_SIGMA_WARN_M:
         motion = (
             "rotate it about all three axes, with changes of speed"
             if joint.type == "spherical"
@@ -706,6 +802,7 @@ def _report_joint(
         unobservable=unobservable,
         warnings=warnings,
         identified=identified,
+        vectors_identified=vectors_identified,
     )
 
 
@@ -755,7 +852,10 @@ def mechanism_mapping(
         if ident.axis_n is not None:
             joints[name]["axis"] = _vec(ident.axis_n, 9)
         joints[name]["vectors"] = {u: _vec(v) for u, v in ident.vectors_m.items()}
-        entry: dict[str, Any] = {"identified": ident.identified}
+        entry: dict[str, Any] = {
+            "identified": ident.identified,
+            "vectors_identified": ident.vectors_identified,
+        }
         if ident.axis_sigma_deg is not None:
             entry["axis_sigma_deg"] = round(ident.axis_sigma_deg, 4)
             entry["axis_sigmas_deg"] = {u: round(v, 4) for u, v in ident.axis_sigmas_deg.items()}
