@@ -10,10 +10,11 @@ import click
 
 from commands.log_options import log_layout_options, read_kwargs
 from commands.options import (
-    Count,
     check_name_option,
     check_outputs,
     command,
+    count_option,
+    duration_option,
     force_option,
     handle_errors,
     initial_rest_option,
@@ -93,28 +94,10 @@ def _parse_body(
     "Initial rest (Tinit) at the start of every log [default: found from the data: the "
     "samples before the first window whose variance exceeds 10x the session's static level].",
 )
-@quantity(
-    "--min-rest-s",
-    "s",
-    min=0,
-    min_open=True,
-    default=2.0,
-    help="Minimum duration of a static pose.",
-)
-@quantity(
-    "--window-s",
-    "s",
-    min=0,
-    min_open=True,
-    default=1.0,
-    help="Length of the static detector's variance window.",
-)
-@click.option(
-    "--min-poses",
-    type=Count(min=10, max=100000),
-    default=12,
-    show_default=True,
-    help="Refuse fewer static poses than this.",
+@duration_option("--min-rest-s", default=2.0, help="Minimum duration of a static pose.")
+@duration_option("--window-s", default=1.0, help="Length of the static detector's variance window.")
+@count_option(
+    "--min-poses", min=10, max=100000, default=12, help="Refuse fewer static poses than this."
 )
 @quantity(
     "--match-tolerance-ms",

@@ -11,11 +11,12 @@ import click
 
 from commands.log_options import log_layout_options, read_kwargs
 from commands.options import (
-    Count,
     check_outputs,
     command,
+    count_option,
     force_option,
     handle_errors,
+    jobs_option,
     name_callback,
     output_option,
     progress,
@@ -83,11 +84,11 @@ def _targets(
     "(--per-decade log-spaced points), or comma-separated seconds. The longest tau is "
     "capped at a quarter of the record.",
 )
-@click.option(
+@count_option(
     "--per-decade",
-    type=Count(min=2, max=10000),
+    min=2,
+    max=10000,
     default=50,
-    show_default=True,
     help="Points per decade of --taus dense.",
 )
 @click.option(
@@ -97,12 +98,8 @@ def _targets(
     help="Unit name (one log only) [default: the file stem].",
 )
 @log_layout_options
-@click.option(
-    "--jobs",
-    type=Count(1),
-    default=1,
-    show_default=True,
-    help="Analyse several logs at once on this many processes (results identical to one "
+@jobs_option(
+    "Analyse several logs at once on this many processes (results identical to one "
     "process; each holds its log in memory).",
 )
 @force_option

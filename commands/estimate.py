@@ -25,8 +25,8 @@ from typing import TYPE_CHECKING, Any
 import click
 
 from commands.options import (
-    Count,
     command,
+    count_option,
     force_option,
     handle_errors,
     initial_rest_option,
@@ -118,11 +118,10 @@ def _deviation(name: str, unit: str, default: float, help_text: str) -> Any:
     help="File of the per-step states: states.csv, or states.parquet (same columns, "
     "smaller and faster to write and read).",
 )
-@click.option(
+@count_option(
     "--states-every",
-    type=Count(1),
+    min=1,
     default=1,
-    show_default=True,
     help="Write every N-th filter step to the states file (steps 0, N, 2N, ...); the "
     "summary and plots still use every step.",
 )

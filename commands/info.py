@@ -9,7 +9,7 @@ from typing import Any
 import click
 
 from commands.log_options import layout_from_options, log_layout_options
-from commands.options import Count, Quantity, command, handle_errors
+from commands.options import Quantity, command, handle_errors, jobs_option
 
 MIN_SAMPLES = 2
 """Fewest samples of a usable log (one interval, so a rate)."""
@@ -32,12 +32,8 @@ MIN_SAMPLES = 2
     help="Gyroscope full scale in the log's units (rad/s or counts) [default: judge from "
     "flat runs at the extremes].",
 )
-@click.option(
-    "--jobs",
-    type=Count(1),
-    default=1,
-    show_default=True,
-    help="Inspect several logs at once on this many processes (same output, same order).",
+@jobs_option(
+    "Inspect several logs at once on this many processes (same output, same order).",
 )
 @handle_errors
 def info(

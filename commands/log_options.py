@@ -91,6 +91,20 @@ class _TimeUnit(click.ParamType):
         return str(value)
 
 
+def _unit_option(
+    name: str, sensor: str, units: tuple[str, ...], conversion: str
+) -> Callable[[F], F]:
+    """``--gyro-unit`` / ``--accel-unit``: the unit of a sensor's columns (the first of
+    ``units`` is the default, the last is raw counts)."""
+    return click.option(
+        name,
+        type=click.Choice(list(units)),
+        default=None,
+        help=f"Unit of the {sensor} columns; {conversion}, counts are kept as raw counts "
+        f"[default: {units[0]}].",
+    )
+
+
 def log_layout_options(func: F) -> F:
     """Add the log-layout options (columns, units, delimiter, header, bag topic, gaps)."""
     options = [
@@ -125,19 +139,14 @@ def log_layout_options(func: F) -> F:
             "(Xsens SampleTimeFine) [default: ns]. Decimals are converted to integer ns "
             "exactly.",
         ),
-        click.option(
-            "--gyro-unit",
-            type=click.Choice(["rad/s", "deg/s", "counts"]),
-            default=None,
-            help="Unit of the gyroscope columns; deg/s is converted to rad/s, counts are "
-            "kept as raw counts [default: rad/s].",
+        _unit_option(
+            "--gyro-unit", "gyroscope", ("rad/s", "deg/s", "counts"), "deg/s is converted to rad/s"
         ),
-        click.option(
+        _unit_option(
             "--accel-unit",
-            type=click.Choice(["m/s^2", "g", "counts"]),
-            default=None,
-            help="Unit of the accelerometer columns; g is converted with 9.80665 m/s^2, "
-            "counts are kept as raw counts [default: m/s^2].",
+            "accelerometer",
+            ("m/s^2", "g", "counts"),
+            "g is converted with 9.80665 m/s^2",
         ),
         click.option(
             "--delimiter",

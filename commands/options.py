@@ -219,6 +219,48 @@ def quantity(
     )
 
 
+def duration_option(
+    name: str,
+    *,
+    default: float | None,
+    help: str,
+    min_open: bool = True,
+    max: float | None = None,
+    aliases: Sequence[str] = (),
+    dest: str | None = None,
+) -> Callable[[F], F]:
+    """A duration in seconds (``--...-s``): > 0, or >= 0 with ``min_open=False``."""
+    return quantity(
+        name,
+        "s",
+        min=0,  # shown as "x>0, s"
+        min_open=min_open,
+        max=max,
+        default=default,
+        dest=dest,
+        aliases=aliases,
+        help=help,
+    )
+
+
+def count_option(
+    name: str, *, min: int, max: int | None = None, default: int, help: str
+) -> Callable[[F], F]:
+    """A whole-number option of type :class:`Count` (default shown in ``--help``)."""
+    return click.option(name, type=Count(min, max), default=default, show_default=True, help=help)
+
+
+def jobs_option(help: str) -> Callable[[F], F]:
+    """``--jobs N``: worker processes, >= 1 (default 1: in this process)."""
+    return count_option("--jobs", min=1, default=1, help=help)
+
+
+def report_written(paths: Sequence[Path]) -> None:
+    """A ``wrote PATH`` progress line per file written."""
+    for path in paths:
+        progress(f"wrote {path}")
+
+
 def rate_option(help: str = "Sampling rate.", *, dest: str = "rate_hz") -> Callable[[F], F]:
     """``--rate-hz`` (old name ``--rate``): a sampling rate, 0 < rate <= 100 kHz."""
     return quantity(

@@ -7,28 +7,29 @@ from pathlib import Path
 import click
 
 from commands.options import (
-    Count,
     adc_bits_option,
     command,
+    count_option,
+    duration_option,
     force_option,
     handle_errors,
     initial_rest_option,
     name_callback,
     output_option,
     progress,
-    quantity,
     rate_option,
+    report_written,
     seed_option,
     unit_names_option,
 )
 
 
 @command("multipos")
-@click.option(
+@count_option(
     "--poses",
-    type=Count(min=2, max=10000),
+    min=2,
+    max=10000,
     default=24,
-    show_default=True,
     help="Number of static poses, including the initial rest.",
 )
 @unit_names_option(
@@ -63,24 +64,8 @@ from commands.options import (
 )
 @rate_option("Sampling rate.")
 @initial_rest_option(30.0, "Initial rest (Tinit).")
-@quantity(
-    "--pose-s",
-    "s",
-    min=0,
-    min_open=True,
-    max=1e5,
-    default=5.0,
-    help="Duration of each further static pose.",
-)
-@quantity(
-    "--move-s",
-    "s",
-    min=0,
-    min_open=True,
-    max=1e5,
-    default=3.0,
-    help="Duration of each move between poses.",
-)
+@duration_option("--pose-s", max=1e5, default=5.0, help="Duration of each further static pose.")
+@duration_option("--move-s", max=1e5, default=3.0, help="Duration of each move between poses.")
 @seed_option
 @output_option(help="Output folder: <unit>.csv per unit and truth.yaml.")
 @force_option
@@ -125,5 +110,4 @@ def multipos(
     progress(f"simulating {poses} poses for {', '.join(units)} ...")
     run = simulate_multipos(config)
     written = write_multipos(run, output, force=force)
-    for path in written:
-        progress(f"wrote {path}")
+    report_written(written)

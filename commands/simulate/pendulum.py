@@ -7,8 +7,9 @@ from pathlib import Path
 import click
 
 from commands.options import (
-    Count,
     command,
+    count_option,
+    duration_option,
     force_option,
     handle_errors,
     output_option,
@@ -26,11 +27,8 @@ from commands.options import (
     "with --sensors-from).",
     file_okay=False,
 )
-@quantity(
+@duration_option(
     "--duration-s",
-    "s",
-    min=0.0,
-    min_open=True,
     max=1e6,
     default=360.0,
     dest="duration",
@@ -38,20 +36,18 @@ from commands.options import (
     help="Length of the run (rest, drive, then free swing).",
 )
 @rate_option("Sampling rate of the units and encoders.", dest="rate")
-@quantity(
+@duration_option(
     "--rest-s",
-    "s",
-    min=0.0,
+    min_open=False,
     max=1e6,
     default=10.0,
     dest="rest",
     aliases=("--rest",),
     help="Initial hanging rest before the drive.",
 )
-@quantity(
+@duration_option(
     "--drive-s",
-    "s",
-    min=0.0,
+    min_open=False,
     max=1e6,
     default=140.0,
     dest="drive_s",
@@ -83,11 +79,11 @@ from commands.options import (
     aliases=("--u-error-sigma",),
     help="1-sigma error per component of the initial joint vectors in mechanism.yaml.",
 )
-@click.option(
+@count_option(
     "--encoder-bits",
-    type=Count(1, 32),
+    min=1,
+    max=32,
     default=12,
-    show_default=True,
     help="Resolution of the joint encoders, bits (step 2*pi/2^bits rad).",
 )
 @click.option(

@@ -15,6 +15,7 @@ from commands.options import (
     progress,
     quantity,
     rate_option,
+    report_written,
     seed_option,
     unit_names_option,
 )
@@ -86,5 +87,4 @@ def static(
         force=force,
         progress=progress,
     )
-    for path in written:
-        progress(f"wrote {path}")
+    report_written(written)

@@ -24,12 +24,9 @@ __all__ = ["read_parquet"]
 
 
 def read_parquet(path: Path, layout: LogLayout | None) -> RawLog:
-    """Read a Parquet log of the given layout (only its columns, time unit and units).
-
-    Returns
-    -------
-    RawLog
-        Columns in the file's units; timestamps int64 ns, checked to strictly increase.
+    """Read a Parquet log of the given layout (only its columns, time unit and units)
+    into a :class:`RawLog` in the file's units, timestamps int64 ns checked to strictly
+    increase.
 
     Raises
     ------
