@@ -1,6 +1,8 @@
 """Columns of a log as read, before unit conversion and gap checks, and where each sample
-came from: what every reader (text, Parquet in :mod:`imucal.io.readers`, ROS bags in
-:mod:`imucal.io.bags`) returns, so that the readers share it without importing each other.
+came from: what every reader (text in :mod:`imucal.io.text`, Parquet in
+:mod:`imucal.io.parquet`, ROS bags in :mod:`imucal.io.bags`) returns to
+:func:`imucal.io.readers.inspect_log`, so that the readers share it without importing
+each other or the entry point.
 """
 
 from __future__ import annotations
