@@ -74,58 +74,10 @@ def read_bag(path: Path, *, layout: LogLayout | None = None) -> RawLog:
 
 
 def _read_topic(reader: Any, path: Path, lay: LogLayout) -> RawLog:
-    imu_topics = sorted({c.topic for c in reader.connections if _is_imu(c.msgtype)})
-    all_topics = sorted({f"{c.topic} ({c.msgtype})" for c in reader.connections})
-    if lay.topic is None:
-        if not imu_topics:
-            raise LogError(
-                "no sensor_msgs/msg/Imu topic in the bag; topics: "
-                + (", ".join(all_topics) or "none"),
-                path=path,
-            )
-        if len(imu_topics) > 1:
-            raise LogError(
-                f"several Imu topics ({', '.join(imu_topics)}): choose one (--topic)", path=path
-            )
-        topic = imu_topics[0]
-    else:
-        topic = lay.topic
-        if topic not in imu_topics:
-            raise LogError(
-                f"topic {topic!r} is not a sensor_msgs/msg/Imu topic of the bag; Imu topics: "
-                + (", ".join(imu_topics) or "none"),
-                path=path,
-            )
+    topic = _imu_topic(reader, path, lay)
     connections = [c for c in reader.connections if c.topic == topic]
     use_header = lay.time_source == "header"
-    msgtype = connections[0].msgtype
-    raws: list[bytes] = []
-    record: list[int] = []
-    parts: list[tuple[IntArray, FloatArray, npt.NDArray[np.bool_]]] = []
-
-    def flush() -> None:  # decode a chunk of messages: memory stays bounded
-        first = sum(part[0].shape[0] for part in parts)
-        chunk_record = np.array(record, dtype=np.int64)
-        decoded = _decode_fixed(raws, ros1=not reader.is2)
-        if decoded is None or not _agrees(decoded, reader, raws, msgtype):
-            decoded = _decode_each(reader, raws, msgtype, chunk_record, first, path)
-        parts.append(decoded)
-        record_parts.append(chunk_record)
-        raws.clear()
-        record.clear()
-
-    record_parts: list[IntArray] = []
-    for _connection, record_time, data in reader.messages(connections=connections):
-        raws.append(bytes(data))
-        record.append(int(record_time))
-        if len(raws) >= _CHUNK_MESSAGES:
-            flush()
-    if raws or not parts:
-        flush()
-    stamp_ns = np.concatenate([part[0] for part in parts])
-    array = np.concatenate([part[1] for part in parts])
-    gyro_flags = np.concatenate([part[2] for part in parts])
-    record_ns = np.concatenate(record_parts)
+    stamp_ns, array, gyro_flags, record_ns = _decode_messages(reader, connections, path)
     t_ns = stamp_ns if use_header else record_ns
     has_gyro = bool(gyro_flags.any()) if gyro_flags.size else True
     notes = [f"ROS bag topic {topic}, {lay.time_source} time"]
@@ -158,6 +110,68 @@ def _read_topic(reader: Any, path: Path, lay: LogLayout) -> RawLog:
         accel_unit=lay.accel_unit,
         notes=notes,
     )
+
+
+def _imu_topic(reader: Any, path: Path, lay: LogLayout) -> str:
+    """The Imu topic to read: ``lay.topic``, else the bag's only Imu topic."""
+    imu_topics = sorted({c.topic for c in reader.connections if _is_imu(c.msgtype)})
+    all_topics = sorted({f"{c.topic} ({c.msgtype})" for c in reader.connections})
+    if lay.topic is None:
+        if not imu_topics:
+            raise LogError(
+                "no sensor_msgs/msg/Imu topic in the bag; topics: "
+                + (", ".join(all_topics) or "none"),
+                path=path,
+            )
+        if len(imu_topics) > 1:
+            raise LogError(
+                f"several Imu topics ({', '.join(imu_topics)}): choose one (--topic)", path=path
+            )
+        return str(imu_topics[0])
+    topic = lay.topic
+    if topic not in imu_topics:
+        raise LogError(
+            f"topic {topic!r} is not a sensor_msgs/msg/Imu topic of the bag; Imu topics: "
+            + (", ".join(imu_topics) or "none"),
+            path=path,
+        )
+    return topic
+
+
+def _decode_messages(
+    reader: Any, connections: list[Any], path: Path
+) -> tuple[IntArray, FloatArray, npt.NDArray[np.bool_], IntArray]:
+    """Header stamps (N,) int64 ns, the (N, 37) floats, per message whether it has a
+    gyroscope, and record times (N,) int64 ns, decoded by chunks (memory stays bounded)."""
+    msgtype = connections[0].msgtype
+    raws: list[bytes] = []
+    record: list[int] = []
+    parts: list[tuple[IntArray, FloatArray, npt.NDArray[np.bool_]]] = []
+    record_parts: list[IntArray] = []
+
+    def flush() -> None:  # decode a chunk of messages: memory stays bounded
+        first = sum(part[0].shape[0] for part in parts)
+        chunk_record = np.array(record, dtype=np.int64)
+        decoded = _decode_fixed(raws, ros1=not reader.is2)
+        if decoded is None or not _agrees(decoded, reader, raws, msgtype):
+            decoded = _decode_each(reader, raws, msgtype, chunk_record, first, path)
+        parts.append(decoded)
+        record_parts.append(chunk_record)
+        raws.clear()
+        record.clear()
+
+    for _connection, record_time, data in reader.messages(connections=connections):
+        raws.append(bytes(data))
+        record.append(int(record_time))
+        if len(raws) >= _CHUNK_MESSAGES:
+            flush()
+    if raws or not parts:
+        flush()
+    stamp_ns = np.concatenate([part[0] for part in parts])
+    array = np.concatenate([part[1] for part in parts])
+    gyro_flags = np.concatenate([part[2] for part in parts])
+    record_ns = np.concatenate(record_parts)
+    return stamp_ns, array, gyro_flags, record_ns
 
 
 _CHUNK_MESSAGES = 65536
