@@ -143,12 +143,11 @@ def allan(
     Logs that are too short, have gaps (unless --allow-gaps: the gap-free segments are
     pooled), move or saturate are refused with exit status 1 and nothing is written.
     """
-    from imucal.batch import AnalysisJob, analyse_file, run_jobs
+    from imucal.batch import AnalysisJob
     from imucal.compilation import watch_compilation
     from imucal.errors import NoiseError
-    from imucal.io.atomic import atomic_open, check_writable
+    from imucal.io.atomic import check_writable
     from imucal.noise.export import kalibr_text
-    from imucal.noise.files import write_noise
 
     if unit is not None and len(logs) > 1:
         raise click.UsageError("--unit names the unit of a single log; give one LOG with it")
@@ -188,6 +187,28 @@ def allan(
         )
         for path, name in zip(logs, names, strict=True)
     ]
+    analyses = _analyse_all(batch, names, jobs)
+    for analysis in analyses:
+        for warning in analysis.noise.warnings:
+            click.echo(f"Warning: {analysis.unit}: {warning}", err=True)
+    kalibr_texts = [
+        None if target is None else kalibr_text(analysis, rostopic=rostopic)
+        for analysis, target in zip(analyses, kalibr_paths, strict=True)
+    ]
+    # everything analysed: now write (each file whole or not at all)
+    for analysis, yaml_path, plot_path, kalibr_path, k_text in zip(
+        analyses, yaml_paths, plot_paths, kalibr_paths, kalibr_texts, strict=True
+    ):
+        assert yaml_path is not None
+        _write_outputs(analysis, yaml_path, plot_path, kalibr_path, k_text, force=force)
+        _summary(analysis)
+
+
+def _analyse_all(batch: list[Any], names: list[str], jobs: int) -> list[Any]:
+    """Every job's :class:`~imucal.noise.analysis.UnitAnalysis`, in order, on ``jobs``
+    processes; the first failure raised."""
+    from imucal.batch import analyse_file, run_jobs
+
     analyses = []
     if jobs == 1:
         for job in batch:
@@ -210,39 +231,42 @@ def allan(
             for note in outcome.value.notes:
                 progress(f"{outcome.value.unit}: {note}")
             analyses.append(outcome.value)
-    for analysis in analyses:
-        for warning in analysis.noise.warnings:
-            click.echo(f"Warning: {analysis.unit}: {warning}", err=True)
-    kalibr_texts = [
-        None if target is None else kalibr_text(analysis, rostopic=rostopic)
-        for analysis, target in zip(analyses, kalibr_paths, strict=True)
-    ]
-    # everything analysed: now write (each file whole or not at all)
-    for analysis, yaml_path, plot_path, kalibr_path, k_text in zip(
-        analyses, yaml_paths, plot_paths, kalibr_paths, kalibr_texts, strict=True
-    ):
-        assert yaml_path is not None
-        write_noise(
-            yaml_path,
-            analysis.noise,
-            extras=analysis.extras(),
-            header="Written by imucal allan. Continuous-time densities; bias_instability B "
-            "is the IEEE-952 coefficient\n(Allan deviation floor = 0.664 B); null terms: see "
-            "absent (ruled out, with upper_bound, when the\nmodel describes the curve; not "
-            "identified when it does not: fit.adequate, fit.failing_tau_s).",
-            force=force,
-        )
-        progress(f"wrote {yaml_path}")
-        if kalibr_path is not None and k_text is not None:
-            with atomic_open(kalibr_path, force=force) as handle:
-                handle.write(k_text)
-            progress(f"wrote {kalibr_path}")
-        if plot_path is not None:
-            from imucal.plots.allan import write_allan_plot
+    return analyses
 
-            write_allan_plot(plot_path, analysis, force=force)
-            progress(f"wrote {plot_path}")
-        _summary(analysis)
+
+def _write_outputs(
+    analysis: Any,
+    yaml_path: Path,
+    plot_path: Path | None,
+    kalibr_path: Path | None,
+    k_text: str | None,
+    *,
+    force: bool,
+) -> None:
+    """One unit's noise file, and its Kalibr file and figure when asked for."""
+    from imucal.io.atomic import atomic_open
+    from imucal.noise.files import write_noise
+
+    write_noise(
+        yaml_path,
+        analysis.noise,
+        extras=analysis.extras(),
+        header="Written by imucal allan. Continuous-time densities; bias_instability B "
+        "is the IEEE-952 coefficient\n(Allan deviation floor = 0.664 B); null terms: see "
+        "absent (ruled out, with upper_bound, when the\nmodel describes the curve; not "
+        "identified when it does not: fit.adequate, fit.failing_tau_s).",
+        force=force,
+    )
+    progress(f"wrote {yaml_path}")
+    if kalibr_path is not None and k_text is not None:
+        with atomic_open(kalibr_path, force=force) as handle:
+            handle.write(k_text)
+        progress(f"wrote {kalibr_path}")
+    if plot_path is not None:
+        from imucal.plots.allan import write_allan_plot
+
+        write_allan_plot(plot_path, analysis, force=force)
+        progress(f"wrote {plot_path}")
 
 
 def _rostopic(value: str | None) -> str | None:
