@@ -37,6 +37,7 @@ from commands.options import (
 )
 
 if TYPE_CHECKING:
+    from imucal.errors import EstimationError
     from imucal.estimation.evaluation import RunEvaluation
 
 
@@ -160,12 +161,8 @@ def estimate(
     OUTDIR/comparison.yaml the table of both. A diverging filter writes what it had and
     exits with status 1.
     """
-    from dataclasses import replace
 
-    from imucal.compilation import watch_compilation
-    from imucal.errors import EstimationError
-    from imucal.estimation import run as run_module
-    from imucal.estimation.evaluation import evaluate_run, find_simulation_truth
+    from imucal.estimation.evaluation import find_simulation_truth
     from imucal.estimation.inputs import filter_settings, load_inputs, read_true_vectors
     from imucal.io.atomic import check_writable, keep_outputs
     from imucal.io.reference import read_reference
@@ -188,13 +185,7 @@ def estimate(
         "estimate_vectors": False if fixed_vectors else None,
     }
     settings = filter_settings(mechanism.filter, overrides, path=mechanism.source)
-    if compare:
-        runs = [
-            ("KF1", output / "kf1", replace(settings, estimate_vectors=True)),
-            ("KF2", output / "kf2", replace(settings, estimate_vectors=False)),
-        ]
-    else:
-        runs = [("KF1" if settings.estimate_vectors else "KF2", output, settings)]
+    runs = _planned_runs(settings, output, compare=compare)
     states_name = f"states.{states_format}"
     for _, folder, _ in runs:
         for name in (states_name, "summary.yaml"):
@@ -219,6 +210,71 @@ def estimate(
 
     # Run every filter first and write afterwards, so that a crash leaves no partial
     # output directory; a divergence writes what the filter had (then exit 1).
+    outcomes, folders, failure, failed_without_result = _run_filters(
+        mechanism,
+        inputs,
+        runs,
+        reference=reference,
+        truth=truth,
+        simulation=simulation,
+        time_tolerance=time_tolerance,
+    )
+    for label, outcome in outcomes.items():
+        write_states(
+            folders[label] / states_name,
+            mechanism,
+            outcome.result,
+            force=force,
+            every=states_every,
+        )
+        write_summary(folders[label] / "summary.yaml", outcome.summary, force=force)
+        progress(f"{label}: wrote {folders[label] / states_name}, summary.yaml")
+    if failed_without_result is not None and failure is not None:
+        folder, label, run_settings = failed_without_result
+        _write_failure(folder, mechanism, label, run_settings, str(failure), inputs, force)
+    if plot and outcomes:
+        _write_plots(output / "plots", mechanism, outcomes, force=force)
+    if compare and failure is None:
+        _write_comparison(output / "comparison.yaml", outcomes, force=force)
+    if failure is not None:
+        keep_outputs()  # the record of a diverged run is kept (status: diverged)
+        raise failure
+    for outcome in outcomes.values():
+        _echo(outcome.label, outcome.summary)
+
+
+def _planned_runs(settings: Any, output: Path, *, compare: bool) -> list[tuple[str, Path, Any]]:
+    """(label, folder, settings) of each filter to run: KF1 and KF2 with ``compare``."""
+    from dataclasses import replace
+
+    if compare:
+        return [
+            ("KF1", output / "kf1", replace(settings, estimate_vectors=True)),
+            ("KF2", output / "kf2", replace(settings, estimate_vectors=False)),
+        ]
+    return [("KF1" if settings.estimate_vectors else "KF2", output, settings)]
+
+
+def _run_filters(
+    mechanism: Any,
+    inputs: Any,
+    runs: list[tuple[str, Path, Any]],
+    *,
+    reference: Any,
+    truth: Any,
+    simulation: Any,
+    time_tolerance: int,
+) -> tuple[
+    dict[str, RunEvaluation], dict[str, Path], EstimationError | None, tuple[Path, str, Any] | None
+]:
+    """Run each filter of ``runs`` (label, folder, settings) and evaluate it, stopping at
+    the first failure. Returns the evaluations and folders by label, the failure, and
+    (folder, label, settings) of a run refused before its first step."""
+    from imucal.compilation import watch_compilation
+    from imucal.errors import EstimationError
+    from imucal.estimation import run as run_module
+    from imucal.estimation.evaluation import evaluate_run
+
     outcomes: dict[str, RunEvaluation] = {}
     folders: dict[str, Path] = {}
     failure: EstimationError | None = None
@@ -258,28 +314,7 @@ def estimate(
         folders[label] = folder
         if failure is not None:
             break
-    for label, outcome in outcomes.items():
-        write_states(
-            folders[label] / states_name,
-            mechanism,
-            outcome.result,
-            force=force,
-            every=states_every,
-        )
-        write_summary(folders[label] / "summary.yaml", outcome.summary, force=force)
-        progress(f"{label}: wrote {folders[label] / states_name}, summary.yaml")
-    if failed_without_result is not None and failure is not None:
-        folder, label, run_settings = failed_without_result
-        _write_failure(folder, mechanism, label, run_settings, str(failure), inputs, force)
-    if plot and outcomes:
-        _write_plots(output / "plots", mechanism, outcomes, force=force)
-    if compare and failure is None:
-        _write_comparison(output / "comparison.yaml", outcomes, force=force)
-    if failure is not None:
-        keep_outputs()  # the record of a diverged run is kept (status: diverged)
-        raise failure
-    for outcome in outcomes.values():
-        _echo(outcome.label, outcome.summary)
+    return outcomes, folders, failure, failed_without_result
 
 
 def _check_paths(
