@@ -201,8 +201,6 @@ def align(
     from imucal.constants import STANDARD_GRAVITY
     from imucal.errors import CalibrationError, InputError
     from imucal.io.atomic import check_folder_writable, check_writable
-    from imucal.io.readers import read_log
-    from imucal.io.validation import require_plausible_units
     from imucal.names import unit_from_log_path
 
     gravity, latitude, height = gravity_m_s2, latitude_deg, height_m
@@ -223,11 +221,7 @@ def align(
             raise InputError(f"two logs name the same unit {name!r}: rename one file")
     if gravity is None:
         gravity = STANDARD_GRAVITY if latitude is None else normal_gravity(latitude, height)
-    mode = gyro_mode
-    if turntable_rate is not None:
-        mode = "turntable-rate"
-    elif turntable_angle is not None:
-        mode = "turntable-angle"
+    mode = _gyro_mode(gyro_mode, turntable_rate, turntable_angle)
     settings = AlignSettings(
         gravity_m_s2=gravity,
         initial_rest_s=initial_rest_s,
@@ -242,18 +236,7 @@ def align(
         alignment_rates=alignment_rates,
         check_gyro_unit=not assume_units,
     )
-    kwargs = read_kwargs(**layout)
-    read = {}
-    file_warnings: list[str] = []
-    for path, name in zip(logs, names, strict=True):
-        progress(f"reading {path} ...")
-        read[name] = read_log(path, unit=name, **kwargs)
-        file_warnings += require_plausible_units(
-            read[name],
-            declared_accel_unit=layout.get("accel_unit"),
-            declared_gyro_unit=layout.get("gyro_unit"),
-            assume_units=assume_units,
-        )
+    read, file_warnings = _read_logs(logs, names, layout, assume_units=assume_units)
     progress("calibrating ...")
     result = calibrate(read, bodies, settings)
     poor = poor_fits(result)
@@ -291,6 +274,37 @@ def align(
             save_figure(figure, plot_dir / file_name, force=force)
             progress(f"wrote {plot_dir / file_name}")
     _summary(result)
+
+
+def _gyro_mode(option: str, turntable_rate: float | None, turntable_angle: float | None) -> str:
+    """The gyro calibration mode: ``--gyro``, overridden by a turntable option."""
+    if turntable_rate is not None:
+        return "turntable-rate"
+    if turntable_angle is not None:
+        return "turntable-angle"
+    return option
+
+
+def _read_logs(
+    logs: tuple[Path, ...], names: list[str], layout: dict[str, Any], *, assume_units: bool
+) -> tuple[dict[str, Any], list[str]]:
+    """Each log read as its unit, and the warnings of the unit check (``--assume-units``)."""
+    from imucal.io.readers import read_log
+    from imucal.io.validation import require_plausible_units
+
+    kwargs = read_kwargs(**layout)
+    read = {}
+    file_warnings: list[str] = []
+    for path, name in zip(logs, names, strict=True):
+        progress(f"reading {path} ...")
+        read[name] = read_log(path, unit=name, **kwargs)
+        file_warnings += require_plausible_units(
+            read[name],
+            declared_accel_unit=layout.get("accel_unit"),
+            declared_gyro_unit=layout.get("gyro_unit"),
+            assume_units=assume_units,
+        )
+    return read, file_warnings
 
 
 def _summary(result: Any) -> None:
