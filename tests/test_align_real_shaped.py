@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from real_data import REAL_TCMA
 
 from commands.main import cli
 from imucal.calibration.static import find_initial_rest
@@ -24,7 +25,7 @@ from imucal.io.validation import check_units, require_plausible_units
 from imucal.simulate.multipos import MultiposConfig, simulate_multipos, write_multipos
 
 REPO = Path(__file__).resolve().parents[1]
-REAL = Path("/work/shared/real/tcma")
+REAL = REAL_TCMA
 SI_HEADER = (
     "#timestamp [ns],w_RS_S_x [rad s^-1],w_RS_S_y [rad s^-1],w_RS_S_z [rad s^-1],"
     "a_RS_S_x [m s^-2],a_RS_S_y [m s^-2],a_RS_S_z [m s^-2]"

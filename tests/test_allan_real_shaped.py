@@ -15,6 +15,7 @@ import allantools
 import numpy as np
 import pytest
 import yaml
+from real_data import real_imu_logs
 
 from commands.main import cli
 from imucal.io.logs import ImuLog, write_log
@@ -145,7 +146,7 @@ def test_assume_static_accepts_a_moving_log_with_a_warning(tmp_path: Path, cli_r
 
 
 REPO = Path(__file__).resolve().parents[1]
-REAL_LOGS = sorted(Path("/work/shared/real/tcma").glob("*/run/*imu*.csv"))
+REAL_LOGS = real_imu_logs()
 STATIC_SAMPLES = sorted((REPO / "sample_logs" / "static").glob("imu*.csv.gz"))
 
 

@@ -4,10 +4,9 @@ periodic data (the sample bracket misses and the full sort is used), NaN columns
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
+from real_data import real_imu_logs
 
 from imucal.noise.analysis import _white_sd, _white_sd_numpy
 from imucal.noise.robust_kernel import abs_median, diff_median_mad
@@ -66,7 +65,7 @@ def test_white_sd_equals_the_numpy_version(scale: float) -> None:
     assert np.array_equal(_white_sd(values), _white_sd_numpy(values))
 
 
-REAL = sorted(Path("/work/shared/real/tcma").glob("*/run/*imu*.csv"))
+REAL = real_imu_logs()
 
 
 @pytest.mark.skipif(not REAL, reason="real recordings not available")
