@@ -25,6 +25,7 @@ from typing import TYPE_CHECKING, Any
 import click
 
 from commands.options import (
+    assume_units_option,
     command,
     count_option,
     force_option,
@@ -126,6 +127,11 @@ def _deviation(name: str, unit: str, default: float, help_text: str) -> Any:
     help="Write every N-th filter step to the states file (steps 0, N, 2N, ...); the "
     "summary and plots still use every step.",
 )
+@assume_units_option(
+    "Skip the check that the logs' values fit their units (specific force near g in "
+    "the quietest moments, rates within physical limits); the problems go to stderr as "
+    "notes and to the summary's inputs."
+)
 @force_option
 @handle_errors
 def estimate(
@@ -145,6 +151,7 @@ def estimate(
     time_tolerance: int,
     states_format: str,
     states_every: int,
+    assume_units: bool,
     force: bool,
 ) -> None:
     """Track a mechanism with the joint-constrained EKF (Žumer et al. 2014) and estimate
@@ -203,7 +210,7 @@ def estimate(
 
     truth = None if true_vectors is None else read_true_vectors(true_vectors)
     progress(f"reading {len(mechanism.logs)} logs ...")
-    inputs = load_inputs(mechanism, time_tolerance_ns=time_tolerance)
+    inputs = load_inputs(mechanism, time_tolerance_ns=time_tolerance, assume_units=assume_units)
     for note in inputs.notes:
         progress(f"note: {note}")
     reference = None if mechanism.reference is None else read_reference(mechanism.reference)

@@ -312,6 +312,11 @@ def adc_bits_option(help: str) -> Callable[[F], F]:
     return click.option("--adc-bits", type=Count(6, 24), default=None, help=help)
 
 
+def assume_units_option(help: str) -> Callable[[F], F]:
+    """``--assume-units``: skip the check that the values fit their units (a flag)."""
+    return option("--assume-units", is_flag=True, help=help)
+
+
 def force_option(func: F) -> F:
     """``--force``: overwrite existing outputs."""
     return click.option("--force", is_flag=True, help="Overwrite existing outputs.")(func)

@@ -197,3 +197,70 @@ def test_correlation_factor_against_ar1(phi: float) -> None:
     want = math.sqrt((1 + phi) / (1 - phi))
     assert correlation_factor(x) == pytest.approx(want, rel=0.1)
     assert correlation_factor(x[:50]) == 1.0  # too short to say
+
+
+def _cut_trial(source: Path, folder: Path, start_s: float) -> Path:
+    """Copy a slice trial, every log (IMU and reference) cut to begin ``start_s`` after
+    the first sample: a recording that starts mid-swing. Returns the mechanism file."""
+    import gzip
+
+    shutil.copytree(source, folder)
+    for log in (folder / "run").glob("*.csv.gz"):
+        with gzip.open(log, "rt") as handle:
+            header, *rows = handle.readlines()
+        t0 = int(rows[0].split(",")[0])
+        keep = [r for r in rows if int(r.split(",")[0]) >= t0 + round(start_s * 1e9)]
+        with gzip.open(log, "wt") as handle:
+            handle.writelines([header, *keep])
+    return folder / "mechanism.yaml"
+
+
+def test_units_of_a_log_that_never_rests(tmp_path: Path) -> None:
+    """Cut 1 s into the swing the pendulum's lower units never turn slower than 60 deg/s:
+    rad/s is judged by a gyroscope's full scale (2000 deg/s) and accepted; the same
+    values as deg/s (57 x larger) exceed it and are refused, naming the option."""
+    from imucal.io.readers import read_log
+    from imucal.io.validation import GYRO_REST_LIMIT_RAD_S, check_units, require_plausible_units
+
+    _cut_trial(DATA / "pend4", tmp_path / "cut", 1.0)
+    never = 0
+    for path in sorted((tmp_path / "cut" / "run").glob("*imu.csv.gz")):
+        log = read_log(path)
+        assert log.gyro is not None
+        check = check_units(log.accel, log.gyro, rate_hz=log.rate_hz)
+        assert check.plausible, check.problems
+        if check.rate_at_rest is not None and check.rate_at_rest > GYRO_REST_LIMIT_RAD_S:
+            never += 1
+            assert check.never_rests
+        assert require_plausible_units(log) == []
+        as_deg = check_units(log.accel, np.degrees(log.gyro), rate_hz=log.rate_hz)
+        assert not as_deg.plausible and "--gyro-unit deg/s" in " ".join(as_deg.problems)
+    assert never >= 1  # the check would have refused this slice before
+
+
+def test_estimate_assume_units(cli_runner: Any, tmp_path: Path) -> None:
+    """A log in the wrong unit is refused with the option to give; ``--assume-units``
+    runs it, the problem kept as a note in the summary."""
+    import gzip
+
+    folder = tmp_path / "pend"
+    shutil.copytree(DATA / "pend4", folder)
+    log = folder / "run" / "upper_imu.csv.gz"
+    with gzip.open(log, "rt") as handle:
+        header, *rows = handle.readlines()
+    scaled = []
+    for row in rows:
+        cells = row.strip().split(",")
+        cells[4:7] = [f"{float(c) / 9.80665:.6f}" for c in cells[4:7]]  # g, not m/s^2
+        scaled.append(",".join(cells) + "\n")
+    with gzip.open(log, "wt") as handle:
+        handle.writelines([header, *scaled])
+    args = ["estimate", str(folder / "mechanism.yaml"), "-o", str(tmp_path / "out")]
+    refused = cli_runner.invoke(cli, args)
+    assert refused.exit_code == 1 and "--accel-unit g" in refused.stderr
+    assert "--assume-units" in refused.stderr
+    assumed = cli_runner.invoke(cli, [*args, "--assume-units", "--no-adapt"])
+    summary = _summary(tmp_path / "out")
+    assert summary is not None, assumed.stderr
+    notes = " ".join(summary["inputs"]["notes"])
+    assert "units not checked (--assume-units)" in notes and "--accel-unit g" in notes

@@ -131,6 +131,7 @@ def load_inputs(
         DEFAULT_ACCEL_NOISE,
         DEFAULT_GYRO_NOISE,
     ),
+    assume_units: bool = False,
 ) -> FilterInputs:
     """Read the mechanism's logs, calibration and noise files and build the inputs.
 
@@ -143,6 +144,9 @@ def load_inputs(
         unit's (0: they must be identical).
     noise_defaults
         (accelerometer, gyroscope) defaults for terms the noise files lack.
+    assume_units
+        Do not refuse a log whose values contradict their units (``--assume-units``):
+        the problems become notes.
 
     Raises
     ------
@@ -152,8 +156,10 @@ def load_inputs(
     logs = {unit: read_log(mechanism.logs[unit], unit=unit) for unit in mechanism.units()}
     from imucal.io.validation import require_plausible_units
 
+    unit_notes: list[str] = []
     for log in logs.values():
-        require_plausible_units(log)  # values that contradict their units: stop here
+        # values that contradict their units: stop here (or note it, with assume_units)
+        unit_notes += require_plausible_units(log, assume_units=assume_units)
     calibration = None if mechanism.calibration is None else read_calibration(mechanism.calibration)
     noise, noise_notes = _read_noise(mechanism)
     built = build_inputs(
@@ -164,7 +170,7 @@ def load_inputs(
         time_tolerance_ns=time_tolerance_ns,
         noise_defaults=noise_defaults,
     )
-    built.notes[:0] = noise_notes
+    built.notes[:0] = [*unit_notes, *noise_notes]
     return built
 
 

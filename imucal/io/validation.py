@@ -305,6 +305,12 @@ GYRO_LIMIT_RAD_S = math.radians(4000.0)
 #: The largest bias a gyroscope shows at rest, rad/s (60 °/s: far beyond any MEMS
 #: part's zero-rate offset, which is a few °/s at most).
 GYRO_REST_LIMIT_RAD_S = math.radians(60.0)
+#: The largest rate a consumer gyroscope measures (2000 °/s full scale), rad/s: the limit a
+#: log that never rests is judged by (its quietest window says nothing about the unit).
+GYRO_FULL_SCALE_RAD_S = math.radians(2000.0)
+#: A quietest window turning faster than this (10 °/s, beyond any MEMS bias) is not at
+#: rest: the specific force is then judged over every window, not only the quietest.
+GYRO_MOVING_RAD_S = math.radians(10.0)
 #: Windows of the rest search: this long, at least ``UNIT_WINDOW_MIN_SAMPLES``; the
 #: quietest ``UNIT_QUIET_FRACTION`` of them stand for "at rest".
 UNIT_WINDOW_S = 0.5
@@ -331,12 +337,17 @@ class UnitCheck:
     problems
         One sentence per implausible sensor: the value found, the likely unit and the
         option that declares it. Empty when both sensors are plausible.
+    never_rests
+        Whether even the quietest window turns faster than ``GYRO_REST_LIMIT_RAD_S`` (a
+        unit that moves from its first sample): the gyroscope's unit was then judged by
+        ``GYRO_FULL_SCALE_RAD_S`` alone.
     """
 
     specific_force_at_rest: float
     rate_at_rest: float | None
     rate_p999: float | None
     problems: tuple[str, ...]
+    never_rests: bool = False
 
     @property
     def plausible(self) -> bool:
@@ -403,6 +414,15 @@ def check_units(
     - gyroscope in rad/s: the rate at rest (the same quiet windows) must stay below
       ``GYRO_REST_LIMIT_RAD_S`` and the 99.9th percentile of the rate below
       ``GYRO_LIMIT_RAD_S`` (4000 °/s); beyond them the values are counts or deg/s.
+      A log whose quietest window turns faster than ``GYRO_REST_LIMIT_RAD_S`` may be a
+      unit that never rests (a pendulum cut mid-swing): it is refused only when its
+      rate also exceeds what a consumer gyroscope measures, ``GYRO_FULL_SCALE_RAD_S``
+      (2000 °/s) at the 99.9th percentile (a deg/s log of a moving unit reads tens to
+      thousands of "rad/s"; counts with an offset read thousands). A slowly moving deg/s
+      log that never rests looks like a plausible rad/s one and is not caught. When the
+      quietest windows turn faster than ``GYRO_MOVING_RAD_S`` the specific force is
+      taken from the window nearest g of all windows (a unit mistake is wrong in every
+      window; a swing is near g only now and then).
 
     Logs declared in counts are not judged (the scale is unknown until calibrated).
 
@@ -435,8 +455,6 @@ def check_units(
     # of the quiet windows, the one whose specific force is nearest g (and the lowest
     # rate): a unit that moves all the time still passes near rest now and then, while
     # a wrong unit is wrong in every window
-    norms = np.linalg.norm(a_means, axis=1)
-    f_rest = float(norms[np.argmin(np.abs(norms - GRAVITY_M_S2))])
     problems: list[str] = []
     gyro_counts_too = False
     rate_rest: float | None = None
@@ -444,18 +462,37 @@ def check_units(
     if gyro is not None and g_means is not None:
         rate_rest = float(np.min(np.linalg.norm(g_means, axis=1)))
         p999 = float(np.percentile(np.linalg.norm(gyro, axis=1), 99.9))
+    if gyro_unit == "rad/s" and rate_rest is not None and rate_rest > GYRO_MOVING_RAD_S:
+        # even the quietest windows turn (a log cut mid-swing): the moment nearest rest
+        # may be any window, so the one nearest g of them all stands for it
+        n_all = (accel.shape[0] // window) * window
+        a_means = np.asarray(accel[:n_all], dtype=np.float64).reshape(-1, window, 3).mean(axis=1)
+    norms = np.linalg.norm(a_means, axis=1)
+    f_rest = float(norms[np.argmin(np.abs(norms - GRAVITY_M_S2))])
+    never_rests = False
     if gyro is not None and gyro_unit == "rad/s" and rate_rest is not None and p999 is not None:
         as_declared = "rad/s" if declared_gyro != "deg/s" else "rad/s (converted from deg/s)"
-        if rate_rest > GYRO_REST_LIMIT_RAD_S:
+        never_rests = rate_rest > GYRO_REST_LIMIT_RAD_S and p999 <= GYRO_FULL_SCALE_RAD_S
+        # a unit moving from its first sample to its last, within a gyroscope's range,
+        # is not refused for its quietest window
+        if rate_rest > GYRO_REST_LIMIT_RAD_S and not never_rests:
             gyro_counts_too = True
-            # as deg/s the values would be 180/pi times smaller: plausible below 60
-            if declared_gyro == "deg/s" or rate_rest > GYRO_REST_LIMIT_RAD_S * 180.0 / math.pi:
+            # as deg/s the values would be 180/pi times smaller: plausible at rest below
+            # 60 deg/s, or (a unit that never rests) within a gyroscope's full scale
+            as_deg = math.pi / 180.0
+            deg_plausible = (
+                rate_rest * as_deg <= GYRO_REST_LIMIT_RAD_S
+                or p999 * as_deg <= GYRO_FULL_SCALE_RAD_S
+            )
+            if declared_gyro == "deg/s" or not deg_plausible:
                 hint = "raw counts: give --gyro-unit counts"
             else:
                 hint = "deg/s or raw counts: give --gyro-unit deg/s (or --gyro-unit counts)"
             problems.append(
                 f"the gyroscope reads {rate_rest:.4g} {as_declared} at rest (no gyroscope's "
-                f"bias exceeds {GYRO_REST_LIMIT_RAD_S:.3g} rad/s = 60 deg/s): the values "
+                f"bias exceeds {GYRO_REST_LIMIT_RAD_S:.3g} rad/s = 60 deg/s) and "
+                f"{p999:.4g} {as_declared} at its 99.9th percentile (no consumer gyroscope "
+                f"measures beyond {GYRO_FULL_SCALE_RAD_S:.3g} rad/s = 2000 deg/s): the values "
                 f"are likely {hint}"
             )
         elif p999 > GYRO_LIMIT_RAD_S:
@@ -495,7 +532,7 @@ def check_units(
                 f"the specific force at rest is {shown}, not gravity ({GRAVITY_M_S2} m/s^2 "
                 f"within {100 * GRAVITY_TOLERANCE:.0f} %): the values are likely {hint}"
             )
-    return UnitCheck(f_rest, rate_rest, p999, tuple(problems))
+    return UnitCheck(f_rest, rate_rest, p999, tuple(problems), never_rests)
 
 
 def require_plausible_units(
