@@ -264,3 +264,43 @@ def test_estimate_assume_units(cli_runner: Any, tmp_path: Path) -> None:
     assert summary is not None, assumed.stderr
     notes = " ".join(summary["inputs"]["notes"])
     assert "units not checked (--assume-units)" in notes and "--accel-unit g" in notes
+
+
+def test_mid_swing_start_with_its_pose(cli_runner: Any, tmp_path: Path) -> None:
+    """The pendulum slice cut 1 s into its swing (no rest, the lower units never slower
+    than 60 deg/s) runs with the default command once the mechanism gives the pose at the
+    cut (each body's initial_orientation from the marker IK's joint angles there, an
+    independent truth): it was refused by the unit check before. The aligned prior of the
+    uncut file is 20-110 deg off at the cut and is not tracked (docs/estimate.md)."""
+    import gzip
+
+    mechanism_file = _cut_trial(DATA / "pend4", tmp_path / "cut", 1.0)
+    with gzip.open(DATA / "pend4" / "run" / "markers_ik.csv.gz", "rt") as handle:
+        ref = np.loadtxt(handle, delimiter=",", comments="#")
+    at_cut = int(np.searchsorted(ref[:, 0], ref[0, 0] + 1e9))
+    turned = ref[at_cut, 1:] - ref[0, 1:]  # joint angles since the aligned first pose, rad
+    data = yaml.safe_load(mechanism_file.read_text())
+    from scipy.spatial.transform import Rotation
+
+    pose = Rotation.identity()
+    for joint, angle in zip(data["joints"].values(), turned, strict=True):
+        axis = np.asarray(joint["axis"], dtype=np.float64)
+        pose = pose * Rotation.from_rotvec(axis / np.linalg.norm(axis) * angle)
+        x, y, z, w = pose.as_quat()
+        data["bodies"][joint["child"]]["initial_orientation"] = [
+            float(w),
+            float(x),
+            float(y),
+            float(z),
+        ]
+    assert math.degrees(float(np.sum(turned))) > 90.0  # the lower body has swung far
+    mechanism_file.write_text(yaml.safe_dump(data, sort_keys=False))
+    out = tmp_path / "out"
+    res = cli_runner.invoke(cli, ["estimate", str(mechanism_file), "-o", str(out)])
+    assert res.exit_code == 0, res.stderr
+    summary = _summary(out)
+    assert summary is not None and summary["status"] == "complete"
+    assert summary["start"]["window_samples"] == 0  # swinging from the first sample
+    for joint, errors in summary["reference_errors"].items():
+        assert errors["angle_rms_offset_removed_deg"] <= 2.0, joint
+    assert summary["nis"]["fraction_above_99"] <= 0.05
