@@ -10,6 +10,7 @@ import click
 
 from commands.log_options import log_layout_options, read_kwargs
 from commands.options import (
+    assume_units_option,
     check_name_option,
     check_outputs,
     command,
@@ -152,11 +153,9 @@ def _parse_body(
 )
 @force_option
 @log_layout_options
-@click.option(
-    "--assume-units",
-    is_flag=True,
-    help="Skip the check that the values fit their units (specific force at rest near "
-    "g, rates within physical limits); a warning goes to stderr and the file.",
+@assume_units_option(
+    "Skip the check that the values fit their units (specific force at rest near "
+    "g, rates within physical limits); a warning goes to stderr and the file."
 )
 @click.option(
     "--keep-poor-fit",

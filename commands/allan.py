@@ -11,6 +11,7 @@ import click
 
 from commands.log_options import log_layout_options, read_kwargs
 from commands.options import (
+    assume_units_option,
     check_outputs,
     command,
     count_option,
@@ -110,12 +111,10 @@ def _targets(
     "within what the noise allows); a warning goes to the log and the noise file. For a "
     "unit known to be at rest, or a series that is not an IMU channel.",
 )
-@click.option(
-    "--assume-units",
-    is_flag=True,
-    help="Skip the check that the values fit their units (specific force at rest near "
+@assume_units_option(
+    "Skip the check that the values fit their units (specific force at rest near "
     "g, rates within physical limits); a warning goes to the log and the noise file. For "
-    "a series that is not an IMU channel.",
+    "a series that is not an IMU channel."
 )
 @handle_errors
 def allan(
@@ -245,16 +244,13 @@ def _write_outputs(
 ) -> None:
     """One unit's noise file, and its Kalibr file and figure when asked for."""
     from imucal.io.atomic import atomic_open
-    from imucal.noise.files import write_noise
+    from imucal.noise.files import noise_file_header, write_noise
 
     write_noise(
         yaml_path,
         analysis.noise,
         extras=analysis.extras(),
-        header="Written by imucal allan. Continuous-time densities; bias_instability B "
-        "is the IEEE-952 coefficient\n(Allan deviation floor = 0.664 B); null terms: see "
-        "absent (ruled out, with upper_bound, when the\nmodel describes the curve; not "
-        "identified when it does not: fit.adequate, fit.failing_tau_s).",
+        header=noise_file_header("imucal allan"),
         force=force,
     )
     progress(f"wrote {yaml_path}")

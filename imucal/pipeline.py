@@ -428,7 +428,7 @@ def _allan_step(
     def run(outputs: _Outputs) -> tuple[list[Path], list[str]]:
         from imucal.io.readers import read_log
         from imucal.noise.analysis import analyse_log
-        from imucal.noise.files import write_noise
+        from imucal.noise.files import noise_file_header, write_noise
 
         progress(f"allan {unit}: reading {log_path} ...")
         log = read_log(log_path, unit=unit)
@@ -451,9 +451,7 @@ def _allan_step(
             yaml_path,
             analysis.noise,
             extras=analysis.extras(),
-            header="Written by imucal pipeline (allan). Continuous-time densities; "
-            "bias_instability B is the IEEE-952\ncoefficient (Allan deviation floor = "
-            "0.664 B); null terms are not supported by the data (see absent).",
+            header=noise_file_header("imucal pipeline (allan)"),
             force=flags[yaml_path],
         )
         if figure is not None:

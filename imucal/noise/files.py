@@ -114,6 +114,22 @@ class UnitNoise:
 # ---------------------------------------------------------------------------- reading
 
 
+def noise_file_header(writer: str) -> str:
+    """The comment block at the top of a noise file written by ``imucal allan``.
+
+    Parameters
+    ----------
+    writer
+        Who wrote it, e.g. ``"imucal allan"`` or ``"imucal pipeline (allan)"``.
+    """
+    return (
+        f"Written by {writer}. Continuous-time densities; bias_instability B is the "
+        "IEEE-952 coefficient\n(Allan deviation floor = 0.664 B); null terms: see absent "
+        "(ruled out, with upper_bound, when the\nmodel describes the curve; not identified "
+        "when it does not: fit.adequate, fit.failing_tau_s)."
+    )
+
+
 MAX_NOISE_TERM = 1e6
 """Largest accepted noise term (SI units): far beyond any inertial sensor, and small
 enough that its square (a variance) stays finite."""
