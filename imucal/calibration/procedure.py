@@ -23,6 +23,8 @@ from __future__ import annotations
 
 import itertools
 import math
+from collections.abc import Mapping
+from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
@@ -126,6 +128,348 @@ def _turntable_segments(
     ]
 
 
+@dataclass(frozen=True)
+class _Detection:
+    """What the static detector works on for one body (see :func:`_initial_rests`).
+
+    Attributes
+    ----------
+    rest_s
+        The initial rest used, s.
+    rests
+        Unit -> its checked initial rest.
+    norms, refs
+        The detector's variance norms (one per unit's accelerometer, and per gyroscope in
+        turntable modes), each shape (K,), and the rest's reference variance of each.
+    half_window, min_samples
+        The detector's half window and minimum pose length, samples.
+    """
+
+    rest_s: float
+    rests: dict[str, InitialRest]
+    norms: list[FloatArray]
+    refs: list[float]
+    half_window: int
+    min_samples: int
+
+
+def _initial_rests(body: MatchedBody, settings: AlignSettings) -> _Detection:
+    """The initial rest of every unit (found from the data unless given) and the variance
+    norms the static detector thresholds."""
+    t_ns = body.t_ns
+    dt = float(np.median(np.diff(t_ns))) * 1e-9
+    half_window = max(2, round(0.5 * settings.window_s / dt))
+    min_samples = max(3, round(settings.min_rest_s / dt))
+    turntable = settings.gyro_mode in ("turntable-rate", "turntable-angle")
+    rests: dict[str, InitialRest] = {}
+    norms: list[FloatArray] = []
+    refs: list[float] = []
+    rest_s = settings.initial_rest_s
+    if rest_s is None:
+        rest_s = min(
+            find_initial_rest(
+                t_ns, body.accel[unit], body.gyro[unit], window_s=settings.window_s, unit=unit
+            )
+            for unit in body.units
+        )
+    for unit in body.units:
+        gyro = body.gyro[unit]
+        rest = check_initial_rest(t_ns, body.accel[unit], gyro, rest_s, unit=unit)
+        rests[unit] = rest
+        norms.append(rolling_variance_norm(body.accel[unit], half_window))
+        refs.append(rest.reference_variance_norm)
+        if turntable and gyro is not None:
+            norms.append(rolling_variance_norm(gyro, half_window))
+            refs.append(max(float(np.linalg.norm(gyro[: rest.n_samples].var(axis=0))), 1e-30))
+    return _Detection(rest_s, rests, norms, refs, half_window, min_samples)
+
+
+_Candidate = tuple[float, float, list[StaticInterval], dict[str, AccelFit]]
+"""(k, cost, static poses, unit -> accelerometer fit) of one threshold of the sweep."""
+
+
+def _fit_poses(
+    body: MatchedBody,
+    intervals: list[StaticInterval],
+    accel_units: Mapping[str, str],
+    settings: AlignSettings,
+) -> dict[str, AccelFit]:
+    """Every unit's accelerometer fitted on the poses (after a rough spread check)."""
+    fits: dict[str, AccelFit] = {}
+    for unit in body.units:
+        means = _pose_means(body.accel[unit], intervals)
+        check_pose_spread(
+            _centred_directions(means),
+            unit=unit,
+            min_poses=settings.min_poses,
+            recommended_poses=settings.recommended_poses,
+        )
+        fits[unit] = fit_accelerometer(
+            means,
+            gravity_m_s2=settings.gravity_m_s2,
+            raw_unit=accel_units[unit],
+            unit=unit,
+        )
+    return fits
+
+
+def _sweep_cost(
+    body: MatchedBody,
+    intervals: list[StaticInterval],
+    fits: Mapping[str, AccelFit],
+    rests: Mapping[str, InitialRest],
+) -> float:
+    """Residual per noise dof, normalised by each unit's noise (counts and m/s² compare)."""
+    cost = 0.0
+    dof_factor = math.sqrt(len(intervals) / max(len(intervals) - 9, 1))
+    for unit in body.units:
+        noise = float(np.linalg.norm(rests[unit].accel_noise))
+        noise = max(noise, rests[unit].quantum / math.sqrt(12.0), 1e-12)
+        scale = float(np.mean(fits[unit].scale))
+        cost += dof_factor * fits[unit].residual_rms_m_s2 / (noise * scale)
+    return cost
+
+
+def _sweep_thresholds(
+    name: str,
+    body: MatchedBody,
+    detection: _Detection,
+    accel_units: Mapping[str, str],
+    settings: AlignSettings,
+) -> tuple[_Candidate, dict[float, tuple[int, float]]]:
+    """Run the detector for every threshold k and keep the best (see ``SWEEP_TOLERANCE``).
+
+    Returns
+    -------
+    best, sweep
+        The chosen k with its cost, poses and fits; k -> (poses, cost) of every k tried.
+    """
+    sweep: dict[float, tuple[int, float]] = {}
+    candidates: list[_Candidate] = []
+    last_error: CalibrationError | None = None
+    most = 0
+    for k in settings.thresholds:
+        intervals = detect_static(
+            detection.norms, detection.refs, k, body.t_ns, detection.min_samples
+        )
+        most = max(most, len(intervals))
+        if not intervals or intervals[0].start > 0:
+            sweep[k] = (len(intervals), math.nan)
+            continue
+        try:
+            fits = _fit_poses(body, intervals, accel_units, settings)
+        except CalibrationError as exc:
+            last_error = exc
+            sweep[k] = (len(intervals), math.nan)
+            continue
+        cost = _sweep_cost(body, intervals, fits, detection.rests)
+        sweep[k] = (len(intervals), cost)
+        candidates.append((k, cost, intervals, fits))
+    if not candidates:
+        if last_error is not None:
+            raise last_error
+        raise CalibrationError(
+            f"body {name}: found at most {most} static poses starting with the initial rest "
+            f"(need at least {settings.min_poses}, each >= {settings.min_rest_s:g} s); "
+            "check --min-rest-s and --initial-rest-s"
+        )
+    # Lowest cost, but prefer more poses among those within SWEEP_TOLERANCE of it.
+    lowest = min(c[1] for c in candidates)
+    near = [c for c in candidates if c[1] <= SWEEP_TOLERANCE * lowest]
+    return max(near, key=lambda c: (len(c[2]), -c[1])), sweep
+
+
+def _check_poses(
+    name: str,
+    body: MatchedBody,
+    intervals: list[StaticInterval],
+    fits: Mapping[str, AccelFit],
+    detection: _Detection,
+    logs: Mapping[str, ImuLog],
+    settings: AlignSettings,
+) -> list[str]:
+    """Refuse gaps in the moves, poorly spread or saturated poses and a gyro whose declared
+    unit the poses contradict; returns the spread warnings."""
+    warnings: list[str] = []
+    t_ns = body.t_ns
+    if settings.gyro_mode not in ("none", "bias") and any(
+        body.gyro[u] is not None for u in body.units
+    ):
+        _check_gaps_in_moves(name, t_ns, intervals)
+    for unit in body.units:
+        warnings += check_pose_spread(
+            fits[unit].directions,
+            unit=unit,
+            min_poses=settings.min_poses,
+            recommended_poses=settings.recommended_poses,
+        )
+        _check_saturation(unit, body.accel[unit], intervals, fits[unit], "accelerometer")
+
+    if settings.gyro_mode in ("moves", "bias") and settings.check_gyro_unit:
+        for unit in body.units:
+            gyro = body.gyro[unit]
+            if gyro is not None:
+                gain = gyro_gain_from_poses(
+                    t_ns, gyro, detection.rests[unit].n_samples, intervals, fits[unit].directions
+                )
+                _check_gyro_unit(unit, gain, logs[unit].gyro_unit)
+    return warnings
+
+
+def _bias_only(unit: str, gyro: FloatArray, rest: slice, raw_unit: str) -> SensorCorrection:
+    """``--gyro bias``: the initial rest's mean, the identity matrix (rad/s logs only)."""
+    if raw_unit != "rad/s":
+        raise CalibrationError(
+            f"{unit}: --gyro bias keeps the identity matrix, which needs a gyro "
+            f"in rad/s, not {raw_unit}"
+        )
+    values = gyro[rest]
+    return SensorCorrection(
+        bias=values.mean(axis=0),
+        matrix=np.eye(3),
+        raw_unit=raw_unit,
+        extra={
+            "mode": "bias from the initial rest; matrix not calibrated",
+            "bias_sigma": values.std(axis=0) / math.sqrt(values.shape[0]),
+        },
+    )
+
+
+def _calibrate_gyro(
+    unit: str,
+    t_ns: IntArray,
+    gyro: FloatArray,
+    log: ImuLog,
+    intervals: list[StaticInterval],
+    directions: FloatArray,
+    detection: _Detection,
+    settings: AlignSettings,
+) -> tuple[GyroFit | None, SensorCorrection]:
+    """One unit's gyroscope in the settings' mode (not ``"none"``): its fit (``None`` for
+    bias only) and correction."""
+    rest_slice = slice(0, detection.rests[unit].n_samples)
+    if settings.gyro_mode == "bias":
+        return None, _bias_only(unit, gyro, rest_slice, log.gyro_unit)
+    if settings.gyro_mode == "moves":
+        gyro_fit = fit_gyro_moves(
+            t_ns,
+            gyro,
+            rest_slice,
+            intervals,
+            directions,
+            raw_unit=log.gyro_unit,
+            unit=unit,
+            min_axis_rotation_deg=settings.min_axis_rotation_deg,
+        )
+        _check_gyro_saturation(
+            unit, t_ns, gyro, rest_slice, intervals, directions, gyro_fit, log.gyro_unit
+        )
+        return gyro_fit, gyro_fit.correction
+    segments = _turntable_segments(
+        t_ns,
+        gyro,
+        detection.rests[unit],
+        intervals,
+        detection.half_window,
+        detection.min_samples,
+        settings.gyro_mode,
+    )
+    gyro_fit = fit_gyro_turntable(
+        t_ns,
+        gyro,
+        rest_slice,
+        segments,
+        rate_rad_s=settings.turntable_rate_rad_s
+        if settings.gyro_mode == "turntable-rate"
+        else None,
+        angle_rad=settings.turntable_angle_rad if settings.gyro_mode == "turntable-angle" else None,
+        raw_unit=log.gyro_unit,
+        unit=unit,
+    )
+    return gyro_fit, gyro_fit.correction
+
+
+def _calibrate_unit(
+    unit: str,
+    body: MatchedBody,
+    log: ImuLog,
+    intervals: list[StaticInterval],
+    fit: AccelFit,
+    detection: _Detection,
+    settings: AlignSettings,
+) -> UnitResult:
+    """One unit's result: its accelerometer fit and its gyroscope calibrated."""
+    gyro = body.gyro[unit]
+    gyro_fit: GyroFit | None = None
+    correction: SensorCorrection | None = None
+    if gyro is not None and settings.gyro_mode != "none":
+        gyro_fit, correction = _calibrate_gyro(
+            unit, body.t_ns, gyro, log, intervals, fit.directions, detection, settings
+        )
+    return UnitResult(
+        unit=unit,
+        accel=fit,
+        gyro=gyro_fit,
+        gyro_correction=correction,
+        initial_rest=detection.rests[unit],
+        accel_raw_unit=log.accel_unit,
+        gyro_raw_unit=None if gyro is None else log.gyro_unit,
+    )
+
+
+def _align_pair(
+    body: MatchedBody,
+    unit: str,
+    intervals: list[StaticInterval],
+    moving: npt.NDArray[np.bool_],
+    fits: Mapping[str, AccelFit],
+    results: Mapping[str, UnitResult],
+    settings: AlignSettings,
+) -> AlignmentFit:
+    """A_mn of ``unit`` relative to the body's reference unit (Wahba on the poses' gravity
+    directions, with the calibrated rates during the moves when both gyros were fitted
+    from moves)."""
+    ref = body.units[0]
+    rates_m = rates_n = None
+    floor = 0.0
+    r_m, r_n = results[ref], results[unit]
+    if (
+        settings.alignment_rates
+        and r_m.gyro is not None
+        and r_n.gyro is not None
+        and r_m.gyro.mode == "moves"
+        and r_n.gyro.mode == "moves"
+    ):
+        g_m = r_m.gyro.correction.apply(body.gyro[ref][moving])  # type: ignore[index]
+        g_n = r_n.gyro.correction.apply(body.gyro[unit][moving])  # type: ignore[index]
+        fast = np.linalg.norm(g_m, axis=1) > math.radians(5.0)
+        rates_m, rates_n = g_m[fast], g_n[fast]
+        # The fit's own 1σ misses the error that the accelerometer directions carry
+        # into the gyro fit (validation shows about 3x): inflate it, conservatively.
+        floor = RATE_FLOOR_FACTOR * math.hypot(
+            r_m.gyro.misalignment_sigma_rad, r_n.gyro.misalignment_sigma_rad
+        )
+    means_m = _pose_means(body.accel[ref], intervals)
+    means_n = _pose_means(body.accel[unit], intervals)
+    cal_cov = wahba_covariance_from_inputs(
+        fits[ref].directions,
+        fits[unit].directions,
+        _direction_jacobian(fits[ref], means_m),
+        fits[ref].covariance,
+        _direction_jacobian(fits[unit], means_n),
+        fits[unit].covariance,
+    )
+    return align_units(
+        fits[ref].directions,
+        fits[unit].directions,
+        calibration_covariance_rad2=cal_cov,
+        rates_m=rates_m,
+        rates_n=rates_n,
+        rate_floor_rad=floor,
+        names=(ref, unit),
+    )
+
+
 def calibrate_body(
     name: str,
     logs: list[ImuLog],
@@ -163,232 +507,20 @@ def calibrate_body(
             )
     t_ns = body.t_ns
     log_of = {log.unit: log for log in logs}
-    dt = float(np.median(np.diff(t_ns))) * 1e-9
-    half_window = max(2, round(0.5 * settings.window_s / dt))
-    min_samples = max(3, round(settings.min_rest_s / dt))
-    turntable = settings.gyro_mode in ("turntable-rate", "turntable-angle")
-    rests: dict[str, InitialRest] = {}
-    norms: list[FloatArray] = []
-    refs: list[float] = []
-    rest_s = settings.initial_rest_s
-    if rest_s is None:
-        rest_s = min(
-            find_initial_rest(
-                t_ns, body.accel[unit], body.gyro[unit], window_s=settings.window_s, unit=unit
-            )
-            for unit in body.units
-        )
-    for unit in body.units:
-        gyro = body.gyro[unit]
-        rest = check_initial_rest(t_ns, body.accel[unit], gyro, rest_s, unit=unit)
-        rests[unit] = rest
-        norms.append(rolling_variance_norm(body.accel[unit], half_window))
-        refs.append(rest.reference_variance_norm)
-        if turntable and gyro is not None:
-            norms.append(rolling_variance_norm(gyro, half_window))
-            refs.append(max(float(np.linalg.norm(gyro[: rest.n_samples].var(axis=0))), 1e-30))
-
-    sweep: dict[float, tuple[int, float]] = {}
-    best: tuple[float, float, list[StaticInterval], dict[str, AccelFit]] | None = None
-    candidates: list[tuple[float, float, list[StaticInterval], dict[str, AccelFit]]] = []
-    last_error: CalibrationError | None = None
-    most = 0
-    for k in settings.thresholds:
-        intervals = detect_static(norms, refs, k, t_ns, min_samples)
-        most = max(most, len(intervals))
-        if not intervals or intervals[0].start > 0:
-            sweep[k] = (len(intervals), math.nan)
-            continue
-        fits: dict[str, AccelFit] = {}
-        try:
-            for unit in body.units:
-                means = _pose_means(body.accel[unit], intervals)
-                check_pose_spread(
-                    _centred_directions(means),
-                    unit=unit,
-                    min_poses=settings.min_poses,
-                    recommended_poses=settings.recommended_poses,
-                )
-                fits[unit] = fit_accelerometer(
-                    means,
-                    gravity_m_s2=settings.gravity_m_s2,
-                    raw_unit=log_of[unit].accel_unit,
-                    unit=unit,
-                )
-        except CalibrationError as exc:
-            last_error = exc
-            sweep[k] = (len(intervals), math.nan)
-            continue
-        # Residual per noise dof, normalised by each unit's noise (counts and m/s² compare).
-        cost = 0.0
-        dof_factor = math.sqrt(len(intervals) / max(len(intervals) - 9, 1))
-        for unit in body.units:
-            noise = float(np.linalg.norm(rests[unit].accel_noise))
-            noise = max(noise, rests[unit].quantum / math.sqrt(12.0), 1e-12)
-            scale = float(np.mean(fits[unit].scale))
-            cost += dof_factor * fits[unit].residual_rms_m_s2 / (noise * scale)
-        sweep[k] = (len(intervals), cost)
-        candidates.append((k, cost, intervals, fits))
-    if candidates:
-        # Lowest cost, but prefer more poses among those within SWEEP_TOLERANCE of it.
-        lowest = min(c[1] for c in candidates)
-        near = [c for c in candidates if c[1] <= SWEEP_TOLERANCE * lowest]
-        best = max(near, key=lambda c: (len(c[2]), -c[1]))
-    if best is None:
-        if last_error is not None:
-            raise last_error
-        raise CalibrationError(
-            f"body {name}: found at most {most} static poses starting with the initial rest "
-            f"(need at least {settings.min_poses}, each >= {settings.min_rest_s:g} s); "
-            "check --min-rest-s and --initial-rest-s"
-        )
-    k, _, intervals, fits = best
-    if settings.gyro_mode not in ("none", "bias") and any(
-        body.gyro[u] is not None for u in body.units
-    ):
-        _check_gaps_in_moves(name, t_ns, intervals)
-    for unit in body.units:
-        warnings += check_pose_spread(
-            fits[unit].directions,
-            unit=unit,
-            min_poses=settings.min_poses,
-            recommended_poses=settings.recommended_poses,
-        )
-        _check_saturation(unit, body.accel[unit], intervals, fits[unit], "accelerometer")
-
-    if settings.gyro_mode in ("moves", "bias") and settings.check_gyro_unit:
-        for unit in body.units:
-            gyro = body.gyro[unit]
-            if gyro is not None:
-                gain = gyro_gain_from_poses(
-                    t_ns, gyro, rests[unit].n_samples, intervals, fits[unit].directions
-                )
-                _check_gyro_unit(unit, gain, log_of[unit].gyro_unit)
-    results: dict[str, UnitResult] = {}
-    for unit in body.units:
-        gyro = body.gyro[unit]
-        log = log_of[unit]
-        gyro_fit: GyroFit | None = None
-        correction: SensorCorrection | None = None
-        rest_slice = slice(0, rests[unit].n_samples)
-        if gyro is not None and settings.gyro_mode != "none":
-            if settings.gyro_mode == "moves":
-                gyro_fit = fit_gyro_moves(
-                    t_ns,
-                    gyro,
-                    rest_slice,
-                    intervals,
-                    fits[unit].directions,
-                    raw_unit=log.gyro_unit,
-                    unit=unit,
-                    min_axis_rotation_deg=settings.min_axis_rotation_deg,
-                )
-                _check_gyro_saturation(
-                    unit,
-                    t_ns,
-                    gyro,
-                    rest_slice,
-                    intervals,
-                    fits[unit].directions,
-                    gyro_fit,
-                    log.gyro_unit,
-                )
-                correction = gyro_fit.correction
-            elif settings.gyro_mode == "bias":
-                if log.gyro_unit != "rad/s":
-                    raise CalibrationError(
-                        f"{unit}: --gyro bias keeps the identity matrix, which needs a gyro "
-                        f"in rad/s, not {log.gyro_unit}"
-                    )
-                values = gyro[rest_slice]
-                correction = SensorCorrection(
-                    bias=values.mean(axis=0),
-                    matrix=np.eye(3),
-                    raw_unit=log.gyro_unit,
-                    extra={
-                        "mode": "bias from the initial rest; matrix not calibrated",
-                        "bias_sigma": values.std(axis=0) / math.sqrt(values.shape[0]),
-                    },
-                )
-            else:
-                segments = _turntable_segments(
-                    t_ns,
-                    gyro,
-                    rests[unit],
-                    intervals,
-                    half_window,
-                    min_samples,
-                    settings.gyro_mode,
-                )
-                gyro_fit = fit_gyro_turntable(
-                    t_ns,
-                    gyro,
-                    rest_slice,
-                    segments,
-                    rate_rad_s=settings.turntable_rate_rad_s
-                    if settings.gyro_mode == "turntable-rate"
-                    else None,
-                    angle_rad=settings.turntable_angle_rad
-                    if settings.gyro_mode == "turntable-angle"
-                    else None,
-                    raw_unit=log.gyro_unit,
-                    unit=unit,
-                )
-                correction = gyro_fit.correction
-        results[unit] = UnitResult(
-            unit=unit,
-            accel=fits[unit],
-            gyro=gyro_fit,
-            gyro_correction=correction,
-            initial_rest=rests[unit],
-            accel_raw_unit=log.accel_unit,
-            gyro_raw_unit=None if gyro is None else log.gyro_unit,
-        )
-
+    detection = _initial_rests(body, settings)
+    accel_units = {u: log.accel_unit for u, log in log_of.items()}
+    (k, _, intervals, fits), sweep = _sweep_thresholds(name, body, detection, accel_units, settings)
+    warnings += _check_poses(name, body, intervals, fits, detection, log_of, settings)
+    results = {
+        unit: _calibrate_unit(unit, body, log_of[unit], intervals, fits[unit], detection, settings)
+        for unit in body.units
+    }
     alignments: dict[str, AlignmentFit] = {}
-    ref = body.units[0]
     moving = np.ones(t_ns.shape[0], dtype=bool)
     for iv in intervals:
         moving[iv.slice] = False
     for unit in body.units[1:]:
-        rates_m = rates_n = None
-        floor = 0.0
-        r_m, r_n = results[ref], results[unit]
-        if (
-            settings.alignment_rates
-            and r_m.gyro is not None
-            and r_n.gyro is not None
-            and r_m.gyro.mode == "moves"
-            and r_n.gyro.mode == "moves"
-        ):
-            g_m = r_m.gyro.correction.apply(body.gyro[ref][moving])  # type: ignore[index]
-            g_n = r_n.gyro.correction.apply(body.gyro[unit][moving])  # type: ignore[index]
-            fast = np.linalg.norm(g_m, axis=1) > math.radians(5.0)
-            rates_m, rates_n = g_m[fast], g_n[fast]
-            # The fit's own 1σ misses the error that the accelerometer directions carry
-            # into the gyro fit (validation shows about 3x): inflate it, conservatively.
-            floor = RATE_FLOOR_FACTOR * math.hypot(
-                r_m.gyro.misalignment_sigma_rad, r_n.gyro.misalignment_sigma_rad
-            )
-        means_m = _pose_means(body.accel[ref], intervals)
-        means_n = _pose_means(body.accel[unit], intervals)
-        cal_cov = wahba_covariance_from_inputs(
-            fits[ref].directions,
-            fits[unit].directions,
-            _direction_jacobian(fits[ref], means_m),
-            fits[ref].covariance,
-            _direction_jacobian(fits[unit], means_n),
-            fits[unit].covariance,
-        )
-        fit = align_units(
-            fits[ref].directions,
-            fits[unit].directions,
-            calibration_covariance_rad2=cal_cov,
-            rates_m=rates_m,
-            rates_n=rates_n,
-            rate_floor_rad=floor,
-            names=(ref, unit),
-        )
+        fit = _align_pair(body, unit, intervals, moving, fits, results, settings)
         warnings += fit.notes
         alignments[unit] = fit
     result = BodyResult(
@@ -400,9 +532,11 @@ def calibrate_body(
         sweep=sweep,
         alignments=alignments,
         raw_accel=body.accel,
-        initial_rest_s=rest_s,
+        initial_rest_s=detection.rest_s,
         gyro_noise_rad_s={
-            u: _gyro_noise_rad_s(t_ns, g, rests[u].n_samples, intervals, fits[u].directions)
+            u: _gyro_noise_rad_s(
+                t_ns, g, detection.rests[u].n_samples, intervals, fits[u].directions
+            )
             for u in body.units
             if (g := body.gyro[u]) is not None
         },
