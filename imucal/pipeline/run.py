@@ -4,6 +4,8 @@ the manifest, and writing the report."""
 from __future__ import annotations
 
 import time
+from collections.abc import Mapping
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -29,7 +31,7 @@ from imucal.pipeline.model import (
     StepOutcome,
 )
 from imucal.pipeline.outputs import _check_folders, _check_foreign, _Outputs, _owned_now
-from imucal.pipeline.steps import plan_steps
+from imucal.pipeline.steps import _Step, plan_steps
 
 REPORT_NAME = "report.html"
 
@@ -83,6 +85,27 @@ def run_pipeline(
         return _run_locked(layout, root, out_dir, settings, force, report, say)
 
 
+@dataclass
+class _Run:
+    """One run of the pipeline under its lock: where it reads and writes, and the manifest's
+    step records as they stand (updated as the steps finish)."""
+
+    layout: PipelineLayout
+    root: Path
+    out_dir: Path
+    outputs: _Outputs
+    records: dict[str, Any]
+    force: bool
+    say: Progress
+
+    @property
+    def manifest_path(self) -> Path:
+        return self.out_dir / MANIFEST_NAME
+
+    def write_manifest(self, status: str) -> None:
+        _write_manifest(self.manifest_path, self.layout, self.out_dir, self.records, status)
+
+
 def _run_locked(
     layout: PipelineLayout,
     root: Path,
@@ -94,94 +117,30 @@ def _run_locked(
 ) -> PipelineResult:
     manifest_path = out_dir / MANIFEST_NAME
     previous = _previous_records(manifest_path, out_dir, force, say)
-    owned = {
-        rel: digest
-        for record in previous.values()
-        if isinstance(record, dict)
-        for rel, digest in (record.get("outputs") or {}).items()
-    }
-    outputs = _Outputs(out_dir, owned, force)
+    outputs = _Outputs(out_dir, _owned_now(previous), force)
     steps = plan_steps(layout, out_dir, settings, progress=say)
     stale = sorted(set(previous) - {s.name for s in steps} - {"report"})
     for name in stale:
         say(f"note: step {name} is no longer part of {root}; its files are left as they are")
     records: dict[str, Any] = {s.name: previous[s.name] for s in steps if s.name in previous}
+    run = _Run(layout, root, out_dir, outputs, records, force, say)
     outcomes: list[StepOutcome] = []
     failure: PipelineError | None = None
     for step in steps:
         if failure is not None:
             outcomes.append(StepOutcome(step.name, "not run", [], 0.0))
             continue
-        started = time.perf_counter()
         old = previous.get(step.name) if isinstance(previous.get(step.name), dict) else None
-        try:
-            digests = {_label(p, root, out_dir): file_digest(p) for p in step.inputs().values()}
-            digests["parameters"] = _parameters_digest(step.name, step.parameters)
-            if not force and old is not None and _unchanged(old, digests, out_dir):
-                say(f"{step.name}: inputs unchanged, skipped")
-                outcomes.append(
-                    StepOutcome(
-                        step.name,
-                        "skipped",
-                        list(old.get("outputs") or {}),
-                        0.0,
-                        notes=list(old.get("notes") or []),
-                    )
-                )
-                continue
-            say(f"{step.name}: running ...")
-            written, notes = step.run(outputs)
-        except (ImucalError, OSError) as exc:
-            seconds = time.perf_counter() - started
-            failure = PipelineError(step.name, exc)
-            records[step.name] = {
-                "status": "failed",
-                "finished_utc": _now(),
-                "seconds": round(seconds, 3),
-                "message": str(exc),
-                # files of an earlier successful run stay the pipeline's own
-                "outputs": dict((old or {}).get("outputs") or {}),
-            }
-            outcomes.append(StepOutcome(step.name, "failed", [], seconds, message=str(exc)))
-            say(f"{step.name}: FAILED: {exc}")
-            _write_manifest(manifest_path, layout, out_dir, records, "failed")
-            continue
-        seconds = time.perf_counter() - started
-        rels = [outputs.rel(p) for p in written]
-        records[step.name] = {
-            "status": "done",
-            "finished_utc": _now(),
-            "seconds": round(seconds, 3),
-            "inputs": digests,
-            "outputs": {rel: file_digest(out_dir / rel) for rel in rels},
-            "notes": list(notes),
-        }
-        outcomes.append(StepOutcome(step.name, "ran", rels, seconds, notes=list(notes)))
-        say(f"{step.name}: done in {seconds:.1f} s")
-        _write_manifest(manifest_path, layout, out_dir, records, "running")
+        outcome, failure = _run_step(run, step, old)
+        outcomes.append(outcome)
     status = "failed" if failure is not None else "complete"
     report_path = out_dir / REPORT_NAME
     if report:
-        from imucal.report import write_report
-
-        try:
-            outputs.plan([report_path])
-            # the report reads what is in the folder: files of this run and the
-            # pipeline's own are trusted, anything else is validated like an input
-            _check_foreign(out_dir, _owned_now(records))
-            write_report(report_path, out_dir, layout=layout, steps=outcomes, force=True)
-            records["report"] = {
-                "status": "done",
-                "finished_utc": _now(),
-                "outputs": {REPORT_NAME: file_digest(report_path)},
-            }
-            say(f"wrote {report_path}")
-        except (ImucalError, OSError) as exc:
-            if failure is None:
-                failure = PipelineError("report", exc)
-                status = "failed"
-            say(f"report: FAILED: {exc}")
-    _write_manifest(manifest_path, layout, out_dir, records, status)
+        error = _write_report(run, report_path, outcomes)
+        if error is not None and failure is None:
+            failure = PipelineError("report", error)
+            status = "failed"
+    run.write_manifest(status)
     if failure is not None:
         failure.steps = outcomes
         failure.manifest = manifest_path
@@ -190,3 +149,76 @@ def _run_locked(
     return PipelineResult(
         out_dir=out_dir, layout=layout, steps=outcomes, manifest=manifest_path, report=report_path
     )
+
+
+def _run_step(
+    run: _Run, step: _Step, old: Mapping[str, Any] | None
+) -> tuple[StepOutcome, PipelineError | None]:
+    """Skip a step whose last run is still valid, else run it; record it in the manifest.
+
+    Returns
+    -------
+    outcome, failure
+        What happened, and the error when the step failed (``None`` otherwise).
+    """
+    started = time.perf_counter()
+    try:
+        digests = {_label(p, run.root, run.out_dir): file_digest(p) for p in step.inputs().values()}
+        digests["parameters"] = _parameters_digest(step.name, step.parameters)
+        if not run.force and old is not None and _unchanged(old, digests, run.out_dir):
+            run.say(f"{step.name}: inputs unchanged, skipped")
+            outputs = list(old.get("outputs") or {})
+            return StepOutcome(
+                step.name, "skipped", outputs, 0.0, notes=list(old.get("notes") or [])
+            ), None
+        run.say(f"{step.name}: running ...")
+        written, notes = step.run(run.outputs)
+    except (ImucalError, OSError) as exc:
+        seconds = time.perf_counter() - started
+        run.records[step.name] = {
+            "status": "failed",
+            "finished_utc": _now(),
+            "seconds": round(seconds, 3),
+            "message": str(exc),
+            # files of an earlier successful run stay the pipeline's own
+            "outputs": dict((old or {}).get("outputs") or {}),
+        }
+        outcome = StepOutcome(step.name, "failed", [], seconds, message=str(exc))
+        run.say(f"{step.name}: FAILED: {exc}")
+        run.write_manifest("failed")
+        return outcome, PipelineError(step.name, exc)
+    seconds = time.perf_counter() - started
+    rels = [run.outputs.rel(p) for p in written]
+    run.records[step.name] = {
+        "status": "done",
+        "finished_utc": _now(),
+        "seconds": round(seconds, 3),
+        "inputs": digests,
+        "outputs": {rel: file_digest(run.out_dir / rel) for rel in rels},
+        "notes": list(notes),
+    }
+    run.say(f"{step.name}: done in {seconds:.1f} s")
+    run.write_manifest("running")
+    return StepOutcome(step.name, "ran", rels, seconds, notes=list(notes)), None
+
+
+def _write_report(run: _Run, path: Path, outcomes: list[StepOutcome]) -> Exception | None:
+    """Write the report and record it; the error when it could not be written."""
+    from imucal.report import write_report
+
+    try:
+        run.outputs.plan([path])
+        # the report reads what is in the folder: files of this run and the
+        # pipeline's own are trusted, anything else is validated like an input
+        _check_foreign(run.out_dir, _owned_now(run.records))
+        write_report(path, run.out_dir, layout=run.layout, steps=outcomes, force=True)
+        run.records["report"] = {
+            "status": "done",
+            "finished_utc": _now(),
+            "outputs": {REPORT_NAME: file_digest(path)},
+        }
+        run.say(f"wrote {path}")
+    except (ImucalError, OSError) as exc:
+        run.say(f"report: FAILED: {exc}")
+        return exc
+    return None
