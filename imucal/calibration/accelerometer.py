@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
-from scipy.optimize import least_squares
+from scipy.optimize import OptimizeResult, least_squares
 
 from imucal.calibration.files import SensorCorrection
 from imucal.errors import CalibrationError
@@ -214,6 +214,22 @@ def non_orthogonality_deg(matrix: FloatArray) -> FloatArray:
     )
 
 
+def _solve(p0: FloatArray, x: FloatArray, g: float) -> OptimizeResult:
+    """Levenberg-Marquardt on ``g − |calibrated|`` from ``p0`` (scipy's result)."""
+    return least_squares(
+        _residuals,
+        p0,
+        jac=_jacobian,
+        args=(x, g),
+        method="lm",
+        x_scale="jac",
+        xtol=1e-12,
+        ftol=1e-12,
+        gtol=1e-12,
+        max_nfev=2000,
+    )
+
+
 def fit_accelerometer(
     means: FloatArray,
     *,
@@ -251,18 +267,7 @@ def fit_accelerometer(
         )
     g = float(gravity_m_s2)
     p0 = initial_guess(x, g)
-    result = least_squares(
-        _residuals,
-        p0,
-        jac=_jacobian,
-        args=(x, g),
-        method="lm",
-        x_scale="jac",
-        xtol=1e-12,
-        ftol=1e-12,
-        gtol=1e-12,
-        max_nfev=2000,
-    )
+    result = _solve(p0, x, g)
     if not result.success or not np.all(np.isfinite(result.x)):
         raise CalibrationError(f"{unit}: accelerometer fit did not converge: {result.message}")
     p = result.x
@@ -270,18 +275,7 @@ def fit_accelerometer(
         # A negative scale is the mirror solution; flip the axis sign back.
         p = p.copy()
         p[3:6] = np.abs(p[3:6])
-        result = least_squares(
-            _residuals,
-            p,
-            jac=_jacobian,
-            args=(x, g),
-            method="lm",
-            x_scale="jac",
-            xtol=1e-12,
-            ftol=1e-12,
-            gtol=1e-12,
-            max_nfev=2000,
-        )
+        result = _solve(p, x, g)
         p = result.x
     residual = _residuals(p, x, g)
     jac = _jacobian(p, x, g)

@@ -27,26 +27,12 @@ from scipy.optimize import least_squares
 from imucal.calibration.files import SensorCorrection
 from imucal.calibration.static import StaticInterval
 from imucal.errors import CalibrationError
+from imucal.kinematics.rotations import quat_multiply
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
 
 MIN_AXIS_ROTATION_DEG = 180.0
-
-
-def quat_multiply(p: FloatArray, q: FloatArray) -> FloatArray:
-    """Hamilton product of quaternions (..., 4), scalar first (w, x, y, z)."""
-    pw, px, py, pz = p[..., 0], p[..., 1], p[..., 2], p[..., 3]
-    qw, qx, qy, qz = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    return np.stack(
-        [
-            pw * qw - px * qx - py * qy - pz * qz,
-            pw * qx + px * qw + py * qz - pz * qy,
-            pw * qy - px * qz + py * qw + pz * qx,
-            pw * qz + px * qy - py * qx + pz * qw,
-        ],
-        axis=-1,
-    )
 
 
 def _pure(w: FloatArray) -> FloatArray:
