@@ -281,6 +281,7 @@ def _run_filters(
     from imucal.errors import EstimationError
     from imucal.estimation import run as run_module
     from imucal.estimation.evaluation import evaluate_run
+    from imucal.progress import TenthsProgress
 
     outcomes: dict[str, RunEvaluation] = {}
     folders: dict[str, Path] = {}
@@ -289,7 +290,7 @@ def _run_filters(
     for label, folder, run_settings in runs:
         progress(f"{label}: {inputs.t_ns.size} steps ...")
         watch_compilation(progress)  # a line every few seconds while numba compiles
-        reporter = _Progress(label)
+        reporter = TenthsProgress(progress, label)
         try:
             result = run_module.run_filter(
                 mechanism, inputs.units, inputs.t_ns, run_settings, progress=reporter
@@ -346,20 +347,6 @@ def _check_paths(
     inputs.extend(Path(p) for p in mechanism.noise_files.values())
     targets = [folder / name for _, folder, _ in runs for name in (states_name, "summary.yaml")]
     check_outputs({"-o/--output": targets}, inputs)
-
-
-class _Progress:
-    """Report the filter's progress on stderr every 10 %."""
-
-    def __init__(self, label: str) -> None:
-        self.label = label
-        self.next = 0.1
-
-    def __call__(self, fraction: float) -> None:
-        if fraction + 1e-12 >= self.next:
-            progress(f"{self.label}: {100 * min(fraction, 1.0):.0f} %")
-            while self.next <= fraction + 1e-12:
-                self.next += 0.1
 
 
 def _echo(label: str, s: dict[str, Any]) -> None:

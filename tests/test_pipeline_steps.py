@@ -299,3 +299,15 @@ def test_a_failing_first_step_runs_nothing_after_it(tmp_path: Path) -> None:
     assert not (out / "estimate").exists()
     assert "not run" in (out / "report.html").read_text()
     assert file_digest(out / "report.html") == manifest["steps"]["report"]["outputs"]["report.html"]
+
+
+def test_tenths_progress_says_each_tenth_once() -> None:
+    """The filter's progress lines (pipeline and estimate): one line per tenth passed, the
+    fraction as it stands, none in between."""
+    from imucal.progress import TenthsProgress
+
+    lines: list[str] = []
+    report = TenthsProgress(lines.append, "estimate")
+    for fraction in (0.0, 0.05, 0.1, 0.12, 0.35, 0.39, 0.4, 1.0, 1.0):
+        report(fraction)
+    assert lines == ["estimate: 10 %", "estimate: 35 %", "estimate: 40 %", "estimate: 100 %"]

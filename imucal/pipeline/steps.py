@@ -12,6 +12,7 @@ from imucal.io.yamlfile import write_yaml
 from imucal.pipeline.layout import PipelineLayout
 from imucal.pipeline.model import DEFAULT_SETTINGS, PipelineSettings, Progress
 from imucal.pipeline.outputs import _Outputs
+from imucal.progress import TenthsProgress
 
 
 @dataclass
@@ -118,18 +119,6 @@ def _align_step(
     return run
 
 
-class _FilterProgress:
-    def __init__(self, progress: Progress) -> None:
-        self.progress = progress
-        self.next = 0.1
-
-    def __call__(self, fraction: float) -> None:
-        if fraction + 1e-12 >= self.next:
-            self.progress(f"estimate: {100 * min(fraction, 1.0):.0f} %")
-            while self.next <= fraction + 1e-12:
-                self.next += 0.1
-
-
 def _estimate_mechanism(
     layout: PipelineLayout, noise_files: dict[str, Path], calibration: Path | None
 ) -> Any:
@@ -215,7 +204,11 @@ def _estimate_step(
         if not compiled_loop_cached():
             progress(f"estimate: {COMPILING_NOTICE}")
         result = run_filter(
-            mechanism, inputs.units, inputs.t_ns, filter_cfg, progress=_FilterProgress(progress)
+            mechanism,
+            inputs.units,
+            inputs.t_ns,
+            filter_cfg,
+            progress=TenthsProgress(progress, "estimate"),
         )
         evaluation = evaluate_run(
             mechanism,
