@@ -238,6 +238,51 @@ def _initial_scale(moves: Moves, bias: FloatArray, directions: FloatArray) -> fl
     return float(fine[int(np.argmin([cost(c) for c in fine]))])
 
 
+def _rest_bias(gyro_raw: FloatArray, rest: slice) -> tuple[FloatArray, FloatArray]:
+    """Bias (the initial rest's mean) and its 1σ (the rest's σ/√n), raw units, shape (3,)."""
+    rest_values = gyro_raw[rest]
+    bias = rest_values.mean(axis=0)
+    bias_sigma = rest_values.std(axis=0) / math.sqrt(max(rest_values.shape[0], 1))
+    return bias, bias_sigma
+
+
+def _matrix_sigma(
+    matrix: FloatArray, residuals: FloatArray, jac: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    """1σ of the fitted matrix's entries, shape (3, 3), and the relative 1σ of each
+    column norm (the axis scale), shape (3,), from the least-squares Jacobian (entry
+    (r, i) of the matrix is parameter 3r + i)."""
+    dof = max(residuals.size - 9, 1)
+    s2 = float(residuals @ residuals) / dof
+    jtj = jac.T @ jac
+    cov = s2 * np.linalg.pinv(jtj)
+    matrix_sigma = np.sqrt(np.maximum(np.diag(cov), 0.0)).reshape(3, 3)
+    # Relative 1σ of each column norm (the axis scale), by linear propagation.
+    scale_sigma = np.zeros(3)
+    for i in range(3):
+        col = matrix[:, i]
+        grad = np.zeros(9)
+        grad[i::3] = col / np.linalg.norm(col)  # entries (r, i) at index 3r + i
+        scale_sigma[i] = math.sqrt(max(float(grad @ cov @ grad), 0.0)) / np.linalg.norm(col)
+    return matrix_sigma, scale_sigma
+
+
+def _check_axis_rotation(unit: str, axis_rotation_deg: FloatArray, min_deg: float) -> None:
+    """Refuse a gyro axis that turned less than ``min_deg`` in total during the moves."""
+    weak = [
+        f"{name} ({axis_rotation_deg[i]:.0f}°)"
+        for i, name in enumerate("xyz")
+        if axis_rotation_deg[i] < min_deg
+    ]
+    if weak:
+        raise CalibrationError(
+            f"{unit}: gyroscope axis {', '.join(weak)} was not rotated enough to calibrate "
+            f"its scale and misalignment (need >= {min_deg:g}° in total during "
+            f"the moves); turn the unit about that axis between poses, or use --gyro bias "
+            f"to keep the bias only"
+        )
+
+
 def fit_gyro_moves(
     t_ns: IntArray,
     gyro_raw: FloatArray,
@@ -288,9 +333,7 @@ def fit_gyro_moves(
     if len(poses) < 5:
         raise CalibrationError(f"{unit}: gyroscope needs at least 5 poses, got {len(poses)}")
     gyro_raw = np.asarray(gyro_raw, dtype=np.float64)
-    rest_values = gyro_raw[rest]
-    bias = rest_values.mean(axis=0)
-    bias_sigma = rest_values.std(axis=0) / math.sqrt(max(rest_values.shape[0], 1))
+    bias, bias_sigma = _rest_bias(gyro_raw, rest)
     moves = build_moves(t_ns, gyro_raw, poses)
     d = np.asarray(directions, dtype=np.float64)
     target = d[moves.after]
@@ -310,34 +353,10 @@ def fit_gyro_moves(
         residuals, m0.ravel(), method="lm", x_scale="jac", xtol=1e-12, ftol=1e-12, max_nfev=500
     )
     matrix = result.x.reshape(3, 3)
-    res = result.fun
-    dof = max(res.size - 9, 1)
-    s2 = float(res @ res) / dof
-    jac = result.jac
-    jtj = jac.T @ jac
-    cov = s2 * np.linalg.pinv(jtj)
-    matrix_sigma = np.sqrt(np.maximum(np.diag(cov), 0.0)).reshape(3, 3)
-    # Relative 1σ of each column norm (the axis scale), by linear propagation.
-    scale_sigma = np.zeros(3)
-    for i in range(3):
-        col = matrix[:, i]
-        grad = np.zeros(9)
-        grad[i::3] = col / np.linalg.norm(col)  # entries (r, i) at index 3r + i
-        scale_sigma[i] = math.sqrt(max(grad @ cov @ grad, 0.0)) / np.linalg.norm(col)
+    matrix_sigma, scale_sigma = _matrix_sigma(matrix, result.fun, result.jac)
     rates = (moves.raw[used, :-1] - bias) @ matrix.T
     axis_rotation = np.degrees(np.sum(np.abs(rates) * moves.dt_s[used][..., None], axis=(0, 1)))
-    weak = [
-        f"{name} ({axis_rotation[i]:.0f}°)"
-        for i, name in enumerate("xyz")
-        if axis_rotation[i] < min_axis_rotation_deg
-    ]
-    if weak:
-        raise CalibrationError(
-            f"{unit}: gyroscope axis {', '.join(weak)} was not rotated enough to calibrate "
-            f"its scale and misalignment (need >= {min_axis_rotation_deg:g}° in total during "
-            f"the moves); turn the unit about that axis between poses, or use --gyro bias "
-            f"to keep the bias only"
-        )
+    _check_axis_rotation(unit, axis_rotation, min_axis_rotation_deg)
     after = _angles_deg(predicted_directions(moves, matrix, bias, d), target)
     rms = float(np.sqrt(np.mean(np.radians(after) ** 2)))
     correction = SensorCorrection(
@@ -405,9 +424,7 @@ def fit_gyro_turntable(
     if (rate_rad_s is None) == (angle_rad is None):
         raise CalibrationError("turntable mode needs exactly one of a known rate or angle")
     gyro_raw = np.asarray(gyro_raw, dtype=np.float64)
-    rest_values = gyro_raw[rest]
-    bias = rest_values.mean(axis=0)
-    bias_sigma = rest_values.std(axis=0) / math.sqrt(max(rest_values.shape[0], 1))
+    bias, bias_sigma = _rest_bias(gyro_raw, rest)
     measured = []
     for seg in segments:
         values = gyro_raw[seg.start : seg.stop] - bias
