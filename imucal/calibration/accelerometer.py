@@ -230,6 +230,57 @@ def _solve(p0: FloatArray, x: FloatArray, g: float) -> OptimizeResult:
     )
 
 
+def _solve_unmirrored(p0: FloatArray, x: FloatArray, g: float, unit: str) -> FloatArray:
+    """The fitted parameters, with positive scales (a negative scale is the mirror
+    solution: the axis sign is flipped back and the fit redone)."""
+    result = _solve(p0, x, g)
+    if not result.success or not np.all(np.isfinite(result.x)):
+        raise CalibrationError(f"{unit}: accelerometer fit did not converge: {result.message}")
+    p: FloatArray = result.x
+    if np.any(p[3:6] <= 0):
+        # A negative scale is the mirror solution; flip the axis sign back.
+        p = p.copy()
+        p[3:6] = np.abs(p[3:6])
+        result = _solve(p, x, g)
+        p = result.x
+    return p
+
+
+def _covariance(p: FloatArray, x: FloatArray, g: float, unit: str) -> tuple[FloatArray, FloatArray]:
+    """The residuals, shape (P,), m/s², and the parameters' covariance, shape (9, 9),
+    from the residual variance per degree of freedom; refuses a singular fit."""
+    residual = _residuals(p, x, g)
+    jac = _jacobian(p, x, g)
+    dof = max(x.shape[0] - 9, 1)
+    s2 = float(residual @ residual) / dof
+    jtj = jac.T @ jac
+    # identifiability judged on unit-norm columns: bias (counts ~1e4) and scale (~1e-3
+    # m/s² per count) differ by many decades in raw counts without being degenerate
+    norms = np.linalg.norm(jac, axis=0)
+    scaled = jac / np.where(norms > 0, norms, 1.0)
+    if np.linalg.cond(scaled.T @ scaled) > 1e14:
+        raise CalibrationError(
+            f"{unit}: accelerometer fit is singular: the poses do not determine all 9 "
+            "parameters (add poses with every axis up and down)"
+        )
+    cov: FloatArray = s2 * np.linalg.inv(jtj)
+    return residual, cov
+
+
+def _non_orthogonality(p: FloatArray, cov: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """The non-orthogonality angles of the fitted matrix and their 1σ, shape (3,), deg."""
+    # 1σ of the non-orthogonality angles by linear propagation of cov (finite differences).
+    base = non_orthogonality_deg(_unpack(p)[1])
+    dn = np.zeros((3, 9))
+    for j in range(3, 9):
+        step = 1e-7 * max(abs(p[j]), 1e-3)
+        q = p.copy()
+        q[j] += step
+        dn[:, j] = (non_orthogonality_deg(_unpack(q)[1]) - base) / step
+    no_sigma: FloatArray = np.sqrt(np.maximum(np.diag(dn @ cov @ dn.T), 0.0))
+    return base, no_sigma
+
+
 def fit_accelerometer(
     means: FloatArray,
     *,
@@ -267,42 +318,11 @@ def fit_accelerometer(
         )
     g = float(gravity_m_s2)
     p0 = initial_guess(x, g)
-    result = _solve(p0, x, g)
-    if not result.success or not np.all(np.isfinite(result.x)):
-        raise CalibrationError(f"{unit}: accelerometer fit did not converge: {result.message}")
-    p = result.x
-    if np.any(p[3:6] <= 0):
-        # A negative scale is the mirror solution; flip the axis sign back.
-        p = p.copy()
-        p[3:6] = np.abs(p[3:6])
-        result = _solve(p, x, g)
-        p = result.x
-    residual = _residuals(p, x, g)
-    jac = _jacobian(p, x, g)
-    dof = max(x.shape[0] - 9, 1)
-    s2 = float(residual @ residual) / dof
-    jtj = jac.T @ jac
-    # identifiability judged on unit-norm columns: bias (counts ~1e4) and scale (~1e-3
-    # m/s² per count) differ by many decades in raw counts without being degenerate
-    norms = np.linalg.norm(jac, axis=0)
-    scaled = jac / np.where(norms > 0, norms, 1.0)
-    if np.linalg.cond(scaled.T @ scaled) > 1e14:
-        raise CalibrationError(
-            f"{unit}: accelerometer fit is singular: the poses do not determine all 9 "
-            "parameters (add poses with every axis up and down)"
-        )
-    cov = s2 * np.linalg.inv(jtj)
+    p = _solve_unmirrored(p0, x, g, unit)
+    residual, cov = _covariance(p, x, g, unit)
     sigma = np.sqrt(np.maximum(np.diag(cov), 0.0))
     bias, matrix = _unpack(p)
-    # 1σ of the non-orthogonality angles by linear propagation of cov (finite differences).
-    base = non_orthogonality_deg(matrix)
-    dn = np.zeros((3, 9))
-    for j in range(3, 9):
-        step = 1e-7 * max(abs(p[j]), 1e-3)
-        q = p.copy()
-        q[j] += step
-        dn[:, j] = (non_orthogonality_deg(_unpack(q)[1]) - base) / step
-    no_sigma = np.sqrt(np.maximum(np.diag(dn @ cov @ dn.T), 0.0))
+    base, no_sigma = _non_orthogonality(p, cov)
     before = np.linalg.norm(x, axis=1) - g if raw_unit == "m/s^2" else -_residuals(p0, x, g)
     cal = (x - bias) @ matrix.T
     rms = float(np.sqrt(np.mean(residual**2)))
