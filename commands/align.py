@@ -197,7 +197,9 @@ def align(
     turned between them. Correction: calibrated = matrix @ (raw - bias), raw in the log's
     units (m/s^2, rad/s or counts), calibrated in m/s^2 and rad/s.
     """
-    from imucal.calibration.procedure import calibrate, poor_fits
+    from imucal.calibration.accelerometer import normal_gravity
+    from imucal.calibration.procedure import AlignSettings, calibrate, poor_fits
+    from imucal.constants import STANDARD_GRAVITY
     from imucal.errors import CalibrationError, InputError
     from imucal.io.atomic import check_folder_writable, check_writable
     from imucal.names import unit_from_log_path
@@ -216,21 +218,25 @@ def align(
     for name in set(names):
         if names.count(name) > 1:
             raise InputError(f"two logs name the same unit {name!r}: rename one file")
-    settings = _settings(
-        gravity_m_s2=gravity_m_s2,
-        latitude_deg=latitude_deg,
-        height_m=height_m,
+    gravity = gravity_m_s2
+    if gravity is None:
+        gravity = (
+            STANDARD_GRAVITY if latitude_deg is None else normal_gravity(latitude_deg, height_m)
+        )
+    rate, angle = turntable_rate_deg_s, turntable_angle_deg
+    settings = AlignSettings(
+        gravity_m_s2=gravity,
         initial_rest_s=initial_rest_s,
-        min_rest_s=min_rest_s,
         window_s=window_s,
+        min_rest_s=min_rest_s,
         min_poses=min_poses,
-        match_tolerance_ms=match_tolerance_ms,
-        gyro_mode=gyro_mode,
-        turntable_rate_deg_s=turntable_rate_deg_s,
-        turntable_angle_deg=turntable_angle_deg,
+        match_tolerance_s=None if match_tolerance_ms is None else match_tolerance_ms * 1e-3,
+        gyro_mode=_gyro_mode(gyro_mode, rate, angle),  # type: ignore[arg-type]
+        turntable_rate_rad_s=None if rate is None else math.radians(rate),
+        turntable_angle_rad=None if angle is None else math.radians(angle),
         min_axis_rotation_deg=min_axis_rotation_deg,
         alignment_rates=alignment_rates,
-        assume_units=assume_units,
+        check_gyro_unit=not assume_units,
     )
     read, file_warnings = _read_logs(logs, names, layout, assume_units=assume_units)
     progress("calibrating ...")
@@ -246,51 +252,6 @@ def align(
     file_warnings += [f"kept although poor (--keep-poor-fit): {p}" for p in poor]
     _write_outputs(result, settings, logs, names, file_warnings, output, plot_dir, force=force)
     _summary(result)
-
-
-def _settings(
-    *,
-    gravity_m_s2: float | None,
-    latitude_deg: float | None,
-    height_m: float,
-    initial_rest_s: float | None,
-    min_rest_s: float,
-    window_s: float,
-    min_poses: int,
-    match_tolerance_ms: float | None,
-    gyro_mode: str,
-    turntable_rate_deg_s: float | None,
-    turntable_angle_deg: float | None,
-    min_axis_rotation_deg: float,
-    alignment_rates: bool,
-    assume_units: bool,
-) -> AlignSettings:
-    """The calibration's ``AlignSettings`` from the options, in SI units (gravity from
-    the latitude and height when given, normal gravity)."""
-    from imucal.calibration.accelerometer import normal_gravity
-    from imucal.calibration.procedure import AlignSettings
-    from imucal.constants import STANDARD_GRAVITY
-
-    gravity = gravity_m_s2
-    if gravity is None:
-        gravity = (
-            STANDARD_GRAVITY if latitude_deg is None else normal_gravity(latitude_deg, height_m)
-        )
-    rate, angle = turntable_rate_deg_s, turntable_angle_deg
-    return AlignSettings(
-        gravity_m_s2=gravity,
-        initial_rest_s=initial_rest_s,
-        window_s=window_s,
-        min_rest_s=min_rest_s,
-        min_poses=min_poses,
-        match_tolerance_s=None if match_tolerance_ms is None else match_tolerance_ms * 1e-3,
-        gyro_mode=_gyro_mode(gyro_mode, rate, angle),  # type: ignore[arg-type]
-        turntable_rate_rad_s=None if rate is None else math.radians(rate),
-        turntable_angle_rad=None if angle is None else math.radians(angle),
-        min_axis_rotation_deg=min_axis_rotation_deg,
-        alignment_rates=alignment_rates,
-        check_gyro_unit=not assume_units,
-    )
 
 
 def _write_outputs(
