@@ -283,10 +283,9 @@ def _write_outputs(
             check_writable(plot_dir / file_name, force=force)
     for warning in [*result.warnings, *file_warnings]:
         click.echo(f"Warning: {warning}", err=True)
-    calibration = result.to_calibration_file()
-    calibration.extra.update(result.provenance(dict(zip(names, logs, strict=True)), settings))
-    if file_warnings:
-        calibration.extra["warnings"] = file_warnings
+    calibration = result.written_file(
+        dict(zip(names, logs, strict=True)), settings, warnings=file_warnings
+    )
     write_calibration(output, calibration, force=force)
     progress(f"wrote {output}")
     if plot_dir is not None:

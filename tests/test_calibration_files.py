@@ -128,3 +128,32 @@ def test_bad_files_name_the_key(tmp_path: Path, edit, key: str) -> None:  # type
         read_calibration(path)
     assert key in str(info.value)
     assert str(path) in str(info.value)
+
+
+def test_written_file_holds_calibration_provenance_and_warnings(tmp_path: Path) -> None:
+    """The file imucal align and the pipeline write: provenance of every log and body, the
+    poses found, and the warnings only when there are any; it reads back as written."""
+    from imucal.calibration.procedure import AlignSettings, calibrate
+    from imucal.simulate.multipos import MultiposConfig, simulate_multipos
+
+    run = simulate_multipos(MultiposConfig(poses=14, seed=1))
+    result = calibrate(run.logs, {"body": list(run.logs)}, AlignSettings())
+    assert any("poses" in w for w in result.warnings)  # 14 < 18 recommended
+    logs = {unit: tmp_path / f"{unit}.csv" for unit in run.logs}
+    written = result.written_file(
+        logs, AlignSettings(), bodies={"body": list(run.logs)}, warnings=result.warnings
+    )
+    assert written.extra["warnings"] == list(result.warnings)
+    source = written.extra["source"]
+    assert source["logs"] == {u: str(p) for u, p in logs.items()}  # type: ignore[index]
+    assert source["bodies"] == {"body": list(run.logs)}  # type: ignore[index]
+    assert written.extra["static_poses"]["body"]["count"] == 14  # type: ignore[index]
+    quiet = result.written_file(logs, AlignSettings())
+    assert "warnings" not in quiet.extra and "bodies" not in quiet.extra["source"]  # type: ignore[operator]
+    path = tmp_path / "calibration.yaml"
+    write_calibration(path, written)
+    back = read_calibration(path)
+    assert back.extra["warnings"] == list(result.warnings)
+    np.testing.assert_array_equal(
+        back.units["imu1"].accelerometer.matrix, written.units["imu1"].accelerometer.matrix
+    )

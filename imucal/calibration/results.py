@@ -173,6 +173,23 @@ class AlignResult:
         }
         return {"source": source, "static_poses": static_poses}
 
+    def written_file(
+        self,
+        logs: Mapping[str, Path],
+        settings: AlignSettings,
+        *,
+        bodies: Mapping[str, Sequence[str]] | None = None,
+        warnings: Sequence[str] = (),
+    ) -> CalibrationFile:
+        """The file ``imucal align`` and ``imucal pipeline`` write: the calibration
+        (:meth:`to_calibration_file`), its :meth:`provenance` and, when there are any,
+        the ``warnings`` (texts) under ``warnings``."""
+        calibration = self.to_calibration_file()
+        calibration.extra.update(self.provenance(logs, settings, bodies))
+        if warnings:
+            calibration.extra["warnings"] = list(warnings)
+        return calibration
+
 
 def _euler(matrix: FloatArray) -> FloatArray:
     from scipy.spatial.transform import Rotation

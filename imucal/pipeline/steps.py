@@ -95,10 +95,9 @@ def _align_step(
         poor = poor_fits(result)
         if poor:
             raise CalibrationError("the calibration does not describe the data: " + "; ".join(poor))
-        calibration = result.to_calibration_file()
-        calibration.extra.update(result.provenance(paths, settings.align, bodies))
-        if result.warnings:
-            calibration.extra["warnings"] = list(result.warnings)
+        calibration = result.written_file(
+            paths, settings.align, bodies=bodies, warnings=result.warnings
+        )
         yaml_path = out_dir / "calibration.yaml"
         figures = {}
         if settings.figures:
