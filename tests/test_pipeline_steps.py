@@ -311,3 +311,67 @@ def test_tenths_progress_says_each_tenth_once() -> None:
     for fraction in (0.0, 0.05, 0.1, 0.12, 0.35, 0.39, 0.4, 1.0, 1.0):
         report(fraction)
     assert lines == ["estimate: 10 %", "estimate: 35 %", "estimate: 40 %", "estimate: 100 %"]
+
+
+def test_names_of_the_split_modules_import_from_where_they_did() -> None:
+    """imucal/pipeline.py and calibration/procedure.py were split into modules; every
+    public name they defined is still importable from the old path (and is the object of
+    its new module)."""
+    import importlib
+
+    from imucal.calibration import checks, matching, quality, results, settings
+
+    old = {
+        "imucal.pipeline": [
+            "LOG_SUFFIXES",
+            "MANIFEST_NAME",
+            "PipelineError",
+            "PipelineLayout",
+            "PipelineResult",
+            "PipelineSettings",
+            "Progress",
+            "REPORT_NAME",
+            "SCHEMA",
+            "StepOutcome",
+            "StepStatus",
+            "default_sample_dir",
+            "file_digest",
+            "find_layout",
+            "plan_steps",
+            "read_manifest",
+            "run_pipeline",
+            "validate_manifest",
+        ],
+        "imucal.calibration.procedure": [
+            "AlignResult",
+            "AlignSettings",
+            "BodyResult",
+            "GYRO_GAIN_RANGE",
+            "GyroMode",
+            "MatchedBody",
+            "POOR_ACCEL_FLOOR_MG",
+            "POOR_FIT_FACTOR",
+            "POOR_GYRO_FLOOR_DEG",
+            "RATE_FLOOR_FACTOR",
+            "SWEEP_TOLERANCE",
+            "UnitResult",
+            "calibrate",
+            "calibrate_body",
+            "gyro_gain_from_poses",
+            "match_units",
+            "poor_fits",
+        ],
+    }
+    for module_name, names in old.items():
+        module = importlib.import_module(module_name)
+        missing = [n for n in names if not hasattr(module, n)]
+        assert not missing, f"{module_name} lost {missing}"
+        assert set(names) <= set(module.__all__)
+    procedure = importlib.import_module("imucal.calibration.procedure")
+    assert procedure.AlignResult is results.AlignResult
+    assert procedure.AlignSettings is settings.AlignSettings
+    assert procedure.match_units is matching.match_units
+    assert procedure.poor_fits is quality.poor_fits
+    assert procedure.gyro_gain_from_poses is checks.gyro_gain_from_poses
+    # the bundled folder is still found from the package's new depth
+    assert (importlib.import_module("imucal.pipeline").default_sample_dir() / "static").is_dir()
