@@ -19,6 +19,7 @@ from __future__ import annotations
 import itertools
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -395,6 +396,45 @@ class TurntableSegment:
     stop: int
 
 
+def _segment_values(
+    t_ns: IntArray,
+    gyro_raw: FloatArray,
+    bias: FloatArray,
+    segments: list[TurntableSegment],
+    *,
+    mean: bool,
+) -> FloatArray:
+    """Per segment, ``raw − b`` averaged (``mean``: a known rate) or integrated by the
+    trapezoid rule over its samples (a known angle), shape (S, 3), raw units (·s)."""
+    measured = []
+    for seg in segments:
+        values = gyro_raw[seg.start : seg.stop] - bias
+        if mean:
+            measured.append(values.mean(axis=0))
+        else:
+            # Trapezoid integral over the segment's samples.
+            dt = np.diff(t_ns[seg.start : seg.stop]) * 1e-9
+            measured.append(np.sum(0.5 * (values[1:] + values[:-1]) * dt[:, None], axis=0))
+    out: FloatArray = np.array(measured).reshape(-1, 3)
+    return out
+
+
+def _turntable_sigma(
+    w: FloatArray, resid: FloatArray, s: npt.NDArray[np.floating[Any]], matrix: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    """1σ of ``matrix = inv(S)``'s entries, shape (3, 3), and the relative 1σ of the axis
+    scales, shape (3,), from the linear fit ``r = w Sᵀ`` (known ``w``, residuals ``resid``,
+    both shape (S, 3))."""
+    dof = max(resid.size - 9, 1)
+    s2 = float(np.sum(resid**2)) / dof
+    cov_row = s2 * np.linalg.pinv(w.T @ w)  # covariance of each row of S (same for all)
+    s_sigma = np.repeat(np.sqrt(np.maximum(np.diag(cov_row), 0.0))[None, :], 3, axis=0)
+    # dM = -M dS M, entries of S independent: first-order 1σ of M's entries.
+    matrix_sigma: FloatArray = np.sqrt((matrix**2) @ (s_sigma**2) @ (matrix**2))
+    scale_sigma: FloatArray = np.diag(s_sigma) / np.abs(np.diag(s))
+    return matrix_sigma, scale_sigma
+
+
 def fit_gyro_turntable(
     t_ns: IntArray,
     gyro_raw: FloatArray,
@@ -425,18 +465,9 @@ def fit_gyro_turntable(
         raise CalibrationError("turntable mode needs exactly one of a known rate or angle")
     gyro_raw = np.asarray(gyro_raw, dtype=np.float64)
     bias, bias_sigma = _rest_bias(gyro_raw, rest)
-    measured = []
-    for seg in segments:
-        values = gyro_raw[seg.start : seg.stop] - bias
-        if rate_rad_s is not None:
-            measured.append(values.mean(axis=0))
-        else:
-            # Trapezoid integral over the segment's samples.
-            dt = np.diff(t_ns[seg.start : seg.stop]) * 1e-9
-            measured.append(np.sum(0.5 * (values[1:] + values[:-1]) * dt[:, None], axis=0))
     known = rate_rad_s if rate_rad_s is not None else angle_rad
     assert known is not None
-    r = np.array(measured).reshape(-1, 3)
+    r = _segment_values(t_ns, gyro_raw, bias, segments, mean=rate_rad_s is not None)
     axes = np.argmax(np.abs(r), axis=1)
     w = np.zeros_like(r)
     w[np.arange(r.shape[0]), axes] = np.sign(r[np.arange(r.shape[0]), axes]) * known
@@ -453,13 +484,7 @@ def fit_gyro_turntable(
     resid = r - pred
     # Residual per segment in calibrated units: deg/s (rate mode) or deg (angle mode).
     res_angle = np.degrees(np.linalg.norm(resid @ matrix.T, axis=1))
-    dof = max(r.size - 9, 1)
-    s2 = float(np.sum(resid**2)) / dof
-    cov_row = s2 * np.linalg.pinv(w.T @ w)  # covariance of each row of S (same for all)
-    s_sigma = np.repeat(np.sqrt(np.maximum(np.diag(cov_row), 0.0))[None, :], 3, axis=0)
-    # dM = -M dS M, entries of S independent: first-order 1σ of M's entries.
-    matrix_sigma = np.sqrt((matrix**2) @ (s_sigma**2) @ (matrix**2))
-    scale_sigma = np.diag(s_sigma) / np.abs(np.diag(s))
+    matrix_sigma, scale_sigma = _turntable_sigma(w, resid, s, matrix)
     mode = "turntable-rate" if rate_rad_s is not None else "turntable-angle"
     correction = SensorCorrection(
         bias=bias,
