@@ -1,0 +1,534 @@
+"""The filter's model: state layout, process and observation models and the initial state.
+
+:func:`build_model` precomputes everything the loop needs (:class:`FilterModel`) from the
+mechanism, the unit inputs and the settings.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from imucal.errors import EstimationError
+from imucal.estimation.observations import (
+    GROUND,
+    JointDescription,
+    ObservationModel,
+    build_observations,
+)
+from imucal.estimation.process import (
+    NoiseIndex,
+    ProcessModel,
+    build_process,
+    noise_index,
+)
+from imucal.estimation.settings import FilterSettings, SensorNoiseParams, UnitInput
+from imucal.estimation.start import (
+    MAX_REST_ACCEL_STD_M_S2,
+    MAX_REST_GYRO_STD_RAD_S,
+    _initial_velocities,
+    _place,
+    _rest_attitude,
+    _start_section,
+    detect_initial_window,
+)
+from imucal.estimation.state import (
+    NominalState,
+    StateLayout,
+    build_layout,
+    perpendicular_basis,
+)
+from imucal.kinematics.mechanism import Mechanism
+from imucal.kinematics.rotations import (
+    quat_to_matrix,
+    rotvec_to_matrix,
+)
+
+FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.int64]
+
+
+#: Half-width (samples) of the centred window, without its centre sample, whose mean rate
+#: enters the velocity rows' u-Jacobian (see :func:`jacobian_rates`).
+JACOBIAN_RATE_HALF_WINDOW = 5
+
+
+def jacobian_rates(gyro: FloatArray, half_window: int = JACOBIAN_RATE_HALF_WINDOW) -> FloatArray:
+    """Rates for the velocity rows' u-Jacobian: centred mean without the centre sample.
+
+    The residual of a velocity row uses the measured rate at its own sample; a Jacobian
+    built from the same sample correlates with the residual's noise and biases u, and
+    any noisy rate there invents information about u at rest (where the true Jacobian
+    is zero). The mean of the 2·w neighbours (w = ``half_window``, fewer at the ends)
+    has independent noise, √(2w) times smaller, and no lag.
+
+    Parameters
+    ----------
+    gyro
+        Shape (K, nb, 3), rad/s.
+    half_window
+        w, samples.
+
+    Returns
+    -------
+    Shape (K, nb, 3).
+    """
+    k = gyro.shape[0]
+    csum = np.concatenate((np.zeros((1, *gyro.shape[1:])), np.cumsum(gyro, axis=0)))
+    idx = np.arange(k)
+    lo = np.clip(idx - half_window, 0, k)
+    hi = np.clip(idx + half_window + 1, 0, k)
+    count = (hi - lo - 1).astype(np.float64)
+    total = csum[hi] - csum[lo] - gyro
+    safe = np.maximum(count, 1.0)[:, None, None]
+    out: FloatArray = np.where(count[:, None, None] > 0, total / safe, gyro)
+    return out
+
+
+@dataclass(frozen=True)
+class FilterModel:
+    """Everything :func:`run_filter` precomputes before the loop.
+
+    Attributes
+    ----------
+    layout, process, noise, observations
+        State layout, process model, process-noise indices, observation structure.
+    initial_state
+        Nominal state at the first sample.
+    initial_covariance
+        Shape (n, n).
+    accel_body
+        Shape (K, nu, 3): A_1n ã_n per step.
+    gyro
+        Shape (K, nb, 3): each body's rate-gyro samples, own frame.
+    dt_s
+        Shape (K−1,), steps, s.
+    joints
+        Joint descriptions.
+    initial_rel
+        Joint name -> initial A_pᵀ A_c (zero of the joint angle).
+    notes
+        Notes gathered while building (held components, initialisation).
+    """
+
+    layout: StateLayout
+    process: ProcessModel
+    noise: NoiseIndex
+    observations: ObservationModel
+    initial_state: NominalState
+    initial_covariance: FloatArray
+    accel_body: FloatArray
+    gyro: FloatArray
+    dt_s: FloatArray
+    joints: tuple[JointDescription, ...]
+    joint_names: tuple[str, ...]
+    initial_rel: dict[str, FloatArray]
+    vector_prior_sigma_m: float
+    notes: tuple[str, ...]
+    start: dict[str, Any] = field(default_factory=dict)
+    vector_range_m: float = 0.0
+
+
+def _noise_arrays(params: list[SensorNoiseParams]) -> dict[str, FloatArray]:
+    def stack(name: str) -> FloatArray:
+        return np.asarray([np.asarray(getattr(p, name), dtype=np.float64) for p in params])
+
+    return {
+        "white_var": stack("white_noise_density") ** 2,
+        "beta": stack("gm_beta"),
+        "gm_var": stack("gm_sigma") ** 2,
+        "rw_var": stack("random_walk") ** 2,
+    }
+
+
+def _check_inputs(
+    mechanism: Mechanism, inputs: dict[str, UnitInput], t_ns: IntArray, settings: FilterSettings
+) -> FloatArray:
+    t = np.asarray(t_ns)
+    if t.ndim != 1 or t.size < 2:
+        raise EstimationError("the time base needs at least two samples")
+    dt = np.diff(t).astype(np.float64) * 1e-9
+    if np.any(dt <= 0):
+        k = int(np.nonzero(dt <= 0)[0][0])
+        raise EstimationError(f"timestamps do not increase at sample {k + 1} (t = {t[k + 1]} ns)")
+    for unit in mechanism.units():
+        if unit not in inputs:
+            raise EstimationError(f"no input data for unit {unit}")
+        data = inputs[unit]
+        if np.shape(data.accel_m_s2) != (t.size, 3):
+            raise EstimationError(
+                f"unit {unit}: accelerometer data has shape {np.shape(data.accel_m_s2)}, "
+                f"expected ({t.size}, 3)"
+            )
+        if data.gyro_rad_s is not None and np.shape(data.gyro_rad_s) != (t.size, 3):
+            raise EstimationError(
+                f"unit {unit}: gyroscope data has shape {np.shape(data.gyro_rad_s)}, "
+                f"expected ({t.size}, 3)"
+            )
+        if not np.all(np.isfinite(data.accel_m_s2)) or (
+            data.gyro_rad_s is not None and not np.all(np.isfinite(data.gyro_rad_s))
+        ):
+            raise EstimationError(f"unit {unit}: non-finite samples in the input")
+        for sensor, noise in (("accelerometer", data.accel_noise), ("gyroscope", data.gyro_noise)):
+            if noise is None:
+                continue
+            density = np.asarray(noise.white_noise_density, dtype=np.float64)
+            if not np.all(np.isfinite(density) & (density > 0)):
+                # zero process noise: the filter would take this channel as exact and
+                # its covariance would be singular from the first step
+                raise EstimationError(
+                    f"unit {unit}: {sensor} white_noise_density must be positive on every "
+                    f"axis (got {density.tolist()}); check the unit's noise file"
+                )
+    rest = settings.initial_rest_s
+    if not math.isfinite(rest) or rest < 0:
+        raise EstimationError(
+            f"initial_rest_s (--initial-rest) must be a finite number of seconds ≥ 0 "
+            f"(0: detect the window), got {rest!r}"
+        )
+    duration = float(t[-1] - t[0]) * 1e-9
+    if rest > duration:
+        raise EstimationError(
+            f"initial_rest_s (--initial-rest) = {rest:g} s is longer than the log "
+            f"({duration:.3f} s)"
+        )
+    return dt
+
+
+def build_model(
+    mechanism: Mechanism,
+    inputs: dict[str, UnitInput],
+    t_ns: IntArray,
+    settings: FilterSettings,
+) -> FilterModel:
+    """Lay out the state, precompute the models and initialise from the initial rest.
+
+    Parameters
+    ----------
+    mechanism
+        The mechanism (bodies, units, joints, gravity).
+    inputs
+        Unit -> calibrated data on the common time base ``t_ns``.
+    t_ns
+        Shape (K,), int64 ns.
+    settings
+        Filter options.
+    """
+    dt = _check_inputs(mechanism, inputs, t_ns, settings)
+    t = np.asarray(t_ns, dtype=np.int64)
+    rate_hz = 1.0 / float(np.median(dt))
+    gravity = np.asarray(mechanism.gravity_m_s2, dtype=np.float64)
+    units_in_order = [inputs[u] for u in mechanism.units()]
+    window = detect_initial_window(units_in_order, float(np.linalg.norm(gravity)), rate_hz)
+    notes: list[str] = []
+    if settings.initial_rest_s > 0:
+        n_given = int(np.count_nonzero(t - t[0] < settings.initial_rest_s * 1e9))
+        window = replace(window, samples=n_given, duration_s=n_given / rate_hz, how="given")
+        for unit in mechanism.units():
+            data = inputs[unit]
+            a_std = np.std(data.accel_m_s2[:n_given], axis=0)
+            if np.any(a_std > MAX_REST_ACCEL_STD_M_S2) or (
+                data.gyro_rad_s is not None
+                and np.any(np.std(data.gyro_rad_s[:n_given], axis=0) > MAX_REST_GYRO_STD_RAD_S)
+            ):
+                raise EstimationError(
+                    f"unit {unit} moves during the initial rest (the first "
+                    f"{settings.initial_rest_s} s, --initial-rest): the filter would take "
+                    "its attitude and biases from a moving window; leave initial_rest_s "
+                    "at 0 to detect the quasi-static window from the data"
+                )
+    n_rest = window.samples
+    bodies = list(mechanism.bodies.values())
+    gyro_units: list[str] = []
+    for body in bodies:
+        with_gyro = [u for u in body.units if inputs[u].gyro_rad_s is not None]
+        if not with_gyro:
+            raise EstimationError(f"body {body.name} has no unit with a gyroscope")
+        gyro_units.append(with_gyro[0])
+        if len(with_gyro) > 1:
+            notes.append(
+                f"body {body.name}: the rate comes from {with_gyro[0]}; the gyroscopes of "
+                f"{', '.join(with_gyro[1:])} are not used"
+            )
+    # ---- attitude and biases from the rest
+    atts: list[FloatArray] = []
+    rest_cov: list[FloatArray] = []
+    bias0: dict[str, FloatArray] = {}
+    for body in bodies:
+        nominal = (
+            np.eye(3)
+            if body.initial_orientation is None
+            else quat_to_matrix(np.asarray(body.initial_orientation))
+        )
+        att, biases, cov = _rest_attitude(
+            list(body.units),
+            inputs,
+            nominal,
+            gravity,
+            window,
+            rate_hz,
+            settings,
+            body.name,
+            notes,
+        )
+        atts.append(att)
+        rest_cov.append(cov)
+        for i, u in enumerate(body.units):
+            bias0[u] = biases[i]
+    att0 = np.asarray(atts)
+    # ---- joint vectors
+    vec_list: list[tuple[str, str, FloatArray | None, str]] = []
+    u0: list[FloatArray] = []
+    for joint in mechanism.joints.values():
+        for side in (joint.parent, joint.child):
+            if side == "ground":
+                continue
+            b = list(mechanism.bodies).index(side)
+            for unit in mechanism.bodies[side].units:
+                axis_unit = None
+                if joint.type == "revolute":
+                    assert joint.axis is not None
+                    axis_body = att0[b].T @ np.asarray(joint.axis, dtype=np.float64)
+                    axis_unit = inputs[unit].alignment.T @ axis_body
+                    axis_unit /= np.linalg.norm(axis_unit)
+                if unit not in joint.vectors_m:
+                    raise EstimationError(f"joint {joint.name} has no vector for unit {unit}")
+                vec_list.append((joint.name, unit, axis_unit, joint.type))
+                u0.append(np.asarray(joint.vectors_m[unit], dtype=np.float64))
+    layout = build_layout(
+        [(body.name, list(body.units)) for body in bodies],
+        gyro_units,
+        vec_list,
+        estimate_vectors=settings.estimate_vectors,
+    )
+    vec_of = {(spec.joint, spec.unit): i for i, spec in enumerate(layout.vectors)}
+    alignment = np.asarray([inputs[u].alignment for u in layout.units], dtype=np.float64)
+    gyro_align = np.asarray([inputs[g].alignment for g in gyro_units], dtype=np.float64)
+    accel_params = [inputs[u].accel_noise for u in layout.units]
+    gyro_params: list[SensorNoiseParams] = []
+    for g in gyro_units:
+        params = inputs[g].gyro_noise
+        if params is None:
+            raise EstimationError(f"unit {g} has gyroscope data but no gyroscope noise")
+        gyro_params.append(params)
+    process = build_process(
+        layout,
+        gravity,
+        alignment,
+        gyro_align,
+        _noise_arrays(accel_params),
+        _noise_arrays(gyro_params),
+    )
+    offsets = np.zeros((len(layout.units), 3))
+    for body in bodies:
+        for u in body.units:
+            offsets[layout.units.index(u)] = np.asarray(body.offsets_m.get(u, np.zeros(3)))
+    vec_alignment = np.asarray([alignment[spec.unit_index] for spec in layout.vectors])
+    # ---- joints
+    body_idx = {name: i for i, name in enumerate(layout.bodies)}
+    joints: list[JointDescription] = []
+    initial_rel: dict[str, FloatArray] = {}
+    ground_joints = 0
+    for joint in mechanism.joints.values():
+        parent = GROUND if joint.parent == "ground" else body_idx[joint.parent]
+        child = body_idx[joint.child]
+        a_p = np.eye(3) if parent == GROUND else att0[parent]
+        a_c = att0[child]
+        axis_ref = (
+            np.asarray(joint.axis, dtype=np.float64) if joint.axis is not None else np.zeros(3)
+        )
+        axis_parent = a_p.T @ axis_ref
+        perp = (
+            perpendicular_basis(a_c.T @ axis_ref) if joint.type == "revolute" else np.zeros((3, 2))
+        )
+        parent_vecs = (
+            ()
+            if parent == GROUND
+            else tuple(vec_of[(joint.name, u)] for u in mechanism.bodies[joint.parent].units)
+        )
+        child_vecs = tuple(vec_of[(joint.name, u)] for u in mechanism.bodies[joint.child].units)
+        ground_joints += parent == GROUND
+        joints.append(
+            JointDescription(
+                name=joint.name,
+                type=joint.type,
+                parent=parent,
+                child=child,
+                parent_vectors=parent_vecs,
+                child_vectors=child_vecs,
+                anchor_m=np.zeros(3),
+                axis_parent=axis_parent,
+                child_perp=perp,
+                relative_rotation=a_p.T @ a_c,
+            )
+        )
+        initial_rel[joint.name] = a_p.T @ a_c
+    if ground_joints > 1:
+        notes.append(
+            "several joints attach to the ground: each one's anchor is the origin of the "
+            "reference frame, so positions are relative to each subtree's own anchor"
+        )
+    observations = build_observations(
+        layout,
+        joints,
+        offsets,
+        vec_alignment,
+        gyro_align,
+        _noise_arrays(gyro_params)["white_var"],
+        rate_hz,
+        sigma_joint_m=settings.sigma_joint_position_m,
+        sigma_placement_m=settings.sigma_placement_m,
+        sigma_orientation_rad=settings.sigma_orientation_rad,
+        sigma_velocity_floor_m_s=settings.sigma_velocity_floor_m_s,
+    )
+    # ---- initial nominal state
+    u_arr = np.asarray(u0).reshape(-1, 3)
+    r0 = _place(mechanism, layout, att0, u_arr, alignment, offsets, vec_of)
+    gyro = np.stack(
+        [np.asarray(inputs[g].gyro_rad_s, dtype=np.float64) for g in gyro_units], axis=1
+    )
+    gyro_white = _noise_arrays(gyro_params)["white_var"]
+    # gyro biases: the prior (turn-on bias) fused with the window's mean rate, whose
+    # variance is white noise plus any rate within the window's bound (uniform)
+    prior_bg = settings.sigma_gyro_bias_initial_rad_s**2
+    if n_rest > 0 and prior_bg > 0:
+        w_var = (gyro_white * rate_hz + window.gyro_bound_rad_s**2 / 3.0) / n_rest
+        bg_var = 1.0 / (1.0 / prior_bg + 1.0 / w_var)
+        bg0 = bg_var * (gyro[:n_rest].mean(axis=0) / w_var)
+    else:
+        # no window, or a bias declared known (prior σ 0): the prior
+        bg_var = np.full((len(bodies), 3), prior_bg)
+        bg0 = np.zeros((len(bodies), 3))
+    # velocities from the joint constraints at the first sample: each body turns at its
+    # measured rate (bias removed) about its parent joint point
+    omega_b = np.einsum("bjk,bk->bj", gyro_align, gyro[0] - bg0)
+
+    def velocities(att: FloatArray, u: FloatArray) -> tuple[FloatArray, FloatArray]:
+        omega_n = np.einsum("bij,bj->bi", att, omega_b)
+        return _initial_velocities(mechanism, layout, att, u, alignment, offsets, vec_of, omega_n)
+
+    v0, lever = velocities(att0, u_arr)
+    rate_sigma = np.sqrt(np.max(bg_var, axis=1) + np.max(gyro_white, axis=1) * rate_hz)
+    state = NominalState(
+        r=r0,
+        v=v0,
+        ba=np.asarray([bias0[u] for u in layout.units]),
+        att=att0.copy(),
+        bg=bg0,
+        u=u_arr,
+    )
+    # ---- initial covariance: z = [δθ (3nb), δb_a (3nu), δξ] mapped through the placement
+    n = layout.size
+    nb, nu = len(layout.bodies), len(layout.units)
+    xi_cols = np.unique(layout.u_index[layout.u_index < n])
+    nz = 3 * nb + 3 * nu + xi_cols.size
+    pz = np.zeros((nz, nz))
+    unit_pos = {u: i for i, u in enumerate(layout.units)}
+    for b, body in enumerate(bodies):
+        cov = rest_cov[b]
+        idx = np.concatenate(
+            [3 * b + np.arange(3)] + [3 * nb + 3 * unit_pos[u] + np.arange(3) for u in body.units]
+        )
+        pz[np.ix_(idx, idx)] = cov
+    pz[3 * nb + 3 * nu :, 3 * nb + 3 * nu :] = (
+        np.eye(xi_cols.size) * settings.sigma_vector_initial_m**2
+    )
+    tmap = np.zeros((n, nz))
+    eps = 1e-6
+    for b in range(nb):
+        for i in range(3):
+            d = np.zeros(3)
+            d[i] = eps
+            plus, minus = att0.copy(), att0.copy()
+            plus[b] = att0[b] @ rotvec_to_matrix(d)
+            minus[b] = att0[b] @ rotvec_to_matrix(-d)
+            col = (
+                _place(mechanism, layout, plus, u_arr, alignment, offsets, vec_of)
+                - _place(mechanism, layout, minus, u_arr, alignment, offsets, vec_of)
+            ) / (2 * eps)
+            tmap[layout.r.ravel(), 3 * b + i] = col.ravel()
+            # the initial velocities turn with the attitudes (rates and arms)
+            col = (velocities(plus, u_arr)[0] - velocities(minus, u_arr)[0]) / (2 * eps)
+            tmap[layout.v.ravel(), 3 * b + i] = col.ravel()
+            tmap[layout.theta[b, i], 3 * b + i] = 1.0
+    tmap[layout.ba.ravel(), 3 * nb + np.arange(3 * nu)] = 1.0
+    for j, col_index in enumerate(xi_cols):
+        vec, slot = np.argwhere(layout.u_index == col_index)[0]
+        du = np.zeros_like(u_arr)
+        du[vec] = layout.u_basis[vec][:, slot] * 1e-3
+        col = (_place(mechanism, layout, att0, u_arr + du, alignment, offsets, vec_of) - r0) / 1e-3
+        tmap[layout.r.ravel(), 3 * nb + 3 * nu + j] = col.ravel()
+        # ... and with u, the lever arms of the joint constraints
+        col = (velocities(att0, u_arr + du)[0] - v0) / 1e-3
+        tmap[layout.v.ravel(), 3 * nb + 3 * nu + j] = col.ravel()
+        tmap[col_index, 3 * nb + 3 * nu + j] = 1.0
+    p0 = tmap @ pz @ tmap.T
+    p0[layout.r.ravel(), layout.r.ravel()] += settings.sigma_position_initial_m**2
+    # velocity σ besides the part from attitude and u (mapped above, so velocities start
+    # correlated with them): the rest value plus the rate uncertainty (bias and noise)
+    # over the lever arms up the chain, bounded by the largest rate σ
+    v_sigma = np.hypot(settings.sigma_velocity_initial_m_s, float(np.max(rate_sigma)) * lever)
+    p0[layout.v.ravel(), layout.v.ravel()] += np.repeat(v_sigma**2, 3)
+    p0[layout.bg.ravel(), layout.bg.ravel()] += np.asarray(bg_var).ravel()
+    p0 = 0.5 * (p0 + p0.T)
+    start = _start_section(window, bodies, layout, p0, v0, settings)
+    # ---- notes on held components
+    for joint in mechanism.joints.values():
+        if not settings.estimate_vectors:
+            continue
+        if joint.type == "revolute":
+            notes.append(
+                f"joint {joint.name}: the component of u along the axis is not observable "
+                "from the joint's constraints; held at the mechanism's values "
+                f"(±{settings.sigma_vector_initial_m:g} m) for "
+                + ", ".join(
+                    u
+                    for u in (
+                        list(mechanism.bodies.get(joint.parent, _NO_BODY).units)
+                        + list(mechanism.bodies[joint.child].units)
+                    )
+                )
+                + "; positions along the axis are relative to these values"
+            )
+        elif joint.type == "fixed":
+            notes.append(
+                f"joint {joint.name} (fixed): any point of a rigid connection is a valid joint "
+                "point, so its vectors are held at the mechanism's values"
+            )
+    if not settings.estimate_vectors:
+        notes.append("the joint vectors u are held at the mechanism's values (KF2)")
+    accel_body = np.stack(
+        [inputs[u].accel_m_s2 @ inputs[u].alignment.T for u in layout.units], axis=1
+    ).astype(np.float64)
+    return FilterModel(
+        layout=layout,
+        process=process,
+        noise=noise_index(layout),
+        observations=observations,
+        initial_state=state,
+        initial_covariance=p0,
+        accel_body=accel_body,
+        gyro=gyro,
+        dt_s=dt,
+        joints=tuple(joints),
+        joint_names=tuple(mechanism.joints),
+        initial_rel=initial_rel,
+        vector_prior_sigma_m=settings.sigma_vector_initial_m,
+        notes=tuple(notes),
+        start=start,
+        vector_range_m=settings.vector_range_sigmas * settings.sigma_vector_initial_m
+        if settings.estimate_vectors
+        else 0.0,
+    )
+
+
+@dataclass(frozen=True)
+class _NoBody:
+    units: tuple[str, ...] = ()
+
+
+_NO_BODY = _NoBody()
