@@ -7,6 +7,7 @@ mechanism, the unit inputs and the settings.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -30,6 +31,7 @@ from imucal.estimation.settings import FilterSettings, SensorNoiseParams, UnitIn
 from imucal.estimation.start import (
     MAX_REST_ACCEL_STD_M_S2,
     MAX_REST_GYRO_STD_RAD_S,
+    InitialWindow,
     _initial_velocities,
     _place,
     _rest_attitude,
@@ -42,7 +44,7 @@ from imucal.estimation.state import (
     build_layout,
     perpendicular_basis,
 )
-from imucal.kinematics.mechanism import Mechanism
+from imucal.kinematics.mechanism import Body, Mechanism
 from imucal.kinematics.rotations import (
     quat_to_matrix,
     rotvec_to_matrix,
@@ -199,13 +201,30 @@ def _check_inputs(
     return dt
 
 
+@dataclass(frozen=True)
+class _Geometry:
+    """What places units from attitudes and u (:func:`start._place`), shared by the steps."""
+
+    mechanism: Mechanism
+    layout: StateLayout
+    alignment: FloatArray
+    offsets: FloatArray
+    vec_of: dict[tuple[str, str], int]
+
+    def place(self, att: FloatArray, u: FloatArray) -> FloatArray:
+        """Unit positions (nu, 3), m, for attitudes (nb, 3, 3) and vectors (nv, 3)."""
+        return _place(
+            self.mechanism, self.layout, att, u, self.alignment, self.offsets, self.vec_of
+        )
+
+
 def build_model(
     mechanism: Mechanism,
     inputs: dict[str, UnitInput],
     t_ns: IntArray,
     settings: FilterSettings,
 ) -> FilterModel:
-    """Lay out the state, precompute the models and initialise from the initial rest.
+    """Lay out the state, precompute the models and initialise from the initial window.
 
     Parameters
     ----------
@@ -219,30 +238,184 @@ def build_model(
         Filter options.
     """
     dt = _check_inputs(mechanism, inputs, t_ns, settings)
-    t = np.asarray(t_ns, dtype=np.int64)
     rate_hz = 1.0 / float(np.median(dt))
     gravity = np.asarray(mechanism.gravity_m_s2, dtype=np.float64)
+    window = _initial_window(mechanism, inputs, t_ns, settings, gravity, rate_hz)
+    notes: list[str] = []
+    bodies = list(mechanism.bodies.values())
+    gyro_units = _rate_gyros(bodies, inputs, notes)
+    att0, rest_cov, bias0 = _initial_attitudes(
+        bodies, inputs, gravity, window, rate_hz, settings, notes
+    )
+    layout = build_layout(
+        [(body.name, list(body.units)) for body in bodies],
+        gyro_units,
+        _vector_specs(mechanism, inputs, att0),
+        estimate_vectors=settings.estimate_vectors,
+    )
+    vec_of = {(spec.joint, spec.unit): i for i, spec in enumerate(layout.vectors)}
+    alignment = np.asarray([inputs[u].alignment for u in layout.units], dtype=np.float64)
+    gyro_align = np.asarray([inputs[g].alignment for g in gyro_units], dtype=np.float64)
+    gyro_params = _gyro_noise(inputs, gyro_units)
+    process = build_process(
+        layout,
+        gravity,
+        alignment,
+        gyro_align,
+        _noise_arrays([inputs[u].accel_noise for u in layout.units]),
+        _noise_arrays(gyro_params),
+    )
+    offsets = np.zeros((len(layout.units), 3))
+    for body in bodies:
+        for u in body.units:
+            offsets[layout.units.index(u)] = np.asarray(body.offsets_m.get(u, np.zeros(3)))
+    geometry = _Geometry(mechanism, layout, alignment, offsets, vec_of)
+    joints, initial_rel = _joint_descriptions(mechanism, layout, att0, vec_of, notes)
+    gyro_white = _noise_arrays(gyro_params)["white_var"]
+    observations = build_observations(
+        layout,
+        joints,
+        offsets,
+        np.asarray([alignment[spec.unit_index] for spec in layout.vectors]),
+        gyro_align,
+        gyro_white,
+        rate_hz,
+        sigma_joint_m=settings.sigma_joint_position_m,
+        sigma_placement_m=settings.sigma_placement_m,
+        sigma_orientation_rad=settings.sigma_orientation_rad,
+        sigma_velocity_floor_m_s=settings.sigma_velocity_floor_m_s,
+    )
+    gyro = np.stack(
+        [np.asarray(inputs[g].gyro_rad_s, dtype=np.float64) for g in gyro_units], axis=1
+    )
+    state, p0 = _initial_state(
+        geometry,
+        gyro,
+        gyro_align,
+        gyro_white,
+        window,
+        rate_hz,
+        settings,
+        att0,
+        bias0,
+        rest_cov,
+    )
+    v0 = state.v
+    start = _start_section(window, bodies, layout, p0, v0, settings)
+    notes += _held_vector_notes(mechanism, settings)
+    accel_body = np.stack(
+        [inputs[u].accel_m_s2 @ inputs[u].alignment.T for u in layout.units], axis=1
+    ).astype(np.float64)
+    return FilterModel(
+        layout=layout,
+        process=process,
+        noise=noise_index(layout),
+        observations=observations,
+        initial_state=state,
+        initial_covariance=p0,
+        accel_body=accel_body,
+        gyro=gyro,
+        dt_s=dt,
+        joints=tuple(joints),
+        joint_names=tuple(mechanism.joints),
+        initial_rel=initial_rel,
+        vector_prior_sigma_m=settings.sigma_vector_initial_m,
+        notes=tuple(notes),
+        start=start,
+        vector_range_m=settings.vector_range_sigmas * settings.sigma_vector_initial_m
+        if settings.estimate_vectors
+        else 0.0,
+    )
+
+
+def _initial_state(
+    geometry: _Geometry,
+    gyro: FloatArray,
+    gyro_align: FloatArray,
+    gyro_white: FloatArray,
+    window: InitialWindow,
+    rate_hz: float,
+    settings: FilterSettings,
+    att0: FloatArray,
+    bias0: dict[str, FloatArray],
+    rest_cov: list[FloatArray],
+) -> tuple[NominalState, FloatArray]:
+    """The nominal state at the first sample and its covariance P0 (n, n).
+
+    ``gyro`` (K, nb, 3) rad/s, each body's rate gyro; ``gyro_white`` (nb, 3) its white
+    noise density², (rad/s)²/Hz; attitudes, accel biases and their covariance from
+    :func:`_initial_attitudes`.
+    """
+    mechanism, layout = geometry.mechanism, geometry.layout
+    alignment, offsets, vec_of = geometry.alignment, geometry.offsets, geometry.vec_of
+    u_arr = np.asarray(
+        [np.asarray(mechanism.joints[s.joint].vectors_m[s.unit]) for s in layout.vectors],
+        dtype=np.float64,
+    ).reshape(-1, 3)
+    bg0, bg_var = _gyro_biases(gyro, gyro_white, window, rate_hz, settings)
+    # velocities from the joint constraints at the first sample: each body turns at its
+    # measured rate (bias removed) about its parent joint point
+    omega_b = np.einsum("bjk,bk->bj", gyro_align, gyro[0] - bg0)
+
+    def velocities(att: FloatArray, u: FloatArray) -> tuple[FloatArray, FloatArray]:
+        omega_n = np.einsum("bij,bj->bi", att, omega_b)
+        return _initial_velocities(mechanism, layout, att, u, alignment, offsets, vec_of, omega_n)
+
+    v0, lever = velocities(att0, u_arr)
+    state = NominalState(
+        r=geometry.place(att0, u_arr),
+        v=v0,
+        ba=np.asarray([bias0[u] for u in layout.units]),
+        att=att0.copy(),
+        bg=bg0,
+        u=u_arr,
+    )
+    p0 = _initial_covariance(geometry, state, rest_cov, velocities, settings)
+    rate_sigma = np.sqrt(np.max(bg_var, axis=1) + np.max(gyro_white, axis=1) * rate_hz)
+    # velocity σ besides the part from attitude and u (mapped above, so velocities start
+    # correlated with them): the rest value plus the rate uncertainty (bias and noise)
+    # over the lever arms up the chain, bounded by the largest rate σ
+    v_sigma = np.hypot(settings.sigma_velocity_initial_m_s, float(np.max(rate_sigma)) * lever)
+    p0[layout.v.ravel(), layout.v.ravel()] += np.repeat(v_sigma**2, 3)
+    p0[layout.bg.ravel(), layout.bg.ravel()] += np.asarray(bg_var).ravel()
+    p0 = 0.5 * (p0 + p0.T)
+    return state, p0
+
+
+def _initial_window(
+    mechanism: Mechanism,
+    inputs: dict[str, UnitInput],
+    t_ns: IntArray,
+    settings: FilterSettings,
+    gravity: FloatArray,
+    rate_hz: float,
+) -> InitialWindow:
+    """The window detected from the data, or the given ``initial_rest_s`` (checked at rest)."""
+    t = np.asarray(t_ns, dtype=np.int64)
     units_in_order = [inputs[u] for u in mechanism.units()]
     window = detect_initial_window(units_in_order, float(np.linalg.norm(gravity)), rate_hz)
-    notes: list[str] = []
-    if settings.initial_rest_s > 0:
-        n_given = int(np.count_nonzero(t - t[0] < settings.initial_rest_s * 1e9))
-        window = replace(window, samples=n_given, duration_s=n_given / rate_hz, how="given")
-        for unit in mechanism.units():
-            data = inputs[unit]
-            a_std = np.std(data.accel_m_s2[:n_given], axis=0)
-            if np.any(a_std > MAX_REST_ACCEL_STD_M_S2) or (
-                data.gyro_rad_s is not None
-                and np.any(np.std(data.gyro_rad_s[:n_given], axis=0) > MAX_REST_GYRO_STD_RAD_S)
-            ):
-                raise EstimationError(
-                    f"unit {unit} moves during the initial rest (the first "
-                    f"{settings.initial_rest_s} s, --initial-rest): the filter would take "
-                    "its attitude and biases from a moving window; leave initial_rest_s "
-                    "at 0 to detect the quasi-static window from the data"
-                )
-    n_rest = window.samples
-    bodies = list(mechanism.bodies.values())
+    if settings.initial_rest_s <= 0:
+        return window
+    n_given = int(np.count_nonzero(t - t[0] < settings.initial_rest_s * 1e9))
+    window = replace(window, samples=n_given, duration_s=n_given / rate_hz, how="given")
+    for unit in mechanism.units():
+        data = inputs[unit]
+        a_std = np.std(data.accel_m_s2[:n_given], axis=0)
+        if np.any(a_std > MAX_REST_ACCEL_STD_M_S2) or (
+            data.gyro_rad_s is not None
+            and np.any(np.std(data.gyro_rad_s[:n_given], axis=0) > MAX_REST_GYRO_STD_RAD_S)
+        ):
+            raise EstimationError(
+                f"unit {unit} moves during the initial rest (the first "
+                f"{settings.initial_rest_s} s, --initial-rest): the filter would take "
+                "its attitude and biases from a moving window; leave initial_rest_s "
+                "at 0 to detect the quasi-static window from the data"
+            )
+    return window
+
+
+def _rate_gyros(bodies: list[Body], inputs: dict[str, UnitInput], notes: list[str]) -> list[str]:
+    """Per body, the unit whose gyroscope gives its rate (the first with one)."""
     gyro_units: list[str] = []
     for body in bodies:
         with_gyro = [u for u in body.units if inputs[u].gyro_rad_s is not None]
@@ -254,7 +427,30 @@ def build_model(
                 f"body {body.name}: the rate comes from {with_gyro[0]}; the gyroscopes of "
                 f"{', '.join(with_gyro[1:])} are not used"
             )
-    # ---- attitude and biases from the rest
+    return gyro_units
+
+
+def _gyro_noise(inputs: dict[str, UnitInput], gyro_units: list[str]) -> list[SensorNoiseParams]:
+    """The gyroscope noise of each body's rate unit."""
+    gyro_params: list[SensorNoiseParams] = []
+    for g in gyro_units:
+        params = inputs[g].gyro_noise
+        if params is None:
+            raise EstimationError(f"unit {g} has gyroscope data but no gyroscope noise")
+        gyro_params.append(params)
+    return gyro_params
+
+
+def _initial_attitudes(
+    bodies: list[Body],
+    inputs: dict[str, UnitInput],
+    gravity: FloatArray,
+    window: InitialWindow,
+    rate_hz: float,
+    settings: FilterSettings,
+    notes: list[str],
+) -> tuple[FloatArray, list[FloatArray], dict[str, FloatArray]]:
+    """Per body the attitude (nb, 3, 3), the covariance of [δθ, δb_a] and the accel biases."""
     atts: list[FloatArray] = []
     rest_cov: list[FloatArray] = []
     bias0: dict[str, FloatArray] = {}
@@ -279,10 +475,14 @@ def build_model(
         rest_cov.append(cov)
         for i, u in enumerate(body.units):
             bias0[u] = biases[i]
-    att0 = np.asarray(atts)
-    # ---- joint vectors
+    return np.asarray(atts), rest_cov, bias0
+
+
+def _vector_specs(
+    mechanism: Mechanism, inputs: dict[str, UnitInput], att0: FloatArray
+) -> list[tuple[str, str, FloatArray | None, str]]:
+    """(joint, unit, revolute axis in the unit frame or ``None``, joint type) per vector u."""
     vec_list: list[tuple[str, str, FloatArray | None, str]] = []
-    u0: list[FloatArray] = []
     for joint in mechanism.joints.values():
         for side in (joint.parent, joint.child):
             if side == "ground":
@@ -298,37 +498,17 @@ def build_model(
                 if unit not in joint.vectors_m:
                     raise EstimationError(f"joint {joint.name} has no vector for unit {unit}")
                 vec_list.append((joint.name, unit, axis_unit, joint.type))
-                u0.append(np.asarray(joint.vectors_m[unit], dtype=np.float64))
-    layout = build_layout(
-        [(body.name, list(body.units)) for body in bodies],
-        gyro_units,
-        vec_list,
-        estimate_vectors=settings.estimate_vectors,
-    )
-    vec_of = {(spec.joint, spec.unit): i for i, spec in enumerate(layout.vectors)}
-    alignment = np.asarray([inputs[u].alignment for u in layout.units], dtype=np.float64)
-    gyro_align = np.asarray([inputs[g].alignment for g in gyro_units], dtype=np.float64)
-    accel_params = [inputs[u].accel_noise for u in layout.units]
-    gyro_params: list[SensorNoiseParams] = []
-    for g in gyro_units:
-        params = inputs[g].gyro_noise
-        if params is None:
-            raise EstimationError(f"unit {g} has gyroscope data but no gyroscope noise")
-        gyro_params.append(params)
-    process = build_process(
-        layout,
-        gravity,
-        alignment,
-        gyro_align,
-        _noise_arrays(accel_params),
-        _noise_arrays(gyro_params),
-    )
-    offsets = np.zeros((len(layout.units), 3))
-    for body in bodies:
-        for u in body.units:
-            offsets[layout.units.index(u)] = np.asarray(body.offsets_m.get(u, np.zeros(3)))
-    vec_alignment = np.asarray([alignment[spec.unit_index] for spec in layout.vectors])
-    # ---- joints
+    return vec_list
+
+
+def _joint_descriptions(
+    mechanism: Mechanism,
+    layout: StateLayout,
+    att0: FloatArray,
+    vec_of: dict[tuple[str, str], int],
+    notes: list[str],
+) -> tuple[list[JointDescription], dict[str, FloatArray]]:
+    """The joints as the observation model sees them, and each one's initial A_pᵀ A_c."""
     body_idx = {name: i for i, name in enumerate(layout.bodies)}
     joints: list[JointDescription] = []
     initial_rel: dict[str, FloatArray] = {}
@@ -372,28 +552,22 @@ def build_model(
             "several joints attach to the ground: each one's anchor is the origin of the "
             "reference frame, so positions are relative to each subtree's own anchor"
         )
-    observations = build_observations(
-        layout,
-        joints,
-        offsets,
-        vec_alignment,
-        gyro_align,
-        _noise_arrays(gyro_params)["white_var"],
-        rate_hz,
-        sigma_joint_m=settings.sigma_joint_position_m,
-        sigma_placement_m=settings.sigma_placement_m,
-        sigma_orientation_rad=settings.sigma_orientation_rad,
-        sigma_velocity_floor_m_s=settings.sigma_velocity_floor_m_s,
-    )
-    # ---- initial nominal state
-    u_arr = np.asarray(u0).reshape(-1, 3)
-    r0 = _place(mechanism, layout, att0, u_arr, alignment, offsets, vec_of)
-    gyro = np.stack(
-        [np.asarray(inputs[g].gyro_rad_s, dtype=np.float64) for g in gyro_units], axis=1
-    )
-    gyro_white = _noise_arrays(gyro_params)["white_var"]
-    # gyro biases: the prior (turn-on bias) fused with the window's mean rate, whose
-    # variance is white noise plus any rate within the window's bound (uniform)
+    return joints, initial_rel
+
+
+def _gyro_biases(
+    gyro: FloatArray,
+    gyro_white: FloatArray,
+    window: InitialWindow,
+    rate_hz: float,
+    settings: FilterSettings,
+) -> tuple[FloatArray, FloatArray]:
+    """Initial gyro biases (nb, 3), rad/s, and their variances (nb, 3), (rad/s)².
+
+    The prior (turn-on bias) fused with the window's mean rate, whose variance is white
+    noise plus any rate within the window's bound (uniform).
+    """
+    n_rest = window.samples
     prior_bg = settings.sigma_gyro_bias_initial_rad_s**2
     if n_rest > 0 and prior_bg > 0:
         w_var = (gyro_white * rate_hz + window.gyro_bound_rad_s**2 / 3.0) / n_rest
@@ -401,34 +575,34 @@ def build_model(
         bg0 = bg_var * (gyro[:n_rest].mean(axis=0) / w_var)
     else:
         # no window, or a bias declared known (prior σ 0): the prior
-        bg_var = np.full((len(bodies), 3), prior_bg)
-        bg0 = np.zeros((len(bodies), 3))
-    # velocities from the joint constraints at the first sample: each body turns at its
-    # measured rate (bias removed) about its parent joint point
-    omega_b = np.einsum("bjk,bk->bj", gyro_align, gyro[0] - bg0)
+        nb = gyro.shape[1]
+        bg_var = np.full((nb, 3), prior_bg)
+        bg0 = np.zeros((nb, 3))
+    return bg0, bg_var
 
-    def velocities(att: FloatArray, u: FloatArray) -> tuple[FloatArray, FloatArray]:
-        omega_n = np.einsum("bij,bj->bi", att, omega_b)
-        return _initial_velocities(mechanism, layout, att, u, alignment, offsets, vec_of, omega_n)
 
-    v0, lever = velocities(att0, u_arr)
-    rate_sigma = np.sqrt(np.max(bg_var, axis=1) + np.max(gyro_white, axis=1) * rate_hz)
-    state = NominalState(
-        r=r0,
-        v=v0,
-        ba=np.asarray([bias0[u] for u in layout.units]),
-        att=att0.copy(),
-        bg=bg0,
-        u=u_arr,
-    )
-    # ---- initial covariance: z = [δθ (3nb), δb_a (3nu), δξ] mapped through the placement
+def _initial_covariance(
+    geometry: _Geometry,
+    state: NominalState,
+    rest_cov: list[FloatArray],
+    velocities: Callable[[FloatArray, FloatArray], tuple[FloatArray, FloatArray]],
+    settings: FilterSettings,
+) -> FloatArray:
+    """P0 (n, n) of z = [δθ (3nb), δb_a (3nu), δξ] mapped through the placement.
+
+    Positions and velocities follow from attitudes and u (numerical derivatives of
+    :func:`start._place` and ``velocities``), so they start correlated with them; the
+    velocity and gyro-bias terms of their own are added by the caller.
+    """
+    layout = geometry.layout
+    att0, u_arr, r0, v0 = state.att, state.u, state.r, state.v
     n = layout.size
     nb, nu = len(layout.bodies), len(layout.units)
     xi_cols = np.unique(layout.u_index[layout.u_index < n])
     nz = 3 * nb + 3 * nu + xi_cols.size
     pz = np.zeros((nz, nz))
     unit_pos = {u: i for i, u in enumerate(layout.units)}
-    for b, body in enumerate(bodies):
+    for b, body in enumerate(geometry.mechanism.bodies.values()):
         cov = rest_cov[b]
         idx = np.concatenate(
             [3 * b + np.arange(3)] + [3 * nb + 3 * unit_pos[u] + np.arange(3) for u in body.units]
@@ -446,10 +620,7 @@ def build_model(
             plus, minus = att0.copy(), att0.copy()
             plus[b] = att0[b] @ rotvec_to_matrix(d)
             minus[b] = att0[b] @ rotvec_to_matrix(-d)
-            col = (
-                _place(mechanism, layout, plus, u_arr, alignment, offsets, vec_of)
-                - _place(mechanism, layout, minus, u_arr, alignment, offsets, vec_of)
-            ) / (2 * eps)
+            col = (geometry.place(plus, u_arr) - geometry.place(minus, u_arr)) / (2 * eps)
             tmap[layout.r.ravel(), 3 * b + i] = col.ravel()
             # the initial velocities turn with the attitudes (rates and arms)
             col = (velocities(plus, u_arr)[0] - velocities(minus, u_arr)[0]) / (2 * eps)
@@ -460,23 +631,20 @@ def build_model(
         vec, slot = np.argwhere(layout.u_index == col_index)[0]
         du = np.zeros_like(u_arr)
         du[vec] = layout.u_basis[vec][:, slot] * 1e-3
-        col = (_place(mechanism, layout, att0, u_arr + du, alignment, offsets, vec_of) - r0) / 1e-3
+        col = (geometry.place(att0, u_arr + du) - r0) / 1e-3
         tmap[layout.r.ravel(), 3 * nb + 3 * nu + j] = col.ravel()
         # ... and with u, the lever arms of the joint constraints
         col = (velocities(att0, u_arr + du)[0] - v0) / 1e-3
         tmap[layout.v.ravel(), 3 * nb + 3 * nu + j] = col.ravel()
         tmap[col_index, 3 * nb + 3 * nu + j] = 1.0
-    p0 = tmap @ pz @ tmap.T
+    p0: FloatArray = tmap @ pz @ tmap.T
     p0[layout.r.ravel(), layout.r.ravel()] += settings.sigma_position_initial_m**2
-    # velocity σ besides the part from attitude and u (mapped above, so velocities start
-    # correlated with them): the rest value plus the rate uncertainty (bias and noise)
-    # over the lever arms up the chain, bounded by the largest rate σ
-    v_sigma = np.hypot(settings.sigma_velocity_initial_m_s, float(np.max(rate_sigma)) * lever)
-    p0[layout.v.ravel(), layout.v.ravel()] += np.repeat(v_sigma**2, 3)
-    p0[layout.bg.ravel(), layout.bg.ravel()] += np.asarray(bg_var).ravel()
-    p0 = 0.5 * (p0 + p0.T)
-    start = _start_section(window, bodies, layout, p0, v0, settings)
-    # ---- notes on held components
+    return p0
+
+
+def _held_vector_notes(mechanism: Mechanism, settings: FilterSettings) -> list[str]:
+    """Notes on the components of u the filter holds at the mechanism's values."""
+    notes: list[str] = []
     for joint in mechanism.joints.values():
         if not settings.estimate_vectors:
             continue
@@ -501,29 +669,7 @@ def build_model(
             )
     if not settings.estimate_vectors:
         notes.append("the joint vectors u are held at the mechanism's values (KF2)")
-    accel_body = np.stack(
-        [inputs[u].accel_m_s2 @ inputs[u].alignment.T for u in layout.units], axis=1
-    ).astype(np.float64)
-    return FilterModel(
-        layout=layout,
-        process=process,
-        noise=noise_index(layout),
-        observations=observations,
-        initial_state=state,
-        initial_covariance=p0,
-        accel_body=accel_body,
-        gyro=gyro,
-        dt_s=dt,
-        joints=tuple(joints),
-        joint_names=tuple(mechanism.joints),
-        initial_rel=initial_rel,
-        vector_prior_sigma_m=settings.sigma_vector_initial_m,
-        notes=tuple(notes),
-        start=start,
-        vector_range_m=settings.vector_range_sigmas * settings.sigma_vector_initial_m
-        if settings.estimate_vectors
-        else 0.0,
-    )
+    return notes
 
 
 @dataclass(frozen=True)
