@@ -173,6 +173,398 @@ def _flat(rows: IntArray, cols: IntArray, n: int, m: int) -> IntArray:
     return np.where(cols >= n, m * n, out)
 
 
+@dataclass
+class _PointTerms:
+    """The point terms of the joint and placement groups (see :func:`_point_terms`)."""
+
+    unit: IntArray
+    body: IntArray
+    sign: FloatArray
+    src: IntArray
+    group: IntArray
+    const_c: list[FloatArray]
+    pos_const: list[FloatArray]
+    labels: list[str]
+    sigmas: list[float]
+    g: FloatArray
+    ucols: IntArray
+    m_sum: FloatArray
+
+
+def _point_terms(
+    layout: StateLayout,
+    joints: list[JointDescription],
+    offsets_body: FloatArray,
+    vec_alignment: FloatArray,
+    sigma_joint_m: float,
+    sigma_placement_m: float,
+) -> _PointTerms:
+    """Rows 1 and 2 of the module docstring: one group per joint and per further unit.
+
+    Each group sums signed point terms ``r_m + A_b c`` (c a vector u, or a placement
+    offset ū_1n for the ``src`` entries ≥ nv).
+    """
+    n = layout.size
+    vectors = layout.vectors
+    nv = len(vectors)
+    t_unit: list[int] = []
+    t_body: list[int] = []
+    t_sign: list[float] = []
+    t_src: list[int] = []
+    t_group: list[int] = []
+    const_c: list[FloatArray] = [np.zeros(3)]
+    pos_const: list[FloatArray] = []
+    group_label: list[str] = []
+    group_sigma: list[float] = []
+    for joint in joints:
+        g = len(pos_const)
+        sides = [(joint.parent_vectors, 1.0), (joint.child_vectors, -1.0)]
+        for vec_ids, sign in sides:
+            for vid in vec_ids:
+                t_unit.append(vectors[vid].unit_index)
+                t_body.append(vectors[vid].body_index)
+                t_sign.append(sign / len(vec_ids))
+                t_src.append(vid)
+                t_group.append(g)
+        pos_const.append(joint.anchor_m if joint.parent == GROUND else np.zeros(3))
+        group_label.append(f"joint {joint.name}")
+        group_sigma.append(sigma_joint_m)
+    for b, body in enumerate(layout.bodies):
+        first = int(layout.body_first_unit[b])
+        for unit in np.nonzero(layout.unit_body == b)[0]:
+            if unit == first:
+                continue
+            g = len(pos_const)
+            const_c.append(np.asarray(offsets_body[unit], dtype=np.float64))
+            t_unit += [int(unit), first]
+            t_body += [b, b]
+            t_sign += [1.0, -1.0]
+            t_src += [nv, nv + len(const_c) - 1]
+            t_group += [g, g]
+            pos_const.append(np.zeros(3))
+            group_label.append(f"placement {body}/{layout.units[unit]}")
+            group_sigma.append(sigma_placement_m)
+    ngroups = len(pos_const)
+    nterms = len(t_unit)
+    t_sign_a = np.asarray(t_sign)
+    t_src_a = np.asarray(t_src, dtype=np.int64)
+    t_group_a = np.asarray(t_group, dtype=np.int64)
+    m_sum = np.zeros((ngroups, nterms))
+    m_sum[t_group_a, np.arange(nterms)] = t_sign_a
+    t_g = np.zeros((nterms, 3, 3))
+    t_ucols = np.full((nterms, 3), n, dtype=np.int64)
+    for t in np.nonzero(t_src_a < nv)[0]:
+        vid = int(t_src_a[t])
+        t_g[t] = vec_alignment[vid] @ layout.u_basis[vid]
+        t_ucols[t] = layout.u_index[vid]
+    return _PointTerms(
+        unit=np.asarray(t_unit, dtype=np.int64),
+        body=np.asarray(t_body, dtype=np.int64),
+        sign=t_sign_a,
+        src=t_src_a,
+        group=t_group_a,
+        const_c=const_c,
+        pos_const=pos_const,
+        labels=group_label,
+        sigmas=group_sigma,
+        g=t_g,
+        ucols=t_ucols,
+        m_sum=m_sum,
+    )
+
+
+@dataclass
+class _Consistency:
+    """The u-consistency pairs (row 5 of the module docstring), sorted by body."""
+
+    first: list[int]
+    other: list[int]
+    proj: list[FloatArray]
+    offset: list[FloatArray]
+    dims: list[int]
+    body: list[int]
+    label: list[int]
+    labels: list[str]
+
+    @property
+    def rows(self) -> int:
+        """Number of consistency rows."""
+        return int(sum(self.dims))
+
+
+def _consistency_pairs(
+    layout: StateLayout,
+    joints: list[JointDescription],
+    offsets_body: FloatArray,
+    vec_alignment: FloatArray,
+) -> _Consistency:
+    """For each joint and body with several units, one pair (first unit's u, another's)."""
+    vectors = layout.vectors
+    c_first: list[int] = []
+    c_other: list[int] = []
+    c_proj: list[FloatArray] = []
+    c_offset: list[FloatArray] = []
+    c_dims: list[int] = []
+    c_body: list[int] = []
+    c_label: list[int] = []
+    cons_labels: list[str] = []
+    for joint in joints:
+        for vec_ids in (joint.parent_vectors, joint.child_vectors):
+            if len(vec_ids) < 2 or vectors[vec_ids[0]].estimated_dims == 0:
+                continue
+            first_vec = vec_ids[0]
+            spec = vectors[first_vec]
+            proj = np.zeros((3, 3))
+            dims = spec.estimated_dims
+            if dims == 2:
+                proj[:2] = layout.u_basis[first_vec][:, :2].T
+            else:
+                proj = np.eye(3)
+            cons_labels.append(f"u consistency {joint.name}/{layout.bodies[spec.body_index]}")
+            for vid in vec_ids[1:]:
+                c_first.append(first_vec)
+                c_other.append(vid)
+                c_proj.append(proj)
+                first_unit = vectors[first_vec].unit_index
+                c_offset.append(
+                    vec_alignment[first_vec].T
+                    @ (offsets_body[vectors[vid].unit_index] - offsets_body[first_unit])
+                )
+                c_dims.append(dims)
+                c_body.append(spec.body_index)
+                c_label.append(len(cons_labels) - 1)
+    order = np.argsort(np.asarray(c_body, dtype=np.int64), kind="stable")
+    return _Consistency(
+        first=[c_first[i] for i in order],
+        other=[c_other[i] for i in order],
+        proj=[c_proj[i] for i in order],
+        offset=[c_offset[i] for i in order],
+        dims=[c_dims[i] for i in order],
+        body=[c_body[i] for i in order],
+        label=[c_label[i] for i in order],
+        labels=cons_labels,
+    )
+
+
+@dataclass
+class _Rows:
+    """Row bookkeeping: group names, each row's group and constant variance."""
+
+    m: int
+    names: list[str]
+    row_group: IntArray
+    row_var: FloatArray
+    cons_start: int
+    c_rows: list[IntArray]
+
+
+def _rows(
+    terms: _PointTerms,
+    n_revolute: int,
+    n_fixed: int,
+    cons: _Consistency,
+    revolute: list[JointDescription],
+    fixed: list[JointDescription],
+    sigma_placement_m: float,
+    sigma_orientation_rad: float,
+    sigma_velocity_floor_m_s: float,
+) -> _Rows:
+    """Rows in order: point positions, point velocities, orientations, consistency."""
+    ngroups = len(terms.pos_const)
+    n_or, n_fx = 2 * n_revolute, 3 * n_fixed
+    m = 6 * ngroups + n_or + n_fx + cons.rows
+    names: list[str] = []
+    row_group = np.zeros(m, dtype=np.int64)
+    row_var = np.zeros(m)
+    for g in range(ngroups):
+        names.append(terms.labels[g] + " position")
+        row_group[3 * g : 3 * g + 3] = len(names) - 1
+        row_var[3 * g : 3 * g + 3] = terms.sigmas[g] ** 2
+    for g in range(ngroups):
+        names.append(terms.labels[g] + " velocity")
+        rows = slice(3 * ngroups + 3 * g, 3 * ngroups + 3 * g + 3)
+        row_group[rows] = len(names) - 1
+        row_var[rows] = sigma_velocity_floor_m_s**2
+    base = 6 * ngroups
+    for i, joint in enumerate(revolute):
+        names.append(f"joint {joint.name} orientation")
+        row_group[base + 2 * i : base + 2 * i + 2] = len(names) - 1
+    row_var[base : base + n_or + n_fx] = sigma_orientation_rad**2
+    base += n_or
+    for i, joint in enumerate(fixed):
+        names.append(f"joint {joint.name} orientation")
+        row_group[base + 3 * i : base + 3 * i + 3] = len(names) - 1
+    base += n_fx
+    cons_start = base
+    label_offset = len(names)
+    names += cons.labels
+    row = base
+    c_rows: list[IntArray] = []
+    for q, dims in enumerate(cons.dims):
+        row_group[row : row + dims] = label_offset + cons.label[q]
+        row_var[row : row + dims] = sigma_placement_m**2
+        c_rows.append(np.arange(row, row + dims))
+        row += dims
+    return _Rows(m, names, row_group, row_var, cons_start, c_rows)
+
+
+def _consistency_blocks(
+    layout: StateLayout, cons: _Consistency, vec_alignment: FloatArray
+) -> list[tuple[FloatArray, FloatArray]]:
+    """Per pair, the constant H blocks (dims, 3) of its first and other vector's δξ."""
+    blocks = []
+    for q in range(len(cons.first)):
+        proj = cons.proj[q][: cons.dims[q]]
+        f_vec, o_vec = cons.first[q], cons.other[q]
+        block_f = proj @ layout.u_basis[f_vec]
+        block_o = -proj @ vec_alignment_rel(vec_alignment, f_vec, o_vec) @ layout.u_basis[o_vec]
+        blocks.append((block_f, block_o))
+    return blocks
+
+
+def _jacobian_indices(
+    layout: StateLayout,
+    terms: _PointTerms,
+    cons: _Consistency,
+    rows: _Rows,
+    revolute: list[JointDescription],
+    fixed: list[JointDescription],
+    vec_alignment: FloatArray,
+) -> tuple[FloatArray, IntArray]:
+    """The constant values of H and the flat indices of all its blocks, in value order.
+
+    First the constant blocks (point terms' r and v, the consistency rows), then the
+    varying ones: point terms (T, 5, 3, 3) θ_pos, θ_vel, bω_vel, u_pos, u_vel, then the
+    revolute and the fixed orientation rows (child θ, parent θ).
+    """
+    n, m = layout.size, rows.m
+    nb = len(layout.bodies)
+    ngroups = len(terms.pos_const)
+    diag = np.arange(3)
+    pos_rows = 3 * terms.group[:, None] + diag[None, :]
+    vel_rows = pos_rows + 3 * ngroups
+    idx_const: list[IntArray] = []
+    val_const: list[FloatArray] = []
+    idx_const.append(_flat(pos_rows, layout.r[terms.unit], n, m).ravel())
+    val_const.append(np.repeat(terms.sign, 3))
+    idx_const.append(_flat(vel_rows, layout.v[terms.unit], n, m).ravel())
+    val_const.append(np.repeat(terms.sign, 3))
+    for q, (block_f, block_o) in enumerate(_consistency_blocks(layout, cons, vec_alignment)):
+        q_rows = rows.c_rows[q][:, None]
+        f_vec, o_vec = cons.first[q], cons.other[q]
+        idx_const.append(_flat(q_rows, layout.u_index[f_vec][None, :], n, m).ravel())
+        val_const.append(block_f.ravel())
+        idx_const.append(_flat(q_rows, layout.u_index[o_vec][None, :], n, m).ravel())
+        val_const.append(block_o.ravel())
+    th_cols = layout.theta[terms.body]
+    bg_cols_t = layout.bg[terms.body]
+    var_idx = np.stack(
+        (
+            _flat(pos_rows[:, :, None], th_cols[:, None, :], n, m),
+            _flat(vel_rows[:, :, None], th_cols[:, None, :], n, m),
+            _flat(vel_rows[:, :, None], bg_cols_t[:, None, :], n, m),
+            _flat(pos_rows[:, :, None], terms.ucols[:, None, :], n, m),
+            _flat(vel_rows[:, :, None], terms.ucols[:, None, :], n, m),
+        ),
+        axis=1,
+    )
+    idx_var = [var_idx.ravel()]
+    theta_ext = np.vstack((layout.theta, np.full((1, 3), n)))
+    base = 6 * ngroups
+    if revolute:
+        o_child = np.asarray([j.child for j in revolute], dtype=np.int64)
+        o_parent = np.asarray([nb if j.parent == GROUND else j.parent for j in revolute])
+        o_rows = base + 2 * np.arange(len(revolute))[:, None] + np.arange(2)[None, :]
+        child_cols = layout.theta[o_child]
+        parent_cols = theta_ext[o_parent]
+        idx_var.append(_flat(o_rows[:, :, None], child_cols[:, None, :], n, m).ravel())
+        idx_var.append(_flat(o_rows[:, :, None], parent_cols[:, None, :], n, m).ravel())
+    base += 2 * len(revolute)
+    if fixed:
+        f_child = np.asarray([j.child for j in fixed], dtype=np.int64)
+        f_parent = np.asarray([nb if j.parent == GROUND else j.parent for j in fixed])
+        f_rows = base + 3 * np.arange(len(fixed))[:, None] + diag[None, :]
+        idx_var.append(_flat(f_rows[:, :, None], layout.theta[f_child][:, None, :], n, m).ravel())
+        idx_var.append(_flat(f_rows[:, :, None], theta_ext[f_parent][:, None, :], n, m).ravel())
+    values = np.concatenate(val_const) if val_const else np.zeros(0)
+    return values, np.concatenate(idx_const + idx_var)
+
+
+@dataclass
+class _Adaptive:
+    """Structure of the adaptive Q_u (paper §3.3) over the consistency rows."""
+
+    bodies: tuple[int, ...]
+    n: FloatArray
+    indicator: FloatArray
+    trnn: FloatArray
+    cols: tuple[IntArray, ...]
+
+
+def _adaptive_structure(
+    layout: StateLayout, cons: _Consistency, vec_alignment: FloatArray
+) -> _Adaptive:
+    """Per body with consistency rows: N = H_u H_uᵀ, its rows, tr(N N), its δξ columns."""
+    n = layout.size
+    vectors = layout.vectors
+    n_cons = cons.rows
+    h_cons = np.zeros((n_cons, n + 1))
+    r0 = 0
+    for q, (block_f, block_o) in enumerate(_consistency_blocks(layout, cons, vec_alignment)):
+        dims = cons.dims[q]
+        f_vec, o_vec = cons.first[q], cons.other[q]
+        h_cons[r0 : r0 + dims, layout.u_index[f_vec]] += block_f
+        h_cons[r0 : r0 + dims, layout.u_index[o_vec]] += block_o
+        r0 += dims
+    h_cons = h_cons[:, :n]
+    adapt_bodies = tuple(dict.fromkeys(cons.body))
+    indicator = np.zeros((len(adapt_bodies), n_cons))
+    adapt_n = np.zeros((n_cons, n_cons))
+    trnn = np.zeros(len(adapt_bodies))
+    cols_per: list[IntArray] = []
+    row_body = np.concatenate(
+        [np.full(d, b) for d, b in zip(cons.dims, cons.body, strict=True)] + [np.zeros(0)]
+    )
+    for i, b in enumerate(adapt_bodies):
+        sel = np.nonzero(row_body == b)[0] if n_cons else np.zeros(0, dtype=np.int64)
+        indicator[i, sel] = 1.0
+        block = h_cons[sel] @ h_cons[sel].T
+        adapt_n[np.ix_(sel, sel)] = block
+        trnn[i] = float(np.sum(block * block))
+        cols = np.unique(
+            np.concatenate(
+                [
+                    layout.u_index[v][: vectors[v].estimated_dims]
+                    for v in range(len(vectors))
+                    if vectors[v].body_index == b
+                ]
+            )
+        )
+        cols_per.append(cols.astype(np.int64))
+    return _Adaptive(adapt_bodies, adapt_n, indicator, trnn, tuple(cols_per))
+
+
+def _consistency_map(
+    cons: _Consistency, vec_alignment: FloatArray, nv: int
+) -> tuple[FloatArray, FloatArray]:
+    """The consistency residual as a linear map of the stacked vectors: ``C u − c``."""
+    n_cons = cons.rows
+    c_matrix = np.zeros((n_cons, 3 * nv))
+    c_const = np.zeros(n_cons)
+    r0 = 0
+    for q in range(len(cons.first)):
+        dims = cons.dims[q]
+        proj = cons.proj[q][:dims]
+        f_vec, o_vec = cons.first[q], cons.other[q]
+        c_matrix[r0 : r0 + dims, 3 * f_vec : 3 * f_vec + 3] += proj
+        c_matrix[r0 : r0 + dims, 3 * o_vec : 3 * o_vec + 3] -= proj @ vec_alignment_rel(
+            vec_alignment, f_vec, o_vec
+        )
+        c_const[r0 : r0 + dims] = proj @ cons.offset[q]
+        r0 += dims
+    return c_matrix, c_const
+
+
 def build_observations(
     layout: StateLayout,
     joints: list[JointDescription],
@@ -209,313 +601,97 @@ def build_observations(
     sigma_joint_m, sigma_placement_m, sigma_orientation_rad, sigma_velocity_floor_m_s
         Row deviations (see the module docstring).
     """
-    n = layout.size
     nb = len(layout.bodies)
-    vectors = layout.vectors
-    # ---- point terms and groups
-    t_unit: list[int] = []
-    t_body: list[int] = []
-    t_sign: list[float] = []
-    t_src: list[int] = []
-    t_group: list[int] = []
-    const_c: list[FloatArray] = [np.zeros(3)]
-    pos_const: list[FloatArray] = []
-    group_label: list[str] = []
-    group_sigma: list[float] = []
-    nv = len(vectors)
-    for joint in joints:
-        g = len(pos_const)
-        sides = [(joint.parent_vectors, 1.0), (joint.child_vectors, -1.0)]
-        for vec_ids, sign in sides:
-            for vid in vec_ids:
-                t_unit.append(vectors[vid].unit_index)
-                t_body.append(vectors[vid].body_index)
-                t_sign.append(sign / len(vec_ids))
-                t_src.append(vid)
-                t_group.append(g)
-        pos_const.append(joint.anchor_m if joint.parent == GROUND else np.zeros(3))
-        group_label.append(f"joint {joint.name}")
-        group_sigma.append(sigma_joint_m)
-    for b, body in enumerate(layout.bodies):
-        first = int(layout.body_first_unit[b])
-        for unit in np.nonzero(layout.unit_body == b)[0]:
-            if unit == first:
-                continue
-            g = len(pos_const)
-            const_c.append(np.asarray(offsets_body[unit], dtype=np.float64))
-            t_unit += [int(unit), first]
-            t_body += [b, b]
-            t_sign += [1.0, -1.0]
-            t_src += [nv, nv + len(const_c) - 1]
-            t_group += [g, g]
-            pos_const.append(np.zeros(3))
-            group_label.append(f"placement {body}/{layout.units[unit]}")
-            group_sigma.append(sigma_placement_m)
-    ngroups = len(pos_const)
-    nterms = len(t_unit)
-    t_unit_a = np.asarray(t_unit, dtype=np.int64)
-    t_body_a = np.asarray(t_body, dtype=np.int64)
-    t_sign_a = np.asarray(t_sign)
-    t_src_a = np.asarray(t_src, dtype=np.int64)
-    t_group_a = np.asarray(t_group, dtype=np.int64)
-    m_sum = np.zeros((ngroups, nterms))
-    m_sum[t_group_a, np.arange(nterms)] = t_sign_a
-    is_vec = t_src_a < nv
-    t_g = np.zeros((nterms, 3, 3))
-    t_ucols = np.full((nterms, 3), n, dtype=np.int64)
-    for t in np.nonzero(is_vec)[0]:
-        vid = int(t_src_a[t])
-        t_g[t] = vec_alignment[vid] @ layout.u_basis[vid]
-        t_ucols[t] = layout.u_index[vid]
-    # ---- orientation joints
+    nv = len(layout.vectors)
+    terms = _point_terms(
+        layout, joints, offsets_body, vec_alignment, sigma_joint_m, sigma_placement_m
+    )
     revolute = [j for j in joints if j.type == "revolute"]
     fixed = [j for j in joints if j.type == "fixed"]
-    n_or = 2 * len(revolute)
-    n_fx = 3 * len(fixed)
-    # ---- consistency pairs (KF1)
-    c_first: list[int] = []
-    c_other: list[int] = []
-    c_proj: list[FloatArray] = []
-    c_offset: list[FloatArray] = []
-    c_dims: list[int] = []
-    c_body: list[int] = []
-    c_label: list[int] = []
-    cons_labels: list[str] = []
-    for joint in joints:
-        for vec_ids in (joint.parent_vectors, joint.child_vectors):
-            if len(vec_ids) < 2 or vectors[vec_ids[0]].estimated_dims == 0:
-                continue
-            first_vec = vec_ids[0]
-            spec = vectors[first_vec]
-            proj = np.zeros((3, 3))
-            dims = spec.estimated_dims
-            if dims == 2:
-                proj[:2] = layout.u_basis[first_vec][:, :2].T
-            else:
-                proj = np.eye(3)
-            cons_labels.append(f"u consistency {joint.name}/{layout.bodies[spec.body_index]}")
-            for vid in vec_ids[1:]:
-                c_first.append(first_vec)
-                c_other.append(vid)
-                c_proj.append(proj)
-                first_unit = vectors[first_vec].unit_index
-                c_offset.append(
-                    vec_alignment[first_vec].T
-                    @ (offsets_body[vectors[vid].unit_index] - offsets_body[first_unit])
-                )
-                c_dims.append(dims)
-                c_body.append(spec.body_index)
-                c_label.append(len(cons_labels) - 1)
-    order = np.argsort(np.asarray(c_body, dtype=np.int64), kind="stable")
-    c_first = [c_first[i] for i in order]
-    c_other = [c_other[i] for i in order]
-    c_proj = [c_proj[i] for i in order]
-    c_offset = [c_offset[i] for i in order]
-    c_dims = [c_dims[i] for i in order]
-    c_body = [c_body[i] for i in order]
-    c_label = [c_label[i] for i in order]
-    n_cons = int(sum(c_dims))
-    m = 6 * ngroups + n_or + n_fx + n_cons
-    # ---- row bookkeeping
-    names: list[str] = []
-    row_group = np.zeros(m, dtype=np.int64)
-    row_var = np.zeros(m)
-    for g in range(ngroups):
-        names.append(group_label[g] + " position")
-        row_group[3 * g : 3 * g + 3] = len(names) - 1
-        row_var[3 * g : 3 * g + 3] = group_sigma[g] ** 2
-    for g in range(ngroups):
-        names.append(group_label[g] + " velocity")
-        rows = slice(3 * ngroups + 3 * g, 3 * ngroups + 3 * g + 3)
-        row_group[rows] = len(names) - 1
-        row_var[rows] = sigma_velocity_floor_m_s**2
-    base = 6 * ngroups
-    for i, joint in enumerate(revolute):
-        names.append(f"joint {joint.name} orientation")
-        row_group[base + 2 * i : base + 2 * i + 2] = len(names) - 1
-    row_var[base : base + n_or + n_fx] = sigma_orientation_rad**2
-    base += n_or
-    for i, joint in enumerate(fixed):
-        names.append(f"joint {joint.name} orientation")
-        row_group[base + 3 * i : base + 3 * i + 3] = len(names) - 1
-    base += n_fx
-    cons_start = base
-    label_offset = len(names)
-    names += cons_labels
-    row = base
-    c_rows: list[IntArray] = []
-    for q, dims in enumerate(c_dims):
-        row_group[row : row + dims] = label_offset + c_label[q]
-        row_var[row : row + dims] = sigma_placement_m**2
-        c_rows.append(np.arange(row, row + dims))
-        row += dims
-    # ---- flat indices of the H blocks, in the order of the value vector
-    diag = np.arange(3)
-    pos_rows = 3 * t_group_a[:, None] + diag[None, :]
-    vel_rows = pos_rows + 3 * ngroups
-    idx_const: list[IntArray] = []
-    val_const: list[FloatArray] = []
-    idx_const.append(_flat(pos_rows, layout.r[t_unit_a], n, m).ravel())
-    val_const.append(np.repeat(t_sign_a, 3))
-    idx_const.append(_flat(vel_rows, layout.v[t_unit_a], n, m).ravel())
-    val_const.append(np.repeat(t_sign_a, 3))
-    # consistency blocks (constant)
-    for q in range(len(c_first)):
-        q_rows = c_rows[q][:, None]
-        proj = c_proj[q][: c_dims[q]]
-        f_vec, o_vec = c_first[q], c_other[q]
-        block_f = proj @ layout.u_basis[f_vec]
-        block_o = -proj @ vec_alignment_rel(vec_alignment, f_vec, o_vec) @ layout.u_basis[o_vec]
-        idx_const.append(_flat(q_rows, layout.u_index[f_vec][None, :], n, m).ravel())
-        val_const.append(block_f.ravel())
-        idx_const.append(_flat(q_rows, layout.u_index[o_vec][None, :], n, m).ravel())
-        val_const.append(block_o.ravel())
-    # varying point-term blocks, layout (T, 5, 3, 3): θ_pos, θ_vel, bω_vel, u_pos, u_vel
-    th_cols = layout.theta[t_body_a]
-    bg_cols_t = layout.bg[t_body_a]
-    var_idx = np.stack(
-        (
-            _flat(pos_rows[:, :, None], th_cols[:, None, :], n, m),
-            _flat(vel_rows[:, :, None], th_cols[:, None, :], n, m),
-            _flat(vel_rows[:, :, None], bg_cols_t[:, None, :], n, m),
-            _flat(pos_rows[:, :, None], t_ucols[:, None, :], n, m),
-            _flat(vel_rows[:, :, None], t_ucols[:, None, :], n, m),
-        ),
-        axis=1,
+    cons = _consistency_pairs(layout, joints, offsets_body, vec_alignment)
+    rows = _rows(
+        terms,
+        len(revolute),
+        len(fixed),
+        cons,
+        revolute,
+        fixed,
+        sigma_placement_m,
+        sigma_orientation_rad,
+        sigma_velocity_floor_m_s,
     )
-    sign5 = t_sign_a[:, None] * np.array([-1.0, -1.0, 1.0, 1.0, 1.0])[None, :]
-    idx_var = [var_idx.ravel()]
-    # orientation rows
-    o_child = np.asarray([j.child for j in revolute], dtype=np.int64)
-    o_parent = np.asarray([nb if j.parent == GROUND else j.parent for j in revolute])
-    base = 6 * ngroups
-    if revolute:
-        o_rows = base + 2 * np.arange(len(revolute))[:, None] + np.arange(2)[None, :]
-        child_cols = layout.theta[o_child]
-        theta_ext = np.vstack((layout.theta, np.full((1, 3), n)))
-        parent_cols = theta_ext[o_parent]
-        idx_var.append(_flat(o_rows[:, :, None], child_cols[:, None, :], n, m).ravel())
-        idx_var.append(_flat(o_rows[:, :, None], parent_cols[:, None, :], n, m).ravel())
-    f_child = np.asarray([j.child for j in fixed], dtype=np.int64)
-    f_parent = np.asarray([nb if j.parent == GROUND else j.parent for j in fixed])
-    base += n_or
-    if fixed:
-        f_rows = base + 3 * np.arange(len(fixed))[:, None] + diag[None, :]
-        theta_ext = np.vstack((layout.theta, np.full((1, 3), n)))
-        idx_var.append(_flat(f_rows[:, :, None], layout.theta[f_child][:, None, :], n, m).ravel())
-        idx_var.append(_flat(f_rows[:, :, None], theta_ext[f_parent][:, None, :], n, m).ravel())
-    # ---- adaptive structure
-    h_cons = np.zeros((n_cons, n + 1))
-    r0 = 0
-    for q in range(len(c_first)):
-        dims = c_dims[q]
-        proj = c_proj[q][:dims]
-        f_vec, o_vec = c_first[q], c_other[q]
-        h_cons[r0 : r0 + dims, layout.u_index[f_vec]] += proj @ layout.u_basis[f_vec]
-        h_cons[r0 : r0 + dims, layout.u_index[o_vec]] += (
-            -proj @ vec_alignment_rel(vec_alignment, f_vec, o_vec) @ layout.u_basis[o_vec]
-        )
-        r0 += dims
-    h_cons = h_cons[:, :n]
-    adapt_bodies = tuple(dict.fromkeys(c_body))
-    indicator = np.zeros((len(adapt_bodies), n_cons))
-    adapt_n = np.zeros((n_cons, n_cons))
-    trnn = np.zeros(len(adapt_bodies))
-    cols_per: list[IntArray] = []
-    r0 = 0
-    row_body = np.concatenate(
-        [np.full(d, b) for d, b in zip(c_dims, c_body, strict=True)] + [np.zeros(0)]
+    const_values, flat_index = _jacobian_indices(
+        layout, terms, cons, rows, revolute, fixed, vec_alignment
     )
-    for i, b in enumerate(adapt_bodies):
-        sel = np.nonzero(row_body == b)[0] if n_cons else np.zeros(0, dtype=np.int64)
-        indicator[i, sel] = 1.0
-        block = h_cons[sel] @ h_cons[sel].T
-        adapt_n[np.ix_(sel, sel)] = block
-        trnn[i] = float(np.sum(block * block))
-        cols = np.unique(
-            np.concatenate(
-                [
-                    layout.u_index[v][: vectors[v].estimated_dims]
-                    for v in range(nv)
-                    if vectors[v].body_index == b
-                ]
-            )
-        )
-        cols_per.append(cols.astype(np.int64))
-    # consistency residual as a linear map of the stacked vectors: C u − c
-    c_matrix = np.zeros((n_cons, 3 * nv))
-    c_const = np.zeros(n_cons)
-    r0 = 0
-    for q in range(len(c_first)):
-        dims = c_dims[q]
-        proj = c_proj[q][:dims]
-        f_vec, o_vec = c_first[q], c_other[q]
-        c_matrix[r0 : r0 + dims, 3 * f_vec : 3 * f_vec + 3] += proj
-        c_matrix[r0 : r0 + dims, 3 * o_vec : 3 * o_vec + 3] -= proj @ vec_alignment_rel(
-            vec_alignment, f_vec, o_vec
-        )
-        c_const[r0 : r0 + dims] = proj @ c_offset[q]
-        r0 += dims
-    workspace = np.zeros((nterms, 5, 3, 3))
-    workspace[:, 3] = t_g
+    adaptive = _adaptive_structure(layout, cons, vec_alignment)
+    c_matrix, c_const = _consistency_map(cons, vec_alignment, nv)
+    sign5 = terms.sign[:, None] * np.array([-1.0, -1.0, 1.0, 1.0, 1.0])[None, :]
+    workspace = np.zeros((len(terms.unit), 5, 3, 3))
+    workspace[:, 3] = terms.g
     valid = (
-        np.concatenate([3 * q + np.arange(d) for q, d in enumerate(c_dims)]).astype(np.int64)
-        if c_dims
+        np.concatenate([3 * q + np.arange(d) for q, d in enumerate(cons.dims)]).astype(np.int64)
+        if cons.dims
         else np.zeros(0, dtype=np.int64)
     )
+    axes = np.asarray([j.axis_parent for j in revolute]).reshape(-1, 3)
+    const_c = np.asarray(terms.const_c).reshape(-1, 3)
     return ObservationModel(
         layout=layout,
-        rows=m,
-        row_group=row_group,
-        group_names=tuple(names),
-        row_var=row_var,
+        rows=rows.m,
+        row_group=rows.row_group,
+        group_names=tuple(rows.names),
+        row_var=rows.row_var,
         gyro_var=(np.asarray(gyro_white_var) * rate_hz).ravel(),
         bg_cols=layout.bg.ravel(),
-        consistency_rows=slice(cons_start, cons_start + n_cons),
-        adapt_bodies=adapt_bodies,
-        adapt_n=adapt_n,
-        adapt_indicator=indicator,
-        adapt_trnn=trnn,
-        adapt_cols=tuple(cols_per),
-        t_unit=t_unit_a,
-        t_body=t_body_a,
-        t_src=t_src_a,
-        t_g=t_g,
+        consistency_rows=slice(rows.cons_start, rows.cons_start + cons.rows),
+        adapt_bodies=adaptive.bodies,
+        adapt_n=adaptive.n,
+        adapt_indicator=adaptive.indicator,
+        adapt_trnn=adaptive.trnn,
+        adapt_cols=adaptive.cols,
+        t_unit=terms.unit,
+        t_body=terms.body,
+        t_src=terms.src,
+        t_g=terms.g,
         t_sign5=sign5[:, :, None, None],
         gyro_alignment=np.asarray(gyro_alignment, dtype=np.float64),
-        gyro_alignment_t=np.asarray(gyro_alignment)[t_body_a],
-        m_sum=m_sum,
-        pos_const=np.asarray(pos_const).reshape(-1, 3),
-        const_c=np.asarray(const_c).reshape(-1, 3),
+        gyro_alignment_t=np.asarray(gyro_alignment)[terms.body],
+        m_sum=terms.m_sum,
+        pos_const=np.asarray(terms.pos_const).reshape(-1, 3),
+        const_c=const_c,
         vec_alignment=np.asarray(vec_alignment).reshape(-1, 3, 3),
-        groups=ngroups,
-        o_child=o_child,
-        o_parent=np.asarray(o_parent, dtype=np.int64),
-        o_axis=np.asarray([j.axis_parent for j in revolute]).reshape(-1, 3),
-        o_axis_skew=fast_skew(np.asarray([j.axis_parent for j in revolute]).reshape(-1, 3)),
+        groups=len(terms.pos_const),
+        o_child=np.asarray([j.child for j in revolute], dtype=np.int64),
+        o_parent=np.asarray(
+            [nb if j.parent == GROUND else j.parent for j in revolute], dtype=np.int64
+        ),
+        o_axis=axes,
+        o_axis_skew=fast_skew(axes),
         o_perp=np.asarray([j.child_perp for j in revolute]).reshape(-1, 3, 2),
-        f_child=f_child,
-        f_parent=np.asarray(f_parent, dtype=np.int64),
+        f_child=np.asarray([j.child for j in fixed], dtype=np.int64),
+        f_parent=np.asarray(
+            [nb if j.parent == GROUND else j.parent for j in fixed], dtype=np.int64
+        ),
         f_r0t=np.asarray([j.relative_rotation.T for j in fixed]).reshape(-1, 3, 3),
-        c_first=np.asarray(c_first, dtype=np.int64),
-        c_other=np.asarray(c_other, dtype=np.int64),
-        c_proj=np.asarray(c_proj).reshape(-1, 3, 3),
+        c_first=np.asarray(cons.first, dtype=np.int64),
+        c_other=np.asarray(cons.other, dtype=np.int64),
+        c_proj=np.asarray(cons.proj).reshape(-1, 3, 3),
         c_proj_align=np.asarray(
             [
-                c_proj[q] @ vec_alignment_rel(vec_alignment, c_first[q], c_other[q])
-                for q in range(len(c_first))
+                cons.proj[q] @ vec_alignment_rel(vec_alignment, cons.first[q], cons.other[q])
+                for q in range(len(cons.first))
             ]
         ).reshape(-1, 3, 3),
-        c_offset=np.asarray(c_offset).reshape(-1, 3),
+        c_offset=np.asarray(cons.offset).reshape(-1, 3),
         c_valid=valid,
         c_matrix=c_matrix,
         c_const=c_const,
         gyro_identity=bool(np.allclose(gyro_alignment, np.eye(3), rtol=0, atol=0)),
         vec_identity=bool(np.allclose(vec_alignment, np.eye(3), rtol=0, atol=0)),
         workspace=workspace,
-        c_all=np.vstack((np.zeros((nv, 3)), np.asarray(const_c).reshape(-1, 3))),
-        const_values=np.concatenate(val_const) if val_const else np.zeros(0),
-        flat_index=np.concatenate(idx_const + idx_var),
+        c_all=np.vstack((np.zeros((nv, 3)), const_c)),
+        const_values=const_values,
+        flat_index=flat_index,
     )
 
 
