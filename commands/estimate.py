@@ -100,7 +100,13 @@ def _deviation(name: str, unit: str, default: float, help_text: str) -> Any:
 @_deviation("--sigma-placement", "m", 4e-4, "Placement between units and u consistency deviation")
 @_deviation("--sigma-orientation", "deg", 0.1, "Revolute joint orientation constraint deviation")
 @_deviation("--sigma-velocity-floor", "m/s", 1e-4, "Velocity constraint deviation floor")
-@_deviation("--sigma-vector-initial", "m", 0.025, "Initial 1-sigma of each u component")
+@_deviation(
+    "--sigma-vector-initial",
+    "m",
+    0.025,
+    "Initial 1-sigma of each u component, for every u (over the per-vector sigma of a "
+    "file written by imucal identify, which are used when this is not given)",
+)
 @initial_rest_option(
     None,
     "Initial rest used for attitude and biases; must hold still [default: filter: section, "
@@ -187,6 +193,8 @@ def estimate(
         else math.radians(sigma_orientation),
         "sigma_velocity_floor_m_s": sigma_velocity_floor,
         "sigma_vector_initial_m": sigma_vector_initial,
+        # a σ given on the command line is for every u, also over identify's per-vector σ
+        "vector_sigmas_from_identify": False if sigma_vector_initial is not None else None,
         "initial_rest_s": initial_rest,
         "adaptive": False if no_adapt else None,
         "estimate_vectors": False if fixed_vectors else None,

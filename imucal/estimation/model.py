@@ -115,6 +115,13 @@ class FilterModel:
         Joint name -> initial A_pᵀ A_c (zero of the joint angle).
     notes
         Notes gathered while building (held components, initialisation).
+    vector_prior_sigma_m
+        Prior 1σ of the held components of u, m (``sigma_vector_initial_m``).
+    start
+        The ``start`` section of ``summary.yaml``.
+    vector_range_m
+        The plausible-range bound of every estimated u, m: ``vector_range_sigmas`` times
+        the largest initial σ of the estimated vectors (0: unbounded, KF2).
     """
 
     layout: StateLayout
@@ -270,6 +277,7 @@ def build_model(
         for u in body.units:
             offsets[layout.units.index(u)] = np.asarray(body.offsets_m.get(u, np.zeros(3)))
     geometry = _Geometry(mechanism, layout, alignment, offsets, vec_of)
+    vector_sigmas, vector_sources = vector_prior_sigmas(mechanism, layout, settings)
     joints, initial_rel = _joint_descriptions(mechanism, layout, att0, vec_of, notes)
     gyro_white = _noise_arrays(gyro_params)["white_var"]
     observations = build_observations(
@@ -299,9 +307,18 @@ def build_model(
         att0,
         bias0,
         rest_cov,
+        vector_sigmas,
     )
     v0 = state.v
+    # one bound for all u (the compiled loop takes one): the widest start's range
+    estimated = [s.estimated_dims > 0 for s in layout.vectors]
+    vector_range = (
+        settings.vector_range_sigmas * float(np.max(vector_sigmas[estimated]))
+        if settings.estimate_vectors and any(estimated)
+        else 0.0
+    )
     start = _start_section(window, bodies, layout, p0, v0, settings)
+    start.update(_vector_start(layout, vector_sigmas, vector_sources, vector_range))
     notes += _held_vector_notes(mechanism, settings)
     accel_body = np.stack(
         [inputs[u].accel_m_s2 @ inputs[u].alignment.T for u in layout.units], axis=1
@@ -322,9 +339,7 @@ def build_model(
         vector_prior_sigma_m=settings.sigma_vector_initial_m,
         notes=tuple(notes),
         start=start,
-        vector_range_m=settings.vector_range_sigmas * settings.sigma_vector_initial_m
-        if settings.estimate_vectors
-        else 0.0,
+        vector_range_m=vector_range,
     )
 
 
@@ -339,12 +354,13 @@ def _initial_state(
     att0: FloatArray,
     bias0: dict[str, FloatArray],
     rest_cov: list[FloatArray],
+    vector_sigmas: FloatArray,
 ) -> tuple[NominalState, FloatArray]:
     """The nominal state at the first sample and its covariance P0 (n, n).
 
     ``gyro`` (K, nb, 3) rad/s, each body's rate gyro; ``gyro_white`` (nb, 3) its white
     noise density², (rad/s)²/Hz; attitudes, accel biases and their covariance from
-    :func:`_initial_attitudes`.
+    :func:`_initial_attitudes`; ``vector_sigmas`` (nv,) the initial 1σ of each u, m.
     """
     mechanism, layout = geometry.mechanism, geometry.layout
     alignment, offsets, vec_of = geometry.alignment, geometry.offsets, geometry.vec_of
@@ -370,7 +386,7 @@ def _initial_state(
         bg=bg0,
         u=u_arr,
     )
-    p0 = _initial_covariance(geometry, state, rest_cov, velocities, settings)
+    p0 = _initial_covariance(geometry, state, rest_cov, velocities, vector_sigmas, settings)
     rate_sigma = np.sqrt(np.max(bg_var, axis=1) + np.max(gyro_white, axis=1) * rate_hz)
     # velocity σ besides the part from attitude and u (mapped above, so velocities start
     # correlated with them): the rest value plus the rate uncertainty (bias and noise)
@@ -380,6 +396,93 @@ def _initial_state(
     p0[layout.bg.ravel(), layout.bg.ravel()] += np.asarray(bg_var).ravel()
     p0 = 0.5 * (p0 + p0.T)
     return state, p0
+
+
+#: Smallest per-vector initial σ taken from ``imucal identify``, m (its own floor of
+#: ``filter.sigma_vector_initial_m``): the information σ of a batch fit is a lower bound
+#: on real data.
+MIN_IDENTIFIED_VECTOR_SIGMA_M = 1e-3
+
+
+def vector_prior_sigmas(
+    mechanism: Mechanism, layout: StateLayout, settings: FilterSettings
+) -> tuple[FloatArray, list[str]]:
+    """The initial 1σ of each u, m, and where it came from.
+
+    With ``settings.vector_sigmas_from_identify`` (the default) and a mechanism file
+    written by ``imucal identify`` (its ``identify:`` mapping), a vector of a joint that
+    identify identified (``identified: true``) with a ``vector_sigmas_m`` entry for its
+    unit (per unit-frame axis, the along-axis part excluded) starts with
+    ``σ = sqrt(Σ σ_i² / d)``, d the number of estimated components (2 ⊥ a revolute
+    axis, 3 spherical): isotropic in the estimated directions with identify's total
+    variance, at least :data:`MIN_IDENTIFIED_VECTOR_SIGMA_M`. Every other vector (a
+    hand-written file, a joint identify did not identify, KF2) takes
+    ``sigma_vector_initial_m``.
+
+    Parameters
+    ----------
+    mechanism
+        The mechanism; ``mechanism.identify`` the raw ``identify:`` section or ``{}``.
+    layout
+        State layout (its vectors, in order).
+    settings
+        Filter options.
+
+    Returns
+    -------
+    sigmas, sources
+        Shape (nv,) σ per vector, m; per vector ``"identify"`` or
+        ``"filter.sigma_vector_initial_m"``.
+
+    Raises
+    ------
+    EstimationError
+        A malformed ``identify.joints.<joint>.vector_sigmas_m.<unit>`` entry (named).
+    """
+    fallback = "filter.sigma_vector_initial_m"
+    sigmas = np.full(len(layout.vectors), settings.sigma_vector_initial_m, dtype=np.float64)
+    sources = [fallback] * len(layout.vectors)
+    joints = mechanism.identify.get("joints") if mechanism.identify else None
+    if not (settings.vector_sigmas_from_identify and settings.estimate_vectors) or not (
+        isinstance(joints, dict)
+    ):
+        return sigmas, sources
+    where = f"{mechanism.source}: " if mechanism.source is not None else ""
+    for i, spec in enumerate(layout.vectors):
+        entry = joints.get(spec.joint)
+        if spec.estimated_dims == 0 or not isinstance(entry, dict):
+            continue
+        per_unit = entry.get("vector_sigmas_m")
+        if entry.get("identified") is not True or not isinstance(per_unit, dict):
+            continue
+        if spec.unit not in per_unit:
+            continue
+        raw = per_unit[spec.unit]
+        try:
+            values = np.asarray(raw, dtype=np.float64)
+        except (TypeError, ValueError):
+            values = np.zeros(0)
+        if values.shape != (3,) or not np.all(np.isfinite(values) & (values >= 0)):
+            raise EstimationError(
+                f"{where}identify.joints.{spec.joint}.vector_sigmas_m.{spec.unit}: expected "
+                f"three finite non-negative numbers (m), got {raw!r}"
+            )
+        total = float(np.sum(values**2)) / spec.estimated_dims
+        sigmas[i] = max(math.sqrt(total), MIN_IDENTIFIED_VECTOR_SIGMA_M)
+        sources[i] = "identify"
+    return sigmas, sources
+
+
+def _vector_start(
+    layout: StateLayout, sigmas: FloatArray, sources: list[str], vector_range_m: float
+) -> dict[str, Any]:
+    """The start section's entries on u: initial σ and its source per vector, the range."""
+    out: dict[str, Any] = {"vector_sigma_m": {}, "vector_sigma_source": {}}
+    for i, spec in enumerate(layout.vectors):
+        out["vector_sigma_m"].setdefault(spec.joint, {})[spec.unit] = float(sigmas[i])
+        out["vector_sigma_source"].setdefault(spec.joint, {})[spec.unit] = sources[i]
+    out["vector_range_m"] = vector_range_m if vector_range_m > 0 else None
+    return out
 
 
 def _initial_window(
@@ -586,6 +689,7 @@ def _initial_covariance(
     state: NominalState,
     rest_cov: list[FloatArray],
     velocities: Callable[[FloatArray, FloatArray], tuple[FloatArray, FloatArray]],
+    vector_sigmas: FloatArray,
     settings: FilterSettings,
 ) -> FloatArray:
     """P0 (n, n) of z = [δθ (3nb), δb_a (3nu), δξ] mapped through the placement.
@@ -608,8 +712,10 @@ def _initial_covariance(
             [3 * b + np.arange(3)] + [3 * nb + 3 * unit_pos[u] + np.arange(3) for u in body.units]
         )
         pz[np.ix_(idx, idx)] = cov
-    pz[3 * nb + 3 * nu :, 3 * nb + 3 * nu :] = (
-        np.eye(xi_cols.size) * settings.sigma_vector_initial_m**2
+    # each δξ column belongs to one vector: its initial σ (one, or identify's per vector)
+    xi_vector = np.asarray([np.argwhere(layout.u_index == c)[0][0] for c in xi_cols])
+    pz[3 * nb + 3 * nu :, 3 * nb + 3 * nu :] = np.diag(
+        vector_sigmas[xi_vector] ** 2 if xi_cols.size else np.zeros(0)
     )
     tmap = np.zeros((n, nz))
     eps = 1e-6

@@ -334,10 +334,18 @@ def noise_adaptation_summary(result: EstimateResult, settings: FilterSettings) -
         },
         "groups": groups,
         "vector_range": {
-            "bound_m": settings.vector_range_sigmas * settings.sigma_vector_initial_m
-            if settings.estimate_vectors
-            else None,
+            "bound_m": _vector_bound(result, settings),
             "steps_at_bound": {j: dict(units) for j, units in result.vectors_clipped.items()},
         },
         "vector_sigma_correlation_factor": float(result.vector_sigma_factor),
     }
+
+
+def _vector_bound(result: EstimateResult, settings: FilterSettings) -> float | None:
+    """The plausible-range bound of u, m (``None`` for KF2): from the start section."""
+    if not settings.estimate_vectors:
+        return None
+    if "vector_range_m" in result.start:
+        bound = result.start["vector_range_m"]
+        return None if bound is None else float(bound)
+    return settings.vector_range_sigmas * settings.sigma_vector_initial_m

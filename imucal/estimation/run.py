@@ -233,9 +233,7 @@ def _run(
         noise_match=_initial_matching(model),
         noise_cap=_noise_cap(model.observations, settings),
         vector_reference=np.ascontiguousarray(model.initial_state.u, dtype=np.float64).copy(),
-        vector_bound=settings.vector_range_sigmas * settings.sigma_vector_initial_m
-        if settings.estimate_vectors
-        else 0.0,
+        vector_bound=model.vector_range_m,
     )
     if compiled:
         return _loop_compiled(model, loop, progress, observer)

@@ -92,7 +92,9 @@ class FilterSettings:
         Velocity constraint deviation added to the part derived from the gyroscope
         white noise, m/s.
     sigma_vector_initial_m
-        Initial 1σ of each component of u, m (paper: 2.5 cm).
+        Initial 1σ of each component of u, m (paper: 2.5 cm); every u's when the
+        mechanism carries no per-vector σ (see ``vector_sigmas_from_identify``), and the
+        σ of the components the filter holds (along a revolute axis, fixed joints).
     initial_rest_s
         Length of the initial rest used to initialise attitude and biases, s; 0 (the
         default): the longest leading quasi-static window found in the data (down to a
@@ -133,14 +135,19 @@ class FilterSettings:
         Probability at which each average's χ² test rejects a right R (the significance
         of the test; see :func:`noise_threshold`).
     vector_range_sigmas
-        KF1: each u stays within this many ``sigma_vector_initial_m`` of the mechanism's
-        value in its estimated directions (the physically plausible range; see
-        :func:`state.project_vectors`); 0: unbounded.
+        KF1: each u stays within this many initial σ of u (the largest, when they differ
+        per vector) of the mechanism's value in its estimated directions (the physically
+        plausible range; see :func:`state.project_vectors`); 0: unbounded.
     sigma_adapted_max_m, sigma_adapted_max_m_s, sigma_adapted_max_rad
         The largest deviation the matching may add to a position-type row (joint position,
         placement, u consistency; m), a velocity row (m/s) and an orientation row (rad):
         what a joint of a real rig can be off by. A unit that comes loose exceeds it, and
         the divergence check stops the run instead of the filter absorbing the fault.
+    vector_sigmas_from_identify
+        KF1: when the mechanism file carries ``imucal identify``'s per-vector 1σ
+        (``identify.joints.<joint>.vector_sigmas_m``), start each identified u with its
+        own σ instead of ``sigma_vector_initial_m`` for all; see
+        :func:`imucal.estimation.model.vector_prior_sigmas`.
     """
 
     estimate_vectors: bool = True
@@ -167,6 +174,7 @@ class FilterSettings:
     sigma_adapted_max_m: float = 0.05
     sigma_adapted_max_m_s: float = 0.5
     sigma_adapted_max_rad: float = math.radians(10.0)
+    vector_sigmas_from_identify: bool = True
 
 
 def noise_from_error_model(model: SensorErrorModel) -> SensorNoiseParams:
