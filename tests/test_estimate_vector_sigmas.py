@@ -201,3 +201,47 @@ def test_summary_says_where_each_sigma_came_from(cli_runner: Any, tmp_path: Path
     for units in start["vector_sigma_m"].values():
         assert set(units.values()) == {0.01}
     assert start["vector_range_m"] == pytest.approx(0.03)
+
+
+def test_matched_misfit_enters_the_u_sigma() -> None:
+    """σ² of an estimated u component = the filter's (correlation-scaled, range-capped)
+    + the median variance matching added to its joint's position rows."""
+    from imucal.estimation.run import run_filter
+
+    mechanism, inputs = pendulum()
+    settings = filter_settings(mechanism.filter, {})
+    final: list[np.ndarray] = []
+    result = run_filter(
+        mechanism,
+        inputs.units,
+        inputs.t_ns,
+        settings,
+        covariance_observer=lambda k, p: final.append(p) if k == inputs.t_ns.size - 1 else None,
+    )
+    built = model(mechanism)
+    names = built.observations.group_names
+    added = {j: np.asarray(result.noise_added_sigma[f"joint {j} position"]) for j in ("j2", "j3")}
+    for joint, sigma in added.items():
+        assert result.vector_sigma_misfit_m[joint] == pytest.approx(
+            math.sqrt(float(np.median(sigma**2))), rel=1e-12
+        )
+        assert f"joint {joint} position" in names
+    assert max(result.vector_sigma_misfit_m.values()) > 1e-3  # the slice's R was matched
+    factor, bound = result.vector_sigma_factor, built.vector_range_m
+    layout = built.layout
+    for i, spec in enumerate(layout.vectors):
+        basis = layout.u_basis[i][:, :2]
+        idx = layout.u_index[i][:2]
+        cov = basis @ final[0][np.ix_(idx, idx)] @ basis.T
+        scaled = cov * factor**2
+        top = np.maximum(np.diag(cov), bound**2 / 3.0)
+        ratio = np.sqrt(np.minimum(np.diag(scaled), top) / np.diag(scaled))
+        expected = scaled * np.outer(ratio, ratio)
+        expected += result.vector_sigma_misfit_m[spec.joint] ** 2 * (basis @ basis.T)
+        assert spec.axis_unit is not None
+        expected += FilterSettings().sigma_vector_initial_m ** 2 * np.outer(
+            spec.axis_unit, spec.axis_unit
+        )
+        assert np.allclose(
+            result.vector_sigma_m[spec.joint][spec.unit], np.sqrt(np.diag(expected)), rtol=1e-9
+        )

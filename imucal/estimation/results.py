@@ -77,6 +77,10 @@ class EstimateResult:
         The factor (≥ 1, :func:`correlation_factor`) applied to the filter's σ of the
         estimated u directions in ``vector_sigma_m`` (at most up to the σ of the
         plausible range): the constraint errors' correlation in time.
+    vector_sigma_misfit_m
+        Joint -> the deviation, m, added in quadrature to each estimated component of its
+        u in ``vector_sigma_m``: what the matching added to the joint's position rows,
+        the median over the run (:func:`_joint_misfit_variance`).
     """
 
     t_ns: IntArray
@@ -96,6 +100,7 @@ class EstimateResult:
     start: dict[str, Any] = field(default_factory=dict)
     vectors_clipped: dict[str, dict[str, int]] = field(default_factory=dict)
     vector_sigma_factor: float = 1.0
+    vector_sigma_misfit_m: dict[str, float] = field(default_factory=dict)
 
 
 class FilterDivergedError(EstimationError):
@@ -175,6 +180,7 @@ def _result(
     n = layout.size
     prior_var = model.vector_prior_sigma_m**2
     factor = correlation_factor(rec.nis[:count])
+    misfit = _joint_misfit_variance(model, rec, count)
     for i, spec in enumerate(layout.vectors):
         vectors.setdefault(spec.joint, {})[spec.unit] = rec.u[:count, i].copy()
         dims = spec.estimated_dims
@@ -191,7 +197,8 @@ def _result(
                     np.minimum(np.diag(scaled), top) / np.maximum(np.diag(scaled), 1e-300)
                 )
                 scaled = scaled * np.outer(ratio, ratio)
-            cov = scaled
+            # the joint's misfit that matching took as constraint noise, not as u error
+            cov = scaled + misfit.get(spec.joint, 0.0) * (basis @ basis.T)
         if dims == 2 and spec.axis_unit is not None:
             cov = cov + prior_var * np.outer(spec.axis_unit, spec.axis_unit)
         elif dims == 0:
@@ -222,7 +229,28 @@ def _result(
         start=dict(model.start),
         vectors_clipped=clipped,
         vector_sigma_factor=factor,
+        vector_sigma_misfit_m={joint: math.sqrt(var) for joint, var in misfit.items()},
     )
+
+
+def _joint_misfit_variance(model: FilterModel, rec: _Record, count: int) -> dict[str, float]:
+    """Joint -> the variance the matching added to its position rows, m², over the run.
+
+    The median over the steps (robust to bursts). A joint's position rows compare the
+    joint point seen from its two bodies: an error δ of one of its u moves that point by
+    δ, and what the matching added to R is the part of that misfit the filter took as
+    constraint noise instead of correcting u. It enters the σ of the joint's u (per
+    estimated component) in quadrature.
+    """
+    out: dict[str, float] = {}
+    if count == 0:
+        return out
+    names = model.observations.group_names
+    for joint in model.joint_names:
+        name = f"joint {joint} position"
+        if name in names:
+            out[joint] = float(np.median(rec.scale[:count, names.index(name)]))
+    return out
 
 
 #: Fewer steps than this: no correlation factor (the estimate would be noise).
@@ -338,6 +366,8 @@ def noise_adaptation_summary(result: EstimateResult, settings: FilterSettings) -
             "steps_at_bound": {j: dict(units) for j, units in result.vectors_clipped.items()},
         },
         "vector_sigma_correlation_factor": float(result.vector_sigma_factor),
+        # per joint, m: the matched misfit of its position rows, in the σ of its u
+        "vector_sigma_misfit_m": {j: float(v) for j, v in result.vector_sigma_misfit_m.items()},
     }
 
 
