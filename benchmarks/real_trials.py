@@ -14,14 +14,19 @@ per trial and filter:
 - NIS: mean per degree of freedom and the fraction of updates above their 99 % bound;
 - the start (window length) and the filter's run time.
 
+With ``--identify``, ``imucal identify`` (a batch fit of the same recording, Seel et al.
+2014) runs on each trial first, as a second method for u: the table then also gives the
+median and maximum distance ⊥ the axis of KF1's final u from identify's, and a row
+``KF1-id`` for the filter started from identify's file (its u and per-vector σ).
+
 The published figures (Osman et al., "Tightly coupled motion capture", arXiv 2505.08193;
 IMU only, RMS joint angle) are ≤ 3.24° for the KUKA arm and ≤ 3.75° for the pendulum;
 they may come from other recordings of the same rigs.
 
 Usage::
 
-    python benchmarks/real_trials.py [TRIAL_DIR ...]   # default: the two trials under
-                                                     # ../shared/real/tcma/
+    python benchmarks/real_trials.py [--identify] [TRIAL_DIR ...]   # default: the two
+                                                     # trials under ../shared/real/tcma/
 """
 
 from __future__ import annotations
@@ -29,7 +34,8 @@ from __future__ import annotations
 import argparse
 import math
 import sys
-from dataclasses import dataclass, replace
+import tempfile
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -40,7 +46,7 @@ from imucal.estimation import run as run_module
 from imucal.estimation.evaluation import evaluate_run
 from imucal.estimation.inputs import filter_settings, load_inputs, read_true_vectors
 from imucal.io.reference import read_reference
-from imucal.kinematics.mechanism import load_mechanism
+from imucal.kinematics.mechanism import Mechanism, load_mechanism
 
 #: Published IMU-only RMS joint-angle errors (TCMA paper), deg, by rig.
 PUBLISHED_DEG = {"kuka": 3.24, "pend": 3.75}
@@ -73,17 +79,38 @@ class TrialRow:
     window_samples: int
     window_s: float
     runtime_s: float
+    u_vs_identify_mm: list[float] = field(default_factory=list)
 
 
-def run_trial(folder: Path, estimate_vectors: bool) -> TrialRow:
-    """The default filter (KF1 or KF2) on one trial folder."""
-    mechanism = load_mechanism(folder / "mechanism.yaml")
+def identify_trial(folder: Path, output_dir: Path) -> Mechanism:
+    """``imucal identify`` on a trial's mechanism file (its vectors as the guesses)."""
+    from imucal.identify.run import complete_mechanism
+
+    complete, _, _ = complete_mechanism(load_mechanism(folder / "mechanism.yaml"), output_dir)
+    return complete
+
+
+def run_trial(
+    folder: Path,
+    estimate_vectors: bool,
+    *,
+    mechanism: Mechanism | None = None,
+    identified: Mechanism | None = None,
+    label: str | None = None,
+) -> TrialRow:
+    """The default filter (KF1 or KF2) on one trial folder.
+
+    ``mechanism`` replaces the folder's file (e.g. identify's); ``identified`` gives
+    identify's u, to which the final u's distance is reported.
+    """
+    if mechanism is None:
+        mechanism = load_mechanism(folder / "mechanism.yaml")
     inputs = load_inputs(mechanism)
     settings = replace(
         filter_settings(mechanism.filter, {}, path=mechanism.source),
         estimate_vectors=estimate_vectors,
     )
-    label = "KF1" if estimate_vectors else "KF2"
+    label = label or ("KF1" if estimate_vectors else "KF2")
     status = "complete"
     try:
         result = run_module.run_filter(mechanism, inputs.units, inputs.t_ns, settings)
@@ -119,6 +146,15 @@ def run_trial(folder: Path, estimate_vectors: bool) -> TrialRow:
             distances.append(distance)
             within += distance <= 2.0 * sigma_perp
             within1 += distance <= sigma_perp
+    vs_identify: list[float] = []
+    if identified is not None:
+        for joint, units in result.vectors_m.items():
+            axis_ref = np.asarray(mechanism.joints[joint].axis, dtype=np.float64)
+            for unit, track in units.items():
+                delta = track[-1] - np.asarray(identified.joints[joint].vectors_m[unit])
+                axis = outcome.vector_errors.axis_in_unit.get(joint, {}).get(unit)
+                axis = axis_ref / np.linalg.norm(axis_ref) if axis is None else axis
+                vs_identify.append(1e3 * float(np.linalg.norm(delta - axis * (delta @ axis))))
     dof = np.asarray(result.nis_dof)
     nis = np.asarray(result.nis)
     start = result.start
@@ -137,6 +173,7 @@ def run_trial(folder: Path, estimate_vectors: bool) -> TrialRow:
         window_samples=int(start.get("window_samples", 0)),
         window_s=float(start.get("window_s", 0.0)),
         runtime_s=float(result.runtime_s),
+        u_vs_identify_mm=vs_identify,
     )
 
 
@@ -172,23 +209,55 @@ def print_table(rows: list[TrialRow]) -> None:
             f"{row.nis_mean_per_dof:8.3f} {100 * row.nis_above_99:5.1f}% "
             f"{row.window_samples:4d} {row.window_s:5.2f} s {row.runtime_s:7.2f}"
         )
+    # KF2 holds u at the file's values: only KF1's u are compared
+    identified = [row for row in rows if row.u_vs_identify_mm and row.label.startswith("KF1")]
+    if identified:
+        print()
+        print("final u against identify's (a batch fit of the same recording), ⊥ the axis")
+        for row in identified:
+            values = np.asarray(row.u_vs_identify_mm)
+            print(
+                f"{row.trial:8} {row.label:6} median {np.median(values):6.1f} mm "
+                f"max {np.max(values):6.1f} mm  ({', '.join(f'{v:.0f}' for v in values)})"
+            )
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("trials", nargs="*", type=Path)
+    parser.add_argument(
+        "--identify",
+        action="store_true",
+        help="run imucal identify first: KF1's u against identify's, and KF1 from its file",
+    )
     args = parser.parse_args(argv)
     if not args.trials:
         args.trials = default_trials()
         if not args.trials:
             parser.error("no trial folders given and no shared/real/tcma/ above this file")
     rows: list[TrialRow] = []
-    for folder in args.trials:
-        for estimate_vectors in (True, False):
-            try:
-                rows.append(run_trial(folder, estimate_vectors))
-            except EstimationError as exc:
-                print(f"{folder.name}: refused: {exc}", file=sys.stderr)
+    with tempfile.TemporaryDirectory() as scratch:
+        for folder in args.trials:
+            identified = (
+                identify_trial(folder, Path(scratch) / folder.name) if args.identify else None
+            )
+            for estimate_vectors in (True, False):
+                try:
+                    rows.append(
+                        run_trial(
+                            folder,
+                            estimate_vectors,
+                            identified=identified if estimate_vectors else None,
+                        )
+                    )
+                except EstimationError as exc:
+                    print(f"{folder.name}: refused: {exc}", file=sys.stderr)
+            if identified is not None:
+                rows.append(
+                    run_trial(
+                        folder, True, mechanism=identified, identified=identified, label="KF1-id"
+                    )
+                )
     print_table(rows)
     return 0
 
