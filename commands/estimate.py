@@ -398,6 +398,16 @@ def _echo(label: str, s: dict[str, Any]) -> None:
             f"  start: {start['window']} window of {start['window_samples']} samples "
             f"({start['window_s']:.3f} s); attitude from {start['attitude']}"
         )
+        sources = [
+            src
+            for units in (start.get("vector_sigma_source") or {}).values()
+            for src in units.values()
+        ]
+        if "identify" in sources:
+            click.echo(
+                f"  start: initial sigma of {sources.count('identify')} of {len(sources)} u "
+                "from identify (the mechanism file's identify: section)"
+            )
     adaptation = s.get("noise_adaptation") or {}
     for group, info in (adaptation.get("groups") or {}).items():
         if info["first_adapted_s"] is None:

@@ -185,6 +185,7 @@ def test_summary_says_where_each_sigma_came_from(cli_runner: Any, tmp_path: Path
     res = cli_runner.invoke(cli, ["estimate", str(mechanism_file), "-o", str(out)])
     assert res.exit_code == 0, res.stderr
     start = yaml.safe_load((out / "summary.yaml").read_text())["start"]
+    assert "initial sigma of 2 of 5 u from identify" in res.output
     assert start["vector_sigma_source"]["j2"] == {"upper_imu": "identify", "middle_imu": "identify"}
     assert start["vector_sigma_source"]["j1"]["upper_imu"] == "filter.sigma_vector_initial_m"
     assert start["vector_sigma_m"]["j2"]["middle_imu"] == pytest.approx(
@@ -197,6 +198,7 @@ def test_summary_says_where_each_sigma_came_from(cli_runner: Any, tmp_path: Path
         ["estimate", str(mechanism_file), "-o", str(out), "--sigma-vector-initial-m", "0.01"],
     )
     assert res.exit_code == 0, res.stderr
+    assert "from identify" not in res.output
     start = yaml.safe_load((out / "summary.yaml").read_text())["start"]
     for units in start["vector_sigma_m"].values():
         assert set(units.values()) == {0.01}
