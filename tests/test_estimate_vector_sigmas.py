@@ -199,10 +199,14 @@ def test_summary_says_where_each_sigma_came_from(cli_runner: Any, tmp_path: Path
     )
     assert res.exit_code == 0, res.stderr
     assert "from identify" not in res.output
-    start = yaml.safe_load((out / "summary.yaml").read_text())["start"]
+    summary = yaml.safe_load((out / "summary.yaml").read_text())
+    start = summary["start"]
     for units in start["vector_sigma_m"].values():
         assert set(units.values()) == {0.01}
     assert start["vector_range_m"] == pytest.approx(0.03)
+    adaptation = summary["noise_adaptation"]
+    assert adaptation["vector_range"]["bound_m"] == pytest.approx(0.03)
+    assert set(adaptation["vector_sigma_misfit_m"]) == {"j1", "j2", "j3"}
 
 
 def test_matched_misfit_enters_the_u_sigma() -> None:
