@@ -260,8 +260,8 @@ def build_model(
         _vector_specs(mechanism, inputs, att0),
         estimate_vectors=settings.estimate_vectors,
     )
-    vec_of = {(spec.joint, spec.unit): i for i, spec in enumerate(layout.vectors)}
-    alignment = np.asarray([inputs[u].alignment for u in layout.units], dtype=np.float64)
+    geometry = _geometry(mechanism, layout, inputs)
+    alignment, offsets, vec_of = geometry.alignment, geometry.offsets, geometry.vec_of
     gyro_align = np.asarray([inputs[g].alignment for g in gyro_units], dtype=np.float64)
     gyro_params = _gyro_noise(inputs, gyro_units)
     process = build_process(
@@ -272,11 +272,6 @@ def build_model(
         _noise_arrays([inputs[u].accel_noise for u in layout.units]),
         _noise_arrays(gyro_params),
     )
-    offsets = np.zeros((len(layout.units), 3))
-    for body in bodies:
-        for u in body.units:
-            offsets[layout.units.index(u)] = np.asarray(body.offsets_m.get(u, np.zeros(3)))
-    geometry = _Geometry(mechanism, layout, alignment, offsets, vec_of)
     vector_sigmas, vector_sources = vector_prior_sigmas(mechanism, layout, settings)
     joints, initial_rel = _joint_descriptions(mechanism, layout, att0, vec_of, notes)
     gyro_white = _noise_arrays(gyro_params)["white_var"]
@@ -310,13 +305,7 @@ def build_model(
         vector_sigmas,
     )
     v0 = state.v
-    # one bound for all u (the compiled loop takes one): the widest start's range
-    estimated = [s.estimated_dims > 0 for s in layout.vectors]
-    vector_range = (
-        settings.vector_range_sigmas * float(np.max(vector_sigmas[estimated]))
-        if settings.estimate_vectors and any(estimated)
-        else 0.0
-    )
+    vector_range = _vector_range(layout, vector_sigmas, settings)
     start = _start_section(window, bodies, layout, p0, v0, settings)
     start.update(_vector_start(layout, vector_sigmas, vector_sources, vector_range))
     notes += _held_vector_notes(mechanism, settings)
@@ -341,6 +330,26 @@ def build_model(
         start=start,
         vector_range_m=vector_range,
     )
+
+
+def _geometry(mechanism: Mechanism, layout: StateLayout, inputs: dict[str, UnitInput]) -> _Geometry:
+    """Alignments A_1n (nu, 3, 3), offsets ū_1n (nu, 3) m and the vector index per (joint, unit)."""
+    vec_of = {(spec.joint, spec.unit): i for i, spec in enumerate(layout.vectors)}
+    alignment = np.asarray([inputs[u].alignment for u in layout.units], dtype=np.float64)
+    offsets = np.zeros((len(layout.units), 3))
+    for body in mechanism.bodies.values():
+        for u in body.units:
+            offsets[layout.units.index(u)] = np.asarray(body.offsets_m.get(u, np.zeros(3)))
+    return _Geometry(mechanism, layout, alignment, offsets, vec_of)
+
+
+def _vector_range(layout: StateLayout, sigmas: FloatArray, settings: FilterSettings) -> float:
+    """The plausible-range bound of u, m: one for all (the compiled loop takes one), from
+    the widest initial σ of the estimated vectors; 0 (unbounded) for KF2."""
+    estimated = [spec.estimated_dims > 0 for spec in layout.vectors]
+    if not (settings.estimate_vectors and any(estimated)):
+        return 0.0
+    return settings.vector_range_sigmas * float(np.max(sigmas[estimated]))
 
 
 def _initial_state(
