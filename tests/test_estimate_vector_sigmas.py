@@ -251,3 +251,32 @@ def test_matched_misfit_enters_the_u_sigma() -> None:
         assert np.allclose(
             result.vector_sigma_m[spec.joint][spec.unit], np.sqrt(np.diag(expected)), rtol=1e-9
         )
+
+
+def test_spherical_and_fixed_joints() -> None:
+    """d = 3 for a spherical joint; a fixed joint's u are held: no σ of their own."""
+    from test_estimation_filter_jacobians import rest_inputs, tree_mechanism
+
+    from imucal.kinematics.mechanism import parse_mechanism
+
+    data = tree_mechanism()
+    data["identify"] = {
+        "joints": {
+            "wrist": {"identified": True, "vector_sigmas_m": {"h1": [0.003, 0.004, 0.012]}},
+            "grip": {"identified": True, "vector_sigmas_m": {"t0": [0.002, 0.002, 0.002]}},
+            "shoulder": {"identified": True, "vector_sigmas_m": {"a1": [0.006, 0.0, 0.008]}},
+        }
+    }
+    mech = parse_mechanism(data, base_dir=Path("/nonexistent"))
+    inputs = rest_inputs(mech.units(), {}, no_gyro=())
+    t_ns = np.arange(400, dtype=np.int64) * 10_000_000
+    built = build_model(mech, inputs, t_ns, FilterSettings())
+    sigma = built.start["vector_sigma_m"]
+    source = built.start["vector_sigma_source"]
+    assert sigma["wrist"]["h1"] == pytest.approx(math.sqrt((0.003**2 + 0.004**2 + 0.012**2) / 3))
+    assert sigma["shoulder"]["a1"] == pytest.approx(math.sqrt((0.006**2 + 0.008**2) / 2))
+    assert source["grip"]["t0"] == "filter.sigma_vector_initial_m"
+    assert source["wrist"]["h0"] == "filter.sigma_vector_initial_m"
+    cols = xi_columns(built, "wrist", "h1")
+    assert cols.size == 3
+    assert np.allclose(np.diag(built.initial_covariance)[cols], sigma["wrist"]["h1"] ** 2)
