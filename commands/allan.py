@@ -111,6 +111,15 @@ def _targets(
     "within what the noise allows); a warning goes to the log and the noise file. For a "
     "unit known to be at rest, or a series that is not an IMU channel.",
 )
+@click.option(
+    "--column",
+    metavar="COL",
+    default=None,
+    help="Analyse this one column (name or 0-based index) of a text or Parquet file as a "
+    "single series that is not an IMU channel (a clock's frequency, a temperature): one "
+    "curve and one fit under series: in the file, in the series' own unit; the IMU checks "
+    "(at rest, units) are not made. Give the time with --time-column/--time-unit.",
+)
 @assume_units_option(
     "Skip the check that the values fit their units (specific force at rest near "
     "g, rates within physical limits); a warning goes to the log and the noise file. For "
@@ -130,6 +139,7 @@ def allan(
     force: bool,
     assume_static: bool,
     assume_units: bool,
+    column: str | None,
     **options: Any,
 ) -> None:
     """Overlapping Allan deviation and noise terms of static IMU logs.
@@ -168,6 +178,13 @@ def allan(
     for target in (*yaml_paths, *plot_paths, *kalibr_paths):
         if target is not None:
             check_writable(target, force=force)
+    if column is not None:  # one series, read into the three accelerometer slots
+        if options.get("accel_columns") or options.get("gyro_columns") or kalibr:
+            raise click.UsageError(
+                "--column is a single series: without --accel-columns, --gyro-columns or --kalibr"
+            )
+        options.update(accel_columns=",".join([column.strip()] * 3), gyro_columns="none")
+        assume_static = assume_units = True
     kwargs = read_kwargs(**options)
     watch_compilation(progress)  # a line every few seconds while numba compiles
     batch = [
@@ -187,6 +204,10 @@ def allan(
         for path, name in zip(logs, names, strict=True)
     ]
     analyses = _analyse_all(batch, names, jobs)
+    if column is not None:
+        from imucal.noise.series import single_series
+
+        analyses = [single_series(a, column.strip()) for a in analyses]
     for analysis in analyses:
         for warning in analysis.noise.warnings:
             click.echo(f"Warning: {analysis.unit}: {warning}", err=True)
@@ -199,8 +220,10 @@ def allan(
         analyses, yaml_paths, plot_paths, kalibr_paths, kalibr_texts, strict=True
     ):
         assert yaml_path is not None
-        _write_outputs(analysis, yaml_path, plot_path, kalibr_path, k_text, force=force)
-        _summary(analysis)
+        _write_outputs(
+            analysis, yaml_path, plot_path, kalibr_path, k_text, force=force, column=column
+        )
+        _summary(analysis, column)
 
 
 def _analyse_all(batch: list[Any], names: list[str], jobs: int) -> list[Any]:
@@ -241,18 +264,24 @@ def _write_outputs(
     k_text: str | None,
     *,
     force: bool,
+    column: str | None = None,
 ) -> None:
     """One unit's noise file, and its Kalibr file and figure when asked for."""
     from imucal.io.atomic import atomic_open
     from imucal.noise.files import noise_file_header, write_noise
 
-    write_noise(
-        yaml_path,
-        analysis.noise,
-        extras=analysis.extras(),
-        header=noise_file_header("imucal allan"),
-        force=force,
-    )
+    if column is not None:
+        from imucal.noise.series import write_series
+
+        write_series(yaml_path, analysis, column.strip(), writer="imucal allan", force=force)
+    else:
+        write_noise(
+            yaml_path,
+            analysis.noise,
+            extras=analysis.extras(),
+            header=noise_file_header("imucal allan"),
+            force=force,
+        )
     progress(f"wrote {yaml_path}")
     if kalibr_path is not None and k_text is not None:
         with atomic_open(kalibr_path, force=force) as handle:
@@ -280,8 +309,13 @@ def _rostopic(value: str | None) -> str | None:
     return value
 
 
-def _summary(analysis: Any) -> None:
+def _summary(analysis: Any, column: str | None = None) -> None:
     click.echo(f"{analysis.unit} ({analysis.rate_hz:.4g} Hz)")
+    if column is not None:
+        from imucal.noise.series import series_summary
+
+        click.echo(series_summary(analysis, column.strip()))
+        return
     for sensor, fits in (
         ("gyroscope", analysis.noise.gyroscope),
         ("accelerometer", analysis.noise.accelerometer),

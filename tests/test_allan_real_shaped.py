@@ -165,3 +165,73 @@ def test_static_sample_logs_pass(path: Path) -> None:
     from imucal.io.readers import read_log
 
     assert find_motion(read_log(path)) == []
+
+
+def _series_file(path: Path, values: list[float]) -> Path:
+    """The series once, beside its time in s (a clock-style two-column file)."""
+    if path.suffix == ".parquet":
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+
+        t = pa.array(np.arange(len(values), dtype=np.int64) * 1_000_000_000)
+        pq.write_table(pa.table({"t_ns": t, "freq": pa.array(values)}), path)
+        return path
+    path.write_text("t_s,freq\n" + "".join(f"{i},{v!r}\n" for i, v in enumerate(values)))
+    return path
+
+
+@pytest.mark.parametrize("suffix", [".csv", ".parquet"])
+def test_single_series_by_column(tmp_path: Path, cli_runner, suffix: str) -> None:  # type: ignore[no-untyped-def]
+    """--column: the series given once, one curve and one fit under series:, equal to
+    allantools and the published NBS14 values; the IMU checks are not made, and said."""
+    values = nbs14_1000()
+    log = _series_file(tmp_path / f"nbs14{suffix}", values)
+    out, png = tmp_path / "nbs14.yaml", tmp_path / "nbs14.png"
+    timing = ["--time-column", "t_s", "--time-unit", "s"] if suffix == ".csv" else [
+        "--time-column", "t_ns"]  # fmt: skip
+    taus = "1,2,4,8,10,16,32,64,100,128,250"
+    args = ["allan", str(log), "--column", "freq", *timing, "--taus", taus]
+    result = cli_runner.invoke(cli, [*args, "-o", str(out), "--plot", str(png)])
+    assert result.exit_code == 0, result.output
+    data = yaml.safe_load(out.read_text())
+    assert "accelerometer" not in data and "gyroscope" not in data
+    series = data["series"]
+    assert series["column"] == "freq" and data["source"]["samples"] == 1000
+    written = np.array(series["allan"]["adev"])
+    tau = np.array(series["allan"]["tau_s"])
+    _, ref, _, _ = allantools.oadev(np.array(values), rate=1.0, data_type="freq", taus=tau)
+    assert np.max(np.abs(written / np.asarray(ref) - 1.0)) < 1e-9
+    for t, published in NBS14_1000_OADEV.items():
+        assert written[list(tau).index(float(t))] == pytest.approx(published, rel=1e-6)
+    # white frequency noise of a uniform variate: N = sd = 1/sqrt(12) per sqrt(Hz) at 1 Hz
+    assert series["white_noise_density"] == pytest.approx(1.0 / math.sqrt(12.0), rel=0.05)
+    assert series["fit"]["adequate"] is True
+    assert any("not an IMU channel" in w for w in data["warnings"])
+    assert not any("accelerometer" in w for w in data["warnings"])
+    assert "series freq: N 0.28" in result.stdout
+    assert png.stat().st_size > 10_000
+    # the same as the three-column workaround, number for number
+    three = tmp_path / "three.yaml"
+    old = cli_runner.invoke(
+        cli,
+        ["allan", str(_series_csv(tmp_path / "nbs3.csv", values)), "-o", str(three),
+         "--taus", taus, *SERIES_OPTIONS],
+    )  # fmt: skip
+    assert old.exit_code == 0, old.output
+    x = yaml.safe_load(three.read_text())["accelerometer"]["x"]
+    assert x["allan"] == series["allan"]
+    assert x["white_noise_density"] == series["white_noise_density"]
+
+
+def test_single_series_refusals(tmp_path: Path, cli_runner) -> None:  # type: ignore[no-untyped-def]
+    log = _series_file(tmp_path / "clock.csv", nbs14_1000())
+    out = tmp_path / "clock.yaml"
+    base = ["allan", str(log), "-o", str(out), "--time-column", "t_s", "--time-unit", "s"]
+    both = cli_runner.invoke(cli, [*base, "--column", "freq", "--accel-columns", "a,b,c"])
+    assert both.exit_code == 2 and "--column" in both.output
+    kalibr = cli_runner.invoke(cli, [*base, "--column", "freq", "--kalibr", str(tmp_path / "k")])
+    assert kalibr.exit_code == 2
+    missing = cli_runner.invoke(cli, [*base, "--column", "phase"])
+    assert missing.exit_code == 1 and "'phase'" in missing.stderr and "freq" in missing.stderr
+    assert "Traceback" not in missing.output
+    assert not out.exists()

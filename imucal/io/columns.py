@@ -212,7 +212,14 @@ def resolve_columns(
         temperature = header.index(
             lay.temperature_column, "temperature", required=not lay.temperature_optional
         )
-    used = [time, *(gyro or []), *accel, *([] if temperature is None else [temperature])]
+    # one series read into the three slots (``--column``): the same column three times
+    series = gyro is None and len(set(accel)) == 1
+    used = [
+        time,
+        *(gyro or []),
+        *(accel[:1] if series else accel),
+        *([] if temperature is None else [temperature]),
+    ]
     if len(set(used)) != len(used):
         raise header.error("the layout names the same column twice")
     display = [s if s else f"column {k}" for k, s in enumerate(stripped)]

@@ -50,6 +50,7 @@ def read_parquet(path: Path, layout: LogLayout | None) -> RawLog:
     sink = ColumnSink(plan, parquet.metadata.num_rows)
     previous: int | None = None
     notes: list[str] = []
+    wanted = list(dict.fromkeys(wanted))  # a series (--column) fills three slots from one
     for batch in parquet.iter_batches(batch_size=1 << 16, columns=[names[c] for c in wanted]):
         t_col = batch.column(0)
         if t_col.null_count:
@@ -79,8 +80,9 @@ def _batch_values(batch: Any, plan: ColumnPlan, row_start: int, path: Path) -> l
     import pyarrow as pa
 
     values: list[FloatArray] = []
-    for j, file_column in enumerate(plan.value_columns):
-        col = batch.column(1 + j)
+    unique = list(dict.fromkeys(plan.value_columns))
+    for file_column in plan.value_columns:
+        col = batch.column(1 + unique.index(file_column))
         name = plan.names[file_column]
         if not (pa.types.is_floating(col.type) or pa.types.is_integer(col.type)):
             raise LogError(f"column {name!r}: expected numbers, found type {col.type}", path=path)

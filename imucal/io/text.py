@@ -178,7 +178,7 @@ def _arrow_options(plan: ColumnPlan) -> tuple[Any, Any, Any, list[str]]:
         pacsv.ParseOptions(delimiter=plan.layout.delimiter or ",", ignore_empty_lines=False),
         pacsv.ConvertOptions(
             column_types=types,
-            include_columns=include,
+            include_columns=list(dict.fromkeys(include)),  # a series may fill 3 slots
             null_values=[],
             strings_can_be_null=False,
             quoted_strings_can_be_null=False,

@@ -15,7 +15,6 @@ from matplotlib.figure import Figure
 
 from imucal.io.atomic import atomic_path
 from imucal.noise.analysis import SensorAnalysis, UnitAnalysis
-from imucal.noise.files import AXES
 from imucal.noise.model import FLICKER_FACTOR
 
 AXIS_COLOURS = {"x": "tab:red", "y": "tab:green", "z": "tab:blue"}
@@ -42,7 +41,7 @@ def _panel(ax: Axes, sensor: SensorAnalysis) -> None:
     allan = sensor.allan
     tau = allan.tau_s
     fine = np.geomspace(tau[0], tau[-1], 300)
-    for c, axis in enumerate(AXES):
+    for c, axis in enumerate(sensor.fits):  # x, y, z (one axis for a single series)
         colour = AXIS_COLOURS[axis]
         fit = sensor.fits[axis]
         ax.fill_between(
