@@ -356,6 +356,18 @@ class _Problem:
     tau_c_bounds: tuple[float, float]
     avar: FloatArray  # the estimates themselves, unit²
     edf: FloatArray  # their degrees of freedom
+    #: IEEE-term columns (they do not depend on θ), computed once
+    _shapes: dict[str, FloatArray] = field(default_factory=dict)
+    #: fits already made from the default start: names -> (θ, χ², Jacobian); the
+    #: selection asks for the same model several times (forward, backward, repair)
+    _fits: dict[tuple[str, ...], tuple[FloatArray, float, FloatArray]] = field(default_factory=dict)
+
+    def shape(self, name: str) -> FloatArray:
+        """AVAR per unit squared coefficient of an IEEE term, shape (T,)."""
+        column = self._shapes.get(name)
+        if column is None:
+            column = self._shapes[name] = ieee_shape(name, self.tau)
+        return column
 
     def columns(self, names: Sequence[str], tau_c: float | Sequence[float] | None) -> FloatArray:
         """AVAR per unit squared coefficient of each term, shape (T, len(names)); the
@@ -373,7 +385,7 @@ class _Problem:
                 cols.append(gauss_markov_avar_discrete(self.tau, 1.0, tcs[k], self.dt_s))
                 k += 1
             else:
-                cols.append(ieee_shape(name, self.tau))
+                cols.append(self.shape(name))
         return np.column_stack(cols) if cols else np.zeros((self.tau.size, 0))
 
     def model(self, names: Sequence[str], theta: FloatArray) -> FloatArray:
@@ -384,6 +396,26 @@ class _Problem:
     def residual(self, names: Sequence[str], theta: FloatArray) -> FloatArray:
         model = np.maximum(self.model(names, theta), 1e-300)
         return np.asarray((np.log(model) - self.target) / self.scale)
+
+    def jacobian(self, names: Sequence[str], theta: FloatArray) -> FloatArray:
+        """d residual / d θ, shape (T, len(θ)): analytic in the log coefficients
+        (coef·column / model), a central difference of the Gauss-Markov column in
+        log τc (step 1e-6: truncation ~1e-12, rounding ~1e-10 relative)."""
+        n = len(names)
+        coef = np.exp(theta[:n])
+        tau_cs = [float(v) for v in np.exp(theta[n:])]
+        cols = self.columns(names, tau_cs)
+        model = np.maximum(cols @ coef, 1e-300)
+        weight = 1.0 / (model * self.scale)
+        jac = np.empty((self.tau.size, len(theta)))
+        jac[:, :n] = cols * coef * weight[:, None]
+        gm_index = [i for i, name in enumerate(names) if name in GM_TERMS]
+        step = 1e-6
+        for k, i in enumerate(gm_index):
+            up = gauss_markov_avar_discrete(self.tau, 1.0, tau_cs[k] * math.exp(step), self.dt_s)
+            down = gauss_markov_avar_discrete(self.tau, 1.0, tau_cs[k] * math.exp(-step), self.dt_s)
+            jac[:, n + k] = coef[i] * (up - down) / (2.0 * step) * weight
+        return jac
 
 
 def _n_gm(names: Sequence[str]) -> int:
@@ -428,6 +460,10 @@ def _fit(
     """Fit the active ``names``; returns θ (log coef², then log τc of each Gauss-Markov
     term in order), χ², Jacobian."""
     names = list(names)
+    key = tuple(names)
+    if start is None and key in problem._fits:
+        return problem._fits[key]
+    cache = start is None
     gm_names = [n for n in names if n in GM_TERMS]
     floor = float(np.exp(problem.target).min()) * 1e-6
     if start is None:
@@ -466,13 +502,17 @@ def _fit(
     solution = least_squares(
         lambda th: problem.residual(names, th),
         np.array(theta0),
+        jac=lambda th: problem.jacobian(names, th),
         bounds=(lower_a, upper_a),
         method="trf",
         x_scale=1.0,
         max_nfev=400,
     )
     chi2 = float(np.sum(solution.fun**2))
-    return np.asarray(solution.x), chi2, np.asarray(solution.jac)
+    result = (np.asarray(solution.x), chi2, np.asarray(solution.jac))
+    if cache:
+        problem._fits[key] = result
+    return result
 
 
 def _theta_dict(names: Sequence[str], theta: FloatArray) -> dict[str, float]:
