@@ -22,8 +22,12 @@ The fit is weighted in relative (logarithmic) error: each Allan variance estimat
 χ²-distributed with ν = EDF degrees of freedom, so log AVAR̂ has mean
 log AVAR + ψ(ν/2) − log(ν/2) and variance ψ′(ν/2); residuals are the bias-corrected
 log misfit divided by that standard deviation. Given τc the model is linear in the
-squared coefficients, so the start comes from non-negative least squares over a τc grid;
-:func:`scipy.optimize.least_squares` refines all log-parameters jointly.
+squared coefficients, so the start comes from non-negative least squares over a τc grid
+(all grid points solved as one stack); a bounded Levenberg-Marquardt with the analytic
+Jacobian refines all log-parameters jointly. Both are this module's own
+(:func:`_nnls_stack`, :func:`_box_least_squares`, tested against
+:func:`scipy.optimize.nnls` and :func:`scipy.optimize.least_squares`): scipy's general
+code cost most of the fit's time, and importing :mod:`scipy.optimize` as much again.
 
 Terms are chosen by a stated criterion (:func:`_select`): forward from the best single
 term, adding the term that lowers χ² most while it lowers it by more than a 3σ
@@ -44,12 +48,11 @@ estimates are correlated).
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 import numpy.typing as npt
-from scipy.optimize import least_squares, nnls
 from scipy.special import chdtr, chdtrc, chdtri, digamma, polygamma
 
 from imucal.errors import NoiseError
@@ -356,8 +359,10 @@ class _Problem:
     tau_c_bounds: tuple[float, float]
     avar: FloatArray  # the estimates themselves, unit²
     edf: FloatArray  # their degrees of freedom
-    #: IEEE-term columns (they do not depend on θ), computed once
+    #: IEEE-term columns (they do not depend on θ), computed once; Gauss-Markov columns
+    #: of the start grid's correlation times (the same for every model), likewise
     _shapes: dict[str, FloatArray] = field(default_factory=dict)
+    _gm_grid: dict[float, FloatArray] = field(default_factory=dict)
     #: fits already made from the default start: names -> (θ, χ², Jacobian); the
     #: selection asks for the same model several times (forward, backward, repair)
     _fits: dict[tuple[str, ...], tuple[FloatArray, float, FloatArray]] = field(default_factory=dict)
@@ -369,7 +374,19 @@ class _Problem:
             column = self._shapes[name] = ieee_shape(name, self.tau)
         return column
 
-    def columns(self, names: Sequence[str], tau_c: float | Sequence[float] | None) -> FloatArray:
+    def gm_column(self, tau_c: float, *, keep: bool = False) -> FloatArray:
+        """AVAR of a unit-σ Gauss-Markov process of correlation time ``tau_c``, shape
+        (T,); ``keep``: remember it (the start grid's values recur in every model)."""
+        column = self._gm_grid.get(tau_c)
+        if column is None:
+            column = gauss_markov_avar_discrete(self.tau, 1.0, tau_c, self.dt_s)
+            if keep:
+                self._gm_grid[tau_c] = column
+        return column
+
+    def columns(
+        self, names: Sequence[str], tau_c: float | Sequence[float] | None, *, keep: bool = False
+    ) -> FloatArray:
         """AVAR per unit squared coefficient of each term, shape (T, len(names)); the
         Gauss-Markov terms take the correlation times ``tau_c`` in order."""
         if tau_c is None:
@@ -382,7 +399,7 @@ class _Problem:
         k = 0
         for name in names:
             if name in GM_TERMS:
-                cols.append(gauss_markov_avar_discrete(self.tau, 1.0, tcs[k], self.dt_s))
+                cols.append(self.gm_column(tcs[k], keep=keep))
                 k += 1
             else:
                 cols.append(self.shape(name))
@@ -418,6 +435,162 @@ class _Problem:
         return jac
 
 
+def _nnls(a: FloatArray, b: FloatArray, max_iter: int) -> FloatArray:
+    """Non-negative least squares, min ‖a x − b‖ with x ≥ 0 (Lawson & Hanson 1974,
+    the active-set algorithm of :func:`scipy.optimize.nnls`), for the few columns of a
+    noise model. Shapes: a (T, n), b (T,); returns x (n,)."""
+    n = a.shape[1]
+    x = np.zeros(n)
+    passive = np.zeros(n, dtype=bool)
+    tol = 10.0 * np.finfo(np.float64).eps * float(np.abs(a).sum(axis=0).max()) * max(a.shape)
+    # the subproblems by their normal equations (a few columns of unit norm: cheap, and
+    # accurate enough for a start that the nonlinear fit refines)
+    ata, atb = a.T @ a, a.T @ b
+    w = atb.copy()
+    iterations = 0
+    while not passive.all() and float(np.max(np.where(passive, -np.inf, w))) > tol:
+        passive[int(np.argmax(np.where(passive, -np.inf, w)))] = True
+        while True:
+            s = np.zeros(n)
+            sub = ata[np.ix_(passive, passive)]
+            try:
+                s[passive] = np.linalg.solve(sub, atb[passive])
+            except np.linalg.LinAlgError:
+                s[passive] = np.linalg.lstsq(a[:, passive], b, rcond=None)[0]
+            iterations += 1
+            if bool(np.all(s[passive] > 0.0)) or iterations >= max_iter:
+                break
+            shrink = passive & (s <= 0.0)
+            alpha = float(np.min(x[shrink] / (x[shrink] - s[shrink])))
+            x = x + alpha * (s - x)
+            passive &= x > tol
+            x[~passive] = 0.0
+        x = np.where(passive, np.maximum(s, 0.0), 0.0)
+        if iterations >= max_iter:
+            break
+        w = atb - ata @ x
+    return x
+
+
+def _nnls_stack(a: FloatArray, b: FloatArray, max_iter: int) -> FloatArray:
+    """:func:`_nnls` of G problems at once: a (G, T, n), b (T,) -> x (G, n). The same
+    steps per problem, with the subproblems' normal equations solved as one stack (the
+    columns outside a problem's passive set replaced by identity rows)."""
+    g_count, _, n = a.shape
+    ata = np.einsum("gti,gtj->gij", a, a)
+    atb = np.einsum("gti,t->gi", a, b)
+    tol = 10.0 * np.finfo(np.float64).eps * np.abs(a).sum(axis=1).max(axis=1) * max(a.shape[1:])
+    x = np.zeros((g_count, n))
+    passive = np.zeros((g_count, n), dtype=bool)
+    w = atb.copy()
+    iterations = np.zeros(g_count, dtype=np.int64)
+    running = np.ones(g_count, dtype=bool)
+    eye = np.eye(n, dtype=bool)
+    rows = np.arange(g_count)
+    while True:
+        candidate = np.where(passive, -np.inf, w)
+        best = np.argmax(candidate, axis=1)
+        running &= ~passive.all(axis=1) & (candidate[rows, best] > tol)
+        running &= iterations < max_iter
+        if not running.any():
+            break
+        passive[running, best[running]] = True
+        inner = running.copy()
+        s = np.zeros((g_count, n))
+        while inner.any():
+            both = passive[:, :, None] & passive[:, None, :]
+            m = np.where(both, ata, 0.0) + np.where(~passive[:, :, None] & eye, 1.0, 0.0)
+            rhs = np.where(passive, atb, 0.0)[:, :, None]
+            s = np.where(passive, np.linalg.solve(m, rhs)[:, :, 0], 0.0)
+            iterations[inner] += 1
+            ok = np.all(~passive | (s > 0.0), axis=1)
+            step = inner & ~ok & (iterations < max_iter)
+            finished = inner & ~step
+            x[finished] = np.where(passive[finished], np.maximum(s[finished], 0.0), 0.0)
+            if step.any():
+                shrink = step[:, None] & passive & (s <= 0.0)
+                ratio = np.where(shrink, x / np.where(shrink, x - s, 1.0), np.inf)
+                alpha = ratio.min(axis=1)
+                x[step] = x[step] + alpha[step, None] * (s[step] - x[step])
+                passive[step] &= x[step] > tol[step, None]
+                x[step] = np.where(passive[step], x[step], 0.0)
+            inner = step
+        w = atb - np.einsum("gij,gj->gi", ata, x)
+    return x
+
+
+@dataclass(frozen=True)
+class _Solution:
+    x: FloatArray  # the parameters
+    fun: FloatArray  # residuals there
+    jac: FloatArray  # Jacobian there
+
+
+def _box_least_squares(
+    fun: Callable[[FloatArray], FloatArray],
+    jac: Callable[[FloatArray], FloatArray],
+    x0: FloatArray,
+    lower: FloatArray,
+    upper: FloatArray,
+    *,
+    max_nfev: int = 400,
+    tol: float = 1e-8,
+) -> _Solution:
+    """min ½‖fun(x)‖² for lower ≤ x ≤ upper: Levenberg-Marquardt with Marquardt's
+    diagonal scaling, each step projected onto the box and variables held at a bound
+    while the gradient pushes them out of it. Stops as :func:`scipy.optimize.least_squares`
+    does with ``ftol = xtol = gtol = tol``: the cost falls by less than ``tol`` of itself,
+    the step is below ``tol`` of the parameters, or the projected gradient vanishes.
+    Dozens of times cheaper than scipy's general trust-region code for the 2-9 parameters
+    and ~20 residuals of a noise model (the fit's time is that code's overhead)."""
+    x = np.clip(np.asarray(x0, dtype=np.float64), lower, upper)
+    r = fun(x)
+    cost = float(r @ r)
+    j = jac(x)
+    lam = -1.0
+    nfev = 1
+    while nfev < max_nfev:
+        g = j.T @ r
+        held = ((x <= lower) & (g > 0.0)) | ((x >= upper) & (g < 0.0))
+        free = ~held
+        if not free.any() or float(np.max(np.abs(g[free]))) <= tol * max(cost, 1e-300):
+            break
+        jf = j[:, free]
+        h = jf.T @ jf
+        d = np.maximum(np.diag(h), 1e-12 * max(float(np.max(np.diag(h))), 1e-300))
+        if lam < 0.0:
+            lam = 1e-3
+        accepted = False
+        while nfev < max_nfev:
+            step = np.zeros_like(x)
+            try:
+                step[free] = np.linalg.solve(h + lam * np.diag(d), -g[free])
+            except np.linalg.LinAlgError:
+                lam *= 10.0
+                continue
+            x_new = np.clip(x + step, lower, upper)
+            r_new = fun(x_new)
+            nfev += 1
+            cost_new = float(r_new @ r_new)
+            if cost_new < cost:
+                accepted = True
+                break
+            lam *= 10.0
+            if lam > 1e16:
+                break
+        if not accepted:
+            break
+        moved = float(np.linalg.norm(x_new - x))
+        fell = cost - cost_new
+        x, r = x_new, r_new
+        cost = cost_new
+        j = jac(x)
+        lam = max(lam / 10.0, 1e-12)
+        if fell < tol * cost or moved < tol * (tol + float(np.linalg.norm(x))):
+            break
+    return _Solution(x, r, j)
+
+
 def _n_gm(names: Sequence[str]) -> int:
     return sum(1 for n in names if n in GM_TERMS)
 
@@ -426,21 +599,43 @@ def _linear_start(
     problem: _Problem, names: Sequence[str], tau_c: Sequence[float] | None
 ) -> tuple[FloatArray, float]:
     """NNLS in relative error for fixed τc: coefficients (squared) and its χ²."""
-    a = problem.columns(names, tau_c)
+    a = problem.columns(names, tau_c, keep=True)
     level = np.exp(problem.target)
     weight = 1.0 / (problem.scale * level)
     design = a * weight[:, None]
     # The columns span many decades (quantization ~1/τ² against ramp ~τ²): scaled to
-    # unit norm (the same NNLS solution, coefficients rescaled) scipy's active-set
+    # unit norm (the same NNLS solution, coefficients rescaled) the active-set
     # solver converges instead of running out of iterations.
     norms = np.linalg.norm(design, axis=0)
     norms[norms == 0.0] = 1.0
-    scaled, _ = nnls(design / norms, weight * level, maxiter=50 * max(1, design.shape[1]))
+    scaled = _nnls(design / norms, weight * level, 50 * max(1, design.shape[1]))
     coef = scaled / norms
     model = a @ coef
     chi2 = float(
         np.sum(((np.log(np.maximum(model, 1e-300)) - problem.target) / problem.scale) ** 2)
     )
+    return coef, chi2
+
+
+def _linear_starts(
+    problem: _Problem, names: Sequence[str], grid: Sequence[tuple[float, ...]]
+) -> tuple[FloatArray, FloatArray]:
+    """:func:`_linear_start` at every correlation time(s) of ``grid`` at once:
+    coefficients (G, n) and χ² (G,)."""
+    a = np.stack([problem.columns(names, tau_cs, keep=True) for tau_cs in grid])
+    level = np.exp(problem.target)
+    weight = 1.0 / (problem.scale * level)
+    design = a * weight[None, :, None]
+    norms = np.linalg.norm(design, axis=1)
+    norms[norms == 0.0] = 1.0
+    try:
+        scaled = _nnls_stack(design / norms[:, None, :], weight * level, 50 * max(1, a.shape[2]))
+    except np.linalg.LinAlgError:  # a singular subproblem: one at a time, by least squares
+        pairs = [_linear_start(problem, names, tau_cs) for tau_cs in grid]
+        return np.array([p[0] for p in pairs]), np.array([p[1] for p in pairs])
+    coef = scaled / norms
+    model = np.einsum("gtn,gn->gt", a, coef)
+    chi2 = np.sum(((np.log(np.maximum(model, 1e-300)) - problem.target) / problem.scale) ** 2, 1)
     return coef, chi2
 
 
@@ -467,13 +662,10 @@ def _fit(
     gm_names = [n for n in names if n in GM_TERMS]
     floor = float(np.exp(problem.target).min()) * 1e-6
     if start is None:
-        best: tuple[float, FloatArray, tuple[float, ...]] | None = None
-        for tau_cs in _tau_c_grid(problem, len(gm_names)):
-            coef, chi2 = _linear_start(problem, names, tau_cs)
-            if best is None or chi2 < best[0]:
-                best = (chi2, coef, tau_cs)
-        assert best is not None
-        _, coef, tau_c0 = best
+        grid = _tau_c_grid(problem, len(gm_names))
+        coefs, chi2s = _linear_starts(problem, names, grid)
+        i_best = int(np.argmin(chi2s))  # the first of equal minima, as a loop would
+        coef, tau_c0 = coefs[i_best], grid[i_best]
         start = {}
         for name, c, col in zip(names, coef, problem.columns(names, tau_c0).T, strict=True):
             start[name] = max(float(c), floor / float(col.max()))
@@ -499,14 +691,12 @@ def _fit(
         lower.append(math.log(lo))
         upper.append(math.log(hi))
     lower_a, upper_a = np.array(lower), np.array(upper)
-    solution = least_squares(
+    solution = _box_least_squares(
         lambda th: problem.residual(names, th),
+        lambda th: problem.jacobian(names, th),
         np.array(theta0),
-        jac=lambda th: problem.jacobian(names, th),
-        bounds=(lower_a, upper_a),
-        method="trf",
-        x_scale=1.0,
-        max_nfev=400,
+        lower_a,
+        upper_a,
     )
     chi2 = float(np.sum(solution.fun**2))
     result = (np.asarray(solution.x), chi2, np.asarray(solution.jac))
