@@ -110,6 +110,37 @@ def test_model_follows_the_curve_and_says_how_well(standin) -> None:  # type: ig
     assert np.mean(overall) >= 0.8
 
 
+def _true_avar(tau: np.ndarray, terms: dict) -> np.ndarray:  # type: ignore[type-arg]
+    """The stand-in's own model (the terms it was made of), unit²."""
+    avar = terms["N"] ** 2 / tau + FLICKER_FACTOR * terms["B"] ** 2 + terms["K"] ** 2 * tau / 3
+    for sigma, tau_c in terms["gm"]:
+        avar = avar + gauss_markov_avar_discrete(tau, sigma, tau_c, 1.0 / RATE_HZ)
+    return np.asarray(avar)
+
+
+def test_ten_percent_at_ninety_percent_of_taus_is_beyond_a_3h_record(standin) -> None:  # type: ignore[no-untyped-def]
+    """The issue's target (model within 10 % of the curve at >= 90 % of the taus) judged
+    with the truth itself: the stand-in's own terms are within 10 % of its curve at only
+    74-89 % of the 19 octave taus (seeds 0 and 1 here; over seeds 0-3 and both sensors
+    mean 0.82, never 0.9): at the last five octaves (EDF ~80 down to 2-4) a curve scatters by
+    8-45 % around its truth. A model that met the target here would be fitting that
+    scatter; the fit is as close to the curve as the truth is (mean 0.87 against 0.82)."""
+    truth_scores, fit_scores = [], []
+    for key, (allan, fit) in standin.items():
+        terms = ADIS_GYRO if key.startswith("gyro") else ADIS_ACCEL
+        truth = np.sqrt(_true_avar(allan.tau_s, terms) / allan.avar[:, 0])
+        within = np.abs(truth - 1.0) <= 0.1
+        truth_scores.append(float(np.mean(within)))
+        fit_scores.append(fit.adequacy.within_10_percent)
+        # the truth is within 10 % wherever 10 % is more than twice the curve's own
+        # 1-sigma half-width (the first 14 taus), and not at the last five
+        precise = (allan.ci_high[:, 0] / allan.adev[:, 0] - 1.0) < 0.05
+        assert within[precise].all() and precise.sum() >= 13, key
+        assert np.mean(within[-5:]) <= 0.6, key
+        assert truth_scores[-1] < 0.9, key
+    assert np.mean(fit_scores) >= np.mean(truth_scores) - 0.02
+
+
 def test_inadequate_model_is_said_with_its_taus(standin) -> None:  # type: ignore[no-untyped-def]
     allan, _ = standin["gyro0"]
     fit = fit_noise(
@@ -180,23 +211,68 @@ ACCEL_24H = SensorErrorModel(
 )
 
 
+#: The 24-h test set: seeds 0-19, three axes each (60 records with K, 60 without).
+SEEDS_24H = range(20)
+
+
+def _oracle_k(tau: np.ndarray, avar: np.ndarray, edf: np.ndarray) -> float:
+    """K fitted alone with N and the Gauss-Markov process given their true values (the
+    same bias-corrected log misfit as the fit): what one record allows at best."""
+    from scipy.optimize import minimize_scalar
+    from scipy.special import digamma, polygamma
+
+    known = (0.017 * DEG) ** 2 / tau + gauss_markov_avar_discrete(tau, 0.01 * DEG, 200.0, 1.0)
+    half = edf / 2.0
+    target = np.log(avar) - (digamma(half) - np.log(half))
+    scale = np.sqrt(polygamma(1, half))
+
+    def chi2(log_k: float) -> float:
+        model = known + math.exp(2.0 * log_k) * tau / 3.0
+        return float(np.sum(((np.log(model) - target) / scale) ** 2))
+
+    found = minimize_scalar(chi2, bounds=(math.log(1e-8), math.log(1e-4)), method="bounded")
+    return math.exp(float(found.x))
+
+
 def test_rate_random_walk_found_on_a_24h_log() -> None:
-    """Six 24-h records (two seeds x three axes carrying the same noise)."""
-    k_ok = sigma_ok = tau_ok = 0
-    for seed in (0, 1):
-        sim = simulate_static(
-            StaticUnit("g", ACCEL_24H, GYRO_24H), duration_s=86_400.0, rate_hz=1.0, seed=seed
-        )
-        allan = allan_deviation(sim.gyro, 1.0, "octave")  # type: ignore[arg-type]
-        for c in range(3):
-            fit = fit_noise(allan.tau_s, allan.avar[:, c], allan.edf[:, c], dt_s=1.0)
-            k = fit.terms["random_walk"].value
-            k_ok += k is not None and abs(k / K_TRUE - 1.0) <= 0.3
-            gm = fit.gauss_markov
-            assert gm.sigma is not None and gm.tau_c is not None
-            sigma_ok += abs(gm.sigma / (0.01 * DEG) - 1.0) <= 0.15
-            tau_ok += abs(gm.tau_c / 200.0 - 1.0) <= 0.4
-    assert sigma_ok == 6 and tau_ok == 6
-    # measured: K within 30 % on 4 of these 6 (7 of 12 over seeds 0-3); the last three
-    # octaves hold ~4-20 degrees of freedom each, which limits K to about +-25 % (1 sigma)
-    assert k_ok >= 4
+    """60 24-h records with K = 1.2e-6 (seeds 0-19 x three axes) and 60 without.
+
+    One record fixes K only to about +-26 % (1 sigma): even an oracle that knows N, sigma
+    and tau_c and fits K alone is within 30 % on only 42 of the 60 (70 %), so "within
+    30 %" cannot hold on every record. Measured with the 2.5-sigma selection threshold:
+    K found on 55 of 60 and within 30 % on 42 (the oracle's 42; with the former 3-sigma
+    threshold found on 47, within 30 % on 36), invented on 1 of the 60 records without
+    it; Gauss-Markov sigma within 15 % and tau_c within 40 % on all 60.
+    """
+    no_walk = SensorErrorModel(
+        white_noise_density=GYRO_24H.white_noise_density,
+        random_walk=[0.0] * 3,
+        gm_sigma=GYRO_24H.gm_sigma,
+        gm_tau_c=GYRO_24H.gm_tau_c,
+    )
+    found = k_ok = oracle_ok = sigma_ok = tau_ok = invented = 0
+    for seed in SEEDS_24H:
+        for gyro in (GYRO_24H, no_walk):
+            sim = simulate_static(
+                StaticUnit("g", ACCEL_24H, gyro), duration_s=86_400.0, rate_hz=1.0, seed=seed
+            )
+            allan = allan_deviation(sim.gyro, 1.0, "octave")  # type: ignore[arg-type]
+            for c in range(3):
+                tau, avar, edf = allan.tau_s, allan.avar[:, c], allan.edf[:, c]
+                fit = fit_noise(tau, avar, edf, dt_s=1.0)
+                k = fit.terms["random_walk"].value
+                if gyro is no_walk:
+                    invented += k is not None
+                    continue
+                found += k is not None
+                k_ok += k is not None and abs(k / K_TRUE - 1.0) <= 0.3
+                oracle_ok += abs(_oracle_k(tau, avar, edf) / K_TRUE - 1.0) <= 0.3
+                gm = fit.gauss_markov
+                assert gm.sigma is not None and gm.tau_c is not None
+                sigma_ok += abs(gm.sigma / (0.01 * DEG) - 1.0) <= 0.15
+                tau_ok += abs(gm.tau_c / 200.0 - 1.0) <= 0.4
+    records = 3 * len(SEEDS_24H)
+    assert sigma_ok == records and tau_ok == records
+    assert found >= 52 and invented <= 2
+    assert 38 <= oracle_ok <= 46  # the limit of one record (measured 42)
+    assert k_ok >= oracle_ok - 3  # the fit reaches it (measured 42)

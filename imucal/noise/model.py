@@ -30,20 +30,19 @@ Jacobian refines all log-parameters jointly. Both are this module's own
 code cost most of the fit's time, and importing :mod:`scipy.optimize` as much again.
 
 Terms are chosen by a stated criterion (:func:`_select`): forward from the best single
-term, adding the term that lowers χ² most while it lowers it by more than a 3σ
-likelihood-ratio threshold, reaches ``MIN_SHARE`` of the curve somewhere and
-(Gauss-Markov) keeps its hump inside the measured taus; backward, dropping any term the
-others made redundant; then, while the model lies outside the curve's 3σ interval at some
-tau, adding the term that removes most of those failures. A ramp is tried only on top of
-a random walk, quantization on top of white noise, a second Gauss-Markov process (longer
-τc) on top of the first and only when no simpler term pays. The fit's adequacy
-(:class:`Adequacy`: χ²/dof, fractions of taus inside the 1σ and 3σ intervals by the exact
-χ²_ν tail of each estimate, failing taus) is reported; a term left out is "ruled out"
-(with the largest value the curve allows, :func:`upper_bounds`) only when the model is
-adequate, "not identified" otherwise. Uncertainties come from the Jacobian, scaled by
-the misfit when χ²/dof > 1 and by ``CORRELATION_FACTOR`` (neighbouring overlapping
-estimates are correlated).
-"""
+term, adding the term that lowers χ² most while it lowers it by more than a likelihood-
+ratio threshold (2.5σ for one parameter, 3σ for a Gauss-Markov pair), reaches
+``MIN_SHARE`` of the curve somewhere and (Gauss-Markov) keeps its hump inside the
+measured taus; backward, dropping any term the others made redundant; then, while the
+model lies outside the curve's 3σ interval at some tau, adding the term that removes
+most of those failures. A ramp is tried only on top of a random walk, quantization on
+top of white noise, a second Gauss-Markov process (longer τc) on top of the first and
+only when no simpler term pays. The fit's adequacy (:class:`Adequacy`: χ²/dof, fractions
+of taus inside the 1σ and 3σ intervals by the exact χ²_ν tail of each estimate, failing
+taus) is reported; a term left out is "ruled out" (with the largest value the curve
+allows, :func:`upper_bounds`) only when the model is adequate, "not identified"
+otherwise. Uncertainties come from the Jacobian, scaled by the misfit when χ²/dof > 1
+and by ``CORRELATION_FACTOR`` (neighbouring overlapping estimates are correlated)."""
 
 from __future__ import annotations
 
@@ -64,8 +63,14 @@ FLICKER_FACTOR = 2.0 * math.log(2.0) / math.pi
 #: Gauss-Markov ADEV peak: 0.6174 σ at τ = 1.8926 τc (continuous form).
 GM_PEAK_RATIO = 0.6174
 GM_PEAK_TAU_RATIO = 1.8926
-#: Likelihood-ratio thresholds (Δχ²) for keeping a one- and a two-parameter term (3σ).
-KEEP_DCHI2 = {1: 9.0, 2: 11.83}
+#: Likelihood-ratio thresholds (Δχ²) for keeping a one-parameter term (2.5σ, p 1.2 %) and
+#: a Gauss-Markov pair (3σ). 2.5σ rather than 3σ for one parameter: on 60 simulated 24-h
+#: records with a rate random walk K it finds K on 55 (47 at 3σ) and within 30 % on 42,
+#: as often as an oracle fitting K alone with the other terms known (36 at 3σ), while it
+#: invents K on 1 of 60 records without one (tests/test_noise_model_adequacy.py).
+KEEP_DCHI2 = {1: 6.25, 2: 11.83}
+#: The thresholds' significance, for the reasons written with absent terms.
+KEEP_SIGMA = {1: "2.5 sigma", 2: "3 sigma"}
 #: Variance inflation for octave-spaced overlapping estimates: neighbouring points share
 #: data, so their errors are correlated and χ² overstates the information. Calibrated by
 #: Monte-Carlo on 24-h simulated records (the validation tests check the reported
@@ -787,7 +792,7 @@ def _select(
     """Model selection: add terms while they pay, drop any that do not, then repair.
 
     1. Forward: from the best single term, add the term that lowers χ² most while it
-       lowers it by more than ``KEEP_DCHI2`` (3σ likelihood ratio, χ² divided by the
+       lowers it by more than ``KEEP_DCHI2`` (likelihood ratio, χ² divided by the
        correlation of neighbouring points and scaled by the misfit when χ²/dof > 1),
        reaches ``MIN_SHARE`` of the curve somewhere and, for a Gauss-Markov term, puts
        its hump inside the curve. Forward selection prefers the plain explanation (a
@@ -868,7 +873,7 @@ def _select(
                         if delta >= 0.05
                         else "does not lower the misfit"
                     )
-                    + f" (threshold {KEEP_DCHI2[n_par]:.1f}, 3 sigma)"
+                    + f" (threshold {KEEP_DCHI2[n_par]:.3g}, {KEEP_SIGMA[n_par]})"
                 )
             else:
                 trials.append((delta, name, names, th, c2, jc))
@@ -896,7 +901,7 @@ def _select(
                         if delta >= 0.05
                         else "does not raise the misfit"
                     )
-                    + f", threshold {KEEP_DCHI2[n_par]:.1f}, 3 sigma)"
+                    + f", threshold {KEEP_DCHI2[n_par]:.3g}, {KEEP_SIGMA[n_par]})"
                 )
                 active, theta, chi2, jac = rest, th, c2, jc
                 changed = True
