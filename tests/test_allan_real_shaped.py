@@ -234,4 +234,7 @@ def test_single_series_refusals(tmp_path: Path, cli_runner) -> None:  # type: ig
     missing = cli_runner.invoke(cli, [*base, "--column", "phase"])
     assert missing.exit_code == 1 and "'phase'" in missing.stderr and "freq" in missing.stderr
     assert "Traceback" not in missing.output
+    # one column fills the three slots only as a whole: a column named twice is an error
+    twice = cli_runner.invoke(cli, [*base, "--accel-columns", "freq,freq,t_s"])
+    assert twice.exit_code == 1 and "same column twice" in twice.stderr
     assert not out.exists()
