@@ -206,6 +206,8 @@ def test_single_series_by_column(tmp_path: Path, cli_runner, suffix: str) -> Non
     # white frequency noise of a uniform variate: N = sd = 1/sqrt(12) per sqrt(Hz) at 1 Hz
     assert series["white_noise_density"] == pytest.approx(1.0 / math.sqrt(12.0), rel=0.05)
     assert series["fit"]["adequate"] is True
+    # what an exactly right model would reach, beside what this one does
+    assert 0.5 < series["fit"]["within_10_percent_expected"] < 1.0
     assert any("not an IMU channel" in w for w in data["warnings"])
     assert not any("accelerometer" in w for w in data["warnings"])
     assert "series freq: N 0.28" in result.stdout

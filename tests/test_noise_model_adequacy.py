@@ -138,7 +138,15 @@ def test_ten_percent_at_ninety_percent_of_taus_is_beyond_a_3h_record(standin) ->
         assert within[precise].all() and precise.sum() >= 13, key
         assert np.mean(within[-5:]) <= 0.6, key
         assert truth_scores[-1] < 0.9, key
+        # the fit says what an exactly right model would score: 0.85 here (seen: 0.82)
+        expected = fit.adequacy.within_10_percent_expected
+        assert 0.78 <= expected <= 0.86, key
+        rng = np.random.default_rng(7)  # the closed form against chi-square draws
+        nu = allan.edf[:, 0]
+        ratio = np.sqrt(nu[:, None] / rng.chisquare(nu[:, None], (nu.size, 20_000)))
+        assert expected == pytest.approx(np.mean(np.abs(ratio - 1.0) <= 0.1), abs=0.005)
     assert np.mean(fit_scores) >= np.mean(truth_scores) - 0.02
+    assert np.mean(truth_scores) == pytest.approx(0.82, abs=0.06)
 
 
 def test_inadequate_model_is_said_with_its_taus(standin) -> None:  # type: ignore[no-untyped-def]

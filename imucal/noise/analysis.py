@@ -151,6 +151,7 @@ def _fit_keys(fit: NoiseFit) -> dict[str, Any]:
             inside_1sigma=a.inside_1sigma,
             inside_3sigma=a.inside_3sigma,
             within_10_percent=a.within_10_percent,
+            within_10_percent_expected=a.within_10_percent_expected,
             failing_tau_s=list(a.failing_tau_s),
             adequate=a.adequate,
             criterion="adequate when the model lies inside the curve's 3-sigma interval "

@@ -257,6 +257,11 @@ class Adequacy:
         Taus where the model lies outside the 3σ interval, s.
     adequate
         At most ``ADEQUACY_FAIL_FRACTION`` of the taus fail.
+    within_10_percent_expected
+        The fraction of the taus where an exactly right model would be within 10 % of
+        the curve, on average, given the estimates' degrees of freedom (each AVAR̂·ν/AVAR
+        is χ²_ν): what ``within_10_percent`` can be compared with. On a 3-hour record
+        with octave taus it is about 0.85: the last octaves scatter by more than 10 %.
     """
 
     chi2_per_dof: float
@@ -265,6 +270,7 @@ class Adequacy:
     within_10_percent: float
     failing_tau_s: tuple[float, ...]
     adequate: bool
+    within_10_percent_expected: float = float("nan")
 
 
 @dataclass(frozen=True)
@@ -966,7 +972,18 @@ def adequacy(
         within_10_percent=float(np.mean(np.abs(ratio - 1.0) <= 0.1)),
         failing_tau_s=tuple(float(t) for t in problem_tau[failing]),
         adequate=int(np.count_nonzero(failing)) <= math.floor(ADEQUACY_FAIL_FRACTION * avar.size),
+        within_10_percent_expected=expected_within(edf, 0.1),
     )
+
+
+def expected_within(edf: FloatArray, fraction: float) -> float:
+    """The mean, over taus with ``edf`` degrees of freedom (shape (T,)), of the
+    probability that an exactly right model's deviation lies within ``fraction`` of the
+    measured one: |√(AVAR/AVAR̂) − 1| ≤ fraction with AVAR̂·ν/AVAR ~ χ²_ν, i.e.
+    P(ν/(1+f)² ≤ χ²_ν ≤ ν/(1−f)²)."""
+    nu = np.maximum(np.asarray(edf, dtype=np.float64), 1.0)
+    low, high = nu / (1.0 + fraction) ** 2, nu / (1.0 - fraction) ** 2
+    return float(np.mean(chdtr(nu, high) - chdtr(nu, low)))
 
 
 def upper_bounds(tau_s: FloatArray, avar: FloatArray, edf: FloatArray) -> dict[str, float]:
