@@ -146,11 +146,11 @@ def series_summary(analysis: UnitAnalysis, column: str) -> str:
     axis = analysis.noise.accelerometer["x"]
     gm = axis.gauss_markov
 
-    def fmt(value: float | None) -> str:
-        return "absent" if value is None else f"{value:.6g}"
+    def fmt(value: float | None, unit: str = "") -> str:
+        return "absent" if value is None else f"{value:.6g}{unit}"
 
     gm_text = "absent" if gm is None else f"sigma {gm.sigma:.6g}, tau_c {gm.tau_c:.6g} s"
     return (
-        f"  {SERIES} {column}: N {fmt(axis.white_noise_density)} /√Hz, "
-        f"B {fmt(axis.bias_instability)}, K {fmt(axis.random_walk)} /s/√Hz, GM {gm_text}"
+        f"  {SERIES} {column}: N {fmt(axis.white_noise_density, ' /√Hz')}, "
+        f"B {fmt(axis.bias_instability)}, K {fmt(axis.random_walk, ' /s/√Hz')}, GM {gm_text}"
     )
