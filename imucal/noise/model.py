@@ -22,34 +22,36 @@ The fit is weighted in relative (logarithmic) error: each Allan variance estimat
 χ²-distributed with ν = EDF degrees of freedom, so log AVAR̂ has mean
 log AVAR + ψ(ν/2) − log(ν/2) and variance ψ′(ν/2); residuals are the bias-corrected
 log misfit divided by that standard deviation. Given τc the model is linear in the
-squared coefficients, so the start comes from non-negative least squares over a τc grid;
-:func:`scipy.optimize.least_squares` refines all log-parameters jointly.
+squared coefficients, so the start comes from non-negative least squares over a τc grid
+(all grid points solved as one stack); a bounded Levenberg-Marquardt with the analytic
+Jacobian refines all log-parameters jointly. Both are this module's own
+(:func:`_nnls_stack`, :func:`_box_least_squares`, tested against
+:func:`scipy.optimize.nnls` and :func:`scipy.optimize.least_squares`): scipy's general
+code cost most of the fit's time, and importing :mod:`scipy.optimize` as much again.
 
 Terms are chosen by a stated criterion (:func:`_select`): forward from the best single
-term, adding the term that lowers χ² most while it lowers it by more than a 3σ
-likelihood-ratio threshold, reaches ``MIN_SHARE`` of the curve somewhere and
-(Gauss-Markov) keeps its hump inside the measured taus; backward, dropping any term the
-others made redundant; then, while the model lies outside the curve's 3σ interval at some
-tau, adding the term that removes most of those failures. A ramp is tried only on top of
-a random walk, quantization on top of white noise, a second Gauss-Markov process (longer
-τc) on top of the first and only when no simpler term pays. The fit's adequacy
-(:class:`Adequacy`: χ²/dof, fractions of taus inside the 1σ and 3σ intervals by the exact
-χ²_ν tail of each estimate, failing taus) is reported; a term left out is "ruled out"
-(with the largest value the curve allows, :func:`upper_bounds`) only when the model is
-adequate, "not identified" otherwise. Uncertainties come from the Jacobian, scaled by
-the misfit when χ²/dof > 1 and by ``CORRELATION_FACTOR`` (neighbouring overlapping
-estimates are correlated).
-"""
+term, adding the term that lowers χ² most while it lowers it by more than a likelihood-
+ratio threshold (2.5σ for one parameter, 3σ for a Gauss-Markov pair), reaches
+``MIN_SHARE`` of the curve somewhere and (Gauss-Markov) keeps its hump inside the
+measured taus; backward, dropping any term the others made redundant; then, while the
+model lies outside the curve's 3σ interval at some tau, adding the term that removes
+most of those failures. A ramp is tried only on top of a random walk, quantization on
+top of white noise, a second Gauss-Markov process (longer τc) on top of the first and
+only when no simpler term pays. The fit's adequacy (:class:`Adequacy`: χ²/dof, fractions
+of taus inside the 1σ and 3σ intervals by the exact χ²_ν tail of each estimate, failing
+taus) is reported; a term left out is "ruled out" (with the largest value the curve
+allows, :func:`upper_bounds`) only when the model is adequate, "not identified"
+otherwise. Uncertainties come from the Jacobian, scaled by the misfit when χ²/dof > 1
+and by ``CORRELATION_FACTOR`` (neighbouring overlapping estimates are correlated)."""
 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 import numpy.typing as npt
-from scipy.optimize import least_squares, nnls
 from scipy.special import chdtr, chdtrc, chdtri, digamma, polygamma
 
 from imucal.errors import NoiseError
@@ -61,8 +63,14 @@ FLICKER_FACTOR = 2.0 * math.log(2.0) / math.pi
 #: Gauss-Markov ADEV peak: 0.6174 σ at τ = 1.8926 τc (continuous form).
 GM_PEAK_RATIO = 0.6174
 GM_PEAK_TAU_RATIO = 1.8926
-#: Likelihood-ratio thresholds (Δχ²) for keeping a one- and a two-parameter term (3σ).
-KEEP_DCHI2 = {1: 9.0, 2: 11.83}
+#: Likelihood-ratio thresholds (Δχ²) for keeping a one-parameter term (2.5σ, p 1.2 %) and
+#: a Gauss-Markov pair (3σ). 2.5σ rather than 3σ for one parameter: on 60 simulated 24-h
+#: records with a rate random walk K it finds K on 55 (47 at 3σ) and within 30 % on 42,
+#: as often as an oracle fitting K alone with the other terms known (36 at 3σ), while it
+#: invents K on 1 of 60 records without one (tests/test_noise_model_adequacy.py).
+KEEP_DCHI2 = {1: 6.25, 2: 11.83}
+#: The thresholds' significance, for the reasons written with absent terms.
+KEEP_SIGMA = {1: "2.5 sigma", 2: "3 sigma"}
 #: Variance inflation for octave-spaced overlapping estimates: neighbouring points share
 #: data, so their errors are correlated and χ² overstates the information. Calibrated by
 #: Monte-Carlo on 24-h simulated records (the validation tests check the reported
@@ -249,6 +257,11 @@ class Adequacy:
         Taus where the model lies outside the 3σ interval, s.
     adequate
         At most ``ADEQUACY_FAIL_FRACTION`` of the taus fail.
+    within_10_percent_expected
+        The fraction of the taus where an exactly right model would be within 10 % of
+        the curve, on average, given the estimates' degrees of freedom (each AVAR̂·ν/AVAR
+        is χ²_ν): what ``within_10_percent`` can be compared with. On a 3-hour record
+        with octave taus it is about 0.85: the last octaves scatter by more than 10 %.
     """
 
     chi2_per_dof: float
@@ -257,6 +270,7 @@ class Adequacy:
     within_10_percent: float
     failing_tau_s: tuple[float, ...]
     adequate: bool
+    within_10_percent_expected: float = float("nan")
 
 
 @dataclass(frozen=True)
@@ -356,8 +370,34 @@ class _Problem:
     tau_c_bounds: tuple[float, float]
     avar: FloatArray  # the estimates themselves, unit²
     edf: FloatArray  # their degrees of freedom
+    #: IEEE-term columns (they do not depend on θ), computed once; Gauss-Markov columns
+    #: of the start grid's correlation times (the same for every model), likewise
+    _shapes: dict[str, FloatArray] = field(default_factory=dict)
+    _gm_grid: dict[float, FloatArray] = field(default_factory=dict)
+    #: fits already made from the default start: names -> (θ, χ², Jacobian); the
+    #: selection asks for the same model several times (forward, backward, repair)
+    _fits: dict[tuple[str, ...], tuple[FloatArray, float, FloatArray]] = field(default_factory=dict)
 
-    def columns(self, names: Sequence[str], tau_c: float | Sequence[float] | None) -> FloatArray:
+    def shape(self, name: str) -> FloatArray:
+        """AVAR per unit squared coefficient of an IEEE term, shape (T,)."""
+        column = self._shapes.get(name)
+        if column is None:
+            column = self._shapes[name] = ieee_shape(name, self.tau)
+        return column
+
+    def gm_column(self, tau_c: float, *, keep: bool = False) -> FloatArray:
+        """AVAR of a unit-σ Gauss-Markov process of correlation time ``tau_c``, shape
+        (T,); ``keep``: remember it (the start grid's values recur in every model)."""
+        column = self._gm_grid.get(tau_c)
+        if column is None:
+            column = gauss_markov_avar_discrete(self.tau, 1.0, tau_c, self.dt_s)
+            if keep:
+                self._gm_grid[tau_c] = column
+        return column
+
+    def columns(
+        self, names: Sequence[str], tau_c: float | Sequence[float] | None, *, keep: bool = False
+    ) -> FloatArray:
         """AVAR per unit squared coefficient of each term, shape (T, len(names)); the
         Gauss-Markov terms take the correlation times ``tau_c`` in order."""
         if tau_c is None:
@@ -370,10 +410,10 @@ class _Problem:
         k = 0
         for name in names:
             if name in GM_TERMS:
-                cols.append(gauss_markov_avar_discrete(self.tau, 1.0, tcs[k], self.dt_s))
+                cols.append(self.gm_column(tcs[k], keep=keep))
                 k += 1
             else:
-                cols.append(ieee_shape(name, self.tau))
+                cols.append(self.shape(name))
         return np.column_stack(cols) if cols else np.zeros((self.tau.size, 0))
 
     def model(self, names: Sequence[str], theta: FloatArray) -> FloatArray:
@@ -385,6 +425,182 @@ class _Problem:
         model = np.maximum(self.model(names, theta), 1e-300)
         return np.asarray((np.log(model) - self.target) / self.scale)
 
+    def jacobian(self, names: Sequence[str], theta: FloatArray) -> FloatArray:
+        """d residual / d θ, shape (T, len(θ)): analytic in the log coefficients
+        (coef·column / model), a central difference of the Gauss-Markov column in
+        log τc (step 1e-6: truncation ~1e-12, rounding ~1e-10 relative)."""
+        n = len(names)
+        coef = np.exp(theta[:n])
+        tau_cs = [float(v) for v in np.exp(theta[n:])]
+        cols = self.columns(names, tau_cs)
+        model = np.maximum(cols @ coef, 1e-300)
+        weight = 1.0 / (model * self.scale)
+        jac = np.empty((self.tau.size, len(theta)))
+        jac[:, :n] = cols * coef * weight[:, None]
+        gm_index = [i for i, name in enumerate(names) if name in GM_TERMS]
+        step = 1e-6
+        for k, i in enumerate(gm_index):
+            up = gauss_markov_avar_discrete(self.tau, 1.0, tau_cs[k] * math.exp(step), self.dt_s)
+            down = gauss_markov_avar_discrete(self.tau, 1.0, tau_cs[k] * math.exp(-step), self.dt_s)
+            jac[:, n + k] = coef[i] * (up - down) / (2.0 * step) * weight
+        return jac
+
+
+def _nnls(a: FloatArray, b: FloatArray, max_iter: int) -> FloatArray:
+    """Non-negative least squares, min ‖a x − b‖ with x ≥ 0 (Lawson & Hanson 1974,
+    the active-set algorithm of :func:`scipy.optimize.nnls`), for the few columns of a
+    noise model. Shapes: a (T, n), b (T,); returns x (n,)."""
+    n = a.shape[1]
+    x = np.zeros(n)
+    passive = np.zeros(n, dtype=bool)
+    tol = 10.0 * np.finfo(np.float64).eps * float(np.abs(a).sum(axis=0).max()) * max(a.shape)
+    # the subproblems by their normal equations (a few columns of unit norm: cheap, and
+    # accurate enough for a start that the nonlinear fit refines)
+    ata, atb = a.T @ a, a.T @ b
+    w = atb.copy()
+    iterations = 0
+    while not passive.all() and float(np.max(np.where(passive, -np.inf, w))) > tol:
+        passive[int(np.argmax(np.where(passive, -np.inf, w)))] = True
+        while True:
+            s = np.zeros(n)
+            sub = ata[np.ix_(passive, passive)]
+            try:
+                s[passive] = np.linalg.solve(sub, atb[passive])
+            except np.linalg.LinAlgError:
+                s[passive] = np.linalg.lstsq(a[:, passive], b, rcond=None)[0]
+            iterations += 1
+            if bool(np.all(s[passive] > 0.0)) or iterations >= max_iter:
+                break
+            shrink = passive & (s <= 0.0)
+            alpha = float(np.min(x[shrink] / (x[shrink] - s[shrink])))
+            x = x + alpha * (s - x)
+            passive &= x > tol
+            x[~passive] = 0.0
+        x = np.where(passive, np.maximum(s, 0.0), 0.0)
+        if iterations >= max_iter:
+            break
+        w = atb - ata @ x
+    return x
+
+
+def _nnls_stack(a: FloatArray, b: FloatArray, max_iter: int) -> FloatArray:
+    """:func:`_nnls` of G problems at once: a (G, T, n), b (T,) -> x (G, n). The same
+    steps per problem, with the subproblems' normal equations solved as one stack (the
+    columns outside a problem's passive set replaced by identity rows)."""
+    g_count, _, n = a.shape
+    ata = np.einsum("gti,gtj->gij", a, a)
+    atb = np.einsum("gti,t->gi", a, b)
+    tol = 10.0 * np.finfo(np.float64).eps * np.abs(a).sum(axis=1).max(axis=1) * max(a.shape[1:])
+    x = np.zeros((g_count, n))
+    passive = np.zeros((g_count, n), dtype=bool)
+    w = atb.copy()
+    iterations = np.zeros(g_count, dtype=np.int64)
+    running = np.ones(g_count, dtype=bool)
+    eye = np.eye(n, dtype=bool)
+    rows = np.arange(g_count)
+    while True:
+        candidate = np.where(passive, -np.inf, w)
+        best = np.argmax(candidate, axis=1)
+        running &= ~passive.all(axis=1) & (candidate[rows, best] > tol)
+        running &= iterations < max_iter
+        if not running.any():
+            break
+        passive[running, best[running]] = True
+        inner = running.copy()
+        s = np.zeros((g_count, n))
+        while inner.any():
+            both = passive[:, :, None] & passive[:, None, :]
+            m = np.where(both, ata, 0.0) + np.where(~passive[:, :, None] & eye, 1.0, 0.0)
+            rhs = np.where(passive, atb, 0.0)[:, :, None]
+            s = np.where(passive, np.linalg.solve(m, rhs)[:, :, 0], 0.0)
+            iterations[inner] += 1
+            ok = np.all(~passive | (s > 0.0), axis=1)
+            step = inner & ~ok & (iterations < max_iter)
+            finished = inner & ~step
+            x[finished] = np.where(passive[finished], np.maximum(s[finished], 0.0), 0.0)
+            if step.any():
+                shrink = step[:, None] & passive & (s <= 0.0)
+                ratio = np.where(shrink, x / np.where(shrink, x - s, 1.0), np.inf)
+                alpha = ratio.min(axis=1)
+                x[step] = x[step] + alpha[step, None] * (s[step] - x[step])
+                passive[step] &= x[step] > tol[step, None]
+                x[step] = np.where(passive[step], x[step], 0.0)
+            inner = step
+        w = atb - np.einsum("gij,gj->gi", ata, x)
+    return x
+
+
+@dataclass(frozen=True)
+class _Solution:
+    x: FloatArray  # the parameters
+    fun: FloatArray  # residuals there
+    jac: FloatArray  # Jacobian there
+
+
+def _box_least_squares(
+    fun: Callable[[FloatArray], FloatArray],
+    jac: Callable[[FloatArray], FloatArray],
+    x0: FloatArray,
+    lower: FloatArray,
+    upper: FloatArray,
+    *,
+    max_nfev: int = 400,
+    tol: float = 1e-8,
+) -> _Solution:
+    """min ½‖fun(x)‖² for lower ≤ x ≤ upper: Levenberg-Marquardt with Marquardt's
+    diagonal scaling, each step projected onto the box and variables held at a bound
+    while the gradient pushes them out of it. Stops as :func:`scipy.optimize.least_squares`
+    does with ``ftol = xtol = gtol = tol``: the cost falls by less than ``tol`` of itself,
+    the step is below ``tol`` of the parameters, or the projected gradient vanishes.
+    Dozens of times cheaper than scipy's general trust-region code for the 2-9 parameters
+    and ~20 residuals of a noise model (the fit's time is that code's overhead)."""
+    x = np.clip(np.asarray(x0, dtype=np.float64), lower, upper)
+    r = fun(x)
+    cost = float(r @ r)
+    j = jac(x)
+    lam = -1.0
+    nfev = 1
+    while nfev < max_nfev:
+        g = j.T @ r
+        held = ((x <= lower) & (g > 0.0)) | ((x >= upper) & (g < 0.0))
+        free = ~held
+        if not free.any() or float(np.max(np.abs(g[free]))) <= tol * max(cost, 1e-300):
+            break
+        jf = j[:, free]
+        h = jf.T @ jf
+        d = np.maximum(np.diag(h), 1e-12 * max(float(np.max(np.diag(h))), 1e-300))
+        if lam < 0.0:
+            lam = 1e-3
+        accepted = False
+        while nfev < max_nfev:
+            step = np.zeros_like(x)
+            try:
+                step[free] = np.linalg.solve(h + lam * np.diag(d), -g[free])
+            except np.linalg.LinAlgError:
+                lam *= 10.0
+                continue
+            x_new = np.clip(x + step, lower, upper)
+            r_new = fun(x_new)
+            nfev += 1
+            cost_new = float(r_new @ r_new)
+            if cost_new < cost:
+                accepted = True
+                break
+            lam *= 10.0
+            if lam > 1e16:
+                break
+        if not accepted:
+            break
+        moved = float(np.linalg.norm(x_new - x))
+        fell = cost - cost_new
+        x, r = x_new, r_new
+        cost = cost_new
+        j = jac(x)
+        lam = max(lam / 10.0, 1e-12)
+        if fell < tol * cost or moved < tol * (tol + float(np.linalg.norm(x))):
+            break
+    return _Solution(x, r, j)
+
 
 def _n_gm(names: Sequence[str]) -> int:
     return sum(1 for n in names if n in GM_TERMS)
@@ -394,21 +610,43 @@ def _linear_start(
     problem: _Problem, names: Sequence[str], tau_c: Sequence[float] | None
 ) -> tuple[FloatArray, float]:
     """NNLS in relative error for fixed τc: coefficients (squared) and its χ²."""
-    a = problem.columns(names, tau_c)
+    a = problem.columns(names, tau_c, keep=True)
     level = np.exp(problem.target)
     weight = 1.0 / (problem.scale * level)
     design = a * weight[:, None]
     # The columns span many decades (quantization ~1/τ² against ramp ~τ²): scaled to
-    # unit norm (the same NNLS solution, coefficients rescaled) scipy's active-set
+    # unit norm (the same NNLS solution, coefficients rescaled) the active-set
     # solver converges instead of running out of iterations.
     norms = np.linalg.norm(design, axis=0)
     norms[norms == 0.0] = 1.0
-    scaled, _ = nnls(design / norms, weight * level, maxiter=50 * max(1, design.shape[1]))
+    scaled = _nnls(design / norms, weight * level, 50 * max(1, design.shape[1]))
     coef = scaled / norms
     model = a @ coef
     chi2 = float(
         np.sum(((np.log(np.maximum(model, 1e-300)) - problem.target) / problem.scale) ** 2)
     )
+    return coef, chi2
+
+
+def _linear_starts(
+    problem: _Problem, names: Sequence[str], grid: Sequence[tuple[float, ...]]
+) -> tuple[FloatArray, FloatArray]:
+    """:func:`_linear_start` at every correlation time(s) of ``grid`` at once:
+    coefficients (G, n) and χ² (G,)."""
+    a = np.stack([problem.columns(names, tau_cs, keep=True) for tau_cs in grid])
+    level = np.exp(problem.target)
+    weight = 1.0 / (problem.scale * level)
+    design = a * weight[None, :, None]
+    norms = np.linalg.norm(design, axis=1)
+    norms[norms == 0.0] = 1.0
+    try:
+        scaled = _nnls_stack(design / norms[:, None, :], weight * level, 50 * max(1, a.shape[2]))
+    except np.linalg.LinAlgError:  # a singular subproblem: one at a time, by least squares
+        pairs = [_linear_start(problem, names, tau_cs) for tau_cs in grid]
+        return np.array([p[0] for p in pairs]), np.array([p[1] for p in pairs])
+    coef = scaled / norms
+    model = np.einsum("gtn,gn->gt", a, coef)
+    chi2 = np.sum(((np.log(np.maximum(model, 1e-300)) - problem.target) / problem.scale) ** 2, 1)
     return coef, chi2
 
 
@@ -428,16 +666,17 @@ def _fit(
     """Fit the active ``names``; returns θ (log coef², then log τc of each Gauss-Markov
     term in order), χ², Jacobian."""
     names = list(names)
+    key = tuple(names)
+    if start is None and key in problem._fits:
+        return problem._fits[key]
+    cache = start is None
     gm_names = [n for n in names if n in GM_TERMS]
     floor = float(np.exp(problem.target).min()) * 1e-6
     if start is None:
-        best: tuple[float, FloatArray, tuple[float, ...]] | None = None
-        for tau_cs in _tau_c_grid(problem, len(gm_names)):
-            coef, chi2 = _linear_start(problem, names, tau_cs)
-            if best is None or chi2 < best[0]:
-                best = (chi2, coef, tau_cs)
-        assert best is not None
-        _, coef, tau_c0 = best
+        grid = _tau_c_grid(problem, len(gm_names))
+        coefs, chi2s = _linear_starts(problem, names, grid)
+        i_best = int(np.argmin(chi2s))  # the first of equal minima, as a loop would
+        coef, tau_c0 = coefs[i_best], grid[i_best]
         start = {}
         for name, c, col in zip(names, coef, problem.columns(names, tau_c0).T, strict=True):
             start[name] = max(float(c), floor / float(col.max()))
@@ -463,16 +702,18 @@ def _fit(
         lower.append(math.log(lo))
         upper.append(math.log(hi))
     lower_a, upper_a = np.array(lower), np.array(upper)
-    solution = least_squares(
+    solution = _box_least_squares(
         lambda th: problem.residual(names, th),
+        lambda th: problem.jacobian(names, th),
         np.array(theta0),
-        bounds=(lower_a, upper_a),
-        method="trf",
-        x_scale=1.0,
-        max_nfev=400,
+        lower_a,
+        upper_a,
     )
     chi2 = float(np.sum(solution.fun**2))
-    return np.asarray(solution.x), chi2, np.asarray(solution.jac)
+    result = (np.asarray(solution.x), chi2, np.asarray(solution.jac))
+    if cache:
+        problem._fits[key] = result
+    return result
 
 
 def _theta_dict(names: Sequence[str], theta: FloatArray) -> dict[str, float]:
@@ -557,7 +798,7 @@ def _select(
     """Model selection: add terms while they pay, drop any that do not, then repair.
 
     1. Forward: from the best single term, add the term that lowers χ² most while it
-       lowers it by more than ``KEEP_DCHI2`` (3σ likelihood ratio, χ² divided by the
+       lowers it by more than ``KEEP_DCHI2`` (likelihood ratio, χ² divided by the
        correlation of neighbouring points and scaled by the misfit when χ²/dof > 1),
        reaches ``MIN_SHARE`` of the curve somewhere and, for a Gauss-Markov term, puts
        its hump inside the curve. Forward selection prefers the plain explanation (a
@@ -638,7 +879,7 @@ def _select(
                         if delta >= 0.05
                         else "does not lower the misfit"
                     )
-                    + f" (threshold {KEEP_DCHI2[n_par]:.1f}, 3 sigma)"
+                    + f" (threshold {KEEP_DCHI2[n_par]:.3g}, {KEEP_SIGMA[n_par]})"
                 )
             else:
                 trials.append((delta, name, names, th, c2, jc))
@@ -666,7 +907,7 @@ def _select(
                         if delta >= 0.05
                         else "does not raise the misfit"
                     )
-                    + f", threshold {KEEP_DCHI2[n_par]:.1f}, 3 sigma)"
+                    + f", threshold {KEEP_DCHI2[n_par]:.3g}, {KEEP_SIGMA[n_par]})"
                 )
                 active, theta, chi2, jac = rest, th, c2, jc
                 changed = True
@@ -731,7 +972,18 @@ def adequacy(
         within_10_percent=float(np.mean(np.abs(ratio - 1.0) <= 0.1)),
         failing_tau_s=tuple(float(t) for t in problem_tau[failing]),
         adequate=int(np.count_nonzero(failing)) <= math.floor(ADEQUACY_FAIL_FRACTION * avar.size),
+        within_10_percent_expected=expected_within(edf, 0.1),
     )
+
+
+def expected_within(edf: FloatArray, fraction: float) -> float:
+    """The mean, over taus with ``edf`` degrees of freedom (shape (T,)), of the
+    probability that an exactly right model's deviation lies within ``fraction`` of the
+    measured one: |√(AVAR/AVAR̂) − 1| ≤ fraction with AVAR̂·ν/AVAR ~ χ²_ν, i.e.
+    P(ν/(1+f)² ≤ χ²_ν ≤ ν/(1−f)²)."""
+    nu = np.maximum(np.asarray(edf, dtype=np.float64), 1.0)
+    low, high = nu / (1.0 + fraction) ** 2, nu / (1.0 - fraction) ** 2
+    return float(np.mean(chdtr(nu, high) - chdtr(nu, low)))
 
 
 def upper_bounds(tau_s: FloatArray, avar: FloatArray, edf: FloatArray) -> dict[str, float]:
