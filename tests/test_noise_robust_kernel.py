@@ -9,7 +9,7 @@ import pytest
 from real_data import real_imu_logs
 
 from imucal.noise.analysis import _white_sd, _white_sd_numpy
-from imucal.noise.robust_kernel import abs_median, diff_median_mad
+from imucal.noise.robust_kernel import abs_median, diff_median_mad, norm_order_pair
 
 
 def _numpy(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -92,3 +92,17 @@ def test_abs_median_equals_numpy(kind: str, n: int) -> None:
     assert np.array_equal(abs_median(values), np.median(np.abs(values)))
     values[n // 2, 0] = np.nan
     assert np.isnan(abs_median(values)) and np.isnan(np.median(np.abs(values)))
+
+
+@pytest.mark.parametrize("n", [1, 2, 1000, 70_001, 100_000])
+@pytest.mark.parametrize("kind", ["normal", "quantised", "periodic", "strided", "sorted"])
+def test_norm_order_pair_equals_numpy(kind: str, n: int) -> None:
+    """The k-th and (k+1)-th row norms, as numpy's partition of ``np.linalg.norm``."""
+    values = _case(kind, max(n, 2), np.random.default_rng(n + 11))[:n]
+    norms = np.linalg.norm(values, axis=1)
+    for k in sorted({0, (n - 1) // 2, int(0.999 * (n - 1)), n - 1}):
+        ordered = np.sort(norms)
+        expected = (ordered[k], ordered[min(k + 1, n - 1)])
+        assert norm_order_pair(values, k) == expected, k
+    values[n // 2, 1] = np.nan
+    assert all(np.isnan(v) for v in norm_order_pair(values, 0))

@@ -21,6 +21,7 @@ if TYPE_CHECKING:
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
+BoolArray = npt.NDArray[np.bool_]
 
 
 @dataclass(frozen=True)
@@ -355,40 +356,76 @@ class UnitCheck:
         return not self.problems
 
 
+def _window_stats(values: FloatArray, window: int) -> tuple[FloatArray, FloatArray, BoolArray]:
+    """Per window of ``window`` rows of ``values`` (N, 3): the mean and variance of each
+    axis, shapes (W, 3), and whether the window touches an axis' clipping level (its
+    minimum or maximum over the windows, where at least three samples sit), shape (W,).
+
+    One compiled pass (:func:`imucal.noise.scan_kernel.window_moments`), with the same
+    values as numpy's ``a.mean(axis=1)``, ``a.var(axis=1)`` and ``np.any(a[:, :, axis] ==
+    level, axis=1)`` of the (W, window, 3) reshape ``a``, without its temporaries (about
+    2.5 s of CPU and 250 MB less for a 24-h 100 Hz log). An axis holding a NaN has no
+    level (numpy's maximum would be NaN, which no sample equals).
+    """
+    from imucal.noise.scan_kernel import window_moments
+
+    return window_moments(np.asarray(values, dtype=np.float64), window)
+
+
 def _quiet_means(
     accel: FloatArray, gyro: FloatArray | None, window: int
-) -> tuple[FloatArray, FloatArray | None]:
+) -> tuple[FloatArray, FloatArray | None, FloatArray]:
     """Window means of the quietest windows (lowest accelerometer + gyro variance), shapes
-    (Q, 3); windows held flat at an axis' extreme (clipping) are not taken for rest."""
-    n = (accel.shape[0] // window) * window
-    a = np.asarray(accel[:n], dtype=np.float64).reshape(-1, window, 3)
-    # numpy's np.median(np.abs(a)), from a compiled selection (1.4 s less CPU at 24 h)
+    (Q, 3); windows held flat at an axis' extreme (clipping) are not taken for rest. Also
+    the accelerometer's means over every window, shape (W, 3)."""
+    # numpy's np.median(np.abs(a)) of the windowed rows, from a compiled selection
     from imucal.noise.robust_kernel import abs_median
 
-    typical = abs_median(a.reshape(-1, 3)) if a.size else float(np.median(np.abs(a)))
-    score = np.linalg.norm(a.var(axis=1), axis=1) / max(typical, 1e-300)
-    g = None
+    n = (accel.shape[0] // window) * window
+    a_mean, a_var, a_touch = _window_stats(accel, window)
+    typical = abs_median(np.asarray(accel[:n], dtype=np.float64))
+    score = np.linalg.norm(a_var, axis=1) / max(typical, 1e-300)
+    g_mean = None
+    touched = [a_touch]
     if gyro is not None:
-        g = np.asarray(gyro[:n], dtype=np.float64).reshape(-1, window, 3)
-        g_score = np.linalg.norm(g.var(axis=1), axis=1)
+        g_mean, g_var, g_touch = _window_stats(gyro, window)
+        g_score = np.linalg.norm(g_var, axis=1)
         score = score + g_score / max(float(np.median(g_score)), 1e-300) * float(np.median(score))
+        touched.append(g_touch)
     # a window touching an axis' clipping level (an extreme value that repeats) is not
-    # at rest, however flat it is
-    for values in (a, g):
-        if values is None:
-            continue
-        flat = values.reshape(-1, 3)
-        touches = np.zeros(values.shape[0], dtype=bool)
-        for axis in range(3):
-            for level in (flat[:, axis].max(), flat[:, axis].min()):
-                at = values[:, :, axis] == level
-                if int(np.count_nonzero(at)) >= 3:
-                    touches |= np.any(at, axis=1)
+    # at rest, however flat it is (unless every window does)
+    for touches in touched:
         if not np.all(touches):
             score = np.where(touches, np.inf, score)
     count = max(1, round(UNIT_QUIET_FRACTION * int(np.count_nonzero(np.isfinite(score)))))
     quiet = np.argsort(score, kind="stable")[:count]
-    return a[quiet].mean(axis=1), None if g is None else g[quiet].mean(axis=1)
+    return a_mean[quiet], None if g_mean is None else g_mean[quiet], a_mean
+
+
+def _norm_percentile(values: FloatArray, percent: float) -> float:
+    """``np.percentile(np.linalg.norm(values, axis=1), percent)`` (numpy's default linear
+    method, the same floating-point value) from two compiled order statistics of the
+    row norms, without the N norms or numpy's partition of them.
+
+    Parameters
+    ----------
+    values
+        Shape (N, 3), N ≥ 1, any strides.
+    percent
+        0 to 100.
+    """
+    from imucal.noise.robust_kernel import norm_order_pair
+
+    n = values.shape[0]
+    virtual = (n - 1) * (percent / 100.0)
+    below = math.floor(virtual)
+    a, b = norm_order_pair(np.asarray(values, dtype=np.float64), min(max(below, 0), n - 1))
+    if below >= n - 1:
+        b = a
+    gamma = virtual - below
+    # numpy's _lerp: a + (b - a) t, from the upper end when t >= 0.5
+    diff = b - a
+    return float(b - diff * (1 - gamma)) if gamma >= 0.5 else float(a + diff * gamma)
 
 
 def check_units(
@@ -451,7 +488,7 @@ def check_units(
         window = max(1, accel.shape[0])
     if accel.shape[0] == 0:
         return UnitCheck(float("nan"), None, None, ())
-    a_means, g_means = _quiet_means(accel, gyro, window)
+    a_means, g_means, a_all = _quiet_means(accel, gyro, window)
     # of the quiet windows, the one whose specific force is nearest g (and the lowest
     # rate): a unit that moves all the time still passes near rest now and then, while
     # a wrong unit is wrong in every window
@@ -461,12 +498,11 @@ def check_units(
     p999: float | None = None
     if gyro is not None and g_means is not None:
         rate_rest = float(np.min(np.linalg.norm(g_means, axis=1)))
-        p999 = float(np.percentile(np.linalg.norm(gyro, axis=1), 99.9))
+        p999 = _norm_percentile(gyro, 99.9)
     if gyro_unit == "rad/s" and rate_rest is not None and rate_rest > GYRO_MOVING_RAD_S:
         # even the quietest windows turn (a log cut mid-swing): the moment nearest rest
         # may be any window, so the one nearest g of them all stands for it
-        n_all = (accel.shape[0] // window) * window
-        a_means = np.asarray(accel[:n_all], dtype=np.float64).reshape(-1, window, 3).mean(axis=1)
+        a_means = a_all
     norms = np.linalg.norm(a_means, axis=1)
     f_rest = float(norms[np.argmin(np.abs(norms - GRAVITY_M_S2))])
     never_rests = False

@@ -438,12 +438,14 @@ def load_kernels() -> None:
     """Load the compiled loops of the checks and the Allan deviation (numba, ~1 s once
     per process; see :func:`imucal.noise.adev.load_kernels`)."""
     from imucal.noise import adev
-    from imucal.noise.robust_kernel import abs_median, diff_median_mad
-    from imucal.noise.scan_kernel import extremes
+    from imucal.noise.robust_kernel import abs_median, diff_median_mad, norm_order_pair
+    from imucal.noise.scan_kernel import extremes, window_moments
 
     extremes(np.zeros((4, 3)))
     diff_median_mad(np.zeros((4, 3)))
     abs_median(np.zeros((4, 3)))
+    norm_order_pair(np.zeros((4, 3)), 1)
+    window_moments(np.zeros((4, 3)), 2)
     adev.load_kernels()
 
 

@@ -1,18 +1,20 @@
-"""Compiled robust scatter of first differences for the motion check
-(:func:`imucal.noise.analysis.find_motion`).
+"""Compiled order statistics of the static and unit checks
+(:func:`imucal.noise.analysis.find_motion`, :func:`imucal.io.validation.check_units`).
 
 :func:`diff_median_mad` gives, per column of an (N, C) array, the median of the first
 differences and the median of their absolute departures from it, exactly as
 ``np.median(d, axis=0)`` and ``np.median(np.abs(d - med), axis=0)`` with
 ``d = np.diff(values, axis=0)`` (the same floating-point values: each median is an
 element of the data, or the mean ``(a + b) / 2`` of the two middle ones, found by
-selection, not by arithmetic). numpy needs the (N−1, C) difference and absolute
-arrays and two partitions along the strided axis, about 4 s of CPU and 400 MB for
-the six axes of a 24-h 100 Hz log; here one (N−1,) buffer is reused per column and each
-median is one branch-free pass that counts the values below a bracket taken from a regular sample
-and keeps those inside it (a small fraction), then selects among only those. When the bracket
-misses (possible for adversarial data such as a period that aliases the sample), the column
-is sorted in full: slower, the same result. Imported lazily (numba), cached on disk.
+selection, not by arithmetic); :func:`abs_median` is ``np.median(np.abs(values))`` and
+:func:`norm_order_pair` two neighbouring order statistics of the row norms (a percentile).
+numpy needs the full-size difference, absolute or norm arrays and partitions of them;
+here each quantity is computed on the fly (no full-size buffer) and each order statistic
+is one branch-free pass over the rows (all columns at once) that counts the values below
+a bracket taken from a regular sample and keeps those inside it (a small fraction),
+then selects among only those. When the bracket misses (possible for adversarial data
+such as a period that aliases the sample), the group is materialised and sorted in
+full: slower, the same result. Imported lazily (numba), cached on disk.
 """
 
 from __future__ import annotations
@@ -30,6 +32,9 @@ _SAMPLE = 16384
 
 _MARGIN = 6.0
 """Half-width of the bracket in binomial standard deviations of the sample rank."""
+
+_BLOCK = 4096
+"""Rows per block of the counting pass (3 columns: 96 kB, in a core's L2 cache)."""
 
 
 @numba.njit(cache=True, nogil=True)
@@ -62,52 +67,138 @@ def _select(values: FloatArray, j: int) -> None:
             return
 
 
-@numba.njit(cache=True, nogil=True)
-def _kth_pair(data: FloatArray, m: int, k: int) -> tuple[float, float]:
-    """The k-th and (k+1)-th smallest (0-based) of ``data[:m]`` (no NaN), by a bracket
-    from a regular sample, with a full sort as the fallback."""
-    if m <= 4 * _SAMPLE:
-        s = np.sort(data[:m])
-        return s[k], s[min(k + 1, m - 1)]
-    step = m // _SAMPLE
-    sample = np.empty(_SAMPLE)
-    for i in range(_SAMPLE):
-        sample[i] = data[i * step]
-    sample.sort()
-    p = k / m
-    spread = _MARGIN * math.sqrt(_SAMPLE * p * (1.0 - p)) + 2.0
-    lo_i = int(p * _SAMPLE - spread)
-    hi_i = int(p * _SAMPLE + spread) + 1
-    lo = -np.inf if lo_i < 0 else sample[lo_i]
-    hi = np.inf if hi_i >= _SAMPLE else sample[hi_i]
+#: What :func:`_value` reads: the first difference of a column, its absolute departure
+#: from a centre (the two kinds over N − 1 rows, numbered first), the absolute value of
+#: an element, the Euclidean norm of a row.
+_DIFF, _ABS_DEV, _ABS, _NORM = 0, 1, 2, 3
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _value(src: FloatArray, kind: int, i: int, c: int, centre: FloatArray) -> float:
+    """Value ``i`` of group ``c`` of the quantity ``kind`` of ``src`` (N, C), computed in
+    the order numpy computes it (``np.diff``; ``np.abs(d - med)``; ``np.abs``;
+    ``np.linalg.norm(axis=1)``, whose three squares are summed left to right)."""
+    if kind == _DIFF:
+        return src[i + 1, c] - src[i, c]
+    if kind == _ABS_DEV:
+        return abs((src[i + 1, c] - src[i, c]) - centre[c])
+    if kind == _ABS:
+        return abs(src[i, c])
+    x = src[i, 0]
+    y = src[i, 1]
+    z = src[i, 2]
+    return math.sqrt(x * x + y * y + z * z)
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _kth_pairs(
+    src: FloatArray, kind: int, centre: FloatArray, k: int, pooled: bool
+) -> tuple[FloatArray, FloatArray]:
+    """The k-th and (k+1)-th smallest (0-based) values of every group of a quantity of
+    ``src`` (shape (N, C), any strides), computed on the fly: no full-size buffer.
+
+    Groups: one per column (``pooled`` false: ``kind`` _DIFF or _ABS_DEV over the N − 1
+    rows, or _ABS over N), or one for all (``pooled``: _ABS over all N·C elements, _NORM
+    over the N rows). Each group's values are counted against a bracket from a regular
+    sample in one branch-free pass over the rows (all groups at once), those inside it
+    kept (a small fraction); when a bracket misses, that group is materialised and
+    sorted: slower, the same result. NaN in a group gives NaN (as numpy's median).
+
+    Returns
+    -------
+    low, high
+        Shape (G,): the k-th and the (k+1)-th smallest (the k-th again when k is last).
+    """
+    n, n_cols = src.shape
+    rows = n - 1 if kind <= _ABS_DEV else n  # the differences: one fewer
+    per_row = 1 if kind == _NORM else n_cols
+    n_groups = 1 if pooled else per_row
+    m = rows * per_row if pooled else rows
+    low = np.empty(n_groups)
+    high = np.empty(n_groups)
+    lo = np.full(n_groups, -np.inf)
+    hi = np.full(n_groups, np.inf)
+    small = m <= 4 * _SAMPLE
+    if not small:
+        step = rows // _SAMPLE
+        sample = np.empty(_SAMPLE)
+        p = k / m
+        spread = _MARGIN * math.sqrt(_SAMPLE * p * (1.0 - p)) + 2.0
+        lo_i = int(p * _SAMPLE - spread)
+        hi_i = int(p * _SAMPLE + spread) + 1
+        for g in range(n_groups):
+            for s in range(_SAMPLE):
+                # pooled: rows at the regular step, columns in turn
+                c = s % per_row if pooled else g
+                sample[s] = _value(src, kind, s * step, c, centre)
+            sample.sort()  # NaN sort last
+            lo[g] = -np.inf if lo_i < 0 else sample[lo_i]
+            hi[g] = np.inf if hi_i >= _SAMPLE else sample[hi_i]
     capacity = m // 8 + 16
-    inside = np.empty(capacity + 1)
-    below = 0
-    kept = 0
-    overflow = False
-    for i in range(m):
-        # branch-free: about half of the values fall below the bracket, at random
-        x = data[i]
-        below += x < lo
-        inside[kept] = x
-        kept += (x >= lo) & (x <= hi)
-        if kept == capacity:
-            overflow = True
-            break
-    if not overflow and below <= k and k + 1 < below + kept:
-        j = k - below
-        part = inside[:kept]
-        _select(part, j)
-        return part[j], part[j + 1 :].min()
-    s = np.sort(data[:m])
-    return s[k], s[min(k + 1, m - 1)]
+    inside = np.empty((n_groups, capacity + 1))
+    below = np.zeros(n_groups, dtype=np.int64)
+    kept = np.zeros(n_groups, dtype=np.int64)
+    has_nan = np.zeros(n_groups, dtype=np.bool_)
+    if not small:
+        # blocks of rows (in cache), each group's counters in registers within a block
+        for start in range(0, rows, _BLOCK):
+            stop = min(rows, start + _BLOCK)
+            for c in range(per_row):
+                g = 0 if pooled else c
+                n_below = below[g]
+                n_kept = kept[g]
+                nan = False
+                a = lo[g]
+                b = hi[g]
+                store = inside[g]
+                for i in range(start, stop):
+                    # branch-free: about half of the values fall below the bracket
+                    x = _value(src, kind, i, c, centre)
+                    nan |= x != x
+                    n_below += x < a
+                    store[n_kept] = x
+                    n_kept += (x >= a) & (x <= b) & (n_kept < capacity)
+                below[g] = n_below
+                kept[g] = n_kept
+                has_nan[g] |= nan
+    for g in range(n_groups):
+        if has_nan[g]:
+            low[g] = np.nan
+            high[g] = np.nan
+            continue
+        if not small and kept[g] < capacity and below[g] <= k and k + 1 < below[g] + kept[g]:
+            j = k - below[g]
+            part = inside[g, : kept[g]]
+            _select(part, j)
+            low[g] = part[j]
+            high[g] = part[j + 1 :].min()
+            continue
+        # small, or the bracket missed: every value of the group, sorted
+        values = np.empty(m)
+        t = 0
+        for i in range(rows):
+            for c in range(per_row):
+                if pooled or c == g:
+                    values[t] = _value(src, kind, i, c, centre)
+                    t += 1
+        if np.isnan(values).any():
+            low[g] = np.nan
+            high[g] = np.nan
+            continue
+        values.sort()
+        low[g] = values[k]
+        high[g] = values[min(k + 1, m - 1)]
+    return low, high
 
 
-@numba.njit(cache=True, nogil=True)
-def _median(data: FloatArray, m: int) -> float:
-    """numpy's median of ``data[:m]`` (m ≥ 1, no NaN)."""
+@numba.njit(cache=True, nogil=True, inline="always")
+def _medians(src: FloatArray, kind: int, centre: FloatArray, pooled: bool) -> FloatArray:
+    """numpy's median of every group of :func:`_kth_pairs` (NaN where one is NaN)."""
+    n, n_cols = src.shape
+    rows = n - 1 if kind <= _ABS_DEV else n  # the differences: one fewer
+    m = rows * (1 if kind == _NORM else n_cols) if pooled else rows
     k = (m - 1) // 2
-    a, b = _kth_pair(data, m, k)
+    a, b = _kth_pairs(src, kind, centre, k, pooled)
     if m % 2 == 1:
         return a
     return (a + b) / 2.0
@@ -117,6 +208,8 @@ def _median(data: FloatArray, m: int) -> float:
 def diff_median_mad(values: FloatArray) -> tuple[FloatArray, FloatArray]:
     """Per column: the median of the first differences and the median absolute
     deviation of the differences from that median (not scaled).
+
+    Two passes over the rows (all columns at once), each difference formed on the fly.
 
     Parameters
     ----------
@@ -128,35 +221,19 @@ def diff_median_mad(values: FloatArray) -> tuple[FloatArray, FloatArray]:
     med, mad
         Shape (C,), in the unit of ``values``; NaN for a column holding a NaN (as numpy).
     """
-    n, n_cols = values.shape
-    m = n - 1
-    med = np.empty(n_cols)
-    mad = np.empty(n_cols)
-    buffer = np.empty(m)
-    for c in range(n_cols):
-        has_nan = False
-        for i in range(m):
-            d = values[i + 1, c] - values[i, c]
-            if d != d:
-                has_nan = True
-            buffer[i] = d
-        if has_nan:
-            med[c] = np.nan
+    none = np.zeros(values.shape[1])
+    med = _medians(values, _DIFF, none, False)
+    mad = _medians(values, _ABS_DEV, med, False)
+    for c in range(med.shape[0]):
+        if med[c] != med[c]:
             mad[c] = np.nan
-            continue
-        centre = _median(buffer, m)
-        for i in range(m):
-            buffer[i] = abs(buffer[i] - centre)
-        med[c] = centre
-        mad[c] = _median(buffer, m)
     return med, mad
 
 
 @numba.njit(cache=True, nogil=True)
 def abs_median(values: FloatArray) -> float:
     """``np.median(np.abs(values))`` over all elements (the same floating-point value),
-    with one buffer and one selection pass instead of numpy's absolute copy and full
-    partition.
+    in one selection pass over the rows, without numpy's absolute copy.
 
     Parameters
     ----------
@@ -168,15 +245,13 @@ def abs_median(values: FloatArray) -> float:
     float
         The median absolute value, in the unit of ``values``; NaN when one is NaN.
     """
-    n, n_cols = values.shape
-    m = n * n_cols
-    buffer = np.empty(m)
-    j = 0
-    for i in range(n):
-        for c in range(n_cols):
-            x = values[i, c]
-            if x != x:
-                return np.nan
-            buffer[j] = abs(x)
-            j += 1
-    return _median(buffer, m)
+    return _medians(values, _ABS, np.zeros(1), True)[0]
+
+
+@numba.njit(cache=True, nogil=True)
+def norm_order_pair(values: FloatArray, k: int) -> tuple[float, float]:
+    """The k-th and (k+1)-th smallest (0-based) Euclidean row norms of ``values``
+    (shape (N, 3), any strides), each norm as ``np.linalg.norm(values, axis=1)`` computes
+    it, without forming the N norms (NaN, NaN when a row holds a NaN)."""
+    a, b = _kth_pairs(values, _NORM, np.zeros(1), k, True)
+    return a[0], b[0]

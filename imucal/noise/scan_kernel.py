@@ -1,9 +1,12 @@
-"""Compiled single-pass scan of the static-log checks (:mod:`imucal.noise.analysis`).
+"""Compiled single-pass scans of the static-log and unit checks (:mod:`imucal.noise.analysis`,
+:mod:`imucal.io.validation`).
 
-:func:`extremes` finds every column's minimum and maximum and how often each occurs in
-one pass over the rows of an (N, C) array; numpy needs four strided passes per column
-(min, max and two comparisons), about 0.25 s for three axes of a 24-h 100 Hz log
-against 0.03 s here. Imported lazily (numba), compiled code cached on disk.
+:func:`window_moments` gives the mean and variance of every column over consecutive
+windows and which windows touch a clipping level, in one pass (the unit check's
+quiet-window search). :func:`extremes` finds every column's minimum and maximum and how
+often each occurs in one pass over the rows of an (N, C) array; numpy needs four
+strided passes per column (min, max and two comparisons), about 0.25 s for three axes
+of a 24-h 100 Hz log against 0.03 s here. Imported lazily (numba), compiled code cached on disk.
 """
 
 from __future__ import annotations
@@ -61,3 +64,95 @@ def extremes(
             elif x == low[c]:
                 n_low[c] += 1
     return low, high, n_low, n_high, has_nan
+
+
+@numba.njit(cache=True, nogil=True)
+def window_moments(values: FloatArray, window: int) -> tuple[FloatArray, FloatArray, BoolArray]:
+    """Mean and variance of every column over consecutive windows, and which windows
+    touch a column's clipping level, in one pass over the rows.
+
+    The mean and variance are those of ``a.mean(axis=1)`` and ``a.var(axis=1)`` for
+    ``a = values[:W * window].reshape(W, window, C)`` (the same floating-point values:
+    numpy sums along that axis left to right, as here), without its (N, C) temporaries.
+    A column's levels are its maximum and its minimum over those W·window rows, each
+    watched when at least three samples equal it and the column holds no NaN; a window
+    touches when one of its samples equals a watched level of its column. (A window
+    holds the column's maximum exactly when its own maximum is it, so the levels come
+    from per-window extremes, without a second pass over the rows.)
+
+    Parameters
+    ----------
+    values
+        Shape (N, C), any strides.
+    window
+        Rows per window (≥ 1); W = N // window windows, the remaining rows ignored.
+
+    Returns
+    -------
+    mean, var
+        Shape (W, C), in the unit of ``values`` (squared for ``var``).
+    touches
+        Shape (W,).
+    """
+    n, n_cols = values.shape
+    n_windows = n // window
+    mean = np.empty((n_windows, n_cols))
+    var = np.empty((n_windows, n_cols))
+    w_high = np.empty((n_windows, n_cols))
+    w_low = np.empty((n_windows, n_cols))
+    n_high = np.zeros((n_windows, n_cols), dtype=np.int64)
+    n_low = np.zeros((n_windows, n_cols), dtype=np.int64)
+    nan = np.zeros(n_cols, dtype=np.bool_)
+    for w in range(n_windows):
+        start = w * window
+        for c in range(n_cols):
+            acc = 0.0
+            high = -np.inf
+            low = np.inf
+            at_high = 0
+            at_low = 0
+            for k in range(start, start + window):
+                x = values[k, c]
+                acc += x
+                if x > high:
+                    high = x
+                    at_high = 1
+                elif x == high:
+                    at_high += 1
+                if x < low:
+                    low = x
+                    at_low = 1
+                elif x == low:
+                    at_low += 1
+            centre = acc / window
+            nan[c] |= centre != centre
+            acc = 0.0
+            for k in range(start, start + window):
+                d = values[k, c] - centre
+                acc += d * d
+            mean[w, c] = centre
+            var[w, c] = acc / window
+            w_high[w, c] = high
+            w_low[w, c] = low
+            n_high[w, c] = at_high
+            n_low[w, c] = at_low
+    touches = np.zeros(n_windows, dtype=np.bool_)
+    for c in range(n_cols):
+        if nan[c] or n_windows == 0:
+            continue
+        for side in range(2):  # the maximum, then the minimum
+            ext = w_high if side == 0 else w_low
+            counts = n_high if side == 0 else n_low
+            level = ext[0, c]
+            for w in range(n_windows):
+                x = ext[w, c]
+                if (side == 0 and x > level) or (side == 1 and x < level):
+                    level = x
+            total = 0
+            for w in range(n_windows):
+                if ext[w, c] == level:
+                    total += counts[w, c]
+            if total >= 3:
+                for w in range(n_windows):
+                    touches[w] |= ext[w, c] == level
+    return mean, var, touches
