@@ -106,3 +106,17 @@ def test_norm_order_pair_equals_numpy(kind: str, n: int) -> None:
         assert norm_order_pair(values, k) == expected, k
     values[n // 2, 1] = np.nan
     assert all(np.isnan(v) for v in norm_order_pair(values, 0))
+
+
+@pytest.mark.parametrize("n", [1, 2, 5, 30, 31, 32, 1000])
+@pytest.mark.parametrize("kind", ["normal", "quantised", "sorted", "strided"])
+def test_running_median_equals_scipy(kind: str, n: int) -> None:
+    from scipy.ndimage import median_filter
+
+    from imucal.noise.analysis import MOTION_NEIGHBOURS
+    from imucal.noise.robust_kernel import running_median
+
+    values = _case(kind, max(n, 2), np.random.default_rng(n + 5))[:n]
+    size = min(MOTION_NEIGHBOURS, n | 1)
+    expected = median_filter(values, size=(size, 1), mode="nearest")
+    assert np.array_equal(running_median(values, size), expected)

@@ -7,6 +7,7 @@ which calibration accepts as they are.
 
 from __future__ import annotations
 
+import functools
 import gzip
 import re
 from dataclasses import dataclass, field
@@ -100,12 +101,17 @@ class ImuLog:
         """Time from the first to the last sample, s."""
         return float(self.t_ns[-1] - self.t_ns[0]) * 1e-9 if self.n_samples > 1 else 0.0
 
+    @functools.cached_property
+    def median_interval_ns(self) -> float:
+        """Median sampling interval, ns (computed once per log: a 24-h log has 8.64 M)."""
+        if self.n_samples < 2:
+            raise LogError("fewer than two samples: no sampling interval", path=self.source)
+        return float(np.median(np.diff(self.t_ns), overwrite_input=True))
+
     @property
     def dt_s(self) -> float:
         """Median sampling interval, s."""
-        if self.n_samples < 2:
-            raise LogError("fewer than two samples: no sampling interval", path=self.source)
-        return float(np.median(np.diff(self.t_ns))) * 1e-9
+        return self.median_interval_ns * 1e-9
 
     @property
     def rate_hz(self) -> float:

@@ -62,6 +62,9 @@ def read_parquet(path: Path, layout: LogLayout | None) -> RawLog:
             sink.append(t_ns, values)
     raw = sink.finish(plan, locator)
     raw.notes.extend(notes)
+    # the decoded batches' memory back to the system: pyarrow's allocator keeps it
+    # otherwise (about 160 MB after a 24-h log), held through the whole analysis
+    pa.default_memory_pool().release_unused()
     return raw
 
 

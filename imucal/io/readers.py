@@ -151,11 +151,12 @@ def _finish(raw: RawLog, path: Path, unit: str | None, max_interval_factor: floa
         raise LogError("no samples in the log", path=path)
     notes = list(raw.notes)
     gyro_unit, accel_unit = _convert_units(raw, notes)
-    gaps = find_gaps(raw.t_ns, max_interval_factor=max_interval_factor)
+    median_ns = median_interval_ns(raw.t_ns)  # once: gaps, the error, the log's rate
+    gaps = find_gaps(raw.t_ns, max_interval_factor=max_interval_factor, median_ns=median_ns)
     gap_lines = [raw.where.line(g.index + 1) for g in gaps]
     gap_error: LogError | None = None
     if gaps:
-        gap_error = _gap_error(raw, gaps, gap_lines[0], path, max_interval_factor)
+        gap_error = _gap_error(raw, gaps, gap_lines[0], path, max_interval_factor, median_ns)
         total = sum(g.duration_s for g in gaps)
         notes.append(
             f"{len(gaps)} gap{'s' if len(gaps) > 1 else ''} in the timestamps, {total:.6g} s in all"
@@ -171,6 +172,9 @@ def _finish(raw: RawLog, path: Path, unit: str | None, max_interval_factor: floa
         gyro_unit=gyro_unit,  # type: ignore[arg-type]
         notes=tuple(notes),
     )
+    if n > 1:
+        # the value ImuLog.median_interval_ns (a cached property) would compute again
+        log.__dict__["median_interval_ns"] = median_ns
     return LogInspection(log, gaps, gap_lines, gap_error)
 
 
@@ -194,11 +198,17 @@ def _convert_units(raw: RawLog, notes: list[str]) -> tuple[str, str]:
 
 
 def _gap_error(
-    raw: RawLog, gaps: list[Gap], line: int | None, path: Path, max_interval_factor: float
+    raw: RawLog,
+    gaps: list[Gap],
+    line: int | None,
+    path: Path,
+    max_interval_factor: float,
+    median_ns: float,
 ) -> LogError:
-    """The error for the first of ``gaps`` (at ``line`` of a text log)."""
+    """The error for the first of ``gaps`` (at ``line`` of a text log; ``median_ns`` the
+    median interval)."""
     gap = gaps[0]
-    median_s = median_interval_ns(raw.t_ns) * 1e-9
+    median_s = median_ns * 1e-9
     where = raw.where.describe(gap.index + 1)
     return LogError(
         f"{where + ': ' if where else ''}gap of {gap.duration_s:.6g} s before "

@@ -66,7 +66,9 @@ def median_interval_ns(t_ns: IntArray) -> float:
 _CHUNK = 1 << 20  # samples per chunk when scanning long logs
 
 
-def find_gaps(t_ns: IntArray, *, max_interval_factor: float = 1.5) -> list[Gap]:
+def find_gaps(
+    t_ns: IntArray, *, max_interval_factor: float = 1.5, median_ns: float | None = None
+) -> list[Gap]:
     """Intervals longer than ``max_interval_factor`` times the median interval.
 
     Parameters
@@ -75,6 +77,9 @@ def find_gaps(t_ns: IntArray, *, max_interval_factor: float = 1.5) -> list[Gap]:
         Sample times, shape (N,), int64 ns, increasing.
     max_interval_factor
         An interval ``t[i+1] - t[i] > max_interval_factor * median`` is a gap; must be > 1.
+    median_ns
+        :func:`median_interval_ns` of ``t_ns`` when the caller has it (e.g.
+        ``ImuLog.median_interval_ns``), ns; ``None``: computed here.
 
     Returns
     -------
@@ -88,7 +93,7 @@ def find_gaps(t_ns: IntArray, *, max_interval_factor: float = 1.5) -> list[Gap]:
         raise ValueError("t_ns must be one-dimensional")
     if t.shape[0] < 3:
         return []
-    limit = max_interval_factor * median_interval_ns(t)
+    limit = max_interval_factor * (median_interval_ns(t) if median_ns is None else median_ns)
     gaps: list[Gap] = []
     for start in range(0, t.shape[0] - 1, _CHUNK):  # chunks: no N-long temporaries
         stop = min(start + _CHUNK, t.shape[0] - 1)

@@ -302,11 +302,13 @@ def _white_sd_numpy(values: FloatArray) -> FloatArray:
 
 
 def _local_median(means: FloatArray) -> FloatArray:
-    """Running median of window means over ``MOTION_NEIGHBOURS`` windows, same shape."""
-    from scipy.ndimage import median_filter
+    """Running median of window means over ``MOTION_NEIGHBOURS`` windows, same shape
+    (edges extended with the nearest window; compiled, the values of
+    ``scipy.ndimage.median_filter(means, size=(size, 1), mode="nearest")``)."""
+    from imucal.noise.robust_kernel import running_median
 
     size = min(MOTION_NEIGHBOURS, means.shape[0] | 1)
-    out: FloatArray = median_filter(means, size=(size, 1), mode="nearest")
+    out: FloatArray = running_median(means, size)
     return out
 
 
@@ -334,10 +336,10 @@ def find_motion(log: ImuLog, *, window_s: float = MOTION_WINDOW_S) -> list[Motio
     labels: list[str] = []
     detail: list[str] = []
 
-    def judge(means: FloatArray, white: FloatArray) -> FloatArray:
+    def judge(means: FloatArray, local: FloatArray, white: FloatArray) -> FloatArray:
         # a move is a transient of the rate: judged against the running median, with the
         # robust sd of the departures (1.4826 median |departure|) as their scatter
-        dev = np.abs(means - _local_median(means))
+        dev = np.abs(means - local)
         floor = white / math.sqrt(window)
         allowed = np.clip(1.4826 * np.median(dev, axis=0), floor, MOTION_DRIFT_CAP * floor)
         limit = MOTION_SIGMAS * np.maximum(allowed, 1e-300)
@@ -346,10 +348,11 @@ def find_motion(log: ImuLog, *, window_s: float = MOTION_WINDOW_S) -> list[Motio
 
     if log.gyro is not None:
         means = _window_means(log.gyro, window)
-        excess = judge(means, _white_sd(log.gyro))
+        running = _local_median(means)
+        excess = judge(means, running, _white_sd(log.gyro))
         if np.any(excess > 1.0):
             worst = int(np.argmax(excess))
-            dev = float(np.max(np.abs(means[worst] - _local_median(means)[worst])))
+            dev = float(np.max(np.abs(means[worst] - running[worst])))
             detail.append(
                 f"angular rate off its median by {math.degrees(dev):.3g} deg/s "
                 f"({dev:.3g} {log.gyro_unit}), {excess[worst] * MOTION_SIGMAS:.3g} times the "
@@ -438,7 +441,12 @@ def load_kernels() -> None:
     """Load the compiled loops of the checks and the Allan deviation (numba, ~1 s once
     per process; see :func:`imucal.noise.adev.load_kernels`)."""
     from imucal.noise import adev
-    from imucal.noise.robust_kernel import abs_median, diff_median_mad, norm_order_pair
+    from imucal.noise.robust_kernel import (
+        abs_median,
+        diff_median_mad,
+        norm_order_pair,
+        running_median,
+    )
     from imucal.noise.scan_kernel import extremes, window_moments
 
     extremes(np.zeros((4, 3)))
@@ -446,6 +454,7 @@ def load_kernels() -> None:
     abs_median(np.zeros((4, 3)))
     norm_order_pair(np.zeros((4, 3)), 1)
     window_moments(np.zeros((4, 3)), 2)
+    running_median(np.zeros((4, 3)), 3)
     adev.load_kernels()
 
 
@@ -572,7 +581,9 @@ def analyse_log(
     where = f"{log.source}: " if log.source is not None else ""
     if log.n_samples < 2:
         raise NoiseError(f"{where}fewer than two samples")
-    gaps = find_gaps(log.t_ns, max_interval_factor=max_interval_factor)
+    gaps = find_gaps(
+        log.t_ns, max_interval_factor=max_interval_factor, median_ns=log.median_interval_ns
+    )
     notes: list[str] = []
     if gaps and not allow_gaps:
         g = gaps[0]
@@ -598,13 +609,14 @@ def analyse_log(
                 "unit was at rest (or the series is not an IMU channel)"
             )
 
-    intervals = np.diff(log.t_ns)
     if gaps:
+        intervals = np.diff(log.t_ns)
         keep = np.ones(intervals.shape[0], dtype=bool)
         keep[[g.index for g in gaps]] = False
-        intervals = intervals[keep]
-    rate_hz = 1e9 / float(np.median(intervals))
-    del intervals  # 8 bytes a sample, not to be held through the Allan deviation
+        rate_hz = 1e9 / float(np.median(intervals[keep]))
+        del intervals, keep  # 8 bytes a sample, not to be held through the deviation
+    else:
+        rate_hz = 1e9 / log.median_interval_ns  # that of all the intervals, computed once
     sensors: dict[str, SensorAnalysis] = {}
     data: list[tuple[str, FloatArray, str]] = [("accelerometer", log.accel, log.accel_unit)]
     if log.gyro is not None:

@@ -255,3 +255,34 @@ def norm_order_pair(values: FloatArray, k: int) -> tuple[float, float]:
     it, without forming the N norms (NaN, NaN when a row holds a NaN)."""
     a, b = _kth_pairs(values, _NORM, np.zeros(1), k, True)
     return a[0], b[0]
+
+
+@numba.njit(cache=True, nogil=True)
+def running_median(values: FloatArray, size: int) -> FloatArray:
+    """Running median of each column over ``size`` (odd) neighbouring rows, the edges
+    extended with their nearest row: ``scipy.ndimage.median_filter(values, size=(size,
+    1), mode="nearest")`` (the same values: each is an element of the data).
+
+    Parameters
+    ----------
+    values
+        Shape (W, C), finite, any strides.
+    size
+        Rows per median, odd, ≥ 1.
+
+    Returns
+    -------
+    FloatArray
+        Shape (W, C).
+    """
+    n, n_cols = values.shape
+    half = size // 2
+    out = np.empty((n, n_cols))
+    buffer = np.empty(size)
+    for c in range(n_cols):
+        for i in range(n):
+            for j in range(size):
+                buffer[j] = values[min(max(i + j - half, 0), n - 1), c]
+            _select(buffer, half)
+            out[i, c] = buffer[half]
+    return out
