@@ -120,3 +120,13 @@ def test_running_median_equals_scipy(kind: str, n: int) -> None:
     size = min(MOTION_NEIGHBOURS, n | 1)
     expected = median_filter(values, size=(size, 1), mode="nearest")
     assert np.array_equal(running_median(values, size), expected)
+
+
+def test_running_median_non_finite_column_is_nan() -> None:
+    from imucal.noise.robust_kernel import running_median
+
+    values = np.random.default_rng(2).normal(size=(200, 3))
+    values[50, 1] = np.nan
+    values[7, 2] = np.inf
+    out = running_median(values, 31)
+    assert np.isnan(out[:, 1:]).all() and np.isfinite(out[:, 0]).all()

@@ -128,3 +128,22 @@ def test_real_logs_quiet_means_and_percentile_equal_numpy() -> None:
         assert np.array_equal(a_quiet, ref_a) and np.array_equal(g_quiet, ref_g), path
         expected = float(np.percentile(np.linalg.norm(gyro, axis=1), 99.9))
         assert validation._norm_percentile(gyro, 99.9) == expected, path
+
+
+@pytest.mark.parametrize("n", [2, 3, 4, 65_537, 100_000, 100_001])
+@pytest.mark.parametrize("kind", ["regular", "jitter", "gaps", "two-rates", "wide"])
+def test_median_interval_equals_numpy(kind: str, n: int) -> None:
+    """The compiled count of the intervals against numpy's median (odd and even counts,
+    ties, gaps; a span too wide to count falls back to numpy)."""
+    rng = np.random.default_rng(n)
+    steps = np.full(n - 1, 10_000_000, dtype=np.int64)
+    if kind == "jitter":
+        steps += rng.integers(-20_000, 20_000, size=n - 1)
+    elif kind == "gaps":
+        steps[:: max(1, n // 7)] += 3_000_000_000
+    elif kind == "two-rates":
+        steps[: n // 2] = 5_000_000  # the median falls between the two clusters
+    elif kind == "wide":
+        steps += rng.integers(0, 10**9, size=n - 1)
+    t = 1_600_000_000_000_000_000 + np.concatenate(([0], np.cumsum(steps)))
+    assert validation.median_interval_ns(t) == float(np.median(np.diff(t)))

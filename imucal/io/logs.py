@@ -106,7 +106,9 @@ class ImuLog:
         """Median sampling interval, ns (computed once per log: a 24-h log has 8.64 M)."""
         if self.n_samples < 2:
             raise LogError("fewer than two samples: no sampling interval", path=self.source)
-        return float(np.median(np.diff(self.t_ns), overwrite_input=True))
+        from imucal.io.validation import median_interval_ns
+
+        return median_interval_ns(self.t_ns)
 
     @property
     def dt_s(self) -> float:

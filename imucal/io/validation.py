@@ -56,7 +56,18 @@ def _intervals(t_ns: IntArray) -> IntArray:
 
 
 def median_interval_ns(t_ns: IntArray) -> float:
-    """Median sampling interval of ``t_ns`` (shape (N,), int64 ns), ns; NaN for N < 2."""
+    """Median sampling interval of ``t_ns`` (shape (N,), int64 ns), ns; NaN for N < 2.
+
+    Long logs (over 65 536 samples) are counted by a compiled loop
+    (:func:`imucal.noise.scan_kernel.interval_median`, the same value as numpy's median
+    without the N − 1 intervals, 69 MB at 24 h and 100 Hz)."""
+    t = np.asarray(t_ns)
+    if t.ndim == 1 and t.dtype == np.int64 and t.shape[0] > 65_536:
+        from imucal.noise.scan_kernel import interval_median
+
+        median, done = interval_median(t)
+        if done:
+            return float(median)
     steps = _intervals(t_ns)
     if steps.size == 0:
         return float("nan")

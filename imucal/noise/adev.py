@@ -473,6 +473,7 @@ def allan_deviation(
     ci: float = ONE_SIGMA_CI,
     workers: int | None = None,
     progress: Callable[[float], None] | None = None,
+    work: list[FloatArray] | None = None,
 ) -> AllanResult:
     """Overlapping Allan deviation of each column of ``samples``.
 
@@ -499,6 +500,10 @@ def allan_deviation(
         Threads (default: up to 2, one channel each at a time).
     progress
         Called with the fraction done after each channel.
+    work
+        Running-sum buffers to reuse (float64, contiguous, at least N + 1 long), one per
+        thread; those missing are allocated and appended (so that a caller analysing
+        several sensors of one log allocates them once: 69 MB each at 24 h, 100 Hz).
 
     Returns
     -------
@@ -543,8 +548,16 @@ def allan_deviation(
             totals[: usable.size] += _sum_squares(phase, usable, BLOCK_ROWS)
         return totals
 
-    def worker(channels: list[int]) -> list[tuple[int, FloatArray]]:
-        phase_buf = np.empty(longest + 1)
+    buffers = [] if work is None else work
+    for k in range(n_workers):
+        if k == len(buffers):
+            buffers.append(np.empty(longest + 1))
+        elif buffers[k].shape[0] < longest + 1:
+            buffers[k] = np.empty(longest + 1)
+
+    def worker(k: int) -> list[tuple[int, FloatArray]]:
+        channels = groups[k]
+        phase_buf = buffers[k]
         out = []
         for c in channels:
             out.append((c, one_channel(c, phase_buf)))
@@ -556,10 +569,10 @@ def allan_deviation(
     groups = [list(range(n_channels))[k::n_workers] for k in range(n_workers)]
     sums = np.zeros((ms.shape[0], n_channels))
     if n_workers == 1:
-        results = worker(groups[0])
+        results = worker(0)
     else:
         with ThreadPoolExecutor(max_workers=n_workers) as pool:
-            results = [item for chunk in pool.map(worker, groups) for item in chunk]
+            results = [item for chunk in pool.map(worker, range(n_workers)) for item in chunk]
     for c, totals in results:
         sums[:, c] = totals
     msf = ms.astype(np.float64)

@@ -621,6 +621,7 @@ def analyse_log(
     data: list[tuple[str, FloatArray, str]] = [("accelerometer", log.accel, log.accel_unit)]
     if log.gyro is not None:
         data.insert(0, ("gyroscope", log.gyro, str(log.gyro_unit)))
+    work: list[FloatArray] = []  # the running-sum buffers, shared by the sensors
     for name, values, unit_label in data:
         if progress is not None:
             progress(f"{log.unit}: {name} Allan deviation ({log.n_samples} samples) ...")
@@ -632,6 +633,7 @@ def analyse_log(
                 segments=segments,
                 min_averages=MIN_AVERAGES,
                 per_decade=per_decade,
+                work=work,
             )
         except NoiseError as exc:
             raise NoiseError(f"{where}{exc}") from exc
@@ -652,6 +654,7 @@ def analyse_log(
             allan=allan,
             fits=fits,
         )
+    del work
     file_warnings += inadequate_axes(sensors)
     noise = UnitNoise(
         unit=log.unit,

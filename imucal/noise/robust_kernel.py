@@ -263,26 +263,51 @@ def running_median(values: FloatArray, size: int) -> FloatArray:
     extended with their nearest row: ``scipy.ndimage.median_filter(values, size=(size,
     1), mode="nearest")`` (the same values: each is an element of the data).
 
+    The window is kept sorted: each step removes the row that leaves it and inserts the
+    one that enters (a shift of at most ``size`` values), so the median is its middle.
+
     Parameters
     ----------
     values
-        Shape (W, C), finite, any strides.
+        Shape (W, C), any strides.
     size
         Rows per median, odd, ≥ 1.
 
     Returns
     -------
     FloatArray
-        Shape (W, C).
+        Shape (W, C); a column holding a NaN or infinity is NaN.
     """
     n, n_cols = values.shape
     half = size // 2
     out = np.empty((n, n_cols))
-    buffer = np.empty(size)
+    window = np.empty(size)
     for c in range(n_cols):
+        if n == 0:
+            break
+        finite = True
         for i in range(n):
-            for j in range(size):
-                buffer[j] = values[min(max(i + j - half, 0), n - 1), c]
-            _select(buffer, half)
-            out[i, c] = buffer[half]
+            finite &= math.isfinite(values[i, c])
+        if not finite:  # no order to keep (scipy's result is unspecified there)
+            out[:, c] = np.nan
+            continue
+        for j in range(size):
+            window[j] = values[min(max(j - half, 0), n - 1), c]
+        window.sort()
+        out[0, c] = window[half]
+        for i in range(1, n):
+            leaving = values[min(max(i - 1 - half, 0), n - 1), c]
+            entering = values[min(i + half, n - 1), c]
+            # remove one copy of the leaving value, then insert the entering one
+            k = 0
+            while window[k] != leaving:
+                k += 1
+            while k + 1 < size and window[k + 1] < entering:
+                window[k] = window[k + 1]
+                k += 1
+            while k > 0 and window[k - 1] > entering:
+                window[k] = window[k - 1]
+                k -= 1
+            window[k] = entering
+            out[i, c] = window[half]
     return out

@@ -156,3 +156,55 @@ def window_moments(values: FloatArray, window: int) -> tuple[FloatArray, FloatAr
                 for w in range(n_windows):
                     touches[w] |= ext[w, c] == level
     return mean, var, touches
+
+
+#: Widest range of sampling intervals (ns) :func:`interval_median` counts in bins of
+#: 1 ns (8 MB of counters); wider ranges are left to numpy.
+INTERVAL_BINS = 1 << 20
+
+
+@numba.njit(cache=True, nogil=True)
+def interval_median(t_ns: IntArray) -> tuple[float, bool]:
+    """``float(np.median(np.diff(t_ns)))`` (the same value) without the N − 1 intervals:
+    two passes over the timestamps, the intervals counted in bins of 1 ns between their
+    minimum and maximum.
+
+    Parameters
+    ----------
+    t_ns
+        Shape (N,), N ≥ 2, int64 ns.
+
+    Returns
+    -------
+    median, done
+        The median interval, ns; ``done`` is false (and the median NaN) when the
+        intervals span more than ``INTERVAL_BINS`` ns, which this does not count.
+    """
+    m = t_ns.shape[0] - 1
+    low = t_ns[1] - t_ns[0]
+    high = low
+    for i in range(1, m):
+        d = t_ns[i + 1] - t_ns[i]
+        low = min(low, d)
+        high = max(high, d)
+    if high - low >= INTERVAL_BINS:
+        return np.nan, False
+    counts = np.zeros(high - low + 1, dtype=np.int64)
+    for i in range(m):
+        counts[t_ns[i + 1] - t_ns[i] - low] += 1
+    k = (m - 1) // 2  # the k-th and (k+1)-th smallest (0-based)
+    seen = 0
+    a = -1
+    b = -1
+    for j in range(counts.shape[0]):
+        seen += counts[j]
+        if a < 0 and seen > k:
+            a = j
+        if seen > k + 1:
+            b = j
+            break
+    if b < 0:
+        b = a
+    if m % 2 == 1:
+        return float(a + low), True
+    return (float(a + low) + float(b + low)) / 2.0, True
