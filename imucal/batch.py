@@ -227,19 +227,28 @@ def analyse_file(
         The log cannot be read, or cannot be analysed (gaps, motion, saturation, too
         short); the message names the file.
     """
+    import threading
+
     from imucal.io.readers import read_log
     from imucal.io.validation import require_plausible_units
-    from imucal.noise.analysis import analyse_log
+    from imucal.noise.analysis import analyse_log, load_kernels
 
     if not isinstance(job, AnalysisJob):
         job = AnalysisJob(Path(job))
-    log = read_log(
-        job.path,
-        unit=job.unit,
-        layout=job.layout,
-        allow_gaps=job.allow_gaps,
-        max_interval_factor=job.max_interval_factor,
-    )
+    # numba's start-up and the compiled loops (about half a second) while the file is
+    # read: the reader's decoding threads leave the interpreter free
+    loader = threading.Thread(target=load_kernels, name="imucal-load-kernels", daemon=True)
+    loader.start()
+    try:
+        log = read_log(
+            job.path,
+            unit=job.unit,
+            layout=job.layout,
+            allow_gaps=job.allow_gaps,
+            max_interval_factor=job.max_interval_factor,
+        )
+    finally:
+        loader.join()
     if progress is not None:
         progress(
             f"{log.unit}: {log.n_samples} samples, {log.duration_s:.1f} s at {log.rate_hz:.4g} Hz"

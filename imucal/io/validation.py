@@ -396,15 +396,20 @@ def _quiet_means(
     the accelerometer's means over every window, shape (W, 3)."""
     # numpy's np.median(np.abs(a)) of the windowed rows, from a compiled selection
     from imucal.noise.robust_kernel import abs_median
+    from imucal.threads import concurrently
 
     n = (accel.shape[0] // window) * window
-    a_mean, a_var, a_touch = _window_stats(accel, window)
-    typical = abs_median(np.asarray(accel[:n], dtype=np.float64))
+    g_stats, a_stats, typical = concurrently(
+        lambda: None if gyro is None else _window_stats(gyro, window),
+        lambda: _window_stats(accel, window),
+        lambda: abs_median(np.asarray(accel[:n], dtype=np.float64)),
+    )
+    a_mean, a_var, a_touch = a_stats
     score = np.linalg.norm(a_var, axis=1) / max(typical, 1e-300)
     g_mean = None
     touched = [a_touch]
-    if gyro is not None:
-        g_mean, g_var, g_touch = _window_stats(gyro, window)
+    if g_stats is not None:
+        g_mean, g_var, g_touch = g_stats
         g_score = np.linalg.norm(g_var, axis=1)
         score = score + g_score / max(float(np.median(g_score)), 1e-300) * float(np.median(score))
         touched.append(g_touch)
@@ -504,7 +509,12 @@ def check_units(
         window = max(1, accel.shape[0])
     if accel.shape[0] == 0:
         return UnitCheck(float("nan"), None, None, ())
-    a_means, g_means, a_all = _quiet_means(accel, gyro, window)
+    from imucal.threads import concurrently
+
+    percentile, (a_means, g_means, a_all) = concurrently(
+        lambda: None if gyro is None else _norm_percentile(gyro, 99.9),
+        lambda: _quiet_means(accel, gyro, window),
+    )
     # of the quiet windows, the one whose specific force is nearest g (and the lowest
     # rate): a unit that moves all the time still passes near rest now and then, while
     # a wrong unit is wrong in every window
@@ -514,7 +524,7 @@ def check_units(
     p999: float | None = None
     if gyro is not None and g_means is not None:
         rate_rest = float(np.min(np.linalg.norm(g_means, axis=1)))
-        p999 = _norm_percentile(gyro, 99.9)
+        p999 = percentile
     if gyro_unit == "rad/s" and rate_rest is not None and rate_rest > GYRO_MOVING_RAD_S:
         # even the quietest windows turn (a log cut mid-swing): the moment nearest rest
         # may be any window, so the one nearest g of them all stands for it

@@ -346,10 +346,18 @@ def find_motion(log: ImuLog, *, window_s: float = MOTION_WINDOW_S) -> list[Motio
         excess: FloatArray = np.max(dev / limit, axis=1)
         return excess
 
-    if log.gyro is not None:
-        means = _window_means(log.gyro, window)
+    from imucal.threads import concurrently
+
+    gyro = log.gyro
+    # the gyroscope's and the accelerometer's scans at once (compiled, without the GIL)
+    gyro_scan, (accel, accel_white) = concurrently(
+        lambda: None if gyro is None else (_window_means(gyro, window), _white_sd(gyro)),
+        lambda: (_window_means(log.accel, window), _white_sd(log.accel)),
+    )
+    if gyro_scan is not None:
+        means, gyro_white = gyro_scan
         running = _local_median(means)
-        excess = judge(means, running, _white_sd(log.gyro))
+        excess = judge(means, running, gyro_white)
         if np.any(excess > 1.0):
             worst = int(np.argmax(excess))
             dev = float(np.max(np.abs(means[worst] - running[worst])))
@@ -360,11 +368,10 @@ def find_motion(log: ImuLog, *, window_s: float = MOTION_WINDOW_S) -> list[Motio
             )
             labels.append("angular rate")
         flags |= excess > 1.0
-    accel = _window_means(log.accel, window)
     norm = np.linalg.norm(accel, axis=1, keepdims=True)
     if np.all(norm > 0):
         direction = accel / norm
-        white = float(np.max(_white_sd(log.accel))) / float(np.median(norm))
+        white = float(np.max(accel_white)) / float(np.median(norm))
         excess = np.zeros(direction.shape[0])
         angle = np.zeros(direction.shape[0])
         # a tilt is a transient or a step of the direction: judged against the running
@@ -471,8 +478,11 @@ def check_log(log: ImuLog, *, motion: bool = True) -> None:
     sensors = [("accelerometer", log.accel)]
     if log.gyro is not None:
         sensors.insert(0, ("gyroscope", log.gyro))
-    for name, values in sensors:
-        if not _may_clip(values):
+    from imucal.threads import concurrently
+
+    clips = concurrently(*[lambda v=values: _may_clip(v) for _, values in sensors])
+    for (name, values), may_clip in zip(sensors, clips, strict=True):
+        if not may_clip:
             continue
         saturation = find_saturation(values)
         if saturation.any:
