@@ -67,13 +67,22 @@ def _select(values: FloatArray, j: int) -> None:
             return
 
 
+@numba.njit(cache=True, nogil=True)
+def _smallest(values: FloatArray) -> float:
+    """The smallest of ``values`` (non-empty, no NaN)."""
+    out = values[0]
+    for x in values:
+        out = min(out, x)
+    return out
+
+
 #: What :func:`_value` reads: the first difference of a column, its absolute departure
 #: from a centre (the two kinds over N − 1 rows, numbered first), the absolute value of
 #: an element, the Euclidean norm of a row.
 _DIFF, _ABS_DEV, _ABS, _NORM = 0, 1, 2, 3
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
+@numba.njit(cache=True, nogil=True)
 def _value(src: FloatArray, kind: int, i: int, c: int, centre: FloatArray) -> float:
     """Value ``i`` of group ``c`` of the quantity ``kind`` of ``src`` (N, C), computed in
     the order numpy computes it (``np.diff``; ``np.abs(d - med)``; ``np.abs``;
@@ -90,7 +99,59 @@ def _value(src: FloatArray, kind: int, i: int, c: int, centre: FloatArray) -> fl
     return math.sqrt(x * x + y * y + z * z)
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
+@numba.njit(cache=True, nogil=True)
+def _count_block(
+    src: FloatArray,
+    kind: int,
+    c: int,
+    start: int,
+    stop: int,
+    centre: FloatArray,
+    a: float,
+    b: float,
+    store: FloatArray,
+    n_kept: int,
+    capacity: int,
+) -> tuple[int, int, int]:
+    """Over rows ``start:stop`` of column ``c``: how many values of the quantity ``kind``
+    fall below ``a`` and how many are NaN; those in [a, b] are appended to ``store`` from
+    ``n_kept`` on (while fewer than ``capacity``). Returns (below, kept, NaN). One loop per
+    kind, each branch-free (about half of the values fall below the bracket, at random)."""
+    n_below = 0
+    n_nan = 0
+    if kind == _DIFF:
+        for i in range(start, stop):
+            x = src[i + 1, c] - src[i, c]
+            n_nan += x != x
+            n_below += x < a
+            store[n_kept] = x
+            n_kept += (x >= a) & (x <= b) & (n_kept < capacity)
+    elif kind == _ABS_DEV:
+        m = centre[c]
+        for i in range(start, stop):
+            x = abs((src[i + 1, c] - src[i, c]) - m)
+            n_nan += x != x
+            n_below += x < a
+            store[n_kept] = x
+            n_kept += (x >= a) & (x <= b) & (n_kept < capacity)
+    elif kind == _ABS:
+        for i in range(start, stop):
+            x = abs(src[i, c])
+            n_nan += x != x
+            n_below += x < a
+            store[n_kept] = x
+            n_kept += (x >= a) & (x <= b) & (n_kept < capacity)
+    else:
+        for i in range(start, stop):
+            x = _value(src, _NORM, i, 0, centre)
+            n_nan += x != x
+            n_below += x < a
+            store[n_kept] = x
+            n_kept += (x >= a) & (x <= b) & (n_kept < capacity)
+    return n_below, n_kept, n_nan
+
+
+@numba.njit(cache=True, nogil=True)
 def _kth_pairs(
     src: FloatArray, kind: int, centre: FloatArray, k: int, pooled: bool
 ) -> tuple[FloatArray, FloatArray]:
@@ -102,7 +163,8 @@ def _kth_pairs(
     over the N rows). Each group's values are counted against a bracket from a regular
     sample in one branch-free pass over the rows (all groups at once), those inside it
     kept (a small fraction); when a bracket misses, that group is materialised and
-    sorted: slower, the same result. NaN in a group gives NaN (as numpy's median).
+    selected among all: slower, the same result. NaN in a group gives NaN (as numpy's
+    median).
 
     Returns
     -------
@@ -131,9 +193,15 @@ def _kth_pairs(
                 # pooled: rows at the regular step, columns in turn
                 c = s % per_row if pooled else g
                 sample[s] = _value(src, kind, s * step, c, centre)
-            sample.sort()  # NaN sort last
-            lo[g] = -np.inf if lo_i < 0 else sample[lo_i]
-            hi[g] = np.inf if hi_i >= _SAMPLE else sample[hi_i]
+            # the two order statistics of the sample by selection (no sort: numba's
+            # sort takes seconds to compile); a NaN spoils the bracket, not the result
+            if lo_i >= 0:
+                _select(sample, lo_i)
+                lo[g] = sample[lo_i]
+            if hi_i < _SAMPLE:
+                top = sample[max(lo_i, 0) :]
+                _select(top, hi_i - max(lo_i, 0))
+                hi[g] = top[hi_i - max(lo_i, 0)]
     capacity = m // 8 + 16
     inside = np.empty((n_groups, capacity + 1))
     below = np.zeros(n_groups, dtype=np.int64)
@@ -145,22 +213,12 @@ def _kth_pairs(
             stop = min(rows, start + _BLOCK)
             for c in range(per_row):
                 g = 0 if pooled else c
-                n_below = below[g]
-                n_kept = kept[g]
-                nan = False
-                a = lo[g]
-                b = hi[g]
-                store = inside[g]
-                for i in range(start, stop):
-                    # branch-free: about half of the values fall below the bracket
-                    x = _value(src, kind, i, c, centre)
-                    nan |= x != x
-                    n_below += x < a
-                    store[n_kept] = x
-                    n_kept += (x >= a) & (x <= b) & (n_kept < capacity)
-                below[g] = n_below
+                n_below, n_kept, n_nan = _count_block(
+                    src, kind, c, start, stop, centre, lo[g], hi[g], inside[g], kept[g], capacity
+                )
+                below[g] += n_below
                 kept[g] = n_kept
-                has_nan[g] |= nan
+                has_nan[g] |= n_nan > 0
     for g in range(n_groups):
         if has_nan[g]:
             low[g] = np.nan
@@ -171,27 +229,29 @@ def _kth_pairs(
             part = inside[g, : kept[g]]
             _select(part, j)
             low[g] = part[j]
-            high[g] = part[j + 1 :].min()
+            high[g] = _smallest(part[j + 1 :])
             continue
-        # small, or the bracket missed: every value of the group, sorted
+        # small, or the bracket missed: every value of the group, selected among all
         values = np.empty(m)
         t = 0
+        nan = False
         for i in range(rows):
             for c in range(per_row):
                 if pooled or c == g:
-                    values[t] = _value(src, kind, i, c, centre)
+                    x = _value(src, kind, i, c, centre)
+                    nan |= x != x
+                    values[t] = x
                     t += 1
-        if np.isnan(values).any():
+        if nan:
             low[g] = np.nan
             high[g] = np.nan
             continue
-        values.sort()
+        _select(values, k)
         low[g] = values[k]
-        high[g] = values[min(k + 1, m - 1)]
+        high[g] = _smallest(values[k + 1 :]) if k + 1 < m else values[k]
     return low, high
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
 def _medians(src: FloatArray, kind: int, centre: FloatArray, pooled: bool) -> FloatArray:
     """numpy's median of every group of :func:`_kth_pairs` (NaN where one is NaN)."""
     n, n_cols = src.shape
@@ -201,10 +261,10 @@ def _medians(src: FloatArray, kind: int, centre: FloatArray, pooled: bool) -> Fl
     a, b = _kth_pairs(src, kind, centre, k, pooled)
     if m % 2 == 1:
         return a
-    return (a + b) / 2.0
+    out: FloatArray = (a + b) / 2.0
+    return out
 
 
-@numba.njit(cache=True, nogil=True)
 def diff_median_mad(values: FloatArray) -> tuple[FloatArray, FloatArray]:
     """Per column: the median of the first differences and the median absolute
     deviation of the differences from that median (not scaled).
@@ -221,16 +281,12 @@ def diff_median_mad(values: FloatArray) -> tuple[FloatArray, FloatArray]:
     med, mad
         Shape (C,), in the unit of ``values``; NaN for a column holding a NaN (as numpy).
     """
-    none = np.zeros(values.shape[1])
-    med = _medians(values, _DIFF, none, False)
+    med = _medians(values, _DIFF, np.zeros(values.shape[1]), False)
     mad = _medians(values, _ABS_DEV, med, False)
-    for c in range(med.shape[0]):
-        if med[c] != med[c]:
-            mad[c] = np.nan
+    mad[np.isnan(med)] = np.nan
     return med, mad
 
 
-@numba.njit(cache=True, nogil=True)
 def abs_median(values: FloatArray) -> float:
     """``np.median(np.abs(values))`` over all elements (the same floating-point value),
     in one selection pass over the rows, without numpy's absolute copy.
@@ -245,16 +301,15 @@ def abs_median(values: FloatArray) -> float:
     float
         The median absolute value, in the unit of ``values``; NaN when one is NaN.
     """
-    return _medians(values, _ABS, np.zeros(1), True)[0]
+    return float(_medians(values, _ABS, np.zeros(1), True)[0])
 
 
-@numba.njit(cache=True, nogil=True)
 def norm_order_pair(values: FloatArray, k: int) -> tuple[float, float]:
     """The k-th and (k+1)-th smallest (0-based) Euclidean row norms of ``values``
     (shape (N, 3), any strides), each norm as ``np.linalg.norm(values, axis=1)`` computes
     it, without forming the N norms (NaN, NaN when a row holds a NaN)."""
     a, b = _kth_pairs(values, _NORM, np.zeros(1), k, True)
-    return a[0], b[0]
+    return float(a[0]), float(b[0])
 
 
 @numba.njit(cache=True, nogil=True)
@@ -291,9 +346,13 @@ def running_median(values: FloatArray, size: int) -> FloatArray:
         if not finite:  # no order to keep (scipy's result is unspecified there)
             out[:, c] = np.nan
             continue
-        for j in range(size):
-            window[j] = values[min(max(j - half, 0), n - 1), c]
-        window.sort()
+        for j in range(size):  # the first window, sorted by insertion
+            x = values[min(max(j - half, 0), n - 1), c]
+            k = j
+            while k > 0 and window[k - 1] > x:
+                window[k] = window[k - 1]
+                k -= 1
+            window[k] = x
         out[0, c] = window[half]
         for i in range(1, n):
             leaving = values[min(max(i - 1 - half, 0), n - 1), c]
