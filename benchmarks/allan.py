@@ -1,18 +1,32 @@
-"""Benchmark: imucal's overlapping Allan deviation against ``allantools.oadev``.
+"""Benchmark: imucal's overlapping Allan deviation against ``allantools.oadev``, and the
+whole ``imucal allan`` command against the floor of any Allan computation.
 
-Both run in this process on the same arrays: 6 channels (a 6-axis IMU) of 24 h at
-100 Hz, 8.64 M samples each, octave taus (imucal's compiled loops loaded beforehand, their
-start-up time printed). Printed: both times, their ratio, the largest
-relative difference of the deviations, and the peak memory each adds over the input
-arrays (tracemalloc, which sees numpy's allocations). Then the dense-tau time and,
-optionally, the whole ``imucal allan`` command on a simulated Parquet log.
+In process, on the same arrays: 6 channels (a 6-axis IMU) of 24 h at 100 Hz, 8.64 M
+samples each, octave taus (imucal's compiled loops loaded beforehand, their start-up
+time printed). Printed: both times, their ratio, the largest relative difference of the
+deviations, and the peak memory each adds over the input arrays (tracemalloc, which
+sees numpy's allocations). Then the dense-tau time.
+
+With ``--command``, the whole ``imucal allan`` command on a simulated Parquet log (and
+CSV with ``--csv``). **The floor and the command are both measured as whole processes**
+(a fresh interpreter each, imports included, timed by ``/usr/bin/time``: CPU = user +
+sys, wall, peak RSS), as a user runs them: the floor is a script that imports numpy and
+pyarrow, reads the file and takes one cumulative sum per channel, once with pyarrow's
+whole-table reader and once in 64 k-row batches into preallocated arrays; the cheaper is
+the floor. Floor and command are run ``--command-repeat`` times, interleaved (the load
+of a shared machine drifts), and the medians compared. Each figure is printed as a ratio
+against its baseline of the same run: the command against the floor (CPU and wall),
+against ``allantools.oadev`` alone (its in-process time above), the CSV command against
+the CSV floor, and the peak RSS against the raw data (the six channels and timestamps as
+arrays, 8 bytes a value).
 
 Usage::
 
     .venv/bin/python benchmarks/allan.py [--hours 24] [--rate 100] [--command [--csv]]
-        [--before REV]
+        [--command-repeat 3] [--before REV]
 
-Timings on a shared machine are noisy; the ratio within one run is what counts.
+Timings on a shared machine are noisy (the system time of page faults varies most); the
+ratios within one run are what counts.
 """
 
 from __future__ import annotations
@@ -67,6 +81,12 @@ def main() -> None:
     parser.add_argument("--repeat", type=int, default=3, help="interleaved repetitions")
     parser.add_argument("--command", action="store_true", help="also time `imucal allan`")
     parser.add_argument("--csv", action="store_true", help="with --command, also from CSV")
+    parser.add_argument(
+        "--command-repeat",
+        type=int,
+        default=3,
+        help="interleaved runs of the floor and the command (medians compared)",
+    )
     parser.add_argument(
         "--before",
         metavar="REV",
@@ -163,21 +183,20 @@ def main() -> None:
             rows = [("parquet", log_path)] + ([("csv", csv_path)] if csv_path else [])
             for kind, path in rows:
                 assert path is not None
-                floors = [
-                    child(_FLOOR, str(path), kind, variant) for variant in ("table", "batches")
-                ]
-                floor = min(floors, key=lambda r: r.cpu_s)
                 out = Path(tmp) / f"out-{kind}"
-                cmd = [
-                    sys.executable,
-                    "-m",
-                    "imucal",
-                    "allan",
-                    str(path),
-                    "-o",
-                    str(out / "a.yaml"),
-                ]
-                bare = child(None, *cmd)
+                cmd = [sys.executable, "-m", "imucal", "allan", str(path), "-o"]
+                cmd.append(str(out / "a.yaml"))
+                full_cmd = [*cmd, "--plot", str(out / "a.png"), "--kalibr", str(out / "k.yaml")]
+                runs: dict[str, list[Child]] = {"table": [], "batches": [], "bare": [], "full": []}
+                loads = []
+                for _ in range(max(1, args.command_repeat)):
+                    loads.append(os.getloadavg()[0])
+                    runs["table"].append(child(_FLOOR, str(path), kind, "table"))
+                    runs["batches"].append(child(_FLOOR, str(path), kind, "batches"))
+                    runs["bare"].append(child(None, *cmd, "--force"))
+                    runs["full"].append(child(None, *full_cmd, "--force"))
+                table, batches, bare, full = (median_child(runs[k]) for k in runs)
+                floor = min(table, batches, key=lambda r: r.cpu_s)
                 old = None
                 if args.before:
                     from before import prepare
@@ -186,15 +205,12 @@ def main() -> None:
                     folder.mkdir(exist_ok=True)
                     prefix = prepare(args.before, folder)
                     old = child(None, *prefix, *cmd[3:], "--force")
-                    bare2 = child(None, *cmd, "--force")
-                    bare = min(bare, bare2, key=lambda r: r.cpu_s)
-                full_cmd = [*cmd, "--plot", str(out / "a.png"), "--kalibr", str(out / "k.yaml")]
-                full = child(None, *full_cmd, "--force")
-                print(f"  {kind}: floor = read the file + one cumulative sum per channel")
-                for label, r in (
-                    ("floor, pyarrow table", floors[0]),
-                    ("floor, batches", floors[1]),
-                ):
+                print(
+                    f"  {kind}: floor = read the file + one cumulative sum per channel; "
+                    f"medians of {len(runs['bare'])} interleaved runs (load average "
+                    f"{min(loads):.1f}-{max(loads):.1f})"
+                )
+                for label, r in (("floor, pyarrow table", table), ("floor, batches", batches)):
                     print(f"    {label:<28}{r.text()}")
                 for label, r in (("imucal allan", bare), ("  + plot + Kalibr", full)):
                     print(
@@ -259,14 +275,30 @@ for x in cols[1:7]:
 
 @dataclass(frozen=True)
 class Child:
-    """CPU (user + sys) and wall seconds and peak RSS (MB) of a child process."""
+    """CPU (user + sys) and wall seconds, the user and system parts, and peak RSS (MB) of
+    a child process."""
 
     cpu_s: float
     wall_s: float
     rss_mb: float
+    user_s: float = 0.0
+    sys_s: float = 0.0
 
     def text(self) -> str:
-        return f"CPU {self.cpu_s:6.2f} s  wall {self.wall_s:6.2f} s  RSS {self.rss_mb:5.0f} MB"
+        return (
+            f"CPU {self.cpu_s:6.2f} s (user {self.user_s:5.2f}, sys {self.sys_s:5.2f})  "
+            f"wall {self.wall_s:6.2f} s  RSS {self.rss_mb:5.0f} MB"
+        )
+
+
+def median_child(runs: list[Child]) -> Child:
+    """The median of each figure over ``runs`` (figure by figure)."""
+    return Child(
+        *(
+            float(np.median([getattr(r, name) for r in runs]))
+            for name in ("cpu_s", "wall_s", "rss_mb", "user_s", "sys_s")
+        )
+    )
 
 
 def child(script: str | None, *args: str) -> Child:
@@ -281,7 +313,9 @@ def child(script: str | None, *args: str) -> Child:
             print(proc.stderr, file=sys.stderr)
             raise SystemExit(proc.returncode)
         wall, user, system, kb = report.read().split()[-4:]
-    return Child(float(user) + float(system), float(wall), int(kb) / 1e3)
+    return Child(
+        float(user) + float(system), float(wall), int(kb) / 1e3, float(user), float(system)
+    )
 
 
 if __name__ == "__main__":
