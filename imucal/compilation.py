@@ -40,6 +40,10 @@ DEFAULT_COMPILE_CPU_S = {
     "imucal.noise.scan_kernel.extremes": 1.0,
     "imucal.noise.robust_kernel.diff_median_mad": 3.0,
     "imucal.noise.robust_kernel.abs_median": 0.5,
+    "imucal.noise.robust_kernel._kth_pairs": 2.2,
+    "imucal.noise.robust_kernel.running_median": 0.4,
+    "imucal.noise.scan_kernel.window_moments": 1.0,
+    "imucal.noise.scan_kernel.interval_median": 0.4,
 }
 #: Used for a function in neither the store nor the table above, CPU s.
 FALLBACK_COMPILE_CPU_S = 5.0
@@ -60,6 +64,10 @@ LABELS = {
     "imucal.noise.scan_kernel.extremes": "the static check's scan",
     "imucal.noise.robust_kernel.diff_median_mad": "the motion check's medians",
     "imucal.noise.robust_kernel.abs_median": "the unit check's median",
+    "imucal.noise.robust_kernel._kth_pairs": "the static and unit checks' medians",
+    "imucal.noise.robust_kernel.running_median": "the motion check's running median",
+    "imucal.noise.scan_kernel.window_moments": "the unit check's window scan",
+    "imucal.noise.scan_kernel.interval_median": "the median sampling interval",
 }
 
 
