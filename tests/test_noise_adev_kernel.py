@@ -205,14 +205,36 @@ def test_load_kernels_covers_what_the_analysis_calls() -> None:
     from imucal.noise import analysis, scan_kernel
 
     analysis.load_kernels()
+    from imucal.io.validation import check_units
+    from imucal.noise import robust_kernel
+
     loops = [
         adev_kernel.column_sums,
         adev_kernel.running_sum_into,
         adev_kernel.sum_squares_into,
         scan_kernel.extremes,
+        scan_kernel.window_moments,
+        robust_kernel._kth_pairs,
+        robust_kernel.running_median,
     ]
     before = [list(f.signatures) for f in loops]
     x = np.random.default_rng(0).standard_normal((5000, 3))
     allan_deviation(x, 100.0, "dense", segments=[slice(0, 2000), slice(2000, 5000)])
     analysis._may_clip(x)
+    g = np.array([0.0, 0.0, 9.8])
+    check_units(x + g, x * 1e-3, rate_hz=100.0)
+    t_ns = np.arange(5000, dtype=np.int64) * 10_000_000
+    analysis.find_motion(analysis.ImuLog("u", t_ns, x * 1e-3 + g, x * 1e-4))
     assert [list(f.signatures) for f in loops] == before
+
+
+def test_shared_running_sum_buffers_give_the_same_curve() -> None:
+    """``work=`` buffers reused across calls (grown when short) change nothing."""
+    rng = np.random.default_rng(3)
+    short, long = rng.standard_normal((3000, 3)), rng.standard_normal((7000, 3))
+    work: list[np.ndarray] = []
+    for x in (short, long, short):
+        alone = allan_deviation(x, 50.0, "octave")
+        shared = allan_deviation(x, 50.0, "octave", work=work)
+        assert np.array_equal(alone.avar, shared.avar) and np.array_equal(alone.edf, shared.edf)
+    assert work and all(w.shape[0] >= long.shape[0] + 1 for w in work)
