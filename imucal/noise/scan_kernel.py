@@ -187,9 +187,10 @@ def interval_median(t_ns: IntArray) -> tuple[float, bool]:
         d = t_ns[i + 1] - t_ns[i]
         low = min(low, d)
         high = max(high, d)
-    if high - low >= INTERVAL_BINS:
+    span = high - low
+    if span < 0 or span >= INTERVAL_BINS:  # (negative: the span overflowed int64)
         return np.nan, False
-    counts = np.zeros(high - low + 1, dtype=np.int64)
+    counts = np.zeros(span + 1, dtype=np.int64)
     for i in range(m):
         counts[t_ns[i + 1] - t_ns[i] - low] += 1
     k = (m - 1) // 2  # the k-th and (k+1)-th smallest (0-based)
