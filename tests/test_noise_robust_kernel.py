@@ -9,7 +9,7 @@ import pytest
 from real_data import real_imu_logs
 
 from imucal.noise.analysis import _white_sd, _white_sd_numpy
-from imucal.noise.robust_kernel import abs_median, diff_median_mad
+from imucal.noise.robust_kernel import abs_median, diff_median_mad, norm_order_pair
 
 
 def _numpy(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -92,3 +92,41 @@ def test_abs_median_equals_numpy(kind: str, n: int) -> None:
     assert np.array_equal(abs_median(values), np.median(np.abs(values)))
     values[n // 2, 0] = np.nan
     assert np.isnan(abs_median(values)) and np.isnan(np.median(np.abs(values)))
+
+
+@pytest.mark.parametrize("n", [1, 2, 1000, 70_001, 100_000])
+@pytest.mark.parametrize("kind", ["normal", "quantised", "periodic", "strided", "sorted"])
+def test_norm_order_pair_equals_numpy(kind: str, n: int) -> None:
+    """The k-th and (k+1)-th row norms, as numpy's partition of ``np.linalg.norm``."""
+    values = _case(kind, max(n, 2), np.random.default_rng(n + 11))[:n]
+    norms = np.linalg.norm(values, axis=1)
+    for k in sorted({0, (n - 1) // 2, int(0.999 * (n - 1)), n - 1}):
+        ordered = np.sort(norms)
+        expected = (ordered[k], ordered[min(k + 1, n - 1)])
+        assert norm_order_pair(values, k) == expected, k
+    values[n // 2, 1] = np.nan
+    assert all(np.isnan(v) for v in norm_order_pair(values, 0))
+
+
+@pytest.mark.parametrize("n", [1, 2, 5, 30, 31, 32, 1000])
+@pytest.mark.parametrize("kind", ["normal", "quantised", "sorted", "strided"])
+def test_running_median_equals_scipy(kind: str, n: int) -> None:
+    from scipy.ndimage import median_filter
+
+    from imucal.noise.analysis import MOTION_NEIGHBOURS
+    from imucal.noise.robust_kernel import running_median
+
+    values = _case(kind, max(n, 2), np.random.default_rng(n + 5))[:n]
+    size = min(MOTION_NEIGHBOURS, n | 1)
+    expected = median_filter(values, size=(size, 1), mode="nearest")
+    assert np.array_equal(running_median(values, size), expected)
+
+
+def test_running_median_non_finite_column_is_nan() -> None:
+    from imucal.noise.robust_kernel import running_median
+
+    values = np.random.default_rng(2).normal(size=(200, 3))
+    values[50, 1] = np.nan
+    values[7, 2] = np.inf
+    out = running_median(values, 31)
+    assert np.isnan(out[:, 1:]).all() and np.isfinite(out[:, 0]).all()
