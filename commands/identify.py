@@ -52,6 +52,16 @@ from commands.options import (
     aliases=("--window",),
     help="Length of the windows over which the gyro rates are integrated.",
 )
+@quantity(
+    "--unit-frame-sigma-deg",
+    "deg",
+    min=0.0,
+    max=90.0,
+    default=0.8,
+    dest="unit_frame_sigma_deg",
+    help="1-sigma of each unit's frame as a rigid orthogonal frame on its body (mounting, "
+    "sensor axes), added in quadrature to every axis 1-sigma; 0 for simulated units.",
+)
 @time_tolerance_option("Largest accepted timestamp difference between the units' logs.")
 @force_option
 @handle_errors
@@ -61,6 +71,7 @@ def identify(
     from_s: float | None,
     to_s: float | None,
     window_s: float,
+    unit_frame_sigma_deg: float,
     time_tolerance: int,
     force: bool,
 ) -> None:
@@ -87,7 +98,9 @@ def identify(
     check_outputs({"-o/--output": [output]}, [sketch_file, *sketch.logs.values()])
     inputs = load_inputs(sketch, time_tolerance_ns=time_tolerance)
     progress(f"identify: {len(sketch.joints)} joints, {inputs.t_ns.size} samples")
-    settings = IdentifySettings(from_s=from_s, to_s=to_s, window_s=window_s)
+    settings = IdentifySettings(
+        from_s=from_s, to_s=to_s, window_s=window_s, unit_frame_sigma_deg=unit_frame_sigma_deg
+    )
     result = run_identify(sketch, inputs.units, inputs.t_ns, settings)
     data = mechanism_mapping(read_yaml(sketch_file, schema=SCHEMA), result, sketch, output.parent)
     write_yaml(

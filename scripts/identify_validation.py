@@ -39,16 +39,23 @@ sys.path.insert(0, str(ROOT / "tests"))
 from identify_sim import angle_deg, make_case, perpendicular  # noqa: E402
 
 from imucal.estimation.inputs import load_inputs  # noqa: E402
-from imucal.identify import IdentifyResult, identify, mechanism_mapping  # noqa: E402
+from imucal.identify import (  # noqa: E402
+    IdentifyResult,
+    IdentifySettings,
+    identify,
+    mechanism_mapping,
+)
 from imucal.io.yamlfile import read_yaml, write_yaml  # noqa: E402
 from imucal.kinematics.mechanism import SCHEMA, load_sketch  # noqa: E402
 
 
-def _identify(sketch: Path, out: Path) -> tuple[IdentifyResult, float]:
+def _identify(
+    sketch: Path, out: Path, settings: IdentifySettings | None = None
+) -> tuple[IdentifyResult, float]:
     mechanism = load_sketch(sketch)
     inputs = load_inputs(mechanism)
     start = time.perf_counter()
-    result = identify(mechanism, inputs.units, inputs.t_ns)
+    result = identify(mechanism, inputs.units, inputs.t_ns, settings)
     elapsed = time.perf_counter() - start
     data = mechanism_mapping(read_yaml(sketch, schema=SCHEMA), result, mechanism, out.parent)
     write_yaml(out, data, force=True)
@@ -64,7 +71,10 @@ def simulated(seeds: int, work: Path) -> list[str]:
     for seed in range(seeds):
         folder = work / f"sim{seed}"
         case = make_case(folder, seed=seed, orientation_error_deg=10.0)
-        result, elapsed = _identify(case.sketch, folder / "mechanism.yaml")
+        # the simulator's unit frames are exact: no unit-frame floor on the axis σ
+        result, elapsed = _identify(
+            case.sketch, folder / "mechanism.yaml", IdentifySettings(unit_frame_sigma_deg=0.0)
+        )
         axis_err = u_err = axis_sig = u_sig = 0.0
         for joint in result.joints.values():
             for unit, u in joint.vectors_m.items():
@@ -94,8 +104,8 @@ def _strip(sketch: dict[str, Any], src: Path) -> dict[str, Any]:
 def real(root: Path, work: Path) -> list[str]:
     rows = [
         "| trial | joint | range (°) | unit | axis error (°, mod 180) | axis 1σ (°) | "
-        "⊥u error vs model (mm) | u 1σ (mm) | warnings |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "data's axis 1σ (°) | ⊥u error vs model (mm) | u 1σ (mm) | warnings |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for trial in ("pend4", "kuka1"):
         src = root / trial
@@ -116,11 +126,12 @@ def real(root: Path, work: Path) -> list[str]:
                 rows.append(
                     f"| {trial} | {joint.name} | {joint.angle_range_deg:.0f} | {unit} | "
                     f"{min(err, 180 - err):.2f} | {joint.axis_sigmas_deg[unit]:.3f} | "
+                    f"{joint.excitation.get('axis_data_sigma_deg', float('nan')):.3f} | "
                     f"{1e3 * np.linalg.norm(du):.1f} | "
                     f"{1e3 * joint.vector_sigmas_m[unit].max():.1f} | "
                     f"{warn} |"
                 )
-        rows.append(f"| {trial} | (identify time {elapsed:.0f} s) | | | | | | | |")
+        rows.append(f"| {trial} | (identify time {elapsed:.0f} s) | | | | | | | | |")
     return rows
 
 

@@ -7,6 +7,7 @@ at a few seconds.
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Any
 
@@ -20,7 +21,7 @@ from commands.main import cli
 from imucal.errors import IdentifyError
 from imucal.estimation.inputs import load_inputs
 from imucal.identify import IdentifyResult, IdentifySettings, identify
-from imucal.identify.run import AXIS_SIGMA_WARN_DEG
+from imucal.identify.run import AXIS_SIGMA_WARN_DEG, UNIT_FRAME_SIGMA_DEG
 from imucal.kinematics.mechanism import load_mechanism, load_sketch, missing_geometry
 
 FAST = {"duration_s": 20.0, "rate_hz": 50.0, "rest_s": 1.0, "drive_s": 18.0}
@@ -51,8 +52,17 @@ def oriented(tmp_path_factory: pytest.TempPathFactory) -> tuple[Case, Path, dict
     """Random unit frames; the sketch's orientations 10 deg off, axes 10 deg, u 5 cm."""
     out = tmp_path_factory.mktemp("oriented")
     case = make_case(out, seed=3, orientation_error_deg=10.0, **FAST)
+    # the simulator's unit frames are exact: no unit-frame floor on the axis σ
     result = CliRunner().invoke(
-        cli, ["identify", str(case.sketch), "-o", str(out / "mechanism.yaml")]
+        cli,
+        [
+            "identify",
+            str(case.sketch),
+            "-o",
+            str(out / "mechanism.yaml"),
+            "--unit-frame-sigma-deg",
+            "0",
+        ],
     )
     assert result.exit_code == 0, result.output
     return case, out / "mechanism.yaml", yaml.safe_load((out / "mechanism.yaml").read_text())
@@ -101,7 +111,9 @@ def test_sign_follows_the_sketch_and_fails_when_flipped(
     data["reference"] = str(case.sketch.parent / data["reference"])
     flipped = tmp_path / "flipped.yaml"
     flipped.write_text(yaml.safe_dump(data, sort_keys=False))
-    result = _run(flipped)
+    result = _run(flipped)  # default settings: the unit-frame floor of real units
+    floor = IdentifySettings().unit_frame_sigma_deg
+    assert floor == UNIT_FRAME_SIGMA_DEG > 0.0
     for joint in result.joints.values():
         for unit, axis in joint.axis_units.items():
             assert angle_deg(axis, -case.axes[joint.name][unit]) < 0.5
@@ -109,6 +121,12 @@ def test_sign_follows_the_sketch_and_fails_when_flipped(
             joint.axis_n is not None
             and joint.axis_n @ np.array(data["joints"][joint.name]["axis"]) > 0
         )
+        # the floor is added in quadrature to the data's σ, and is not a motion warning
+        data_sigma = joint.excitation["axis_data_sigma_deg"]
+        assert 0.0 < data_sigma < AXIS_SIGMA_WARN_DEG
+        assert joint.axis_sigma_deg == pytest.approx(math.hypot(data_sigma, floor), rel=1e-9)
+        assert not any("poorly determined" in w for w in joint.warnings)
+    assert any("unit-frame accuracy" in n for n in result.notes)
 
 
 def test_swapped_units_are_flagged(

@@ -50,6 +50,10 @@ GYRO_BIAS_PRIOR = 0.02
 VECTOR_PRIOR_M = 0.5
 #: 1σ of the sketch's axis guesses as priors, deg (weak: only unobserved directions).
 AXIS_PRIOR_DEG = 20.0
+#: 1σ of the hold on the heading of a parent's axis about the parent's only rotation
+#: axis (:func:`fit_revolute`'s ``hold_parent_heading``), deg: it pins the heading the
+#: motion does not observe to the sketch's, without moving what the motion observes.
+HEADING_HOLD_DEG = 0.01
 #: Largest number of samples entering the residuals of the final fit.
 MAX_SAMPLES = 2500
 #: Starts refined after ranking all of them by their initial cost.
@@ -200,6 +204,9 @@ class _Problem:
     chart_p: _Chart
     chart_c: _Chart
     axis_priors: tuple[FloatArray | None, FloatArray | None] = (None, None)
+    #: (guess, v): the parent's axis held to the guess's heading about v (both (3,),
+    #: parent frame), or ``None``.
+    hold_parent_heading: tuple[FloatArray, FloatArray] | None = None
 
     @property
     def n_w(self) -> int:
@@ -270,6 +277,9 @@ class _Problem:
         for j, guess in ((jp, self.axis_priors[0]), (jc, self.axis_priors[1])):
             if guess is not None:
                 extra.append(np.cross(j, guess) / prior_sigma)
+        if self.hold_parent_heading is not None:
+            guess, v = self.hold_parent_heading
+            extra.append(np.array([np.cross(jp, guess) @ v]) / np.radians(HEADING_HOLD_DEG))
         return {"gyro": r_gyro, "accel": r_acc, "extra": np.concatenate(extra)}
 
     def fun(self, x: FloatArray) -> FloatArray:
@@ -465,6 +475,7 @@ def fit_revolute(
     u_child0: FloatArray,
     gravity_n: FloatArray,
     axis_priors: tuple[FloatArray | None, FloatArray | None] = (None, None),
+    hold_parent_heading: tuple[FloatArray, FloatArray] | None = None,
 ) -> JointFit:
     """Axis in both frames and the vectors u of a revolute joint.
 
@@ -491,6 +502,11 @@ def fit_revolute(
         The sketch's axis in the parent's and child's frames (unit vectors, or
         ``None``): weak priors of :data:`AXIS_PRIOR_DEG` for directions the motion does
         not observe (a body that turns only about gravity).
+    hold_parent_heading
+        ``(guess, v)``, shape (3,) each in the parent's frame: hold the parent's axis
+        at the guess's heading about v (1σ :data:`HEADING_HOLD_DEG`), for a parent that
+        turned only about v, where the motion does not observe that heading (its
+        gyroscope sees nothing across v, and gravity lies along v).
     """
     dt = 1.0 / rate_hz
     gravity_norm = float(np.linalg.norm(gravity_n))
@@ -536,6 +552,7 @@ def fit_revolute(
             _Chart(jp0),
             _Chart(jc0),
             (None if parent.ground else axis_priors[0], axis_priors[1]),
+            None if parent.ground else hold_parent_heading,
         )
         x0 = np.concatenate([np.zeros(4), np.zeros(len(windows)), u0, np.zeros(2 * n_u)])
         x0[4 : 4 + len(windows)] = _phi0_start(problem, x0)

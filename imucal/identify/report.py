@@ -10,7 +10,7 @@ import numpy.typing as npt
 
 from imucal.errors import IdentifyError
 from imucal.estimation.run import UnitInput
-from imucal.identify.joint import VECTOR_PRIOR_M, JointFit
+from imucal.identify.joint import AXIS_PRIOR_DEG, VECTOR_PRIOR_M, JointFit
 from imucal.identify.results import (
     AXIS_SIGMA_WARN_DEG,
     MAX_RESIDUAL_RATIO,
@@ -35,6 +35,10 @@ def _report_joint(
     rotation: dict[str, FloatArray],
     units: dict[str, UnitInput],
     split_half_deg: tuple[float, float] | None = None,
+    *,
+    held_parent_heading: bool = False,
+    unit_frame_sigma_deg: float = 0.0,
+    split_half_vectors_m: dict[str, FloatArray] | None = None,
 ) -> IdentifiedJoint:
     joint = mechanism.joints[name]
     unit_list: list[str] = []
@@ -75,12 +79,22 @@ def _report_joint(
     sign = -1.0 if flipped else 1.0
     per_body_u: dict[str, tuple[FloatArray, FloatArray]] = {}
     per_body_axis: dict[str, FloatArray] = {}
-    per_body_u[joint.child] = (fit.u_child, fit.cov["u_child"])
+
+    def u_cov(key: str, axis: FloatArray | None) -> FloatArray:
+        # the halves' u differ by ~2σ of the whole's (as the axes): that σ across the axis
+        # is added to the information's, since the data do not say more than the halves
+        cov = fit.cov[key]
+        if split_half_vectors_m is None or key not in split_half_vectors_m or axis is None:
+            return cov
+        spread = 0.5 * float(np.linalg.norm(split_half_vectors_m[key]))
+        return np.asarray(cov + spread**2 * (np.eye(3) - np.outer(axis, axis)))
+
+    per_body_u[joint.child] = (fit.u_child, u_cov("u_child", fit.axis_child))
     if fit.axis_child is not None:
         per_body_axis[joint.child] = sign * fit.axis_child
     if joint.parent != GROUND:
         assert fit.u_parent is not None
-        per_body_u[joint.parent] = (fit.u_parent, fit.cov["u_parent"])
+        per_body_u[joint.parent] = (fit.u_parent, u_cov("u_parent", fit.axis_parent))
         if fit.axis_parent is not None:
             per_body_axis[joint.parent] = sign * fit.axis_parent
     vectors: dict[str, FloatArray] = {}
@@ -97,6 +111,7 @@ def _report_joint(
     axis_sigma = None
     excitation: dict[str, float] = {}
     axis_sigmas: dict[str, float] = {}
+    data_sigmas: dict[str, float] = {}  # the 1σ the data give (no unit-frame floor)
     if revolute:
         sides = [("axis_child", joint.child)]
         if joint.parent != GROUND:
@@ -109,12 +124,20 @@ def _report_joint(
                 # √2 σ): model errors the information matrix does not see show up here
                 half = split_half_deg[0 if key == "axis_parent" else 1]
                 sigma_deg = max(sigma_deg, 0.5 * half)
+            held = held_parent_heading and key == "axis_parent"
+            if not held:
+                data_sigmas.update((u, sigma_deg) for u in mechanism.bodies[body_name].units)
+            sigma_deg = math.hypot(sigma_deg, unit_frame_sigma_deg)
+            if held:
+                # the heading is the sketch's, not the data's: a sketch guess's σ
+                sigma_deg = max(sigma_deg, AXIS_PRIOR_DEG)
             for unit in mechanism.bodies[body_name].units:
                 axis_sigmas[unit] = sigma_deg
         axis_sigma = max(axis_sigmas.values())
         sv = np.concatenate([fit.information_sv[k] for k, _ in sides])
         excitation["axis_condition"] = float(math.sqrt(sv.max() / max(sv.min(), 1e-300)))
         excitation["axis_information_min"] = float(sv.min())
+        excitation["axis_data_sigma_deg"] = max(data_sigmas.values(), default=0.0)
         if split_half_deg is not None:  # the frames reported (not n for the ground)
             excitation["axis_split_half_deg"] = float(
                 max(split_half_deg[0 if k == "axis_parent" else 1] for k, _ in sides)
@@ -145,12 +168,13 @@ def _report_joint(
             f"{fit.rate_rms_rad_s:.3f} rad/s): swing it through 20 deg or more, at varying "
             "speed" + ("" if identified else "; the sketch's axis and vectors are kept")
         )
-    if revolute and identified and axis_sigma is not None and axis_sigma > AXIS_SIGMA_WARN_DEG:
-        worst_unit = max(axis_sigmas, key=lambda u: axis_sigmas[u])
+    if revolute and identified and max(data_sigmas.values(), default=0.0) > AXIS_SIGMA_WARN_DEG:
+        worst_unit = max(data_sigmas, key=lambda u: data_sigmas[u])
         body_name = mechanism.body_of(worst_unit)
         warnings.append(
             f"joint {name}: axis poorly determined in the frame of {worst_unit} (1 sigma "
-            f"{axis_sigma:.2f} deg): turn the joint through larger angles, faster, while "
+            f"{data_sigmas[worst_unit]:.2f} deg from the data): turn the joint through larger "
+            "angles, faster, while "
             f"{body_name} also turns about axes other than gravity and the joint's"
         )
     vectors_identified = identified and u_sigma_max <= VECTOR_UNIDENTIFIABLE_M

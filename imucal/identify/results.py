@@ -30,6 +30,12 @@ YAW_ONLY_RATIO = 0.01
 YAW_ONLY_DEG = 10.0
 #: TRIAD needs the axis and gravity this far from parallel, deg.
 TRIAD_MIN_ANGLE_DEG = 15.0
+#: Default 1σ of a unit's frame as a rigid, orthogonal frame fixed to its body, deg
+#: (mounting, sensor axes): no fit to one recording reveals it, so it is added in
+#: quadrature to every axis 1σ. Measured on the real KUKA: two of a unit's joint axes
+#: come out up to 0.9 deg from the robot's 90 deg, with white residuals and halves that
+#: agree, and axes 1.6 deg from the trial's fitted frames (docs/identify.md).
+UNIT_FRAME_SIGMA_DEG = 0.8
 
 
 @dataclass(frozen=True)
@@ -45,12 +51,17 @@ class IdentifySettings:
         Length of the windows that each get their own rotation constant, s.
     derivative_s
         Width of the Savitzky-Golay window for ω̇, s.
+    unit_frame_sigma_deg
+        1σ of each unit's frame as a rigid orthogonal frame on its body, deg, added in
+        quadrature to every axis 1σ (:data:`UNIT_FRAME_SIGMA_DEG`; 0 for simulated
+        units, whose frames are exact).
     """
 
     from_s: float | None = None
     to_s: float | None = None
     window_s: float = 4.0
     derivative_s: float = 0.2
+    unit_frame_sigma_deg: float = UNIT_FRAME_SIGMA_DEG
 
 
 @dataclass(frozen=True)

@@ -28,6 +28,7 @@ Conventions (``docs/identify.md``):
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -48,6 +49,7 @@ from imucal.identify.bodies import (
     _windows,
 )
 from imucal.identify.joint import (
+    AXIS_PRIOR_DEG,
     JointFit,
     Side,
     fit_revolute,
@@ -64,6 +66,7 @@ from imucal.identify.results import (
     NO_MOTION_RANGE_DEG,
     SIGMA_VECTOR_FLOOR_M,
     TRIAD_MIN_ANGLE_DEG,
+    UNIT_FRAME_SIGMA_DEG,
     VECTOR_SIGMA_WARN_M,
     VECTOR_UNIDENTIFIABLE_M,
     YAW_ONLY_DEG,
@@ -88,6 +91,7 @@ __all__ = [
     "NO_MOTION_RANGE_DEG",
     "SIGMA_VECTOR_FLOOR_M",
     "TRIAD_MIN_ANGLE_DEG",
+    "UNIT_FRAME_SIGMA_DEG",
     "VECTOR_SIGMA_WARN_M",
     "VECTOR_UNIDENTIFIABLE_M",
     "YAW_ONLY_DEG",
@@ -169,9 +173,11 @@ def identify(
     length = max(int(settings.window_s * rate_hz), 10)
     min_length = max(int(0.5 * rate_hz), 5)
     fits: dict[str, JointFit] = {}
-    split: dict[str, tuple[float, float] | None] = {}
+    split: dict[str, _SplitHalf | None] = {}
     sides: dict[str, tuple[Side, Side]] = {}
     wins_of: dict[str, list[tuple[int, int]]] = {}
+    yaw_only = _turned_only_about_gravity(bodies, start, stop)
+    held: set[str] = set()
     for joint in mechanism.joints.values():
         child = bodies[joint.child]
         if joint.type == "fixed":
@@ -231,8 +237,33 @@ def identify(
                 gravity_n=g_n,
                 axis_priors=priors,
             )
+            hold = None
+            first = fits[joint.name]
+            if joint.parent in yaw_only and first.axis_child is not None:
+                hold = _sketch_heading(mechanism, joint.name, first, p_side)
+                fits[joint.name] = fit_revolute(
+                    p_side,
+                    c_side,
+                    windows,
+                    rate_hz,
+                    axis_parent_guesses=[hold[2]],
+                    axis_child_guesses=[first.axis_child],
+                    u_parent0=fits[joint.name].u_parent,
+                    u_child0=fits[joint.name].u_child,
+                    gravity_n=g_n,
+                    axis_priors=priors,
+                    hold_parent_heading=hold[:2],
+                )
+                held.add(joint.name)
             split[joint.name] = _split_half_axes(
-                fits[joint.name], p_side, c_side, windows, rate_hz, g_n, priors
+                fits[joint.name],
+                p_side,
+                c_side,
+                windows,
+                rate_hz,
+                g_n,
+                priors,
+                None if hold is None else hold[:2],
             )
         else:
             fits[joint.name] = fit_spherical(
@@ -309,9 +340,9 @@ def identify(
             flipped[joint.name] = flip
             axis_n[joint.name] = -a if flip else a
 
-    yaw_only = _turned_only_about_gravity(bodies, start, stop)
     joints: dict[str, IdentifiedJoint] = {}
     for joint in mechanism.joints.values():
+        sh = split.get(joint.name)
         ident = _report_joint(
             mechanism,
             joint.name,
@@ -320,23 +351,40 @@ def identify(
             flipped.get(joint.name, False),
             rotation,
             units,
-            split.get(joint.name),
+            None if sh is None else sh.axis_deg,
+            held_parent_heading=joint.name in held,
+            unit_frame_sigma_deg=settings.unit_frame_sigma_deg,
+            split_half_vectors_m=None if sh is None else sh.vector_diff_m,
         )
-        if joint.type == "revolute" and joint.parent in yaw_only and ident.identified:
+        if joint.name in held and ident.identified:
             unit = mechanism.bodies[joint.parent].units[0]
+            source = (
+                "the sketch's axis"
+                if joint.axis is not None
+                else f"the sketch's initial orientations of {joint.parent} and {joint.child}"
+            )
             ident.unobservable.append(
                 f"the heading of the axis about gravity in the frame of {unit}: "
-                f"{joint.parent} turned only about gravity"
+                f"{joint.parent} turned only about gravity; taken from {source} "
+                f"(1 sigma {AXIS_PRIOR_DEG:g} deg, a sketch guess's)"
             )
             ident.warnings.append(
                 f"joint {joint.name}: {joint.parent} turned only about the vertical, so the "
-                f"axis's direction about gravity in {unit}'s frame rests on small dynamic "
-                "accelerations and its sigma is optimistic: tilt or turn "
+                f"motion does not observe the axis's heading about gravity in {unit}'s frame "
+                f"(its gyroscope sees nothing across the vertical, gravity lies along it): "
+                f"it is taken from {source}, 1 sigma {AXIS_PRIOR_DEG:g} deg; tilt or turn "
                 f"{joint.parent} about another axis, or give the axis in the sketch with "
                 f"{joint.parent}'s initial_orientation"
             )
         joints[joint.name] = ident
         warnings += ident.warnings
+    if settings.unit_frame_sigma_deg > 0.0 and any(j.type == "revolute" for j in joints.values()):
+        notes.append(
+            f"every axis 1 sigma includes a unit-frame accuracy of "
+            f"{settings.unit_frame_sigma_deg:g} deg in quadrature (--unit-frame-sigma-deg: "
+            "mounting and sensor axes, which no fit to one recording reveals); "
+            "excitation.axis_data_sigma_deg is the data's alone"
+        )
     quats = {b: matrix_to_quat(r) for b, r in rotation.items()}
     return IdentifyResult(
         joints=joints,
@@ -347,6 +395,23 @@ def identify(
     )
 
 
+@dataclass(frozen=True)
+class _SplitHalf:
+    """The split-half check of one revolute joint (:func:`_split_half_axes`).
+
+    Attributes
+    ----------
+    axis_deg
+        Angle between the halves' axes in the parent's and in the child's frame, deg.
+    vector_diff_m
+        ``"u_parent"``/``"u_child"`` -> shape (3,), the halves' u difference across the
+        axis, m, body frame.
+    """
+
+    axis_deg: tuple[float, float]
+    vector_diff_m: dict[str, FloatArray]
+
+
 def _split_half_axes(
     fit: JointFit,
     parent: Side,
@@ -355,9 +420,11 @@ def _split_half_axes(
     rate_hz: float,
     gravity_n: FloatArray,
     priors: tuple[FloatArray | None, FloatArray | None],
-) -> tuple[float, float] | None:
-    """Angle between the axes fitted on the first and on the second half of the windows,
-    in the parent's and in the child's frame, deg (``None`` with fewer than 2 windows).
+    hold: tuple[FloatArray, FloatArray] | None = None,
+) -> _SplitHalf | None:
+    """The axes and u fitted on the first and on the second half of the windows: the
+    angle between the halves' axes in the parent's and in the child's frame, deg, and
+    their u difference across the axis (``None`` with fewer than 2 windows).
 
     An empirical check of the axis 1σ: the halves see different motion, so model errors
     that the information matrix of the whole fit cannot reveal (a u the motion does not
@@ -368,6 +435,7 @@ def _split_half_axes(
         return None
     half = len(windows) // 2
     axes: list[tuple[FloatArray, FloatArray]] = []
+    vectors: list[tuple[FloatArray | None, FloatArray]] = []
     for part in (windows[:half], windows[half:]):
         f = fit_revolute(
             parent,
@@ -380,14 +448,54 @@ def _split_half_axes(
             u_child0=fit.u_child,
             gravity_n=gravity_n,
             axis_priors=priors,
+            hold_parent_heading=hold,
         )
         assert f.axis_parent is not None and f.axis_child is not None
         axes.append((f.axis_parent, f.axis_child))
+        vectors.append((f.u_parent, f.u_child))
 
     def angle(a: FloatArray, b: FloatArray) -> float:  # sign-free
         return math.degrees(math.acos(min(1.0, abs(float(a @ b)))))
 
-    return angle(axes[0][0], axes[1][0]), angle(axes[0][1], axes[1][1])
+    def across(d: FloatArray, j: FloatArray) -> FloatArray:
+        return np.asarray(d - (d @ j) * j)
+
+    du: dict[str, FloatArray] = {"u_child": across(vectors[0][1] - vectors[1][1], fit.axis_child)}
+    up0, up1 = vectors[0][0], vectors[1][0]
+    if up0 is not None and up1 is not None:
+        du["u_parent"] = across(up0 - up1, fit.axis_parent)
+    return _SplitHalf((angle(axes[0][0], axes[1][0]), angle(axes[0][1], axes[1][1])), du)
+
+
+def _sketch_heading(
+    mechanism: Mechanism, name: str, fit: JointFit, parent: Side
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """The sketch's heading of a joint's axis in a parent that turned only about one
+    axis v (near gravity), where the motion does not observe it.
+
+    The guess is the sketch's axis in the parent's frame when the sketch gives one, else
+    the fitted child-frame axis carried into the parent's frame by the sketch's initial
+    orientations (``R_pᵀ R_c j_c``; identity when absent: the frames as the sketch
+    believes them). Returns ``(guess, v, start)``, shape (3,) each, parent frame:
+    ``start`` keeps the fitted axis's (observable) tilt from v and takes the guess's
+    heading about v.
+    """
+    joint = mechanism.joints[name]
+    assert fit.axis_parent is not None and fit.axis_child is not None
+    r_p = _guess_rotation(mechanism, joint.parent)
+    if joint.axis is not None:
+        guess = r_p.T @ joint.axis
+    else:
+        guess = r_p.T @ _guess_rotation(mechanism, joint.child) @ fit.axis_child
+    guess = guess / np.linalg.norm(guess)
+    v = principal_directions(parent.omega)[0]
+    jp = fit.axis_parent if float(fit.axis_parent @ guess) >= 0.0 else -fit.axis_parent
+    h = guess - (guess @ v) * v
+    if np.linalg.norm(h) < 1e-6:  # the guess along v: no heading to take
+        return guess, v, jp
+    h /= np.linalg.norm(h)
+    c = float(np.clip(jp @ v, -1.0, 1.0))
+    return guess, v, c * v + math.sqrt(1.0 - c * c) * h
 
 
 def complete_mechanism(

@@ -1,0 +1,68 @@
+"""identify on the real KUKA slice (tests/data/tcma, first 3 s): a parent that turns only
+about gravity.
+
+link_1 of the KUKA turns only about the vertical q1 axis, so neither its gyroscope (it
+sees nothing across the vertical) nor gravity (along the vertical) observes the heading
+of q2's axis about the vertical in imu1's frame. identify holds that heading to the
+sketch's (here: the frames as the sketch believes them, aligned at the start, which is how
+the trial was converted), says so, and gives it the σ of a sketch guess. The trial's
+mechanism file (its axes fitted to the full recording) is the independent check.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from imucal.estimation.inputs import load_inputs
+from imucal.identify import identify
+from imucal.identify.joint import AXIS_PRIOR_DEG
+from imucal.kinematics.mechanism import load_sketch
+
+SLICE = Path(__file__).resolve().parent / "data" / "tcma" / "kuka1"
+
+
+def _sketch(tmp_path: Path) -> tuple[Path, dict[str, np.ndarray]]:
+    data = yaml.safe_load((SLICE / "mechanism.yaml").read_text())
+    axes = {j: np.asarray(data["joints"][j]["axis"], dtype=float) for j in ("q1", "q2")}
+    data["bodies"] = {b: data["bodies"][b] for b in ("link_1", "link_2")}
+    data["joints"] = {j: data["joints"][j] for j in ("q1", "q2")}
+    for joint in data["joints"].values():
+        joint.pop("axis")
+        joint.pop("vectors")
+    data["logs"] = {u: str(SLICE / data["logs"][u]) for u in ("imu1", "imu2")}
+    data.pop("reference", None)
+    path = tmp_path / "sketch.yaml"
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    return path, axes
+
+
+def _angle_deg(a: np.ndarray, b: np.ndarray) -> float:  # sign-free
+    c = abs(float(a @ b)) / float(np.linalg.norm(a) * np.linalg.norm(b))
+    return float(np.degrees(np.arccos(min(c, 1.0))))
+
+
+def test_heading_in_a_yaw_only_parent_is_the_sketchs_with_a_guess_sigma(tmp_path: Path) -> None:
+    path, axes = _sketch(tmp_path)
+    mechanism = load_sketch(path)
+    inputs = load_inputs(mechanism)
+    result = identify(mechanism, inputs.units, inputs.t_ns)
+    q2 = result.joints["q2"]
+    assert q2.identified
+    # held to the sketch's frames: imu1's axis is imu2's carried through them, so it is
+    # as close to the trial's as imu2's (the frames were aligned at the start)
+    err_imu1 = _angle_deg(q2.axis_units["imu1"], axes["q2"])
+    err_imu2 = _angle_deg(q2.axis_units["imu2"], axes["q2"])
+    assert err_imu1 < err_imu2 + 0.3, (err_imu1, err_imu2)
+    assert err_imu1 < 2.0 * q2.axis_sigmas_deg["imu1"]
+    # the σ says the heading is not the data's: a sketch guess's, not the fit's
+    assert q2.axis_sigmas_deg["imu1"] >= AXIS_PRIOR_DEG
+    assert q2.axis_sigmas_deg["imu2"] < 5.0
+    assert any(
+        "heading of the axis about gravity in the frame of imu1" in u for u in q2.unobservable
+    )
+    assert any("taken from the sketch's initial orientations" in w for w in q2.warnings)
+    # q1 (to the ground) has nothing to hold
+    assert not any("heading" in u for u in result.joints["q1"].unobservable)
