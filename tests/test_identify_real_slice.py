@@ -18,7 +18,7 @@ import yaml
 
 from imucal.estimation.inputs import load_inputs
 from imucal.identify import identify
-from imucal.identify.joint import AXIS_PRIOR_DEG
+from imucal.identify.joint import AXIS_PRIOR_DEG, VECTOR_PRIOR_M
 from imucal.kinematics.mechanism import load_sketch
 
 SLICE = Path(__file__).resolve().parent / "data" / "tcma" / "kuka1"
@@ -66,3 +66,23 @@ def test_heading_in_a_yaw_only_parent_is_the_sketchs_with_a_guess_sigma(tmp_path
     assert any("taken from the sketch's initial orientations" in w for w in q2.warnings)
     # q1 (to the ground) has nothing to hold
     assert not any("heading" in u for u in result.joints["q1"].unobservable)
+
+
+def test_vectors_beyond_the_motion_get_the_priors_sigma(tmp_path: Path) -> None:
+    """The KUKA's slow motion (0.1-0.26 rad/s) does not locate its joints: the joints say
+    so, and every u of such a joint is written with at least the prior's σ across the
+    axis (on the full recording the fit's own σ were up to 5x below the distance to the
+    model's u), which estimate reads as its starting σ."""
+    path, _ = _sketch(tmp_path)
+    mechanism = load_sketch(path)
+    inputs = load_inputs(mechanism)
+    result = identify(mechanism, inputs.units, inputs.t_ns)
+    beyond = [j for j in result.joints.values() if j.identified and not j.vectors_identified]
+    assert beyond, {n: j.vector_sigmas_m for n, j in result.joints.items()}
+    for joint in beyond:
+        for unit, sigma in joint.vector_sigmas_m.items():
+            axis = joint.axis_units[unit]
+            # across the axis (2 directions) the variance is at least the prior's
+            across = float(np.sum(sigma**2)) - float((sigma**2) @ (axis**2))
+            assert across >= 0.9 * VECTOR_PRIOR_M**2, (joint.name, unit, sigma)
+        assert any("NOT identifiable" in w for w in joint.warnings)

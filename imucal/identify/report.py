@@ -80,21 +80,12 @@ def _report_joint(
     per_body_u: dict[str, tuple[FloatArray, FloatArray]] = {}
     per_body_axis: dict[str, FloatArray] = {}
 
-    def u_cov(key: str, axis: FloatArray | None) -> FloatArray:
-        # the halves' u differ by ~2σ of the whole's (as the axes): that σ across the axis
-        # is added to the information's, since the data do not say more than the halves
-        cov = fit.cov[key]
-        if split_half_vectors_m is None or key not in split_half_vectors_m or axis is None:
-            return cov
-        spread = 0.5 * float(np.linalg.norm(split_half_vectors_m[key]))
-        return np.asarray(cov + spread**2 * (np.eye(3) - np.outer(axis, axis)))
-
-    per_body_u[joint.child] = (fit.u_child, u_cov("u_child", fit.axis_child))
+    per_body_u[joint.child] = (fit.u_child, fit.cov["u_child"])
     if fit.axis_child is not None:
         per_body_axis[joint.child] = sign * fit.axis_child
     if joint.parent != GROUND:
         assert fit.u_parent is not None
-        per_body_u[joint.parent] = (fit.u_parent, u_cov("u_parent", fit.axis_parent))
+        per_body_u[joint.parent] = (fit.u_parent, fit.cov["u_parent"])
         if fit.axis_parent is not None:
             per_body_axis[joint.parent] = sign * fit.axis_parent
     vectors: dict[str, FloatArray] = {}
@@ -152,6 +143,12 @@ def _report_joint(
     svs = np.concatenate([fit.information_sv[k] for k in keys])
     excitation["vectors_condition"] = float(math.sqrt(svs.max() / max(svs.min(), 1e-300)))
     excitation["vectors_information_min"] = float(svs.min())
+    if split_half_vectors_m:
+        # Reported, not added to the σ: widening the real pendulum's u σ with it (up to
+        # 9.7 mm) made identify -> estimate's median final u 15 mm instead of 12 mm.
+        excitation["vectors_split_half_m"] = max(
+            float(np.linalg.norm(d)) for d in split_half_vectors_m.values()
+        )
     u_sigma_max = max(float(np.max(s)) for s in sigmas.values())
     ratio = fit.residual_rms["accel"] / max(fit.residual_rms["accel_without_u"], 1e-12)
     excitation["residual_ratio"] = ratio
@@ -183,9 +180,20 @@ def _report_joint(
         if kept:
             vectors = {u: joint.vectors_m[u] for u in unit_list}
         unobservable.append(
-            f"the vectors u (1 sigma up to {1e3 * u_sigma_max:.0f} mm): the motion's "
-            "accelerations about the joint are too small to locate it"
+            f"the vectors u (the fit's 1 sigma up to {1e3 * u_sigma_max:.0f} mm; written: "
+            f"at least the prior's, {VECTOR_PRIOR_M:g} m): the motion's accelerations about "
+            "the joint are too small to locate it"
         )
+        # Once some u of the joint is beyond the motion's reach, the fit's σ of the others
+        # is not trusted either (on the KUKA the fit's u were up to 5x their σ from the
+        # model): every u gets at least the prior's σ across the axis.
+        for body_name in per_body_u:
+            j_b = per_body_axis.get(body_name)
+            across = np.eye(3) if j_b is None else np.eye(3) - np.outer(j_b, j_b)
+            for unit in mechanism.bodies[body_name].units:
+                a = units[unit].alignment
+                prior = np.sqrt(np.clip(np.diag(a.T @ across @ a), 0.0, None)) * VECTOR_PRIOR_M
+                sigmas[unit] = np.maximum(sigmas[unit], prior)
         warnings.append(
             f"joint {name}: the vectors u are NOT identifiable from this motion (1 sigma up "
             f"to {1e3 * u_sigma_max:.0f} mm, above {1e3 * VECTOR_UNIDENTIFIABLE_M:.0f} mm; RMS "
@@ -196,7 +204,8 @@ def _report_joint(
                 else "they are the fit's, held near the units by a weak prior "
                 f"(0 +- {VECTOR_PRIOR_M:g} m), so give them in the sketch if you know them"
             )
-            + "; estimate starts from them with that sigma (filter.sigma_vector_initial_m); "
+            + f"; estimate starts from them with 1 sigma {VECTOR_PRIOR_M:g} m across the axis "
+            "(identify.joints.<joint>.vector_sigmas_m, filter.sigma_vector_initial_m); "
             "swing the joint faster and change speed often to identify them"
         )
     elif identified and u_sigma_max > VECTOR_SIGMA_WARN_M:

@@ -6,6 +6,12 @@ vectors missing or rough guesses) and the calibrated unit data, fits every joint
 quantity and warnings. :func:`mechanism_mapping` turns the result into a complete
 ``imucal.mechanism/1`` mapping that ``imucal estimate`` reads unchanged.
 
+Layout: :mod:`~imucal.identify.results` (settings, thresholds, result types),
+:mod:`~imucal.identify.bodies` (per-body signals, orientation helpers),
+:mod:`~imucal.identify.joint` (one joint's fit), :mod:`~imucal.identify.report` (its σ,
+excitation and warnings), :mod:`~imucal.identify.output` (the mechanism mapping); this
+module runs them and re-exports their public names.
+
 Conventions (``docs/identify.md``):
 
 - Body frame = the body's first unit's frame (SPEC §5); the body's rate comes from its
