@@ -59,6 +59,9 @@ def test_heading_in_a_yaw_only_parent_is_the_sketchs_with_a_guess_sigma(tmp_path
     assert err_imu1 < 2.0 * q2.axis_sigmas_deg["imu1"]
     # the σ says the heading is not the data's: a sketch guess's, not the fit's
     assert q2.axis_sigmas_deg["imu1"] >= AXIS_PRIOR_DEG
+    # ... or how far it is from the data's own (weak) heading, when that is further
+    change = q2.excitation["axis_heading_held_change_deg"]
+    assert change > 0.0 and q2.axis_sigmas_deg["imu1"] >= change
     assert q2.axis_sigmas_deg["imu2"] < 5.0
     assert any(
         "heading of the axis about gravity in the frame of imu1" in u for u in q2.unobservable

@@ -36,7 +36,7 @@ def _report_joint(
     units: dict[str, UnitInput],
     split_half_deg: tuple[float, float] | None = None,
     *,
-    held_parent_heading: bool = False,
+    held_parent_heading: float | None = None,
     unit_frame_sigma_deg: float = 0.0,
     split_half_vectors_m: dict[str, FloatArray] | None = None,
 ) -> IdentifiedJoint:
@@ -115,13 +115,15 @@ def _report_joint(
                 # √2 σ): model errors the information matrix does not see show up here
                 half = split_half_deg[0 if key == "axis_parent" else 1]
                 sigma_deg = max(sigma_deg, 0.5 * half)
-            held = held_parent_heading and key == "axis_parent"
+            held = held_parent_heading is not None and key == "axis_parent"
             if not held:
                 data_sigmas.update((u, sigma_deg) for u in mechanism.bodies[body_name].units)
             sigma_deg = math.hypot(sigma_deg, unit_frame_sigma_deg)
-            if held:
-                # the heading is the sketch's, not the data's: a sketch guess's σ
-                sigma_deg = max(sigma_deg, AXIS_PRIOR_DEG)
+            if held_parent_heading is not None and held:
+                # the heading is the sketch's, not the data's: a sketch guess's σ, or how
+                # far the sketch's is from the data's weak one when that is further
+                sigma_deg = max(sigma_deg, AXIS_PRIOR_DEG, held_parent_heading)
+                excitation["axis_heading_held_change_deg"] = held_parent_heading
             for unit in mechanism.bodies[body_name].units:
                 axis_sigmas[unit] = sigma_deg
         axis_sigma = max(axis_sigmas.values())

@@ -183,7 +183,7 @@ def identify(
     sides: dict[str, tuple[Side, Side]] = {}
     wins_of: dict[str, list[tuple[int, int]]] = {}
     yaw_only = _turned_only_about_gravity(bodies, start, stop)
-    held: set[str] = set()
+    held: dict[str, float] = {}  # joint -> how far the hold moved the parent's axis, deg
     for joint in mechanism.joints.values():
         child = bodies[joint.child]
         if joint.type == "fixed":
@@ -260,7 +260,9 @@ def identify(
                     axis_priors=priors,
                     hold_parent_heading=hold[:2],
                 )
-                held.add(joint.name)
+                axis_held = fits[joint.name].axis_parent
+                assert first.axis_parent is not None and axis_held is not None
+                held[joint.name] = _angle_deg(first.axis_parent, axis_held)
             split[joint.name] = _split_half_axes(
                 fits[joint.name],
                 p_side,
@@ -358,7 +360,7 @@ def identify(
             rotation,
             units,
             None if sh is None else sh.axis_deg,
-            held_parent_heading=joint.name in held,
+            held_parent_heading=held.get(joint.name),
             unit_frame_sigma_deg=settings.unit_frame_sigma_deg,
             split_half_vectors_m=None if sh is None else sh.vector_diff_m,
         )
