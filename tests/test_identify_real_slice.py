@@ -62,7 +62,9 @@ def test_heading_in_a_yaw_only_parent_is_the_sketchs_with_a_guess_sigma(tmp_path
     # ... or how far it is from the data's own (weak) heading, when that is further
     change = q2.excitation["axis_heading_held_change_deg"]
     assert change > 0.0 and q2.axis_sigmas_deg["imu1"] >= change
-    assert q2.axis_sigmas_deg["imu2"] < 5.0
+    # honest on 3 s of slow motion too: one window, so its halves are compared
+    assert err_imu2 < 2.0 * q2.axis_sigmas_deg["imu2"]
+    assert q2.excitation["axis_split_half_deg"] > 0.0
     assert any(
         "heading of the axis about gravity in the frame of imu1" in u for u in q2.unobservable
     )

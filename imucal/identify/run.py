@@ -403,6 +403,10 @@ def identify(
     )
 
 
+#: Shortest half (samples) that the split-half check fits.
+SPLIT_MIN_SAMPLES = 20
+
+
 @dataclass(frozen=True)
 class _SplitHalf:
     """The split-half check of one revolute joint (:func:`_split_half_axes`).
@@ -432,19 +436,29 @@ def _split_half_axes(
 ) -> _SplitHalf | None:
     """The axes and u fitted on the first and on the second half of the windows: the
     angle between the halves' axes in the parent's and in the child's frame, deg, and
-    their u difference across the axis (``None`` with fewer than 2 windows).
+    their u difference across the axis. With a single window (a recording shorter than
+    two windows) its two halves are fitted instead; ``None`` when they would be shorter
+    than :data:`SPLIT_MIN_SAMPLES`.
 
     An empirical check of the axis 1σ: the halves see different motion, so model errors
     that the information matrix of the whole fit cannot reveal (a u the motion does not
     determine, an axis direction excited only through them) make them disagree. Each
     half starts from the whole fit's axes and u.
     """
-    if len(windows) < 2 or fit.axis_parent is None or fit.axis_child is None:
+    if not windows or fit.axis_parent is None or fit.axis_child is None:
         return None
-    half = len(windows) // 2
+    if len(windows) >= 2:
+        half = len(windows) // 2
+        halves = (windows[:half], windows[half:])
+    else:  # one window (a short recording): its two halves
+        s0, e0 = windows[0]
+        mid = (s0 + e0) // 2
+        if mid - s0 < SPLIT_MIN_SAMPLES:
+            return None
+        halves = ([(s0, mid)], [(mid, e0)])
     axes: list[tuple[FloatArray, FloatArray]] = []
     vectors: list[tuple[FloatArray | None, FloatArray]] = []
-    for part in (windows[:half], windows[half:]):
+    for part in halves:
         f = fit_revolute(
             parent,
             child,
