@@ -1,5 +1,5 @@
-"""identify on the real KUKA slice (tests/data/tcma, first 3 s): a parent that turns only
-about gravity.
+"""identify on the real slices (tests/data/tcma, first 3 s of each trial): the pendulum's
+axes against its trial file, and on the KUKA a parent that turns only about gravity.
 
 link_1 of the KUKA turns only about the vertical q1 axis, so neither its gyroscope (it
 sees nothing across the vertical) nor gravity (along the vertical) observes the heading
@@ -91,3 +91,30 @@ def test_vectors_beyond_the_motion_get_the_priors_sigma(tmp_path: Path) -> None:
             across = float(np.sum(sigma**2)) - float((sigma**2) @ (axis**2))
             assert across >= 0.9 * VECTOR_PRIOR_M**2, (joint.name, unit, sigma)
         assert any("NOT identifiable" in w for w in joint.warnings)
+
+
+def test_pendulum_slice_axes_within_a_degree_and_two_sigma(tmp_path: Path) -> None:
+    """The real pendulum's first 3 s (tests/data/tcma/pend4), sketch with no axes and no
+    vectors: every unit-frame axis within 1 deg (the issue's target) and within 2σ of
+    the trial's mechanism file (an independent fit to the whole recording), sign aside
+    (without a sketch axis it is the convention's)."""
+    folder = SLICE.parent / "pend4"
+    data = yaml.safe_load((folder / "mechanism.yaml").read_text())
+    axes = {j: np.asarray(v["axis"], dtype=float) for j, v in data["joints"].items()}
+    for joint in data["joints"].values():
+        joint.pop("axis")
+        joint.pop("vectors")
+    data["logs"] = {u: str(folder / p) for u, p in data["logs"].items()}
+    data.pop("reference", None)
+    path = tmp_path / "sketch.yaml"
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    mechanism = load_sketch(path)
+    inputs = load_inputs(mechanism)
+    result = identify(mechanism, inputs.units, inputs.t_ns)
+    assert len(result.joints) == 3
+    for name, joint in result.joints.items():
+        assert joint.identified and joint.axis_units
+        for unit, axis in joint.axis_units.items():
+            err = _angle_deg(axis, axes[name])
+            assert err < 1.0, (name, unit, err)
+            assert err < 2.0 * joint.axis_sigmas_deg[unit], (name, unit, err)
