@@ -1,0 +1,290 @@
+"""The prediction in compiled code (:func:`predict_into`): the nominal state and
+F P Fᵀ + Q with the sparse E = F − I.
+
+As :func:`imucal.estimation.process.step` and
+:func:`imucal.estimation.process.propagate_covariance`; see
+:mod:`imucal.estimation.kernel`.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numba
+import numpy as np
+
+from imucal.estimation.kernel_model import FloatArray, KernelModel
+from imucal.estimation.kernel_rotations import _matmul3, _matvec, _rodrigues, _skew
+
+
+class PredictWork(NamedTuple):
+    """Work arrays of one prediction (:func:`predict_work`), reused from step to step.
+
+    Shapes: ``e_val`` (ne,); ``ep``, ``me_t`` (core, n); ``mt`` (core, n), the columns
+    ``first … core − 1`` of M transposed (rows below ``first`` unused).
+    """
+
+    e_val: FloatArray
+    ep: FloatArray
+    mt: FloatArray
+    me_t: FloatArray
+
+
+@numba.njit(cache=True)
+def predict_work(km: KernelModel) -> PredictWork:
+    """Allocate the work arrays of :func:`predict_into` for the model's sizes."""
+    n, core = km.n, km.core
+    return PredictWork(
+        np.zeros(km.e_row.shape[0]), np.zeros((core, n)), np.zeros((core, n)), np.zeros((core, n))
+    )
+
+
+@numba.njit(cache=True)
+def predict_into(
+    km: KernelModel,
+    r: FloatArray,
+    v: FloatArray,
+    ba: FloatArray,
+    att: FloatArray,
+    bg: FloatArray,
+    p: FloatArray,
+    accel_body: FloatArray,
+    gyro: FloatArray,
+    dt: float,
+    work: PredictWork,
+) -> None:
+    """process.step and process.propagate_covariance, in place (u is constant).
+
+    Parameters
+    ----------
+    km
+        Packed model.
+    r, v, ba, att, bg
+        Nominal state at step k, replaced by the state at k+1.
+    p
+        Shape (n, n), covariance at k, replaced by the predicted one.
+    accel_body, gyro
+        Shape (nu, 3) / (nb, 3), the step's inputs (means of both ends).
+    dt
+        Step, s.
+    work
+        Work arrays from :func:`predict_work` (reused from step to step).
+    """
+    nu, nb, n, core = km.nu, km.nb, km.n, km.core
+    ub = km.unit_body
+    ident = km.identity_alignment
+    omega = np.empty((nb, 3))
+    d = np.empty(3)
+    for b in range(nb):
+        for i in range(3):
+            d[i] = gyro[b, i] - bg[b, i]
+        if ident:
+            omega[b] = d
+        else:
+            _matvec(km.gyro_alignment[b], d, omega[b])
+    phi = np.empty((2 * nb, 3))
+    for b in range(nb):
+        for i in range(3):
+            phi[b, i] = 0.5 * dt * omega[b, i]
+            phi[nb + b, i] = dt * omega[b, i]
+    rot_all = np.empty((2 * nb, 3, 3))
+    jr_all = np.empty((2 * nb, 3, 3))
+    _rodrigues(phi, rot_all, jr_all)
+    f_body = np.empty((nu, 3))
+    for i in range(nu):
+        if ident:
+            for q in range(3):
+                f_body[i, q] = accel_body[i, q] - ba[i, q]
+        else:
+            _matvec(km.alignment[i], ba[i], d)
+            for q in range(3):
+                f_body[i, q] = accel_body[i, q] - d[q]
+    att_mid = np.empty((nb, 3, 3))
+    for b in range(nb):
+        _matmul3(att[b], rot_all[b], att_mid[b])
+    accel_ref = np.empty((nu, 3))
+    for i in range(nu):
+        _matvec(att_mid[ub[i]], f_body[i], d)
+        for q in range(3):
+            accel_ref[i, q] = d[q] + km.gravity[q]
+    phi_a = np.empty((nu, 3))
+    phi_g = np.empty((nb, 3))
+    for i in range(nu):
+        for q in range(3):
+            phi_a[i, q] = math.exp(-km.accel_beta[i, q] * dt)
+    for b in range(nb):
+        for q in range(3):
+            phi_g[b, q] = math.exp(-km.gyro_beta[b, q] * dt)
+    # Jacobian blocks (E = F − I), in the order of ProcessModel.e_index
+    e_val = work.e_val
+    pos = 0
+    for _ in range(3 * nu):
+        e_val[pos] = dt
+        pos += 1
+    c_unit = np.empty((nu, 3, 3))
+    af = np.empty((nu, 3, 3))
+    v_theta = np.empty((nu, 3, 3))
+    v_bg = np.empty((nu, 3, 3))
+    fx = np.empty((3, 3))
+    rht = np.empty((3, 3))
+    jga = np.empty((nb, 3, 3))
+    for b in range(nb):
+        if ident:
+            jga[b] = jr_all[b]
+        else:
+            _matmul3(jr_all[b], km.gyro_alignment[b], jga[b])
+    for i in range(nu):
+        a_unit = att_mid[ub[i]]
+        if ident:
+            c_unit[i] = a_unit
+        else:
+            _matmul3(a_unit, km.alignment[i], c_unit[i])
+        _skew(f_body[i], fx)
+        _matmul3(a_unit, fx, af[i])
+        rht[:, :] = rot_all[ub[i]].T
+        _matmul3(af[i], rht, v_theta[i])
+        _matmul3(af[i], jga[ub[i]], v_bg[i])
+        for p_ in range(3):
+            for q in range(3):
+                v_theta[i, p_, q] *= -dt
+                v_bg[i, p_, q] *= 0.5 * dt * dt
+    for i in range(nu):
+        for p_ in range(3):
+            for q in range(3):
+                e_val[pos] = v_theta[i, p_, q]
+                pos += 1
+    for i in range(nu):
+        for p_ in range(3):
+            for q in range(3):
+                e_val[pos] = (0.5 * dt) * v_theta[i, p_, q]
+                pos += 1
+    for i in range(nu):
+        for p_ in range(3):
+            for q in range(3):
+                e_val[pos] = c_unit[i, p_, q] * (-dt)
+                pos += 1
+    for i in range(nu):
+        for p_ in range(3):
+            for q in range(3):
+                e_val[pos] = (0.5 * dt) * (c_unit[i, p_, q] * (-dt))
+                pos += 1
+    for i in range(nu):
+        for q in range(3):
+            e_val[pos] = phi_a[i, q] - 1.0
+            pos += 1
+    for b in range(nb):
+        for p_ in range(3):
+            for q in range(3):
+                e_val[pos] = rot_all[nb + b, q, p_] - (1.0 if p_ == q else 0.0)
+                pos += 1
+    tmp33 = np.empty((3, 3))
+    for b in range(nb):
+        if ident:
+            tmp33[:, :] = jr_all[nb + b]
+        else:
+            _matmul3(jr_all[nb + b], km.gyro_alignment[b], tmp33)
+        for p_ in range(3):
+            for q in range(3):
+                e_val[pos] = tmp33[p_, q] * (-dt)
+                pos += 1
+    for b in range(nb):
+        for q in range(3):
+            e_val[pos] = phi_g[b, q] - 1.0
+            pos += 1
+    for i in range(nu):
+        for p_ in range(3):
+            for q in range(3):
+                e_val[pos] = v_bg[i, p_, q]
+                pos += 1
+    for i in range(nu):
+        for p_ in range(3):
+            for q in range(3):
+                e_val[pos] = (0.5 * dt) * v_bg[i, p_, q]
+                pos += 1
+    # new nominal state
+    for i in range(nu):
+        for q in range(3):
+            r[i, q] = r[i, q] + v[i, q] * dt + (0.5 * dt * dt) * accel_ref[i, q]
+            v[i, q] = v[i, q] + accel_ref[i, q] * dt
+            ba[i, q] = ba[i, q] * phi_a[i, q]
+    for b in range(nb):
+        _matmul3(att[b], rot_all[nb + b], tmp33)
+        att[b] = tmp33
+        for q in range(3):
+            bg[b, q] = bg[b, q] * phi_g[b, q]
+    # P⁻ = F P Fᵀ + Q with F = I + E: M = P + E P[first:core], M += M[:, first:core] Eᵀ
+    ne = e_val.shape[0]
+    ep = work.ep
+    ep[:, :] = 0.0
+    for e in range(ne):
+        row = km.e_row[e]
+        col = km.e_col[e]
+        f = e_val[e]
+        for j in range(n):
+            ep[row, j] += f * p[col, j]
+    for i in range(core):
+        for j in range(n):
+            p[i, j] += ep[i, j]
+    # (M[:, first:core] Eᵀ)ᵀ = E M[:, first:core]ᵀ as row operations on Mᵀ (E reads only
+    # the columns first … core − 1 of M, so only those are transposed)
+    first = 3 * nu
+    mt = work.mt
+    for j in range(n):
+        for i in range(first, core):
+            mt[i, j] = p[j, i]
+    me_t = work.me_t
+    me_t[:, :] = 0.0
+    for e in range(ne):
+        row = km.e_row[e]
+        col = km.e_col[e]
+        f = e_val[e]
+        for j in range(n):
+            me_t[row, j] += f * mt[col, j]
+    for j in range(n):
+        for i in range(core):
+            p[j, i] += me_t[i, j]
+    # process noise, in the order of NoiseIndex.all
+    qa = np.empty((nu, 3, 3))
+    for i in range(nu):
+        if km.isotropic_accel:
+            for p_ in range(3):
+                for q in range(3):
+                    qa[i, p_, q] = (1.0 if p_ == q else 0.0) * (km.accel_white_var[i, 0] * dt)
+        else:
+            for p_ in range(3):
+                for q in range(3):
+                    acc = 0.0
+                    for k in range(3):
+                        acc += c_unit[i, p_, k] * km.accel_white_var[i, k] * c_unit[i, q, k]
+                    qa[i, p_, q] = acc * dt
+    flat = p.reshape(n * n)
+    idx = km.noise_all
+    pos = 0
+    for factor in (1.0, 0.5 * dt, 0.5 * dt, 0.25 * dt * dt):
+        for i in range(nu):
+            for p_ in range(3):
+                for q in range(3):
+                    flat[idx[pos]] += factor * qa[i, p_, q]
+                    pos += 1
+    for i in range(nu):
+        for q in range(3):
+            flat[idx[pos]] += km.accel_gm_var[i, q] * (1.0 - phi_a[i, q] * phi_a[i, q]) + (
+                km.accel_rw_var[i, q] * dt
+            )
+            pos += 1
+    for b in range(nb):
+        ga = km.gyro_alignment[b]
+        for p_ in range(3):
+            for q in range(3):
+                acc = 0.0
+                for k in range(3):
+                    acc += ga[p_, k] * km.gyro_white_var[b, k] * ga[q, k]
+                flat[idx[pos]] += acc * dt
+                pos += 1
+    for b in range(nb):
+        for q in range(3):
+            flat[idx[pos]] += km.gyro_gm_var[b, q] * (1.0 - phi_g[b, q] * phi_g[b, q]) + (
+                km.gyro_rw_var[b, q] * dt
+            )
+            pos += 1

@@ -1,0 +1,456 @@
+"""The measurement update in compiled code (:func:`update_into`), with the covariance
+matching of R (:func:`adapt_noise_scale`) and the state injection.
+
+As :func:`imucal.estimation.ekf.update` and :func:`imucal.estimation.ekf.match_noise`;
+see :mod:`imucal.estimation.kernel` for how the structure of H is exploited.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numba
+import numpy as np
+
+from imucal.estimation.kernel_model import FloatArray, KernelModel
+from imucal.estimation.kernel_observe import evaluate_into
+from imucal.estimation.kernel_rotations import _exp_so3, _matmul3
+
+
+@numba.njit(cache=True)
+def _inject(
+    km: KernelModel,
+    r: FloatArray,
+    v: FloatArray,
+    ba: FloatArray,
+    att: FloatArray,
+    bg: FloatArray,
+    u: FloatArray,
+    dx: FloatArray,
+) -> None:
+    """state.inject: add the correction dx (n,) to the nominal state, in place."""
+    nu, nb = km.nu, km.nb
+    for i in range(nu):
+        for q in range(3):
+            r[i, q] += dx[km.r_idx[i, q]]
+            v[i, q] += dx[km.v_idx[i, q]]
+            ba[i, q] += dx[km.ba_idx[i, q]]
+    theta = np.empty((nb, 3))
+    for b in range(nb):
+        for q in range(3):
+            bg[b, q] += dx[km.bg_idx[b, q]]
+            theta[b, q] = dx[km.th_idx[b, q]]
+    rot = np.empty((nb, 3, 3))
+    _exp_so3(theta, rot)
+    new = np.empty((3, 3))
+    for b in range(nb):
+        _matmul3(att[b], rot[b], new)
+        att[b] = new
+    core = km.core
+    extra = km.n - core
+    if extra > 0:
+        for j in range(km.nv):
+            for q in range(3):
+                acc = 0.0
+                for c in range(extra):
+                    acc += km.u_map[3 * j + q, c] * dx[core + c]
+                u[j, q] += acc
+
+
+@numba.njit(cache=True)
+def _forward_solve(chol: FloatArray, rhs: FloatArray, acc: FloatArray) -> None:
+    """rhs ← L⁻¹ rhs (L lower triangular): forward substitution.
+
+    Row by row into the accumulator ``acc`` (a separate array, so that the compiler
+    vectorises the inner loop over the contiguous row without aliasing checks).
+
+    Parameters
+    ----------
+    chol
+        Shape (m, m), L (upper triangle ignored).
+    rhs
+        Shape (m, q), C-contiguous right-hand sides, overwritten with the solution.
+    acc
+        Shape (q,), work array.
+    """
+    m = chol.shape[0]
+    width = rhs.shape[1]
+    for i in range(m):
+        for j in range(width):
+            acc[j] = rhs[i, j]
+        for k in range(i):
+            f = chol[i, k]
+            for j in range(width):
+                acc[j] -= f * rhs[k, j]
+        d = chol[i, i]
+        for j in range(width):
+            rhs[i, j] = acc[j] / d
+
+
+@numba.njit(cache=True)
+def _back_solve(chol: FloatArray, rhs: FloatArray, acc: FloatArray) -> None:
+    """rhs ← L⁻ᵀ rhs (L lower triangular): back substitution, as :func:`_forward_solve`."""
+    m = chol.shape[0]
+    width = rhs.shape[1]
+    for i in range(m - 1, -1, -1):
+        for j in range(width):
+            acc[j] = rhs[i, j]
+        for k in range(i + 1, m):
+            f = chol[k, i]
+            for j in range(width):
+                acc[j] -= f * rhs[k, j]
+        d = chol[i, i]
+        for j in range(width):
+            rhs[i, j] = acc[j] / d
+
+
+class UpdateWork(NamedTuple):
+    """Work arrays of one update (:func:`update_work`), reused from step to step.
+
+    Shapes: ``h``, ``solved`` (m,); ``hmat``, ``umat``, ``kt``, ``vmat`` (m, n);
+    ``vals`` (len(flat_index),); ``ut`` (n, m); ``st``, ``rmat``, ``chol`` (m, m);
+    ``hbg_t`` (len(bg_cols), m); ``dx``, ``acc`` (n,); ``x`` (n, n). The upper triangle of
+    ``chol`` stays zero (the Cholesky factorisation writes only the lower one).
+    """
+
+    h: FloatArray
+    hmat: FloatArray
+    vals: FloatArray
+    umat: FloatArray
+    ut: FloatArray
+    st: FloatArray
+    hbg_t: FloatArray
+    rmat: FloatArray
+    chol: FloatArray
+    kt: FloatArray
+    solved: FloatArray
+    vmat: FloatArray
+    dx: FloatArray
+    acc: FloatArray
+    x: FloatArray
+
+
+@numba.njit(cache=True)
+def update_work(km: KernelModel) -> UpdateWork:
+    """Allocate the work arrays of :func:`update_into` for the model's sizes."""
+    n, m = km.n, km.m
+    return UpdateWork(
+        np.zeros(m),
+        np.zeros((m, n)),
+        np.zeros(km.flat_index.shape[0]),
+        np.zeros((m, n)),
+        np.zeros((n, m)),
+        np.zeros((m, m)),
+        np.zeros((km.bg_cols.shape[0], m)),
+        np.zeros((m, m)),
+        np.zeros((m, m)),
+        np.zeros((m, n)),
+        np.zeros(m),
+        np.zeros((m, n)),
+        np.zeros(n),
+        np.zeros(n),
+        np.zeros((n, n)),
+    )
+
+
+@numba.njit(cache=True)
+def update_into(
+    km: KernelModel,
+    r: FloatArray,
+    v: FloatArray,
+    ba: FloatArray,
+    att: FloatArray,
+    bg: FloatArray,
+    u: FloatArray,
+    p: FloatArray,
+    gyro: FloatArray,
+    gyro_jac: FloatArray,
+    adaptive: int,
+    p_new: FloatArray,
+    innovation: FloatArray,
+    s: FloatArray,
+    mu: FloatArray,
+    work: UpdateWork,
+    noise_scale: FloatArray,
+    noise_match: FloatArray,
+    noise_settings: FloatArray,
+    noise_cap: FloatArray,
+) -> float:
+    """ekf.update: apply all constraints (state corrected in place), return the NIS.
+
+    Parameters
+    ----------
+    km
+        Packed model.
+    r, v, ba, att, bg, u
+        Nominal state; corrected in place when the update succeeds.
+    p
+        Shape (n, n), prior covariance (not modified).
+    gyro, gyro_jac
+        Shape (nb, 3), the step's rates and those for the u-Jacobian, rad/s.
+    adaptive
+        Adapt Q_u (1) or not (0).
+    p_new
+        Shape (n, n), out: the posterior covariance (the prior plus the adapted Q_u when
+        S is not positive definite).
+    innovation, s
+        Shape (m,) and (m, m), out: ν and S (including the adapted Q_u).
+    mu
+        Shape (len(adapt_bodies),), out: the adapted factors.
+    work
+        Work arrays from :func:`update_work` (reused from step to step); on return
+        ``work.rmat`` holds the unscaled R.
+    noise_scale, noise_match, noise_settings, noise_cap
+        Covariance matching of R (:func:`adapt_noise_scale`, applied first when
+        ``noise_settings[0] > 0``): the variance ε_i added to R's diagonal ((m,), in and
+        out), the running state ((5, m), in and out), ``[α, α_fast, thresholds]`` and
+        the largest ε per row (m,).
+
+    Returns
+    -------
+    The NIS νᵀ S⁻¹ ν, ``nan`` when S is not positive definite (state not corrected).
+    """
+    n, m = km.n, km.m
+    h = work.h
+    hmat = work.hmat
+    evaluate_into(km, r, v, att, bg, u, gyro, gyro_jac, h, hmat, work.vals)
+    for i in range(m):
+        innovation[i] = -h[i]
+    hp = km.h_ptr
+    hc = km.h_cols
+    # U = H P over the non-zeros of each row of H
+    umat = work.umat
+    for i in range(m):
+        for j in range(n):
+            umat[i, j] = 0.0
+        for e in range(hp[i], hp[i + 1]):
+            col = hc[e]
+            a = hmat[i, col]
+            for j in range(n):
+                umat[i, j] += a * p[col, j]
+    # S = U Hᵀ + R, R = diag(row_var) + H_bω Σ_ω H_bωᵀ; (U Hᵀ)ᵀ row by row from the
+    # non-zeros of H and the rows of Uᵀ (contiguous)
+    ut = work.ut
+    for i in range(m):
+        for j in range(n):
+            ut[j, i] = umat[i, j]
+    st = work.st
+    for j in range(m):
+        for i in range(m):
+            st[j, i] = 0.0
+        for e in range(hp[j], hp[j + 1]):
+            col = hc[e]
+            f = hmat[j, col]
+            for i in range(m):
+                st[j, i] += f * ut[col, i]
+    nbg = km.bg_cols.shape[0]
+    hbg_t = work.hbg_t
+    for q in range(nbg):
+        for i in range(m):
+            hbg_t[q, i] = hmat[i, km.bg_cols[q]]
+    rmat = work.rmat
+    for i in range(m):
+        for j in range(m):
+            rmat[i, j] = 0.0
+    for i in range(m):
+        for q in range(nbg):
+            # only the rows that involve a gyro bias (the velocity rows) contribute
+            f = hbg_t[q, i] * km.gyro_var[q]
+            if f != 0.0:
+                for j in range(m):
+                    rmat[i, j] += f * hbg_t[q, j]
+        rmat[i, i] += km.row_var[i]
+    if noise_settings[0] > 0.0:
+        # work.h and work.solved are free here: diag(H P Hᵀ) and diag(R)
+        for i in range(m):
+            work.h[i] = st[i, i]
+            work.solved[i] = rmat[i, i]
+        adapt_noise_scale(
+            km, innovation, work.h, work.solved, noise_scale, noise_match, noise_settings, noise_cap
+        )
+    for i in range(m):
+        for j in range(m):
+            s[i, j] = st[j, i] + rmat[i, j]
+        s[i, i] += noise_scale[i]
+    p_new[:, :] = p
+    na = km.adapt_trnn.shape[0]
+    mu[:] = 0.0
+    if adaptive and na > 0:
+        c0, c1 = km.cons_start, km.cons_end
+        nc = c1 - c0
+        quad_terms = np.empty(nc)
+        lin_terms = np.empty(nc)
+        for i in range(nc):
+            an = 0.0
+            sn = 0.0
+            for j in range(nc):
+                an += km.adapt_n[i, j] * innovation[c0 + j]
+                sn += s[c0 + i, c0 + j] * km.adapt_n[i, j]
+            quad_terms[i] = innovation[c0 + i] * an
+            lin_terms[i] = sn
+        any_positive = False
+        for b in range(na):
+            quad = 0.0
+            lin = 0.0
+            for i in range(nc):
+                quad += km.adapt_indicator[b, i] * quad_terms[i]
+                lin += km.adapt_indicator[b, i] * lin_terms[i]
+            val = (quad - lin) / km.adapt_trnn[b]
+            # numpy.maximum propagates nan
+            mu[b] = val if (val != val or val > 0.0) else 0.0
+            if mu[b] > 0.0:
+                any_positive = True
+        if any_positive:
+            for b in range(na):
+                if mu[b] <= 0.0:
+                    continue
+                f = mu[b]
+                for e in range(km.adapt_ptr[b], km.adapt_ptr[b + 1]):
+                    col = km.adapt_cols[e]
+                    p_new[col, col] += f
+                    for i in range(m):
+                        umat[i, col] += f * hmat[i, col]
+                for i in range(m):
+                    for j in range(m):
+                        acc = 0.0
+                        for e in range(km.adapt_ptr[b], km.adapt_ptr[b + 1]):
+                            col = km.adapt_cols[e]
+                            acc += hmat[i, col] * hmat[j, col]
+                        s[i, j] += f * acc
+    # Cholesky S = L Lᵀ (the upper triangle of chol is never read)
+    chol = work.chol
+    for j in range(m):
+        for i in range(j, m):
+            acc = s[i, j]
+            for k in range(j):
+                acc -= chol[i, k] * chol[j, k]
+            if i == j:
+                if not acc > 0.0:
+                    return math.nan
+                chol[j, j] = math.sqrt(acc)
+            else:
+                chol[i, j] = acc / chol[j, j]
+    # S⁻¹ ν (NIS and correction): one vector through both substitutions
+    solved = work.solved
+    for i in range(m):
+        acc = innovation[i]
+        for k in range(i):
+            acc -= chol[i, k] * solved[k]
+        solved[i] = acc / chol[i, i]
+    for i in range(m - 1, -1, -1):
+        acc = solved[i]
+        for k in range(i + 1, m):
+            acc -= chol[k, i] * solved[k]
+        solved[i] = acc / chol[i, i]
+    nis = 0.0
+    for i in range(m):
+        nis += innovation[i] * solved[i]
+    dx = work.dx
+    dx[:] = 0.0
+    for i in range(m):
+        f = solved[i]
+        for j in range(n):
+            dx[j] += umat[i, j] * f
+    _inject(km, r, v, ba, att, bg, u, dx)
+    # Kᵀ = S⁻¹ U = L⁻ᵀ W with W = L⁻¹ U; then S Kᵀ = L Lᵀ Kᵀ = L W, with vmat = S Kᵀ − 2 U.
+    # L W through BLAS (numpy.dot; the upper triangle of chol is zero): several times
+    # faster per multiplication than loops at these sizes, so the dense product beats a
+    # triangular loop of half the multiplications.
+    kt = work.kt
+    kt[:, :] = umat
+    _forward_solve(chol, kt, work.acc)
+    vmat = work.vmat
+    np.dot(chol, kt, vmat)
+    for i in range(m):
+        for j in range(n):
+            vmat[i, j] -= 2.0 * umat[i, j]
+    _back_solve(chol, kt, work.acc)
+    # expanded Joseph form P − K U − (K U)ᵀ + K S Kᵀ with K = ktᵀ, symmetrised. After the
+    # symmetrisation it equals P + sym(K (S Kᵀ − 2 U)) for any K (the two terms in K U
+    # combine), which takes one n × m × n product (BLAS, through numpy.dot) instead of two.
+    x = work.x
+    np.dot(kt.T, vmat, x)
+    for i in range(n):
+        for j in range(i, n):
+            val = ((x[i, j] + p_new[i, j]) + (x[j, i] + p_new[j, i])) * 0.5
+            p_new[i, j] = val
+            p_new[j, i] = val
+    return nis
+
+
+# ------------------------------------------------------------- measurement-noise matching
+
+
+#: A held burst variance below this fraction of the group's nominal R is dropped (ekf).
+_HELD_NEGLIGIBLE = 0.01  # = ekf.HELD_NEGLIGIBLE
+
+
+@numba.njit(cache=True)
+def adapt_noise_scale(
+    km: KernelModel,
+    innovation: FloatArray,
+    predicted: FloatArray,
+    r_diag: FloatArray,
+    extra: FloatArray,
+    match: FloatArray,
+    settings: FloatArray,
+    cap: FloatArray,
+) -> None:
+    """ekf.match_noise: covariance matching of R at one update, in place.
+
+    ``match`` (5, m): slow and fast averages of ``ν_i² − (H P Hᵀ)_ii`` and of
+    ``ν_i² / (H P Hᵀ + R)_ii`` (the fast one with ``max(R_ii, slow average)``), and the
+    held burst variance; ``settings`` =
+    ``[α, α_fast, threshold_slow (groups), threshold_fast (groups)]``. Per group
+    ``ε_g = clip(max(slow, held), 0, min_g cap_i)``, slow only where its test rejects.
+    """
+    alpha = settings[0]
+    alpha_fast = settings[1]
+    ng = km.n_row_groups
+    cnt = np.zeros(ng)
+    ex_s = np.zeros(ng)
+    ex_f = np.zeros(ng)
+    q_s = np.zeros(ng)
+    q_f = np.zeros(ng)
+    held = np.zeros(ng)
+    cur = np.zeros(ng)
+    rsum = np.zeros(ng)
+    hi = np.full(ng, np.inf)
+    for i in range(km.m):
+        nu2 = innovation[i] * innovation[i]
+        sample = nu2 - predicted[i]
+        if alpha > 0.0:
+            match[0, i] = (1.0 - alpha) * match[0, i] + alpha * sample
+            match[2, i] = (1.0 - alpha) * match[2, i] + alpha * nu2 / (predicted[i] + r_diag[i])
+        if alpha_fast > 0.0:
+            ratio = nu2 / (predicted[i] + max(r_diag[i], match[0, i]))
+            match[1, i] = (1.0 - alpha_fast) * match[1, i] + alpha_fast * sample
+            match[3, i] = (1.0 - alpha_fast) * match[3, i] + alpha_fast * ratio
+        g = km.row_group[i]
+        cnt[g] += 1.0
+        ex_s[g] += match[0, i] - r_diag[i]
+        ex_f[g] += match[1, i] - r_diag[i]
+        cur[g] += sample - r_diag[i]
+        rsum[g] += r_diag[i]
+        q_s[g] += match[2, i]
+        q_f[g] += match[3, i]
+        held[g] += match[4, i]
+        hi[g] = min(hi[g], cap[i])
+    out = np.zeros(ng)
+    for g in range(ng):
+        slow = 0.0
+        if q_s[g] / cnt[g] > settings[2 + g]:
+            slow = max(ex_s[g] / cnt[g], 0.0)
+        h = held[g] / cnt[g] * (1.0 - alpha)
+        if alpha_fast > 0.0 and q_f[g] / cnt[g] > settings[2 + ng + g]:
+            h = max(h, ex_f[g] / cnt[g], cur[g] / cnt[g])
+        h = min(h, hi[g])
+        if h < _HELD_NEGLIGIBLE * rsum[g] / cnt[g]:
+            h = 0.0
+        held[g] = h
+        out[g] = min(max(max(slow, h), 0.0), hi[g])
+    for i in range(km.m):
+        g = km.row_group[i]
+        match[4, i] = held[g]
+        extra[i] = out[g]
