@@ -428,3 +428,25 @@ def test_cache_probe_follows_the_kernel_source(
     later = index.stat().st_mtime + 10
     os.utime(fake / "kernel.py", (later, later))
     assert not run_module.compiled_loop_cached()
+
+
+def test_the_cache_of_every_kernel_function_depends_on_every_kernel_file() -> None:
+    """numba stamps a cache with its function's own file only; the kernel's locator uses
+    the contents of all kernel files, so an edit of a callee's module recompiles the loop."""
+    from imucal.estimation import kernel_cache
+
+    folder = Path(kernel.__file__).parent
+    assert {p.name for p in folder.glob("kernel*.py")} == {
+        p.name for p in kernel_cache.KERNEL_FILES
+    }
+    for function in (kernel.run_steps, kernel.update_into, kernel.predict_into, kernel._skew):
+        locator = function._cache._impl.locator
+        assert isinstance(locator, kernel_cache.KernelCacheLocator)
+        assert locator.get_source_stamp() == kernel_cache.source_stamp()
+        assert len(locator.get_source_stamp()) == len(kernel_cache.KERNEL_FILES)
+    # another module's compiled function keeps numba's own locator
+    from imucal.noise import adev_kernel
+
+    assert not isinstance(
+        adev_kernel.column_sums._cache._impl.locator, kernel_cache.KernelCacheLocator
+    )

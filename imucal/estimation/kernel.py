@@ -47,6 +47,7 @@ import math
 import numba
 import numpy as np
 
+import imucal.estimation.kernel_cache  # noqa: F401  (numba's cache of all kernel files)
 from imucal.estimation.kernel_model import (
     FloatArray,
     IntArray,

@@ -10,6 +10,7 @@ import math
 import numba
 import numpy as np
 
+import imucal.estimation.kernel_cache  # noqa: F401  (numba's cache of all kernel files)
 from imucal.estimation.kernel_model import FloatArray, KernelModel
 from imucal.estimation.kernel_rotations import _matmul3, _matrix_to_rotvec, _matvec, _skew
 

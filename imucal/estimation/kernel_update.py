@@ -13,6 +13,7 @@ from typing import NamedTuple
 import numba
 import numpy as np
 
+import imucal.estimation.kernel_cache  # noqa: F401  (numba's cache of all kernel files)
 from imucal.estimation.kernel_model import FloatArray, KernelModel
 from imucal.estimation.kernel_observe import evaluate_into
 from imucal.estimation.kernel_rotations import _exp_so3, _matmul3
