@@ -28,7 +28,6 @@ from typing import Any
 
 import numpy as np
 import numpy.typing as npt
-from scipy.spatial.transform import Rotation
 
 from imucal.io.yamlfile import Section, read_yaml, write_yaml
 
@@ -150,6 +149,8 @@ class Alignment:
     @property
     def euler_zyx_deg(self) -> FloatArray:
         """``[z, y, x]`` in degrees with ``matrix = Rz(z) @ Ry(y) @ Rx(x)``, shape (3,)."""
+        from scipy.spatial.transform import Rotation  # not at import: 0.3 s of CPU
+
         angles: FloatArray = Rotation.from_matrix(self.matrix).as_euler("ZYX", degrees=True)
         return angles
 
@@ -263,6 +264,18 @@ def _read_sensor(section: Section) -> SensorCorrection:
     )
 
 
+def euler_zyx_matrix(euler_zyx_deg: npt.ArrayLike) -> FloatArray:
+    """``Rz(z) @ Ry(y) @ Rx(x)`` (3, 3) of ``[z, y, x]`` in degrees (scipy's intrinsic
+    'ZYX'), in closed form: reading a calibration file does not import scipy.spatial."""
+    z, y, x = np.radians(np.asarray(euler_zyx_deg, dtype=np.float64))
+    cz, sz, cy, sy, cx, sx = np.cos(z), np.sin(z), np.cos(y), np.sin(y), np.cos(x), np.sin(x)
+    rz = np.array([[cz, -sz, 0.0], [sz, cz, 0.0], [0.0, 0.0, 1.0]])
+    ry = np.array([[cy, 0.0, sy], [0.0, 1.0, 0.0], [-sy, 0.0, cy]])
+    rx = np.array([[1.0, 0.0, 0.0], [0.0, cx, -sx], [0.0, sx, cx]])
+    out: FloatArray = rz @ ry @ rx
+    return out
+
+
 def _read_alignment(section: Section) -> Alignment:
     body = section.name("body", "body")
     reference = section.name("reference", "unit")
@@ -272,7 +285,7 @@ def _read_alignment(section: Section) -> Alignment:
         raise section.error("matrix", "expected a rotation matrix (orthonormal, det +1)")
     if section.has("euler_zyx_deg"):
         euler = section.vector("euler_zyx_deg")
-        from_euler = Rotation.from_euler("ZYX", euler, degrees=True).as_matrix()
+        from_euler = euler_zyx_matrix(euler)
         if not np.allclose(from_euler, matrix, atol=1e-5):
             raise section.error(
                 "euler_zyx_deg", "does not match matrix (expected matrix = Rz(z) Ry(y) Rx(x))"

@@ -15,12 +15,11 @@ Where the reference multiplies dense matrices, the kernel exploits their structu
   model), so ``U = H P`` and ``S = U Hᵀ`` are sparse sums over those columns;
 - E = F − I is a list of (row, column) entries (``e_row``/``e_col``), so ``E P`` and
   ``(F P) Eᵀ`` cost a few hundred row operations;
-- with S = L Lᵀ, Kᵀ = S⁻¹ U is W = L⁻¹ U (forward substitution) then Kᵀ = L⁻ᵀ W (back
-  substitution), and S Kᵀ = L W; S⁻¹ ν goes through its own two vector substitutions;
-- the expanded Joseph form ``P − K U − (K U)ᵀ + K S Kᵀ``, symmetrised as in the
-  reference, is evaluated as ``sym(P + K (S Kᵀ − 2 U))``: the same expression after the
-  symmetrisation, for any K, with one n × m × n product (BLAS, through numpy.dot)
-  instead of two;
+- with S = L Lᵀ (Cholesky), W = L⁻¹ U (forward substitution); S⁻¹ ν goes through two
+  vector substitutions;
+- the expanded Joseph form ``P − K U − (K U)ᵀ + K S Kᵀ`` with the optimal gain
+  K = Uᵀ S⁻¹ equals ``P − Uᵀ S⁻¹ U = P − Wᵀ W`` (K S Kᵀ = K U): one forward substitution
+  and one n × m × n product (BLAS, through numpy.dot), symmetrised as in the reference;
 - the work arrays of the update and the prediction are allocated once per
   :func:`run_steps` call (:class:`UpdateWork`, :class:`PredictWork`), not per step.
 

@@ -109,7 +109,7 @@ def _back_solve(chol: FloatArray, rhs: FloatArray, acc: FloatArray) -> None:
 class UpdateWork(NamedTuple):
     """Work arrays of one update (:func:`update_work`), reused from step to step.
 
-    Shapes: ``h``, ``solved`` (m,); ``hmat``, ``umat``, ``kt``, ``vmat`` (m, n);
+    Shapes: ``h``, ``solved`` (m,); ``hmat``, ``umat``, ``kt`` (m, n; W = L⁻¹ U);
     ``vals`` (len(flat_index),); ``ut`` (n, m); ``st``, ``rmat``, ``chol`` (m, m);
     ``hbg_t`` (len(bg_cols), m); ``dx``, ``acc`` (n,); ``x`` (n, n). The upper triangle of
     ``chol`` stays zero (the Cholesky factorisation writes only the lower one).
@@ -126,7 +126,6 @@ class UpdateWork(NamedTuple):
     chol: FloatArray
     kt: FloatArray
     solved: FloatArray
-    vmat: FloatArray
     dx: FloatArray
     acc: FloatArray
     x: FloatArray
@@ -148,7 +147,6 @@ def update_work(km: KernelModel) -> UpdateWork:
         np.zeros((m, m)),
         np.zeros((m, n)),
         np.zeros(m),
-        np.zeros((m, n)),
         np.zeros(n),
         np.zeros(n),
         np.zeros((n, n)),
@@ -354,27 +352,18 @@ def update_into(
         for j in range(n):
             dx[j] += umat[i, j] * f
     _inject(km, r, v, ba, att, bg, u, dx)
-    # Kᵀ = S⁻¹ U = L⁻ᵀ W with W = L⁻¹ U; then S Kᵀ = L Lᵀ Kᵀ = L W, with vmat = S Kᵀ − 2 U.
-    # L W through BLAS (numpy.dot; the upper triangle of chol is zero): several times
-    # faster per multiplication than loops at these sizes, so the dense product beats a
-    # triangular loop of half the multiplications.
-    kt = work.kt
-    kt[:, :] = umat
-    _forward_solve(chol, kt, work.acc)
-    vmat = work.vmat
-    np.dot(chol, kt, vmat)
-    for i in range(m):
-        for j in range(n):
-            vmat[i, j] -= 2.0 * umat[i, j]
-    _back_solve(chol, kt, work.acc)
-    # expanded Joseph form P − K U − (K U)ᵀ + K S Kᵀ with K = ktᵀ, symmetrised. After the
-    # symmetrisation it equals P + sym(K (S Kᵀ − 2 U)) for any K (the two terms in K U
-    # combine), which takes one n × m × n product (BLAS, through numpy.dot) instead of two.
+    # The expanded Joseph form P − K U − (K U)ᵀ + K S Kᵀ with the optimal gain
+    # K = Uᵀ S⁻¹ is P − Uᵀ S⁻¹ U = P − Wᵀ W with W = L⁻¹ U (S = L Lᵀ): one forward
+    # substitution and one n × m × n product (BLAS, through numpy.dot), symmetrised as in
+    # the reference. (The two agree to round-off: K S Kᵀ = K U exactly.)
+    wmat = work.kt
+    wmat[:, :] = umat
+    _forward_solve(chol, wmat, work.acc)
     x = work.x
-    np.dot(kt.T, vmat, x)
+    np.dot(wmat.T, wmat, x)
     for i in range(n):
         for j in range(i, n):
-            val = ((x[i, j] + p_new[i, j]) + (x[j, i] + p_new[j, i])) * 0.5
+            val = ((p_new[i, j] - x[i, j]) + (p_new[j, i] - x[j, i])) * 0.5
             p_new[i, j] = val
             p_new[j, i] = val
     return nis
