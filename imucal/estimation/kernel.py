@@ -56,6 +56,7 @@ from imucal.estimation.kernel_model import (
 from imucal.estimation.kernel_observe import evaluate_into
 from imucal.estimation.kernel_predict import PredictWork, predict_into, predict_work
 from imucal.estimation.kernel_rotations import (
+    _copy3,
     _exp_so3,
     _matmul3,
     _matrix_to_quat,
@@ -90,7 +91,7 @@ def _orthonormalise(att: FloatArray) -> None:
     for b in range(att.shape[0]):
         _matrix_to_quat(att[b], q)
         _quat_to_matrix(q, out)
-        att[b] = out
+        _copy3(out, att[b])
 
 
 @numba.njit(cache=True)
@@ -278,17 +279,27 @@ def run_steps(
             status[0] = window_sum
             status[1] = FAILED_WINDOWED_NIS
             return k
-        p[:, :] = p_new
+        for i in range(n):
+            for j in range(n):
+                p[i, j] = p_new[i, j]
         if vector_bound > 0.0:
             _project_vectors(km, u, p, vector_reference, vector_bound, vector_clipped)
         if store_posteriors:
-            posteriors[k - k0] = p
-        rec_r[k] = r
-        rec_v[k] = v
-        rec_ba[k] = ba
-        rec_att[k] = att
-        rec_bg[k] = bg
-        rec_u[k] = u
+            for i in range(n):
+                for j in range(n):
+                    posteriors[k - k0, i, j] = p[i, j]
+        for i in range(km.nu):
+            for q in range(3):
+                rec_r[k, i, q] = r[i, q]
+                rec_v[k, i, q] = v[i, q]
+                rec_ba[k, i, q] = ba[i, q]
+        for b in range(km.nb):
+            for q in range(3):
+                rec_bg[k, b, q] = bg[b, q]
+            _copy3(att[b], rec_att[k, b])
+        for j in range(km.nv):
+            for q in range(3):
+                rec_u[k, j, q] = u[j, q]
         rec_nis[k] = nis
         for i in range(km.m):
             rec_scale[k, km.row_group[i]] = noise_scale[i]

@@ -12,7 +12,27 @@ import numpy as np
 
 import imucal.estimation.kernel_cache  # noqa: F401  (numba's cache of all kernel files)
 from imucal.estimation.kernel_model import FloatArray, KernelModel
-from imucal.estimation.kernel_rotations import _matmul3, _matrix_to_rotvec, _matvec, _skew
+from imucal.estimation.kernel_rotations import (
+    _matmul3,
+    _matmul3t,
+    _matrix_to_rotvec,
+    _matvec,
+    _skew,
+)
+
+
+@numba.njit(cache=True)
+def _pair(
+    att: FloatArray, child: int, parent: int, ground: int, a_c: FloatArray, a_p: FloatArray
+) -> None:
+    """a_c = att[child]; a_p = att[parent], or the identity for ``parent == ground``."""
+    for p in range(3):
+        for q in range(3):
+            a_c[p, q] = att[child, p, q]
+            if parent == ground:
+                a_p[p, q] = 1.0 if p == q else 0.0
+            else:
+                a_p[p, q] = att[parent, p, q]
 
 
 @numba.njit(cache=True)
@@ -43,8 +63,9 @@ def evaluate_into(
             d[i] = gyro[b, i] - bg[b, i]
             dj[i] = gyro_jac[b, i] - bg[b, i]
         if km.gyro_identity:
-            omega[b] = d
-            omega_j[b] = dj
+            for i in range(3):
+                omega[b, i] = d[i]
+                omega_j[b, i] = dj[i]
         else:
             _matvec(km.obs_gyro_alignment[b], d, omega[b])
             _matvec(km.obs_gyro_alignment[b], dj, omega_j[b])
@@ -59,16 +80,19 @@ def evaluate_into(
     x = np.empty((5, 3, 3))
     blk = np.empty((3, 3))
     nconst = km.const_values.shape[0]
-    vals[:nconst] = km.const_values
+    for i in range(nconst):
+        vals[i] = km.const_values[i]
     for t in range(nterms):
         src = km.t_src[t]
         if src < nv:
             if km.vec_identity:
-                c[:] = u[src]
+                for i in range(3):
+                    c[i] = u[src, i]
             else:
                 _matvec(km.vec_alignment[src], u[src], c)
         else:
-            c[:] = km.const_c[src - nv]
+            for i in range(3):
+                c[i] = km.const_c[src - nv, i]
         b = km.t_body[t]
         a = att[b]
         _skew(omega[b], w_mat)
@@ -83,11 +107,13 @@ def evaluate_into(
         # the five blocks θ_pos, θ_vel, bω_vel, u_pos, u_vel before A_b and the sign
         _skew(c, x[0])
         _skew(wc, x[1])
-        if km.gyro_identity:
-            x[2] = x[0]
-        else:
+        for p in range(3):
+            for q in range(3):
+                x[3, p, q] = km.t_g[t, p, q]
+                if km.gyro_identity:
+                    x[2, p, q] = x[0, p, q]
+        if not km.gyro_identity:
             _matmul3(x[0], km.obs_gyro_alignment[b], x[2])
-        x[3] = km.t_g[t]
         _skew(omega_j[b], w_mat)
         _matmul3(w_mat, km.t_g[t], x[4])
         base = nconst + 45 * t
@@ -110,7 +136,6 @@ def evaluate_into(
     pos = nconst + 45 * nterms
     a_c = np.empty((3, 3))
     a_p = np.empty((3, 3))
-    eye = np.eye(3)
     n_or = km.o_child.shape[0]
     w = np.empty(3)
     ace = np.empty((3, 2))
@@ -118,11 +143,7 @@ def evaluate_into(
     skw = np.empty((3, 3))
     apt_ace = np.empty((3, 2))
     for i in range(n_or):
-        a_c[:, :] = att[km.o_child[i]]
-        if km.o_parent[i] == nb:
-            a_p[:, :] = eye
-        else:
-            a_p[:, :] = att[km.o_parent[i]]
+        _pair(att, km.o_child[i], km.o_parent[i], nb, a_c, a_p)
         _matvec(a_p, km.o_axis[i], w)
         for p in range(3):
             for e in range(2):
@@ -168,13 +189,9 @@ def evaluate_into(
     k = np.empty((3, 3))
     k2 = np.empty((3, 3))
     for i in range(n_fx):
-        a_c[:, :] = att[km.f_child[i]]
-        if km.f_parent[i] == nb:
-            a_p[:, :] = eye
-        else:
-            a_p[:, :] = att[km.f_parent[i]]
+        _pair(att, km.f_child[i], km.f_parent[i], nb, a_c, a_p)
         # rel = R0ᵀ A_pᵀ A_c
-        _matmul3(km.f_r0t[i], a_p.T.copy(), tmp33)
+        _matmul3t(km.f_r0t[i], a_p, tmp33)
         _matmul3(tmp33, a_c, rel)
         _matrix_to_rotvec(rel, phi)
         th = math.sqrt(phi[0] * phi[0] + phi[1] * phi[1] + phi[2] * phi[2])
@@ -190,7 +207,7 @@ def evaluate_into(
         for p in range(3):
             h[row + 3 * i + p] = phi[p]
         # −J⁻¹ A_cᵀ A_p
-        _matmul3(jinv, a_c.T.copy(), tmp33)
+        _matmul3t(jinv, a_c, tmp33)
         _matmul3(tmp33, a_p, rel)
         for p in range(3):
             for q in range(3):
@@ -206,7 +223,8 @@ def evaluate_into(
         h[row + i] = acc - km.c_const[i]
     # assemble H as numpy.bincount does: values added in index order
     flat_h = hmat.reshape(m * n)
-    flat_h[:] = 0.0
+    for p in range(m * n):
+        flat_h[p] = 0.0
     dummy = m * n
     for p in range(km.flat_index.shape[0]):
         idx = km.flat_index[p]

@@ -16,7 +16,14 @@ import numpy as np
 
 import imucal.estimation.kernel_cache  # noqa: F401  (numba's cache of all kernel files)
 from imucal.estimation.kernel_model import FloatArray, KernelModel
-from imucal.estimation.kernel_rotations import _matmul3, _matvec, _rodrigues, _skew
+from imucal.estimation.kernel_rotations import (
+    _copy3,
+    _matmul3,
+    _matmul3t,
+    _matvec,
+    _rodrigues,
+    _skew,
+)
 
 
 class PredictWork(NamedTuple):
@@ -81,7 +88,8 @@ def predict_into(
         for i in range(3):
             d[i] = gyro[b, i] - bg[b, i]
         if ident:
-            omega[b] = d
+            for i in range(3):
+                omega[b, i] = d[i]
         else:
             _matvec(km.gyro_alignment[b], d, omega[b])
     phi = np.empty((2 * nb, 3))
@@ -128,23 +136,21 @@ def predict_into(
     v_theta = np.empty((nu, 3, 3))
     v_bg = np.empty((nu, 3, 3))
     fx = np.empty((3, 3))
-    rht = np.empty((3, 3))
     jga = np.empty((nb, 3, 3))
     for b in range(nb):
         if ident:
-            jga[b] = jr_all[b]
+            _copy3(jr_all[b], jga[b])
         else:
             _matmul3(jr_all[b], km.gyro_alignment[b], jga[b])
     for i in range(nu):
         a_unit = att_mid[ub[i]]
         if ident:
-            c_unit[i] = a_unit
+            _copy3(a_unit, c_unit[i])
         else:
             _matmul3(a_unit, km.alignment[i], c_unit[i])
         _skew(f_body[i], fx)
         _matmul3(a_unit, fx, af[i])
-        rht[:, :] = rot_all[ub[i]].T
-        _matmul3(af[i], rht, v_theta[i])
+        _matmul3t(af[i], rot_all[ub[i]], v_theta[i])
         _matmul3(af[i], jga[ub[i]], v_bg[i])
         for p_ in range(3):
             for q in range(3):
@@ -182,7 +188,7 @@ def predict_into(
     tmp33 = np.empty((3, 3))
     for b in range(nb):
         if ident:
-            tmp33[:, :] = jr_all[nb + b]
+            _copy3(jr_all[nb + b], tmp33)
         else:
             _matmul3(jr_all[nb + b], km.gyro_alignment[b], tmp33)
         for p_ in range(3):
@@ -211,13 +217,15 @@ def predict_into(
             ba[i, q] = ba[i, q] * phi_a[i, q]
     for b in range(nb):
         _matmul3(att[b], rot_all[nb + b], tmp33)
-        att[b] = tmp33
+        _copy3(tmp33, att[b])
         for q in range(3):
             bg[b, q] = bg[b, q] * phi_g[b, q]
     # P⁻ = F P Fᵀ + Q with F = I + E: M = P + E P[first:core], M += M[:, first:core] Eᵀ
     ne = e_val.shape[0]
     ep = work.ep
-    ep[:, :] = 0.0
+    for i in range(core):
+        for j in range(n):
+            ep[i, j] = 0.0
     for e in range(ne):
         row = km.e_row[e]
         col = km.e_col[e]
@@ -235,7 +243,9 @@ def predict_into(
         for i in range(first, core):
             mt[i, j] = p[j, i]
     me_t = work.me_t
-    me_t[:, :] = 0.0
+    for i in range(core):
+        for j in range(n):
+            me_t[i, j] = 0.0
     for e in range(ne):
         row = km.e_row[e]
         col = km.e_col[e]

@@ -32,6 +32,22 @@ def _matmul3(a: FloatArray, b: FloatArray, out: FloatArray) -> None:
 
 
 @numba.njit(cache=True)
+def _copy3(a: FloatArray, out: FloatArray) -> None:
+    """out = a for (3, 3) matrices (a loop: cheaper to compile than a slice assignment)."""
+    for i in range(3):
+        for j in range(3):
+            out[i, j] = a[i, j]
+
+
+@numba.njit(cache=True)
+def _matmul3t(a: FloatArray, b: FloatArray, out: FloatArray) -> None:
+    """out = a @ bᵀ for (3, 3) matrices (out must not alias a or b)."""
+    for i in range(3):
+        for j in range(3):
+            out[i, j] = a[i, 0] * b[j, 0] + a[i, 1] * b[j, 1] + a[i, 2] * b[j, 2]
+
+
+@numba.njit(cache=True)
 def _skew(x: FloatArray, out: FloatArray) -> None:
     """out = [x]× (3, 3)."""
     out[0, 0] = 0.0

@@ -16,7 +16,7 @@ import numpy as np
 import imucal.estimation.kernel_cache  # noqa: F401  (numba's cache of all kernel files)
 from imucal.estimation.kernel_model import FloatArray, KernelModel
 from imucal.estimation.kernel_observe import evaluate_into
-from imucal.estimation.kernel_rotations import _exp_so3, _matmul3
+from imucal.estimation.kernel_rotations import _copy3, _exp_so3, _matmul3
 
 
 @numba.njit(cache=True)
@@ -47,7 +47,7 @@ def _inject(
     new = np.empty((3, 3))
     for b in range(nb):
         _matmul3(att[b], rot[b], new)
-        att[b] = new
+        _copy3(new, att[b])
     core = km.core
     extra = km.n - core
     if extra > 0:
@@ -272,9 +272,12 @@ def update_into(
         for j in range(m):
             s[i, j] = st[j, i] + rmat[i, j]
         s[i, i] += noise_scale[i]
-    p_new[:, :] = p
+    for i in range(n):
+        for j in range(n):
+            p_new[i, j] = p[i, j]
     na = km.adapt_trnn.shape[0]
-    mu[:] = 0.0
+    for b in range(na):
+        mu[b] = 0.0
     if adaptive and na > 0:
         c0, c1 = km.cons_start, km.cons_end
         nc = c1 - c0
@@ -346,7 +349,8 @@ def update_into(
     for i in range(m):
         nis += innovation[i] * solved[i]
     dx = work.dx
-    dx[:] = 0.0
+    for j in range(n):
+        dx[j] = 0.0
     for i in range(m):
         f = solved[i]
         for j in range(n):
@@ -357,7 +361,9 @@ def update_into(
     # substitution and one n × m × n product (BLAS, through numpy.dot), symmetrised as in
     # the reference. (The two agree to round-off: K S Kᵀ = K U exactly.)
     wmat = work.kt
-    wmat[:, :] = umat
+    for i in range(m):
+        for j in range(n):
+            wmat[i, j] = umat[i, j]
     _forward_solve(chol, wmat, work.acc)
     x = work.x
     np.dot(wmat.T, wmat, x)
@@ -406,7 +412,9 @@ def adapt_noise_scale(
     held = np.zeros(ng)
     cur = np.zeros(ng)
     rsum = np.zeros(ng)
-    hi = np.full(ng, np.inf)
+    hi = np.empty(ng)
+    for g in range(ng):
+        hi[g] = np.inf
     for i in range(km.m):
         nu2 = innovation[i] * innovation[i]
         sample = nu2 - predicted[i]
