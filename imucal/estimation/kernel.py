@@ -54,7 +54,12 @@ from imucal.estimation.kernel_model import (
     pack_model,
 )
 from imucal.estimation.kernel_observe import evaluate_into
-from imucal.estimation.kernel_predict import PredictWork, predict_into, predict_work
+from imucal.estimation.kernel_predict import (
+    PredictWork,
+    _predict_work,
+    predict_into,
+    predict_work,
+)
 from imucal.estimation.kernel_rotations import (
     _copy3,
     _exp_so3,
@@ -73,6 +78,7 @@ from imucal.estimation.kernel_update import (
     _back_solve,
     _forward_solve,
     _inject,
+    _update_work,
     adapt_noise_scale,
     update_into,
     update_work,
@@ -96,24 +102,29 @@ def _orthonormalise(att: FloatArray) -> None:
 
 @numba.njit(cache=True)
 def _project_vectors(
-    km: KernelModel,
+    u_dims: IntArray,
+    u_basis: FloatArray,
+    u_index: IntArray,
     u: FloatArray,
     p: FloatArray,
     reference: FloatArray,
     bound: float,
     clipped: IntArray,
 ) -> None:
-    """state.project_vectors: keep each u within ``bound`` of its reference (in place)."""
+    """state.project_vectors: keep each u within ``bound`` of its reference (in place).
+
+    ``u_dims``, ``u_basis`` and ``u_index`` are the :class:`KernelModel` fields.
+    """
     coords = np.zeros(3)
-    for v in range(km.nv):
-        dims = km.u_dims[v]
+    for v in range(u.shape[0]):
+        dims = u_dims[v]
         if dims == 0:
             continue
         norm2 = 0.0
         for j in range(dims):
             acc = 0.0
             for q in range(3):
-                acc += km.u_basis[v, q, j] * (u[v, q] - reference[v, q])
+                acc += u_basis[v, q, j] * (u[v, q] - reference[v, q])
             coords[j] = acc
             norm2 += acc * acc
         norm = math.sqrt(norm2)
@@ -123,11 +134,11 @@ def _project_vectors(
         for q in range(3):
             acc = 0.0
             for j in range(dims):
-                acc += km.u_basis[v, q, j] * (coords[j] * f)
+                acc += u_basis[v, q, j] * (coords[j] * f)
             u[v, q] += acc
         clipped[v] += 1
         for j in range(dims):
-            col = km.u_index[v, j]
+            col = u_index[v, j]
             p[col, col] = max(p[col, col], bound * bound / 3.0)
 
 
@@ -238,8 +249,8 @@ def run_steps(
     p_new = np.empty((n, n))
     mu = np.empty(km.adapt_trnn.shape[0])
     # work arrays allocated once per call, not per step
-    u_work = update_work(km)
-    p_work = predict_work(km)
+    u_work = _update_work(km.n, km.m, km.flat_index.shape[0], km.bg_cols.shape[0])
+    p_work = _predict_work(km.n, km.core, km.e_row.shape[0])
     window_sum = status[0]
     status[1] = 0.0
     for k in range(k0, k1):
@@ -283,7 +294,16 @@ def run_steps(
             for j in range(n):
                 p[i, j] = p_new[i, j]
         if vector_bound > 0.0:
-            _project_vectors(km, u, p, vector_reference, vector_bound, vector_clipped)
+            _project_vectors(
+                km.u_dims,
+                km.u_basis,
+                km.u_index,
+                u,
+                p,
+                vector_reference,
+                vector_bound,
+                vector_clipped,
+            )
         if store_posteriors:
             for i in range(n):
                 for j in range(n):

@@ -42,9 +42,14 @@ class PredictWork(NamedTuple):
 @numba.njit(cache=True)
 def predict_work(km: KernelModel) -> PredictWork:
     """Allocate the work arrays of :func:`predict_into` for the model's sizes."""
-    n, core = km.n, km.core
+    return _predict_work(km.n, km.core, km.e_row.shape[0])
+
+
+@numba.njit(cache=True)
+def _predict_work(n: int, core: int, entries: int) -> PredictWork:
+    """:func:`predict_work` from the sizes: n states, ``core``, the non-zeros of E."""
     return PredictWork(
-        np.zeros(km.e_row.shape[0]), np.zeros((core, n)), np.zeros((core, n)), np.zeros((core, n))
+        np.zeros(entries), np.zeros((core, n)), np.zeros((core, n)), np.zeros((core, n))
     )
 
 

@@ -14,14 +14,20 @@ import numba
 import numpy as np
 
 import imucal.estimation.kernel_cache  # noqa: F401  (numba's cache of all kernel files)
-from imucal.estimation.kernel_model import FloatArray, KernelModel
+from imucal.estimation.kernel_model import FloatArray, IntArray, KernelModel
 from imucal.estimation.kernel_observe import evaluate_into
 from imucal.estimation.kernel_rotations import _copy3, _exp_so3, _matmul3
 
 
 @numba.njit(cache=True)
 def _inject(
-    km: KernelModel,
+    r_idx: IntArray,
+    v_idx: IntArray,
+    ba_idx: IntArray,
+    th_idx: IntArray,
+    bg_idx: IntArray,
+    u_map: FloatArray,
+    core: int,
     r: FloatArray,
     v: FloatArray,
     ba: FloatArray,
@@ -30,32 +36,36 @@ def _inject(
     u: FloatArray,
     dx: FloatArray,
 ) -> None:
-    """state.inject: add the correction dx (n,) to the nominal state, in place."""
-    nu, nb = km.nu, km.nb
+    """state.inject: add the correction dx (n,) to the nominal state, in place.
+
+    The index arrays and ``core`` are the :class:`KernelModel` fields of those names (the
+    fields, not the model: a function taking the model's 70 arrays costs seconds to
+    compile).
+    """
+    nu, nb = r.shape[0], att.shape[0]
     for i in range(nu):
         for q in range(3):
-            r[i, q] += dx[km.r_idx[i, q]]
-            v[i, q] += dx[km.v_idx[i, q]]
-            ba[i, q] += dx[km.ba_idx[i, q]]
+            r[i, q] += dx[r_idx[i, q]]
+            v[i, q] += dx[v_idx[i, q]]
+            ba[i, q] += dx[ba_idx[i, q]]
     theta = np.empty((nb, 3))
     for b in range(nb):
         for q in range(3):
-            bg[b, q] += dx[km.bg_idx[b, q]]
-            theta[b, q] = dx[km.th_idx[b, q]]
+            bg[b, q] += dx[bg_idx[b, q]]
+            theta[b, q] = dx[th_idx[b, q]]
     rot = np.empty((nb, 3, 3))
     _exp_so3(theta, rot)
     new = np.empty((3, 3))
     for b in range(nb):
         _matmul3(att[b], rot[b], new)
         _copy3(new, att[b])
-    core = km.core
-    extra = km.n - core
+    extra = dx.shape[0] - core
     if extra > 0:
-        for j in range(km.nv):
+        for j in range(u.shape[0]):
             for q in range(3):
                 acc = 0.0
                 for c in range(extra):
-                    acc += km.u_map[3 * j + q, c] * dx[core + c]
+                    acc += u_map[3 * j + q, c] * dx[core + c]
                 u[j, q] += acc
 
 
@@ -134,15 +144,21 @@ class UpdateWork(NamedTuple):
 @numba.njit(cache=True)
 def update_work(km: KernelModel) -> UpdateWork:
     """Allocate the work arrays of :func:`update_into` for the model's sizes."""
-    n, m = km.n, km.m
+    return _update_work(km.n, km.m, km.flat_index.shape[0], km.bg_cols.shape[0])
+
+
+@numba.njit(cache=True)
+def _update_work(n: int, m: int, values: int, bg_cols: int) -> UpdateWork:
+    """:func:`update_work` from the sizes: n states, m rows, the lengths of
+    ``flat_index`` and ``bg_cols``."""
     return UpdateWork(
         np.zeros(m),
         np.zeros((m, n)),
-        np.zeros(km.flat_index.shape[0]),
+        np.zeros(values),
         np.zeros((m, n)),
         np.zeros((n, m)),
         np.zeros((m, m)),
-        np.zeros((km.bg_cols.shape[0], m)),
+        np.zeros((bg_cols, m)),
         np.zeros((m, m)),
         np.zeros((m, m)),
         np.zeros((m, n)),
@@ -266,7 +282,15 @@ def update_into(
             work.h[i] = st[i, i]
             work.solved[i] = rmat[i, i]
         adapt_noise_scale(
-            km, innovation, work.h, work.solved, noise_scale, noise_match, noise_settings, noise_cap
+            km.row_group,
+            km.n_row_groups,
+            innovation,
+            work.h,
+            work.solved,
+            noise_scale,
+            noise_match,
+            noise_settings,
+            noise_cap,
         )
     for i in range(m):
         for j in range(m):
@@ -355,7 +379,22 @@ def update_into(
         f = solved[i]
         for j in range(n):
             dx[j] += umat[i, j] * f
-    _inject(km, r, v, ba, att, bg, u, dx)
+    _inject(
+        km.r_idx,
+        km.v_idx,
+        km.ba_idx,
+        km.th_idx,
+        km.bg_idx,
+        km.u_map,
+        km.core,
+        r,
+        v,
+        ba,
+        att,
+        bg,
+        u,
+        dx,
+    )
     # The expanded Joseph form P − K U − (K U)ᵀ + K S Kᵀ with the optimal gain
     # K = Uᵀ S⁻¹ is P − Uᵀ S⁻¹ U = P − Wᵀ W with W = L⁻¹ U (S = L Lᵀ): one forward
     # substitution and one n × m × n product (BLAS, through numpy.dot), symmetrised as in
@@ -384,7 +423,8 @@ _HELD_NEGLIGIBLE = 0.01  # = ekf.HELD_NEGLIGIBLE
 
 @numba.njit(cache=True)
 def adapt_noise_scale(
-    km: KernelModel,
+    row_group: IntArray,
+    n_groups: int,
     innovation: FloatArray,
     predicted: FloatArray,
     r_diag: FloatArray,
@@ -400,10 +440,13 @@ def adapt_noise_scale(
     held burst variance; ``settings`` =
     ``[α, α_fast, threshold_slow (groups), threshold_fast (groups)]``. Per group
     ``ε_g = clip(max(slow, held), 0, min_g cap_i)``, slow only where its test rejects.
+    ``row_group`` (m,) and ``n_groups`` are the :class:`KernelModel` fields
+    ``row_group`` and ``n_row_groups``.
     """
     alpha = settings[0]
     alpha_fast = settings[1]
-    ng = km.n_row_groups
+    ng = n_groups
+    m = row_group.shape[0]
     cnt = np.zeros(ng)
     ex_s = np.zeros(ng)
     ex_f = np.zeros(ng)
@@ -415,7 +458,7 @@ def adapt_noise_scale(
     hi = np.empty(ng)
     for g in range(ng):
         hi[g] = np.inf
-    for i in range(km.m):
+    for i in range(m):
         nu2 = innovation[i] * innovation[i]
         sample = nu2 - predicted[i]
         if alpha > 0.0:
@@ -425,7 +468,7 @@ def adapt_noise_scale(
             ratio = nu2 / (predicted[i] + max(r_diag[i], match[0, i]))
             match[1, i] = (1.0 - alpha_fast) * match[1, i] + alpha_fast * sample
             match[3, i] = (1.0 - alpha_fast) * match[3, i] + alpha_fast * ratio
-        g = km.row_group[i]
+        g = row_group[i]
         cnt[g] += 1.0
         ex_s[g] += match[0, i] - r_diag[i]
         ex_f[g] += match[1, i] - r_diag[i]
@@ -448,7 +491,7 @@ def adapt_noise_scale(
             h = 0.0
         held[g] = h
         out[g] = min(max(max(slow, h), 0.0), hi[g])
-    for i in range(km.m):
-        g = km.row_group[i]
+    for i in range(m):
+        g = row_group[i]
         match[4, i] = held[g]
         extra[i] = out[g]
