@@ -170,6 +170,219 @@ def _update_work(n: int, m: int, values: int, bg_cols: int) -> UpdateWork:
 
 
 @numba.njit(cache=True)
+def _gain_terms(
+    hmat: FloatArray,
+    p: FloatArray,
+    hp: IntArray,
+    hc: IntArray,
+    umat: FloatArray,
+    ut: FloatArray,
+    st: FloatArray,
+) -> None:
+    """U = H P (m, n) into ``umat`` and (H P Hᵀ)ᵀ (m, m) into ``st``, over the non-zeros of H.
+
+    ``hp``/``hc`` are the sparsity pattern (:class:`KernelModel` ``h_ptr``/``h_cols``);
+    ``ut`` (n, m) is a work array (Uᵀ).
+    """
+    m, n = umat.shape
+    # U = H P over the non-zeros of each row of H
+    for i in range(m):
+        for j in range(n):
+            umat[i, j] = 0.0
+        for e in range(hp[i], hp[i + 1]):
+            col = hc[e]
+            a = hmat[i, col]
+            for j in range(n):
+                umat[i, j] += a * p[col, j]
+    # S = U Hᵀ + R, R = diag(row_var) + H_bω Σ_ω H_bωᵀ; (U Hᵀ)ᵀ row by row from the
+    # non-zeros of H and the rows of Uᵀ (contiguous)
+    for i in range(m):
+        for j in range(n):
+            ut[j, i] = umat[i, j]
+    for j in range(m):
+        for i in range(m):
+            st[j, i] = 0.0
+        for e in range(hp[j], hp[j + 1]):
+            col = hc[e]
+            f = hmat[j, col]
+            for i in range(m):
+                st[j, i] += f * ut[col, i]
+
+
+@numba.njit(cache=True)
+def _measurement_noise(
+    hmat: FloatArray,
+    bg_cols: IntArray,
+    gyro_var: FloatArray,
+    row_var: FloatArray,
+    hbg_t: FloatArray,
+    rmat: FloatArray,
+) -> None:
+    """R = diag(row_var) + H_bω Σ_ω H_bωᵀ (m, m) into ``rmat``, as ekf.measurement_noise.
+
+    ``bg_cols``, ``gyro_var`` and ``row_var`` are the :class:`KernelModel` fields;
+    ``hbg_t`` (len(bg_cols), m) is a work array (H_bωᵀ).
+    """
+    m = rmat.shape[0]
+    nbg = bg_cols.shape[0]
+    for q in range(nbg):
+        for i in range(m):
+            hbg_t[q, i] = hmat[i, bg_cols[q]]
+    for i in range(m):
+        for j in range(m):
+            rmat[i, j] = 0.0
+    for i in range(m):
+        for q in range(nbg):
+            # only the rows that involve a gyro bias (the velocity rows) contribute
+            f = hbg_t[q, i] * gyro_var[q]
+            if f != 0.0:
+                for j in range(m):
+                    rmat[i, j] += f * hbg_t[q, j]
+        rmat[i, i] += row_var[i]
+
+
+@numba.njit(cache=True)
+def _adapt_vectors(
+    adapt_n: FloatArray,
+    adapt_indicator: FloatArray,
+    adapt_trnn: FloatArray,
+    adapt_cols: IntArray,
+    adapt_ptr: IntArray,
+    c0: int,
+    c1: int,
+    adaptive: int,
+    innovation: FloatArray,
+    hmat: FloatArray,
+    s: FloatArray,
+    umat: FloatArray,
+    p_new: FloatArray,
+    mu: FloatArray,
+) -> None:
+    """The adaptive Q_u of ekf.update: μ per adapted body (``mu``, 0 when not adapting)
+    and μ added to the diagonal of P (``p_new``), to U and to S over the body's δξ columns.
+
+    The ``adapt_*`` arrays are the :class:`KernelModel` fields; ``c0``/``c1`` the range of
+    the u-consistency rows.
+    """
+    m = s.shape[0]
+    na = adapt_trnn.shape[0]
+    for b in range(na):
+        mu[b] = 0.0
+    if adaptive and na > 0:
+        nc = c1 - c0
+        quad_terms = np.empty(nc)
+        lin_terms = np.empty(nc)
+        for i in range(nc):
+            an = 0.0
+            sn = 0.0
+            for j in range(nc):
+                an += adapt_n[i, j] * innovation[c0 + j]
+                sn += s[c0 + i, c0 + j] * adapt_n[i, j]
+            quad_terms[i] = innovation[c0 + i] * an
+            lin_terms[i] = sn
+        any_positive = False
+        for b in range(na):
+            quad = 0.0
+            lin = 0.0
+            for i in range(nc):
+                quad += adapt_indicator[b, i] * quad_terms[i]
+                lin += adapt_indicator[b, i] * lin_terms[i]
+            val = (quad - lin) / adapt_trnn[b]
+            # numpy.maximum propagates nan
+            mu[b] = val if (val != val or val > 0.0) else 0.0
+            if mu[b] > 0.0:
+                any_positive = True
+        if any_positive:
+            for b in range(na):
+                if mu[b] <= 0.0:
+                    continue
+                f = mu[b]
+                for e in range(adapt_ptr[b], adapt_ptr[b + 1]):
+                    col = adapt_cols[e]
+                    p_new[col, col] += f
+                    for i in range(m):
+                        umat[i, col] += f * hmat[i, col]
+                for i in range(m):
+                    for j in range(m):
+                        acc = 0.0
+                        for e in range(adapt_ptr[b], adapt_ptr[b + 1]):
+                            col = adapt_cols[e]
+                            acc += hmat[i, col] * hmat[j, col]
+                        s[i, j] += f * acc
+
+
+@numba.njit(cache=True)
+def _cholesky(s: FloatArray, chol: FloatArray) -> bool:
+    """S = L Lᵀ into the lower triangle of ``chol`` (m, m); False when S is not positive
+    definite (``chol`` then partly written)."""
+    m = s.shape[0]
+    # Cholesky S = L Lᵀ (the upper triangle of chol is never read)
+    for j in range(m):
+        for i in range(j, m):
+            acc = s[i, j]
+            for k in range(j):
+                acc -= chol[i, k] * chol[j, k]
+            if i == j:
+                if not acc > 0.0:
+                    return False
+                chol[j, j] = math.sqrt(acc)
+            else:
+                chol[i, j] = acc / chol[j, j]
+    return True
+
+
+@numba.njit(cache=True)
+def _solve_nis(chol: FloatArray, innovation: FloatArray, solved: FloatArray) -> float:
+    """S⁻¹ ν (m,) into ``solved`` through both substitutions; returns the NIS νᵀ S⁻¹ ν."""
+    m = chol.shape[0]
+    # S⁻¹ ν (NIS and correction): one vector through both substitutions
+    for i in range(m):
+        acc = innovation[i]
+        for k in range(i):
+            acc -= chol[i, k] * solved[k]
+        solved[i] = acc / chol[i, i]
+    for i in range(m - 1, -1, -1):
+        acc = solved[i]
+        for k in range(i + 1, m):
+            acc -= chol[k, i] * solved[k]
+        solved[i] = acc / chol[i, i]
+    nis = 0.0
+    for i in range(m):
+        nis += innovation[i] * solved[i]
+    return nis
+
+
+@numba.njit(cache=True)
+def _posterior(
+    chol: FloatArray,
+    umat: FloatArray,
+    wmat: FloatArray,
+    x: FloatArray,
+    acc: FloatArray,
+    p_new: FloatArray,
+) -> None:
+    """P⁺ = sym(P − Wᵀ W), W = L⁻¹ U, into ``p_new`` (holding P on entry).
+
+    ``wmat`` (m, n), ``x`` (n, n) and ``acc`` (n,) are work arrays.
+    """
+    m, n = umat.shape
+    # The expanded Joseph form P − K U − (K U)ᵀ + K S Kᵀ with the optimal gain
+    # K = Uᵀ S⁻¹ is P − Uᵀ S⁻¹ U = P − Wᵀ W with W = L⁻¹ U (S = L Lᵀ): one forward
+    # substitution and one n × m × n product (BLAS, through numpy.dot), symmetrised as in
+    # the reference. (The two agree to round-off: K S Kᵀ = K U exactly.)
+    for i in range(m):
+        for j in range(n):
+            wmat[i, j] = umat[i, j]
+    _forward_solve(chol, wmat, acc)
+    np.dot(wmat.T, wmat, x)
+    for i in range(n):
+        for j in range(i, n):
+            val = ((p_new[i, j] - x[i, j]) + (p_new[j, i] - x[j, i])) * 0.5
+            p_new[i, j] = val
+            p_new[j, i] = val
+
+
+@numba.njit(cache=True)
 def update_into(
     km: KernelModel,
     r: FloatArray,
@@ -232,50 +445,12 @@ def update_into(
     evaluate_into(km, r, v, att, bg, u, gyro, gyro_jac, h, hmat, work.vals)
     for i in range(m):
         innovation[i] = -h[i]
-    hp = km.h_ptr
-    hc = km.h_cols
-    # U = H P over the non-zeros of each row of H
+    # U = H P and (H P Hᵀ)ᵀ over the non-zeros of H; R; the matching of R; S
     umat = work.umat
-    for i in range(m):
-        for j in range(n):
-            umat[i, j] = 0.0
-        for e in range(hp[i], hp[i + 1]):
-            col = hc[e]
-            a = hmat[i, col]
-            for j in range(n):
-                umat[i, j] += a * p[col, j]
-    # S = U Hᵀ + R, R = diag(row_var) + H_bω Σ_ω H_bωᵀ; (U Hᵀ)ᵀ row by row from the
-    # non-zeros of H and the rows of Uᵀ (contiguous)
-    ut = work.ut
-    for i in range(m):
-        for j in range(n):
-            ut[j, i] = umat[i, j]
     st = work.st
-    for j in range(m):
-        for i in range(m):
-            st[j, i] = 0.0
-        for e in range(hp[j], hp[j + 1]):
-            col = hc[e]
-            f = hmat[j, col]
-            for i in range(m):
-                st[j, i] += f * ut[col, i]
-    nbg = km.bg_cols.shape[0]
-    hbg_t = work.hbg_t
-    for q in range(nbg):
-        for i in range(m):
-            hbg_t[q, i] = hmat[i, km.bg_cols[q]]
     rmat = work.rmat
-    for i in range(m):
-        for j in range(m):
-            rmat[i, j] = 0.0
-    for i in range(m):
-        for q in range(nbg):
-            # only the rows that involve a gyro bias (the velocity rows) contribute
-            f = hbg_t[q, i] * km.gyro_var[q]
-            if f != 0.0:
-                for j in range(m):
-                    rmat[i, j] += f * hbg_t[q, j]
-        rmat[i, i] += km.row_var[i]
+    _gain_terms(hmat, p, km.h_ptr, km.h_cols, umat, work.ut, st)
+    _measurement_noise(hmat, km.bg_cols, km.gyro_var, km.row_var, work.hbg_t, rmat)
     if noise_settings[0] > 0.0:
         # work.h and work.solved are free here: diag(H P Hᵀ) and diag(R)
         for i in range(m):
@@ -299,79 +474,27 @@ def update_into(
     for i in range(n):
         for j in range(n):
             p_new[i, j] = p[i, j]
-    na = km.adapt_trnn.shape[0]
-    for b in range(na):
-        mu[b] = 0.0
-    if adaptive and na > 0:
-        c0, c1 = km.cons_start, km.cons_end
-        nc = c1 - c0
-        quad_terms = np.empty(nc)
-        lin_terms = np.empty(nc)
-        for i in range(nc):
-            an = 0.0
-            sn = 0.0
-            for j in range(nc):
-                an += km.adapt_n[i, j] * innovation[c0 + j]
-                sn += s[c0 + i, c0 + j] * km.adapt_n[i, j]
-            quad_terms[i] = innovation[c0 + i] * an
-            lin_terms[i] = sn
-        any_positive = False
-        for b in range(na):
-            quad = 0.0
-            lin = 0.0
-            for i in range(nc):
-                quad += km.adapt_indicator[b, i] * quad_terms[i]
-                lin += km.adapt_indicator[b, i] * lin_terms[i]
-            val = (quad - lin) / km.adapt_trnn[b]
-            # numpy.maximum propagates nan
-            mu[b] = val if (val != val or val > 0.0) else 0.0
-            if mu[b] > 0.0:
-                any_positive = True
-        if any_positive:
-            for b in range(na):
-                if mu[b] <= 0.0:
-                    continue
-                f = mu[b]
-                for e in range(km.adapt_ptr[b], km.adapt_ptr[b + 1]):
-                    col = km.adapt_cols[e]
-                    p_new[col, col] += f
-                    for i in range(m):
-                        umat[i, col] += f * hmat[i, col]
-                for i in range(m):
-                    for j in range(m):
-                        acc = 0.0
-                        for e in range(km.adapt_ptr[b], km.adapt_ptr[b + 1]):
-                            col = km.adapt_cols[e]
-                            acc += hmat[i, col] * hmat[j, col]
-                        s[i, j] += f * acc
-    # Cholesky S = L Lᵀ (the upper triangle of chol is never read)
+    _adapt_vectors(
+        km.adapt_n,
+        km.adapt_indicator,
+        km.adapt_trnn,
+        km.adapt_cols,
+        km.adapt_ptr,
+        km.cons_start,
+        km.cons_end,
+        adaptive,
+        innovation,
+        hmat,
+        s,
+        umat,
+        p_new,
+        mu,
+    )
     chol = work.chol
-    for j in range(m):
-        for i in range(j, m):
-            acc = s[i, j]
-            for k in range(j):
-                acc -= chol[i, k] * chol[j, k]
-            if i == j:
-                if not acc > 0.0:
-                    return math.nan
-                chol[j, j] = math.sqrt(acc)
-            else:
-                chol[i, j] = acc / chol[j, j]
-    # S⁻¹ ν (NIS and correction): one vector through both substitutions
+    if not _cholesky(s, chol):
+        return math.nan
     solved = work.solved
-    for i in range(m):
-        acc = innovation[i]
-        for k in range(i):
-            acc -= chol[i, k] * solved[k]
-        solved[i] = acc / chol[i, i]
-    for i in range(m - 1, -1, -1):
-        acc = solved[i]
-        for k in range(i + 1, m):
-            acc -= chol[k, i] * solved[k]
-        solved[i] = acc / chol[i, i]
-    nis = 0.0
-    for i in range(m):
-        nis += innovation[i] * solved[i]
+    nis = _solve_nis(chol, innovation, solved)
     dx = work.dx
     for j in range(n):
         dx[j] = 0.0
@@ -395,22 +518,7 @@ def update_into(
         u,
         dx,
     )
-    # The expanded Joseph form P − K U − (K U)ᵀ + K S Kᵀ with the optimal gain
-    # K = Uᵀ S⁻¹ is P − Uᵀ S⁻¹ U = P − Wᵀ W with W = L⁻¹ U (S = L Lᵀ): one forward
-    # substitution and one n × m × n product (BLAS, through numpy.dot), symmetrised as in
-    # the reference. (The two agree to round-off: K S Kᵀ = K U exactly.)
-    wmat = work.kt
-    for i in range(m):
-        for j in range(n):
-            wmat[i, j] = umat[i, j]
-    _forward_solve(chol, wmat, work.acc)
-    x = work.x
-    np.dot(wmat.T, wmat, x)
-    for i in range(n):
-        for j in range(i, n):
-            val = ((p_new[i, j] - x[i, j]) + (p_new[j, i] - x[j, i])) * 0.5
-            p_new[i, j] = val
-            p_new[j, i] = val
+    _posterior(chol, umat, work.kt, work.x, work.acc, p_new)
     return nis
 
 
