@@ -15,7 +15,7 @@ import numba
 import numpy as np
 
 import imucal.estimation.kernel_cache  # noqa: F401  (numba's cache of all kernel files)
-from imucal.estimation.kernel_model import FloatArray, KernelModel
+from imucal.estimation.kernel_model import FloatArray, IntArray, KernelModel
 from imucal.estimation.kernel_rotations import (
     _copy3,
     _matmul3,
@@ -54,6 +54,128 @@ def _predict_work(n: int, core: int, entries: int) -> PredictWork:
 
 
 @numba.njit(cache=True)
+def _propagate_covariance(
+    e_row: IntArray,
+    e_col: IntArray,
+    e_val: FloatArray,
+    first: int,
+    p: FloatArray,
+    ep: FloatArray,
+    mt: FloatArray,
+    me_t: FloatArray,
+) -> None:
+    """P ← F P Fᵀ (n, n) in place, F = I + E with E's values ``e_val`` at
+    (``e_row``, ``e_col``) (:class:`KernelModel` fields), as process.propagate_covariance
+    without Q. E is non-zero in the rows and columns ``first … core − 1`` only; ``ep``,
+    ``mt`` and ``me_t`` are the work arrays of :class:`PredictWork`.
+    """
+    n = p.shape[0]
+    core = ep.shape[0]
+    # P⁻ = F P Fᵀ + Q with F = I + E: M = P + E P[first:core], M += M[:, first:core] Eᵀ
+    ne = e_val.shape[0]
+    for i in range(core):
+        for j in range(n):
+            ep[i, j] = 0.0
+    for e in range(ne):
+        row = e_row[e]
+        col = e_col[e]
+        f = e_val[e]
+        for j in range(n):
+            ep[row, j] += f * p[col, j]
+    for i in range(core):
+        for j in range(n):
+            p[i, j] += ep[i, j]
+    # (M[:, first:core] Eᵀ)ᵀ = E M[:, first:core]ᵀ as row operations on Mᵀ (E reads only
+    # the columns first … core − 1 of M, so only those are transposed)
+    for j in range(n):
+        for i in range(first, core):
+            mt[i, j] = p[j, i]
+    for i in range(core):
+        for j in range(n):
+            me_t[i, j] = 0.0
+    for e in range(ne):
+        row = e_row[e]
+        col = e_col[e]
+        f = e_val[e]
+        for j in range(n):
+            me_t[row, j] += f * mt[col, j]
+    for j in range(n):
+        for i in range(core):
+            p[j, i] += me_t[i, j]
+
+
+@numba.njit(cache=True)
+def _add_process_noise(
+    isotropic_accel: int,
+    accel_white_var: FloatArray,
+    accel_gm_var: FloatArray,
+    accel_rw_var: FloatArray,
+    gyro_alignment: FloatArray,
+    gyro_white_var: FloatArray,
+    gyro_gm_var: FloatArray,
+    gyro_rw_var: FloatArray,
+    noise_all: IntArray,
+    c_unit: FloatArray,
+    phi_a: FloatArray,
+    phi_g: FloatArray,
+    dt: float,
+    p: FloatArray,
+) -> None:
+    """P += Q (n, n) in place, as process.noise_matrix: the terms in the order of
+    ``NoiseIndex.all`` (``noise_all``, flat indices into P).
+
+    The noise arrays and flags are the :class:`KernelModel` fields; ``c_unit`` (nu, 3, 3)
+    the units' accelerometer-to-reference matrices at mid-step, ``phi_a`` (nu, 3) and
+    ``phi_g`` (nb, 3) the Gauss-Markov decays over the step, ``dt`` the step, s.
+    """
+    nu, nb, n = c_unit.shape[0], phi_g.shape[0], p.shape[0]
+    # process noise, in the order of NoiseIndex.all
+    qa = np.empty((nu, 3, 3))
+    for i in range(nu):
+        if isotropic_accel:
+            for p_ in range(3):
+                for q in range(3):
+                    qa[i, p_, q] = (1.0 if p_ == q else 0.0) * (accel_white_var[i, 0] * dt)
+        else:
+            for p_ in range(3):
+                for q in range(3):
+                    acc = 0.0
+                    for k in range(3):
+                        acc += c_unit[i, p_, k] * accel_white_var[i, k] * c_unit[i, q, k]
+                    qa[i, p_, q] = acc * dt
+    flat = p.reshape(n * n)
+    idx = noise_all
+    pos = 0
+    for factor in (1.0, 0.5 * dt, 0.5 * dt, 0.25 * dt * dt):
+        for i in range(nu):
+            for p_ in range(3):
+                for q in range(3):
+                    flat[idx[pos]] += factor * qa[i, p_, q]
+                    pos += 1
+    for i in range(nu):
+        for q in range(3):
+            flat[idx[pos]] += accel_gm_var[i, q] * (1.0 - phi_a[i, q] * phi_a[i, q]) + (
+                accel_rw_var[i, q] * dt
+            )
+            pos += 1
+    for b in range(nb):
+        ga = gyro_alignment[b]
+        for p_ in range(3):
+            for q in range(3):
+                acc = 0.0
+                for k in range(3):
+                    acc += ga[p_, k] * gyro_white_var[b, k] * ga[q, k]
+                flat[idx[pos]] += acc * dt
+                pos += 1
+    for b in range(nb):
+        for q in range(3):
+            flat[idx[pos]] += gyro_gm_var[b, q] * (1.0 - phi_g[b, q] * phi_g[b, q]) + (
+                gyro_rw_var[b, q] * dt
+            )
+            pos += 1
+
+
+@numba.njit(cache=True)
 def predict_into(
     km: KernelModel,
     r: FloatArray,
@@ -84,7 +206,7 @@ def predict_into(
     work
         Work arrays from :func:`predict_work` (reused from step to step).
     """
-    nu, nb, n, core = km.nu, km.nb, km.n, km.core
+    nu, nb = km.nu, km.nb
     ub = km.unit_body
     ident = km.identity_alignment
     omega = np.empty((nb, 3))
@@ -225,82 +347,21 @@ def predict_into(
         _copy3(tmp33, att[b])
         for q in range(3):
             bg[b, q] = bg[b, q] * phi_g[b, q]
-    # P⁻ = F P Fᵀ + Q with F = I + E: M = P + E P[first:core], M += M[:, first:core] Eᵀ
-    ne = e_val.shape[0]
-    ep = work.ep
-    for i in range(core):
-        for j in range(n):
-            ep[i, j] = 0.0
-    for e in range(ne):
-        row = km.e_row[e]
-        col = km.e_col[e]
-        f = e_val[e]
-        for j in range(n):
-            ep[row, j] += f * p[col, j]
-    for i in range(core):
-        for j in range(n):
-            p[i, j] += ep[i, j]
-    # (M[:, first:core] Eᵀ)ᵀ = E M[:, first:core]ᵀ as row operations on Mᵀ (E reads only
-    # the columns first … core − 1 of M, so only those are transposed)
-    first = 3 * nu
-    mt = work.mt
-    for j in range(n):
-        for i in range(first, core):
-            mt[i, j] = p[j, i]
-    me_t = work.me_t
-    for i in range(core):
-        for j in range(n):
-            me_t[i, j] = 0.0
-    for e in range(ne):
-        row = km.e_row[e]
-        col = km.e_col[e]
-        f = e_val[e]
-        for j in range(n):
-            me_t[row, j] += f * mt[col, j]
-    for j in range(n):
-        for i in range(core):
-            p[j, i] += me_t[i, j]
-    # process noise, in the order of NoiseIndex.all
-    qa = np.empty((nu, 3, 3))
-    for i in range(nu):
-        if km.isotropic_accel:
-            for p_ in range(3):
-                for q in range(3):
-                    qa[i, p_, q] = (1.0 if p_ == q else 0.0) * (km.accel_white_var[i, 0] * dt)
-        else:
-            for p_ in range(3):
-                for q in range(3):
-                    acc = 0.0
-                    for k in range(3):
-                        acc += c_unit[i, p_, k] * km.accel_white_var[i, k] * c_unit[i, q, k]
-                    qa[i, p_, q] = acc * dt
-    flat = p.reshape(n * n)
-    idx = km.noise_all
-    pos = 0
-    for factor in (1.0, 0.5 * dt, 0.5 * dt, 0.25 * dt * dt):
-        for i in range(nu):
-            for p_ in range(3):
-                for q in range(3):
-                    flat[idx[pos]] += factor * qa[i, p_, q]
-                    pos += 1
-    for i in range(nu):
-        for q in range(3):
-            flat[idx[pos]] += km.accel_gm_var[i, q] * (1.0 - phi_a[i, q] * phi_a[i, q]) + (
-                km.accel_rw_var[i, q] * dt
-            )
-            pos += 1
-    for b in range(nb):
-        ga = km.gyro_alignment[b]
-        for p_ in range(3):
-            for q in range(3):
-                acc = 0.0
-                for k in range(3):
-                    acc += ga[p_, k] * km.gyro_white_var[b, k] * ga[q, k]
-                flat[idx[pos]] += acc * dt
-                pos += 1
-    for b in range(nb):
-        for q in range(3):
-            flat[idx[pos]] += km.gyro_gm_var[b, q] * (1.0 - phi_g[b, q] * phi_g[b, q]) + (
-                km.gyro_rw_var[b, q] * dt
-            )
-            pos += 1
+    # P⁻ = F P Fᵀ + Q
+    _propagate_covariance(km.e_row, km.e_col, e_val, 3 * nu, p, work.ep, work.mt, work.me_t)
+    _add_process_noise(
+        km.isotropic_accel,
+        km.accel_white_var,
+        km.accel_gm_var,
+        km.accel_rw_var,
+        km.gyro_alignment,
+        km.gyro_white_var,
+        km.gyro_gm_var,
+        km.gyro_rw_var,
+        km.noise_all,
+        c_unit,
+        phi_a,
+        phi_g,
+        dt,
+        p,
+    )
