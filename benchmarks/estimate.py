@@ -220,18 +220,20 @@ sys.path.insert(0, sys.argv[1])
 import estimate
 from imucal.estimation.run import FilterSettings, run_filter
 mech, inputs, t_ns, _ = estimate.chain_case(2, 3.0)
-walls = []
+cpu = []
 for _ in range(2):
-    start = time.perf_counter()
+    start = time.process_time()
     result = run_filter(mech, inputs, t_ns, FilterSettings())
-    walls.append(time.perf_counter() - start - result.runtime_s)
-# the first run's overhead beyond the second's: importing numba, compiling or loading
-print(walls[0] - walls[1])
+    # CPU outside the loop (whose own timer is wall time; the loop here is 300 steps)
+    cpu.append(time.process_time() - start)
+# the first run's CPU beyond the second's: importing numba, compiling or loading
+print(cpu[0] - cpu[1])
 """
 
 
 def jit_seconds() -> tuple[float, float]:
-    """One-off seconds of the compiled loop in a fresh process: (compile, load from cache).
+    """One-off CPU seconds of the compiled loop in a fresh process: (compile, load from
+    cache), CPU time so that the figure does not depend on the machine's load.
 
     Both include importing numba. The first process gets an empty ``NUMBA_CACHE_DIR``
     (compiles and writes the cache), the second the same directory (loads it).
@@ -349,8 +351,8 @@ def main(argv: list[str] | None = None) -> int:
     if not args.no_jit:
         compile_s, load_s = jit_seconds()
         print(
-            f"compiled loop, once per process: {compile_s:.1f} s to import numba and compile "
-            f"(empty cache), {load_s:.1f} s to import numba and load the cache"
+            f"compiled loop, once per process: {compile_s:.1f} s of CPU to import numba and "
+            f"compile (empty cache), {load_s:.1f} s to import numba and load the cache"
         )
     print(
         f"== interleaved medians of {args.repeats} repetitions "

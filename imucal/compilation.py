@@ -30,10 +30,11 @@ from pathlib import Path
 from typing import Any
 
 #: CPU seconds of a compile from an empty cache, measured on the development machine
-#: (2 cores, numba 0.68), used until this machine has measured its own; by function
-#: (module-qualified name).
+#: (2 cores, numba 0.68; the filter's loop 24-27 s at load 5-9 after issue #12's second
+#: session), used until this machine has measured its own; by function (module-qualified
+#: name).
 DEFAULT_COMPILE_CPU_S = {
-    "imucal.estimation.kernel.run_steps": 29.0,
+    "imucal.estimation.kernel.run_steps": 25.0,
     "imucal.noise.adev_kernel.column_sums": 1.0,
     "imucal.noise.adev_kernel.running_sum_into": 0.3,
     "imucal.noise.adev_kernel.sum_squares_into": 0.8,

@@ -48,7 +48,7 @@ def test_a_long_compile_is_reported_every_interval_and_its_time_stored(tmp_path:
     reporter.on_end()
     cpu_used = time.thread_time() - cpu_before
     assert lines[0].startswith("compiling the filter's loop for this machine")
-    assert "about 29 s of CPU" in lines[0]  # the development machine's figure
+    assert "about 25 s of CPU" in lines[0]  # the development machine's figure
     ticks = [ln for ln in lines if ln.startswith("still compiling the filter's loop")]
     assert len(ticks) >= 3, lines
     assert "s elapsed, about" in ticks[0]
