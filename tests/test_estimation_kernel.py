@@ -18,7 +18,7 @@ from scipy.spatial.transform import Rotation
 from test_estimation_filter_errors import inputs_of
 from test_estimation_filter_jacobians import random_state, rest_inputs, tree_mechanism
 
-from imucal.estimation import kernel
+from imucal.estimation import kernel, kernel_update
 from imucal.estimation.ekf import NoiseMatching, single_threaded_blas, update
 from imucal.estimation.process import propagate_covariance, step
 from imucal.estimation.run import (
@@ -283,27 +283,40 @@ def test_single_update_and_prediction_far_from_rest(misaligned: bool, seed: int)
         assert_close(got, want, f"predicted {name}")
 
 
-def test_triangular_substitutions_match_dense_solves() -> None:
-    """Forward, back and combined substitution against numpy.linalg.solve; the upper
-    triangle of the factor holds garbage, which the substitutions must not read."""
+def test_triangular_helpers_match_dense_linear_algebra() -> None:
+    """The update's Cholesky, forward substitution, S⁻¹ ν and posterior P − Uᵀ S⁻¹ U
+    against numpy (cholesky, solve); the upper triangle of the factor holds garbage,
+    which the helpers must not read; a matrix that is not positive definite is refused."""
     rng = np.random.default_rng(5)
-    m, q = 34, 61
+    m, n = 34, 61
     a = rng.standard_normal((m, m))
     s = a @ a.T + m * np.eye(m)
-    low = np.linalg.cholesky(s).astype(np.float64)
-    chol = (low + np.triu(np.full((m, m), 7.0), 1)).astype(np.float64)
-    rhs = rng.standard_normal((m, q))
-    acc = np.empty(q)
-    got = rhs.copy()
+    low = np.linalg.cholesky(s)
+    chol = np.triu(np.full((m, m), 7.0), 1)
+    assert kernel_update._cholesky(s, chol)
+    np.testing.assert_allclose(np.tril(chol), low, rtol=1e-12, atol=1e-13)
+    np.testing.assert_array_equal(np.triu(chol, 1), np.triu(np.full((m, m), 7.0), 1))
+    umat = rng.standard_normal((m, n))
+    acc = np.empty(n)
+    got = umat.copy()
     kernel._forward_solve(chol, got, acc)
-    np.testing.assert_allclose(got, np.linalg.solve(low, rhs), rtol=1e-12, atol=1e-14)
-    got = rhs.copy()
-    kernel._back_solve(chol, got, acc)
-    np.testing.assert_allclose(got, np.linalg.solve(low.T, rhs), rtol=1e-12, atol=1e-14)
-    got = rhs.copy()
-    kernel._forward_solve(chol, got, acc)
-    kernel._back_solve(chol, got, acc)
-    np.testing.assert_allclose(got, np.linalg.solve(s, rhs), rtol=1e-10, atol=1e-14)
+    np.testing.assert_allclose(got, np.linalg.solve(low, umat), rtol=1e-12, atol=1e-14)
+    nu = rng.standard_normal(m)
+    solved = np.empty(m)
+    nis = kernel_update._solve_nis(chol, nu, solved)
+    np.testing.assert_allclose(solved, np.linalg.solve(s, nu), rtol=1e-10, atol=1e-14)
+    assert nis == pytest.approx(float(nu @ np.linalg.solve(s, nu)), rel=1e-12)
+    b = rng.standard_normal((n, n))
+    prior = b @ b.T + n * np.eye(n)
+    p_new = prior.copy()
+    kernel_update._posterior(chol, umat, np.empty((m, n)), np.empty((n, n)), acc, p_new)
+    want = prior - umat.T @ np.linalg.solve(s, umat)
+    np.testing.assert_allclose(p_new, 0.5 * (want + want.T), rtol=1e-10, atol=1e-10)
+    np.testing.assert_array_equal(p_new, p_new.T)
+    # not positive definite: refused
+    indefinite = s.copy()
+    indefinite[3, 3] = -1.0
+    assert not kernel_update._cholesky(indefinite, np.zeros((m, m)))
 
 
 def test_orthonormalisation_matches_quaternion_round_trip() -> None:

@@ -75,7 +75,6 @@ from imucal.estimation.kernel_rotations import (
 from imucal.estimation.kernel_update import (
     _HELD_NEGLIGIBLE,
     UpdateWork,
-    _back_solve,
     _forward_solve,
     _inject,
     _update_work,
@@ -341,7 +340,6 @@ __all__ = [
     "KernelModel",
     "PredictWork",
     "UpdateWork",
-    "_back_solve",
     "_exp_so3",
     "_forward_solve",
     "_inject",

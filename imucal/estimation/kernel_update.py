@@ -99,23 +99,6 @@ def _forward_solve(chol: FloatArray, rhs: FloatArray, acc: FloatArray) -> None:
             rhs[i, j] = acc[j] / d
 
 
-@numba.njit(cache=True)
-def _back_solve(chol: FloatArray, rhs: FloatArray, acc: FloatArray) -> None:
-    """rhs ← L⁻ᵀ rhs (L lower triangular): back substitution, as :func:`_forward_solve`."""
-    m = chol.shape[0]
-    width = rhs.shape[1]
-    for i in range(m - 1, -1, -1):
-        for j in range(width):
-            acc[j] = rhs[i, j]
-        for k in range(i + 1, m):
-            f = chol[k, i]
-            for j in range(width):
-                acc[j] -= f * rhs[k, j]
-        d = chol[i, i]
-        for j in range(width):
-            rhs[i, j] = acc[j] / d
-
-
 class UpdateWork(NamedTuple):
     """Work arrays of one update (:func:`update_work`), reused from step to step.
 
