@@ -176,6 +176,116 @@ def _add_process_noise(
 
 
 @numba.njit(cache=True)
+def _transition_values(
+    ident: int,
+    ub: IntArray,
+    alignment: FloatArray,
+    gyro_alignment: FloatArray,
+    att_mid: FloatArray,
+    f_body: FloatArray,
+    rot_all: FloatArray,
+    jr_all: FloatArray,
+    phi_a: FloatArray,
+    phi_g: FloatArray,
+    dt: float,
+    c_unit: FloatArray,
+    e_val: FloatArray,
+) -> None:
+    """The values of E = F − I (ne,) into ``e_val``, in the order of ProcessModel.e_index,
+    and the units' accelerometer-to-reference matrices at mid-step into ``c_unit``
+    (nu, 3, 3), as process.step's terms.
+
+    ``ident``, ``ub`` (unit_body), ``alignment`` and ``gyro_alignment`` are the
+    :class:`KernelModel` fields; ``att_mid`` (nb, 3, 3) the attitudes at mid-step,
+    ``f_body`` (nu, 3) the bias-corrected specific forces, ``rot_all``/``jr_all``
+    (2 nb, 3, 3) exp and J_r of the half and whole rotation of each body, ``phi_a``/
+    ``phi_g`` the Gauss-Markov decays, ``dt`` the step, s.
+    """
+    nu, nb = f_body.shape[0], att_mid.shape[0]
+    pos = 0
+    for _ in range(3 * nu):
+        e_val[pos] = dt
+        pos += 1
+    af = np.empty((nu, 3, 3))
+    v_theta = np.empty((nu, 3, 3))
+    v_bg = np.empty((nu, 3, 3))
+    fx = np.empty((3, 3))
+    jga = np.empty((nb, 3, 3))
+    for b in range(nb):
+        if ident:
+            _copy3(jr_all[b], jga[b])
+        else:
+            _matmul3(jr_all[b], gyro_alignment[b], jga[b])
+    for i in range(nu):
+        a_unit = att_mid[ub[i]]
+        if ident:
+            _copy3(a_unit, c_unit[i])
+        else:
+            _matmul3(a_unit, alignment[i], c_unit[i])
+        _skew(f_body[i], fx)
+        _matmul3(a_unit, fx, af[i])
+        _matmul3t(af[i], rot_all[ub[i]], v_theta[i])
+        _matmul3(af[i], jga[ub[i]], v_bg[i])
+        for p_ in range(3):
+            for q in range(3):
+                v_theta[i, p_, q] *= -dt
+                v_bg[i, p_, q] *= 0.5 * dt * dt
+    for i in range(nu):
+        for p_ in range(3):
+            for q in range(3):
+                e_val[pos] = v_theta[i, p_, q]
+                pos += 1
+    for i in range(nu):
+        for p_ in range(3):
+            for q in range(3):
+                e_val[pos] = (0.5 * dt) * v_theta[i, p_, q]
+                pos += 1
+    for i in range(nu):
+        for p_ in range(3):
+            for q in range(3):
+                e_val[pos] = c_unit[i, p_, q] * (-dt)
+                pos += 1
+    for i in range(nu):
+        for p_ in range(3):
+            for q in range(3):
+                e_val[pos] = (0.5 * dt) * (c_unit[i, p_, q] * (-dt))
+                pos += 1
+    for i in range(nu):
+        for q in range(3):
+            e_val[pos] = phi_a[i, q] - 1.0
+            pos += 1
+    for b in range(nb):
+        for p_ in range(3):
+            for q in range(3):
+                e_val[pos] = rot_all[nb + b, q, p_] - (1.0 if p_ == q else 0.0)
+                pos += 1
+    tmp33 = np.empty((3, 3))
+    for b in range(nb):
+        if ident:
+            _copy3(jr_all[nb + b], tmp33)
+        else:
+            _matmul3(jr_all[nb + b], gyro_alignment[b], tmp33)
+        for p_ in range(3):
+            for q in range(3):
+                e_val[pos] = tmp33[p_, q] * (-dt)
+                pos += 1
+    for b in range(nb):
+        for q in range(3):
+            e_val[pos] = phi_g[b, q] - 1.0
+            pos += 1
+    for i in range(nu):
+        for p_ in range(3):
+            for q in range(3):
+                e_val[pos] = v_bg[i, p_, q]
+                pos += 1
+    for i in range(nu):
+        for p_ in range(3):
+            for q in range(3):
+                e_val[pos] = (0.5 * dt) * v_bg[i, p_, q]
+                pos += 1
+
+
+@numba.njit(cache=True)
 def predict_into(
     km: KernelModel,
     r: FloatArray,
@@ -254,88 +364,23 @@ def predict_into(
             phi_g[b, q] = math.exp(-km.gyro_beta[b, q] * dt)
     # Jacobian blocks (E = F − I), in the order of ProcessModel.e_index
     e_val = work.e_val
-    pos = 0
-    for _ in range(3 * nu):
-        e_val[pos] = dt
-        pos += 1
     c_unit = np.empty((nu, 3, 3))
-    af = np.empty((nu, 3, 3))
-    v_theta = np.empty((nu, 3, 3))
-    v_bg = np.empty((nu, 3, 3))
-    fx = np.empty((3, 3))
-    jga = np.empty((nb, 3, 3))
-    for b in range(nb):
-        if ident:
-            _copy3(jr_all[b], jga[b])
-        else:
-            _matmul3(jr_all[b], km.gyro_alignment[b], jga[b])
-    for i in range(nu):
-        a_unit = att_mid[ub[i]]
-        if ident:
-            _copy3(a_unit, c_unit[i])
-        else:
-            _matmul3(a_unit, km.alignment[i], c_unit[i])
-        _skew(f_body[i], fx)
-        _matmul3(a_unit, fx, af[i])
-        _matmul3t(af[i], rot_all[ub[i]], v_theta[i])
-        _matmul3(af[i], jga[ub[i]], v_bg[i])
-        for p_ in range(3):
-            for q in range(3):
-                v_theta[i, p_, q] *= -dt
-                v_bg[i, p_, q] *= 0.5 * dt * dt
-    for i in range(nu):
-        for p_ in range(3):
-            for q in range(3):
-                e_val[pos] = v_theta[i, p_, q]
-                pos += 1
-    for i in range(nu):
-        for p_ in range(3):
-            for q in range(3):
-                e_val[pos] = (0.5 * dt) * v_theta[i, p_, q]
-                pos += 1
-    for i in range(nu):
-        for p_ in range(3):
-            for q in range(3):
-                e_val[pos] = c_unit[i, p_, q] * (-dt)
-                pos += 1
-    for i in range(nu):
-        for p_ in range(3):
-            for q in range(3):
-                e_val[pos] = (0.5 * dt) * (c_unit[i, p_, q] * (-dt))
-                pos += 1
-    for i in range(nu):
-        for q in range(3):
-            e_val[pos] = phi_a[i, q] - 1.0
-            pos += 1
-    for b in range(nb):
-        for p_ in range(3):
-            for q in range(3):
-                e_val[pos] = rot_all[nb + b, q, p_] - (1.0 if p_ == q else 0.0)
-                pos += 1
+    _transition_values(
+        ident,
+        ub,
+        km.alignment,
+        km.gyro_alignment,
+        att_mid,
+        f_body,
+        rot_all,
+        jr_all,
+        phi_a,
+        phi_g,
+        dt,
+        c_unit,
+        e_val,
+    )
     tmp33 = np.empty((3, 3))
-    for b in range(nb):
-        if ident:
-            _copy3(jr_all[nb + b], tmp33)
-        else:
-            _matmul3(jr_all[nb + b], km.gyro_alignment[b], tmp33)
-        for p_ in range(3):
-            for q in range(3):
-                e_val[pos] = tmp33[p_, q] * (-dt)
-                pos += 1
-    for b in range(nb):
-        for q in range(3):
-            e_val[pos] = phi_g[b, q] - 1.0
-            pos += 1
-    for i in range(nu):
-        for p_ in range(3):
-            for q in range(3):
-                e_val[pos] = v_bg[i, p_, q]
-                pos += 1
-    for i in range(nu):
-        for p_ in range(3):
-            for q in range(3):
-                e_val[pos] = (0.5 * dt) * v_bg[i, p_, q]
-                pos += 1
     # new nominal state
     for i in range(nu):
         for q in range(3):
