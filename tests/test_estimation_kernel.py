@@ -441,6 +441,12 @@ def test_cache_probe_follows_the_kernel_source(
     later = index.stat().st_mtime + 10
     os.utime(fake / "kernel.py", (later, later))
     assert not run_module.compiled_loop_cached()
+    # so is a callee's module newer than the index (the loop's code holds it too)
+    os.utime(fake / "kernel.py", (index.stat().st_mtime - 10,) * 2)
+    assert run_module.compiled_loop_cached()
+    (fake / "kernel_update.py").write_text("# callee\n")
+    os.utime(fake / "kernel_update.py", (later, later))
+    assert not run_module.compiled_loop_cached()
 
 
 def test_the_cache_of_every_kernel_function_depends_on_every_kernel_file() -> None:

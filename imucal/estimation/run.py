@@ -144,16 +144,18 @@ def compiled_loop_cached() -> bool:
     The first run on a machine compiles it (about a minute); later runs load it in about
     a second. For telling the user before a run; best effort: ``False`` when the cache
     sits elsewhere (numba's user-wide cache for a read-only install) or is older than
-    the kernel's source.
+    any kernel source (the loop's compiled code holds the callees of every ``kernel*.py``
+    module, and :mod:`~imucal.estimation.kernel_cache` makes a change to any of them
+    recompile it).
     """
     source = Path(__file__).with_name("kernel.py")
     try:
-        built = source.stat().st_mtime
+        built = max(path.stat().st_mtime for path in source.parent.glob("kernel*.py"))
         return any(
             index.stat().st_mtime >= built
             for index in source.with_name("__pycache__").glob("kernel.run_steps-*.nbi")
         )
-    except OSError:
+    except (OSError, ValueError):
         return False
 
 
