@@ -375,5 +375,5 @@ def test_terms_reported_absent_are_zero_not_defaulted() -> None:
     np.testing.assert_array_equal(gyro.gm_beta, [0.0] * 3)
     np.testing.assert_allclose(gyro.random_walk, [3e-6] * 3)
     assert "imu0" not in built.defaulted
-    note = next(n for n in built.notes if "not supported by the data" in n)
+    note = next(n for n in built.notes if "absent from the noise files' models" in n)
     assert "imu0 accelerometer.random_walk.x" in note and "gyroscope.gauss_markov.z" in note

@@ -13,8 +13,8 @@ file (SPEC §4) and its optional noise files (SPEC §3):
   round, when needed); the identity, with a note, when no alignment links a unit to its
   body's first unit.
 - **Noise.** Continuous-time per axis: white noise density N, the Gauss-Markov bias
-  (σ, β) and the random walk K from the noise file of the unit. A bias term the file
-  reports as not supported by the data (``absent:``) is zero, with a note. A term the
+  (σ, β) and the random walk K from the noise file of the unit. A bias term absent
+  from the file's model (``absent:``: ruled out, or not identified) is zero, with a note. A term the
   file lacks, or a unit without a noise file, takes the default of the paper's hardware
   class (:data:`DEFAULT_ACCEL_NOISE`, :data:`DEFAULT_GYRO_NOISE`), and ``defaulted``
   lists it.
@@ -291,8 +291,8 @@ def build_inputs(
         )
     if zeroed:
         notes.append(
-            "noise: bias terms the noise files report as not supported by the data are "
-            "taken as zero: "
+            "noise: bias terms absent from the noise files' models (ruled out or not "
+            "identified, see each file's absent:) are taken as zero: "
             + "; ".join(f"{unit} {', '.join(terms)}" for unit, terms in zeroed.items())
         )
     if defaulted:
@@ -428,10 +428,10 @@ def _noise_params(
 ) -> SensorNoiseParams:
     """Per-axis continuous noise from the file's axes, defaults for what it lacks.
 
-    A bias term (Gauss-Markov, random walk) that the file reports as not supported by
-    the data (``null`` with a reason under ``absent:``, as ``imucal allan`` writes) is
-    taken as zero: the Allan curve showed it negligible, and a datasheet value in its
-    place would be an invented number. ``zeroed`` collects those as
+    A bias term (Gauss-Markov, random walk) absent from the file's model (``null`` with a
+    reason under ``absent:``, as ``imucal allan`` writes: ruled out with an upper bound
+    when the model describes the curve, not identified when it does not) is taken as
+    zero: a datasheet value in its place would be an invented number. ``zeroed`` collects those as
     ``"<sensor>.<term>.<axis>"``. A term the file simply lacks, and a white noise density
     of ``null`` (the filter needs one), take the default; ``missing`` collects those
     (``None`` when the whole sensor is defaulted, reported once by the caller).

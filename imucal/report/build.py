@@ -296,7 +296,9 @@ def _noise_section(out_dir: Path, units: Sequence[str]) -> Section | None:
             "deviation floor = 0.664 B), K random walk, and a first-order Gauss-Markov "
             "bias (σ stationary, τc correlation time). Each column names its unit; N and B are "
             "given twice, in SI units and in the units datasheets use. — : the term is "
-            "not supported by the data (the reasons are folded under each table).",
+            "absent from the fitted model: ruled out by the data (with an upper bound) when "
+            "the model describes the curve, not identified when it does not (the reasons "
+            "are folded under each table).",
         )
     ]
     reasons: list[str] = []
@@ -329,9 +331,7 @@ def _noise_section(out_dir: Path, units: Sequence[str]) -> Section | None:
                 root=out_dir,
             )
     if reasons:  # once for every unit, identical reasons of the three axes merged
-        blocks.append(
-            Details("Terms not supported by the data, and why (every unit)", tuple(reasons))
-        )
+        blocks.append(Details("Terms absent from the model, and why (every unit)", tuple(reasons)))
     return Section("2. Noise (allan)", tuple(blocks))
 
 
