@@ -34,7 +34,7 @@ Conventions (``docs/identify.md``):
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -82,7 +82,7 @@ from imucal.identify.results import (
     IdentifySettings,
 )
 from imucal.identify.signals import motion_stretch
-from imucal.kinematics.mechanism import GROUND, Mechanism
+from imucal.kinematics.mechanism import GROUND, Joint, Mechanism
 from imucal.kinematics.rotations import matrix_to_quat
 
 FloatArray = npt.NDArray[np.float64]
@@ -131,6 +131,11 @@ def identify(
 ) -> IdentifyResult:
     """Identify the axes and vectors of every joint of a sketch from its recording.
 
+    The steps, top-down: the per-body signals (:func:`_prepare_bodies`), the stretch of
+    motion (:func:`_stretch`), every moving joint's fit (:func:`_fit_joints`), the
+    initial orientations and axis signs ground outwards (:func:`_orient_bodies`), and
+    each joint's σ, excitation and warnings (:func:`_report_joints`).
+
     Parameters
     ----------
     mechanism
@@ -157,6 +162,62 @@ def identify(
     rate_hz = 1e9 / float(np.median(np.diff(t_ns)))
     t_s = (t_ns - t_ns[0]) * 1e-9
     bodies = _prepare_bodies(mechanism, units, rate_hz, settings, notes)
+    start, stop = _stretch(settings, bodies, t_s, rate_hz, notes)
+    fitted = _fit_joints(mechanism, bodies, t_s, start, stop, rate_hz, settings)
+    oriented = _orient_bodies(mechanism, bodies, fitted, start, rate_hz, notes, warnings)
+    joints = _report_joints(mechanism, units, fitted, oriented, settings)
+    for ident in joints.values():
+        warnings += ident.warnings
+    if settings.unit_frame_sigma_deg > 0.0 and any(j.type == "revolute" for j in joints.values()):
+        notes.append(
+            f"every axis 1 sigma includes a unit-frame accuracy of "
+            f"{settings.unit_frame_sigma_deg:g} deg in quadrature (--unit-frame-sigma-deg: "
+            "mounting and sensor axes, which no fit to one recording reveals); "
+            "excitation.axis_data_sigma_deg is the data's alone"
+        )
+    quats = {b: matrix_to_quat(r) for b, r in oriented.rotation.items()}
+    return IdentifyResult(
+        joints=joints,
+        initial_orientations=quats,
+        stretch_s=(float(t_s[start]), float(t_s[stop - 1])),
+        notes=notes,
+        warnings=warnings,
+    )
+
+
+def _stretch(
+    settings: IdentifySettings,
+    bodies: dict[str, _Body],
+    t_s: FloatArray,
+    rate_hz: float,
+    notes: list[str],
+) -> tuple[int, int]:
+    """The stretch of the recording that identify fits: ``--from``/``--to`` when given,
+    else the motion found in the bodies' rates (said in ``notes``).
+
+    Parameters
+    ----------
+    settings
+        ``from_s``/``to_s``, s from the first sample, or ``None``.
+    bodies
+        Body -> its signals (:func:`_prepare_bodies`).
+    t_s
+        Shape (K,), s from the first sample.
+    rate_hz
+        Sample rate, Hz.
+    notes
+        Appended to.
+
+    Returns
+    -------
+    start, stop
+        Sample range ``[start, stop)``.
+
+    Raises
+    ------
+    IdentifyError
+        The stretch is shorter than 2 s.
+    """
     if settings.from_s is None and settings.to_s is None:
         start, stop = motion_stretch([b.omega for b in bodies.values()], rate_hz)
         notes.append(
@@ -174,30 +235,75 @@ def identify(
             f"the stretch {t_s[min(start, t_s.size - 1)]:.2f} s to "
             f"{t_s[max(stop - 1, 0)]:.2f} s is shorter than 2 s; give --from/--to around the motion"
         )
+    return start, stop
+
+
+@dataclass
+class _Fitted:
+    """Every moving joint's fit and what it was fitted on (:func:`_fit_joints`).
+
+    Attributes
+    ----------
+    fits
+        Joint -> its fit (no entry for a fixed joint).
+    split
+        Revolute joint -> its split-half check (``None`` when too short).
+    sides
+        Joint -> (parent, child) signals on the stretch, rad/s, rad/s², m/s².
+    windows
+        Joint -> clean (start, stop) sample ranges, relative to the stretch's start.
+    held
+        Joint -> how far holding the parent's heading moved the parent's axis, deg
+        (only joints whose parent turned only about gravity).
+    """
+
+    fits: dict[str, JointFit] = field(default_factory=dict)
+    split: dict[str, _SplitHalf | None] = field(default_factory=dict)
+    sides: dict[str, tuple[Side, Side]] = field(default_factory=dict)
+    windows: dict[str, list[tuple[int, int]]] = field(default_factory=dict)
+    held: dict[str, float] = field(default_factory=dict)
+
+
+def _fit_joints(
+    mechanism: Mechanism,
+    bodies: dict[str, _Body],
+    t_s: FloatArray,
+    start: int,
+    stop: int,
+    rate_hz: float,
+    settings: IdentifySettings,
+) -> _Fitted:
+    """Fit every joint that moves (revolute, spherical) on the stretch, in sketch order.
+
+    Parameters
+    ----------
+    mechanism
+        The sketch.
+    bodies
+        Body -> its signals (:func:`_prepare_bodies`).
+    t_s
+        Shape (K,), s from the first sample (for messages).
+    start, stop
+        The stretch, samples ``[start, stop)``.
+    rate_hz
+        Sample rate, Hz.
+    settings
+        ``window_s``, the length of a fit window, s.
+
+    Raises
+    ------
+    IdentifyError
+        A joint has no clean stretch of 0.5 s.
+    """
     g_n = mechanism.gravity_m_s2
-    up_n = -g_n / np.linalg.norm(g_n)
     length = max(int(settings.window_s * rate_hz), 10)
     min_length = max(int(0.5 * rate_hz), 5)
-    fits: dict[str, JointFit] = {}
-    split: dict[str, _SplitHalf | None] = {}
-    sides: dict[str, tuple[Side, Side]] = {}
-    wins_of: dict[str, list[tuple[int, int]]] = {}
     yaw_only = _turned_only_about_gravity(bodies, start, stop)
-    held: dict[str, float] = {}  # joint -> how far the hold moved the parent's axis, deg
+    out = _Fitted()
     for joint in mechanism.joints.values():
-        child = bodies[joint.child]
         if joint.type == "fixed":
             continue
-        sl = slice(start, stop)
-        c_side = Side(child.omega[sl], child.domega[sl], child.force[sl])
-        if joint.parent == GROUND:
-            n = stop - start
-            p_side = Side(np.zeros((n, 3)), np.zeros((n, 3)), np.tile(-g_n, (n, 1)), ground=True)
-            bad = child.bad[sl]
-        else:
-            par = bodies[joint.parent]
-            p_side = Side(par.omega[sl], par.domega[sl], par.force[sl])
-            bad = child.bad[sl] | par.bad[sl]
+        p_side, c_side, bad = _joint_sides(mechanism, joint, bodies, start, stop)
         windows = _windows(bad, 0, stop - start, length, min_length)
         if not windows:
             raise IdentifyError(
@@ -210,71 +316,15 @@ def identify(
         if joint.parent != GROUND:
             u_p0 = joint.vectors_m.get(mechanism.bodies[joint.parent].units[0], np.zeros(3))
         if joint.type == "revolute":
-            r_c = _guess_rotation(mechanism, joint.child)
-            priors: tuple[FloatArray | None, FloatArray | None] = (None, None)
-            if joint.axis is not None:
-                r_pg = (
-                    np.eye(3)
-                    if joint.parent == GROUND
-                    else _guess_rotation(mechanism, joint.parent)
-                )
-                priors = (r_pg.T @ joint.axis, r_c.T @ joint.axis)
-            child_guesses = principal_directions(c_side.omega)
-            if joint.axis is not None:
-                child_guesses.insert(0, r_c.T @ joint.axis)
-            if joint.parent == GROUND:
-                parent_guesses = [
-                    joint.axis if joint.axis is not None else np.array([0.0, 0.0, 1.0])
-                ]
-            else:
-                r_p = _guess_rotation(mechanism, joint.parent)
-                parent_guesses = principal_directions(p_side.omega)
-                if joint.axis is not None:
-                    parent_guesses.insert(0, r_p.T @ joint.axis)
-            fits[joint.name] = fit_revolute(
-                p_side,
-                c_side,
-                windows,
-                rate_hz,
-                axis_parent_guesses=parent_guesses,
-                axis_child_guesses=child_guesses,
-                u_parent0=u_p0,
-                u_child0=u_c0,
-                gravity_n=g_n,
-                axis_priors=priors,
+            fit, split, held = _fit_revolute_joint(
+                mechanism, joint, (p_side, c_side), windows, rate_hz, (u_p0, u_c0), yaw_only
             )
-            hold = None
-            first = fits[joint.name]
-            if joint.parent in yaw_only and first.axis_child is not None:
-                hold = _sketch_heading(mechanism, joint.name, first, p_side)
-                fits[joint.name] = fit_revolute(
-                    p_side,
-                    c_side,
-                    windows,
-                    rate_hz,
-                    axis_parent_guesses=[hold[2]],
-                    axis_child_guesses=[first.axis_child],
-                    u_parent0=fits[joint.name].u_parent,
-                    u_child0=fits[joint.name].u_child,
-                    gravity_n=g_n,
-                    axis_priors=priors,
-                    hold_parent_heading=hold[:2],
-                )
-                axis_held = fits[joint.name].axis_parent
-                assert first.axis_parent is not None and axis_held is not None
-                held[joint.name] = _angle_deg(first.axis_parent, axis_held)
-            split[joint.name] = _split_half_axes(
-                fits[joint.name],
-                p_side,
-                c_side,
-                windows,
-                rate_hz,
-                g_n,
-                priors,
-                None if hold is None else hold[:2],
-            )
+            out.fits[joint.name] = fit
+            if held is not None:
+                out.held[joint.name] = held
+            out.split[joint.name] = split
         else:
-            fits[joint.name] = fit_spherical(
+            out.fits[joint.name] = fit_spherical(
                 p_side,
                 c_side,
                 windows,
@@ -282,124 +332,393 @@ def identify(
                 u_child0=u_c0,
                 gravity_norm=float(np.linalg.norm(g_n)),
             )
-        sides[joint.name] = (p_side, c_side)
-        wins_of[joint.name] = windows
+        out.sides[joint.name] = (p_side, c_side)
+        out.windows[joint.name] = windows
+    return out
 
-    # Initial orientations, ground outwards.
-    rotation: dict[str, FloatArray] = {}
-    axis_n: dict[str, FloatArray] = {}
-    flipped: dict[str, bool] = {}
+
+def _joint_sides(
+    mechanism: Mechanism, joint: Joint, bodies: dict[str, _Body], start: int, stop: int
+) -> tuple[Side, Side, npt.NDArray[np.bool_]]:
+    """A joint's parent and child signals on the stretch and its bad samples.
+
+    Parameters
+    ----------
+    mechanism
+        The sketch (its gravity, m/s², frame n, is the ground's specific force's opposite).
+    joint
+        The joint.
+    bodies
+        Body -> its signals (:func:`_prepare_bodies`).
+    start, stop
+        The stretch, samples ``[start, stop)``.
+
+    Returns
+    -------
+    parent, child
+        The sides, N = stop - start samples (the ground: zero rate, −g).
+    bad
+        Shape (N,), a spike or saturation on either side.
+    """
+    g_n = mechanism.gravity_m_s2
+    child = bodies[joint.child]
+    sl = slice(start, stop)
+    c_side = Side(child.omega[sl], child.domega[sl], child.force[sl])
+    if joint.parent == GROUND:
+        n = stop - start
+        p_side = Side(np.zeros((n, 3)), np.zeros((n, 3)), np.tile(-g_n, (n, 1)), ground=True)
+        bad = child.bad[sl]
+    else:
+        par = bodies[joint.parent]
+        p_side = Side(par.omega[sl], par.domega[sl], par.force[sl])
+        bad = child.bad[sl] | par.bad[sl]
+    return p_side, c_side, bad
+
+
+def _axis_guesses(
+    mechanism: Mechanism, joint: Joint, parent: Side, child: Side
+) -> tuple[list[FloatArray], list[FloatArray], tuple[FloatArray | None, FloatArray | None]]:
+    """The starting axes and the axis priors of a revolute joint's fit.
+
+    Parameters
+    ----------
+    mechanism
+        The sketch (its initial orientations carry its axis into the bodies' frames).
+    joint
+        The revolute joint; its ``axis`` (frame n) is a guess or ``None``.
+    parent, child
+        The sides on the stretch (their rates, rad/s, give the principal directions).
+
+    Returns
+    -------
+    parent_guesses, child_guesses
+        Candidate axes, shape (3,) each (parent: frame n for the ground); the sketch's
+        first when given.
+    priors
+        The sketch's axis in the parent's and child's frames, or ``(None, None)``.
+    """
+    r_c = _guess_rotation(mechanism, joint.child)
+    priors: tuple[FloatArray | None, FloatArray | None] = (None, None)
+    if joint.axis is not None:
+        r_pg = np.eye(3) if joint.parent == GROUND else _guess_rotation(mechanism, joint.parent)
+        priors = (r_pg.T @ joint.axis, r_c.T @ joint.axis)
+    child_guesses = principal_directions(child.omega)
+    if joint.axis is not None:
+        child_guesses.insert(0, r_c.T @ joint.axis)
+    if joint.parent == GROUND:
+        parent_guesses = [joint.axis if joint.axis is not None else np.array([0.0, 0.0, 1.0])]
+    else:
+        r_p = _guess_rotation(mechanism, joint.parent)
+        parent_guesses = principal_directions(parent.omega)
+        if joint.axis is not None:
+            parent_guesses.insert(0, r_p.T @ joint.axis)
+    return parent_guesses, child_guesses, priors
+
+
+def _fit_revolute_joint(
+    mechanism: Mechanism,
+    joint: Joint,
+    sides: tuple[Side, Side],
+    windows: list[tuple[int, int]],
+    rate_hz: float,
+    u0: tuple[FloatArray | None, FloatArray],
+    yaw_only: set[str],
+) -> tuple[JointFit, _SplitHalf | None, float | None]:
+    """Fit one revolute joint, hold its parent's heading when the parent turned only
+    about gravity, and check the fit on the halves of its windows.
+
+    Parameters
+    ----------
+    mechanism
+        The sketch.
+    joint
+        The revolute joint.
+    sides
+        (parent, child) signals on the stretch.
+    windows
+        Clean (start, stop) sample ranges of the stretch.
+    rate_hz
+        Sample rate, Hz.
+    u0
+        Starting (u_parent, u_child), m, the bodies' frames (``u_parent`` ``None`` for
+        the ground).
+    yaw_only
+        Bodies that turned only about gravity (:func:`_turned_only_about_gravity`).
+
+    Returns
+    -------
+    fit
+        The fit (the held one when the heading was held).
+    split
+        The split-half check (:func:`_split_half_axes`).
+    held
+        How far the hold moved the parent's axis, deg; ``None`` when not held.
+    """
+    p_side, c_side = sides
+    g_n = mechanism.gravity_m_s2
+    parent_guesses, child_guesses, priors = _axis_guesses(mechanism, joint, p_side, c_side)
+    fit = fit_revolute(
+        p_side,
+        c_side,
+        windows,
+        rate_hz,
+        axis_parent_guesses=parent_guesses,
+        axis_child_guesses=child_guesses,
+        u_parent0=u0[0],
+        u_child0=u0[1],
+        gravity_n=g_n,
+        axis_priors=priors,
+    )
+    hold = None
+    held = None
+    first = fit
+    if joint.parent in yaw_only and first.axis_child is not None:
+        hold = _sketch_heading(mechanism, joint.name, first, p_side)
+        fit = fit_revolute(
+            p_side,
+            c_side,
+            windows,
+            rate_hz,
+            axis_parent_guesses=[hold[2]],
+            axis_child_guesses=[first.axis_child],
+            u_parent0=first.u_parent,
+            u_child0=first.u_child,
+            gravity_n=g_n,
+            axis_priors=priors,
+            hold_parent_heading=hold[:2],
+        )
+        assert first.axis_parent is not None and fit.axis_parent is not None
+        held = _angle_deg(first.axis_parent, fit.axis_parent)
+    split = _split_half_axes(
+        fit, p_side, c_side, windows, rate_hz, g_n, priors, None if hold is None else hold[:2]
+    )
+    return fit, split, held
+
+
+@dataclass
+class _Oriented:
+    """The bodies' initial orientations and the joints' axes in n (:func:`_orient_bodies`).
+
+    Attributes
+    ----------
+    rotation
+        Body -> shape (3, 3), body frame -> n at the start.
+    axis_n
+        Revolute joint that moved -> shape (3,), its unit axis in n, sign by the convention.
+    flipped
+        Revolute joint that moved -> whether the fitted axes were negated for that sign.
+    """
+
+    rotation: dict[str, FloatArray] = field(default_factory=dict)
+    axis_n: dict[str, FloatArray] = field(default_factory=dict)
+    flipped: dict[str, bool] = field(default_factory=dict)
+
+
+def _orient_bodies(
+    mechanism: Mechanism,
+    bodies: dict[str, _Body],
+    fitted: _Fitted,
+    start: int,
+    rate_hz: float,
+    notes: list[str],
+    warnings: list[str],
+) -> _Oriented:
+    """Initial orientations, ground outwards, and each moved revolute axis in n.
+
+    Parameters
+    ----------
+    mechanism
+        The sketch (bodies in parent-before-child order; its gravity, m/s², frame n).
+    bodies
+        Body -> its signals (:func:`_prepare_bodies`).
+    fitted
+        The joints' fits (:func:`_fit_joints`).
+    start
+        The stretch's first sample.
+    rate_hz
+        Sample rate, Hz.
+    notes, warnings
+        Appended to.
+    """
+    g_n = mechanism.gravity_m_s2
+    up_n = -g_n / np.linalg.norm(g_n)
+    out = _Oriented()
     for body_name in mechanism.bodies:
         joint = mechanism.parent_joint(body_name)
         body = bodies[body_name]
-        r_guess = _guess_rotation(mechanism, body_name)
-        fit = fits.get(joint.name)
+        fit = fitted.fits.get(joint.name)
         moved = fit is not None and (
             joint.type != "revolute" or fit.angle_range_deg >= NO_MOTION_RANGE_DEG
         )
         if joint.parent == GROUND:
-            r = _level(r_guess, body.force_start, up_n)
+            r = _level(_guess_rotation(mechanism, body_name), body.force_start, up_n)
+        elif joint.type == "revolute" and fit is not None and moved:
+            r_pc = _relative_from_fit(joint, fit, bodies, fitted, start, rate_hz, body_name, notes)
+            r = out.rotation[joint.parent] @ r_pc
         else:
-            r_p = rotation[joint.parent]
-            par = bodies[joint.parent]
-            if joint.type == "revolute" and fit is not None and moved:
-                assert fit.axis_child is not None and fit.axis_parent is not None
-                ok = (
-                    body.rest_at_start
-                    and par.rest_at_start
-                    and _angle_deg(fit.axis_child, body.force_start) > TRIAD_MIN_ANGLE_DEG
-                )
-                if ok:
-                    r_pc = _triad(
-                        fit.axis_child, body.force_start, fit.axis_parent, par.force_start
-                    )
-                else:
-                    r_pc = _relative_at_start(
-                        fit,
-                        sides[joint.name],
-                        wins_of[joint.name],
-                        start,
-                        rate_hz,
-                        bodies,
-                        joint.parent,
-                        body_name,
-                    ).T
-                    notes.append(
-                        f"joint {joint.name}: initial angle from the integrated rates (axis "
-                        "near gravity or no rest at the start)"
-                    )
-                r = r_p @ r_pc
-            else:
-                r_pc = _guess_rotation(mechanism, joint.parent).T @ r_guess
-                r = _level(r_p @ r_pc, body.force_start, up_n)
-                warnings.append(
-                    f"body {body_name}: heading about gravity relative to {joint.parent} taken "
-                    f"from the sketch (not observable for a {joint.type} joint"
-                    + ("" if moved else " that did not move")
-                    + ")"
-                )
-        rotation[body_name] = r
+            r_pc = _guess_rotation(mechanism, joint.parent).T @ _guess_rotation(
+                mechanism, body_name
+            )
+            r = _level(out.rotation[joint.parent] @ r_pc, body.force_start, up_n)
+            warnings.append(
+                f"body {body_name}: heading about gravity relative to {joint.parent} taken "
+                f"from the sketch (not observable for a {joint.type} joint"
+                + ("" if moved else " that did not move")
+                + ")"
+            )
+        out.rotation[body_name] = r
         if joint.type == "revolute" and fit is not None and fit.axis_child is not None and moved:
             a = r @ fit.axis_child
             if joint.axis is not None:
                 flip = bool(a @ joint.axis < 0)
             else:
                 flip = bool(a[int(np.argmax(np.abs(a)))] < 0)
-            flipped[joint.name] = flip
-            axis_n[joint.name] = -a if flip else a
+            out.flipped[joint.name] = flip
+            out.axis_n[joint.name] = -a if flip else a
+    return out
 
+
+def _relative_from_fit(
+    joint: Joint,
+    fit: JointFit,
+    bodies: dict[str, _Body],
+    fitted: _Fitted,
+    start: int,
+    rate_hz: float,
+    body_name: str,
+    notes: list[str],
+) -> FloatArray:
+    """The child's frame -> the parent's at the start, from a moved revolute joint's fit.
+
+    From the axis and the specific forces at the start (TRIAD) when both bodies rest
+    there and the axis is away from gravity, else from the rates integrated from the
+    fit's initial angle (said in ``notes``).
+
+    Parameters
+    ----------
+    joint
+        The revolute joint whose child is ``body_name``.
+    fit
+        Its fit (axes set).
+    bodies
+        Body -> its signals (:func:`_prepare_bodies`).
+    fitted
+        The joints' fits, sides and windows (:func:`_fit_joints`).
+    start
+        The stretch's first sample.
+    rate_hz
+        Sample rate, Hz.
+    body_name
+        The child body.
+    notes
+        Appended to.
+
+    Returns
+    -------
+    r_pc
+        Shape (3, 3), child frame -> parent frame.
+    """
+    body = bodies[body_name]
+    par = bodies[joint.parent]
+    assert fit.axis_child is not None and fit.axis_parent is not None
+    ok = (
+        body.rest_at_start
+        and par.rest_at_start
+        and _angle_deg(fit.axis_child, body.force_start) > TRIAD_MIN_ANGLE_DEG
+    )
+    if ok:
+        return _triad(fit.axis_child, body.force_start, fit.axis_parent, par.force_start)
+    r_cp = _relative_at_start(
+        fit,
+        fitted.sides[joint.name],
+        fitted.windows[joint.name],
+        start,
+        rate_hz,
+        bodies,
+        joint.parent,
+        body_name,
+    )
+    notes.append(
+        f"joint {joint.name}: initial angle from the integrated rates (axis "
+        "near gravity or no rest at the start)"
+    )
+    return r_cp.T
+
+
+def _report_joints(
+    mechanism: Mechanism,
+    units: dict[str, UnitInput],
+    fitted: _Fitted,
+    oriented: _Oriented,
+    settings: IdentifySettings,
+) -> dict[str, IdentifiedJoint]:
+    """Every joint's identified geometry, σ, excitation and warnings, in sketch order.
+
+    Parameters
+    ----------
+    mechanism
+        The sketch.
+    units
+        Unit -> calibrated data (its alignment, unit frame -> body frame).
+    fitted
+        The joints' fits (:func:`_fit_joints`).
+    oriented
+        The initial orientations and axes in n (:func:`_orient_bodies`).
+    settings
+        ``unit_frame_sigma_deg``, deg, added to every axis σ in quadrature.
+    """
     joints: dict[str, IdentifiedJoint] = {}
     for joint in mechanism.joints.values():
-        sh = split.get(joint.name)
+        sh = fitted.split.get(joint.name)
         ident = _report_joint(
             mechanism,
             joint.name,
-            fits.get(joint.name),
-            axis_n.get(joint.name),
-            flipped.get(joint.name, False),
-            rotation,
+            fitted.fits.get(joint.name),
+            oriented.axis_n.get(joint.name),
+            oriented.flipped.get(joint.name, False),
+            oriented.rotation,
             units,
             None if sh is None else sh.axis_deg,
-            held_parent_heading=held.get(joint.name),
+            held_parent_heading=fitted.held.get(joint.name),
             unit_frame_sigma_deg=settings.unit_frame_sigma_deg,
             split_half_vectors_m=None if sh is None else sh.vector_diff_m,
         )
-        if joint.name in held and ident.identified:
-            unit = mechanism.bodies[joint.parent].units[0]
-            source = (
-                "the sketch's axis"
-                if joint.axis is not None
-                else f"the sketch's initial orientations of {joint.parent} and {joint.child}"
-            )
-            ident.unobservable.append(
-                f"the heading of the axis about gravity in the frame of {unit}: "
-                f"{joint.parent} turned only about gravity; taken from {source} "
-                f"(1 sigma {AXIS_PRIOR_DEG:g} deg, a sketch guess's)"
-            )
-            ident.warnings.append(
-                f"joint {joint.name}: {joint.parent} turned only about the vertical, so the "
-                f"motion does not observe the axis's heading about gravity in {unit}'s frame "
-                f"(its gyroscope sees nothing across the vertical, gravity lies along it): "
-                f"it is taken from {source}, 1 sigma {AXIS_PRIOR_DEG:g} deg; tilt or turn "
-                f"{joint.parent} about another axis, or give the axis in the sketch with "
-                f"{joint.parent}'s initial_orientation"
-            )
+        if joint.name in fitted.held and ident.identified:
+            _say_heading_held(mechanism, joint, ident)
         joints[joint.name] = ident
-        warnings += ident.warnings
-    if settings.unit_frame_sigma_deg > 0.0 and any(j.type == "revolute" for j in joints.values()):
-        notes.append(
-            f"every axis 1 sigma includes a unit-frame accuracy of "
-            f"{settings.unit_frame_sigma_deg:g} deg in quadrature (--unit-frame-sigma-deg: "
-            "mounting and sensor axes, which no fit to one recording reveals); "
-            "excitation.axis_data_sigma_deg is the data's alone"
-        )
-    quats = {b: matrix_to_quat(r) for b, r in rotation.items()}
-    return IdentifyResult(
-        joints=joints,
-        initial_orientations=quats,
-        stretch_s=(float(t_s[start]), float(t_s[stop - 1])),
-        notes=notes,
-        warnings=warnings,
+    return joints
+
+
+def _say_heading_held(mechanism: Mechanism, joint: Joint, ident: IdentifiedJoint) -> None:
+    """Add to ``ident`` that the axis's heading in the parent came from the sketch.
+
+    Parameters
+    ----------
+    mechanism
+        The sketch.
+    joint
+        A revolute joint whose parent turned only about gravity.
+    ident
+        Its report; ``unobservable`` and ``warnings`` are appended to.
+    """
+    unit = mechanism.bodies[joint.parent].units[0]
+    source = (
+        "the sketch's axis"
+        if joint.axis is not None
+        else f"the sketch's initial orientations of {joint.parent} and {joint.child}"
+    )
+    ident.unobservable.append(
+        f"the heading of the axis about gravity in the frame of {unit}: "
+        f"{joint.parent} turned only about gravity; taken from {source} "
+        f"(1 sigma {AXIS_PRIOR_DEG:g} deg, a sketch guess's)"
+    )
+    ident.warnings.append(
+        f"joint {joint.name}: {joint.parent} turned only about the vertical, so the "
+        f"motion does not observe the axis's heading about gravity in {unit}'s frame "
+        f"(its gyroscope sees nothing across the vertical, gravity lies along it): "
+        f"it is taken from {source}, 1 sigma {AXIS_PRIOR_DEG:g} deg; tilt or turn "
+        f"{joint.parent} about another axis, or give the axis in the sketch with "
+        f"{joint.parent}'s initial_orientation"
     )
 
 
