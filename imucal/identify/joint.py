@@ -481,7 +481,12 @@ def fit_revolute(
 
     The axes (and the rotation about them) come from the vector fit of gyro and
     accelerometer residuals; u is then refined with Seel's norm constraint, which does
-    not rely on the integrated rotation.
+    not rely on the integrated rotation. The steps, top-down: the starting axes
+    (:func:`_start_axes`), the best of them fitted briefly (:func:`_best_start`), the
+    whitened fit on more samples (:func:`_refine`), its covariance
+    (:func:`_vector_covariance`), u from the norm constraint (:func:`_seel_vectors`),
+    the per-key covariance blocks (:func:`_blocks`) and the joint angle's range
+    (:func:`_joint_motion`).
 
     Parameters
     ----------
@@ -510,14 +515,74 @@ def fit_revolute(
     """
     dt = 1.0 / rate_hz
     gravity_norm = float(np.linalg.norm(gravity_n))
-    idx_s, win_s = _subsample(windows, START_SAMPLES)
-    n_u = 3 if parent.ground else 6
     u0 = (
         u_child0
         if parent.ground
         else np.concatenate([u_parent0 if u_parent0 is not None else np.zeros(3), u_child0])
     )
-    best: tuple[float, _Problem, FloatArray] | None = None
+    starts = _start_axes(parent, child, axis_parent_guesses, axis_child_guesses, gravity_n)
+    problem, x = _best_start(
+        parent, child, windows, dt, starts, u0, axis_priors, hold_parent_heading
+    )
+    x = _refine(problem, x, windows)
+    r_final, cov_all, factor, parts = _vector_covariance(problem, x)
+    _, phi0, u_p, u_c = problem.split(x)
+    jp = problem.chart_p.j0
+    jc = problem.chart_c.j0
+    nf, u_p, u_c = _seel_vectors(parent, child, windows, (u_p, u_c), (jp, jc), gravity_norm)
+    cov, sv = _blocks(cov_all, nf, len(windows), (jp, jc), parent.ground)
+    angle_range_deg, rate_rms_rad_s = _joint_motion(parent, child, windows, (jp, jc), dt)
+    return JointFit(
+        axis_parent=jp,
+        axis_child=jc,
+        u_parent=None if parent.ground else u_p,
+        u_child=u_c,
+        cov=cov,
+        information_sv=sv,
+        residual_rms={
+            "gyro": _robust_rms(parts["gyro"]) * problem.sigma_gyro,
+            "accel_vector": _robust_rms(parts["accel"]) * problem.sigma_accel,
+            "accel": nf.rms,
+            "accel_without_u": nf.rms_without_u,
+        },
+        correlation_factor=factor,
+        angle_range_deg=angle_range_deg,
+        rate_rms_rad_s=rate_rms_rad_s,
+        phi0_rad=phi0,
+        cost=_soft_l1_cost(r_final),
+        basis_parent=np.column_stack([jp, problem.chart_p.e1, problem.chart_p.e2]),
+        basis_child=np.column_stack([jc, problem.chart_c.e1, problem.chart_c.e2]),
+    )
+
+
+def _start_axes(
+    parent: Side,
+    child: Side,
+    axis_parent_guesses: list[FloatArray],
+    axis_child_guesses: list[FloatArray],
+    gravity_n: FloatArray,
+) -> list[tuple[FloatArray, FloatArray]]:
+    """The (parent, child) starting axes of a revolute fit: every pair of guesses, the
+    child's in both signs.
+
+    For a joint to the ground the parent's axis (frame n) takes its heading about
+    gravity from the guess and its tilt from gravity from the child's mean specific
+    force (f·j_c = −g·j_n on average).
+
+    Parameters
+    ----------
+    parent, child
+        The two sides.
+    axis_parent_guesses, axis_child_guesses
+        Candidate axes, shape (3,) each, not necessarily unit.
+    gravity_n
+        Shape (3,), gravity in n, m/s².
+
+    Returns
+    -------
+    starts
+        ``(j_p, j_c)`` pairs, unit vectors, shape (3,) each.
+    """
     g_hat = gravity_n / np.linalg.norm(gravity_n)
     starts: list[tuple[FloatArray, FloatArray]] = []
     for jc0 in axis_child_guesses:
@@ -537,7 +602,44 @@ def fit_revolute(
             else:
                 for jp0 in axis_parent_guesses:
                     starts.append((jp0 / np.linalg.norm(jp0), jc))
-    # Rank the starts by their cost with closed-form φ_w, refine the best few briefly.
+    return starts
+
+
+def _best_start(
+    parent: Side,
+    child: Side,
+    windows: list[tuple[int, int]],
+    dt: float,
+    starts: list[tuple[FloatArray, FloatArray]],
+    u0: FloatArray,
+    axis_priors: tuple[FloatArray | None, FloatArray | None],
+    hold_parent_heading: tuple[FloatArray, FloatArray] | None,
+) -> tuple[_Problem, FloatArray]:
+    """Rank the starts by their cost with closed-form φ_w on :data:`START_SAMPLES`
+    samples, fit the best :data:`N_REFINED_STARTS` briefly and keep the cheapest.
+
+    Parameters
+    ----------
+    parent, child
+        The two sides.
+    windows
+        Clean (start, stop) sample ranges.
+    dt
+        Sample interval, s.
+    starts
+        ``(j_p, j_c)`` starting axes (:func:`_start_axes`).
+    u0
+        Starting u, m: shape (3,) (child) for the ground, else (6,) (parent, child).
+    axis_priors, hold_parent_heading
+        As :func:`fit_revolute` (the parent's are dropped for the ground).
+
+    Returns
+    -------
+    problem, x
+        The best start's problem and its parameters.
+    """
+    idx_s, win_s = _subsample(windows, START_SAMPLES)
+    n_u = 3 if parent.ground else 6
     ranked: list[tuple[float, _Problem, FloatArray]] = []
     for jp0, jc0 in starts:
         problem = _Problem(
@@ -558,13 +660,35 @@ def fit_revolute(
         x0[4 : 4 + len(windows)] = _phi0_start(problem, x0)
         ranked.append((_cost(problem, x0), problem, x0))
     ranked.sort(key=lambda item: item[0])
+    best: tuple[float, _Problem, FloatArray] | None = None
     for _, problem, x0 in ranked[:N_REFINED_STARTS]:
         x = _fit(problem, x0, max_nfev=20)
         cost = _cost(problem, x)
         if best is None or cost < best[0]:
             best = (cost, problem, x)
     assert best is not None
-    _, problem, x = best
+    return best[1], best[2]
+
+
+def _refine(problem: _Problem, x: FloatArray, windows: list[tuple[int, int]]) -> FloatArray:
+    """The full fit from the best start: to convergence, whitened by its residuals,
+    then on :data:`MAX_SAMPLES` samples and whitened again.
+
+    Parameters
+    ----------
+    problem
+        The best start's problem; its charts, noise σ (rad/s, m/s²) and samples are
+        updated in place.
+    x
+        Its parameters.
+    windows
+        Clean (start, stop) sample ranges.
+
+    Returns
+    -------
+    x
+        The final parameters (recentred: zero chart angles).
+    """
     x = _recentre(problem, x)
     x = _fit(problem, x)
     # Whitening from the residuals, then the final fit on more samples.
@@ -580,26 +704,73 @@ def fit_revolute(
     problem.sigma_gyro = max(_robust_rms(parts["gyro"]) * problem.sigma_gyro, 1e-5)
     problem.sigma_accel = max(_robust_rms(parts["accel"]) * problem.sigma_accel, 1e-4)
     x = _fit(problem, x)
-    x = _recentre(problem, x)
+    return _recentre(problem, x)
+
+
+def _vector_covariance(
+    problem: _Problem, x: FloatArray
+) -> tuple[FloatArray, FloatArray, float, dict[str, FloatArray]]:
+    """The vector fit's parameter covariance at x: the robust Gauss-Newton information's
+    pseudo-inverse, inflated by the accelerometer residuals' autocorrelation.
+
+    Parameters
+    ----------
+    problem, x
+        The refined fit (:func:`_refine`).
+
+    Returns
+    -------
+    r_final
+        The whitened residuals at x.
+    cov_all
+        Shape (P, P), covariance of x (chart angles rad², u m², ...).
+    factor
+        The variance inflation (≥ 1).
+    parts
+        The residuals by kind (:meth:`_Problem.parts`).
+    """
     r_final = problem.fun(x)
     info, _ = _weighted_normal(r_final, problem.jac(x))
     parts = problem.parts(x)
     factor = _correlation_factor(parts["accel"], 3)
-    cov_all = np.linalg.pinv(info, rcond=1e-14) * factor
-    _, phi0, u_p, u_c = problem.split(x)
-    jp = problem.chart_p.j0
-    jc = problem.chart_c.j0
-    n_w = len(windows)
-    cols = {"axis_parent": slice(0, 2), "axis_child": slice(2, 4)}
-    base = 4 + n_w
-    if parent.ground:
-        cols["u_child"] = slice(base, base + 3)
-    else:
-        cols["u_parent"] = slice(base, base + 3)
-        cols["u_child"] = slice(base + 3, base + 6)
-    assert n_u == cols["u_child"].stop - base
-    # u refined with Seel's norm constraint (no integrated rotation), from the vector
-    # fit's u; then moved along the axis to Seel's point.
+    cov_all = np.asarray(np.linalg.pinv(info, rcond=1e-14) * factor, dtype=np.float64)
+    return r_final, cov_all, factor, parts
+
+
+def _seel_vectors(
+    parent: Side,
+    child: Side,
+    windows: list[tuple[int, int]],
+    u: tuple[FloatArray, FloatArray],
+    axes: tuple[FloatArray, FloatArray],
+    gravity_norm: float,
+) -> tuple[_NormFit, FloatArray, FloatArray]:
+    """u refined with Seel's norm constraint (no integrated rotation), from the vector
+    fit's u; then moved along the axis to Seel's point.
+
+    Parameters
+    ----------
+    parent, child
+        The two sides.
+    windows
+        Clean (start, stop) sample ranges.
+    u
+        The vector fit's (u_parent, u_child), m, shape (3,) each (u_parent unused for
+        the ground).
+    axes
+        The unit axes (j_p, j_c), shape (3,) each, the bodies' frames.
+    gravity_norm
+        |g|, m/s².
+
+    Returns
+    -------
+    nf
+        The norm fit (its covariance and residuals).
+    u_parent, u_child
+        Shape (3,) each, m (u_parent as given for the ground).
+    """
+    u_p, u_c = u
+    jp, jc = axes
     nf = _norm_fit(parent, child, windows, None if parent.ground else u_p, u_c, gravity_norm)
     u_c = nf.u_child
     if parent.ground:
@@ -609,6 +780,48 @@ def fit_revolute(
         shift = 0.5 * (nf.u_parent @ jp + u_c @ jc)
         u_p = nf.u_parent - shift * jp
         u_c = u_c - shift * jc
+    return nf, u_p, u_c
+
+
+def _blocks(
+    cov_all: FloatArray,
+    nf: _NormFit,
+    n_w: int,
+    axes: tuple[FloatArray, FloatArray],
+    ground: bool,
+) -> tuple[dict[str, FloatArray], dict[str, FloatArray]]:
+    """The covariance blocks of the axes (from the vector fit, rad², 2 × 2 tangent
+    plane) and of u (from the norm fit, m², 3 × 3 with the along-axis gauge removed),
+    and their information's singular values, ascending.
+
+    Parameters
+    ----------
+    cov_all
+        Shape (P, P), the vector fit's covariance (:func:`_vector_covariance`).
+    nf
+        The norm fit (:func:`_seel_vectors`).
+    n_w
+        Number of windows (φ_w parameters).
+    axes
+        The unit axes (j_p, j_c), shape (3,) each.
+    ground
+        A joint to the ground (no u_parent).
+
+    Returns
+    -------
+    cov, sv
+        Keyed by ``"axis_parent"``, ``"axis_child"``, ``"u_parent"`` (not for the
+        ground), ``"u_child"``.
+    """
+    jp, jc = axes
+    cols = {"axis_parent": slice(0, 2), "axis_child": slice(2, 4)}
+    base = 4 + n_w
+    if ground:
+        cols["u_child"] = slice(base, base + 3)
+    else:
+        cols["u_parent"] = slice(base, base + 3)
+        cols["u_child"] = slice(base + 3, base + 6)
+    assert (3 if ground else 6) == cols["u_child"].stop - base
     cov: dict[str, FloatArray] = {}
     sv: dict[str, FloatArray] = {}
     for key, sl in cols.items():
@@ -623,32 +836,39 @@ def fit_revolute(
             vals = np.linalg.eigvalsh(block)
         cov[key] = block
         sv[key] = np.sort(1.0 / np.maximum(vals, 1e-300))
+    return cov, sv
+
+
+def _joint_motion(
+    parent: Side,
+    child: Side,
+    windows: list[tuple[int, int]],
+    axes: tuple[FloatArray, FloatArray],
+    dt: float,
+) -> tuple[float, float]:
+    """The range of the joint angle integrated over the windows, deg, and the RMS joint
+    rate, rad/s (0 without windows).
+
+    Parameters
+    ----------
+    parent, child
+        The two sides (rates, rad/s, body frames).
+    windows
+        Clean (start, stop) sample ranges.
+    axes
+        The unit axes (j_p, j_c), shape (3,) each.
+    dt
+        Sample interval, s.
+    """
+    jp, jc = axes
     rel = child.omega @ jc - parent.omega @ jp
     mask = np.zeros(rel.size, dtype=bool)
     for s, e in windows:
         mask[s:e] = True
     theta = np.cumsum(np.where(mask, rel, 0.0)) * dt
-    return JointFit(
-        axis_parent=jp,
-        axis_child=jc,
-        u_parent=None if parent.ground else u_p,
-        u_child=u_c,
-        cov=cov,
-        information_sv=sv,
-        residual_rms={
-            "gyro": _robust_rms(parts["gyro"]) * problem.sigma_gyro,
-            "accel_vector": _robust_rms(parts["accel"]) * problem.sigma_accel,
-            "accel": nf.rms,
-            "accel_without_u": nf.rms_without_u,
-        },
-        correlation_factor=factor,
-        angle_range_deg=float(np.degrees(np.ptp(theta[mask]))) if mask.any() else 0.0,
-        rate_rms_rad_s=float(np.sqrt(np.mean(rel[mask] ** 2))) if mask.any() else 0.0,
-        phi0_rad=phi0,
-        cost=_soft_l1_cost(r_final),
-        basis_parent=np.column_stack([jp, problem.chart_p.e1, problem.chart_p.e2]),
-        basis_child=np.column_stack([jc, problem.chart_c.e1, problem.chart_c.e2]),
-    )
+    angle_range_deg = float(np.degrees(np.ptp(theta[mask]))) if mask.any() else 0.0
+    rate_rms_rad_s = float(np.sqrt(np.mean(rel[mask] ** 2))) if mask.any() else 0.0
+    return angle_range_deg, rate_rms_rad_s
 
 
 @dataclass(frozen=True)
