@@ -47,7 +47,7 @@ and by ``CORRELATION_FACTOR`` (neighbouring overlapping estimates are correlated
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 import numpy.typing as npt
@@ -173,6 +173,130 @@ CORRELATION_FACTOR = 3.0
 SELECTION_CORRELATION = 1.0
 
 
+def _checked_curve(
+    tau_s: FloatArray, avar: FloatArray, edf: FloatArray
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """The curve as float arrays (τ s, AVAR unit², EDF; each shape (T,)), or
+    :class:`NoiseError` when the shapes differ, T < 4 or a variance is not positive."""
+    tau = np.asarray(tau_s, dtype=np.float64)
+    var = np.asarray(avar, dtype=np.float64)
+    nu = np.asarray(edf, dtype=np.float64)
+    if tau.ndim != 1 or var.shape != tau.shape or nu.shape != tau.shape:
+        raise NoiseError("tau, avar and edf must be 1-D arrays of one length")
+    if tau.size < 4:
+        raise NoiseError(f"need at least 4 Allan variance points to fit, got {tau.size}")
+    if np.any(~np.isfinite(var)) or np.any(var <= 0):
+        raise NoiseError("Allan variance must be positive and finite at every tau")
+    return tau, var, nu
+
+
+def _make_problem(tau: FloatArray, var: FloatArray, nu: FloatArray, dt_s: float) -> _Problem:
+    """The weighted log-misfit problem of a curve (τ s, AVAR unit², EDF; shape (T,)),
+    sampled every ``dt_s`` s: bias-corrected log AVAR, its standard deviation, and the
+    range of τc whose Gauss-Markov hump lies inside the curve."""
+    half = np.maximum(nu, 1.0) / 2.0
+    return _Problem(
+        tau=tau,
+        target=np.log(var) - (digamma(half) - np.log(half)),
+        scale=np.sqrt(polygamma(1, half)),
+        dt_s=dt_s,
+        # the Gauss-Markov hump (peak at 1.8926 tau_c) must lie inside the curve, with
+        # points on both sides: otherwise it is a random walk or white noise by another name
+        tau_c_bounds=(float(tau[2]) / GM_PEAK_TAU_RATIO, float(tau[-2]) / GM_PEAK_TAU_RATIO),
+        avar=var,
+        edf=nu,
+    )
+
+
+def _points_per_octave(tau: FloatArray) -> float:
+    """Tau density of ``tau`` (shape (T,), s), points per octave, at least 1."""
+    span = math.log2(tau[-1] / tau[0]) if tau[-1] > tau[0] else 1.0
+    return max(1.0, (tau.size - 1) / max(span, 1e-9))
+
+
+def _parameter_sd(jac: FloatArray, scale2: float) -> FloatArray:
+    """1σ of each θ (shape (P,)) from the Jacobian (shape (T, P)), the covariance
+    multiplied by ``scale2`` (misfit and correlation); NaN when it cannot be inverted."""
+    try:
+        cov = np.linalg.pinv(jac.T @ jac) * scale2
+        sd: FloatArray = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    except np.linalg.LinAlgError:
+        sd = np.full(jac.shape[1], np.nan)
+    return sd
+
+
+def _why_absent(name: str, reason: str, fit_adequacy: Adequacy, bounds: dict[str, float]) -> str:
+    """Full reason for an absent term: "ruled out" (with the bound the curve sets) when
+    the model is adequate, "not identified" (and where it fails) otherwise."""
+    if fit_adequacy.adequate:
+        bound = f"; the curve rules out {bounds[name]:.3g} or more" if name in bounds else ""
+        return f"ruled out as a separate term: {reason}{bound}"
+    failing = ", ".join(f"{t:.3g}" for t in fit_adequacy.failing_tau_s)
+    bound = f" (at most {bounds[name]:.3g})" if name in bounds else ""
+    return (
+        f"not identified{bound}: the model does not describe the curve (outside "
+        f"its 3-sigma interval at tau {failing} s), so the data do not rule this "
+        f"term out ({reason})"
+    )
+
+
+def _ieee_estimates(
+    active: Sequence[str],
+    values: dict[str, float],
+    sd: FloatArray,
+    why: Callable[[str, str], str],
+    absent: dict[str, str],
+) -> dict[str, TermEstimate]:
+    """Each IEEE term's coefficient (√ of the squared one in ``values``) and 1σ (from the
+    θ's ``sd``, shape (P,)), or its absence with ``why(name, absent[name])``."""
+    out_terms: dict[str, TermEstimate] = {}
+    for name in IEEE_TERMS:
+        if name in active:
+            i = active.index(name)
+            coef = math.sqrt(values[name])
+            out_terms[name] = TermEstimate(name, coef, coef * float(sd[i]) / 2.0)
+        else:
+            out_terms[name] = TermEstimate(name, None, None, why(name, absent[name]))
+    return out_terms
+
+
+def _gauss_markov_estimates(
+    active: Sequence[str], values: dict[str, float], sd: FloatArray
+) -> list[GaussMarkovEstimate]:
+    """The fitted Gauss-Markov processes (σ unit, τc s, with 1σ from ``sd``, shape (P,)),
+    largest σ first (the main one, the SPEC's single ``gauss_markov`` key)."""
+    gms: list[GaussMarkovEstimate] = []
+    gm_active = [n for n in active if n in GM_TERMS]
+    for k, name in enumerate(gm_active):
+        i = active.index(name)
+        sigma = math.sqrt(values[name])
+        tau_c = values[f"tau_c:{name}"]
+        gms.append(
+            GaussMarkovEstimate(
+                sigma=sigma,
+                sigma_sigma=sigma * float(sd[i]) / 2.0,
+                tau_c=tau_c,
+                tau_c_sigma=tau_c * float(sd[len(active) + k]),
+            )
+        )
+    gms.sort(key=lambda g: -(g.sigma or 0.0))
+    return gms
+
+
+def _fit_notes(absent: dict[str, str], fit_adequacy: Adequacy) -> tuple[str, ...]:
+    """ "term: reason" of every absent term, after a first note when the model does not
+    describe the curve."""
+    notes = [f"{k}: {v}" for k, v in absent.items()]
+    if not fit_adequacy.adequate:
+        notes.insert(
+            0,
+            f"the noise model does not describe the curve: outside its 3-sigma interval at "
+            f"tau {', '.join(f'{t:.3g}' for t in fit_adequacy.failing_tau_s)} s "
+            f"(chi2/dof {fit_adequacy.chi2_per_dof:.3g})",
+        )
+    return tuple(notes)
+
+
 def fit_noise(
     tau_s: FloatArray,
     avar: FloatArray,
@@ -209,30 +333,10 @@ def fit_noise(
     NoiseError
         Fewer than four usable points, or a non-positive variance.
     """
-    tau = np.asarray(tau_s, dtype=np.float64)
-    var = np.asarray(avar, dtype=np.float64)
-    nu = np.asarray(edf, dtype=np.float64)
-    if tau.ndim != 1 or var.shape != tau.shape or nu.shape != tau.shape:
-        raise NoiseError("tau, avar and edf must be 1-D arrays of one length")
-    if tau.size < 4:
-        raise NoiseError(f"need at least 4 Allan variance points to fit, got {tau.size}")
-    if np.any(~np.isfinite(var)) or np.any(var <= 0):
-        raise NoiseError("Allan variance must be positive and finite at every tau")
-    half = np.maximum(nu, 1.0) / 2.0
-    problem = _Problem(
-        tau=tau,
-        target=np.log(var) - (digamma(half) - np.log(half)),
-        scale=np.sqrt(polygamma(1, half)),
-        dt_s=dt_s,
-        # the Gauss-Markov hump (peak at 1.8926 tau_c) must lie inside the curve, with
-        # points on both sides: otherwise it is a random walk or white noise by another name
-        tau_c_bounds=(float(tau[2]) / GM_PEAK_TAU_RATIO, float(tau[-2]) / GM_PEAK_TAU_RATIO),
-        avar=var,
-        edf=nu,
-    )
+    tau, var, nu = _checked_curve(tau_s, avar, edf)
+    problem = _make_problem(tau, var, nu, dt_s)
     if points_per_octave is None:
-        span = math.log2(tau[-1] / tau[0]) if tau[-1] > tau[0] else 1.0
-        points_per_octave = max(1.0, (tau.size - 1) / max(span, 1e-9))
+        points_per_octave = _points_per_octave(tau)
     candidates = [t for t in ALL_TERMS if t in terms]
     if not candidates:
         raise NoiseError("no noise terms to fit")
@@ -244,79 +348,31 @@ def fit_noise(
         if name not in active and name not in absent:
             absent[name] = "not fitted (excluded by the caller)"
     dof = max(1, tau.size - len(theta))
-    scale2 = max(1.0, chi2 / dof) * correlation
-    try:
-        cov = np.linalg.pinv(jac.T @ jac) * scale2
-        sd = np.sqrt(np.maximum(np.diag(cov), 0.0))
-    except np.linalg.LinAlgError:
-        sd = np.full(len(theta), np.nan)
+    sd = _parameter_sd(jac, max(1.0, chi2 / dof) * correlation)
     values = _theta_dict(active, theta)
     model = problem.model(active, theta)
     fit_adequacy = adequacy(tau, model, var, nu, n_parameters=len(theta))
     bounds = upper_bounds(tau, var, nu)
-    if fit_adequacy.adequate:
 
-        def why(name: str, reason: str) -> str:
-            bound = f"; the curve rules out {bounds[name]:.3g} or more" if name in bounds else ""
-            return f"ruled out as a separate term: {reason}{bound}"
-    else:
-        failing = ", ".join(f"{t:.3g}" for t in fit_adequacy.failing_tau_s)
+    def why(name: str, reason: str) -> str:
+        return _why_absent(name, reason, fit_adequacy, bounds)
 
-        def why(name: str, reason: str) -> str:
-            bound = f" (at most {bounds[name]:.3g})" if name in bounds else ""
-            return (
-                f"not identified{bound}: the model does not describe the curve (outside "
-                f"its 3-sigma interval at tau {failing} s), so the data do not rule this "
-                f"term out ({reason})"
-            )
-
-    out_terms: dict[str, TermEstimate] = {}
-    for name in IEEE_TERMS:
-        if name in active:
-            i = active.index(name)
-            coef = math.sqrt(values[name])
-            out_terms[name] = TermEstimate(name, coef, coef * float(sd[i]) / 2.0)
-        else:
-            out_terms[name] = TermEstimate(name, None, None, why(name, absent[name]))
-    gms: list[GaussMarkovEstimate] = []
-    gm_active = [n for n in active if n in GM_TERMS]
-    for k, name in enumerate(gm_active):
-        i = active.index(name)
-        sigma = math.sqrt(values[name])
-        tau_c = values[f"tau_c:{name}"]
-        gms.append(
-            GaussMarkovEstimate(
-                sigma=sigma,
-                sigma_sigma=sigma * float(sd[i]) / 2.0,
-                tau_c=tau_c,
-                tau_c_sigma=tau_c * float(sd[len(active) + k]),
-            )
-        )
+    gms = _gauss_markov_estimates(active, values, sd)
     if gms:
-        # the main process is the largest one (the SPEC's single gauss_markov key)
-        gms.sort(key=lambda g: -(g.sigma or 0.0))
         gm = gms[0]
     else:
         gm = GaussMarkovEstimate(
             None,
             reason=f"no Gauss-Markov signature: {why('gauss_markov', absent['gauss_markov'])}",
         )
-    notes = [f"{k}: {v}" for k, v in absent.items()]
-    if not fit_adequacy.adequate:
-        notes.insert(
-            0,
-            f"the noise model does not describe the curve: outside its 3-sigma interval at "
-            f"tau {', '.join(f'{t:.3g}' for t in fit_adequacy.failing_tau_s)} s "
-            f"(chi2/dof {fit_adequacy.chi2_per_dof:.3g})",
-        )
     return NoiseFit(
-        terms=out_terms,
+        terms=_ieee_estimates(active, values, sd, why, absent),
         gauss_markov=gm,
         tangent=tangent_readings(tau, np.sqrt(var)),
         dt_s=dt_s,
         chi2=chi2,
         dof=dof,
-        notes=tuple(notes),
+        notes=_fit_notes(absent, fit_adequacy),
         adequacy=fit_adequacy,
         more_gauss_markov=tuple(gms[1:]),
         bounds={n: b for n, b in bounds.items() if n not in active},
