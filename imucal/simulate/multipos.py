@@ -237,46 +237,64 @@ def _accel_matrix(
     return matrix
 
 
-def simulate_multipos(config: MultiposConfig) -> MultiposRun:
-    """Simulate a multi-position run (see the module docstring).
+_Z_NAV = np.array([0.0, 0.0, 1.0])
 
-    Parameters
+
+@dataclass(frozen=True)
+class _BodyMotion:
+    """The body's motion over the whole run (T samples).
+
+    Attributes
     ----------
-    config
-        The run's parameters.
-
-    Returns
-    -------
-    MultiposRun
-        Logs per unit (accel m/s² and gyro rad/s, or ADC counts), the calibration truth
-        in ``imucal.calibration/1`` form, and the poses.
+    t_ns
+        Sample times, shape (T,), ns.
+    up_in_body
+        −gravity in the body frame, shape (T, 3), m/s².
+    omega_b
+        Angular rate in the body frame, shape (T, 3), rad/s.
+    alpha_b
+        Angular acceleration in the body frame, shape (T, 3), rad/s².
+    poses
+        The static poses.
     """
-    config.validate()
-    rng = np.random.default_rng(config.seed)
-    dt = 1.0 / config.rate_hz
-    g = config.gravity_m_s2
-    n_poses = config.poses
 
-    # Timeline: rest of pose 0, then (move, rest) pairs.
+    t_ns: IntArray
+    up_in_body: FloatArray
+    omega_b: FloatArray
+    alpha_b: FloatArray
+    poses: list[PoseTruth]
+
+
+def _timeline(config: MultiposConfig) -> tuple[list[int], int, IntArray]:
+    """Samples of each rest (pose 0's initial rest, then each further pose), of each
+    move between poses, and the sample times (shape (T,), ns)."""
     rest_n = [round(config.initial_rest_s * config.rate_hz)] + [
         round(config.pose_s * config.rate_hz)
-    ] * (n_poses - 1)
+    ] * (config.poses - 1)
     move_n = round(config.move_s * config.rate_hz)
-    total = sum(rest_n) + move_n * (n_poses - 1)
+    total = sum(rest_n) + move_n * (config.poses - 1)
     k_all = np.arange(total)
-    t_ns = config.start_ns + np.round(k_all * dt * 1e9).astype(np.int64)
+    t_ns = config.start_ns + np.round(k_all * (1.0 / config.rate_hz) * 1e9).astype(np.int64)
+    return rest_n, move_n, t_ns
 
+
+def _body_motion(config: MultiposConfig, rng: np.random.Generator) -> _BodyMotion:
+    """Rest at each pose, joined by minimum-jerk turns about a fixed axis: orientation,
+    rate and angular acceleration of the body at every sample, and the poses."""
+    dt = 1.0 / config.rate_hz
+    n_poses = config.poses
+    rest_n, move_n, t_ns = _timeline(config)
+    total = t_ns.size
     orientations = _pose_orientations(n_poses, rng, config.pose_up)
     quat = np.zeros((total, 4))  # scipy order x, y, z, w
     omega_b = np.zeros((total, 3))
     alpha_b = np.zeros((total, 3))
     poses: list[PoseTruth] = []
     start = 0
-    z_nav = np.array([0.0, 0.0, 1.0])
     for i in range(n_poses):
         stop = start + rest_n[i]
         quat[start:stop] = orientations[i].as_quat()
-        up_body = orientations[i].inv().apply(z_nav)
+        up_body = orientations[i].inv().apply(_Z_NAV)
         poses.append(
             PoseTruth(
                 start_ns=int(t_ns[start]),
@@ -298,8 +316,13 @@ def simulate_multipos(config: MultiposConfig) -> MultiposRun:
         alpha_b[seg] = (dds / duration**2)[:, None] * phi
         start += move_n
     body_to_nav = Rotation.from_quat(quat)
-    up_in_body = body_to_nav.inv().apply(np.tile(z_nav * g, (total, 1)))
+    up_in_body = body_to_nav.inv().apply(np.tile(_Z_NAV * config.gravity_m_s2, (total, 1)))
+    return _BodyMotion(t_ns, up_in_body, omega_b, alpha_b, poses)
 
+
+def _base_models(config: MultiposConfig) -> tuple[SensorErrorModel, SensorErrorModel]:
+    """The preset's accelerometer and gyro error models, without bias drift (Gauss-Markov,
+    random walk) unless ``config.bias_drift``."""
     accel_name, gyro_name = PRESETS[config.preset]
     accel_base = preset(accel_name)
     gyro_base = preset(gyro_name)
@@ -307,98 +330,133 @@ def simulate_multipos(config: MultiposConfig) -> MultiposRun:
         zero = np.zeros(3)
         accel_base = accel_base.with_(gm_sigma=zero, random_walk=zero)
         gyro_base = gyro_base.with_(gm_sigma=zero, random_walk=zero)
+    return accel_base, gyro_base
 
+
+def _placement(
+    config: MultiposConfig, index: int, rng: np.random.Generator
+) -> tuple[Rotation, FloatArray]:
+    """Unit-to-body rotation and lever arm (shape (3,), m, body frame) of the unit at
+    ``index``: the first unit is the body frame itself; the others are turned at random
+    and sit ``config.lever_arm_m`` away in a random direction."""
+    unit_to_body = Rotation.identity() if index == 0 else Rotation.random(random_state=rng)
+    lever = np.zeros(3)
+    if index > 0:
+        direction = rng.standard_normal(3)
+        lever = config.lever_arm_m * direction / np.linalg.norm(direction)
+    return unit_to_body, lever
+
+
+def _unit_models(
+    config: MultiposConfig,
+    bases: tuple[SensorErrorModel, SensorErrorModel],
+    rng: np.random.Generator,
+) -> tuple[SensorErrorModel, SensorErrorModel]:
+    """One unit's accelerometer and gyro: random scale, misalignment and offset on top of
+    the ``bases`` (in ADC counts, zero at mid-scale, with ``config.adc_bits``)."""
+    accel_base, gyro_base = bases
     mis = config.misalignment_sigma_deg * DEG
-    units_truth: dict[str, UnitCalibration] = {}
-    alignments: list[Alignment] = []
-    logs: dict[str, ImuLog] = {}
-    accel_models: dict[str, SensorErrorModel] = {}
-    gyro_models: dict[str, SensorErrorModel] = {}
-    lever_arms: dict[str, FloatArray] = {}
-    raw_unit_a = "m/s^2" if config.adc_bits is None else "counts"
-    raw_unit_g = "rad/s" if config.adc_bits is None else "counts"
-    for index, unit in enumerate(config.units):
-        unit_to_body = Rotation.identity() if index == 0 else Rotation.random(random_state=rng)
-        lever = np.zeros(3)
-        if index > 0:
-            direction = rng.standard_normal(3)
-            lever = config.lever_arm_m * direction / np.linalg.norm(direction)
-        lever_arms[unit] = lever
-        # Specific force and rate in the body frame at the unit, then in the unit frame.
-        f_body = np.cross(alpha_b, lever) + np.cross(omega_b, np.cross(omega_b, lever)) + up_in_body
-        f_unit = unit_to_body.inv().apply(f_body)
-        w_unit = unit_to_body.inv().apply(omega_b)
-
-        models = []
-        for base, true_range, offset_sigma in (
-            (accel_base, accel_base.full_scale, config.accel_offset_sigma_g * STANDARD_GRAVITY),
-            (gyro_base, gyro_base.full_scale, config.gyro_offset_sigma_deg_s * DEG),
-        ):
-            assert true_range is not None
-            gain = 1.0 if config.adc_bits is None else 2.0**config.adc_bits / (2.0 * true_range)
-            if base is accel_base:
-                s = _accel_matrix(rng, config.scale_sigma, mis, gain, config.full_errors)
-            else:
-                s = scale_misalignment(
-                    rng, config.scale_sigma, mis if config.full_errors else 0.0, gain=gain
-                )
-            offset = gain * offset_sigma * rng.standard_normal(3)
-            if config.adc_bits is None:
-                model = base.with_(matrix=s, offset=offset)
-            else:
-                mid = 2.0 ** (config.adc_bits - 1)
-                model = base.with_(matrix=s, offset=offset + mid, lsb=1.0, full_scale=None)
-            models.append(model)
-        accel_model, gyro_model = models
-        accel_models[unit] = accel_model
-        gyro_models[unit] = gyro_model
-        accel_raw, _ = corrupt(
-            accel_model, f_unit, config.rate_hz, rng, initial_state(accel_model, rng)
-        )
-        gyro_raw, _ = corrupt(
-            gyro_model, w_unit, config.rate_hz, rng, initial_state(gyro_model, rng)
-        )
-        if config.adc_bits is not None:
-            top = 2.0**config.adc_bits - 1.0
-            accel_raw = np.clip(accel_raw, 0.0, top)
-            gyro_raw = np.clip(gyro_raw, 0.0, top)
-        logs[unit] = ImuLog(
-            unit=unit,
-            t_ns=t_ns.copy(),
-            accel=accel_raw,
-            gyro=gyro_raw,
-            accel_unit=raw_unit_a,  # type: ignore[arg-type]
-            gyro_unit=raw_unit_g,  # type: ignore[arg-type]
-            notes=("simulated multi-position run",),
-        )
-        units_truth[unit] = UnitCalibration(
-            accelerometer=SensorCorrection(
-                bias=accel_model.calibration_bias,
-                matrix=accel_model.calibration_matrix,
-                raw_unit=raw_unit_a,
-            ),
-            gyroscope=SensorCorrection(
-                bias=gyro_model.calibration_bias,
-                matrix=gyro_model.calibration_matrix,
-                raw_unit=raw_unit_g,
-            ),
-        )
-        if index > 0:
-            alignments.append(
-                Alignment(
-                    body=config.body,
-                    reference=config.units[0],
-                    unit=unit,
-                    matrix=unit_to_body.as_matrix(),
-                    extra={"lever_arm_m": lever},
-                )
+    models = []
+    for base, true_range, offset_sigma in (
+        (accel_base, accel_base.full_scale, config.accel_offset_sigma_g * STANDARD_GRAVITY),
+        (gyro_base, gyro_base.full_scale, config.gyro_offset_sigma_deg_s * DEG),
+    ):
+        assert true_range is not None
+        gain = 1.0 if config.adc_bits is None else 2.0**config.adc_bits / (2.0 * true_range)
+        if base is accel_base:
+            s = _accel_matrix(rng, config.scale_sigma, mis, gain, config.full_errors)
+        else:
+            s = scale_misalignment(
+                rng, config.scale_sigma, mis if config.full_errors else 0.0, gain=gain
             )
-    truth = CalibrationFile(
+        offset = gain * offset_sigma * rng.standard_normal(3)
+        if config.adc_bits is None:
+            model = base.with_(matrix=s, offset=offset)
+        else:
+            mid = 2.0 ** (config.adc_bits - 1)
+            model = base.with_(matrix=s, offset=offset + mid, lsb=1.0, full_scale=None)
+        models.append(model)
+    return models[0], models[1]
+
+
+def _unit_log(
+    config: MultiposConfig,
+    unit: str,
+    motion: _BodyMotion,
+    placement: tuple[Rotation, FloatArray],
+    models: tuple[SensorErrorModel, SensorErrorModel],
+    rng: np.random.Generator,
+) -> ImuLog:
+    """The raw log of one unit: the body's motion at its lever arm (m) in its frame,
+    through its accelerometer and gyro ``models`` (clipped to the ADC's range)."""
+    unit_to_body, lever = placement
+    accel_model, gyro_model = models
+    omega_b, alpha_b = motion.omega_b, motion.alpha_b
+    # Specific force and rate in the body frame at the unit, then in the unit frame.
+    f_body = np.cross(alpha_b, lever) + np.cross(omega_b, np.cross(omega_b, lever))
+    f_body = f_body + motion.up_in_body
+    f_unit = unit_to_body.inv().apply(f_body)
+    w_unit = unit_to_body.inv().apply(omega_b)
+    # each sensor's initial state draws from rng before its corruption does
+    accel_state = initial_state(accel_model, rng)
+    accel_raw, _ = corrupt(accel_model, f_unit, config.rate_hz, rng, accel_state)
+    gyro_state = initial_state(gyro_model, rng)
+    gyro_raw, _ = corrupt(gyro_model, w_unit, config.rate_hz, rng, gyro_state)
+    if config.adc_bits is not None:
+        top = 2.0**config.adc_bits - 1.0
+        accel_raw = np.clip(accel_raw, 0.0, top)
+        gyro_raw = np.clip(gyro_raw, 0.0, top)
+    return ImuLog(
+        unit=unit,
+        t_ns=motion.t_ns.copy(),
+        accel=accel_raw,
+        gyro=gyro_raw,
+        accel_unit=_raw_units(config)[0],  # type: ignore[arg-type]
+        gyro_unit=_raw_units(config)[1],  # type: ignore[arg-type]
+        notes=("simulated multi-position run",),
+    )
+
+
+def _raw_units(config: MultiposConfig) -> tuple[str, str]:
+    """Units of the raw accelerometer and gyro outputs: SI, or ADC counts."""
+    if config.adc_bits is None:
+        return "m/s^2", "rad/s"
+    return "counts", "counts"
+
+
+def _unit_truth(
+    config: MultiposConfig, models: tuple[SensorErrorModel, SensorErrorModel]
+) -> UnitCalibration:
+    """The calibration that undoes one unit's ``models`` (bias = offset, matrix = inv(S))."""
+    accel_model, gyro_model = models
+    raw_unit_a, raw_unit_g = _raw_units(config)
+    return UnitCalibration(
+        accelerometer=SensorCorrection(
+            bias=accel_model.calibration_bias,
+            matrix=accel_model.calibration_matrix,
+            raw_unit=raw_unit_a,
+        ),
+        gyroscope=SensorCorrection(
+            bias=gyro_model.calibration_bias,
+            matrix=gyro_model.calibration_matrix,
+            raw_unit=raw_unit_g,
+        ),
+    )
+
+
+def _truth_file(
+    config: MultiposConfig,
+    units_truth: dict[str, UnitCalibration],
+    alignments: list[Alignment],
+    poses: list[PoseTruth],
+) -> CalibrationFile:
+    """The run's ``imucal.calibration/1`` truth, with the simulation and its poses."""
+    return CalibrationFile(
         units=units_truth,
         alignments=alignments,
         extra={
             "truth": True,
-            "gravity_m_s2": g,
+            "gravity_m_s2": config.gravity_m_s2,
             "simulation": _config_dict(config),
             "poses": [
                 {
@@ -411,11 +469,54 @@ def simulate_multipos(config: MultiposConfig) -> MultiposRun:
             ],
         },
     )
+
+
+def simulate_multipos(config: MultiposConfig) -> MultiposRun:
+    """Simulate a multi-position run (see the module docstring).
+
+    Parameters
+    ----------
+    config
+        The run's parameters.
+
+    Returns
+    -------
+    MultiposRun
+        Logs per unit (accel m/s² and gyro rad/s, or ADC counts), the calibration truth
+        in ``imucal.calibration/1`` form, and the poses.
+    """
+    config.validate()
+    rng = np.random.default_rng(config.seed)
+    motion = _body_motion(config, rng)
+    bases = _base_models(config)
+    units_truth: dict[str, UnitCalibration] = {}
+    alignments: list[Alignment] = []
+    logs: dict[str, ImuLog] = {}
+    accel_models: dict[str, SensorErrorModel] = {}
+    gyro_models: dict[str, SensorErrorModel] = {}
+    lever_arms: dict[str, FloatArray] = {}
+    for index, unit in enumerate(config.units):
+        unit_to_body, lever = _placement(config, index, rng)
+        lever_arms[unit] = lever
+        models = _unit_models(config, bases, rng)
+        accel_models[unit], gyro_models[unit] = models
+        logs[unit] = _unit_log(config, unit, motion, (unit_to_body, lever), models, rng)
+        units_truth[unit] = _unit_truth(config, models)
+        if index > 0:
+            alignments.append(
+                Alignment(
+                    body=config.body,
+                    reference=config.units[0],
+                    unit=unit,
+                    matrix=unit_to_body.as_matrix(),
+                    extra={"lever_arm_m": lever},
+                )
+            )
     return MultiposRun(
         config=config,
         logs=logs,
-        truth=truth,
-        poses=poses,
+        truth=_truth_file(config, units_truth, alignments, motion.poses),
+        poses=motion.poses,
         accel_models=accel_models,
         gyro_models=gyro_models,
         lever_arms_m=lever_arms,
