@@ -18,7 +18,7 @@ import numpy.typing as npt
 
 from imucal.errors import NoiseError
 from imucal.io.logs import ImuLog
-from imucal.io.validation import find_gaps, find_saturation, split_at_gaps
+from imucal.io.validation import Gap, find_gaps, find_saturation, split_at_gaps
 from imucal.noise.adev import (
     DENSE_PER_DECADE,
     MIN_AVERAGES,
@@ -313,6 +313,110 @@ def _local_median(means: FloatArray) -> FloatArray:
     return out
 
 
+def _rate_excess(
+    means: FloatArray, local: FloatArray, white: FloatArray, window: int
+) -> FloatArray:
+    """Each window's largest departure of its mean rate from the running median, in units
+    of ``MOTION_SIGMAS`` × the scatter allowed (shape (W,); > 1 moves).
+
+    A move is a transient of the rate: judged against the running median ``local``
+    (shape (W, 3), like the window ``means``), with the robust sd of the departures
+    (1.4826 median |departure|) as their scatter, at least the white noise σ/√window
+    (``white``, shape (3,), rate unit) and at most ``MOTION_DRIFT_CAP`` times that."""
+    dev = np.abs(means - local)
+    floor = white / math.sqrt(window)
+    allowed = np.clip(1.4826 * np.median(dev, axis=0), floor, MOTION_DRIFT_CAP * floor)
+    limit = MOTION_SIGMAS * np.maximum(allowed, 1e-300)
+    excess: FloatArray = np.max(dev / limit, axis=1)
+    return excess
+
+
+def _rate_motion(
+    gyro_scan: tuple[FloatArray, FloatArray], window: int, gyro_unit: str
+) -> tuple[FloatArray, str | None]:
+    """Windows whose angular rate moves: ``gyro_scan`` is the window means (shape (W, 3))
+    and the white noise σ (shape (3,)), in ``gyro_unit``. Returns the excess (shape (W,),
+    > 1 moves, see :func:`_rate_excess`) and a description of the worst window, or
+    ``None`` when none moves."""
+    means, gyro_white = gyro_scan
+    running = _local_median(means)
+    excess = _rate_excess(means, running, gyro_white, window)
+    if not np.any(excess > 1.0):
+        return excess, None
+    worst = int(np.argmax(excess))
+    dev = float(np.max(np.abs(means[worst] - running[worst])))
+    return excess, (
+        f"angular rate off its median by {math.degrees(dev):.3g} deg/s "
+        f"({dev:.3g} {gyro_unit}), {excess[worst] * MOTION_SIGMAS:.3g} times the "
+        f"scatter the noise allows"
+    )
+
+
+def _tilt_motion(
+    accel: FloatArray, accel_white: FloatArray, window: int
+) -> tuple[FloatArray, str | None] | None:
+    """Windows whose specific force turns: ``accel`` is the window means (shape (W, 3),
+    m/s²), ``accel_white`` the white noise σ (shape (3,), m/s²). Returns the excess
+    (shape (W,), > 1 moves) and a description of the worst window (``None`` when none
+    moves), or ``None`` when some window's mean is zero (no direction to judge).
+
+    A tilt is a transient or a step of the direction: judged against the running median
+    and against the record's median. The angle from the reference is Rayleigh-distributed
+    for a resting unit (two Gaussian tilt components): its scale is median/√(2 ln 2)."""
+    norm = np.linalg.norm(accel, axis=1, keepdims=True)
+    if not np.all(norm > 0):
+        return None
+    direction = accel / norm
+    white = float(np.max(accel_white)) / float(np.median(norm))
+    excess = np.zeros(direction.shape[0])
+    angle = np.zeros(direction.shape[0])
+    for local, ref in (
+        (True, _local_median(direction)),
+        (False, np.median(direction, axis=0)[None, :]),
+    ):
+        ref = ref / np.linalg.norm(ref, axis=1, keepdims=True)
+        turned = np.arccos(np.clip(np.sum(direction * ref, axis=1), -1.0, 1.0))
+        scale = float(np.median(turned)) / math.sqrt(2.0 * math.log(2.0))
+        floor = white / math.sqrt(window)
+        if local:
+            scale = min(scale, MOTION_DRIFT_CAP * floor)
+        allowed = max(scale, floor, 1e-300)
+        ratio = turned / (MOTION_SIGMAS * allowed)
+        angle = np.where(ratio > excess, turned, angle)
+        excess = np.maximum(excess, ratio)
+    if not np.any(excess > 1.0):
+        return excess, None
+    worst = int(np.argmax(excess))
+    return excess, (
+        f"specific force turned by {math.degrees(float(angle[worst])):.3g} deg, "
+        f"{excess[worst] * MOTION_SIGMAS:.3g} times the scatter the noise allows"
+    )
+
+
+def _motion_spans(
+    log: ImuLog, flags: npt.NDArray[np.bool_], window: int, what: str
+) -> list[MotionSpan]:
+    """Runs of moving windows (``flags``, shape (W,) bool) as :class:`MotionSpan`, times
+    from the log's first sample (s) and absolute (ns)."""
+    padded = np.concatenate(([False], flags, [False])).astype(np.int8)
+    starts = np.flatnonzero(np.diff(padded) == 1)
+    stops = np.flatnonzero(np.diff(padded) == -1)
+    spans = []
+    t0 = int(log.t_ns[0])
+    for a, b in zip(starts, stops, strict=True):
+        i0, i1 = int(a) * window, min(int(b) * window, log.n_samples) - 1
+        spans.append(
+            MotionSpan(
+                start_s=(int(log.t_ns[i0]) - t0) * 1e-9,
+                end_s=(int(log.t_ns[i1]) - t0) * 1e-9,
+                start_ns=int(log.t_ns[i0]),
+                end_ns=int(log.t_ns[i1]),
+                what=what,
+            )
+        )
+    return spans
+
+
 def find_motion(log: ImuLog, *, window_s: float = MOTION_WINDOW_S) -> list[MotionSpan]:
     """Stretches of ``log`` in which the unit was not at rest.
 
@@ -337,16 +441,6 @@ def find_motion(log: ImuLog, *, window_s: float = MOTION_WINDOW_S) -> list[Motio
     labels: list[str] = []
     detail: list[str] = []
 
-    def judge(means: FloatArray, local: FloatArray, white: FloatArray) -> FloatArray:
-        # a move is a transient of the rate: judged against the running median, with the
-        # robust sd of the departures (1.4826 median |departure|) as their scatter
-        dev = np.abs(means - local)
-        floor = white / math.sqrt(window)
-        allowed = np.clip(1.4826 * np.median(dev, axis=0), floor, MOTION_DRIFT_CAP * floor)
-        limit = MOTION_SIGMAS * np.maximum(allowed, 1e-300)
-        excess: FloatArray = np.max(dev / limit, axis=1)
-        return excess
-
     from imucal.threads import concurrently
 
     gyro = log.gyro
@@ -356,71 +450,22 @@ def find_motion(log: ImuLog, *, window_s: float = MOTION_WINDOW_S) -> list[Motio
         lambda: (_window_means(log.accel, window), _white_sd(log.accel)),
     )
     if gyro_scan is not None:
-        means, gyro_white = gyro_scan
-        running = _local_median(means)
-        excess = judge(means, running, gyro_white)
-        if np.any(excess > 1.0):
-            worst = int(np.argmax(excess))
-            dev = float(np.max(np.abs(means[worst] - running[worst])))
-            detail.append(
-                f"angular rate off its median by {math.degrees(dev):.3g} deg/s "
-                f"({dev:.3g} {log.gyro_unit}), {excess[worst] * MOTION_SIGMAS:.3g} times the "
-                f"scatter the noise allows"
-            )
+        excess, why = _rate_motion(gyro_scan, window, log.gyro_unit)
+        if why is not None:
+            detail.append(why)
             labels.append("angular rate")
         flags |= excess > 1.0
-    norm = np.linalg.norm(accel, axis=1, keepdims=True)
-    if np.all(norm > 0):
-        direction = accel / norm
-        white = float(np.max(accel_white)) / float(np.median(norm))
-        excess = np.zeros(direction.shape[0])
-        angle = np.zeros(direction.shape[0])
-        # a tilt is a transient or a step of the direction: judged against the running
-        # median and against the record's median
-        for local, ref in (
-            (True, _local_median(direction)),
-            (False, np.median(direction, axis=0)[None, :]),
-        ):
-            ref = ref / np.linalg.norm(ref, axis=1, keepdims=True)
-            turned = np.arccos(np.clip(np.sum(direction * ref, axis=1), -1.0, 1.0))
-            # the angle from the reference is Rayleigh-distributed for a resting unit (two
-            # Gaussian tilt components): its scale is median/sqrt(2 ln 2)
-            scale = float(np.median(turned)) / math.sqrt(2.0 * math.log(2.0))
-            floor = white / math.sqrt(window)
-            if local:
-                scale = min(scale, MOTION_DRIFT_CAP * floor)
-            allowed = max(scale, floor, 1e-300)
-            ratio = turned / (MOTION_SIGMAS * allowed)
-            angle = np.where(ratio > excess, turned, angle)
-            excess = np.maximum(excess, ratio)
-        if np.any(excess > 1.0):
-            worst = int(np.argmax(excess))
-            detail.append(
-                f"specific force turned by {math.degrees(float(angle[worst])):.3g} deg, "
-                f"{excess[worst] * MOTION_SIGMAS:.3g} times the scatter the noise allows"
-            )
+    tilt = _tilt_motion(accel, accel_white, window)
+    if tilt is not None:
+        excess, why = tilt
+        if why is not None:
+            detail.append(why)
             labels.append("gravity direction")
         flags |= excess > 1.0
     if not flags.any():
         return []
-    padded = np.concatenate(([False], flags, [False])).astype(np.int8)
-    starts = np.flatnonzero(np.diff(padded) == 1)
-    stops = np.flatnonzero(np.diff(padded) == -1)
-    spans = []
-    t0 = int(log.t_ns[0])
     what = f"{' or '.join(labels)} changed: {'; '.join(detail)}; windows of {window} samples"
-    for a, b in zip(starts, stops, strict=True):
-        i0, i1 = int(a) * window, min(int(b) * window, log.n_samples) - 1
-        spans.append(
-            MotionSpan(
-                start_s=(int(log.t_ns[i0]) - t0) * 1e-9,
-                end_s=(int(log.t_ns[i1]) - t0) * 1e-9,
-                start_ns=int(log.t_ns[i0]),
-                end_ns=int(log.t_ns[i1]),
-                what=what,
-            )
-        )
-    return spans
+    return _motion_spans(log, flags, window, what)
 
 
 def _may_clip(values: FloatArray, min_run: int = 3) -> bool:
@@ -544,6 +589,150 @@ def _axis_noise(fit: NoiseFit) -> AxisNoise:
     )
 
 
+def _segments(
+    log: ImuLog, where: str, *, allow_gaps: bool, max_interval_factor: float
+) -> tuple[list[Gap], list[slice], list[str]]:
+    """The log's gaps, its gap-free segments (sample slices) and a note on their pooling;
+    :class:`NoiseError` (prefixed with ``where``) for a gap unless ``allow_gaps``."""
+    gaps = find_gaps(
+        log.t_ns, max_interval_factor=max_interval_factor, median_ns=log.median_interval_ns
+    )
+    notes: list[str] = []
+    if gaps and not allow_gaps:
+        g = gaps[0]
+        t_s = (g.start_ns - int(log.t_ns[0])) * 1e-9
+        raise NoiseError(
+            f"{where}{len(gaps)} gap(s) in the timestamps, the first of {g.duration_s:.3g} s "
+            f"after sample {g.index} ({t_s:.3f} s, t_ns {g.start_ns}); use --allow-gaps to "
+            f"analyse the gap-free segments"
+        )
+    segments = split_at_gaps(log.t_ns, gaps) if gaps else [slice(0, log.n_samples)]
+    if gaps:
+        lengths = [s.stop - s.start for s in segments]
+        notes.append(
+            f"{len(gaps)} gap(s): {len(segments)} segments pooled (longest {max(lengths)} "
+            f"samples); the longest tau is set by the longest segment"
+        )
+    return gaps, segments, notes
+
+
+def _checked_warnings(
+    log: ImuLog, *, check: bool, assume_static: bool, warnings: Sequence[str]
+) -> list[str]:
+    """Run :func:`check_log` (without the motion check when ``assume_static``) when
+    ``check``; the noise file's warnings: ``warnings`` and that the check was skipped."""
+    file_warnings = list(warnings)
+    if check:
+        check_log(log, motion=not assume_static)
+        if assume_static:
+            file_warnings.append(
+                "static check skipped (--assume-static): the curve is valid only if the "
+                "unit was at rest (or the series is not an IMU channel)"
+            )
+    return file_warnings
+
+
+def _sample_rate_hz(log: ImuLog, gaps: Sequence[Gap]) -> float:
+    """Sampling rate, Hz: from the median interval, without the gaps' intervals."""
+    if not gaps:
+        return 1e9 / log.median_interval_ns  # that of all the intervals, computed once
+    intervals = np.diff(log.t_ns)
+    keep = np.ones(intervals.shape[0], dtype=bool)
+    keep[[g.index for g in gaps]] = False
+    return 1e9 / float(np.median(intervals[keep]))
+
+
+@dataclass(frozen=True)
+class _CurveSpec:
+    """How the Allan curves of a log are computed.
+
+    Attributes
+    ----------
+    rate_hz
+        Sampling rate, Hz.
+    taus
+        Tau specification (:func:`imucal.noise.adev.averaging_factors`).
+    per_decade
+        Points per decade of ``taus="dense"``.
+    segments
+        Gap-free sample slices pooled.
+    where
+        Prefix of error messages (the log's path).
+    """
+
+    rate_hz: float
+    taus: TauSpec
+    per_decade: int
+    segments: list[slice]
+    where: str
+
+
+def _sensor_analysis(
+    log: ImuLog,
+    sensor: str,
+    values: FloatArray,
+    unit_label: str,
+    spec: _CurveSpec,
+    work: list[FloatArray],
+) -> SensorAnalysis:
+    """Allan deviation of one sensor's ``values`` (shape (N, 3), ``unit_label``) and the
+    noise fit of each axis; ``work`` holds the running-sum buffers shared by the sensors.
+    :class:`NoiseError` when the record gives fewer than ``MIN_FIT_POINTS`` taus."""
+    try:
+        allan = allan_deviation(
+            values,
+            spec.rate_hz,
+            spec.taus,
+            segments=spec.segments,
+            min_averages=MIN_AVERAGES,
+            per_decade=spec.per_decade,
+            work=work,
+        )
+    except NoiseError as exc:
+        raise NoiseError(f"{spec.where}{exc}") from exc
+    if allan.m.size < MIN_FIT_POINTS:
+        need_s = (2 ** (MIN_FIT_POINTS - 1)) * MIN_AVERAGES / spec.rate_hz
+        raise NoiseError(
+            f"{spec.where}{allan.m.size} Allan points are too few to fit the noise model: "
+            f"need at least {MIN_FIT_POINTS}, i.e. a record of {need_s:.3g} s at "
+            f"{spec.rate_hz:.4g} Hz; this one lasts {log.duration_s:.3g} s"
+        )
+    fits = {
+        axis: fit_noise(allan.tau_s, allan.avar[:, c], allan.edf[:, c], dt_s=1.0 / spec.rate_hz)
+        for c, axis in enumerate(AXES)
+    }
+    return SensorAnalysis(
+        sensor=sensor,
+        unit_label=UNITS[sensor] if unit_label != "counts" else "counts",
+        allan=allan,
+        fits=fits,
+    )
+
+
+def _unit_noise(
+    log: ImuLog,
+    sensors: dict[str, SensorAnalysis],
+    spec: _CurveSpec,
+    file_warnings: list[str],
+) -> UnitNoise:
+    """The noise file's data of the unit: each axis' terms, the source, the warnings."""
+    return UnitNoise(
+        unit=log.unit,
+        gyroscope=None
+        if "gyroscope" not in sensors
+        else {a: _axis_noise(f) for a, f in sensors["gyroscope"].fits.items()},
+        accelerometer={a: _axis_noise(f) for a, f in sensors["accelerometer"].fits.items()},
+        source={
+            "path": None if log.source is None else str(log.source),
+            "samples": log.n_samples,
+            "rate_hz": round(spec.rate_hz, 9),
+            "duration_s": round(log.duration_s, 9),
+            "segments": len(spec.segments),
+        },
+        warnings=tuple(file_warnings),
+    )
+
+
 def analyse_log(
     log: ImuLog,
     *,
@@ -592,42 +781,14 @@ def analyse_log(
     where = f"{log.source}: " if log.source is not None else ""
     if log.n_samples < 2:
         raise NoiseError(f"{where}fewer than two samples")
-    gaps = find_gaps(
-        log.t_ns, max_interval_factor=max_interval_factor, median_ns=log.median_interval_ns
+    gaps, segments, notes = _segments(
+        log, where, allow_gaps=allow_gaps, max_interval_factor=max_interval_factor
     )
-    notes: list[str] = []
-    if gaps and not allow_gaps:
-        g = gaps[0]
-        t_s = (g.start_ns - int(log.t_ns[0])) * 1e-9
-        raise NoiseError(
-            f"{where}{len(gaps)} gap(s) in the timestamps, the first of {g.duration_s:.3g} s "
-            f"after sample {g.index} ({t_s:.3f} s, t_ns {g.start_ns}); use --allow-gaps to "
-            f"analyse the gap-free segments"
-        )
-    segments = split_at_gaps(log.t_ns, gaps) if gaps else [slice(0, log.n_samples)]
-    if gaps:
-        lengths = [s.stop - s.start for s in segments]
-        notes.append(
-            f"{len(gaps)} gap(s): {len(segments)} segments pooled (longest {max(lengths)} "
-            f"samples); the longest tau is set by the longest segment"
-        )
-    file_warnings = list(warnings)
-    if check:
-        check_log(log, motion=not assume_static)
-        if assume_static:
-            file_warnings.append(
-                "static check skipped (--assume-static): the curve is valid only if the "
-                "unit was at rest (or the series is not an IMU channel)"
-            )
-
-    if gaps:
-        intervals = np.diff(log.t_ns)
-        keep = np.ones(intervals.shape[0], dtype=bool)
-        keep[[g.index for g in gaps]] = False
-        rate_hz = 1e9 / float(np.median(intervals[keep]))
-        del intervals, keep  # 8 bytes a sample, not to be held through the deviation
-    else:
-        rate_hz = 1e9 / log.median_interval_ns  # that of all the intervals, computed once
+    file_warnings = _checked_warnings(
+        log, check=check, assume_static=assume_static, warnings=warnings
+    )
+    rate_hz = _sample_rate_hz(log, gaps)
+    spec = _CurveSpec(rate_hz, taus, per_decade, segments, where)
     sensors: dict[str, SensorAnalysis] = {}
     data: list[tuple[str, FloatArray, str]] = [("accelerometer", log.accel, log.accel_unit)]
     if log.gyro is not None:
@@ -636,55 +797,12 @@ def analyse_log(
     for name, values, unit_label in data:
         if progress is not None:
             progress(f"{log.unit}: {name} Allan deviation ({log.n_samples} samples) ...")
-        try:
-            allan = allan_deviation(
-                values,
-                rate_hz,
-                taus,
-                segments=segments,
-                min_averages=MIN_AVERAGES,
-                per_decade=per_decade,
-                work=work,
-            )
-        except NoiseError as exc:
-            raise NoiseError(f"{where}{exc}") from exc
-        if allan.m.size < MIN_FIT_POINTS:
-            need_s = (2 ** (MIN_FIT_POINTS - 1)) * MIN_AVERAGES / rate_hz
-            raise NoiseError(
-                f"{where}{allan.m.size} Allan points are too few to fit the noise model: "
-                f"need at least {MIN_FIT_POINTS}, i.e. a record of {need_s:.3g} s at "
-                f"{rate_hz:.4g} Hz; this one lasts {log.duration_s:.3g} s"
-            )
-        fits = {
-            axis: fit_noise(allan.tau_s, allan.avar[:, c], allan.edf[:, c], dt_s=1.0 / rate_hz)
-            for c, axis in enumerate(AXES)
-        }
-        sensors[name] = SensorAnalysis(
-            sensor=name,
-            unit_label=UNITS[name] if unit_label != "counts" else "counts",
-            allan=allan,
-            fits=fits,
-        )
+        sensors[name] = _sensor_analysis(log, name, values, unit_label, spec, work)
     del work
     file_warnings += inadequate_axes(sensors)
-    noise = UnitNoise(
-        unit=log.unit,
-        gyroscope=None
-        if "gyroscope" not in sensors
-        else {a: _axis_noise(f) for a, f in sensors["gyroscope"].fits.items()},
-        accelerometer={a: _axis_noise(f) for a, f in sensors["accelerometer"].fits.items()},
-        source={
-            "path": None if log.source is None else str(log.source),
-            "samples": log.n_samples,
-            "rate_hz": round(rate_hz, 9),
-            "duration_s": round(log.duration_s, 9),
-            "segments": len(segments),
-        },
-        warnings=tuple(file_warnings),
-    )
     return UnitAnalysis(
         unit=log.unit,
-        noise=noise,
+        noise=_unit_noise(log, sensors, spec, file_warnings),
         sensors=sensors,
         rate_hz=rate_hz,
         segments=segments,
