@@ -24,14 +24,14 @@ log AVAR + ψ(ν/2) − log(ν/2) and variance ψ′(ν/2); residuals are the bi
 log misfit divided by that standard deviation. Given τc the model is linear in the
 squared coefficients, so the start comes from non-negative least squares over a τc grid
 (all grid points solved as one stack); a bounded Levenberg-Marquardt with the analytic
-Jacobian refines all log-parameters jointly. Both are this module's own
-(:func:`_nnls_stack`, :func:`_box_least_squares`, tested against
-:func:`scipy.optimize.nnls` and :func:`scipy.optimize.least_squares`): scipy's general
+Jacobian refines all log-parameters jointly. Both are imucal's own
+(:mod:`imucal.noise.solvers`: :func:`_nnls_stack`, :func:`_box_least_squares`, tested
+against :func:`scipy.optimize.nnls` and :func:`scipy.optimize.least_squares`): scipy's general
 code cost most of the fit's time, and importing :mod:`scipy.optimize` as much again.
 
-Terms are chosen by a stated criterion (:func:`_select`): forward from the best single
-term, adding the term that lowers χ² most while it lowers it by more than a likelihood-
-ratio threshold (2.5σ for one parameter, 3σ for a Gauss-Markov pair), reaches
+Terms are chosen by a stated criterion (:func:`imucal.noise.selection._select`): forward
+from the best single term, adding the term that lowers χ² most while it lowers it by more
+than a likelihood-ratio threshold (2.5σ for one parameter, 3σ for a Gauss-Markov pair), reaches
 ``MIN_SHARE`` of the curve somewhere and (Gauss-Markov) keeps its hump inside the
 measured taus; backward, dropping any term the others made redundant; then, while the
 model lies outside the curve's 3σ interval at some tau, adding the term that removes
@@ -42,7 +42,14 @@ of taus inside the 1σ and 3σ intervals by the exact χ²_ν tail of each estim
 taus) is reported; a term left out is "ruled out" (with the largest value the curve
 allows, :func:`upper_bounds`) only when the model is adequate, "not identified"
 otherwise. Uncertainties come from the Jacobian, scaled by the misfit when χ²/dof > 1
-and by ``CORRELATION_FACTOR`` (neighbouring overlapping estimates are correlated)."""
+and by ``CORRELATION_FACTOR`` (neighbouring overlapping estimates are correlated).
+
+Layout: :mod:`~imucal.noise.terms` (the terms, their analytic AVARs),
+:mod:`~imucal.noise.problem` (the weighted misfit, the fit of one set of terms),
+:mod:`~imucal.noise.solvers`, :mod:`~imucal.noise.selection`,
+:mod:`~imucal.noise.adequacy`, :mod:`~imucal.noise.results` (the dataclasses); this module
+holds :func:`fit_noise`, which joins them, and re-exports every name of those modules
+that it held before the split."""
 
 from __future__ import annotations
 
