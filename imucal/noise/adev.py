@@ -462,6 +462,104 @@ def confidence_interval(
     return np.sqrt(edf * variance / chi_high), np.sqrt(edf * variance / chi_low)
 
 
+def _checked_samples(samples: FloatArray, rate_hz: float) -> FloatArray:
+    """``samples`` as float64 of shape (N, C) (a 1-D series as one column), or
+    :class:`NoiseError` for another shape or a rate that is not a positive number."""
+    data = np.asarray(samples, dtype=np.float64)
+    if data.ndim == 1:
+        data = data[:, None]
+    if data.ndim != 2:
+        raise NoiseError(f"samples must have shape (N,) or (N, C), got {data.shape}")
+    if not math.isfinite(rate_hz) or rate_hz <= 0:
+        raise NoiseError(f"rate must be a positive number of Hz, got {rate_hz!r}")
+    return data
+
+
+def _pieces(n_rows: int, segments: Sequence[slice] | None) -> tuple[list[slice], list[int]]:
+    """The record's contiguous pieces (default: all N rows) and their lengths, samples;
+    :class:`NoiseError` when no piece holds a sample."""
+    pieces = [slice(0, n_rows)] if segments is None else list(segments)
+    lengths = [len(range(*p.indices(n_rows))) for p in pieces]
+    if not pieces or max(lengths) < 1:
+        raise NoiseError("no samples to analyse")
+    return pieces, lengths
+
+
+def _channel_sum(
+    column: FloatArray,
+    pieces: Sequence[slice],
+    lengths: Sequence[int],
+    means: FloatArray,
+    ms: IntArray,
+    phase_buf: FloatArray,
+) -> FloatArray:
+    """Σ of squared second differences of one channel's running sum, per averaging
+    factor (shape (T,)), pooled over the pieces long enough for it. ``column`` is the
+    channel (shape (N,)), ``means`` its mean per piece (shape (P,)), ``phase_buf`` a
+    running-sum buffer of at least N + 1."""
+    totals = np.zeros(ms.shape[0])
+    for p, (piece, length) in enumerate(zip(pieces, lengths, strict=True)):
+        usable = ms[length + 1 - 2 * ms >= 1]
+        if usable.size == 0:
+            continue
+        phase = _running_sum(column[piece], float(means[p]), phase_buf)
+        totals[: usable.size] += _sum_squares(phase, usable, BLOCK_ROWS)
+    return totals
+
+
+def _work_buffers(work: list[FloatArray] | None, n_workers: int, longest: int) -> list[FloatArray]:
+    """One running-sum buffer of at least ``longest`` + 1 per worker: those of ``work``
+    (replaced when too short), the missing ones allocated and appended to it."""
+    buffers = [] if work is None else work
+    for k in range(n_workers):
+        if k == len(buffers):
+            buffers.append(np.empty(longest + 1))
+        elif buffers[k].shape[0] < longest + 1:
+            buffers[k] = np.empty(longest + 1)
+    return buffers
+
+
+def _sums_of_squares(
+    data: FloatArray,
+    pieces: Sequence[slice],
+    lengths: Sequence[int],
+    ms: IntArray,
+    *,
+    workers: int | None,
+    progress: Callable[[float], None] | None,
+    work: list[FloatArray] | None,
+) -> FloatArray:
+    """:func:`_channel_sum` of every channel of ``data`` (shape (N, C)), shape (T, C),
+    the channels shared among up to ``workers`` threads (default 2)."""
+    n_channels = data.shape[1]
+    n_workers = max(1, min(workers or min(2, os.cpu_count() or 1), n_channels))
+    means = _channel_means(data, pieces)
+    buffers = _work_buffers(work, n_workers, max(lengths))
+    done = [0]
+
+    def worker(k: int) -> list[tuple[int, FloatArray]]:
+        channels = groups[k]
+        phase_buf = buffers[k]
+        out = []
+        for c in channels:
+            out.append((c, _channel_sum(data[:, c], pieces, lengths, means[:, c], ms, phase_buf)))
+            done[0] += 1
+            if progress is not None:
+                progress(done[0] / n_channels)
+        return out
+
+    groups = [list(range(n_channels))[k::n_workers] for k in range(n_workers)]
+    sums = np.zeros((ms.shape[0], n_channels))
+    if n_workers == 1:
+        results = worker(0)
+    else:
+        with ThreadPoolExecutor(max_workers=n_workers) as pool:
+            results = [item for chunk in pool.map(worker, range(n_workers)) for item in chunk]
+    for c, totals in results:
+        sums[:, c] = totals
+    return sums
+
+
 def allan_deviation(
     samples: FloatArray,
     rate_hz: float,
@@ -514,67 +612,17 @@ def allan_deviation(
     NoiseError
         Non-finite samples, or a record too short for the taus asked.
     """
-    data = np.asarray(samples, dtype=np.float64)
-    if data.ndim == 1:
-        data = data[:, None]
-    if data.ndim != 2:
-        raise NoiseError(f"samples must have shape (N,) or (N, C), got {data.shape}")
-    if not math.isfinite(rate_hz) or rate_hz <= 0:
-        raise NoiseError(f"rate must be a positive number of Hz, got {rate_hz!r}")
-    n_rows, n_channels = data.shape
-    pieces = [slice(0, n_rows)] if segments is None else list(segments)
-    lengths = [len(range(*p.indices(n_rows))) for p in pieces]
-    if not pieces or max(lengths) < 1:
-        raise NoiseError("no samples to analyse")
+    data = _checked_samples(samples, rate_hz)
+    pieces, lengths = _pieces(data.shape[0], segments)
     ms = averaging_factors(
         max(lengths), rate_hz, taus, min_averages=min_averages, per_decade=per_decade
     )
     n_terms = np.zeros(ms.shape[0], dtype=np.int64)
     for length in lengths:
         n_terms += np.maximum(length + 1 - 2 * ms, 0)
-    n_workers = max(1, min(workers or min(2, os.cpu_count() or 1), n_channels))
-    longest = max(lengths)
-    done = [0]
-
-    means = _channel_means(data, pieces)
-
-    def one_channel(c: int, phase_buf: FloatArray) -> FloatArray:
-        totals = np.zeros(ms.shape[0])
-        for p, (piece, length) in enumerate(zip(pieces, lengths, strict=True)):
-            usable = ms[length + 1 - 2 * ms >= 1]
-            if usable.size == 0:
-                continue
-            phase = _running_sum(data[piece, c], float(means[p, c]), phase_buf)
-            totals[: usable.size] += _sum_squares(phase, usable, BLOCK_ROWS)
-        return totals
-
-    buffers = [] if work is None else work
-    for k in range(n_workers):
-        if k == len(buffers):
-            buffers.append(np.empty(longest + 1))
-        elif buffers[k].shape[0] < longest + 1:
-            buffers[k] = np.empty(longest + 1)
-
-    def worker(k: int) -> list[tuple[int, FloatArray]]:
-        channels = groups[k]
-        phase_buf = buffers[k]
-        out = []
-        for c in channels:
-            out.append((c, one_channel(c, phase_buf)))
-            done[0] += 1
-            if progress is not None:
-                progress(done[0] / n_channels)
-        return out
-
-    groups = [list(range(n_channels))[k::n_workers] for k in range(n_workers)]
-    sums = np.zeros((ms.shape[0], n_channels))
-    if n_workers == 1:
-        results = worker(0)
-    else:
-        with ThreadPoolExecutor(max_workers=n_workers) as pool:
-            results = [item for chunk in pool.map(worker, range(n_workers)) for item in chunk]
-    for c, totals in results:
-        sums[:, c] = totals
+    sums = _sums_of_squares(
+        data, pieces, lengths, ms, workers=workers, progress=progress, work=work
+    )
     msf = ms.astype(np.float64)
     avar = sums / (2.0 * n_terms.astype(np.float64) * msf * msf)[:, None]
     adev = np.sqrt(avar)
