@@ -19,6 +19,7 @@ import argparse
 import importlib.util
 import math
 import os
+import re
 import subprocess
 import sys
 import time
@@ -35,21 +36,40 @@ from imucal.noise import model as current  # noqa: E402
 from imucal.noise.adev import allan_deviation  # noqa: E402
 from imucal.simulate.static import preset_unit, simulate_static  # noqa: E402
 
+#: The modules the fit was split into (issue #13), in the order they import each other;
+#: a revision before the split has only ``model.py``.
+FIT_MODULES = ("terms", "results", "solvers", "problem", "adequacy", "selection", "model")
+
+
+def _source_at(rev: str, path: str) -> str | None:
+    """Text of ``path`` at git revision ``rev``, or ``None`` when it has no such file."""
+    shown = subprocess.run(
+        ["git", "show", f"{rev}:{path}"], cwd=ROOT, capture_output=True, text=True
+    )
+    return shown.stdout if shown.returncode == 0 else None
+
 
 def _module_at(rev: str) -> ModuleType:
-    """``imucal/noise/model.py`` of git revision ``rev`` as a module of its own."""
-    source = subprocess.run(
-        ["git", "show", f"{rev}:imucal/noise/model.py"],
-        cwd=ROOT,
-        check=True,
-        capture_output=True,
-        text=True,
-    ).stdout
-    spec = importlib.util.spec_from_loader(f"model_at_{rev}", loader=None)
-    assert spec is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # dataclasses look their module up
-    exec(compile(source, f"{rev}:imucal/noise/model.py", "exec"), module.__dict__)
+    """``imucal/noise/model.py`` of git revision ``rev`` as a module of its own, with the
+    fit's other modules of that revision (``FIT_MODULES``) loaded the same way, so that a
+    revision after the split is compared as a whole, not its ``model.py`` on top of this
+    tree's modules."""
+    package = f"noise_at_{rev}"
+    sys.modules[package] = ModuleType(package)
+    pattern = re.compile(r"\bimucal\.noise\.(" + "|".join(FIT_MODULES) + r")\b")
+    module = None
+    for name in FIT_MODULES:
+        source = _source_at(rev, f"imucal/noise/{name}.py")
+        if source is None:
+            continue
+        source = pattern.sub(lambda m: f"{package}.{m.group(1)}", source)
+        spec = importlib.util.spec_from_loader(f"{package}.{name}", loader=None)
+        assert spec is not None
+        module = importlib.util.module_from_spec(spec)
+        sys.modules[spec.name] = module  # dataclasses look their module up
+        exec(compile(source, f"{rev}:imucal/noise/{name}.py", "exec"), module.__dict__)
+    if module is None or module.__name__ != f"{package}.model":
+        raise SystemExit(f"{rev} has no imucal/noise/model.py")
     return module
 
 
