@@ -333,6 +333,10 @@ GYRO_MOVING_RAD_S = math.radians(10.0)
 UNIT_WINDOW_S = 0.5
 UNIT_WINDOW_MIN_SAMPLES = 10
 UNIT_QUIET_FRACTION = 0.1
+#: Logs of at most this many rows are checked with numpy (the same values as the
+#: compiled loops, a few ms at this size): a short run then neither loads nor, on a first
+#: run, compiles them (about 4 s of CPU).
+UNIT_NUMPY_ROWS = 65_536
 
 
 @dataclass(frozen=True)
@@ -377,15 +381,40 @@ def _window_stats(values: FloatArray, window: int) -> tuple[FloatArray, FloatArr
     axis, shapes (W, 3), and whether the window touches an axis' clipping level (its
     minimum or maximum over the windows, where at least three samples sit), shape (W,).
 
-    One compiled pass (:func:`imucal.noise.scan_kernel.window_moments`), with the same
+    One compiled pass (:func:`imucal.noise.scan_kernel.window_moments`; numpy's
+    reductions for logs of at most ``UNIT_NUMPY_ROWS`` rows), with the same
     values as numpy's ``a.mean(axis=1)``, ``a.var(axis=1)`` and ``np.any(a[:, :, axis] ==
     level, axis=1)`` of the (W, window, 3) reshape ``a``, without its temporaries (about
     2.5 s of CPU and 250 MB less for a 24-h 100 Hz log). An axis holding a NaN has no
     level (numpy's maximum would be NaN, which no sample equals).
     """
+    values = np.asarray(values, dtype=np.float64)
+    if values.shape[0] <= UNIT_NUMPY_ROWS:
+        return _window_stats_numpy(values, window)
     from imucal.noise.scan_kernel import window_moments
 
-    return window_moments(np.asarray(values, dtype=np.float64), window)
+    return window_moments(values, window)
+
+
+def _window_stats_numpy(
+    values: FloatArray, window: int
+) -> tuple[FloatArray, FloatArray, BoolArray]:
+    """:func:`_window_stats` with numpy's reductions of the (W, window, C) reshape (the
+    reference the compiled scan equals; full-size temporaries, so for short logs)."""
+    n = (values.shape[0] // window) * window
+    a = values[:n].reshape(-1, window, values.shape[1])
+    flat = a.reshape(-1, values.shape[1])
+    touches = np.zeros(a.shape[0], dtype=np.bool_)
+    for axis in range(values.shape[1]):
+        if flat.shape[0] == 0:
+            break
+        for level in (flat[:, axis].max(), flat[:, axis].min()):
+            at = a[:, :, axis] == level
+            if int(np.count_nonzero(at)) >= 3:
+                touches |= np.any(at, axis=1)
+    mean: FloatArray = a.mean(axis=1)
+    var: FloatArray = a.var(axis=1)
+    return mean, var, touches
 
 
 def _quiet_means(
@@ -394,11 +423,17 @@ def _quiet_means(
     """Window means of the quietest windows (lowest accelerometer + gyro variance), shapes
     (Q, 3); windows held flat at an axis' extreme (clipping) are not taken for rest. Also
     the accelerometer's means over every window, shape (W, 3)."""
-    # numpy's np.median(np.abs(a)) of the windowed rows, from a compiled selection
-    from imucal.noise.robust_kernel import abs_median
     from imucal.threads import concurrently
 
     n = (accel.shape[0] // window) * window
+    if accel.shape[0] <= UNIT_NUMPY_ROWS:
+
+        def abs_median(values: FloatArray) -> float:
+            return float(np.median(np.abs(values)))
+
+    else:
+        # numpy's np.median(np.abs(a)) of the windowed rows, from a compiled selection
+        from imucal.noise.robust_kernel import abs_median
     g_stats, a_stats, typical = concurrently(
         lambda: None if gyro is None else _window_stats(gyro, window),
         lambda: _window_stats(accel, window),
@@ -426,7 +461,8 @@ def _quiet_means(
 def _norm_percentile(values: FloatArray, percent: float) -> float:
     """``np.percentile(np.linalg.norm(values, axis=1), percent)`` (numpy's default linear
     method, the same floating-point value) from two compiled order statistics of the
-    row norms, without the N norms or numpy's partition of them.
+    row norms, without the N norms or numpy's partition of them (numpy itself for at
+    most ``UNIT_NUMPY_ROWS`` rows).
 
     Parameters
     ----------
@@ -435,9 +471,12 @@ def _norm_percentile(values: FloatArray, percent: float) -> float:
     percent
         0 to 100.
     """
+    n = values.shape[0]
+    if n <= UNIT_NUMPY_ROWS:
+        norms = np.linalg.norm(np.asarray(values, dtype=np.float64), axis=1)
+        return float(np.percentile(norms, percent))
     from imucal.noise.robust_kernel import norm_order_pair
 
-    n = values.shape[0]
     virtual = (n - 1) * (percent / 100.0)
     below = math.floor(virtual)
     a, b = norm_order_pair(np.asarray(values, dtype=np.float64), min(max(below, 0), n - 1))
