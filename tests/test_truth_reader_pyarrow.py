@@ -1,5 +1,6 @@
 """``read_truth_kinematics`` on pyarrow's CSV parser: the same arrays as pandas reads
-(the reference), bad cells named by line and column, and pandas not imported."""
+(the reference), whole-number columns as floats, bad cells named by line and column,
+and neither pandas nor pyarrow.compute imported for the bundled truth."""
 
 from __future__ import annotations
 
@@ -39,6 +40,30 @@ def test_same_arrays_as_pandas(tmp_path: Path) -> None:
     assert np.array_equal(truth.orientations["rod1"], values[:, 7:11])
 
 
+def test_whole_number_columns_as_pandas(tmp_path: Path) -> None:
+    """Columns of whole numbers (a planar motion's z, all 0; large counts) parse as
+    int64 and come out as float64, the values pandas gives."""
+    rng = np.random.default_rng(7)
+    values = rng.normal(size=(40, 11))
+    rows: list[list[object]] = [
+        [1000 * (k + 1), *(repr(float(v)) for v in values[k])] for k in range(40)
+    ]
+    for k in range(40):
+        rows[k][4] = 0  # imu0.r_z
+        rows[k][7] = -(2**40) + 3 * k  # imu0.v_z
+    path = _write(tmp_path / "truth.csv", rows)
+    truth = read_truth_kinematics(path)
+    frame = pd.read_csv(path)
+    for column, got in (
+        ("imu0.r_z [m]", truth.positions_m["imu0"][:, 2]),
+        ("imu0.v_z [m s^-1]", truth.velocities_m_s["imu0"][:, 2]),
+        ("imu0.r_x [m]", truth.positions_m["imu0"][:, 0]),
+    ):
+        want = frame[column].to_numpy(np.float64)
+        assert got.dtype == np.float64 and np.array_equal(got, want)
+    assert not truth.positions_m["imu0"][:, 2].any()
+
+
 @pytest.mark.parametrize("cell", ["oops", "", "nan", "inf"])
 def test_a_bad_cell_names_line_and_column(tmp_path: Path, cell: str) -> None:
     rows: list[list[object]] = [[k + 1, *[0.5] * 11] for k in range(6)]
@@ -56,5 +81,6 @@ def test_pandas_is_not_imported() -> None:
         "from imucal.io.reference import read_truth_kinematics\n"
         f"read_truth_kinematics({str(root / 'sample_logs/mechanism/truth.csv.gz')!r})\n"
         "assert 'pandas' not in sys.modules, 'pandas imported'\n"
+        "assert 'pyarrow.compute' not in sys.modules, 'pyarrow.compute imported'\n"
     )
     subprocess.run([sys.executable, "-c", code], check=True, cwd=root)

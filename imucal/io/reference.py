@@ -338,8 +338,12 @@ def read_truth_kinematics(path: Path) -> TruthKinematics:
     if not path.is_file():
         raise InputError("no such file", path=path)
     try:  # pyarrow's parser, not pandas (whose import alone costs the command 0.4 s)
+        # one thread: the parse of a few MB is short, and pyarrow's threads cost the
+        # process more CPU than they save in time (0.23 s against 0.14 s here)
         table = pacsv.read_csv(
-            path, convert_options=pacsv.ConvertOptions(column_types={TIMESTAMP_COLUMN: pa.int64()})
+            path,
+            read_options=pacsv.ReadOptions(use_threads=False),
+            convert_options=pacsv.ConvertOptions(column_types={TIMESTAMP_COLUMN: pa.int64()}),
         )
     except (OSError, ValueError, EOFError, UnicodeDecodeError, pa.ArrowException) as exc:
         raise InputError(f"cannot read the simulation's truth: {exc}", path=path) from exc
@@ -400,6 +404,17 @@ def _chunks_to_numpy(column: Any, dtype: Any) -> npt.NDArray[Any]:
     import pyarrow as pa
 
     wanted = pa.from_numpy_dtype(np.dtype(dtype))
+    if (
+        column.type != wanted
+        and not column.null_count
+        and pa.types.is_integer(column.type)
+        and np.dtype(dtype).kind == "f"
+    ):
+        # a column of whole numbers (e.g. a planar motion's z, all 0): numpy's
+        # conversion, without importing pyarrow.compute for a cast
+        whole = _chunks_to_numpy(column, column.type.to_pandas_dtype())
+        converted: npt.NDArray[Any] = whole.astype(dtype)
+        return converted
     if column.type != wanted or column.null_count:
         import pyarrow.compute as pc  # only then (28 ms to import)
 
