@@ -84,3 +84,16 @@ def test_pandas_is_not_imported() -> None:
         "assert 'pyarrow.compute' not in sys.modules, 'pyarrow.compute imported'\n"
     )
     subprocess.run([sys.executable, "-c", code], check=True, cwd=root)
+
+
+def test_the_first_bad_row_and_its_first_bad_column_are_named(tmp_path: Path) -> None:
+    """Of several non-finite cells, the error names the earliest row and, in it, the
+    leftmost column (as a scan of the whole table would)."""
+    rows: list[list[object]] = [[k + 1, *[0.5] * 11] for k in range(8)]
+    rows[6][2] = "inf"  # imu0.r_x, a later row
+    rows[4][9] = "nan"  # rod1.q_x
+    rows[4][6] = "oops"  # imu0.v_y, the same row further left
+    path = _write(tmp_path / "truth.csv", rows)
+    with pytest.raises(InputError, match=r"'imu0.v_y \[m s\^-1\]' is not a finite") as info:
+        read_truth_kinematics(path)
+    assert info.value.line == 6

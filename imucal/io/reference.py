@@ -367,16 +367,20 @@ def read_truth_kinematics(path: Path) -> TruthKinematics:
         else:  # text in a number column: the cells that are not numbers become NaN
             values = np.array([_as_float(v) for v in chunked.to_pylist()], dtype=np.float64)
         numbers[name] = values
-    if columns:
-        bad = ~np.isfinite(np.column_stack([numbers[c] for c in columns]))
-        if bad.any():
-            row = int(np.flatnonzero(bad.any(axis=1))[0])
-            column = columns[int(np.flatnonzero(bad[row])[0])]
-            raise InputError(
-                f"simulation truth: column {column!r} is not a finite number",
-                path=path,
-                line=row + 2,
-            )
+    # the first row holding a non-finite cell, and its first such column (one column
+    # at a time: no (K, C) temporary)
+    first_bad = [
+        (int(np.argmin(finite)), j)
+        for j, finite in enumerate(np.isfinite(numbers[c]) for c in columns)
+        if not finite.all()
+    ]
+    if first_bad:
+        row, j = min(first_bad)
+        raise InputError(
+            f"simulation truth: column {columns[j]!r} is not a finite number",
+            path=path,
+            line=row + 2,
+        )
 
     def block(names: list[str]) -> FloatArray:
         out: FloatArray = np.column_stack([numbers[n] for n in names])
