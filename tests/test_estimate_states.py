@@ -153,6 +153,22 @@ def test_nis_statistics_of_a_consistent_filter() -> None:
     assert nis_statistics(np.zeros(3), np.zeros(3, dtype=np.int64)) == {"steps": 0}
 
 
+def test_nis_statistics_equal_per_step_quantiles() -> None:
+    """The quantiles taken once per distinct dof give the fractions of the per-step
+    quantiles exactly (the previous code, the reference)."""
+    from imucal import chi2
+
+    rng = np.random.default_rng(9)
+    dof = rng.integers(1, 40, size=5000)
+    nis = rng.chisquare(dof).astype(np.float64) * rng.uniform(0.5, 2.0, size=5000)
+    stats = nis_statistics(nis, dof)
+    d = dof.astype(np.float64)
+    in_95 = (nis >= chi2.ppf(0.025, d)) & (nis <= chi2.ppf(0.975, d))
+    assert stats["fraction_in_95"] == float(np.mean(in_95))
+    assert stats["fraction_above_99"] == float(np.mean(nis > chi2.ppf(0.99, d)))
+    assert 0.0 < stats["fraction_above_99"] < stats["fraction_in_95"] < 1.0
+
+
 def test_summary_content(tmp_path: Path) -> None:
     mech, res = mechanism(), result()
     summary = build_summary(

@@ -414,7 +414,10 @@ def nis_statistics(nis: FloatArray, nis_dof: IntArray) -> dict[str, float | int]
         return {"steps": 0}
     x, d = nis[valid], dof[valid].astype(np.float64)
     ratio = x / d
-    low, high = chi2.ppf(0.025, d), chi2.ppf(0.975, d)
+    # the quantiles of each distinct dof (a handful), spread to the steps: the same
+    # values as per step, without 3 x K incomplete-gamma inversions
+    dofs, which = np.unique(d, return_inverse=True)
+    low, high, top = (chi2.ppf(q, dofs)[which] for q in (0.025, 0.975, 0.99))
     return {
         "steps": int(valid.sum()),
         "mean_dof": float(d.mean()),
@@ -422,7 +425,7 @@ def nis_statistics(nis: FloatArray, nis_dof: IntArray) -> dict[str, float | int]
         "median_per_dof": float(np.median(ratio)),
         "max_per_dof": float(ratio.max()),
         "fraction_in_95": float(np.mean((x >= low) & (x <= high))),
-        "fraction_above_99": float(np.mean(x > chi2.ppf(0.99, d))),
+        "fraction_above_99": float(np.mean(x > top)),
     }
 
 
