@@ -420,12 +420,21 @@ def command_figures(before: str | None = None) -> None:
     mechanism = root / "sample_logs" / "mechanism" / "mechanism.yaml"
     duration_s = 360.0
     print("== whole command: imucal estimate sample_logs/mechanism/mechanism.yaml (KF1)")
+    print(f"   load average {os.getloadavg()} on {os.cpu_count()} cores")
     with tempfile.TemporaryDirectory() as tmp:
         env = dict(os.environ, NUMBA_CACHE_DIR=str(Path(tmp) / "numba"))
+        # Python's own bytecode cache as on a user's machine (a session environment may
+        # set PYTHONDONTWRITEBYTECODE, which recompiles every module of imucal each run:
+        # about 0.1 s of CPU)
+        env.pop("PYTHONDONTWRITEBYTECODE", None)
         runs: dict[str, list[tuple[float, float, float]]] = {}
         plan = [("first run (empty cache)", []), ("warm", []), ("warm", [])]
         if before:
-            plan = plan[:1] + [("warm", []), (f"warm, at {before[:10]}", [])] * 3
+            # the old code's first run after ours compiles only what it needs beyond
+            # ours (kept apart from its warm runs)
+            first_old = f"first at {before[:10]} after ours"
+            plan = [plan[0], (first_old, [])]
+            plan += [("warm", []), (f"warm, at {before[:10]}", [])] * 3
         plan += [("warm, --states-format parquet", ["--states-format", "parquet"])]
         plan += [("warm, --states-every 10", ["--states-every", "10"])]
         prefix = [sys.executable, "-m", "imucal"]
@@ -437,7 +446,7 @@ def command_figures(before: str | None = None) -> None:
             old_prefix = prepare(before, Path(tmp) / "before")
         for k, (label, extra) in enumerate(plan):
             out = Path(tmp) / f"out{k}"
-            head = old_prefix if label.startswith("warm, at") else prefix
+            head = old_prefix if before and f"at {before[:10]}" in label else prefix
             cmd = [*head, "estimate", str(mechanism), "-o", str(out)]
             runs.setdefault(label, []).append(timed_process([*cmd, *extra], env))
         warm_cpu = min(r[0] for r in runs["warm"])
@@ -457,6 +466,12 @@ def command_figures(before: str | None = None) -> None:
             )
         cold_cpu = runs["first run (empty cache)"][0][0]
         print(f"  first run's extra CPU over the best warm run: {cold_cpu - warm_cpu:.1f} s")
+        if before:
+            extra = runs[first_old][0][0] - old_cpu
+            print(
+                f"  at {before[:10]}, its first run after ours: {extra:.1f} s of CPU over its "
+                "best warm run (what the old code compiles beyond ours)"
+            )
 
 
 if __name__ == "__main__":
