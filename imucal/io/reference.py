@@ -27,6 +27,7 @@ import numpy.typing as npt
 
 from imucal.errors import InputError
 from imucal.io.atomic import atomic_path
+from imucal.io.gzipped import arrow_gzip_stream
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
@@ -217,17 +218,18 @@ def _read_reference_arrow(path: Path) -> tuple[IntArray, dict[str, FloatArray]] 
     # integer parse would take hexadecimal)
     types = {name: pa.float64() for name in names[1:]} | {TIMESTAMP_COLUMN: pa.string()}
     try:
-        table = pacsv.read_csv(
-            path,
-            read_options=pacsv.ReadOptions(use_threads=False, skip_rows=1, column_names=names),
-            parse_options=pacsv.ParseOptions(quote_char=False, ignore_empty_lines=False),
-            convert_options=pacsv.ConvertOptions(
-                column_types=types,
-                null_values=[],
-                strings_can_be_null=False,
-                quoted_strings_can_be_null=False,
-            ),
-        )
+        with _arrow_input(path) as source:
+            table = pacsv.read_csv(
+                source,
+                read_options=pacsv.ReadOptions(use_threads=False, skip_rows=1, column_names=names),
+                parse_options=pacsv.ParseOptions(quote_char=False, ignore_empty_lines=False),
+                convert_options=pacsv.ConvertOptions(
+                    column_types=types,
+                    null_values=[],
+                    strings_can_be_null=False,
+                    quoted_strings_can_be_null=False,
+                ),
+            )
     except (OSError, ValueError, EOFError, UnicodeDecodeError, pa.ArrowException):
         return None
     if table.num_rows == 0 or any(column.null_count for column in table.columns):
@@ -404,11 +406,12 @@ def read_truth_kinematics(path: Path) -> TruthKinematics:
     try:  # pyarrow's parser, not pandas (whose import alone costs the command 0.4 s)
         # one thread: the parse of a few MB is short, and pyarrow's threads cost the
         # process more CPU than they save in time (0.23 s against 0.14 s here)
-        table = pacsv.read_csv(
-            path,
-            read_options=pacsv.ReadOptions(use_threads=False),
-            convert_options=pacsv.ConvertOptions(column_types={TIMESTAMP_COLUMN: pa.int64()}),
-        )
+        with _arrow_input(path) as source:
+            table = pacsv.read_csv(
+                source,
+                read_options=pacsv.ReadOptions(use_threads=False),
+                convert_options=pacsv.ConvertOptions(column_types={TIMESTAMP_COLUMN: pa.int64()}),
+            )
     except (OSError, ValueError, EOFError, UnicodeDecodeError, pa.ArrowException) as exc:
         raise InputError(f"cannot read the simulation's truth: {exc}", path=path) from exc
     if TIMESTAMP_COLUMN not in table.column_names or table.num_rows < 2:
@@ -463,6 +466,16 @@ def read_truth_kinematics(path: Path) -> TruthKinematics:
             body = column[: -len(".q_w")]
             orientations[body] = block([f"{body}.q_{a}" for a in "wxyz"])
     return TruthKinematics(path, t_ns, angles, positions, velocities, orientations)
+
+
+def _arrow_input(path: Path) -> Any:
+    """What pyarrow's CSV reader reads for ``path``: the file, or for ``.gz`` its bytes
+    inflated by ISA-L when installed (:mod:`imucal.io.gzipped`)."""
+    import pyarrow as pa
+
+    if path.name.lower().endswith(".gz"):
+        return arrow_gzip_stream(path)
+    return pa.OSFile(str(path))
 
 
 def _chunks_to_numpy(column: Any, dtype: Any) -> npt.NDArray[Any]:

@@ -28,6 +28,7 @@ from imucal.errors import LogError
 from imucal.io.arrow import arrow_to_numpy, decimal_ticks_to_ns
 from imucal.io.cells import Block, is_comment, parse_exact, split_cells
 from imucal.io.columns import ColumnPlan, ColumnSink, resolve_columns, shown_cell
+from imucal.io.gzipped import arrow_gzip_stream, open_gzip
 from imucal.io.layout import LogLayout
 from imucal.io.logs import FloatArray, IntArray
 from imucal.io.raw import LineLocator, RawLog, check_increasing
@@ -90,7 +91,7 @@ def _is_gzip(path: Path) -> bool:
 
 def _open_binary(path: Path) -> IO[bytes]:
     if _is_gzip(path):
-        return gzip.open(path, "rb")  # type: ignore[return-value]
+        return open_gzip(path)
     return path.open("rb")
 
 
@@ -267,7 +268,7 @@ def _arrow_source(path: Path, data_offset: int) -> Any:
         source = pa.OSFile(str(path))
         source.seek(data_offset)
     else:
-        source = pa.input_stream(str(path), compression="gzip")
+        source = arrow_gzip_stream(path)  # ISA-L's inflate when installed
         source.read(data_offset)
     return source
 
