@@ -234,8 +234,9 @@ def write_states(
     rows = slice(None, None, every)
     arrays = [_arrow(np.asarray(result.t_ns, dtype=np.int64)[rows])]
     for _, values in blocks:
-        picked = values[rows]
-        arrays.extend(_arrow(picked[:, j]) for j in range(picked.shape[1]))
+        # one transposed copy per block: its rows are the columns, contiguous
+        picked = np.ascontiguousarray(np.asarray(values)[rows].T)
+        arrays.extend(_arrow(picked[j]) for j in range(picked.shape[0]))
     with atomic_path(Path(path), force=force) as tmp:
         if kind == "parquet":
             import pyarrow.parquet as pq
