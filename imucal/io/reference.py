@@ -27,6 +27,7 @@ import numpy.typing as npt
 
 from imucal.errors import InputError
 from imucal.io.atomic import atomic_path
+from imucal.io.gzipped import arrow_gzip_stream
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
@@ -141,6 +142,12 @@ def read_reference(path: Path) -> JointAngles:
         raise InputError("no such file", path=path)
     if not path.is_file():
         raise InputError("not a regular file (a device or pipe cannot be a reference)", path=path)
+    fast = _read_reference_arrow(path)
+    if fast is not None:
+        _check_increasing(fast[0], path)
+        return JointAngles(t_ns=fast[0], angles_rad=fast[1])
+    # a file pyarrow's strict parse does not take whole: every cell checked here, and the
+    # first problem named by line
     try:
         with _open_text(path, "r") as handle:
             text = handle.read()
@@ -167,6 +174,11 @@ def read_reference(path: Path) -> JointAngles:
     angles: dict[str, FloatArray] = {}
     for j, name in enumerate(joints):
         angles[name] = _angles(table[:, j + 1], name, path)
+    _check_increasing(t_ns, path)
+    return JointAngles(t_ns=t_ns, angles_rad=angles)
+
+
+def _check_increasing(t_ns: IntArray, path: Path) -> None:
     steps = np.diff(t_ns)
     bad = np.flatnonzero(steps <= 0)
     if bad.size:
@@ -178,7 +190,61 @@ def read_reference(path: Path) -> JointAngles:
             path=path,
             line=k + 2,
         )
-    return JointAngles(t_ns=t_ns, angles_rad=angles)
+
+
+def _read_reference_arrow(path: Path) -> tuple[IntArray, dict[str, FloatArray]] | None:
+    """The timestamps and angles of a well-formed reference file, parsed by pyarrow's
+    CSV reader (one thread; 5x less CPU than the cell-by-cell parse), or ``None`` when
+    the file is not plainly well formed, for :func:`read_reference`'s own parse to name
+    the problem.
+
+    Strict: no quoting, no empty lines, no empty or null cells, decimal integer
+    timestamps (converted by the same numpy code as the cell-by-cell parse) and finite
+    decimal angles only; anything else (a cell with spaces, a missing cell, an
+    unreadable header, ...) returns ``None``. Both parsers round a decimal to the
+    nearest float64, so the values are the same.
+    """
+    import pyarrow as pa
+    import pyarrow.csv as pacsv
+
+    try:
+        with _open_text(path, "r") as handle:
+            header = handle.readline()
+        joints = _parse_header(header, path)
+    except (OSError, UnicodeDecodeError, EOFError, InputError):
+        return None
+    names = [TIMESTAMP_COLUMN, *(f"{j}{ANGLE_SUFFIX}" for j in joints)]
+    # the timestamps as text, converted as the cell-by-cell parse does (pyarrow's own
+    # integer parse would take hexadecimal)
+    types = {name: pa.float64() for name in names[1:]} | {TIMESTAMP_COLUMN: pa.string()}
+    try:
+        with _arrow_input(path) as source:
+            table = pacsv.read_csv(
+                source,
+                read_options=pacsv.ReadOptions(use_threads=False, skip_rows=1, column_names=names),
+                parse_options=pacsv.ParseOptions(quote_char=False, ignore_empty_lines=False),
+                convert_options=pacsv.ConvertOptions(
+                    column_types=types,
+                    null_values=[],
+                    strings_can_be_null=False,
+                    quoted_strings_can_be_null=False,
+                ),
+            )
+    except (OSError, ValueError, EOFError, UnicodeDecodeError, pa.ArrowException):
+        return None
+    if table.num_rows == 0 or any(column.null_count for column in table.columns):
+        return None
+    try:
+        t_ns = _timestamps(np.array(table.column(0).to_pylist(), dtype=object), path)
+    except InputError:
+        return None
+    angles: dict[str, FloatArray] = {}
+    for j, name in enumerate(joints):
+        values = _chunks_to_numpy(table.column(j + 1), np.float64)
+        if not np.all(np.isfinite(values)):
+            return None
+        angles[name] = values
+    return t_ns, angles
 
 
 def _timestamps(column: npt.NDArray[np.object_], path: Path) -> IntArray:
@@ -338,9 +404,14 @@ def read_truth_kinematics(path: Path) -> TruthKinematics:
     if not path.is_file():
         raise InputError("no such file", path=path)
     try:  # pyarrow's parser, not pandas (whose import alone costs the command 0.4 s)
-        table = pacsv.read_csv(
-            path, convert_options=pacsv.ConvertOptions(column_types={TIMESTAMP_COLUMN: pa.int64()})
-        )
+        # one thread: the parse of a few MB is short, and pyarrow's threads cost the
+        # process more CPU than they save in time (0.23 s against 0.14 s here)
+        with _arrow_input(path) as source:
+            table = pacsv.read_csv(
+                source,
+                read_options=pacsv.ReadOptions(use_threads=False),
+                convert_options=pacsv.ConvertOptions(column_types={TIMESTAMP_COLUMN: pa.int64()}),
+            )
     except (OSError, ValueError, EOFError, UnicodeDecodeError, pa.ArrowException) as exc:
         raise InputError(f"cannot read the simulation's truth: {exc}", path=path) from exc
     if TIMESTAMP_COLUMN not in table.column_names or table.num_rows < 2:
@@ -363,16 +434,20 @@ def read_truth_kinematics(path: Path) -> TruthKinematics:
         else:  # text in a number column: the cells that are not numbers become NaN
             values = np.array([_as_float(v) for v in chunked.to_pylist()], dtype=np.float64)
         numbers[name] = values
-    if columns:
-        bad = ~np.isfinite(np.column_stack([numbers[c] for c in columns]))
-        if bad.any():
-            row = int(np.flatnonzero(bad.any(axis=1))[0])
-            column = columns[int(np.flatnonzero(bad[row])[0])]
-            raise InputError(
-                f"simulation truth: column {column!r} is not a finite number",
-                path=path,
-                line=row + 2,
-            )
+    # the first row holding a non-finite cell, and its first such column (one column
+    # at a time: no (K, C) temporary)
+    first_bad = [
+        (int(np.argmin(finite)), j)
+        for j, finite in enumerate(np.isfinite(numbers[c]) for c in columns)
+        if not finite.all()
+    ]
+    if first_bad:
+        row, j = min(first_bad)
+        raise InputError(
+            f"simulation truth: column {columns[j]!r} is not a finite number",
+            path=path,
+            line=row + 2,
+        )
 
     def block(names: list[str]) -> FloatArray:
         out: FloatArray = np.column_stack([numbers[n] for n in names])
@@ -393,6 +468,16 @@ def read_truth_kinematics(path: Path) -> TruthKinematics:
     return TruthKinematics(path, t_ns, angles, positions, velocities, orientations)
 
 
+def _arrow_input(path: Path) -> Any:
+    """What pyarrow's CSV reader reads for ``path``: the file, or for ``.gz`` its bytes
+    inflated by ISA-L when installed (:mod:`imucal.io.gzipped`)."""
+    import pyarrow as pa
+
+    if path.name.lower().endswith(".gz"):
+        return arrow_gzip_stream(path)
+    return pa.OSFile(str(path))
+
+
 def _chunks_to_numpy(column: Any, dtype: Any) -> npt.NDArray[Any]:
     """A pyarrow ChunkedArray of numbers as one numpy array of ``dtype`` from its data
     buffers (pyarrow's own ``to_numpy`` imports pandas, 0.4 s); a float column's nulls
@@ -400,6 +485,17 @@ def _chunks_to_numpy(column: Any, dtype: Any) -> npt.NDArray[Any]:
     import pyarrow as pa
 
     wanted = pa.from_numpy_dtype(np.dtype(dtype))
+    if (
+        column.type != wanted
+        and not column.null_count
+        and pa.types.is_integer(column.type)
+        and np.dtype(dtype).kind == "f"
+    ):
+        # a column of whole numbers (e.g. a planar motion's z, all 0): numpy's
+        # conversion, without importing pyarrow.compute for a cast
+        whole = _chunks_to_numpy(column, column.type.to_pandas_dtype())
+        converted: npt.NDArray[Any] = whole.astype(dtype)
+        return converted
     if column.type != wanted or column.null_count:
         import pyarrow.compute as pc  # only then (28 ms to import)
 
