@@ -24,6 +24,7 @@ Usage::
 
     python benchmarks/estimate.py [--minutes 6] [--chains 2,4,8] [--repeats 3]
         [--numpy-steps 6000] [--no-jit] [--command [--before REV]] [--command-only]
+        [--phases]
 """
 
 from __future__ import annotations
@@ -296,6 +297,95 @@ def interleaved(
     )
 
 
+def phase_figures(minutes: float, steps: int) -> None:
+    """µs per step of the compiled update and prediction on the pendulum, apart.
+
+    Two compiled loops on the first ``steps`` steps of the pendulum's inputs (compiled
+    here, not cached): :func:`kernel.update_into` from the same state and a fixed
+    covariance at every step (the state copied, so each step starts alike), and
+    :func:`kernel.predict_into` from a covariance reset every 50 steps (so it stays
+    finite); both against the whole loop on the same steps (the best of two runs).
+    The split is a profile, not the loop: the loop's own steps see other states.
+    """
+    import numba
+
+    from imucal.estimation import kernel
+
+    @numba.njit
+    def predict_loop(km, r, v, ba, att, bg, p0, accel, gyro, dt, work):  # type: ignore[no-untyped-def]
+        p = p0.copy()
+        for k in range(accel.shape[0]):
+            if k % 50 == 0:
+                p[:, :] = p0
+            kernel.predict_into(km, r, v, ba, att, bg, p, accel[k], gyro[k], dt[k], work)
+        return p[0, 0]
+
+    @numba.njit
+    def update_loop(km, state, p, gyro, gyro_jac, out, work, noise):  # type: ignore[no-untyped-def]
+        r, v, ba, att, bg, u = state
+        p_new, innovation, s, mu = out
+        scale, match, settings, cap = noise
+        total = 0.0
+        for k in range(gyro.shape[0]):
+            total += kernel.update_into(
+                km, r.copy(), v.copy(), ba.copy(), att.copy(), bg.copy(), u.copy(), p,
+                gyro[k], gyro_jac[k], 1, p_new, innovation, s, mu, work,
+                scale, match, settings, cap,
+            )  # fmt: skip
+        return total
+
+    mech, inputs, t_ns = pendulum_case(minutes)
+    count = min(steps + 1, t_ns.size)
+    seg_inputs, seg_t = truncated(inputs, t_ns, count)
+    settings = FilterSettings()
+    model = build_model(mech, seg_inputs, seg_t, settings)
+    km = kernel.pack_model(model.process, model.noise, model.observations)
+    n, m = km.n, km.m
+    st = model.initial_state
+    state = tuple(
+        np.array(x, dtype=np.float64, order="C", copy=True)
+        for x in (st.r, st.v, st.ba, st.att, st.bg, st.u)
+    )
+    rng = np.random.default_rng(0)
+    a = rng.standard_normal((n, n))
+    p0 = model.initial_covariance + 1e-4 * (a @ a.T) / n
+    accel = np.ascontiguousarray(0.5 * (model.accel_body[:-1] + model.accel_body[1:]))
+    gyro_mid = np.ascontiguousarray(0.5 * (model.gyro[:-1] + model.gyro[1:]))
+    dt = np.ascontiguousarray(model.dt_s)
+    gyro = np.ascontiguousarray(model.gyro[:-1])
+    gyro_jac = np.ascontiguousarray(jacobian_rates(model.gyro)[:-1])
+    out = (np.empty((n, n)), np.empty(m), np.empty((m, m)), np.empty(km.adapt_trnn.shape[0]))
+    groups = km.n_row_groups
+    noise = (np.zeros(m), np.zeros((5, m)), np.zeros(2 + 2 * groups), np.ones(m))
+    p_work, u_work = kernel.predict_work(km), kernel.update_work(km)
+
+    def timed(call: Any) -> float:
+        call()  # compile
+        best = math.inf
+        for _ in range(2):
+            start = time.perf_counter()
+            call()
+            best = min(best, time.perf_counter() - start)
+        return best / (count - 1) * 1e6
+
+    with single_threaded_blas():
+        run_filter(mech, seg_inputs, seg_t, settings)
+        loop_us = (
+            min(run_filter(mech, seg_inputs, seg_t, settings).runtime_s for _ in "ab") / count * 1e6
+        )
+        predict_us = timed(
+            lambda: predict_loop(
+                km, *[x.copy() for x in state[:5]], p0, accel, gyro_mid, dt, p_work
+            )
+        )
+        update_us = timed(lambda: update_loop(km, state, p0, gyro, gyro_jac, out, u_work, noise))
+    print(
+        f"pendulum phases ({count - 1} steps, n={n}, m={m}): whole loop {loop_us:.1f} us/step; "
+        f"update {update_us:.1f} us ({update_us / loop_us:.2f} of the loop), "
+        f"prediction {predict_us:.1f} us ({predict_us / loop_us:.2f})"
+    )
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--minutes", type=float, default=6.0, help="pendulum length, min")
@@ -323,7 +413,16 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--command-only", action="store_true", help="only the whole-command figures"
     )
+    parser.add_argument(
+        "--phases",
+        action="store_true",
+        help="only the compiled update and prediction per step on the pendulum, apart",
+    )
     args = parser.parse_args(argv)
+    if args.phases:
+        print(f"load average before: {os.getloadavg()} on {os.cpu_count()} cores")
+        phase_figures(args.minutes, args.steps)
+        return 0
     if args.command_only:
         command_figures(args.before)
         return 0
