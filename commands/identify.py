@@ -62,6 +62,16 @@ from commands.options import (
     help="1-sigma of each unit's frame as a rigid orthogonal frame on its body (mounting, "
     "sensor axes), added in quadrature to every axis 1-sigma; 0 for simulated units.",
 )
+@quantity(
+    "--vector-guess-sigma-m",
+    "m",
+    min=1e-4,
+    max=10.0,
+    dest="vector_guess_sigma_m",
+    help="1-sigma per component of the vectors u the sketch gives (rough guesses): the "
+    "prior of u is N(guess, sigma^2); it decides u only where the motion does not "
+    "[default: the sketch's identify.vector_guess_sigma_m, else 0.05 m].",
+)
 @time_tolerance_option("Largest accepted timestamp difference between the units' logs.")
 @force_option
 @handle_errors
@@ -72,6 +82,7 @@ def identify(
     to_s: float | None,
     window_s: float,
     unit_frame_sigma_deg: float,
+    vector_guess_sigma_m: float | None,
     time_tolerance: int,
     force: bool,
 ) -> None:
@@ -83,6 +94,8 @@ def identify(
     initial_orientation, the axes (reference frame, initial pose), the vectors (unit
     frames), their 1-sigma and excitation under identify:, and the largest 1-sigma of
     u as filter.sigma_vector_initial_m. Warnings name joints that did not move enough.
+    A vector the sketch gives is the mean of u's prior (1-sigma --vector-guess-sigma-m):
+    it decides u where the motion cannot locate it.
     """
     from imucal.estimation.inputs import load_inputs
     from imucal.identify import IdentifySettings, mechanism_mapping
@@ -99,7 +112,11 @@ def identify(
     inputs = load_inputs(sketch, time_tolerance_ns=time_tolerance)
     progress(f"identify: {len(sketch.joints)} joints, {inputs.t_ns.size} samples")
     settings = IdentifySettings(
-        from_s=from_s, to_s=to_s, window_s=window_s, unit_frame_sigma_deg=unit_frame_sigma_deg
+        from_s=from_s,
+        to_s=to_s,
+        window_s=window_s,
+        unit_frame_sigma_deg=unit_frame_sigma_deg,
+        vector_guess_sigma_m=vector_guess_sigma_m,
     )
     result = run_identify(sketch, inputs.units, inputs.t_ns, settings)
     data = mechanism_mapping(read_yaml(sketch_file, schema=SCHEMA), result, sketch, output.parent)

@@ -6,16 +6,18 @@
 - Simulated pendulum (40 s at 100 Hz, 2 s rest), every body's unit frames rotated at
   random; the sketch's orientations off by 10°, its axes by 10°, its u by 5 cm: the
   largest axis error (sign counts) and perpendicular u error over all units.
-- ``--estimate``: identify from a sketch with no axes and no vectors (aligned frames,
-  60 s, 5 s rest), then ``imucal estimate`` on the written file: joint angle RMS against
+- ``--estimate``: identify from two sketches (aligned frames, 60 s, 5 s rest), one with
+  no axes and no vectors ("stripped") and one with rough guesses (axes 10° off, u 5 cm
+  off: "guesses"), then ``imucal estimate`` on the written file: joint angle RMS against
   the encoders and the in-plane u errors.
-- Real trials (``--real``): a sketch with no axes and no vectors; each unit-frame axis
-  against the trial's mechanism file (frames aligned at the initial pose, so the file's
-  axis in n is the axis in every unit frame; without a sketch axis the sign is the
-  stated convention, so the angle is taken modulo 180°), and the pendulum's
-  perpendicular u against ``model_vectors.yaml``.
-- ``--real`` with ``--estimate``: identify -> estimate on each real trial from that
-  sketch with the default commands (each axis's sign set to the trial file's, a
+- Real trials (``--real``): the same two sketches of each trial: "stripped" (no axes, no
+  vectors) and "guesses" (the trial file's vectors each moved by 5 cm in a seeded random
+  direction, its axes turned by 10°); each unit-frame axis against the trial's mechanism
+  file (frames aligned at the initial pose, so the file's axis in n is the axis in every
+  unit frame; without a sketch axis the sign is the stated convention, so the angle is
+  taken modulo 180°), and the perpendicular u against ``model_vectors.yaml``.
+- ``--real`` with ``--estimate``: identify -> estimate on each real trial from those
+  sketches with the default commands (each axis's sign set to the trial file's, a
   convention), beside ``estimate`` on the trial's own file: KF1 joint angle RMS / max
   with the mean offset removed, final perpendicular u against the model, NIS above 99 %.
 """
@@ -101,38 +103,85 @@ def _strip(sketch: dict[str, Any], src: Path) -> dict[str, Any]:
     return sketch
 
 
-def real(root: Path, work: Path) -> list[str]:
+#: Errors of the "guesses" sketch (as the simulator target's): u moved by this, m, in a
+#: random direction; axes turned by this, deg.
+GUESS_U_ERROR_M = 0.05
+GUESS_AXIS_ERROR_DEG = 10.0
+#: Seed of the guesses' random directions.
+GUESS_SEED = 14
+
+
+def _guesses(sketch: dict[str, Any], src: Path, seed: int = GUESS_SEED) -> dict[str, Any]:
+    """The trial file as a sketch of rough guesses: every u moved by
+    :data:`GUESS_U_ERROR_M` in a random direction, every axis turned by
+    :data:`GUESS_AXIS_ERROR_DEG` about a random perpendicular (seeded)."""
+    rng = np.random.default_rng(seed)
+    for joint in sketch["joints"].values():
+        if "axis" in joint:
+            a = np.asarray(joint["axis"], dtype=float)
+            perp = np.cross(a, rng.normal(size=3))
+            perp /= np.linalg.norm(perp)
+            t = np.radians(GUESS_AXIS_ERROR_DEG)
+            joint["axis"] = (np.cos(t) * a + np.sin(t) * perp).tolist()
+        for unit, v in joint.get("vectors", {}).items():
+            d = rng.normal(size=3)
+            joint["vectors"][unit] = (
+                np.asarray(v) + GUESS_U_ERROR_M * d / np.linalg.norm(d)
+            ).tolist()
+    sketch["logs"] = {u: str(src / p) for u, p in sketch["logs"].items()}
+    if sketch.get("reference"):
+        sketch["reference"] = str(src / sketch["reference"])
+    return sketch
+
+
+#: The real trials' sketches: name -> how the trial file becomes one.
+SKETCHES = {"stripped": _strip, "guesses": _guesses}
+
+
+def real(
+    root: Path, work: Path, trials: tuple[str, ...] = ("pend4", "kuka1")
+) -> tuple[list[str], dict[tuple[str, str], Path]]:
+    """The identify table of the real trials, both sketches; and the identified files,
+    (trial, sketch) -> path (written as ``imucal identify`` writes them)."""
     rows = [
-        "| trial | joint | range (°) | unit | axis error (°, mod 180) | axis 1σ (°) | "
+        "| trial | sketch | joint | range (°) | unit | axis error (°, mod 180) | axis 1σ (°) | "
         "data's axis 1σ (°) | ⊥u error vs model (mm) | u 1σ (mm) | warnings |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
-    for trial in ("pend4", "kuka1"):
+    identified: dict[tuple[str, str], Path] = {}
+    for trial in trials:
         src = root / trial
-        original = yaml.safe_load((src / "mechanism.yaml").read_text())
         model = yaml.safe_load((src / "model_vectors.yaml").read_text())["vectors"]
-        axes = {j: np.asarray(v["axis"], dtype=float) for j, v in original["joints"].items()}
-        sketch_path = work / f"{trial}.sketch.yaml"
-        sketch_path.write_text(yaml.safe_dump(_strip(original, src), sort_keys=False))
-        result, elapsed = _identify(sketch_path, work / f"{trial}.mechanism.yaml")
-        for joint in result.joints.values():
-            warn = "; ".join(w.split(":")[0] + ": " + w.split(":")[1][:40] for w in joint.warnings)
-            for unit, u in joint.vectors_m.items():
-                err = angle_deg(joint.axis_units[unit], axes[joint.name])
-                axis = joint.axis_units[unit]
-                du = perpendicular(u, axis) - perpendicular(
-                    np.asarray(model[joint.name][unit]), axis
+        for kind, make in SKETCHES.items():
+            original = yaml.safe_load((src / "mechanism.yaml").read_text())
+            axes = {j: np.asarray(v["axis"], dtype=float) for j, v in original["joints"].items()}
+            sketch_path = work / f"{trial}.{kind}.sketch.yaml"
+            sketch_path.write_text(yaml.safe_dump(make(original, src), sort_keys=False))
+            out = work / f"{trial}.{kind}.mechanism.yaml"
+            result, elapsed = _identify(sketch_path, out)
+            identified[(trial, kind)] = out
+            for joint in result.joints.values():
+                warn = "; ".join(
+                    w.split(":")[0] + ": " + w.split(":")[1][:40] for w in joint.warnings
                 )
-                rows.append(
-                    f"| {trial} | {joint.name} | {joint.angle_range_deg:.0f} | {unit} | "
-                    f"{min(err, 180 - err):.2f} | {joint.axis_sigmas_deg[unit]:.3f} | "
-                    f"{joint.excitation.get('axis_data_sigma_deg', float('nan')):.3f} | "
-                    f"{1e3 * np.linalg.norm(du):.1f} | "
-                    f"{1e3 * joint.vector_sigmas_m[unit].max():.1f} | "
-                    f"{warn} |"
-                )
-        rows.append(f"| {trial} | (identify time {elapsed:.0f} s) | | | | | | | | |")
-    return rows
+                for unit, u in joint.vectors_m.items():
+                    err = angle_deg(joint.axis_units[unit], axes[joint.name])
+                    axis = joint.axis_units[unit]
+                    du = perpendicular(u, axis) - perpendicular(
+                        np.asarray(model[joint.name][unit]), axis
+                    )
+                    rows.append(
+                        f"| {trial} | {kind} | {joint.name} | {joint.angle_range_deg:.0f} | "
+                        f"{unit} | {min(err, 180 - err):.2f} | "
+                        f"{joint.axis_sigmas_deg[unit]:.3f} | "
+                        f"{joint.excitation.get('axis_data_sigma_deg', float('nan')):.3f} | "
+                        f"{1e3 * np.linalg.norm(du):.1f} | "
+                        f"{1e3 * joint.vector_sigmas_m[unit].max():.1f} | "
+                        f"{warn} |"
+                    )
+            rows.append(f"| {trial} | {kind} | (identify time {elapsed:.0f} s) | | | | | | | | |")
+            print("\n".join(rows[-1:]), file=sys.stderr, flush=True)
+    return rows, identified
 
 
 def _estimate(mechanism_file: Path, out: Path) -> dict[str, Any]:
@@ -179,37 +228,35 @@ def _u_nis(summary: dict[str, Any], model: dict[str, Any], original: dict[str, A
     return f"{1e3 * np.median(distances):.0f} / {1e3 * max(distances):.0f}; {above:.1f} %"
 
 
-def real_estimate(root: Path, work: Path) -> list[str]:
-    """identify -> estimate from the sketch alone, both with their default commands, beside
-    estimate on the trial's own (hand-fitted) mechanism file: per joint KF1 angle RMS and
-    maximum with the mean offset removed (as benchmarks/real_trials.py)."""
-    from click.testing import CliRunner
-
-    from commands.main import cli
-
+def real_estimate(root: Path, work: Path, identified: dict[tuple[str, str], Path]) -> list[str]:
+    """identify -> estimate from each sketch (the files :func:`real` identified), with
+    estimate's default command, beside estimate on the trial's own (hand-fitted)
+    mechanism file: per joint KF1 angle RMS and maximum with the mean offset removed (as
+    benchmarks/real_trials.py), and the final u against the model."""
+    kinds = list(SKETCHES)
     rows = [
-        "| trial | joint | identify→estimate RMS / max (°) | trial's file RMS / max (°) | "
-        "target (°) |",
-        "|---|---|---|---|---|",
+        "| trial | joint | "
+        + " | ".join(f"{k}: identify→estimate RMS / max (°)" for k in kinds)
+        + " | trial's file RMS / max (°) | target (°) |",
+        "|---|---|" + "---|" * len(kinds) + "---|---|",
     ]
     for trial, target in (("pend4", 1.5), ("kuka1", 2.0)):
+        if (trial, kinds[0]) not in identified:
+            continue
         src = root / trial
         original = yaml.safe_load((src / "mechanism.yaml").read_text())
-        sketch_path = work / f"{trial}.ie.sketch.yaml"
-        sketch_path.write_text(
-            yaml.safe_dump(_strip(yaml.safe_load((src / "mechanism.yaml").read_text()), src))
-        )
-        identified = work / f"{trial}.ie.mechanism.yaml"
-        start = time.perf_counter()
-        res = CliRunner().invoke(cli, ["identify", str(sketch_path), "-o", str(identified)])
-        t_identify = time.perf_counter() - start
-        if res.exit_code != 0:
-            rows.append(f"| {trial} | identify failed: {res.output.strip()[:200]} | | | |")
-            continue
-        flipped = _align_signs(identified, original)
-        start = time.perf_counter()
-        ours = _estimate(identified, work / f"{trial}.ie.est")
-        t_estimate = time.perf_counter() - start
+        ours: dict[str, dict[str, Any]] = {}
+        info: list[str] = []
+        for kind in kinds:
+            path = identified[(trial, kind)]
+            flipped = _align_signs(path, original)
+            start = time.perf_counter()
+            ours[kind] = _estimate(path, work / f"{trial}.{kind}.est")
+            info.append(
+                f"{kind}: estimate {time.perf_counter() - start:.0f} s, status "
+                f"{ours[kind].get('status')}, axes flipped to the file's sign: "
+                f"{flipped or 'none'}"
+            )
         theirs = _estimate(src / "mechanism.yaml", work / f"{trial}.own.est")
 
         def cell(summary: dict[str, Any], joint: str) -> str:
@@ -222,59 +269,69 @@ def real_estimate(root: Path, work: Path) -> list[str]:
             )
 
         for joint in original["joints"]:
-            rows.append(
-                f"| {trial} | {joint} | {cell(ours, joint)} | {cell(theirs, joint)} | {target} |"
-            )
+            cells = " | ".join(cell(ours[k], joint) for k in kinds)
+            rows.append(f"| {trial} | {joint} | {cells} | {cell(theirs, joint)} | {target} |")
         model = yaml.safe_load((src / "model_vectors.yaml").read_text())["vectors"]
+        cells = " | ".join(_u_nis(ours[k], model, original) for k in kinds)
         rows.append(
-            f"| {trial} | final ⊥u vs model, median / max (mm); NIS > 99 % | "
-            f"{_u_nis(ours, model, original)} | {_u_nis(theirs, model, original)} | ≤ 100 max |"
+            f"| {trial} | final ⊥u vs model, median / max (mm); NIS > 99 % | {cells} | "
+            f"{_u_nis(theirs, model, original)} | ≤ 100 max |"
         )
-        rows.append(
-            f"| {trial} | (identify {t_identify:.0f} s, estimate {t_estimate:.0f} s; status "
-            f"{ours.get('status')}; axes flipped to the file's sign: {flipped or 'none'}) "
-            "| | | |"
-        )
+        rows.append(f"| {trial} | ({'; '.join(info)}) |" + " |" * (len(kinds) + 2))
+        print("\n".join(rows[-len(original["joints"]) - 2 :]), file=sys.stderr, flush=True)
     return rows
 
 
 def identify_then_estimate(work: Path) -> list[str]:
+    """identify -> estimate on the simulated pendulum (aligned frames, 60 s, 5 s rest)
+    from the sketch with no axes and no vectors ("stripped") and from the sketch of rough
+    guesses (axes 10° off, u 5 cm off: "guesses"): KF1 joint angle errors against the
+    encoders and the u errors against the truth."""
     from click.testing import CliRunner
 
     from commands.main import cli
 
-    folder = work / "ie"
-    case = make_case(folder, seed=11, duration_s=60.0, rest_s=5.0, drive_s=40.0, rotate=False)
-    sketch = yaml.safe_load(case.sketch.read_text())
-    for joint in sketch["joints"].values():
-        joint.pop("axis")
-        joint.pop("vectors")
-    case.sketch.write_text(yaml.safe_dump(sketch, sort_keys=False))
-    runner = CliRunner()
-    out = folder / "mechanism.yaml"
-    res = runner.invoke(cli, ["identify", str(case.sketch), "-o", str(out), "--force"])
-    assert res.exit_code == 0, res.output
-    res = runner.invoke(
-        cli,
-        [
-            "estimate",
-            str(out),
-            "-o",
-            str(folder / "est"),
-            "--force",
-            "--true-vectors",
-            str(folder / "truth.yaml"),
-        ],
-    )
-    assert res.exit_code == 0, res.output
-    summary = yaml.safe_load((folder / "est" / "summary.yaml").read_text())
-    rows = ["| joint | angle RMS (°) | max (°) |", "|---|---|---|"]
-    for joint, e in summary["reference_errors"].items():
-        rows.append(f"| {joint} | {e['angle_rms_deg']:.3f} | {e['angle_max_deg']:.3f} |")
-    errs = summary.get("joint_vector_errors") or {}
-    initial = errs.get("initial_sum_m", float("nan"))
-    final = errs.get("final_sum_observable_m", float("nan"))
-    rows.append(f"| Σ\\|Δu\\| initial (all) → final in-plane (m) | {initial} | {final} |")
+    rows = [
+        "| sketch | joint | angle RMS (°) | max (°) |",
+        "|---|---|---|---|",
+    ]
+    for kind in ("stripped", "guesses"):
+        folder = work / f"ie-{kind}"
+        case = make_case(folder, seed=11, duration_s=60.0, rest_s=5.0, drive_s=40.0, rotate=False)
+        if kind == "stripped":
+            sketch = yaml.safe_load(case.sketch.read_text())
+            for joint in sketch["joints"].values():
+                joint.pop("axis")
+                joint.pop("vectors")
+            case.sketch.write_text(yaml.safe_dump(sketch, sort_keys=False))
+        runner = CliRunner()
+        out = folder / "mechanism.yaml"
+        res = runner.invoke(cli, ["identify", str(case.sketch), "-o", str(out), "--force"])
+        assert res.exit_code == 0, res.output
+        res = runner.invoke(
+            cli,
+            [
+                "estimate",
+                str(out),
+                "-o",
+                str(folder / "est"),
+                "--force",
+                "--true-vectors",
+                str(folder / "truth.yaml"),
+            ],
+        )
+        assert res.exit_code == 0, res.output
+        summary = yaml.safe_load((folder / "est" / "summary.yaml").read_text())
+        for joint, e in summary["reference_errors"].items():
+            rows.append(
+                f"| {kind} | {joint} | {e['angle_rms_deg']:.3f} | {e['angle_max_deg']:.3f} |"
+            )
+        errs = summary.get("joint_vector_errors") or {}
+        initial = errs.get("initial_sum_m", float("nan"))
+        final = errs.get("final_sum_observable_m", float("nan"))
+        rows.append(
+            f"| {kind} | Σ\\|Δu\\| initial (all) → final in-plane (m) | {initial} | {final} |"
+        )
     return rows
 
 
@@ -283,20 +340,28 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, default=5)
     parser.add_argument("--real", type=Path, default=None)
     parser.add_argument("--estimate", action="store_true")
+    parser.add_argument("--trials", nargs="+", default=["pend4", "kuka1"])
+    parser.add_argument(
+        "--simulated-estimate",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="with --estimate: also identify -> estimate on the simulator",
+    )
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)
         if args.seeds:
             print("\n".join(simulated(args.seeds, work)), flush=True)
-        if args.estimate:
+        if args.estimate and args.simulated_estimate:
             print()
             print("\n".join(identify_then_estimate(work)), flush=True)
         if args.real is not None:
+            rows, identified = real(args.real, work, tuple(args.trials))
             print()
-            print("\n".join(real(args.real, work)), flush=True)
+            print("\n".join(rows), flush=True)
             if args.estimate:
                 print()
-                print("\n".join(real_estimate(args.real, work)), flush=True)
+                print("\n".join(real_estimate(args.real, work, identified)), flush=True)
 
 
 if __name__ == "__main__":

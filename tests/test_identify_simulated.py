@@ -21,7 +21,7 @@ from commands.main import cli
 from imucal.errors import IdentifyError
 from imucal.estimation.inputs import load_inputs
 from imucal.identify import IdentifyResult, IdentifySettings, identify
-from imucal.identify.run import AXIS_SIGMA_WARN_DEG, UNIT_FRAME_SIGMA_DEG
+from imucal.identify.run import AXIS_SIGMA_WARN_DEG, UNIT_FRAME_SIGMA_DEG, VECTOR_GUESS_SIGMA_M
 from imucal.kinematics.mechanism import load_mechanism, load_sketch, missing_geometry
 
 FAST = {"duration_s": 20.0, "rate_hz": 50.0, "rest_s": 1.0, "drive_s": 18.0}
@@ -259,9 +259,9 @@ def test_vectors_not_identifiable_from_too_little_motion(
     """A slow swing buried in accelerometer noise (1 m/s², 10x a consumer unit's): the
     joints turn (10-20 deg) but their centripetal and tangential accelerations are far
     below the noise, so u is not determined. The output says so (vectors_identified
-    false, a warning naming the joint), the σ is wide (bounded by the weak prior), the
-    sketch's vectors are kept, and the filter's initial u σ written for estimate covers
-    it."""
+    false, a warning naming the joint), the data's σ is wide, the u written sit near the
+    sketch's guesses with the guess's σ (tests/test_identify_guesses.py checks that in
+    detail), and the filter's initial u σ written for estimate covers it."""
     noise = np.random.default_rng(7)
 
     def noisy(unit: str, t_s: Any, gyro: Any, accel: Any) -> tuple[Any, Any]:
@@ -289,9 +289,11 @@ def test_vectors_not_identifiable_from_too_little_motion(
         assert any("NOT identifiable" in w for w in entry["warnings"])
         assert f"joint {name}: the vectors u are NOT identifiable" in cli_result.output
         worst = max(max(s) for s in entry["vector_sigmas_m"].values())
-        assert 0.05 < worst < 1.0  # wide, but held by the 0.5 m prior
+        assert entry["excitation"]["vectors_data_sigma_m"] > 0.05  # the data: blind
+        assert worst == pytest.approx(VECTOR_GUESS_SIGMA_M, rel=0.01)  # the guess's σ
         assert sigma_initial >= worst
-        for unit, u in data["joints"][name]["vectors"].items():
+        assert data["identify"]["vector_guess_sigma_m"] == VECTOR_GUESS_SIGMA_M
+        for unit, u in data["joints"][name]["vectors"].items():  # the guesses are kept
             np.testing.assert_allclose(u, sketch.joints[name].vectors_m[unit], atol=1e-6)
     # the well-excited case: identified, within the targets despite the prior
     # (the halves' axes agree, and the reported σ covers half their difference)

@@ -92,6 +92,47 @@ class Side:
 
 
 @dataclass(frozen=True)
+class VectorPrior:
+    """The prior of a joint's vectors u: u ~ N(mean, σ² I) per side, body frames.
+
+    A u the sketch gives is a guess: the mean, with the guess's σ
+    (``results.VECTOR_GUESS_SIGMA_M`` by default); a u it does not give has the weak
+    prior N(0, :data:`VECTOR_PRIOR_M`²). The prior only decides u in the directions the
+    motion does not observe.
+
+    Attributes
+    ----------
+    parent_mean, child_mean
+        Shape (3,), m, the sides' first units' frames (``parent_mean`` unused for the
+        ground).
+    parent_sigma, child_sigma
+        1σ per component, m.
+    parent_guess, child_guess
+        Whether the mean is the sketch's guess (else 0 with the weak prior).
+    """
+
+    parent_mean: FloatArray = field(default_factory=lambda: np.zeros(3))
+    parent_sigma: float = VECTOR_PRIOR_M
+    child_mean: FloatArray = field(default_factory=lambda: np.zeros(3))
+    child_sigma: float = VECTOR_PRIOR_M
+    parent_guess: bool = False
+    child_guess: bool = False
+
+    def stacked(self, ground: bool) -> tuple[FloatArray, FloatArray]:
+        """(mean, σ), shape (n_u,) each, m: the child's for the ground (n_u = 3), else
+        the parent's then the child's (n_u = 6)."""
+        if ground:
+            return np.asarray(self.child_mean, dtype=float), np.full(3, self.child_sigma)
+        mean = np.concatenate([self.parent_mean, self.child_mean]).astype(float)
+        return mean, np.repeat([self.parent_sigma, self.child_sigma], 3).astype(float)
+
+    @property
+    def any_guess(self) -> bool:
+        """Whether the sketch gave a guess for some side."""
+        return self.parent_guess or self.child_guess
+
+
+@dataclass(frozen=True)
 class JointFit:
     """Result of one joint's fit.
 
@@ -127,6 +168,11 @@ class JointFit:
     basis_parent, basis_child
         Shape (3, 3), columns (j, e1, e2) of each side (revolute joints): a parent
         vector v appears in the child frame as B_c diag(1, R(φ)) B_pᵀ v.
+    cov_data
+        ``"u_parent"``, ``"u_child"``: the covariance of u with the weak prior
+        N(0, :data:`VECTOR_PRIOR_M`²) in place of the sketch's guesses (m², 3 × 3, the
+        along-axis gauge removed): what the data alone locate, whatever the guess. Empty:
+        as ``cov``.
     """
 
     axis_parent: FloatArray | None
@@ -143,6 +189,7 @@ class JointFit:
     cost: float = 0.0
     basis_parent: FloatArray | None = None
     basis_child: FloatArray | None = None
+    cov_data: dict[str, FloatArray] = field(default_factory=dict)
 
 
 def perpendicular_basis(j: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -386,6 +433,7 @@ def fit_revolute(
     gravity_n: FloatArray,
     axis_priors: tuple[FloatArray | None, FloatArray | None] = (None, None),
     hold_parent_heading: tuple[FloatArray, FloatArray] | None = None,
+    vector_prior: VectorPrior | None = None,
 ) -> JointFit:
     """Axis in both frames and the vectors u of a revolute joint.
 
@@ -422,6 +470,9 @@ def fit_revolute(
         at the guess's heading about v (1σ :data:`HEADING_HOLD_DEG`), for a parent that
         turned only about v, where the motion does not observe that heading (its
         gyroscope sees nothing across v, and gravity lies along v).
+    vector_prior
+        The prior of u in the norm fit (:class:`VectorPrior`; default: the weak prior
+        on both sides).
     """
     dt = 1.0 / rate_hz
     gravity_norm = float(np.linalg.norm(gravity_n))
@@ -439,8 +490,11 @@ def fit_revolute(
     _, phi0, u_p, u_c = problem.split(x)
     jp = problem.chart_p.j0
     jc = problem.chart_c.j0
-    nf, u_p, u_c = _seel_vectors(parent, child, windows, (u_p, u_c), (jp, jc), gravity_norm)
+    nf, u_p, u_c = _seel_vectors(
+        parent, child, windows, (u_p, u_c), (jp, jc), gravity_norm, vector_prior or VectorPrior()
+    )
     cov, sv = _blocks(cov_all, nf, len(windows), (jp, jc), parent.ground)
+    cov_data = _projected_u(nf.cov_data, (jp, jc))
     angle_range_deg, rate_rms_rad_s = _joint_motion(parent, child, windows, (jp, jc), dt)
     return JointFit(
         axis_parent=jp,
@@ -462,6 +516,7 @@ def fit_revolute(
         cost=_soft_l1_cost(r_final),
         basis_parent=np.column_stack([jp, problem.chart_p.e1, problem.chart_p.e2]),
         basis_child=np.column_stack([jc, problem.chart_c.e1, problem.chart_c.e2]),
+        cov_data=cov_data,
     )
 
 
@@ -654,6 +709,7 @@ def _seel_vectors(
     u: tuple[FloatArray, FloatArray],
     axes: tuple[FloatArray, FloatArray],
     gravity_norm: float,
+    prior: VectorPrior,
 ) -> tuple[_NormFit, FloatArray, FloatArray]:
     """u refined with Seel's norm constraint (no integrated rotation), from the vector
     fit's u; then moved along the axis to Seel's point.
@@ -671,6 +727,8 @@ def _seel_vectors(
         The unit axes (j_p, j_c), shape (3,) each, the bodies' frames.
     gravity_norm
         |g|, m/s².
+    prior
+        The prior of u (:class:`VectorPrior`).
 
     Returns
     -------
@@ -681,7 +739,7 @@ def _seel_vectors(
     """
     u_p, u_c = u
     jp, jc = axes
-    nf = _norm_fit(parent, child, windows, None if parent.ground else u_p, u_c, gravity_norm)
+    nf = _norm_fit(parent, child, windows, None if parent.ground else u_p, u_c, gravity_norm, prior)
     u_c = nf.u_child
     if parent.ground:
         u_c = u_c - (u_c @ jc) * jc
@@ -739,14 +797,37 @@ def _blocks(
             j = jp if key == "u_parent" else jc
             proj = np.eye(3) - np.outer(j, j)
             block = proj @ nf.cov[key] @ proj
-            # the along-axis direction is the gauge: drop it
-            vals = np.sort(np.linalg.eigvalsh(block))[1:]
+            # the excitation is the data's (the weak prior, not the guesses); the
+            # along-axis direction is the gauge: drop it
+            data_block = proj @ nf.cov_data.get(key, nf.cov[key]) @ proj
+            vals = np.sort(np.linalg.eigvalsh(data_block))[1:]
         else:
             block = cov_all[sl, sl]
             vals = np.linalg.eigvalsh(block)
         cov[key] = block
         sv[key] = np.sort(1.0 / np.maximum(vals, 1e-300))
     return cov, sv
+
+
+def _projected_u(
+    cov: dict[str, FloatArray], axes: tuple[FloatArray, FloatArray]
+) -> dict[str, FloatArray]:
+    """u covariances (m², 3 × 3) with the along-axis gauge projected out.
+
+    Parameters
+    ----------
+    cov
+        ``"u_parent"`` (absent for the ground), ``"u_child"`` -> shape (3, 3).
+    axes
+        The unit axes (j_p, j_c), shape (3,) each, the bodies' frames.
+    """
+    jp, jc = axes
+    out: dict[str, FloatArray] = {}
+    for key, block in cov.items():
+        j = jp if key == "u_parent" else jc
+        proj = np.eye(3) - np.outer(j, j)
+        out[key] = proj @ block @ proj
+    return out
 
 
 def _joint_motion(
@@ -790,6 +871,8 @@ class _NormFit:
     factor: float
     cost: float
     rms_without_u: float
+    #: As ``cov`` with the weak prior in place of the guesses (what the data locate).
+    cov_data: dict[str, FloatArray] = field(default_factory=dict)
 
 
 def _norm_fit(
@@ -799,17 +882,23 @@ def _norm_fit(
     u_parent0: FloatArray | None,
     u_child0: FloatArray,
     gravity_norm: float,
+    prior: VectorPrior | None = None,
 ) -> _NormFit:
     """u from Seel's accelerometer constraint with the accelerometer biases.
 
     ‖f_p − b_p + Γ_p(u_p)‖ = ‖f_c − b_c + Γ_c(u_c)‖ between bodies,
     ‖f_c − b_c + Γ_c(u_c)‖ = g to the ground (the fixed point's specific force is −g).
     It uses only simultaneous samples (no integrated rotation), so gyro scale and
-    drift errors do not enter.
+    drift errors do not enter. u has the prior ``prior`` (:class:`VectorPrior`; the
+    sketch's guesses or the weak N(0, :data:`VECTOR_PRIOR_M`²)); with a guess the fit
+    also starts from it and keeps the cheaper of the two solutions. ``cov_data`` is the
+    covariance with the weak prior in place of the guesses.
     """
+    prior = prior or VectorPrior()
     idx, _ = _subsample(windows, MAX_SAMPLES)
     sigma = [0.3]
     n_u = 3 if parent.ground else 6
+    mean, prior_sigma = prior.stacked(parent.ground)
 
     def fun(x: FloatArray) -> FloatArray:
         u_c, b_c = x[n_u - 3 : n_u], x[-3:]
@@ -821,15 +910,20 @@ def _norm_fit(
             ap = ap + _gamma(parent.omega[idx], parent.domega[idx], x[:3])
             other = np.linalg.norm(ap, axis=1)
         r = (np.linalg.norm(ac, axis=1) - other) / sigma[0]
-        return np.concatenate([r, x[n_u:] / ACCEL_BIAS_PRIOR, x[:n_u] / VECTOR_PRIOR_M])
+        return np.concatenate([r, x[n_u:] / ACCEL_BIAS_PRIOR, (x[:n_u] - mean) / prior_sigma])
 
     u0 = (
         [u_child0]
         if parent.ground
         else [u_parent0 if u_parent0 is not None else np.zeros(3), u_child0]
     )
-    x0 = np.concatenate([*u0, np.zeros(n_u)])
-    res = least_squares(fun, x0, loss="soft_l1", f_scale=ROBUST_SCALE)
+    starts = [np.concatenate([*u0, np.zeros(n_u)])]
+    if prior.any_guess and not np.allclose(starts[0][:n_u], mean):
+        starts.append(np.concatenate([mean, np.zeros(n_u)]))
+    res = min(
+        (least_squares(fun, x0, loss="soft_l1", f_scale=ROBUST_SCALE) for x0 in starts),
+        key=lambda found: float(found.cost),
+    )
     sigma[0] = max(_robust_rms(fun(res.x)[: idx.size]) * sigma[0], 1e-4)
     res = least_squares(fun, res.x, loss="soft_l1", f_scale=ROBUST_SCALE)
     r = fun(res.x)[: idx.size]
@@ -838,20 +932,31 @@ def _norm_fit(
     jac = np.asarray(res.jac)
     # the data's information is divided by the correlation factor, the priors' is not
     data_rows, prior_rows = jac[: idx.size], jac[idx.size :]
-    info = data_rows.T @ data_rows / factor + prior_rows.T @ prior_rows
+    data_info = data_rows.T @ data_rows / factor
+    info = data_info + prior_rows.T @ prior_rows
     cov_all = np.linalg.pinv(info, rcond=1e-12)
+    # what the data locate: the weak prior on u in place of the guesses
+    bias_rows = prior_rows[:n_u]
+    weak = np.zeros_like(info)
+    weak[:n_u, :n_u] = np.eye(n_u) / VECTOR_PRIOR_M**2
+    cov_weak = np.linalg.pinv(data_info + bias_rows.T @ bias_rows + weak, rcond=1e-12)
     x = np.asarray(res.x)
-    cov = {"u_child": cov_all[n_u - 3 : n_u, n_u - 3 : n_u]}
-    if not parent.ground:
-        cov["u_parent"] = cov_all[:3, :3]
+
+    def blocks(c: FloatArray) -> dict[str, FloatArray]:
+        out = {"u_child": c[n_u - 3 : n_u, n_u - 3 : n_u]}
+        if not parent.ground:
+            out["u_parent"] = c[:3, :3]
+        return out
+
     return _NormFit(
         u_parent=None if parent.ground else x[:3],
         u_child=x[n_u - 3 : n_u],
-        cov=cov,
+        cov=blocks(cov_all),
         rms=_robust_rms(r) * sigma[0],
         factor=factor,
         cost=float(res.cost),
         rms_without_u=rms_without_u,
+        cov_data=blocks(cov_weak),
     )
 
 
@@ -863,11 +968,15 @@ def fit_spherical(
     u_parent0: FloatArray | None,
     u_child0: FloatArray,
     gravity_norm: float,
+    vector_prior: VectorPrior | None = None,
 ) -> JointFit:
     """The vectors u of a spherical joint from Seel's accelerometer norm constraint
-    (:func:`_norm_fit`)."""
-    nf = _norm_fit(parent, child, windows, u_parent0, u_child0, gravity_norm)
-    sv = {k: np.sort(1.0 / np.maximum(np.linalg.eigvalsh(v), 1e-300)) for k, v in nf.cov.items()}
+    (:func:`_norm_fit`; ``vector_prior`` its prior of u, :class:`VectorPrior`); the
+    excitation (information singular values) is the data's, with the weak prior."""
+    nf = _norm_fit(parent, child, windows, u_parent0, u_child0, gravity_norm, vector_prior)
+    sv = {
+        k: np.sort(1.0 / np.maximum(np.linalg.eigvalsh(v), 1e-300)) for k, v in nf.cov_data.items()
+    }
     return JointFit(
         axis_parent=None,
         axis_child=None,
@@ -880,4 +989,5 @@ def fit_spherical(
         angle_range_deg=float("nan"),
         rate_rms_rad_s=float("nan"),
         cost=nf.cost,
+        cov_data=nf.cov_data,
     )

@@ -10,7 +10,12 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from imucal.identify.results import SIGMA_VECTOR_FLOOR_M, IdentifiedJoint, IdentifyResult
+from imucal.identify.results import (
+    SIGMA_VECTOR_FLOOR_M,
+    VECTOR_GUESS_SIGMA_KEY,
+    IdentifiedJoint,
+    IdentifyResult,
+)
 from imucal.kinematics.mechanism import Mechanism
 
 FloatArray = npt.NDArray[np.float64]
@@ -33,7 +38,8 @@ def mechanism_mapping(
     Written: every body's ``initial_orientation``, every revolute joint's ``axis``,
     every joint's ``vectors``; ``filter.sigma_vector_initial_m`` (the largest
     observable 1σ of u, at least 1 mm) unless the sketch sets it; and an ``identify:``
-    section with the σ, excitation, unobservable parts and warnings per joint. Paths
+    section with the σ, excitation, unobservable parts and warnings per joint (and
+    ``vector_guess_sigma_m``, the 1σ the sketch's u guesses had, m). Paths
     (logs, reference, noise, calibration) are rewritten relative to ``output_dir``, the
     folder the file will be written to.
 
@@ -58,6 +64,7 @@ def mechanism_mapping(
     joints = {k: dict(v) for k, v in data["joints"].items()}
     section: dict[str, Any] = {
         "stretch_s": [round(result.stretch_s[0], 3), round(result.stretch_s[1], 3)],
+        VECTOR_GUESS_SIGMA_KEY: float(f"{result.vector_guess_sigma_m:.6g}"),
         "joints": {},
     }
     sigma_max = 0.0

@@ -11,7 +11,7 @@ import numpy.typing as npt
 
 from imucal.errors import IdentifyError
 from imucal.estimation.run import UnitInput
-from imucal.identify.joint import AXIS_PRIOR_DEG, VECTOR_PRIOR_M, JointFit
+from imucal.identify.joint import AXIS_PRIOR_DEG, VECTOR_PRIOR_M, JointFit, VectorPrior
 from imucal.identify.results import (
     AXIS_SIGMA_WARN_DEG,
     MAX_RESIDUAL_RATIO,
@@ -40,6 +40,7 @@ def _report_joint(
     held_parent_heading: float | None = None,
     unit_frame_sigma_deg: float = 0.0,
     split_half_vectors_m: dict[str, FloatArray] | None = None,
+    vector_prior: VectorPrior | None = None,
 ) -> IdentifiedJoint:
     """One joint's geometry in its units' frames, its σ, excitation and warnings.
 
@@ -75,6 +76,9 @@ def _report_joint(
     split_half_vectors_m
         ``"u_parent"``/``"u_child"`` -> shape (3,), the halves' u difference across the
         axis, m, body frame (reported, not added to the σ).
+    vector_prior
+        The prior of u in the fit (:class:`VectorPrior`; default the weak one): a u
+        the motion does not locate is written with at least its σ.
 
     Raises
     ------
@@ -107,12 +111,22 @@ def _report_joint(
         axis_sigma = max(axis_sigmas.values())
         _axis_excitation(joint, fit, split_half_deg, data_sigmas, excitation, unobservable)
     _vectors_excitation(fit, split_half_vectors_m, excitation)
-    u_sigma_max = max(float(np.max(s)) for s in sigmas.values())
+    # what the data locate (the weak prior in place of the sketch's guesses) decides
+    u_sigma_max = max(float(np.max(s)) for s in _data_vector_sigmas(mechanism, units, joint, fit))
+    excitation["vectors_data_sigma_m"] = u_sigma_max
     warnings = _motion_warnings(mechanism, joint, fit, identified, data_sigmas, excitation)
     vectors_identified = identified and u_sigma_max <= VECTOR_UNIDENTIFIABLE_M
     if identified and not vectors_identified:
         vectors = _vectors_beyond(
-            mechanism, units, joint, fit, unit_list, geo, u_sigma_max, unobservable, warnings
+            mechanism,
+            units,
+            joint,
+            fit,
+            geo,
+            u_sigma_max,
+            vector_prior or VectorPrior(),
+            unobservable,
+            warnings,
         )
     elif identified and u_sigma_max > VECTOR_SIGMA_WARN_M:
         warnings.append(_poor_vectors_warning(joint, u_sigma_max))
@@ -282,6 +296,30 @@ def _in_unit_frames(
             if body_name in per_body_axis:
                 axis_units[unit] = a.T @ per_body_axis[body_name]
     return _Geometry(per_body_u, per_body_axis, vectors, sigmas, axis_units)
+
+
+def _data_vector_sigmas(
+    mechanism: Mechanism, units: dict[str, UnitInput], joint: Joint, fit: JointFit
+) -> list[FloatArray]:
+    """The 1σ per unit-frame component of every u of the joint that the data give
+    (``fit.cov_data``: the weak prior in place of the sketch's guesses), m.
+
+    Parameters
+    ----------
+    mechanism, units, joint, fit
+        The sketch, the units' data (alignments, unit frame -> body frame), the joint,
+        its fit.
+    """
+    out: list[FloatArray] = []
+    sides = [("u_child", joint.child)]
+    if joint.parent != GROUND:
+        sides.append(("u_parent", joint.parent))
+    for key, body_name in sides:
+        cov = fit.cov_data.get(key, fit.cov[key])
+        for unit in mechanism.bodies[body_name].units:
+            a = units[unit].alignment
+            out.append(np.sqrt(np.clip(np.diag(a.T @ cov @ a), 0.0, None)))
+    return out
 
 
 def _axis_sides(joint: Joint) -> list[tuple[str, str]]:
@@ -479,26 +517,34 @@ def _vectors_beyond(
     units: dict[str, UnitInput],
     joint: Joint,
     fit: JointFit,
-    unit_list: list[str],
     geo: _Geometry,
     u_sigma_max: float,
+    prior: VectorPrior,
     unobservable: list[str],
     warnings: list[str],
 ) -> dict[str, FloatArray]:
-    """An identified joint whose u the motion does not locate (1σ above
-    :data:`VECTOR_UNIDENTIFIABLE_M`): the sketch's vectors when it gives them all, and
-    every u's σ at least the prior's (:data:`VECTOR_PRIOR_M`, m) across the axis.
+    """An identified joint whose u the motion does not locate (the data's 1σ above
+    :data:`VECTOR_UNIDENTIFIABLE_M`): a body the sketch gives u for keeps the guess (each
+    unit's own, else the body's guess carried through the offsets), a body without keeps
+    the fit's (held near the unit by the weak prior); every u's σ is at least its
+    prior's across the axis (the guess's σ for a guessed body, else
+    :data:`VECTOR_PRIOR_M`).
+
+    The fit's weak information is not trusted once the motion cannot reach some u of
+    the joint: on the real KUKA it moved the guessed u from 28-68 mm to 62-114 mm from
+    the model's (the prior 50 mm, docs/identify.md), as it put the fit's own σ up to 5x
+    below the distance to the model's u without a guess.
 
     Parameters
     ----------
     mechanism, units, joint, fit
         The sketch, the units' data (alignments), the joint, its fit.
-    unit_list
-        The joint's units (parent's, then child's).
     geo
         The fitted geometry (:func:`_in_unit_frames`); its sigmas are widened in place.
     u_sigma_max
-        The fit's largest u 1σ, m.
+        The data's largest u 1σ, m (the weak prior).
+    prior
+        The prior of u in the fit (:class:`VectorPrior`).
     unobservable, warnings
         Appended to.
 
@@ -507,39 +553,60 @@ def _vectors_beyond(
     vectors
         Unit -> shape (3,), the u written, m, unit frame.
     """
-    vectors, sigmas = geo.vectors, geo.sigmas
+    sigmas = geo.sigmas
+    vectors = dict(geo.vectors)
     name = joint.name
-    kept = all(u in joint.vectors_m for u in unit_list)
-    if kept:
-        vectors = {u: joint.vectors_m[u] for u in unit_list}
+    side_prior = {joint.child: (prior.child_sigma, prior.child_guess)}
+    if joint.parent != GROUND:
+        side_prior[joint.parent] = (prior.parent_sigma, prior.parent_guess)
+    guessed = [b for b, (_, g) in side_prior.items() if g]
+    means = {joint.child: prior.child_mean, joint.parent: prior.parent_mean}
+    for body_name in guessed:
+        body = mechanism.bodies[body_name]
+        for unit in body.units:
+            if unit in joint.vectors_m:
+                vectors[unit] = np.asarray(joint.vectors_m[unit], dtype=float)
+            else:
+                a = units[unit].alignment  # unit frame -> body frame
+                vectors[unit] = a.T @ (means[body_name] - body.offsets_m[unit])
+    floor_m = max(sigma for sigma, _ in side_prior.values())
     unobservable.append(
-        f"the vectors u (the fit's 1 sigma up to {1e3 * u_sigma_max:.0f} mm; written: "
-        f"at least the prior's, {VECTOR_PRIOR_M:g} m): the motion's accelerations about "
+        f"the vectors u (the data's 1 sigma up to {1e3 * u_sigma_max:.0f} mm; written: "
+        f"at least the prior's, {floor_m:g} m): the motion's accelerations about "
         "the joint are too small to locate it"
     )
     # Once some u of the joint is beyond the motion's reach, the fit's σ of the others
     # is not trusted either (on the KUKA the fit's u were up to 5x their σ from the
-    # model): every u gets at least the prior's σ across the axis.
+    # model): every u gets at least its prior's σ across the axis.
     for body_name in geo.per_body_u:
         j_b = geo.per_body_axis.get(body_name)
         across = np.eye(3) if j_b is None else np.eye(3) - np.outer(j_b, j_b)
+        sigma_b = side_prior[body_name][0]
         for unit in mechanism.bodies[body_name].units:
             a = units[unit].alignment
-            prior = np.sqrt(np.clip(np.diag(a.T @ across @ a), 0.0, None)) * VECTOR_PRIOR_M
-            sigmas[unit] = np.maximum(sigmas[unit], prior)
-    warnings.append(
-        f"joint {name}: the vectors u are NOT identifiable from this motion (1 sigma up "
-        f"to {1e3 * u_sigma_max:.0f} mm, above {1e3 * VECTOR_UNIDENTIFIABLE_M:.0f} mm; RMS "
-        f"rate {fit.rate_rms_rad_s:.3f} rad/s): "
-        + (
-            "the sketch's vectors are kept"
-            if kept
-            else "they are the fit's, held near the units by a weak prior "
+            floor = np.sqrt(np.clip(np.diag(a.T @ across @ a), 0.0, None)) * sigma_b
+            sigmas[unit] = np.maximum(sigmas[unit], floor)
+    if len(guessed) == len(side_prior):
+        source = f"the sketch's guesses are kept (1 sigma {prior.child_sigma:g} m per component)"
+    elif guessed:
+        source = (
+            f"the sketch's guesses of {', '.join(guessed)} are kept, the others are the "
+            f"fit's held near the units by a weak prior (0 +- {VECTOR_PRIOR_M:g} m), so "
+            "give them in the sketch if you know them"
+        )
+    else:
+        source = (
+            "they are the fit's, held near the units by a weak prior "
             f"(0 +- {VECTOR_PRIOR_M:g} m), so give them in the sketch if you know them"
         )
-        + f"; estimate starts from them with 1 sigma {VECTOR_PRIOR_M:g} m across the axis "
-        "(identify.joints.<joint>.vector_sigmas_m, filter.sigma_vector_initial_m); "
-        "swing the joint faster and change speed often to identify them"
+    warnings.append(
+        f"joint {name}: the vectors u are NOT identifiable from this motion (1 sigma up "
+        f"to {1e3 * u_sigma_max:.0f} mm from the data, above "
+        f"{1e3 * VECTOR_UNIDENTIFIABLE_M:.0f} mm; RMS rate {fit.rate_rms_rad_s:.3f} "
+        f"rad/s): {source}; estimate starts from them with 1 sigma up to {floor_m:g} m "
+        "across the axis (identify.joints.<joint>.vector_sigmas_m, "
+        "filter.sigma_vector_initial_m); swing the joint faster and change speed often "
+        "to identify them"
     )
     return vectors
 

@@ -36,6 +36,14 @@ TRIAD_MIN_ANGLE_DEG = 15.0
 #: come out up to 0.9 deg from the robot's 90 deg, with white residuals and halves that
 #: agree, and axes 1.6 deg from the trial's fitted frames (docs/identify.md).
 UNIT_FRAME_SIGMA_DEG = 0.8
+#: Default 1σ per component of a u the sketch gives (a rough, hand-measured guess), m:
+#: the guess is the mean of u's prior with this σ. "Nobody knows them to better than a
+#: few centimetres" (issue #14); where the motion locates u (σ of millimetres) the prior
+#: moves it by (σ_data / σ_guess)² of the guess's error, where it does not u stays at
+#: the guess with this σ. Without a guess the prior is N(0, joint.VECTOR_PRIOR_M²).
+VECTOR_GUESS_SIGMA_M = 0.05
+#: The sketch key that states it (top-level ``identify:`` mapping), m.
+VECTOR_GUESS_SIGMA_KEY = "vector_guess_sigma_m"
 
 
 @dataclass(frozen=True)
@@ -55,6 +63,10 @@ class IdentifySettings:
         1σ of each unit's frame as a rigid orthogonal frame on its body, deg, added in
         quadrature to every axis 1σ (:data:`UNIT_FRAME_SIGMA_DEG`; 0 for simulated
         units, whose frames are exact).
+    vector_guess_sigma_m
+        1σ per component of the u the sketch gives, m (the prior u ~ N(guess, σ² I));
+        ``None``: the sketch's ``identify.vector_guess_sigma_m``, else
+        :data:`VECTOR_GUESS_SIGMA_M`.
     """
 
     from_s: float | None = None
@@ -62,6 +74,7 @@ class IdentifySettings:
     window_s: float = 4.0
     derivative_s: float = 0.2
     unit_frame_sigma_deg: float = UNIT_FRAME_SIGMA_DEG
+    vector_guess_sigma_m: float | None = None
 
 
 @dataclass(frozen=True)
@@ -101,10 +114,11 @@ class IdentifiedJoint:
     identified
         ``False`` when the joint did not move enough and the sketch's guess was kept.
     vectors_identified
-        ``False`` when the motion does not determine u (some 1σ above
-        :data:`VECTOR_UNIDENTIFIABLE_M`): the u are the sketch's when it gives them, else
-        the fit's, held near zero by the weak prior (``joint.VECTOR_PRIOR_M``); their σ
-        says how little the data told.
+        ``False`` when the motion does not determine u (some 1σ of the data, i.e. with
+        only the weak prior ``joint.VECTOR_PRIOR_M``, above
+        :data:`VECTOR_UNIDENTIFIABLE_M`): the u are the fit's, at the sketch's guesses
+        where the motion is blind (1σ the guess's), else held near zero by the weak
+        prior (1σ ``joint.VECTOR_PRIOR_M``); their σ says how little the data told.
     """
 
     name: str
@@ -143,6 +157,8 @@ class IdentifyResult:
         What was assumed or cleaned (spikes, saturation, biases, the stretch).
     warnings
         Every joint's warnings, and orientation fallbacks.
+    vector_guess_sigma_m
+        The 1σ per component given to the sketch's u guesses, m.
     """
 
     joints: dict[str, IdentifiedJoint]
@@ -150,3 +166,4 @@ class IdentifyResult:
     stretch_s: tuple[float, float]
     notes: list[str] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
+    vector_guess_sigma_m: float = VECTOR_GUESS_SIGMA_M

@@ -41,7 +41,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from imucal.errors import IdentifyError
+from imucal.errors import IdentifyError, MechanismError
 from imucal.estimation.run import UnitInput
 from imucal.identify.bodies import (
     _angle_deg,
@@ -56,8 +56,10 @@ from imucal.identify.bodies import (
 )
 from imucal.identify.joint import (
     AXIS_PRIOR_DEG,
+    VECTOR_PRIOR_M,
     JointFit,
     Side,
+    VectorPrior,
     fit_revolute,
     fit_spherical,
     principal_directions,
@@ -73,6 +75,8 @@ from imucal.identify.results import (
     SIGMA_VECTOR_FLOOR_M,
     TRIAD_MIN_ANGLE_DEG,
     UNIT_FRAME_SIGMA_DEG,
+    VECTOR_GUESS_SIGMA_KEY,
+    VECTOR_GUESS_SIGMA_M,
     VECTOR_SIGMA_WARN_M,
     VECTOR_UNIDENTIFIABLE_M,
     YAW_ONLY_DEG,
@@ -98,6 +102,8 @@ __all__ = [
     "SIGMA_VECTOR_FLOOR_M",
     "TRIAD_MIN_ANGLE_DEG",
     "UNIT_FRAME_SIGMA_DEG",
+    "VECTOR_GUESS_SIGMA_KEY",
+    "VECTOR_GUESS_SIGMA_M",
     "VECTOR_SIGMA_WARN_M",
     "VECTOR_UNIDENTIFIABLE_M",
     "YAW_ONLY_DEG",
@@ -120,6 +126,7 @@ __all__ = [
     "complete_mechanism",
     "identify",
     "mechanism_mapping",
+    "vector_guess_sigma",
 ]
 
 
@@ -161,11 +168,13 @@ def identify(
         raise IdentifyError(f"only {t_ns.size} samples; identify needs a recording of motion")
     rate_hz = 1e9 / float(np.median(np.diff(t_ns)))
     t_s = (t_ns - t_ns[0]) * 1e-9
+    guess_sigma = vector_guess_sigma(mechanism, settings)
     bodies = _prepare_bodies(mechanism, units, rate_hz, settings, notes)
     start, stop = _stretch(settings, bodies, t_s, rate_hz, notes)
-    fitted = _fit_joints(mechanism, bodies, t_s, start, stop, rate_hz, settings)
+    priors = _vector_priors(mechanism, units, guess_sigma, notes)
+    fitted = _fit_joints(mechanism, bodies, t_s, start, stop, rate_hz, settings, priors)
     oriented = _orient_bodies(mechanism, bodies, fitted, start, rate_hz, notes, warnings)
-    joints = _report_joints(mechanism, units, fitted, oriented, settings)
+    joints = _report_joints(mechanism, units, fitted, oriented, settings, priors)
     for ident in joints.values():
         warnings += ident.warnings
     if settings.unit_frame_sigma_deg > 0.0 and any(j.type == "revolute" for j in joints.values()):
@@ -182,7 +191,95 @@ def identify(
         stretch_s=(float(t_s[start]), float(t_s[stop - 1])),
         notes=notes,
         warnings=warnings,
+        vector_guess_sigma_m=guess_sigma,
     )
+
+
+def vector_guess_sigma(mechanism: Mechanism, settings: IdentifySettings) -> float:
+    """The 1σ per component of the sketch's u guesses, m: ``settings``'s when given
+    (``--vector-guess-sigma-m``), else the sketch's ``identify.vector_guess_sigma_m``,
+    else :data:`VECTOR_GUESS_SIGMA_M`.
+
+    Raises
+    ------
+    MechanismError
+        The sketch's key is not a positive finite number of metres (named with the file).
+    """
+    if settings.vector_guess_sigma_m is not None:
+        value = float(settings.vector_guess_sigma_m)
+        if not (math.isfinite(value) and value > 0.0):
+            raise IdentifyError(f"vector_guess_sigma_m must be > 0 m, got {value!r}")
+        return value
+    raw = (mechanism.identify or {}).get(VECTOR_GUESS_SIGMA_KEY)
+    if raw is None:
+        return VECTOR_GUESS_SIGMA_M
+    ok = isinstance(raw, (int, float)) and not isinstance(raw, bool)
+    if not ok or not (math.isfinite(float(raw)) and 0.0 < float(raw) <= 10.0):
+        raise MechanismError(
+            f"expected the 1 sigma of the sketch's vector guesses, a number of metres in "
+            f"(0, 10], got {raw!r}",
+            path=mechanism.source,
+            key=f"identify.{VECTOR_GUESS_SIGMA_KEY}",
+        )
+    return float(raw)
+
+
+def _vector_priors(
+    mechanism: Mechanism,
+    units: dict[str, UnitInput],
+    guess_sigma_m: float,
+    notes: list[str],
+) -> dict[str, VectorPrior]:
+    """Every moving joint's prior of u in its bodies' (first units') frames.
+
+    A body whose u the sketch gives (for any of its units n, each carried to the first
+    unit as A_1n u_n + ū_1n with the calibration's alignment and the placement offsets,
+    and averaged) has that guess as the mean with ``guess_sigma_m``; the others the weak
+    N(0, :data:`VECTOR_PRIOR_M`²).
+
+    Parameters
+    ----------
+    mechanism
+        The sketch.
+    units
+        Unit -> calibrated data (its alignment, unit frame -> body frame).
+    guess_sigma_m
+        1σ per component of a guess, m.
+    notes
+        Appended to (which joints have guesses).
+    """
+    priors: dict[str, VectorPrior] = {}
+    guessed: list[str] = []
+
+    def side(body_name: str, joint: Joint) -> tuple[FloatArray, float, bool]:
+        body = mechanism.bodies[body_name]
+        carried = [
+            units[unit].alignment @ joint.vectors_m[unit] + body.offsets_m[unit]
+            for unit in body.units
+            if unit in joint.vectors_m
+        ]
+        if not carried:
+            return np.zeros(3), VECTOR_PRIOR_M, False
+        # several units' guesses of one body: their mean (σ kept, as they may share errors)
+        return np.mean(np.asarray(carried, dtype=float), axis=0), guess_sigma_m, True
+
+    for joint in mechanism.joints.values():
+        if joint.type == "fixed":
+            continue
+        c_mean, c_sigma, c_guess = side(joint.child, joint)
+        p_mean, p_sigma, p_guess = np.zeros(3), VECTOR_PRIOR_M, False
+        if joint.parent != GROUND:
+            p_mean, p_sigma, p_guess = side(joint.parent, joint)
+        priors[joint.name] = VectorPrior(p_mean, p_sigma, c_mean, c_sigma, p_guess, c_guess)
+        if p_guess or c_guess:
+            guessed.append(joint.name)
+    if guessed:
+        notes.append(
+            f"the sketch's vectors u of {', '.join(guessed)} are the mean of their prior, "
+            f"1 sigma {guess_sigma_m:g} m per component (identify.{VECTOR_GUESS_SIGMA_KEY} "
+            "or --vector-guess-sigma-m); they decide u only where the motion does not"
+        )
+    return priors
 
 
 def _stretch(
@@ -272,6 +369,7 @@ def _fit_joints(
     stop: int,
     rate_hz: float,
     settings: IdentifySettings,
+    priors: dict[str, VectorPrior],
 ) -> _Fitted:
     """Fit every joint that moves (revolute, spherical) on the stretch, in sketch order.
 
@@ -289,6 +387,8 @@ def _fit_joints(
         Sample rate, Hz.
     settings
         ``window_s``, the length of a fit window, s.
+    priors
+        Joint -> the prior of its u (:func:`_vector_priors`).
 
     Raises
     ------
@@ -310,14 +410,12 @@ def _fit_joints(
                 f"joint {joint.name}: no stretch of 0.5 s without spikes or saturation in "
                 f"{t_s[start]:.2f}-{t_s[stop - 1]:.2f} s"
             )
-        first_c = mechanism.bodies[joint.child].units[0]
-        u_c0 = joint.vectors_m.get(first_c, np.zeros(3))
-        u_p0 = None
-        if joint.parent != GROUND:
-            u_p0 = joint.vectors_m.get(mechanism.bodies[joint.parent].units[0], np.zeros(3))
+        prior = priors[joint.name]
+        u_c0 = prior.child_mean
+        u_p0 = None if joint.parent == GROUND else prior.parent_mean
         if joint.type == "revolute":
             fit, split, held = _fit_revolute_joint(
-                mechanism, joint, (p_side, c_side), windows, rate_hz, (u_p0, u_c0), yaw_only
+                mechanism, joint, (p_side, c_side), windows, rate_hz, prior, yaw_only
             )
             out.fits[joint.name] = fit
             if held is not None:
@@ -331,6 +429,7 @@ def _fit_joints(
                 u_parent0=u_p0,
                 u_child0=u_c0,
                 gravity_norm=float(np.linalg.norm(g_n)),
+                vector_prior=prior,
             )
         out.sides[joint.name] = (p_side, c_side)
         out.windows[joint.name] = windows
@@ -421,7 +520,7 @@ def _fit_revolute_joint(
     sides: tuple[Side, Side],
     windows: list[tuple[int, int]],
     rate_hz: float,
-    u0: tuple[FloatArray | None, FloatArray],
+    prior: VectorPrior,
     yaw_only: set[str],
 ) -> tuple[JointFit, _SplitHalf | None, float | None]:
     """Fit one revolute joint, hold its parent's heading when the parent turned only
@@ -439,9 +538,9 @@ def _fit_revolute_joint(
         Clean (start, stop) sample ranges of the stretch.
     rate_hz
         Sample rate, Hz.
-    u0
-        Starting (u_parent, u_child), m, the bodies' frames (``u_parent`` ``None`` for
-        the ground).
+    prior
+        The prior of u (:class:`VectorPrior`); its means are the starting u, m, the
+        bodies' frames.
     yaw_only
         Bodies that turned only about gravity (:func:`_turned_only_about_gravity`).
 
@@ -464,10 +563,11 @@ def _fit_revolute_joint(
         rate_hz,
         axis_parent_guesses=parent_guesses,
         axis_child_guesses=child_guesses,
-        u_parent0=u0[0],
-        u_child0=u0[1],
+        u_parent0=None if joint.parent == GROUND else prior.parent_mean,
+        u_child0=prior.child_mean,
         gravity_n=g_n,
         axis_priors=priors,
+        vector_prior=prior,
     )
     hold = None
     held = None
@@ -486,11 +586,20 @@ def _fit_revolute_joint(
             gravity_n=g_n,
             axis_priors=priors,
             hold_parent_heading=hold[:2],
+            vector_prior=prior,
         )
         assert first.axis_parent is not None and fit.axis_parent is not None
         held = _angle_deg(first.axis_parent, fit.axis_parent)
     split = _split_half_axes(
-        fit, p_side, c_side, windows, rate_hz, g_n, priors, None if hold is None else hold[:2]
+        fit,
+        p_side,
+        c_side,
+        windows,
+        rate_hz,
+        g_n,
+        priors,
+        None if hold is None else hold[:2],
+        prior,
     )
     return fit, split, held
 
@@ -651,6 +760,7 @@ def _report_joints(
     fitted: _Fitted,
     oriented: _Oriented,
     settings: IdentifySettings,
+    priors: dict[str, VectorPrior],
 ) -> dict[str, IdentifiedJoint]:
     """Every joint's identified geometry, σ, excitation and warnings, in sketch order.
 
@@ -666,6 +776,8 @@ def _report_joints(
         The initial orientations and axes in n (:func:`_orient_bodies`).
     settings
         ``unit_frame_sigma_deg``, deg, added to every axis σ in quadrature.
+    priors
+        Joint -> the prior of its u (:func:`_vector_priors`).
     """
     joints: dict[str, IdentifiedJoint] = {}
     for joint in mechanism.joints.values():
@@ -682,6 +794,7 @@ def _report_joints(
             held_parent_heading=fitted.held.get(joint.name),
             unit_frame_sigma_deg=settings.unit_frame_sigma_deg,
             split_half_vectors_m=None if sh is None else sh.vector_diff_m,
+            vector_prior=priors.get(joint.name),
         )
         if joint.name in fitted.held and ident.identified:
             _say_heading_held(mechanism, joint, ident)
@@ -752,6 +865,7 @@ def _split_half_axes(
     gravity_n: FloatArray,
     priors: tuple[FloatArray | None, FloatArray | None],
     hold: tuple[FloatArray, FloatArray] | None = None,
+    vector_prior: VectorPrior | None = None,
 ) -> _SplitHalf | None:
     """The axes and u fitted on the first and on the second half of the windows: the
     angle between the halves' axes in the parent's and in the child's frame, deg, and
@@ -790,6 +904,7 @@ def _split_half_axes(
             gravity_n=gravity_n,
             axis_priors=priors,
             hold_parent_heading=hold,
+            vector_prior=vector_prior,
         )
         assert f.axis_parent is not None and f.axis_child is not None
         axes.append((f.axis_parent, f.axis_child))
