@@ -531,9 +531,9 @@ def _vectors_beyond(
     :data:`VECTOR_PRIOR_M`).
 
     The fit's weak information is not trusted once the motion cannot reach some u of
-    the joint: on the real KUKA it moved the guessed u from 28-68 mm to 62-114 mm from
-    the model's (the prior 50 mm, docs/identify.md), as it put the fit's own σ up to 5x
-    below the distance to the model's u without a guess.
+    the joint: on the real KUKA it moved the guessed u from 28-68 mm (median 46) to
+    31-114 mm (median 69) from the model's (prior 50 mm, docs/identify.md), and without
+    a guess it put the fit's own σ up to 5x below the distance to the model's u.
 
     Parameters
     ----------
