@@ -19,6 +19,7 @@ import yaml
 from imucal.estimation.inputs import load_inputs
 from imucal.identify import identify
 from imucal.identify.joint import AXIS_PRIOR_DEG, VECTOR_PRIOR_M
+from imucal.identify.results import VECTOR_GUESS_SIGMA_M
 from imucal.kinematics.mechanism import load_sketch
 
 SLICE = Path(__file__).resolve().parent / "data" / "tcma" / "kuka1"
@@ -91,6 +92,34 @@ def test_vectors_beyond_the_motion_get_the_priors_sigma(tmp_path: Path) -> None:
             across = float(np.sum(sigma**2)) - float((sigma**2) @ (axis**2))
             assert across >= 0.9 * VECTOR_PRIOR_M**2, (joint.name, unit, sigma)
         assert any("NOT identifiable" in w for w in joint.warnings)
+
+
+def test_guessed_vectors_beyond_the_motion_are_kept_with_the_guess_sigma(tmp_path: Path) -> None:
+    """The same slice with the trial file's vectors as the sketch's guesses: the joints
+    the motion does not locate are still "NOT identifiable" (judged on the data alone),
+    their u are the guesses and their σ the guess's (default 0.05 m), not 0.5 m."""
+    path, _ = _sketch(tmp_path)
+    data = yaml.safe_load(path.read_text())
+    trial = yaml.safe_load((SLICE / "mechanism.yaml").read_text())
+    for name, joint in data["joints"].items():
+        joint["vectors"] = trial["joints"][name]["vectors"]
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    mechanism = load_sketch(path)
+    inputs = load_inputs(mechanism)
+    result = identify(mechanism, inputs.units, inputs.t_ns)
+    assert result.vector_guess_sigma_m == VECTOR_GUESS_SIGMA_M
+    beyond = [j for j in result.joints.values() if j.identified and not j.vectors_identified]
+    assert beyond
+    for joint in beyond:
+        assert joint.excitation["vectors_data_sigma_m"] > 0.05
+        assert any("the sketch's guesses are kept" in w for w in joint.warnings)
+        for unit, sigma in joint.vector_sigmas_m.items():
+            np.testing.assert_allclose(
+                joint.vectors_m[unit], mechanism.joints[joint.name].vectors_m[unit]
+            )
+            axis = joint.axis_units[unit]
+            across = float(np.sum(sigma**2)) - float((sigma**2) @ (axis**2))
+            assert 0.9 * VECTOR_GUESS_SIGMA_M**2 <= across <= 2.2 * VECTOR_GUESS_SIGMA_M**2
 
 
 def test_pendulum_slice_axes_within_a_degree_and_two_sigma(tmp_path: Path) -> None:
