@@ -38,6 +38,11 @@ from imucal.estimation.start import (
     _start_section,
     detect_initial_window,
 )
+from imucal.estimation.start_pose import (
+    needs_pose_search,
+    pose_start_entries,
+    search_initial_pose,
+)
 from imucal.estimation.state import (
     NominalState,
     StateLayout,
@@ -251,8 +256,21 @@ def build_model(
     notes: list[str] = []
     bodies = list(mechanism.bodies.values())
     gyro_units = _rate_gyros(bodies, inputs, notes)
+    # a moving start: the pose is searched, not taken from a (too short) window
+    pose = (
+        search_initial_pose(mechanism, inputs, gyro_units, rate_hz, settings)
+        if needs_pose_search(window, settings)
+        else None
+    )
+    moved = pose is not None and pose.moved
     att0, rest_cov, bias0 = _initial_attitudes(
-        bodies, inputs, gravity, window, rate_hz, settings, notes
+        bodies,
+        inputs,
+        gravity,
+        replace(window, samples=0) if moved else window,
+        rate_hz,
+        settings,
+        notes,
     )
     layout = build_layout(
         [(body.name, list(body.units)) for body in bodies],
@@ -299,15 +317,18 @@ def build_model(
         window,
         rate_hz,
         settings,
-        att0,
+        pose.attitudes if pose is not None and moved else att0,
         bias0,
         rest_cov,
         vector_sigmas,
+        theta_cov=pose.theta_covariance if pose is not None and moved else None,
     )
     v0 = state.v
     vector_range = _vector_range(layout, vector_sigmas, settings)
     start = _start_section(window, bodies, layout, p0, v0, settings)
     start.update(_vector_start(layout, vector_sigmas, vector_sources, vector_range))
+    if pose is not None:
+        start.update(pose_start_entries(pose))
     notes += _held_vector_notes(mechanism, settings)
     accel_body = np.stack(
         [inputs[u].accel_m_s2 @ inputs[u].alignment.T for u in layout.units], axis=1
@@ -364,6 +385,7 @@ def _initial_state(
     bias0: dict[str, FloatArray],
     rest_cov: list[FloatArray],
     vector_sigmas: FloatArray,
+    theta_cov: FloatArray | None = None,
 ) -> tuple[NominalState, FloatArray]:
     """The nominal state at the first sample and its covariance P0 (n, n).
 
@@ -395,7 +417,9 @@ def _initial_state(
         bg=bg0,
         u=u_arr,
     )
-    p0 = _initial_covariance(geometry, state, rest_cov, velocities, vector_sigmas, settings)
+    p0 = _initial_covariance(
+        geometry, state, rest_cov, velocities, vector_sigmas, settings, theta_cov
+    )
     rate_sigma = np.sqrt(np.max(bg_var, axis=1) + np.max(gyro_white, axis=1) * rate_hz)
     # velocity σ besides the part from attitude and u (mapped above, so velocities start
     # correlated with them): the rest value plus the rate uncertainty (bias and noise)
@@ -700,6 +724,7 @@ def _initial_covariance(
     velocities: Callable[[FloatArray, FloatArray], tuple[FloatArray, FloatArray]],
     vector_sigmas: FloatArray,
     settings: FilterSettings,
+    theta_cov: FloatArray | None = None,
 ) -> FloatArray:
     """P0 (n, n) of z = [δθ (3nb), δb_a (3nu), δξ] mapped through the placement.
 
@@ -721,6 +746,9 @@ def _initial_covariance(
             [3 * b + np.arange(3)] + [3 * nb + 3 * unit_pos[u] + np.arange(3) for u in body.units]
         )
         pz[np.ix_(idx, idx)] = cov
+    if theta_cov is not None:
+        # a searched pose: the attitudes' covariance is correlated along the chain
+        pz[: 3 * nb, : 3 * nb] = theta_cov
     # each δξ column belongs to one vector: its initial σ (one, or identify's per vector)
     xi_vector = np.asarray([np.argwhere(layout.u_index == c)[0][0] for c in xi_cols])
     pz[3 * nb + 3 * nu :, 3 * nb + 3 * nu :] = np.diag(

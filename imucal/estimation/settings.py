@@ -114,6 +114,13 @@ class FilterSettings:
     sigma_tilt_no_window_rad
         Prior 1σ of the initial attitude when no quasi-static window exists (the
         accelerometers cannot give the tilt), rad.
+    pose_search_below_s
+        A detected initial window shorter than this, s, does not give the pose: the
+        start searches the joint angles that explain the first samples instead
+        (:func:`imucal.estimation.start_pose.search_initial_pose`); 0: never (the
+        mechanism's frames with ``sigma_tilt_no_window_rad``).
+    pose_search_s
+        Length of the stretch at the start the pose search fits, s.
     sigma_position_initial_m
         Initial position 1σ besides what follows from u and attitude, m.
     divergence_window_s
@@ -163,6 +170,8 @@ class FilterSettings:
     sigma_velocity_initial_m_s: float = 1e-3
     sigma_gyro_bias_initial_rad_s: float = math.radians(0.5)
     sigma_tilt_no_window_rad: float = math.radians(5.0)
+    pose_search_below_s: float = 0.1
+    pose_search_s: float = 0.3
     sigma_position_initial_m: float = 1e-4
     divergence_window_s: float = 2.0
     divergence_nis_ratio: float = 1e4
