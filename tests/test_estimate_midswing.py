@@ -1,0 +1,196 @@
+"""A start in the middle of the motion converges: the initial pose search.
+
+The truth is independent of the filter. Simulated: the paper's 2-DoF pendulum swinging
+from its zero pose, the logs cut tens of degrees into the swing (the mechanism file still
+describes the zero pose, as for a recording that starts late); the true joint angles
+come from the simulator. Real: the 3-s slice of the TCMA pendulum trial (``tests/data/
+tcma``, see its README) cut 1 s in, against the marker inverse kinematics with the
+constant offset removed. Each convergence test has a twin with the search switched off
+(``pose_search_below_s=0``) that must fail the same bound, so the tests can fail.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+from functools import lru_cache
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from scipy.stats import chi2
+from test_estimation_filter_errors import inputs_of
+from test_estimation_start import swinging
+
+from imucal.estimation.evaluation import evaluate_run
+from imucal.estimation.inputs import FilterInputs, filter_settings, load_inputs
+from imucal.estimation.results import EstimateResult
+from imucal.estimation.run import FilterSettings, UnitInput, run_filter
+from imucal.estimation.start_pose import search_initial_pose
+from imucal.io.reference import read_reference
+from imucal.kinematics.mechanism import Mechanism, load_mechanism
+from imucal.simulate.pendulum import PendulumConfig, PendulumRun, simulate_pendulum
+
+DATA = Path(__file__).parent / "data" / "tcma"
+
+
+@lru_cache(maxsize=1)
+def big_swing() -> PendulumRun:
+    """4 s of free swing from the zero pose: base ±30°, elbow ±47°."""
+    return simulate_pendulum(
+        PendulumConfig(
+            duration_s=4.0, rest_s=0.0, drive=None, initial_rates_rad_s=(3.5, -2.0), seed=7
+        )
+    )
+
+
+def cut_units(units: dict[str, UnitInput], k0: int) -> dict[str, UnitInput]:
+    """The logs from sample k0 on."""
+    return {
+        name: replace(
+            unit,
+            accel_m_s2=unit.accel_m_s2[k0:],
+            gyro_rad_s=None if unit.gyro_rad_s is None else unit.gyro_rad_s[k0:],
+        )
+        for name, unit in units.items()
+    }
+
+
+def fraction_above_99(result: EstimateResult) -> float:
+    nis, dof = np.asarray(result.nis), np.asarray(result.nis_dof)
+    return float(np.mean(nis > chi2.ppf(0.99, dof)))
+
+
+def simulated_cut(k0: int, **changes: Any) -> tuple[EstimateResult, dict[str, np.ndarray]]:
+    """The filter on the simulated swing cut at k0; the true angles from the zero pose."""
+    run = big_swing()
+    mech, inputs, t_ns = inputs_of(run)
+    result = run_filter(mech, cut_units(inputs, k0), t_ns[k0:], FilterSettings(**changes))
+    truth = {joint: angles[k0:] - angles[0] for joint, angles in run.truth.joint_angles_rad.items()}
+    return result, truth
+
+
+def errors_deg(result: EstimateResult, truth: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    return {j: np.degrees(a - truth[j][: a.size]) for j, a in result.joint_angles_rad.items()}
+
+
+@pytest.mark.parametrize("k0", [75, 140])
+def test_simulated_midswing_start_converges(k0: int) -> None:
+    result, truth = simulated_cut(k0)
+    pose = result.start["pose"]
+    assert pose["used"] and result.start["attitude"].startswith("pose search")
+    # the cut is tens of degrees from the zero pose; the search finds it within its σ
+    assert max(abs(math.degrees(t[0])) for t in truth.values()) >= 25.0
+    for joint, true in truth.items():
+        error = pose["angle_deg"][joint] - math.degrees(true[0])
+        assert abs(error) <= max(3.0 * pose["sigma_deg"][joint], 0.3), joint
+        assert abs(error) <= 1.0, joint
+    for joint, err in errors_deg(result, truth).items():
+        assert float(np.sqrt(np.mean(err[100:] ** 2))) <= 0.5, joint
+        assert float(np.max(np.abs(err[100:]))) <= 1.5, joint
+    assert fraction_above_99(result) <= 0.05
+
+
+def test_simulated_midswing_without_search_fails() -> None:
+    """The same cut started from the mechanism's frames (no search) does not converge."""
+    result, truth = simulated_cut(75, pose_search_below_s=0.0)
+    assert "pose" not in result.start
+    worst = max(float(np.sqrt(np.mean(e[100:] ** 2))) for e in errors_deg(result, truth).values())
+    assert worst > 10.0
+    assert fraction_above_99(result) > 0.5
+
+
+def test_search_sigma_from_the_data() -> None:
+    """The search's σ follows from its residual: a longer stretch pins the pose better,
+    and the covariance of the attitudes is correlated along the chain."""
+    run = big_swing()
+    mech, inputs, _ = inputs_of(run)
+    units = cut_units(inputs, 75)
+    gyro_units = ["imu0", "imu2"]
+    short = search_initial_pose(mech, units, gyro_units, 100.0, FilterSettings(pose_search_s=0.1))
+    long = search_initial_pose(mech, units, gyro_units, 100.0, FilterSettings(pose_search_s=0.4))
+    assert short.moved and long.moved
+    assert short.samples == 10 and long.samples == 40
+    for joint in ("base", "elbow"):
+        assert long.sigma_rad[joint] < short.sigma_rad[joint]
+    # the attitudes' covariance carries the chain: about the (z) axes, rod1 turns with
+    # base and rod2 with base + elbow, so the elbow's variance is that of their difference
+    cov = long.theta_covariance
+    assert math.isclose(cov[2, 2], long.sigma_rad["base"] ** 2, rel_tol=1e-6)
+    relative = cov[5, 5] + cov[2, 2] - 2.0 * cov[2, 5]
+    assert math.isclose(relative, long.sigma_rad["elbow"] ** 2, rel_tol=1e-6)
+    assert abs(cov[2, 5]) > 1e-3 * cov[2, 2]
+    # the directions ⊥ the axes keep the no-window prior
+    assert math.isclose(
+        math.sqrt(cov[0, 0]), FilterSettings().sigma_tilt_no_window_rad, rel_tol=1e-6
+    )
+
+
+def test_start_at_the_zero_pose_is_unchanged() -> None:
+    """A swing that starts at the zero pose (aligned frames, no window): the search finds
+    the zero pose consistent and the run is bit-identical to the one without it."""
+    mech, inputs, t_ns = inputs_of(swinging(), 300)
+    searched = run_filter(mech, inputs, t_ns, FilterSettings())
+    plain = run_filter(mech, inputs, t_ns, FilterSettings(pose_search_below_s=0.0))
+    pose = searched.start["pose"]
+    assert pose["used"] is False and pose["chi2_vs_zero_pose"] <= pose["chi2_bound"]
+    assert searched.start["attitude"] == plain.start["attitude"]
+    for joint, angles in plain.joint_angles_rad.items():
+        np.testing.assert_array_equal(searched.joint_angles_rad[joint], angles)
+    np.testing.assert_array_equal(searched.nis, plain.nis)
+
+
+def test_rest_start_does_not_search() -> None:
+    run = simulate_pendulum(PendulumConfig(duration_s=2.0, rest_s=1.0, seed=5))
+    mech, inputs, t_ns = inputs_of(run)
+    result = run_filter(mech, inputs, t_ns, FilterSettings())
+    assert result.start["window_samples"] >= 90
+    assert "pose" not in result.start
+
+
+@lru_cache(maxsize=1)
+def pendulum_slice() -> tuple[Mechanism, FilterInputs]:
+    mechanism = load_mechanism(DATA / "pend4" / "mechanism.yaml")
+    return mechanism, load_inputs(mechanism)
+
+
+def real_cut_worst_deg(k0: int, **changes: Any) -> tuple[float, float, dict[str, Any]]:
+    """Worst joint RMS (offset removed), deg, and the fraction above the 99 % NIS bound
+    of the real pendulum slice cut at sample k0."""
+    mechanism, inputs = pendulum_slice()
+    cut = FilterInputs(
+        units=cut_units(inputs.units, k0),
+        t_ns=inputs.t_ns[k0:],
+        notes=inputs.notes,
+        defaulted=inputs.defaulted,
+    )
+    settings = replace(filter_settings(mechanism.filter, {}), **changes)
+    result = run_filter(mechanism, cut.units, cut.t_ns, settings)
+    assert mechanism.reference is not None
+    outcome = evaluate_run(
+        mechanism,
+        result,
+        cut,
+        label="KF1",
+        settings=settings,
+        reference=read_reference(mechanism.reference),
+    )
+    assert outcome.comparison is not None
+    worst = max(e.angle_rms_offset_removed_deg for e in outcome.comparison.joints.values())
+    return worst, fraction_above_99(result), result.start
+
+
+def test_real_pendulum_cut_at_one_second_converges() -> None:
+    """Cut 1 s in, the bodies 8–45° from the zero pose and swinging at up to 5 rad/s."""
+    worst, above, start = real_cut_worst_deg(100)
+    assert start["window"] == "none" and start["pose"]["used"]
+    assert max(abs(a) for a in start["pose"]["angle_deg"].values()) > 30.0
+    assert worst <= 1.5
+    assert above <= 0.05
+
+
+def test_real_pendulum_cut_without_search_fails() -> None:
+    worst, above, _ = real_cut_worst_deg(100, pose_search_below_s=0.0)
+    assert worst > 5.0
+    assert above > 0.5
