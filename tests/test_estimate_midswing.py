@@ -183,7 +183,7 @@ def real_cut_worst_deg(k0: int, **changes: Any) -> tuple[float, float, dict[str,
 
 def test_real_pendulum_cut_at_one_second_converges() -> None:
     """Cut 1 s in, the bodies 8–45° from the zero pose and swinging at up to 5 rad/s."""
-    worst, above, start = real_cut_worst_deg(100)
+    worst, above, start = real_cut_worst_deg(128)
     assert start["window"] == "none" and start["pose"]["used"]
     assert max(abs(a) for a in start["pose"]["angle_deg"].values()) > 30.0
     assert worst <= 1.5
@@ -191,6 +191,6 @@ def test_real_pendulum_cut_at_one_second_converges() -> None:
 
 
 def test_real_pendulum_cut_without_search_fails() -> None:
-    worst, above, _ = real_cut_worst_deg(100, pose_search_below_s=0.0)
+    worst, above, _ = real_cut_worst_deg(128, pose_search_below_s=0.0)
     assert worst > 5.0
     assert above > 0.5

@@ -386,6 +386,43 @@ def _residuals(
     return np.concatenate(out, axis=1)
 
 
+def _du_jacobian(chain: _Chain, angles: FloatArray) -> FloatArray:
+    """∂(weighted residual)/∂δu, (rows, 3 nvec), rows in the order of
+    ``_residuals(...).ravel()``: the residual is linear in δu, so this is exact.
+
+    A unit's own arm enters as ``A_1nᵀ L_b (−A_1n δu_n)``; a vector of a parent's unit
+    through the joint point's acceleration ``A_p L_p A_1m δu_m`` (±, weighted over the
+    parent's units), which every body below that joint carries.
+    """
+    nb, nvec = len(chain.bodies), chain.n_vectors
+    att0 = _attitudes(chain, angles)
+    samples = chain.gyro_rot.shape[0]
+    point: list[FloatArray] = []  # per body (K, nvec, 3, 3): ∂ a_J / ∂ δu in n
+    blocks = []
+    for b in range(nb):
+        p = chain.parent[b]
+        att = att0[b] @ chain.gyro_rot[:, b]
+        d_acc = np.zeros((samples, nvec, 3, 3)) if p < 0 else point[p].copy()
+        if p >= 0:
+            att_p = att0[p] @ chain.gyro_rot[:, p]
+            lever_n = np.einsum("kij,kjl->kil", att_p, chain.lev[p])
+            for w, v, a in chain.rho_vec[b]:
+                d_acc[:, v] += w * lever_n @ a
+        point.append(d_acc)
+        n_units = len(chain.arm_vec[b])
+        jac = np.einsum("kji,kvjl->kvil", att, d_acc)  # body frame
+        per_unit = np.zeros((samples, n_units, 3, nvec, 3))
+        for i, v in enumerate(chain.arm_vec[b]):
+            align = chain.unit_align[b][i]
+            unit = np.einsum("ji,kvjl->kvil", align, jac)
+            unit[:, v] -= np.einsum("ji,kjl,lm->kim", align, chain.lev[b], align)
+            per_unit[:, i] = np.moveaxis(unit, 1, 2)
+        per_unit /= chain.row_sigma[b][:, :, :, None, None]
+        blocks.append(per_unit)
+    out: FloatArray = np.concatenate(blocks, axis=1).reshape(-1, 3 * nvec)
+    return out
+
+
 def _attitudes(chain: _Chain, angles: FloatArray) -> FloatArray:
     nb = len(chain.bodies)
     att0 = np.empty((nb, 3, 3))
@@ -477,9 +514,29 @@ def _solve(
         du = x[nq:].reshape(nvec, 3)
         return np.concatenate((_residuals(chain, angles, du=du).ravel(), x[nq:] / sigma_u))
 
+    def jac(x: FloatArray, chain: _Chain) -> FloatArray:
+        # the angles' columns by central differences, δu's exact (the residual is linear)
+        angles = held.copy()
+        angles[free_idx] = x[:nq]
+        du = x[nq:].reshape(nvec, 3)
+        rows = _residuals(chain, angles, du=du).size
+        out = np.zeros((rows + 3 * nvec, nq + 3 * nvec))
+        for i, b in enumerate(free_idx):
+            plus, minus = angles.copy(), angles.copy()
+            plus[b] += 1e-6
+            minus[b] -= 1e-6
+            out[:rows, i] = (
+                _residuals(chain, plus, du=du) - _residuals(chain, minus, du=du)
+            ).ravel() / 2e-6
+        out[:rows, nq:] = _du_jacobian(chain, angles)
+        out[rows:, nq:] = np.eye(3 * nvec) / sigma_u
+        return out
+
     best = None
     for x0 in starts:
-        sol = least_squares(fun, np.concatenate((x0, np.zeros(3 * nvec))), args=(chain,))
+        sol = least_squares(
+            fun, np.concatenate((x0, np.zeros(3 * nvec))), jac=jac, args=(chain,), method="lm"
+        )
         if best is None or sol.cost < best.cost:
             best = sol
     assert best is not None
@@ -488,15 +545,15 @@ def _solve(
         rows = best.fun[: best.fun.size - 3 * nvec]
         scale = max(1.0, float(np.sqrt(np.mean(rows**2))))
         chain = replace(chain, row_sigma=[r * scale for r in chain.row_sigma])
-        best = least_squares(fun, best.x, args=(chain,))
+        best = least_squares(fun, best.x, jac=jac, args=(chain,), method="lm")
     angles = held.copy()
     angles[free_idx] = _wrap(best.x[:nq])
     du = best.x[nq:].reshape(nvec, 3)
     factor = _correlation_factor(_residuals(chain, angles, du=du))
-    jac = np.asarray(best.jac)
+    jac_final = np.asarray(best.jac)
     # an unobservable direction (a rotation about the vertical, say) gets a huge σ, not
     # the zero of a pseudo-inverse
-    eig, vec = np.linalg.eigh(jac.T @ jac)
+    eig, vec = np.linalg.eigh(jac_final.T @ jac_final)
     eig = np.maximum(eig, max(float(eig.max()), 1e-300) * 1e-12)
     cov = factor * (vec / eig) @ vec.T
     return angles, cov[:nq, :nq], np.asarray(factor), chain, len(starts)
