@@ -181,6 +181,7 @@ class _Chain:
     row_sigma: list[FloatArray]  # per body (K, n_units, 3): 1σ of each residual, m/s²
     lev: list[FloatArray]  # per body (K, 3, 3): L = [ω̇]× + [ω]×², 1/s²
     n_vectors: int  # vectors u the search adjusts (nuisance parameters)
+    bias_sigma: FloatArray  # (Σ units, 3): prior σ of the accel biases (nuisance), m/s²
     arm_vec: list[list[int]]  # per body and unit: index of its parent joint's u
     rho_vec: list[list[tuple[float, int, FloatArray]]]  # per body: (weight, u index, A_1m)
     gravity: FloatArray
@@ -219,6 +220,7 @@ def _chain(
     gyro_rot = np.empty((samples, len(names), 3, 3))
     arm_acc, joint_acc, aligns, measured, row_sigma = [], [], [], [], []
     levs: list[FloatArray] = []
+    bias_sigma: list[FloatArray] = []
     arm_vec: list[list[int]] = []
     rho_vec: list[list[tuple[float, int, FloatArray]]] = []
     vec_keys: dict[tuple[str, str], int] = {}
@@ -272,10 +274,10 @@ def _chain(
         var = []
         for u in body.units:
             noise = inputs[u].accel_noise
-            base = np.asarray(noise.white_noise_density) ** 2 * rate_hz + np.where(
-                np.asarray(noise.gm_sigma) > 0, np.asarray(noise.gm_sigma) ** 2, sigma_ba**2
-            )
+            base = np.asarray(noise.white_noise_density) ** 2 * rate_hz
             var.append(np.broadcast_to(base, (samples, 3)))
+            gm = np.asarray(noise.gm_sigma, dtype=np.float64)
+            bias_sigma.append(np.where(gm > 0, gm, sigma_ba))
         row_sigma.append(np.sqrt(np.stack(var, axis=1)))
         levs.append(lev)
         arm_vec.append([vec_index(joint.name, u) for u in body.units])
@@ -322,6 +324,7 @@ def _chain(
         row_sigma=row_sigma,
         lev=levs,
         n_vectors=len(vec_keys),
+        bias_sigma=np.asarray(bias_sigma).reshape(-1, 3),
         arm_vec=arm_vec,
         rho_vec=rho_vec,
         gravity=np.asarray(mechanism.gravity_m_s2, dtype=np.float64),
@@ -508,19 +511,38 @@ def _solve(
     options = [alternatives[b] if alternatives[b] else [greedy[b]] for b in free_idx]
     starts = [np.asarray(c) for c in product(*options)][:MAX_STARTS]
 
-    def fun(x: FloatArray, chain: _Chain) -> FloatArray:
+    nu = chain.bias_sigma.shape[0]
+    n_par = nq + 3 * nvec + 3 * nu
+
+    def split(x: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
         angles = held.copy()
         angles[free_idx] = x[:nq]
-        du = x[nq:].reshape(nvec, 3)
-        return np.concatenate((_residuals(chain, angles, du=du).ravel(), x[nq:] / sigma_u))
+        return angles, x[nq : nq + 3 * nvec].reshape(nvec, 3), x[nq + 3 * nvec :]
+
+    def accel_rows(chain: _Chain, x: FloatArray) -> FloatArray:
+        """Weighted accelerometer residuals (K, Σ units, 3), the biases added."""
+        angles, du, bias = split(x)
+        sigma = np.concatenate(chain.row_sigma, axis=1)
+        return _residuals(chain, angles, du=du) + bias.reshape(nu, 3) / sigma
+
+    def fun(x: FloatArray, chain: _Chain) -> FloatArray:
+        _, du, bias = split(x)
+        return np.concatenate(
+            (
+                accel_rows(chain, x).ravel(),
+                du.ravel() / sigma_u,
+                bias / chain.bias_sigma.ravel(),
+            )
+        )
 
     def jac(x: FloatArray, chain: _Chain) -> FloatArray:
-        # the angles' columns by central differences, δu's exact (the residual is linear)
-        angles = held.copy()
-        angles[free_idx] = x[:nq]
-        du = x[nq:].reshape(nvec, 3)
-        rows = _residuals(chain, angles, du=du).size
-        out = np.zeros((rows + 3 * nvec, nq + 3 * nvec))
+        # the angles' columns by central differences; δu's and the biases' exact (the
+        # residual is linear in them)
+        angles, du, _ = split(x)
+        sigma = np.concatenate(chain.row_sigma, axis=1)
+        samples = sigma.shape[0]
+        rows = sigma.size
+        out = np.zeros((rows + 3 * nvec + 3 * nu, n_par))
         for i, b in enumerate(free_idx):
             plus, minus = angles.copy(), angles.copy()
             plus[b] += 1e-6
@@ -528,28 +550,43 @@ def _solve(
             out[:rows, i] = (
                 _residuals(chain, plus, du=du) - _residuals(chain, minus, du=du)
             ).ravel() / 2e-6
-        out[:rows, nq:] = _du_jacobian(chain, angles)
-        out[rows:, nq:] = np.eye(3 * nvec) / sigma_u
+        out[:rows, nq : nq + 3 * nvec] = _du_jacobian(chain, angles)
+        bias_block = np.zeros((samples, 3 * nu, 3 * nu))
+        diag = np.arange(3 * nu)
+        bias_block[:, diag, diag] = 1.0 / sigma.reshape(samples, 3 * nu)
+        out[:rows, nq + 3 * nvec :] = bias_block.reshape(rows, 3 * nu)
+        out[rows : rows + 3 * nvec, nq : nq + 3 * nvec] = np.eye(3 * nvec) / sigma_u
+        out[rows + 3 * nvec :, nq + 3 * nvec :] = np.diag(1.0 / chain.bias_sigma.ravel())
         return out
 
-    best = None
+    # the starts compete on the angles alone (cheap); the best is refined with the
+    # nuisance parameters
+    def fun_angles(q: FloatArray) -> FloatArray:
+        angles = held.copy()
+        angles[free_idx] = q
+        return _residuals(chain, angles).ravel()
+
+    first = None
     for x0 in starts:
-        sol = least_squares(
-            fun, np.concatenate((x0, np.zeros(3 * nvec))), jac=jac, args=(chain,), method="lm"
-        )
-        if best is None or sol.cost < best.cost:
-            best = sol
-    assert best is not None
+        sol = least_squares(fun_angles, x0, method="lm")
+        if first is None or sol.cost < first.cost:
+            first = sol
+    assert first is not None
+    best = least_squares(
+        fun,
+        np.concatenate((first.x, np.zeros(3 * nvec + 3 * nu))),
+        jac=jac,
+        args=(chain,),
+        method="lm",
+    )
     # the residual's σ: scaled to what the best fit leaves (never below the noise)
     for _ in range(2):
-        rows = best.fun[: best.fun.size - 3 * nvec]
-        scale = max(1.0, float(np.sqrt(np.mean(rows**2))))
+        scale = max(1.0, float(np.sqrt(np.mean(accel_rows(chain, best.x) ** 2))))
         chain = replace(chain, row_sigma=[r * scale for r in chain.row_sigma])
         best = least_squares(fun, best.x, jac=jac, args=(chain,), method="lm")
     angles = held.copy()
     angles[free_idx] = _wrap(best.x[:nq])
-    du = best.x[nq:].reshape(nvec, 3)
-    factor = _correlation_factor(_residuals(chain, angles, du=du))
+    factor = _correlation_factor(accel_rows(chain, best.x))
     jac_final = np.asarray(best.jac)
     # an unobservable direction (a rotation about the vertical, say) gets a huge σ, not
     # the zero of a pseudo-inverse
