@@ -101,6 +101,33 @@ def test_simulated_midswing_without_search_fails() -> None:
     assert fraction_above_99(result) > 0.5
 
 
+@pytest.mark.parametrize("search", [True, False])
+def test_simulated_release_from_a_pose_away_from_the_zero_pose(search: bool) -> None:
+    """Released at 34° / −57° while the mechanism's frames are its zero pose (no
+    initial_orientation): the joint angles, measured from the zero pose (SPEC §2), start
+    at the found pose and converge within 2 s; from the zero pose they do not."""
+    run = simulate_pendulum(
+        PendulumConfig(duration_s=3.0, rest_s=1.0, initial_angles_rad=(0.6, -0.4), seed=5)
+    )
+    mech, inputs, t_ns = inputs_of(run)
+    result = run_filter(
+        mech, inputs, t_ns, FilterSettings(pose_search_below_s=0.1 if search else 0.0)
+    )
+    errors = {
+        j: np.degrees(a - run.truth.joint_angles_rad[j]) for j, a in result.joint_angles_rad.items()
+    }
+    late = max(float(np.sqrt(np.mean(e[200:] ** 2))) for e in errors.values())
+    if not search:
+        assert late > 5.0
+        return
+    pose = result.start["pose"]
+    assert pose["used"]
+    for joint, err in errors.items():
+        assert abs(err[0]) <= max(3.0 * pose["sigma_deg"][joint], 0.3), joint
+    assert late <= 0.5
+    assert fraction_above_99(result) <= 0.05
+
+
 def test_search_sigma_from_the_data() -> None:
     """The search's σ follows from its residual: a longer stretch pins the pose better,
     and the covariance of the attitudes is correlated along the chain."""
