@@ -259,7 +259,7 @@ def build_model(
     # a moving start: the pose is searched, not taken from a (too short) window
     pose = (
         search_initial_pose(mechanism, inputs, gyro_units, rate_hz, settings)
-        if needs_pose_search(window, settings, mechanism, inputs)
+        if needs_pose_search(window, settings)
         else None
     )
     moved = pose is not None and pose.moved

@@ -44,7 +44,7 @@ from scipy.signal import savgol_filter
 
 from imucal import chi2
 from imucal.estimation.settings import FilterSettings, UnitInput
-from imucal.estimation.start import MAX_INITIAL_TILT_DEG, InitialWindow
+from imucal.estimation.start import InitialWindow
 from imucal.kinematics.mechanism import Mechanism
 from imucal.kinematics.rotations import quat_to_matrix, rotvec_to_matrix, skew
 
@@ -154,39 +154,13 @@ def pose_start_entries(pose: InitialPose) -> dict[str, Any]:
     }
 
 
-def needs_pose_search(
-    window: InitialWindow,
-    settings: FilterSettings,
-    mechanism: Mechanism | None = None,
-    inputs: dict[str, UnitInput] | None = None,
-) -> bool:
+def needs_pose_search(window: InitialWindow, settings: FilterSettings) -> bool:
     """Whether the start searches its pose: a detected window shorter than
-    ``settings.pose_search_below_s``, or (given the mechanism and the inputs) one whose
-    gravity is more than :data:`~imucal.estimation.start.MAX_INITIAL_TILT_DEG` from some
-    body's zero-pose frame (a log that starts still, but not in the zero pose); 0 switches
-    the search off; never for a declared rest (``initial_rest_s``)."""
+    ``settings.pose_search_below_s`` (0 switches the search off); never for a declared
+    rest (``initial_rest_s``)."""
     if settings.pose_search_below_s <= 0 or settings.initial_rest_s > 0:
         return False
-    if window.how != "detected":
-        return False
-    if window.duration_s < settings.pose_search_below_s:
-        return True
-    if mechanism is None or inputs is None:
-        return False
-    gravity = np.asarray(mechanism.gravity_m_s2, dtype=np.float64)
-    for body in mechanism.bodies.values():
-        nominal = (
-            np.eye(3)
-            if body.initial_orientation is None
-            else quat_to_matrix(np.asarray(body.initial_orientation))
-        )
-        first = inputs[body.units[0]]
-        measured = first.alignment @ first.accel_m_s2[: window.samples].mean(axis=0)
-        expected = nominal.T @ (-gravity)
-        cosang = float(measured @ expected / (np.linalg.norm(measured) * np.linalg.norm(expected)))
-        if math.degrees(math.acos(min(1.0, max(-1.0, cosang)))) > MAX_INITIAL_TILT_DEG:
-            return True
-    return False
+    return window.how == "detected" and window.duration_s < settings.pose_search_below_s
 
 
 @dataclass(frozen=True)
