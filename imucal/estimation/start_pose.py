@@ -14,20 +14,23 @@ own gyro integrated), ρ_n = −A_1n u_n the unit's arm from its body's joint po
 frame), ω_b and ω̇_b the body's measured rate and its smoothed derivative, and a_J the
 acceleration of the joint point, from the parent's motion the same way (zero at a ground
 joint). Each joint's angle is first found globally on a grid, down the tree (a body's
-accelerometers depend only on its own and its ancestors' angles), then all angles are
-refined together by least squares from the grid's best combinations (multi-start); the
-lowest residual wins. The covariance of q is the Gauss-Newton one with the residual's own
-variance, scaled for the residual's correlation in time (the u error is systematic): it
-is taken from the data, not invented. A joint whose σ is wider than the mechanism frames'
-(``sigma_tilt_no_window_rad``) is not pinned by the first samples (a rotation about the
-vertical, say): it is held at the mechanism's zero pose with that prior, and the others
-are searched again around it.
+accelerometers depend only on its own and its ancestors' angles); the grid's best
+combinations start a least-squares fit of the angles (multi-start, the lowest residual
+wins), refined with the errors of the vectors u and the accelerometer biases as nuisance
+parameters (their priors: ``sigma_vector_initial_m``, the noise's bias σ). The covariance
+of q is the Gauss-Newton one with the nuisances marginalised, the residual's σ scaled to
+what the fit leaves and widened for its correlation in time: it is taken from the data,
+not invented. A joint whose σ exceeds :data:`MAX_SEARCHED_SIGMA_RAD` is not pinned by the
+first samples (a rotation about the vertical, say): it is held at the zero pose with the
+no-window prior (``sigma_tilt_no_window_rad``), and the others are searched again.
 
-The filter's initial attitudes are then ``A_b(q)``, and their covariance is the one of q
-mapped through the chain (correlated, ``δθ_b = Σ_j A_bᵀ n_j δq_j`` over the joints up to
-the body, n_j the joint axis in the reference frame at the found pose) plus, in the
-directions perpendicular to the body's joint axes (which the search does not move), the
-no-window prior: P0 is widened exactly where the search could not pin the pose.
+When the found angles are consistent with the zero pose (χ² against it with the search's
+covariance plus that prior, :data:`ZERO_POSE_CONFIDENCE`), the start is the one without
+a search. Otherwise the filter's initial attitudes are ``A_b(q)``, and their covariance is
+the one of q mapped through the chain (correlated, ``δθ_b = Σ_j A_bᵀ n_j δq_j`` over the
+joints up to the body, n_j the joint axis in the reference frame at the found pose) plus,
+in the directions perpendicular to the body's joint axes (which the search does not move),
+the no-window prior: P0 is widened exactly where the search could not pin the pose.
 """
 
 from __future__ import annotations
@@ -84,10 +87,11 @@ class InitialPose:
         Joint -> ``"searched"`` or why it was not (``"held: not pinned ..."``, ``"fixed"``,
         ``"spherical: mechanism frames"``).
     residual_rms_m_s2
-        RMS of the accelerometer residual at the solution, m/s².
+        RMS of the accelerometer residual at the found pose with the mechanism's u (the
+        nuisances not applied), m/s².
     residual_normalised_rms
-        RMS of the residual divided by its 1σ (accelerometer noise, bias prior and the
-        u prior through the rates), at the solution.
+        The same divided by the residual's σ the fit settled on (the sensors' white noise
+        scaled to what the best fit left).
     residual_at_zero_rms_m_s2
         RMS of the residual at the mechanism's zero pose, m/s² (for comparison).
     samples
@@ -203,9 +207,11 @@ def _chain(
     nominal: FloatArray,
     rate_hz: float,
     samples: int,
-    sigma_u: float,
     sigma_ba: float,
 ) -> _Chain:
+    """The search window's kinematics: rates and their derivatives, the gyro-integrated
+    attitude changes, the lever-arm accelerations of every unit and joint point for the
+    mechanism's u, the measured specific forces and their noise σ (body order)."""
     names = list(mechanism.bodies)
     dt = 1.0 / rate_hz
     total = inputs[gyro_units[0]].accel_m_s2.shape[0]
@@ -345,10 +351,9 @@ def _body_residual(
     point_acc: FloatArray,
     du: FloatArray | None = None,
 ) -> tuple[FloatArray, FloatArray]:
-    """Residual (K, n_units, 3) of body b's accelerometers, m/s², for its attitude at the
-    first sample and the acceleration of its joint point (K, 3) in n; also the joint
-    points' acceleration of its children's joints is built by the caller from the return
-    ``att`` (K, 3, 3)."""
+    """Weighted residual (K, n_units, 3) of body b's accelerometers for its attitude at
+    the first sample (3, 3), the acceleration of its joint point (K, 3) in n, m/s², and
+    the vectors' errors δu (nvec, 3), m; also the body's attitudes (K, 3, 3)."""
     att = att0 @ chain.gyro_rot[:, b]  # (K, 3, 3)
     body_frame = np.einsum("kji,kj->ki", att, point_acc - chain.gravity)
     predicted = body_frame[:, None, :] + chain.arm_acc[b]
@@ -655,7 +660,6 @@ def search_initial_pose(
         nominal,
         rate_hz,
         samples,
-        settings.sigma_vector_initial_m,
         settings.sigma_accel_bias_initial_m_s2,
     )
     nb = len(chain.bodies)
