@@ -103,8 +103,8 @@ def test_estimate_imports_neither_scipy_stats_nor_pandas_nor_scipy_signal() -> N
     code = (
         "import sys, commands.estimate, imucal.estimation.run, imucal.estimation.evaluation, "
         "imucal.estimation.inputs, imucal.io.states, imucal.kinematics.forward; "
-        "print(sorted(m for m in ('scipy.stats', 'pandas', 'scipy.signal', 'matplotlib') "
-        "if m in sys.modules))"
+        "heavy = ('scipy.stats', 'pandas', 'scipy.signal', 'scipy.optimize', 'matplotlib'); "
+        "print(sorted(m for m in heavy if m in sys.modules))"
     )
     root = Path(__file__).resolve().parents[1]
     done = subprocess.run(

@@ -42,8 +42,6 @@ from typing import Any
 
 import numpy as np
 import numpy.typing as npt
-from scipy.optimize import least_squares, minimize_scalar
-from scipy.signal import savgol_filter
 
 from imucal import chi2
 from imucal.estimation.settings import FilterSettings, UnitInput
@@ -240,6 +238,8 @@ def _chain(
         assert g_in.gyro_rad_s is not None
         w = g_in.gyro_rad_s[:span] @ g_in.alignment.T
         if span >= 7:
+            from scipy.signal import savgol_filter  # only a moving start needs scipy
+
             dw = savgol_filter(w, 7, 2, deriv=1, delta=dt, axis=0)
         else:
             dw = np.gradient(w, dt, axis=0) if span > 1 else np.zeros_like(w)
@@ -452,6 +452,8 @@ def _greedy(
 ) -> tuple[FloatArray, list[list[float]]]:
     """Each free joint's angle on the grid, down the tree, given its ancestors' (and the
     best two local minima per joint as alternative starts)."""
+    from scipy.optimize import minimize_scalar  # only a moving start needs scipy
+
     nb = len(chain.bodies)
     grid = np.arange(-math.pi, math.pi, GRID_STEP_RAD)
     angles = held.copy()
@@ -510,6 +512,8 @@ def _solve(
     angles, the covariance of the free angles (from the Jacobian, all δu marginalised,
     widened for the residual's correlation in time), the correlation factor, the chain
     with its scaled σ and the number of starts."""
+    from scipy.optimize import least_squares  # only a moving start needs scipy
+
     greedy, alternatives = _greedy(chain, free, held)
     free_idx = [b for b in range(len(free)) if free[b]]
     nq, nvec = len(free_idx), chain.n_vectors
