@@ -83,6 +83,13 @@ def _deviation(name: str, unit: str, default: float, help_text: str) -> Any:
 )
 @click.option("--no-adapt", is_flag=True, help="Do not adapt the process noise of u (§3.3).")
 @click.option(
+    "--estimate-guessed-vectors",
+    is_flag=True,
+    help="Estimate also the u that imucal identify could not locate from the motion and "
+    "wrote at the sketch's guesses (vectors_at_guesses: true); by default they are held "
+    "there with identify's sigma.",
+)
+@click.option(
     "--compare",
     is_flag=True,
     help="Run KF1 and KF2 on the same data: OUTDIR/kf1/, OUTDIR/kf2/, comparison.yaml.",
@@ -145,6 +152,7 @@ def estimate(
     output: Path,
     fixed_vectors: bool,
     no_adapt: bool,
+    estimate_guessed_vectors: bool,
     compare: bool,
     plot: bool,
     true_vectors: Path | None,
@@ -198,6 +206,7 @@ def estimate(
         "initial_rest_s": initial_rest,
         "adaptive": False if no_adapt else None,
         "estimate_vectors": False if fixed_vectors else None,
+        "hold_vectors_at_guesses": False if estimate_guessed_vectors else None,
     }
     settings = filter_settings(mechanism.filter, overrides, path=mechanism.source)
     runs = _planned_runs(settings, output, compare=compare)

@@ -151,6 +151,7 @@ def test_blind_u_sits_at_the_guess_with_the_guess_sigma(
     assert result.vector_guess_sigma_m == SIGMA_M
     for name, joint in result.joints.items():
         assert joint.identified and not joint.vectors_identified
+        assert joint.vectors_at_guesses  # estimate holds them there
         assert joint.excitation["vectors_data_sigma_m"] > 0.05  # the data alone: blind
         assert any("the sketch's guesses are kept" in w for w in joint.warnings)
         for unit, u in joint.vectors_m.items():
@@ -221,6 +222,7 @@ def test_a_wrong_guess_does_not_pull_a_located_u(tmp_path: Path) -> None:
     free = _run(_rewrite(case, tmp_path / "none.yaml", none), settings)
     for name, joint in wrong.joints.items():
         assert joint.vectors_identified and free.joints[name].vectors_identified
+        assert not joint.vectors_at_guesses  # located: estimated, not held
         for unit, u in joint.vectors_m.items():
             axis = case.axes[name][unit]
             truth = perpendicular(case.vectors[name][unit], axis)

@@ -111,6 +111,7 @@ def test_guessed_vectors_beyond_the_motion_are_kept_with_the_guess_sigma(tmp_pat
     beyond = [j for j in result.joints.values() if j.identified and not j.vectors_identified]
     assert beyond
     for joint in beyond:
+        assert joint.vectors_at_guesses
         assert joint.excitation["vectors_data_sigma_m"] > 0.05
         assert any("the sketch's guesses are kept" in w for w in joint.warnings)
         for unit, sigma in joint.vector_sigmas_m.items():

@@ -127,6 +127,10 @@ class FilterModel:
     vector_range_m
         The plausible-range bound of every estimated u, m: ``vector_range_sigmas`` times
         the largest initial σ of the estimated vectors (0: unbounded, KF2).
+    held_vector_sigmas_m
+        Shape (nv,), 1σ per component of each vector the filter holds entirely, m:
+        identify's for a u held at the sketch's guess, else ``vector_prior_sigma_m``;
+        ``None``: ``vector_prior_sigma_m`` for all.
     """
 
     layout: StateLayout
@@ -145,6 +149,7 @@ class FilterModel:
     notes: tuple[str, ...]
     start: dict[str, Any] = field(default_factory=dict)
     vector_range_m: float = 0.0
+    held_vector_sigmas_m: FloatArray | None = None
 
 
 def _noise_arrays(params: list[SensorNoiseParams]) -> dict[str, FloatArray]:
@@ -277,6 +282,7 @@ def build_model(
         gyro_units,
         _vector_specs(mechanism, inputs, att0),
         estimate_vectors=settings.estimate_vectors,
+        held_joints=guess_held_joints(mechanism, settings),
     )
     geometry = _geometry(mechanism, layout, inputs)
     alignment, offsets, vec_of = geometry.alignment, geometry.offsets, geometry.vec_of
@@ -330,6 +336,7 @@ def build_model(
     if pose is not None:
         start.update(pose_start_entries(pose))
     notes += _held_vector_notes(mechanism, settings)
+    notes += _guess_held_notes(mechanism, settings)
     accel_body = np.stack(
         [inputs[u].accel_m_s2 @ inputs[u].alignment.T for u in layout.units], axis=1
     ).astype(np.float64)
@@ -350,6 +357,7 @@ def build_model(
         notes=tuple(notes),
         start=start,
         vector_range_m=vector_range,
+        held_vector_sigmas_m=vector_sigmas,
     )
 
 
@@ -481,9 +489,11 @@ def vector_prior_sigmas(
     ):
         return sigmas, sources
     where = f"{mechanism.source}: " if mechanism.source is not None else ""
+    held = guess_held_joints(mechanism, settings)
     for i, spec in enumerate(layout.vectors):
         entry = joints.get(spec.joint)
-        if spec.estimated_dims == 0 or not isinstance(entry, dict):
+        at_guess = spec.joint in held
+        if (spec.estimated_dims == 0 and not at_guess) or not isinstance(entry, dict):
             continue
         per_unit = entry.get("vector_sigmas_m")
         if entry.get("identified") is not True or not isinstance(per_unit, dict):
@@ -500,10 +510,57 @@ def vector_prior_sigmas(
                 f"{where}identify.joints.{spec.joint}.vector_sigmas_m.{spec.unit}: expected "
                 f"three finite non-negative numbers (m), got {raw!r}"
             )
-        total = float(np.sum(values**2)) / spec.estimated_dims
+        # a held u at the guess: identify's σ over the components it gives (⊥ the axis)
+        dims = spec.estimated_dims or (2 if spec.axis_unit is not None else 3)
+        total = float(np.sum(values**2)) / dims
         sigmas[i] = max(math.sqrt(total), MIN_IDENTIFIED_VECTOR_SIGMA_M)
-        sources[i] = "identify"
+        sources[i] = "identify, held at the sketch's guess" if at_guess else "identify"
     return sigmas, sources
+
+
+def guess_held_joints(mechanism: Mechanism, settings: FilterSettings) -> frozenset[str]:
+    """The joints whose vectors the filter holds at the sketch's guesses.
+
+    A joint that ``imucal identify`` marks ``vectors_at_guesses: true`` (with
+    ``vectors_identified: false``: the motion could not locate its u, written at the
+    sketch's guesses with their σ), when ``settings.hold_vectors_at_guesses`` and KF1.
+
+    Parameters
+    ----------
+    mechanism
+        The mechanism; ``mechanism.identify`` the raw ``identify:`` section or ``{}``.
+    settings
+        Filter options.
+
+    Returns
+    -------
+    The joint names (empty for a hand-written file).
+    """
+    joints = mechanism.identify.get("joints") if mechanism.identify else None
+    if not (settings.hold_vectors_at_guesses and settings.estimate_vectors) or not (
+        isinstance(joints, dict)
+    ):
+        return frozenset()
+    return frozenset(
+        name
+        for name, entry in joints.items()
+        if name in mechanism.joints
+        and mechanism.joints[name].type != "fixed"
+        and isinstance(entry, dict)
+        and entry.get("vectors_at_guesses") is True
+        and entry.get("vectors_identified") is False
+    )
+
+
+def _guess_held_notes(mechanism: Mechanism, settings: FilterSettings) -> list[str]:
+    """Notes on the vectors held at the sketch's guesses (:func:`guess_held_joints`)."""
+    return [
+        f"joint {name}: identify could not locate its vectors u from the motion, so they "
+        "are held at the sketch's guesses with identify's sigma instead of estimated "
+        "(estimating them would let only the constraints' model errors move them); "
+        "--estimate-guessed-vectors estimates them"
+        for name in sorted(guess_held_joints(mechanism, settings))
+    ]
 
 
 def _vector_start(

@@ -202,7 +202,8 @@ def _result(
         if dims == 2 and spec.axis_unit is not None:
             cov = cov + prior_var * np.outer(spec.axis_unit, spec.axis_unit)
         elif dims == 0:
-            cov = cov + prior_var * np.eye(3)
+            held = model.held_vector_sigmas_m
+            cov = cov + (prior_var if held is None else float(held[i]) ** 2) * np.eye(3)
         sigmas.setdefault(spec.joint, {})[spec.unit] = np.sqrt(np.diag(cov))
     del n
     clipped: dict[str, dict[str, int]] = {}

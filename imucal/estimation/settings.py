@@ -155,6 +155,13 @@ class FilterSettings:
         (``identify.joints.<joint>.vector_sigmas_m``), start each identified u with its
         own σ instead of ``sigma_vector_initial_m`` for all; see
         :func:`imucal.estimation.model.vector_prior_sigmas`.
+    hold_vectors_at_guesses
+        With a mechanism file written by ``imucal identify``: hold the u of a joint that
+        identify marks ``vectors_at_guesses: true`` (the motion could not locate them and
+        they are the sketch's guesses) at those guesses, with identify's σ, instead of
+        estimating them: the filter has no information on them either, and estimating
+        them only lets the constraints' model errors move them (on the KUKA trial 44-153
+        mm from its guesses, against 28-68 mm held; see ``docs/identify.md``).
     """
 
     estimate_vectors: bool = True
@@ -184,6 +191,7 @@ class FilterSettings:
     sigma_adapted_max_m_s: float = 0.5
     sigma_adapted_max_rad: float = math.radians(10.0)
     vector_sigmas_from_identify: bool = True
+    hold_vectors_at_guesses: bool = True
 
 
 def noise_from_error_model(model: SensorErrorModel) -> SensorNoiseParams:

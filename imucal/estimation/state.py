@@ -146,6 +146,7 @@ def build_layout(
     vectors: list[tuple[str, str, FloatArray | None, str]],
     *,
     estimate_vectors: bool,
+    held_joints: frozenset[str] = frozenset(),
 ) -> StateLayout:
     """Lay out the error state.
 
@@ -159,6 +160,8 @@ def build_layout(
         (joint, unit, axis in the unit frame or None, joint type) per joint vector.
     estimate_vectors
         KF1 (True) or KF2 (False).
+    held_joints
+        Joints whose vectors are held entirely (no δξ), as a fixed joint's.
     """
     units: list[str] = []
     unit_body: list[int] = []
@@ -180,7 +183,7 @@ def build_layout(
     bases: list[FloatArray] = []
     for joint, unit, axis, joint_type in vectors:
         basis = np.zeros((3, 3))
-        if not estimate_vectors or joint_type == "fixed":
+        if not estimate_vectors or joint_type == "fixed" or joint in held_joints:
             d = 0
         elif joint_type == "revolute":
             if axis is None:

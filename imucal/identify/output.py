@@ -126,6 +126,8 @@ def _joint_entry(ident: IdentifiedJoint) -> dict[str, Any]:
         "identified": ident.identified,
         "vectors_identified": ident.vectors_identified,
     }
+    if ident.vectors_at_guesses:
+        entry["vectors_at_guesses"] = True
     if ident.axis_sigma_deg is not None:
         entry["axis_sigma_deg"] = round(ident.axis_sigma_deg, 4)
         entry["axis_sigmas_deg"] = {u: round(v, 4) for u, v in ident.axis_sigmas_deg.items()}

@@ -133,6 +133,14 @@ def _report_joint(
     if not identified:
         vectors = {u: joint.vectors_m[u] for u in unit_list if u in joint.vectors_m} or vectors
         axis_n = joint.axis if joint.axis is not None else axis_n
+    prior = vector_prior or VectorPrior()
+    # the motion is blind to u and every side's u is the sketch's guess (estimate holds them)
+    vectors_at_guesses = (
+        identified
+        and not vectors_identified
+        and prior.child_guess
+        and (prior.parent_guess or joint.parent == GROUND)
+    )
     return IdentifiedJoint(
         name=name,
         type=joint.type,
@@ -152,6 +160,7 @@ def _report_joint(
         warnings=warnings,
         identified=identified,
         vectors_identified=vectors_identified,
+        vectors_at_guesses=vectors_at_guesses,
     )
 
 

@@ -119,6 +119,9 @@ class IdentifiedJoint:
         :data:`VECTOR_UNIDENTIFIABLE_M`): the u are the fit's, at the sketch's guesses
         where the motion is blind (1σ the guess's), else held near zero by the weak
         prior (1σ ``joint.VECTOR_PRIOR_M``); their σ says how little the data told.
+    vectors_at_guesses
+        ``True`` when the motion does not determine u and every side's u is the sketch's
+        guess (written at the guess with the guess's σ): ``imucal estimate`` holds them.
     """
 
     name: str
@@ -139,6 +142,7 @@ class IdentifiedJoint:
     warnings: list[str] = field(default_factory=list)
     identified: bool = True
     vectors_identified: bool = True
+    vectors_at_guesses: bool = False
 
 
 @dataclass(frozen=True)
