@@ -377,3 +377,102 @@ def test_terms_reported_absent_are_zero_not_defaulted() -> None:
     assert "imu0" not in built.defaulted
     note = next(n for n in built.notes if "absent from the noise files' models" in n)
     assert "imu0 accelerometer.random_walk.x" in note and "gyroscope.gauss_markov.z" in note
+
+
+def _allan_reason(name: str, *, adequate: bool) -> str:
+    """The ``absent:`` reason ``imucal allan`` writes for a left-out term (its own
+    wording, from ``imucal.noise.model``), for a model that does or does not describe
+    the curve."""
+    from imucal.noise.model import _why_absent
+    from imucal.noise.results import Adequacy
+
+    fit = Adequacy(
+        chi2_per_dof=1.0 if adequate else 40.0,
+        inside_1sigma=0.7,
+        inside_3sigma=1.0 if adequate else 0.6,
+        within_10_percent=0.9,
+        failing_tau_s=() if adequate else (1000.0, 2000.0),
+        adequate=adequate,
+    )
+    reason = _why_absent(name, "no improvement in the fit", fit, {name: 1e-5})
+    if name == "gauss_markov":  # as imucal.noise.model.fit_noise_model prefixes it
+        reason = f"no Gauss-Markov signature: {reason}"
+    return reason
+
+
+def test_not_identified_bias_terms_take_the_default_ruled_out_are_zero(tmp_path: Path) -> None:
+    """A bias term the noise file marks "not identified" (its model does not describe
+    the Allan curve) takes the datasheet default and is listed under ``defaulted`` with
+    the reason; a "ruled out" one is zero (through the file format, as allan writes
+    it)."""
+    from imucal.estimation.inputs import NOT_IDENTIFIED_NOTE, not_identified
+    from imucal.noise.files import read_noise
+
+    assert not_identified(_allan_reason("random_walk", adequate=False))
+    assert not_identified(_allan_reason("gauss_markov", adequate=False))
+    assert not not_identified(_allan_reason("random_walk", adequate=True))
+    assert not not_identified(_allan_reason("gauss_markov", adequate=True))
+    assert not not_identified("the simulated bias is a Gauss-Markov process")
+
+    sim = run()
+    mech = mechanism(sim)
+
+    def axis(adequate: bool, white: float) -> AxisNoise:
+        return AxisNoise(
+            white_noise_density=white,
+            bias_instability=None,
+            random_walk=None,
+            gauss_markov=None,
+            absent={
+                "random_walk": _allan_reason("random_walk", adequate=adequate),
+                "gauss_markov": _allan_reason("gauss_markov", adequate=adequate),
+            },
+        )
+
+    noise = {}
+    for unit, adequate in (("imu0", False), ("imu1", True)):
+        path = tmp_path / f"{unit}.yaml"
+        write_noise(
+            path,
+            UnitNoise(
+                unit=unit,
+                accelerometer={a: axis(adequate, 1e-3) for a in "xyz"},
+                gyroscope={a: axis(adequate, 2e-4) for a in "xyz"},
+            ),
+        )
+        noise[unit] = read_noise(path)
+    built = build_inputs(mech, sim.logs, noise=noise)
+
+    # not identified: the hardware class's defaults, listed with the reason
+    acc0 = built.units["imu0"].accel_noise
+    gyro0 = built.units["imu0"].gyro_noise
+    assert gyro0 is not None
+    np.testing.assert_array_equal(acc0.white_noise_density, [1e-3] * 3)  # from the file
+    np.testing.assert_array_equal(acc0.gm_sigma, DEFAULT_ACCEL_NOISE.gm_sigma)
+    np.testing.assert_allclose(acc0.gm_beta, 1 / np.array(DEFAULT_ACCEL_NOISE.gm_tau_c_s))
+    np.testing.assert_array_equal(acc0.random_walk, DEFAULT_ACCEL_NOISE.random_walk)
+    np.testing.assert_array_equal(gyro0.gm_sigma, DEFAULT_GYRO_NOISE.gm_sigma)
+    np.testing.assert_allclose(gyro0.gm_beta, 1 / np.array(DEFAULT_GYRO_NOISE.gm_tau_c_s))
+    np.testing.assert_array_equal(gyro0.random_walk, DEFAULT_GYRO_NOISE.random_walk)
+    assert gyro0.random_walk[0] > 0 and gyro0.gm_sigma[0] > 0
+    expected = [
+        f"{sensor}.{term}.{a} ({NOT_IDENTIFIED_NOTE})"
+        for sensor in ("accelerometer", "gyroscope")
+        for a in "xyz"
+        for term in ("gauss_markov", "random_walk")
+    ]
+    assert built.defaulted["imu0"] == expected
+    assert any(n.startswith("noise defaults:") for n in built.notes)
+
+    # ruled out: zero, not defaulted, in the note of zeroed terms
+    acc1 = built.units["imu1"].accel_noise
+    gyro1 = built.units["imu1"].gyro_noise
+    assert gyro1 is not None
+    for params in (acc1, gyro1):
+        np.testing.assert_array_equal(params.gm_sigma, [0.0] * 3)
+        np.testing.assert_array_equal(params.gm_beta, [0.0] * 3)
+        np.testing.assert_array_equal(params.random_walk, [0.0] * 3)
+    assert "imu1" not in built.defaulted
+    note = next(n for n in built.notes if "absent from the noise files' models" in n)
+    assert "imu1 accelerometer.gauss_markov.x" in note and "gyroscope.random_walk.z" in note
+    assert "imu0" not in note

@@ -14,10 +14,12 @@ file (SPEC §4) and its optional noise files (SPEC §3):
   body's first unit.
 - **Noise.** Continuous-time per axis: white noise density N, the Gauss-Markov bias
   (σ, β) and the random walk K from the noise file of the unit. A bias term absent
-  from the file's model (``absent:``: ruled out, or not identified) is zero, with a note. A term the
-  file lacks, or a unit without a noise file, takes the default of the paper's hardware
-  class (:data:`DEFAULT_ACCEL_NOISE`, :data:`DEFAULT_GYRO_NOISE`), and ``defaulted``
-  lists it.
+  from the file's model (``absent:``) that the curve **rules out** is zero, with a note;
+  one marked **not identified** (the noise model does not describe the curve, so the
+  data do not rule the term out: :func:`not_identified`) takes the default of the
+  paper's hardware class (:data:`DEFAULT_ACCEL_NOISE`, :data:`DEFAULT_GYRO_NOISE`), as a
+  term the file lacks and a unit without a noise file do; ``defaulted`` lists each with
+  the reason.
 - **Time base.** The logs of one mechanism must share their timestamps: the same number
   of samples and stamps that agree within ``time_tolerance_ns`` (exactly by default).
   Nothing is interpolated; a mismatch is an error naming the unit, the sample and time.
@@ -99,6 +101,44 @@ DEFAULT_GYRO_NOISE = NoiseDefaults(
 )
 
 
+#: What follows a term in ``FilterInputs.defaulted`` when the noise file marks it not
+#: identified (the datasheet default is used in its place).
+NOT_IDENTIFIED_NOTE = (
+    "not identified in the noise file: its model does not describe the Allan curve, so "
+    "the data do not rule the term out; the datasheet default is used"
+)
+
+#: The prefix ``imucal allan`` puts before the reason of an absent Gauss-Markov term.
+_GM_PREFIX = "no Gauss-Markov signature:"
+
+
+def not_identified(reason: str) -> bool:
+    """Whether an ``absent:`` reason of a noise file says the term is not identified.
+
+    ``imucal allan`` (``imucal.noise.model``) writes a left-out term's reason as
+    "ruled out as a separate term: ..." when the model describes the Allan curve (the
+    curve bounds the term: zero is what the data say) and "not identified ...: the model
+    does not describe the curve ..." when it does not (the data do not rule the term
+    out); an absent Gauss-Markov term's reason has "no Gauss-Markov signature: " before
+    it. Any other reason (one written by hand) is taken as the file's statement that the
+    term is absent.
+
+    Parameters
+    ----------
+    reason
+        The text under the axis' ``absent:`` key for the term.
+
+    Returns
+    -------
+    bool
+        True when the reason (after that prefix) starts with "not identified".
+    """
+    text = reason.strip()
+    if text.startswith(_GM_PREFIX):
+        text = text[len(_GM_PREFIX) :].strip()
+    return text.lower().startswith("not identified")
+
+
 @dataclass(frozen=True)
 class FilterInputs:
     """Everything ``run_filter`` needs besides the mechanism and the settings.
@@ -114,7 +154,9 @@ class FilterInputs:
         alignments, time-base tolerance used, ...).
     defaulted
         Unit -> list of the noise terms that took defaults, e.g.
-        ``["accelerometer.white_noise_density.x", ...]`` (empty lists are omitted).
+        ``["accelerometer.white_noise_density.x", ...]``; a term the file marks not
+        identified is followed by the reason, ``"gyroscope.random_walk.x (not identified
+        in the noise file: ...)"`` (:data:`NOT_IDENTIFIED_NOTE`); empty lists are omitted.
     """
 
     units: dict[str, UnitInput]
@@ -291,8 +333,8 @@ def build_inputs(
         )
     if zeroed:
         notes.append(
-            "noise: bias terms absent from the noise files' models (ruled out or not "
-            "identified, see each file's absent:) are taken as zero: "
+            "noise: bias terms absent from the noise files' models (ruled out, see each "
+            "file's absent:) are taken as zero: "
             + "; ".join(f"{unit} {', '.join(terms)}" for unit, terms in zeroed.items())
         )
     if defaulted:
@@ -429,12 +471,15 @@ def _noise_params(
     """Per-axis continuous noise from the file's axes, defaults for what it lacks.
 
     A bias term (Gauss-Markov, random walk) absent from the file's model (``null`` with a
-    reason under ``absent:``, as ``imucal allan`` writes: ruled out with an upper bound
-    when the model describes the curve, not identified when it does not) is taken as
-    zero: a datasheet value in its place would be an invented number. ``zeroed`` collects those as
-    ``"<sensor>.<term>.<axis>"``. A term the file simply lacks, and a white noise density
-    of ``null`` (the filter needs one), take the default; ``missing`` collects those
-    (``None`` when the whole sensor is defaulted, reported once by the caller).
+    reason under ``absent:``, as ``imucal allan`` writes) is taken as zero when the file
+    rules it out (the curve bounds it; a datasheet value there would be an invented
+    number): ``zeroed`` collects those as ``"<sensor>.<term>.<axis>"``. One the file marks
+    not identified (:func:`not_identified`: the model does not describe the curve, so
+    zero would be an optimistic guess) takes the default like a term the file lacks;
+    ``missing`` collects it with :data:`NOT_IDENTIFIED_NOTE`. A term the file simply
+    lacks, and a white noise density of ``null`` (the filter needs one), take the
+    default; ``missing`` collects those (``None`` when the whole sensor is defaulted,
+    reported once by the caller).
     """
     white = np.array(defaults.white_noise_density, dtype=np.float64)
     sigma = np.array(defaults.gm_sigma, dtype=np.float64)
@@ -449,21 +494,29 @@ def _noise_params(
                 missing.append(f"{sensor}.white_noise_density.{name}")
             else:
                 white[i] = axis.white_noise_density
+            term = f"{sensor}.gauss_markov.{name}"
             if axis.gauss_markov is not None:
                 sigma[i] = axis.gauss_markov.sigma
                 beta[i] = axis.gauss_markov.beta
             elif "gauss_markov" in axis.absent:
-                sigma[i], beta[i] = 0.0, 0.0
-                zeroed.append(f"{sensor}.gauss_markov.{name}")
+                if not_identified(axis.absent["gauss_markov"]):
+                    missing.append(f"{term} ({NOT_IDENTIFIED_NOTE})")
+                else:
+                    sigma[i], beta[i] = 0.0, 0.0
+                    zeroed.append(term)
             else:
-                missing.append(f"{sensor}.gauss_markov.{name}")
+                missing.append(term)
+            term = f"{sensor}.random_walk.{name}"
             if axis.random_walk is not None:
                 walk[i] = axis.random_walk
             elif "random_walk" in axis.absent:
-                walk[i] = 0.0
-                zeroed.append(f"{sensor}.random_walk.{name}")
+                if not_identified(axis.absent["random_walk"]):
+                    missing.append(f"{term} ({NOT_IDENTIFIED_NOTE})")
+                else:
+                    walk[i] = 0.0
+                    zeroed.append(term)
             else:
-                missing.append(f"{sensor}.random_walk.{name}")
+                missing.append(term)
     return SensorNoiseParams(
         white_noise_density=white, gm_sigma=sigma, gm_beta=beta, random_walk=walk
     )
