@@ -23,8 +23,8 @@ Times, in one run so that the ratios are meaningful on a shared machine:
 Usage::
 
     python benchmarks/estimate.py [--minutes 6] [--chains 2,4,8] [--repeats 3]
-        [--numpy-steps 6000] [--no-jit] [--command [--before REV]] [--command-only]
-        [--phases]
+        [--numpy-steps 6000] [--no-jit] [--command [--before REV] [--warm-runs 5]]
+        [--command-only] [--phases]
 """
 
 from __future__ import annotations
@@ -414,6 +414,12 @@ def main(argv: list[str] | None = None) -> int:
         "--command-only", action="store_true", help="only the whole-command figures"
     )
     parser.add_argument(
+        "--warm-runs",
+        type=int,
+        default=5,
+        help="with --command(-only), warm runs of the command (and as many at --before)",
+    )
+    parser.add_argument(
         "--phases",
         action="store_true",
         help="only the compiled update and prediction per step on the pendulum, apart",
@@ -424,7 +430,7 @@ def main(argv: list[str] | None = None) -> int:
         phase_figures(args.minutes, args.steps)
         return 0
     if args.command_only:
-        command_figures(args.before)
+        command_figures(args.before, args.warm_runs)
         return 0
     print(f"load average before: {os.getloadavg()} on {os.cpu_count()} cores")
     mech, inputs, t_ns = pendulum_case(args.minutes)
@@ -494,7 +500,7 @@ def main(argv: list[str] | None = None) -> int:
             f"{base * 1e6:>10.0f}{base / ours:>9.2f}{ours / first:>15.2f}{per_mn2:>20.2f}"
         )
     if args.command:
-        command_figures(args.before)
+        command_figures(args.before, args.warm_runs)
     print(f"load average after: {os.getloadavg()}")
     return 0
 
@@ -511,10 +517,14 @@ def timed_process(cmd: list[str], env: dict[str, str]) -> tuple[float, float, fl
     return float(user) + float(system), float(wall), int(kb) / 1e3
 
 
-def command_figures(before: str | None = None) -> None:
+def command_figures(before: str | None = None, warm_runs: int = 5) -> None:
     """The whole ``imucal estimate`` on the bundled 6-minute pendulum, in fresh processes:
-    a first run (empty ``NUMBA_CACHE_DIR``) and warm runs; CPU against real time and the
-    first run's extra CPU against the warm run."""
+    a first run (empty ``NUMBA_CACHE_DIR``) and ``warm_runs`` warm runs (with ``before``,
+    alternating with as many of the library at git ``before``, and that code's first run
+    after ours); CPU against real time, the median of the warm runs against the median
+    at ``before`` measured in the same run, and the first run's extra CPU."""
+    import statistics
+
     root = Path(__file__).resolve().parents[1]
     mechanism = root / "sample_logs" / "mechanism" / "mechanism.yaml"
     duration_s = 360.0
@@ -526,14 +536,20 @@ def command_figures(before: str | None = None) -> None:
         # set PYTHONDONTWRITEBYTECODE, which recompiles every module of imucal each run:
         # about 0.1 s of CPU)
         env.pop("PYTHONDONTWRITEBYTECODE", None)
+        # the command's own process settings (imucal.runtime), not the caller's
+        for name in ("OPENBLAS_NUM_THREADS", "ARROW_DEFAULT_MEMORY_POOL"):
+            env.pop(name, None)
         runs: dict[str, list[tuple[float, float, float]]] = {}
-        plan = [("first run (empty cache)", []), ("warm", []), ("warm", [])]
+        plan: list[tuple[str, list[str]]] = [("first run (empty cache)", [])]
+        old_label = f"warm, at {before[:10]}" if before else ""
+        first_old = f"first at {before[:10]} after ours" if before else ""
         if before:
             # the old code's first run after ours compiles only what it needs beyond
             # ours (kept apart from its warm runs)
-            first_old = f"first at {before[:10]} after ours"
-            plan = [plan[0], (first_old, [])]
-            plan += [("warm", []), (f"warm, at {before[:10]}", [])] * 3
+            plan.append((first_old, []))
+            plan += [("warm", []), (old_label, [])] * warm_runs
+        else:
+            plan += [("warm", [])] * warm_runs
         plan += [("warm, --states-format parquet", ["--states-format", "parquet"])]
         plan += [("warm, --states-every 10", ["--states-every", "10"])]
         prefix = [sys.executable, "-m", "imucal"]
@@ -543,33 +559,51 @@ def command_figures(before: str | None = None) -> None:
 
             (Path(tmp) / "before").mkdir()
             old_prefix = prepare(before, Path(tmp) / "before")
+        loads = [os.getloadavg()[0]]
         for k, (label, extra) in enumerate(plan):
             out = Path(tmp) / f"out{k}"
             head = old_prefix if before and f"at {before[:10]}" in label else prefix
             cmd = [*head, "estimate", str(mechanism), "-o", str(out)]
             runs.setdefault(label, []).append(timed_process([*cmd, *extra], env))
-        warm_cpu = min(r[0] for r in runs["warm"])
+            loads.append(os.getloadavg()[0])
+        warm_cpu = statistics.median(r[0] for r in runs["warm"])
         for label, results in runs.items():
             for cpu, wall, rss in results:
                 print(
                     f"  {label:<32} CPU {cpu:6.2f} s = {duration_s / cpu:5.0f}x real time; "
                     f"wall {wall:6.2f} s; RSS {rss:4.0f} MB; "
-                    f"CPU {cpu / warm_cpu:5.2f}x the warm run"
+                    f"CPU {cpu / warm_cpu:5.2f}x the median warm run"
                 )
+        print(
+            f"  load average (1 min) during the runs: {min(loads):.1f} to {max(loads):.1f}, "
+            f"median {statistics.median(loads):.1f}, on {os.cpu_count()} cores"
+        )
+        best = min(r[0] for r in runs["warm"])
+        print(
+            f"  warm runs now: median {warm_cpu:.2f} s CPU = {duration_s / warm_cpu:.0f}x real "
+            f"time (best {best:.2f} s = {duration_s / best:.0f}x, worst "
+            f"{duration_s / max(r[0] for r in runs['warm']):.0f}x; {len(runs['warm'])} runs)"
+        )
         if before:
-            old_cpu = min(r[0] for r in runs[f"warm, at {before[:10]}"])
+            old_cpu = statistics.median(r[0] for r in runs[old_label])
+            old_best = min(r[0] for r in runs[old_label])
             print(
-                f"  best warm run now {warm_cpu:.2f} s CPU, at {before[:10]} {old_cpu:.2f} s: "
+                f"  warm runs at {before[:10]}: median {old_cpu:.2f} s CPU = "
+                f"{duration_s / old_cpu:.0f}x real time (best {old_best:.2f} s = "
+                f"{duration_s / old_best:.0f}x)"
+            )
+            print(
+                f"  median warm run now against at {before[:10]}, same run: "
                 f"{old_cpu / warm_cpu:.2f}x less CPU ({duration_s / warm_cpu:.0f}x against "
                 f"{duration_s / old_cpu:.0f}x real time)"
             )
         cold_cpu = runs["first run (empty cache)"][0][0]
-        print(f"  first run's extra CPU over the best warm run: {cold_cpu - warm_cpu:.1f} s")
+        print(f"  first run's extra CPU over the median warm run: {cold_cpu - warm_cpu:.1f} s")
         if before:
             extra = runs[first_old][0][0] - old_cpu
             print(
                 f"  at {before[:10]}, its first run after ours: {extra:.1f} s of CPU over its "
-                "best warm run (what the old code compiles beyond ours)"
+                "median warm run (what the old code compiles beyond ours)"
             )
 
 

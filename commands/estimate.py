@@ -174,7 +174,9 @@ def estimate(
     OUTDIR/comparison.yaml the table of both. A diverging filter writes what it had and
     exits with status 1.
     """
+    from imucal.runtime import lean_process
 
+    lean_process()  # one OpenBLAS thread, the system allocator for pyarrow: before numpy
     from imucal.estimation.evaluation import find_simulation_truth
     from imucal.estimation.inputs import filter_settings, load_inputs, read_true_vectors
     from imucal.io.atomic import check_writable, keep_outputs

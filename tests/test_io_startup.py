@@ -32,3 +32,70 @@ def test_log_io_does_not_import_pandas(tmp_path: Path) -> None:
         check=True,
     )
     assert result.stdout.strip() == "False", result.stderr
+
+
+LEAN = """
+import os, sys
+from imucal.runtime import lean_process
+set_now = lean_process()
+import numpy, pyarrow
+from imucal.estimation.ekf import _openblas_handles
+threads = sorted({get() for get, _ in _openblas_handles()})
+print(sorted(set_now), pyarrow.default_memory_pool().backend_name, threads, lean_process())
+"""
+
+
+def _python(code: str, *args: str, env: dict[str, str] | None = None) -> str:
+    import os
+
+    root = Path(__file__).resolve().parent.parent
+    clean = {k: v for k, v in os.environ.items() if k not in ("OPENBLAS_NUM_THREADS",)}
+    clean.pop("ARROW_DEFAULT_MEMORY_POOL", None)
+    result = subprocess.run(
+        [sys.executable, "-c", code, *args],
+        capture_output=True,
+        text=True,
+        cwd=root,
+        env={**clean, **(env or {})},
+        check=False,
+    )
+    assert result.returncode == 0, result.stderr
+    return result.stdout.strip()
+
+
+def test_lean_process_sets_one_blas_thread_and_the_system_pool() -> None:
+    """imucal.runtime.lean_process before numpy and pyarrow load: each OpenBLAS at one
+    thread, pyarrow on the C library's allocator; once they are loaded it sets nothing."""
+    assert _python(LEAN) == ("['ARROW_DEFAULT_MEMORY_POOL', 'OPENBLAS_NUM_THREADS'] system [1] {}")
+
+
+def test_lean_process_keeps_what_the_user_set() -> None:
+    out = _python(LEAN, env={"OPENBLAS_NUM_THREADS": "2", "ARROW_DEFAULT_MEMORY_POOL": "jemalloc"})
+    assert out.startswith("[] jemalloc [2]"), out
+
+
+def test_lean_process_leaves_loaded_libraries_alone() -> None:
+    out = _python("import numpy\n" + LEAN)
+    assert out.startswith("['ARROW_DEFAULT_MEMORY_POOL'] system"), out
+    assert "[1]" not in out
+
+
+COMMAND = """
+import os, sys
+sys.argv = ["imucal", "estimate", sys.argv[1], "-o", sys.argv[2]]
+from commands.main import main
+import imucal.io.atomic  # what every command imports before it runs: no numpy yet
+assert "numpy" not in sys.modules and "pyarrow" not in sys.modules
+try:
+    main()
+except SystemExit as exc:
+    print(exc.code, os.environ.get("OPENBLAS_NUM_THREADS"), "numpy" in sys.modules)
+"""
+
+
+def test_estimate_sets_the_lean_process_before_numpy_loads(tmp_path: Path) -> None:
+    """``imucal estimate`` calls lean_process before anything loads numpy: the variable
+    is set only while numpy is not loaded, and the run (a missing mechanism file, exit
+    1) loaded numpy after it."""
+    out = _python(COMMAND, str(tmp_path / "missing.yaml"), str(tmp_path / "out"))
+    assert out == "1 1 True", out
