@@ -97,3 +97,32 @@ def test_the_first_bad_row_and_its_first_bad_column_are_named(tmp_path: Path) ->
     with pytest.raises(InputError, match=r"'imu0.v_y \[m s\^-1\]' is not a finite") as info:
         read_truth_kinematics(path)
     assert info.value.line == 6
+
+
+def test_only_the_kinematic_columns_are_converted(tmp_path: Path) -> None:
+    """The simulator's vectors u and biases (not held by TruthKinematics) are not
+    converted: a cell there that is not a number does not stop the read, and the arrays
+    are those of the same file without those columns; a quoted header is read whole."""
+    import gzip
+
+    rng = np.random.default_rng(11)
+    values = rng.normal(size=(30, 11))
+    rows = [[1000 * (k + 1), *(repr(float(v)) for v in values[k])] for k in range(30)]
+    plain = read_truth_kinematics(_write(tmp_path / "plain.csv", rows))
+    extra = "base.imu0.u_x [m],imu0.ba_x [m s^-2],rod1.bg_x [rad s^-1]"
+    text = HEADER.rstrip("\n") + "," + extra + "\n"
+    text += "".join(",".join(map(str, r)) + ",oops,1.5,\n" for r in rows)
+    path = tmp_path / "truth.csv.gz"
+    path.write_bytes(gzip.compress(text.encode()))
+    wide = read_truth_kinematics(path)
+    assert np.array_equal(wide.t_ns, plain.t_ns)
+    assert wide.joint_angles_rad.keys() == plain.joint_angles_rad.keys()
+    assert np.array_equal(wide.joint_angles_rad["base"], plain.joint_angles_rad["base"])
+    for name in ("positions_m", "velocities_m_s", "orientations"):
+        got, want = getattr(wide, name), getattr(plain, name)
+        assert got.keys() == want.keys()
+        assert all(np.array_equal(got[k], want[k]) for k in want)
+    quoted = tmp_path / "quoted.csv"
+    header = '"' + HEADER.rstrip("\n").replace(",", '","') + '"\n'
+    quoted.write_text(header + "".join(",".join(map(str, r)) + "\n" for r in rows))
+    assert np.array_equal(read_truth_kinematics(quoted).positions_m["imu0"], values[:, 1:4])

@@ -404,13 +404,19 @@ def read_truth_kinematics(path: Path) -> TruthKinematics:
     if not path.is_file():
         raise InputError("no such file", path=path)
     try:  # pyarrow's parser, not pandas (whose import alone costs the command 0.4 s)
+        # only the columns the kinematics hold are converted (the simulator's file also
+        # has the vectors u and the biases: a third of its cells, never read from here)
+        used = [name for name in _header(path) if _kinematic_column(name)]
         # one thread: the parse of a few MB is short, and pyarrow's threads cost the
         # process more CPU than they save in time (0.23 s against 0.14 s here)
         with _arrow_input(path) as source:
             table = pacsv.read_csv(
                 source,
                 read_options=pacsv.ReadOptions(use_threads=False),
-                convert_options=pacsv.ConvertOptions(column_types={TIMESTAMP_COLUMN: pa.int64()}),
+                convert_options=pacsv.ConvertOptions(
+                    column_types={TIMESTAMP_COLUMN: pa.int64()},
+                    include_columns=used if TIMESTAMP_COLUMN in used else None,
+                ),
             )
     except (OSError, ValueError, EOFError, UnicodeDecodeError, pa.ArrowException) as exc:
         raise InputError(f"cannot read the simulation's truth: {exc}", path=path) from exc
@@ -466,6 +472,29 @@ def read_truth_kinematics(path: Path) -> TruthKinematics:
             body = column[: -len(".q_w")]
             orientations[body] = block([f"{body}.q_{a}" for a in "wxyz"])
     return TruthKinematics(path, t_ns, angles, positions, velocities, orientations)
+
+
+def _kinematic_column(name: str) -> bool:
+    """Whether a ``truth.csv`` column is one :class:`TruthKinematics` holds: the
+    timestamp, a joint angle, a unit's position or velocity, a body's quaternion."""
+    if name == TIMESTAMP_COLUMN or name.endswith(".angle [rad]"):
+        return True
+    if name.count(".") != 1:  # <joint>.<unit>.u_x [m] and the like
+        return False
+    kind = name.split(".", 1)[1]
+    return kind.startswith(("r_", "v_")) or kind in ("q_w", "q_x", "q_y", "q_z")
+
+
+def _header(path: Path) -> list[str]:
+    """The column names of a ``truth.csv`` (``.gz`` inflated): its first line split at
+    commas; none when the line has quotes (the caller then converts every column)."""
+    from imucal.io.gzipped import open_gzip
+
+    with open_gzip(path) if path.name.lower().endswith(".gz") else path.open("rb") as raw:
+        first = raw.readline()
+    if b'"' in first:  # quoted names: let pyarrow's parser read them all
+        return []
+    return first.decode("utf-8", errors="replace").rstrip("\r\n").split(",")
 
 
 def _arrow_input(path: Path) -> Any:
