@@ -505,8 +505,11 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-def timed_process(cmd: list[str], env: dict[str, str]) -> tuple[float, float, float]:
-    """(CPU = user + sys, wall, peak RSS MB) of one process, from ``/usr/bin/time``."""
+def timed_process(
+    cmd: list[str], env: dict[str, str], system_s: list[float] | None = None
+) -> tuple[float, float, float]:
+    """(CPU = user + sys, wall, peak RSS MB) of one process, from ``/usr/bin/time``; the
+    system part of the CPU is appended to ``system_s`` when given."""
     with tempfile.NamedTemporaryFile("r") as report:
         timed = ["/usr/bin/time", "-o", report.name, "-f", "%e %U %S %M", *cmd]
         done = subprocess.run(timed, env=env, capture_output=True, text=True, check=False)
@@ -514,6 +517,8 @@ def timed_process(cmd: list[str], env: dict[str, str]) -> tuple[float, float, fl
             print(done.stderr, file=sys.stderr)
             raise SystemExit(done.returncode)
         wall, user, system, kb = report.read().split()[-4:]
+    if system_s is not None:
+        system_s.append(float(system))
     return float(user) + float(system), float(wall), int(kb) / 1e3
 
 
@@ -540,6 +545,7 @@ def command_figures(before: str | None = None, warm_runs: int = 5) -> None:
         for name in ("OPENBLAS_NUM_THREADS", "ARROW_DEFAULT_MEMORY_POOL"):
             env.pop(name, None)
         runs: dict[str, list[tuple[float, float, float]]] = {}
+        system: dict[str, list[float]] = {}
         plan: list[tuple[str, list[str]]] = [("first run (empty cache)", [])]
         old_label = f"warm, at {before[:10]}" if before else ""
         first_old = f"first at {before[:10]} after ours" if before else ""
@@ -564,14 +570,16 @@ def command_figures(before: str | None = None, warm_runs: int = 5) -> None:
             out = Path(tmp) / f"out{k}"
             head = old_prefix if before and f"at {before[:10]}" in label else prefix
             cmd = [*head, "estimate", str(mechanism), "-o", str(out)]
-            runs.setdefault(label, []).append(timed_process([*cmd, *extra], env))
+            runs.setdefault(label, []).append(
+                timed_process([*cmd, *extra], env, system.setdefault(label, []))
+            )
             loads.append(os.getloadavg()[0])
         warm_cpu = statistics.median(r[0] for r in runs["warm"])
         for label, results in runs.items():
-            for cpu, wall, rss in results:
+            for (cpu, wall, rss), sys_s in zip(results, system[label], strict=True):
                 print(
-                    f"  {label:<32} CPU {cpu:6.2f} s = {duration_s / cpu:5.0f}x real time; "
-                    f"wall {wall:6.2f} s; RSS {rss:4.0f} MB; "
+                    f"  {label:<32} CPU {cpu:6.2f} s (sys {sys_s:4.2f}) = "
+                    f"{duration_s / cpu:5.0f}x real time; wall {wall:6.2f} s; RSS {rss:4.0f} MB; "
                     f"CPU {cpu / warm_cpu:5.2f}x the median warm run"
                 )
         print(
