@@ -104,4 +104,10 @@ def cli(ctx: click.Context, debug: bool) -> None:
 
 def main() -> None:
     """Console-script entry point."""
-    cli(prog_name="imucal")
+    try:
+        cli(prog_name="imucal")
+    except SystemExit as exc:
+        from imucal.runtime import exit_now
+
+        exit_now(exc.code)  # a lean command (estimate) ends here, without finalisation
+        raise

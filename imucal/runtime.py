@@ -19,14 +19,28 @@ Neither changes a result: the same arithmetic runs on one thread either way (the
 already ran its BLAS single-threaded) and an allocator only places memory. A value the
 user set in the environment is kept; a library already loaded is left as it is (the
 settings then have no effect, e.g. when a command runs inside a Python session).
+
+A third cost comes at the end: the interpreter's finalisation (clearing the ~700 modules
+numpy, scipy, numba, llvmlite and pyarrow bring, and destroying their objects) took
+0.1–0.3 s of CPU after the command had written everything. A command that called
+:func:`lean_process` ends through :func:`exit_now` instead (the console script's
+``main`` calls it with the exit status): the ``atexit`` handlers run, stdout and stderr
+are flushed, then the process exits without the finalisation — unless a non-daemon
+thread is still alive, in which case the usual exit waits for it.
 """
 
 from __future__ import annotations
 
+import atexit
+import contextlib
 import os
 import sys
+import threading
 
-__all__ = ["LEAN_DEFAULTS", "lean_process"]
+__all__ = ["LEAN_DEFAULTS", "exit_now", "lean_process"]
+
+#: Whether :func:`lean_process` was called in this process (then :func:`exit_now` acts).
+_LEAN = {"requested": False}
 
 #: Environment variable -> (value, the module that must not be loaded yet for it to act).
 LEAN_DEFAULTS: dict[str, tuple[str, str]] = {
@@ -47,6 +61,7 @@ def lean_process() -> dict[str, str]:
     dict of str to str
         The variables set by this call and their values (empty when none was).
     """
+    _LEAN["requested"] = True
     done: dict[str, str] = {}
     for name, (value, module) in LEAN_DEFAULTS.items():
         if name in os.environ or module in sys.modules:
@@ -54,3 +69,43 @@ def lean_process() -> dict[str, str]:
         os.environ[name] = value
         done[name] = value
     return done
+
+
+def exit_now(code: object) -> None:
+    """End the process with the status of ``sys.exit(code)``, without the interpreter's
+    finalisation, when :func:`lean_process` was called and no non-daemon thread other
+    than the main one is alive; otherwise return (the caller exits as usual).
+
+    The ``atexit`` handlers run first and stdout and stderr are flushed, so nothing a
+    command wrote is lost (its files are closed by then: every output is written whole
+    through ``imucal.io.atomic``).
+
+    Parameters
+    ----------
+    code
+        What ``sys.exit`` was given: ``None`` (0), an int, or a message (printed to
+        stderr, status 1).
+    """
+    if not _LEAN["requested"]:
+        return
+    main = threading.main_thread()
+    if threading.current_thread() is not main:
+        return
+    if any(t.is_alive() and not t.daemon for t in threading.enumerate() if t is not main):
+        return
+    if code is None:
+        status = 0
+    elif isinstance(code, int) and not isinstance(code, bool):
+        status = code & 0xFF
+    else:
+        print(code, file=sys.stderr)
+        status = 1
+    run_handlers = getattr(atexit, "_run_exitfuncs", None)
+    if run_handlers is None:  # not CPython: the usual exit
+        return
+    run_handlers()
+    for stream in (sys.stdout, sys.stderr):
+        # a closed pipe: the usual exit would lose what is left too
+        with contextlib.suppress(OSError, ValueError):
+            stream.flush()
+    os._exit(status)

@@ -83,11 +83,11 @@ def test_lean_process_leaves_loaded_libraries_alone() -> None:
 COMMAND = """
 import os, sys
 sys.argv = ["imucal", "estimate", sys.argv[1], "-o", sys.argv[2]]
-from commands.main import main
+from commands.main import cli  # the group itself (main would end the process)
 import imucal.io.atomic  # what every command imports before it runs: no numpy yet
 assert "numpy" not in sys.modules and "pyarrow" not in sys.modules
 try:
-    main()
+    cli(prog_name="imucal")
 except SystemExit as exc:
     print(exc.code, os.environ.get("OPENBLAS_NUM_THREADS"), "numpy" in sys.modules)
 """
@@ -99,3 +99,68 @@ def test_estimate_sets_the_lean_process_before_numpy_loads(tmp_path: Path) -> No
     1) loaded numpy after it."""
     out = _python(COMMAND, str(tmp_path / "missing.yaml"), str(tmp_path / "out"))
     assert out == "1 1 True", out
+
+
+EXIT = """
+import atexit, sys, threading, time
+from pathlib import Path
+from imucal.runtime import exit_now, lean_process
+mode = sys.argv[1]
+exit_now(5)  # before lean_process: returns
+if mode != "plain":
+    lean_process()
+atexit.register(lambda: Path(sys.argv[2]).write_text("handler ran"))
+if mode == "thread":
+    threading.Thread(target=time.sleep, args=(0.5,)).start()
+sys.stdout.write("written, no newline")
+exit_now(3)
+print(" -- returned")
+"""
+
+
+def _exit_run(tmp_path: Path, mode: str) -> tuple[int, str, str]:
+    import os
+
+    marker = tmp_path / f"{mode}.txt"
+    root = Path(__file__).resolve().parent.parent
+    result = subprocess.run(
+        [sys.executable, "-c", EXIT, mode, str(marker)],
+        capture_output=True,
+        text=True,
+        cwd=root,
+        env={k: v for k, v in os.environ.items() if k != "OPENBLAS_NUM_THREADS"},
+        check=False,
+    )
+    return result.returncode, result.stdout, marker.read_text() if marker.exists() else ""
+
+
+def test_exit_now_ends_a_lean_process_with_handlers_and_output(tmp_path: Path) -> None:
+    """exit_now after lean_process: the status given, the atexit handlers run, the
+    buffered output flushed, and nothing after it runs; without lean_process, or with a
+    non-daemon thread alive, it returns and the process ends as usual."""
+    assert _exit_run(tmp_path, "lean") == (3, "written, no newline", "handler ran")
+    assert _exit_run(tmp_path, "plain") == (0, "written, no newline -- returned\n", "handler ran")
+    assert _exit_run(tmp_path, "thread") == (
+        0,
+        "written, no newline -- returned\n",
+        "handler ran",
+    )
+
+
+def test_the_console_script_keeps_its_exit_statuses(tmp_path: Path) -> None:
+    """``imucal estimate`` through ``commands.main.main`` (which ends a lean command with
+    exit_now): 1 and the message for an input that cannot be used, 2 for wrong usage."""
+    root = Path(__file__).resolve().parent.parent
+    base = [sys.executable, "-m", "imucal", "estimate"]
+    missing = subprocess.run(
+        [*base, str(tmp_path / "missing.yaml"), "-o", str(tmp_path / "out")],
+        capture_output=True,
+        text=True,
+        cwd=root,
+        check=False,
+    )
+    assert missing.returncode == 1 and "missing.yaml: no such file" in missing.stderr
+    usage = subprocess.run(
+        [*base, "--bogus"], capture_output=True, text=True, cwd=root, check=False
+    )
+    assert usage.returncode == 2 and "No such option" in usage.stderr
