@@ -5,9 +5,9 @@ Two defaults of the libraries cost a short command CPU without doing anything fo
 
 - **OpenBLAS threads.** numpy and scipy each load their own OpenBLAS, and each starts a
   pool of threads (one per core) when it loads. The filter multiplies small matrices on
-  one thread anyway (``estimation.ekf.single_threaded_blas``); starting the two pools
-  and then stopping them cost about 0.1 s of CPU per run. ``OPENBLAS_NUM_THREADS=1``
-  before numpy is first imported keeps them from starting.
+  one thread anyway (``estimation.ekf.single_threaded_blas``); with the pools, importing
+  what the command imports took 0.48–0.57 s of CPU, without them 0.37–0.42 s.
+  ``OPENBLAS_NUM_THREADS=1`` before numpy is first imported keeps them from starting.
 - **pyarrow's memory pool.** pyarrow's default allocator (mimalloc in the wheels)
   reserves its first large arena at the first big read (the simulation truth, the
   logs): 0.1–0.35 s of system CPU on this machine, varying from run to run, for a few
