@@ -178,7 +178,7 @@ def allan(
     for target in (*yaml_paths, *plot_paths, *kalibr_paths):
         if target is not None:
             check_writable(target, force=force)
-    if column is not None:  # one series, read into the three accelerometer slots
+    if column is not None:  # one series, read into the three accelerometer slots (analysed once)
         if options.get("accel_columns") or options.get("gyro_columns") or kalibr:
             raise click.UsageError(
                 "--column is a single series: without --accel-columns, --gyro-columns or --kalibr"
@@ -201,14 +201,11 @@ def allan(
             declared_gyro_unit=options.get("gyro_unit"),
             assume_static=assume_static,
             assume_units=assume_units,
+            series=None if column is None else column.strip(),
         )
         for path, name in zip(logs, names, strict=True)
     ]
     analyses = _analyse_all(batch, names, jobs)
-    if column is not None:
-        from imucal.noise.series import single_series
-
-        analyses = [single_series(a, column.strip()) for a in analyses]
     for analysis in analyses:
         for warning in analysis.noise.warnings:
             click.echo(f"Warning: {analysis.unit}: {warning}", err=True)

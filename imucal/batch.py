@@ -189,6 +189,11 @@ class AnalysisJob:
         Skip the check that the unit was at rest (a warning in the result).
     assume_units
         Skip the check that the values fit their units (a warning in the result).
+    series
+        The column of a single series that is not an IMU channel (``--column``), read
+        into the three accelerometer slots: that one channel is analysed
+        (:func:`imucal.noise.series.analyse_series`; the IMU checks are not made).
+        ``None``: an IMU log.
     """
 
     path: Path
@@ -202,6 +207,7 @@ class AnalysisJob:
     declared_gyro_unit: str | None = None
     assume_static: bool = False
     assume_units: bool = False
+    series: str | None = None
 
 
 def analyse_file(
@@ -252,6 +258,18 @@ def analyse_file(
     if progress is not None:
         progress(
             f"{log.unit}: {log.n_samples} samples, {log.duration_s:.1f} s at {log.rate_hz:.4g} Hz"
+        )
+    if job.series is not None:  # one channel, not an IMU: no unit check, one deviation
+        from imucal.noise.series import analyse_series
+
+        return analyse_series(
+            log,
+            job.series,
+            taus=job.taus,
+            per_decade=job.per_decade,
+            allow_gaps=job.allow_gaps,
+            max_interval_factor=job.max_interval_factor,
+            progress=progress,
         )
     unit_warnings = require_plausible_units(
         log,

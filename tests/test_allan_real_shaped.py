@@ -225,6 +225,81 @@ def test_single_series_by_column(tmp_path: Path, cli_runner, suffix: str) -> Non
     assert x["white_noise_density"] == series["white_noise_density"]
 
 
+def _three_slot_series(log, column, *, taus, per_decade, allow_gaps, max_interval_factor, progress):  # type: ignore[no-untyped-def]
+    """The path ``--column`` took before it had its own: the series in the three
+    accelerometer slots analysed as an IMU log (motion check skipped, units not
+    refused), then cut to its first channel."""
+    from imucal.io.validation import require_plausible_units
+    from imucal.noise.analysis import analyse_log
+    from imucal.noise.series import single_series
+
+    analysis = analyse_log(
+        log, taus=taus, per_decade=per_decade, allow_gaps=allow_gaps,
+        max_interval_factor=max_interval_factor, progress=progress, assume_static=True,
+        warnings=require_plausible_units(log, assume_units=True),
+    )  # fmt: skip
+    return single_series(analysis, column)
+
+
+@pytest.mark.parametrize(
+    ("name", "options"),
+    [
+        ("nbs14.csv", ["--taus", "1,2,4,8,10,16,32,64,100,128,250"]),
+        ("nbs14.parquet", ["--time-column", "t_ns"]),
+        ("walk.csv", ["--allow-gaps", "--taus", "dense", "--per-decade", "8"]),
+    ],
+)
+def test_single_series_analysed_once(  # type: ignore[no-untyped-def]
+    tmp_path: Path, cli_runner, monkeypatch, name: str, options: list[str]
+) -> None:
+    """--column analyses the one channel: one deviation of one column, one fit, and the
+    file and stdout byte for byte those of the three-slot path it replaced (NBS14 at
+    1 Hz, as CSV and Parquet; a white + random-walk series with a gap, pooled)."""
+    import imucal.noise.analysis as analysis_module
+    import imucal.noise.series as series_module
+
+    if name.startswith("walk"):
+        rng = np.random.default_rng(7)
+        walk = np.cumsum(rng.normal(size=6000)) * 1e-2 + rng.normal(size=6000)
+        values = [float(v) for k, v in enumerate(walk) if not 3000 <= k < 3005]
+        log = tmp_path / name
+        times = [k for k in range(6000) if not 3000 <= k < 3005]
+        log.write_text(
+            "t_s,freq\n" + "".join(f"{t},{v!r}\n" for t, v in zip(times, values, strict=True))
+        )
+    else:
+        log = _series_file(tmp_path / name, nbs14_1000())
+    timing = ["--time-column", "t_s", "--time-unit", "s"] if name.endswith(".csv") else []
+    args = ["allan", str(log), "--column", "freq", *timing, *options]
+
+    with monkeypatch.context() as patch:  # the former path, as the reference
+        patch.setattr(series_module, "analyse_series", _three_slot_series)
+        before = cli_runner.invoke(cli, [*args, "-o", str(tmp_path / "before.yaml")])
+    assert before.exit_code == 0, before.output
+
+    calls: list[tuple[int, ...]] = []
+    fits: list[int] = []
+    deviation, fit = analysis_module.allan_deviation, analysis_module.fit_noise
+
+    def counted_deviation(samples, *a, **k):  # type: ignore[no-untyped-def]
+        calls.append(samples.shape)
+        return deviation(samples, *a, **k)
+
+    def counted_fit(*a, **k):  # type: ignore[no-untyped-def]
+        fits.append(1)
+        return fit(*a, **k)
+
+    monkeypatch.setattr(analysis_module, "allan_deviation", counted_deviation)
+    monkeypatch.setattr(analysis_module, "fit_noise", counted_fit)
+    after = cli_runner.invoke(cli, [*args, "-o", str(tmp_path / "after.yaml")])
+    assert after.exit_code == 0, after.output
+    n_rows = 1000 if name.startswith("nbs") else 5995
+    assert calls == [(n_rows, 1)] and len(fits) == 1
+    assert (tmp_path / "after.yaml").read_bytes() == (tmp_path / "before.yaml").read_bytes()
+    assert after.stdout == before.stdout
+    assert "series freq" in after.stdout
+
+
 def test_single_series_refusals(tmp_path: Path, cli_runner) -> None:  # type: ignore[no-untyped-def]
     log = _series_file(tmp_path / "clock.csv", nbs14_1000())
     out = tmp_path / "clock.yaml"

@@ -164,8 +164,8 @@ def inadequate_axes(sensors: dict[str, SensorAnalysis]) -> list[str]:
     """One warning per axis whose model does not describe its curve, with the taus."""
     out = []
     for name, analysis in sensors.items():
-        for axis in AXES:
-            a = analysis.fits[axis].adequacy
+        for axis, fit in analysis.fits.items():  # x, y, z (x alone for one series)
+            a = fit.adequacy
             if a is not None and not a.adequate:
                 taus = ", ".join(f"{t:.4g}" for t in a.failing_tau_s)
                 out.append(
@@ -511,6 +511,24 @@ def load_kernels() -> None:
     adev.load_kernels()
 
 
+def refuse_saturation(log: ImuLog, name: str, values: FloatArray) -> None:
+    """:class:`NoiseError` when samples of ``values`` (shape (N, 3), sensor ``name`` of
+    ``log``) sit at the clipping level (:func:`imucal.io.validation.find_saturation`):
+    the axis, the fraction and the time of the first are named."""
+    saturation = find_saturation(values)
+    if saturation.any:
+        where = f"{log.source}: " if log.source is not None else ""
+        axis = AXES[int(np.argmax(saturation.fraction))]
+        first = saturation.first_index
+        assert first is not None
+        t_s = (int(log.t_ns[first]) - int(log.t_ns[0])) * 1e-9
+        raise NoiseError(
+            f"{where}{name} saturates: {100 * float(saturation.fraction.max()):.3g} % of "
+            f"the {axis} samples sit at the clipping level, the first at {t_s:.3f} s "
+            f"(sample {first}); clipped samples bias the Allan curve"
+        )
+
+
 def check_log(log: ImuLog, *, motion: bool = True) -> None:
     """Refuse a log that is saturated or (with ``motion``) not static (the message names
     where).
@@ -528,19 +546,8 @@ def check_log(log: ImuLog, *, motion: bool = True) -> None:
 
     clips = concurrently(*[lambda v=values: _may_clip(v) for _, values in sensors])
     for (name, values), may_clip in zip(sensors, clips, strict=True):
-        if not may_clip:
-            continue
-        saturation = find_saturation(values)
-        if saturation.any:
-            axis = AXES[int(np.argmax(saturation.fraction))]
-            first = saturation.first_index
-            assert first is not None
-            t_s = (int(log.t_ns[first]) - int(log.t_ns[0])) * 1e-9
-            raise NoiseError(
-                f"{where}{name} saturates: {100 * float(saturation.fraction.max()):.3g} % of "
-                f"the {axis} samples sit at the clipping level, the first at {t_s:.3f} s "
-                f"(sample {first}); clipped samples bias the Allan curve"
-            )
+        if may_clip:
+            refuse_saturation(log, name, values)
     spans = find_motion(log) if motion else []
     if spans:
         listed = "; ".join(
@@ -675,9 +682,10 @@ def _sensor_analysis(
     spec: _CurveSpec,
     work: list[FloatArray],
 ) -> SensorAnalysis:
-    """Allan deviation of one sensor's ``values`` (shape (N, 3), ``unit_label``) and the
-    noise fit of each axis; ``work`` holds the running-sum buffers shared by the sensors.
-    :class:`NoiseError` when the record gives fewer than ``MIN_FIT_POINTS`` taus."""
+    """Allan deviation of one sensor's ``values`` (shape (N, 3), or (N, 1) for one
+    series: axis x alone; ``unit_label``) and the noise fit of each axis; ``work`` holds
+    the running-sum buffers shared by the sensors. :class:`NoiseError` when the record
+    gives fewer than ``MIN_FIT_POINTS`` taus."""
     try:
         allan = allan_deviation(
             values,
@@ -697,9 +705,9 @@ def _sensor_analysis(
             f"need at least {MIN_FIT_POINTS}, i.e. a record of {need_s:.3g} s at "
             f"{spec.rate_hz:.4g} Hz; this one lasts {log.duration_s:.3g} s"
         )
-    fits = {
+    fits = {  # x, y, z (x alone for one series)
         axis: fit_noise(allan.tau_s, allan.avar[:, c], allan.edf[:, c], dt_s=1.0 / spec.rate_hz)
-        for c, axis in enumerate(AXES)
+        for c, axis in enumerate(AXES[: values.shape[1]])
     }
     return SensorAnalysis(
         sensor=sensor,

@@ -18,17 +18,37 @@ instead of ``gyroscope:``/``accelerometer:``, in the series' own unit::
 
 The IMU checks (at rest, values fit their SI units) do not apply to such a series and are
 not made; the file says so under ``warnings:``.
+
+:func:`analyse_series` analyses the one channel alone (one deviation, one fit; the
+saturation check on it); :func:`single_series` cuts a three-slot analysis
+(:func:`imucal.noise.analysis.analyse_log`) to its first channel, with the same result
+at three times the work.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
+from imucal.errors import NoiseError
+from imucal.io.logs import ImuLog
 from imucal.io.yamlfile import write_yaml
-from imucal.noise.adev import AllanResult
-from imucal.noise.analysis import SensorAnalysis, UnitAnalysis, axis_extras
+from imucal.noise.adev import DENSE_PER_DECADE, AllanResult, TauSpec
+from imucal.noise.analysis import (
+    SensorAnalysis,
+    UnitAnalysis,
+    _CurveSpec,
+    _may_clip,
+    _sample_rate_hz,
+    _segments,
+    _sensor_analysis,
+    _unit_noise,
+    axis_extras,
+    inadequate_axes,
+    refuse_saturation,
+)
 from imucal.noise.files import SCHEMA, axis_to_dict, noise_file_header
 
 SERIES = "series"
@@ -99,6 +119,83 @@ def single_series(analysis: UnitAnalysis, column: str) -> UnitAnalysis:
             warnings.append(text)
     noise = replace(analysis.noise, gyroscope=None, warnings=tuple(warnings))
     return replace(analysis, noise=noise, sensors={SERIES: one})
+
+
+def analyse_series(
+    log: ImuLog,
+    column: str,
+    *,
+    taus: TauSpec = "octave",
+    per_decade: int = DENSE_PER_DECADE,
+    allow_gaps: bool = False,
+    max_interval_factor: float = 1.5,
+    progress: Callable[[str], None] | None = None,
+) -> UnitAnalysis:
+    """Allan deviation and noise fit of one series that is not an IMU channel.
+
+    The series is the first accelerometer slot of ``log`` (the reader fills the three
+    from one column); only that channel is analysed: one deviation, one fit, the
+    saturation check on it (the checks of a unit at rest and of SI units do not apply).
+    The result is what :func:`single_series` makes of
+    :func:`imucal.noise.analysis.analyse_log`'s analysis of the three slots (with
+    ``assume_static``), the same numbers (each channel's arithmetic is independent of the
+    others) at a third of the work.
+
+    Parameters
+    ----------
+    log
+        The log read with the series in its accelerometer slots (shape (N, 3), the
+        series' own unit) and no gyroscope.
+    column
+        The column's name (for the warnings, the file and the figure).
+    taus, per_decade, allow_gaps, max_interval_factor, progress
+        As for :func:`imucal.noise.analysis.analyse_log`.
+
+    Returns
+    -------
+    UnitAnalysis
+        One sensor, ``"series"``: the curve of axis x (arrays (T, 1)) and its fit.
+
+    Raises
+    ------
+    NoiseError
+        Gaps (unless allowed), samples at a clipping level, or a record too short for
+        the taus.
+    ValueError
+        ``log`` has a gyroscope.
+    """
+    if log.gyro is not None:
+        raise ValueError("a single series is read into the accelerometer slots alone")
+    where = f"{log.source}: " if log.source is not None else ""
+    if log.n_samples < 2:
+        raise NoiseError(f"{where}fewer than two samples")
+    gaps, segments, notes = _segments(
+        log, where, allow_gaps=allow_gaps, max_interval_factor=max_interval_factor
+    )
+    series = log.accel[:, :1]  # a view of the first slot: (N, 1)
+    if _may_clip(series):
+        refuse_saturation(log, "accelerometer", log.accel)  # the message of three slots
+    rate_hz = _sample_rate_hz(log, gaps)
+    spec = _CurveSpec(rate_hz, taus, per_decade, segments, where)
+    if progress is not None:
+        progress(f"{log.unit}: {SERIES} {column} Allan deviation ({log.n_samples} samples) ...")
+    one = _sensor_analysis(log, "accelerometer", series, log.accel_unit, spec, [])
+    warnings = [NOT_IMU_WARNING] + [
+        f"{SERIES} {column}: " + text.removeprefix("accelerometer x: ")
+        for text in inadequate_axes({"accelerometer": one})
+    ]
+    noise = _unit_noise(log, {"accelerometer": one}, spec, warnings)  # axis x alone
+    sensor = SensorAnalysis(
+        sensor=f"{SERIES} {column}", unit_label="series unit", allan=one.allan, fits=one.fits
+    )
+    return UnitAnalysis(
+        unit=log.unit,
+        noise=noise,
+        sensors={SERIES: sensor},
+        rate_hz=rate_hz,
+        segments=segments,
+        notes=notes,
+    )
 
 
 def series_to_dict(analysis: UnitAnalysis, column: str) -> dict[str, Any]:
