@@ -111,44 +111,47 @@ def _count_block(
     b: float,
     store: FloatArray,
     n_kept: int,
-    capacity: int,
 ) -> tuple[int, int, int]:
     """Over rows ``start:stop`` of column ``c``: how many values of the quantity ``kind``
     fall below ``a`` and how many are NaN; those in [a, b] are appended to ``store`` from
-    ``n_kept`` on (while fewer than ``capacity``). Returns (below, kept, NaN). One loop per
-    kind, each branch-free (about half of the values fall below the bracket, at random)."""
+    ``n_kept`` on (``store`` must hold ``n_kept + stop - start + 1`` values: the caller
+    checks). Returns (below, kept, NaN). One loop per kind, each branch-free (about half
+    of the values fall below the bracket, at random); the write index is unsigned (no
+    negative-index wrap-around) and nothing but the count is carried from one value to
+    the next, which halves the time of a loop that also bounded it."""
     n_below = 0
     n_nan = 0
+    kept = np.uint64(n_kept)
     if kind == _DIFF:
         for i in range(start, stop):
             x = src[i + 1, c] - src[i, c]
             n_nan += x != x
             n_below += x < a
-            store[n_kept] = x
-            n_kept += (x >= a) & (x <= b) & (n_kept < capacity)
+            store[kept] = x
+            kept += np.uint64((x >= a) & (x <= b))
     elif kind == _ABS_DEV:
         m = centre[c]
         for i in range(start, stop):
             x = abs((src[i + 1, c] - src[i, c]) - m)
             n_nan += x != x
             n_below += x < a
-            store[n_kept] = x
-            n_kept += (x >= a) & (x <= b) & (n_kept < capacity)
+            store[kept] = x
+            kept += np.uint64((x >= a) & (x <= b))
     elif kind == _ABS:
         for i in range(start, stop):
             x = abs(src[i, c])
             n_nan += x != x
             n_below += x < a
-            store[n_kept] = x
-            n_kept += (x >= a) & (x <= b) & (n_kept < capacity)
+            store[kept] = x
+            kept += np.uint64((x >= a) & (x <= b))
     else:
         for i in range(start, stop):
             x = _value(src, _NORM, i, 0, centre)
             n_nan += x != x
             n_below += x < a
-            store[n_kept] = x
-            n_kept += (x >= a) & (x <= b) & (n_kept < capacity)
-    return n_below, n_kept, n_nan
+            store[kept] = x
+            kept += np.uint64((x >= a) & (x <= b))
+    return n_below, np.int64(kept), n_nan
 
 
 @numba.njit(cache=True, nogil=True)
@@ -207,14 +210,22 @@ def _kth_pairs(
     below = np.zeros(n_groups, dtype=np.int64)
     kept = np.zeros(n_groups, dtype=np.int64)
     has_nan = np.zeros(n_groups, dtype=np.bool_)
+    # a group whose next block might not fit its store: the bracket is too wide, the
+    # group takes the full path below (the same result)
+    overflow = np.zeros(n_groups, dtype=np.bool_)
     if not small:
         # blocks of rows (in cache), each group's counters in registers within a block
         for start in range(0, rows, _BLOCK):
             stop = min(rows, start + _BLOCK)
             for c in range(per_row):
                 g = 0 if pooled else c
+                if overflow[g]:
+                    continue
+                if kept[g] + (stop - start) > capacity:
+                    overflow[g] = True
+                    continue
                 n_below, n_kept, n_nan = _count_block(
-                    src, kind, c, start, stop, centre, lo[g], hi[g], inside[g], kept[g], capacity
+                    src, kind, c, start, stop, centre, lo[g], hi[g], inside[g], kept[g]
                 )
                 below[g] += n_below
                 kept[g] = n_kept
@@ -224,7 +235,7 @@ def _kth_pairs(
             low[g] = np.nan
             high[g] = np.nan
             continue
-        if not small and kept[g] < capacity and below[g] <= k and k + 1 < below[g] + kept[g]:
+        if not small and not overflow[g] and below[g] <= k and k + 1 < below[g] + kept[g]:
             j = k - below[g]
             part = inside[g, : kept[g]]
             _select(part, j)
