@@ -20,6 +20,10 @@ IntArray = npt.NDArray[np.int64]
 BoolArray = npt.NDArray[np.bool_]
 
 
+_EXTREMES_BLOCK = 8192
+"""Rows per block of :func:`extremes` (three columns: 192 kB)."""
+
+
 @numba.njit(cache=True, nogil=True)
 def extremes(
     values: FloatArray,
@@ -47,22 +51,37 @@ def extremes(
     n_low = np.zeros(n_cols, dtype=np.int64)
     n_high = np.zeros(n_cols, dtype=np.int64)
     has_nan = np.zeros(n_cols, dtype=np.bool_)
-    for k in range(n):
+    # per block of rows (in cache) and column: the block's extremes (min/max skip NaN,
+    # keep the first of equal values), then how many of its samples equal them; two
+    # branch-free loops, about twice as fast as one loop that resets its counts
+    for start in range(0, n, _EXTREMES_BLOCK):
+        stop = min(n, start + _EXTREMES_BLOCK)
         for c in range(n_cols):
-            x = values[k, c]
-            if x != x:
-                has_nan[c] = True
-                continue
-            if x > high[c]:
-                high[c] = x
-                n_high[c] = 1
-            elif x == high[c]:
-                n_high[c] += 1
-            if x < low[c]:
-                low[c] = x
-                n_low[c] = 1
-            elif x == low[c]:
-                n_low[c] += 1
+            lo = low[c]
+            hi = high[c]
+            nan = False
+            for k in range(start, stop):
+                x = values[k, c]
+                nan |= x != x
+                lo = min(lo, x)
+                hi = max(hi, x)
+            has_nan[c] |= nan
+            at_lo = 0
+            at_hi = 0
+            for k in range(start, stop):
+                x = values[k, c]
+                at_lo += x == lo
+                at_hi += x == hi
+            if lo < low[c]:
+                low[c] = lo
+                n_low[c] = 0
+            if hi > high[c]:
+                high[c] = hi
+                n_high[c] = 0
+            if lo == low[c]:
+                n_low[c] += at_lo
+            if hi == high[c]:
+                n_high[c] += at_hi
     return low, high, n_low, n_high, has_nan
 
 
@@ -106,30 +125,27 @@ def window_moments(values: FloatArray, window: int) -> tuple[FloatArray, FloatAr
     for w in range(n_windows):
         start = w * window
         for c in range(n_cols):
+            # branch-free: the sum and the extremes, then the squares and how many
+            # samples equal the extremes (min/max skip NaN; a NaN makes the mean NaN)
             acc = 0.0
             high = -np.inf
             low = np.inf
+            for k in range(start, start + window):
+                x = values[k, c]
+                acc += x
+                high = max(high, x)
+                low = min(low, x)
+            centre = acc / window
+            nan[c] |= centre != centre
+            acc = 0.0
             at_high = 0
             at_low = 0
             for k in range(start, start + window):
                 x = values[k, c]
-                acc += x
-                if x > high:
-                    high = x
-                    at_high = 1
-                elif x == high:
-                    at_high += 1
-                if x < low:
-                    low = x
-                    at_low = 1
-                elif x == low:
-                    at_low += 1
-            centre = acc / window
-            nan[c] |= centre != centre
-            acc = 0.0
-            for k in range(start, start + window):
-                d = values[k, c] - centre
+                d = x - centre
                 acc += d * d
+                at_high += x == high
+                at_low += x == low
             mean[w, c] = centre
             var[w, c] = acc / window
             w_high[w, c] = high
