@@ -12,9 +12,12 @@ CSV with ``--csv``). **The floor and the command are both measured as whole proc
 (a fresh interpreter each, imports included, timed by ``/usr/bin/time``: CPU = user +
 sys, wall, peak RSS), as a user runs them: the floor is a script that imports numpy and
 pyarrow, reads the file and takes one cumulative sum per channel, once with pyarrow's
-whole-table reader and once in 64 k-row batches into preallocated arrays; the cheaper is
-the floor. Floor and command are run ``--command-repeat`` times, interleaved (the load
-of a shared machine drifts), and the medians compared. Each figure is printed as a ratio
+whole-table reader and once in 64 k-row batches into preallocated arrays, and the batches
+once more with numpy's arrays on 4 kB pages (``NUMPY_MADVISE_HUGEPAGE=0``), as the
+command has them (transparent huge pages cost seconds of system time on the development
+machine); the cheapest of the three in CPU is the floor. Floor and command are run
+``--command-repeat`` times, interleaved (the load of a shared machine drifts), and the
+medians compared. Each figure is printed as a ratio
 against its baseline of the same run: the command against the floor (CPU and wall),
 against ``allantools.oadev`` alone (its in-process time above), the CSV command against
 the CSV floor, and the peak RSS against the raw data (the six channels and timestamps as
@@ -187,16 +190,27 @@ def main() -> None:
                 cmd = [sys.executable, "-m", "imucal", "allan", str(path), "-o"]
                 cmd.append(str(out / "a.yaml"))
                 full_cmd = [*cmd, "--plot", str(out / "a.png"), "--kalibr", str(out / "k.yaml")]
-                runs: dict[str, list[Child]] = {"table": [], "batches": [], "bare": [], "full": []}
+                runs: dict[str, list[Child]] = {
+                    "table": [],
+                    "batches": [],
+                    "small pages": [],
+                    "bare": [],
+                    "full": [],
+                }
                 loads = []
                 for _ in range(max(1, args.command_repeat)):
                     loads.append(os.getloadavg()[0])
                     runs["table"].append(child(_FLOOR, str(path), kind, "table"))
                     runs["batches"].append(child(_FLOOR, str(path), kind, "batches"))
+                    # the floor with numpy's arrays on ordinary pages, as the command has
+                    # them (commands/allan.py): the same advantage for the baseline
+                    runs["small pages"].append(
+                        child(_FLOOR, str(path), kind, "batches", env=_SMALL_PAGES)
+                    )
                     runs["bare"].append(child(None, *cmd, "--force"))
                     runs["full"].append(child(None, *full_cmd, "--force"))
-                table, batches, bare, full = (median_child(runs[k]) for k in runs)
-                floor = min(table, batches, key=lambda r: r.cpu_s)
+                table, batches, small, bare, full = (median_child(runs[k]) for k in runs)
+                floor = min(table, batches, small, key=lambda r: r.cpu_s)
                 old = None
                 if args.before:
                     from before import prepare
@@ -210,8 +224,13 @@ def main() -> None:
                     f"medians of {len(runs['bare'])} interleaved runs (load average "
                     f"{min(loads):.1f}-{max(loads):.1f})"
                 )
-                for label, r in (("floor, pyarrow table", table), ("floor, batches", batches)):
-                    print(f"    {label:<28}{r.text()}")
+                for label, r in (
+                    ("floor, pyarrow table", table),
+                    ("floor, batches", batches),
+                    ("floor, batches, 4 kB pages", small),
+                ):
+                    mark = "  <- the floor (least CPU)" if r is floor else ""
+                    print(f"    {label:<28}{r.text()}{mark}")
                 for label, r in (("imucal allan", bare), ("  + plot + Kalibr", full)):
                     print(
                         f"    {label:<28}{r.text()}   ratio to floor: "
@@ -301,14 +320,22 @@ def median_child(runs: list[Child]) -> Child:
     )
 
 
-def child(script: str | None, *args: str) -> Child:
-    """Run ``python -c script args`` (or the command ``args``) in a fresh process; its
-    CPU time (user + sys), wall time and peak RSS, from ``/usr/bin/time`` (a child
-    forked from this big process would inherit its peak RSS)."""
+_SMALL_PAGES = {"NUMPY_MADVISE_HUGEPAGE": "0"}
+"""numpy without transparent huge pages for its large arrays (read at its import)."""
+
+
+def child(script: str | None, *args: str, env: dict[str, str] | None = None) -> Child:
+    """Run ``python -c script args`` (or the command ``args``) in a fresh process, with
+    ``env`` added to the environment; its CPU time (user + sys), wall time and peak RSS,
+    from ``/usr/bin/time`` (a child forked from this big process would inherit its peak
+    RSS)."""
     cmd = [sys.executable, "-c", script, *args] if script is not None else list(args)
+    environment = {**os.environ, **(env or {})}
     with tempfile.NamedTemporaryFile("r") as report:
         timed = ["/usr/bin/time", "-o", report.name, "-f", "%e %U %S %M", *cmd]
-        proc = subprocess.run(timed, capture_output=True, text=True, cwd=ROOT, check=False)
+        proc = subprocess.run(
+            timed, capture_output=True, text=True, cwd=ROOT, check=False, env=environment
+        )
         if proc.returncode != 0:
             print(proc.stderr, file=sys.stderr)
             raise SystemExit(proc.returncode)
