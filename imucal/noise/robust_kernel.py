@@ -151,7 +151,7 @@ def _count_block(
             n_below += x < a
             store[kept] = x
             kept += np.uint64((x >= a) & (x <= b))
-    return n_below, np.int64(kept), n_nan
+    return n_below, int(np.int64(kept)), n_nan
 
 
 @numba.njit(cache=True, nogil=True)
