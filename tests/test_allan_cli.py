@@ -171,3 +171,26 @@ def test_saturation_refused(tmp_path: Path, cli_runner) -> None:  # type: ignore
     assert result.exit_code == 1
     assert "accelerometer saturates" in result.stderr and "100.000 s" in result.stderr
     assert not (tmp_path / "n.yaml").exists()
+
+
+def test_numpy_arrays_without_huge_pages(tmp_path: Path, cli_runner, monkeypatch) -> None:  # type: ignore[no-untyped-def]
+    """The command keeps numpy's large arrays off transparent huge pages, in its process
+    and, through the environment numpy reads at import, in its --jobs workers."""
+    import os
+
+    try:
+        from numpy._core import multiarray
+    except ImportError:  # numpy < 2
+        from numpy.core import multiarray  # type: ignore[no-redef]
+
+    log = _write(tmp_path / "imu0.csv", _log(tmp_path, hours=0.2))
+    monkeypatch.delenv("NUMPY_MADVISE_HUGEPAGE", raising=False)  # restored afterwards
+    was = multiarray._get_madvise_hugepage()
+    try:
+        multiarray._set_madvise_hugepage(True)
+        result = _run(cli_runner, [str(log), "-o", str(tmp_path / "a.yaml")])
+        assert result.exit_code == 0, result.output
+        assert not multiarray._get_madvise_hugepage()
+        assert os.environ["NUMPY_MADVISE_HUGEPAGE"] == "0"
+    finally:
+        multiarray._set_madvise_hugepage(was)
