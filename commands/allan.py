@@ -161,6 +161,7 @@ def allan(
     if unit is not None and len(logs) > 1:
         raise click.UsageError("--unit names the unit of a single log; give one LOG with it")
     from imucal.names import unit_from_log_path
+    from imucal.runtime import without_huge_pages
 
     names = [unit] if unit is not None else [unit_from_log_path(p) for p in logs]
     duplicates = sorted({n for n in names if names.count(n) > 1})
@@ -186,7 +187,7 @@ def allan(
         options.update(accel_columns=",".join([column.strip()] * 3), gyro_columns="none")
         assume_static = assume_units = True
     kwargs = read_kwargs(**options)
-    _without_huge_pages()
+    without_huge_pages()  # numpy's large arrays on ordinary pages (docs/allan.md, speed)
     watch_compilation(progress)  # a line every few seconds while numba compiles
     batch = [
         AnalysisJob(
@@ -222,28 +223,6 @@ def allan(
             analysis, yaml_path, plot_path, kalibr_path, k_text, force=force, column=column
         )
         _summary(analysis, column)
-
-
-def _without_huge_pages() -> None:
-    """Stop numpy from asking the kernel for transparent huge pages for its large arrays,
-    in this process and in the ``--jobs`` workers (which inherit the environment).
-
-    A 24-hour log's arrays are faulted in once each; with huge pages each fault zeroes
-    (and may first compact) 2 MB, which on the development machine cost 1.5-2.5 s of
-    system time and 2-3 s of wall time for reading a 24-h 100 Hz log, against 0.3-0.4 s
-    with ordinary pages (``docs/allan.md``, speed). The arithmetic is unchanged (the
-    results are identical); the compiled loops lose nothing measurable (they stream).
-    """
-    import os
-
-    os.environ["NUMPY_MADVISE_HUGEPAGE"] = "0"  # read by numpy at import in the workers
-    try:
-        from numpy._core import multiarray
-    except ImportError:  # numpy < 2
-        from numpy.core import multiarray  # type: ignore[no-redef]
-    setter = getattr(multiarray, "_set_madvise_hugepage", None)
-    if setter is not None:
-        setter(False)
 
 
 def _analyse_all(batch: list[Any], names: list[str], jobs: int) -> list[Any]:

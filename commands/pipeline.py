@@ -65,7 +65,9 @@ def pipeline(
     """
     from imucal.compilation import watch_compilation
     from imucal.pipeline import PipelineError, PipelineSettings, run_pipeline
+    from imucal.runtime import without_huge_pages
 
+    without_huge_pages()  # the allan step's long logs on ordinary pages, as in `allan`
     settings = PipelineSettings(time_tolerance_ns=time_tolerance, figures=not no_plots)
     watch_compilation(progress)  # a line every few seconds while numba compiles
     try:

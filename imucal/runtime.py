@@ -37,7 +37,7 @@ import os
 import sys
 import threading
 
-__all__ = ["LEAN_DEFAULTS", "exit_now", "lean_process"]
+__all__ = ["LEAN_DEFAULTS", "exit_now", "lean_process", "without_huge_pages"]
 
 #: Whether :func:`lean_process` was called in this process (then :func:`exit_now` acts).
 _LEAN = {"requested": False}
@@ -109,3 +109,32 @@ def exit_now(code: object) -> None:
         with contextlib.suppress(OSError, ValueError):
             stream.flush()
     os._exit(status)
+
+
+def without_huge_pages() -> bool:
+    """Stop numpy from asking the kernel for transparent huge pages for its large arrays,
+    in this process and in child processes (``--jobs`` workers inherit the environment),
+    unless the user set ``NUMPY_MADVISE_HUGEPAGE`` themselves.
+
+    A 24-hour log's arrays are faulted in once each; with huge pages each fault zeroes
+    (and may first compact) 2 MB, which on the development machine cost 1.5-2.5 s of
+    system time and 2-3 s of wall time for reading a 24-h 100 Hz log, against 0.3-0.4 s
+    with ordinary pages (``docs/allan.md``, speed). The arithmetic is unchanged (the
+    results are identical); the compiled loops lose nothing measurable (they stream).
+
+    Returns
+    -------
+    bool
+        Whether the setting was made (``False`` when the user's value is kept).
+    """
+    if "NUMPY_MADVISE_HUGEPAGE" in os.environ:
+        return False
+    os.environ["NUMPY_MADVISE_HUGEPAGE"] = "0"  # read by numpy at import in the workers
+    try:
+        from numpy._core import multiarray
+    except ImportError:  # numpy < 2
+        from numpy.core import multiarray  # type: ignore[no-redef]
+    setter = getattr(multiarray, "_set_madvise_hugepage", None)
+    if setter is not None:
+        setter(False)
+    return True

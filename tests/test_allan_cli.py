@@ -194,3 +194,13 @@ def test_numpy_arrays_without_huge_pages(tmp_path: Path, cli_runner, monkeypatch
         assert os.environ["NUMPY_MADVISE_HUGEPAGE"] == "0"
     finally:
         multiarray._set_madvise_hugepage(was)
+
+
+def test_a_users_huge_page_setting_is_kept(monkeypatch) -> None:  # type: ignore[no-untyped-def]
+    import os
+
+    from imucal.runtime import without_huge_pages
+
+    monkeypatch.setenv("NUMPY_MADVISE_HUGEPAGE", "1")
+    assert without_huge_pages() is False
+    assert os.environ["NUMPY_MADVISE_HUGEPAGE"] == "1"
