@@ -1,6 +1,7 @@
 """Tell the user while numba compiles, with an estimate of how long is left.
 
-The compiled loops (:mod:`imucal.estimation.kernel`, :mod:`imucal.noise.adev_kernel`,
+The compiled loops (:mod:`imucal.estimation.kernel` and, for mechanisms of 100 states
+or more, :mod:`imucal.estimation.kernel_large`; :mod:`imucal.noise.adev_kernel`,
 :mod:`imucal.noise.scan_kernel`, :mod:`imucal.noise.robust_kernel`) are cached on disk;
 only the first run on a machine (or
 after their source changed, or with an empty ``NUMBA_CACHE_DIR``) compiles them, which
@@ -35,6 +36,7 @@ from typing import Any
 #: name).
 DEFAULT_COMPILE_CPU_S = {
     "imucal.estimation.kernel.run_steps": 25.0,
+    "imucal.estimation.kernel_large.run_steps_large": 30.0,
     "imucal.noise.adev_kernel.column_sums": 1.0,
     "imucal.noise.adev_kernel.running_sum_into": 0.3,
     "imucal.noise.adev_kernel.sum_squares_into": 0.8,
@@ -57,6 +59,7 @@ QUIET_BELOW_S = 2.0
 #: Friendlier names of the compiled entry points, for the messages.
 LABELS = {
     "imucal.estimation.kernel.run_steps": "the filter's loop",
+    "imucal.estimation.kernel_large.run_steps_large": "the filter's loop for large mechanisms",
     "imucal.noise.adev_kernel.column_sums": "the Allan deviation's loops",
     "imucal.noise.adev_kernel.running_sum_into": "the Allan deviation's loops",
     "imucal.noise.adev_kernel.sum_squares_into": "the Allan deviation's loops",

@@ -469,3 +469,148 @@ def test_the_cache_of_every_kernel_function_depends_on_every_kernel_file() -> No
     assert not isinstance(
         adev_kernel.column_sums._cache._impl.locator, kernel_cache.KernelCacheLocator
     )
+
+
+# ------------------------------------------------------------ the loop for large mechanisms
+
+
+def test_the_loop_is_chosen_by_the_number_of_states() -> None:
+    from imucal.estimation import kernel_large
+
+    assert kernel.steps_function(60) is kernel.run_steps
+    assert kernel.steps_function(kernel.LARGE_MIN_STATES - 1) is kernel.run_steps
+    assert kernel.steps_function(kernel.LARGE_MIN_STATES) is kernel_large.run_steps_large
+
+
+@pytest.mark.parametrize("misaligned", [True, False], ids=["misaligned", "aligned"])
+def test_large_loop_on_the_three_body_tree_matches_reference(
+    misaligned: bool, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The large-mechanism loop forced onto the tree (every joint type, an
+    accelerometer-only unit, misaligned units or the fast paths), step by step."""
+    monkeypatch.setattr(kernel, "LARGE_MIN_STATES", 0)
+    mech = parse_mechanism(tree_mechanism(), base_dir=Path("/nonexistent"))
+    inputs, t_ns = moving_tree_inputs(mech, misaligned)
+    settings = FilterSettings()
+    compiled, p_compiled = observed_run(run_filter, mech, inputs, t_ns, settings)
+    reference, p_reference = observed_run(run_filter_reference, mech, inputs, t_ns, settings)
+    assert_results_close(compiled, reference, RTOL_TREE)
+    for k in range(0, t_ns.size, 11):
+        assert_cov_close(p_compiled[k], p_reference[k], f"P at step {k}", RTOL_TREE)
+
+
+def test_large_loop_on_the_pendulum_matches_reference(
+    moving_run: PendulumRun, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The large loop forced onto the pendulum (KF1, adaptive): the reference's 1e-9."""
+    monkeypatch.setattr(kernel, "LARGE_MIN_STATES", 0)
+    mech, inputs, t_ns = pendulum(moving_run)
+    settings = FilterSettings()
+    compiled, p_compiled = observed_run(run_filter, mech, inputs, t_ns, settings)
+    reference, p_reference = observed_run(run_filter_reference, mech, inputs, t_ns, settings)
+    assert_results_close(compiled, reference)
+    for k in range(0, t_ns.size, 13):
+        assert_cov_close(p_compiled[k], p_reference[k], f"P at step {k}")
+    assert np.ptp(reference.joint_angles_rad["elbow"]) > 0.3
+
+
+def test_four_body_chain_takes_the_large_loop_and_matches_reference() -> None:
+    """A planar chain of four bodies (124 states: the large loop by default), 6 s with
+    4 s of motion, step by step against the numpy reference (to the tree's 1e-8: the
+    accelerometer biases, barely observable in the rest, differ from the reference by
+    1.1e-9 relative in the small loop too)."""
+    from test_estimation_filter_chain import chain_case_function
+
+    mech, inputs, t_ns, _ = chain_case_function()(4, 6.0, seed=2)
+    settings = FilterSettings()
+    model = build_model(mech, inputs, t_ns, settings)
+    assert model.layout.size >= kernel.LARGE_MIN_STATES
+    compiled, p_compiled = observed_run(run_filter, mech, inputs, t_ns, settings)
+    reference, p_reference = observed_run(run_filter_reference, mech, inputs, t_ns, settings)
+    assert_results_close(compiled, reference, RTOL_TREE)
+    for k in range(0, t_ns.size, 17):
+        assert_cov_close(p_compiled[k], p_reference[k], f"P at step {k}", RTOL_TREE)
+    assert np.ptp(reference.joint_angles_rad["j3"]) > 0.3
+
+
+@pytest.mark.parametrize("m", [16, 37, 70])
+def test_large_loop_helpers_match_dense_linear_algebra(m: int) -> None:
+    """LAPACK's Cholesky (refusing indefinite and NaN matrices), the blocked forward
+    substitution (block sizes that do and do not divide m) and the posterior against numpy
+    and against the small loop's helpers."""
+    from imucal.estimation import kernel_large
+
+    rng = np.random.default_rng(m)
+    n = 2 * m + 3
+    a = rng.standard_normal((m, m))
+    s = a @ a.T + m * np.eye(m)
+    low = np.linalg.cholesky(s)
+    chol = np.full((m, m), 7.0)
+    assert kernel_large._cholesky_lapack(s, chol)
+    np.testing.assert_allclose(np.tril(chol), low, rtol=1e-12, atol=1e-13)
+    umat = rng.standard_normal((m, n))
+    blk = kernel_large.BLOCK_ROWS
+    lbuf, tbuf, acc = np.empty(blk * m), np.empty(blk * n), np.empty(n)
+    got = umat.copy()
+    kernel_large._forward_solve_blocked(chol, got, lbuf, tbuf, acc)
+    np.testing.assert_allclose(got, np.linalg.solve(low, umat), rtol=1e-12, atol=1e-13)
+    small = umat.copy()
+    kernel._forward_solve(chol, small, acc)
+    np.testing.assert_allclose(got, small, rtol=1e-13, atol=1e-14)
+    b = rng.standard_normal((n, n))
+    prior = b @ b.T + n * np.eye(n)
+    p_new = prior.copy()
+    kernel_large._posterior_blocked(
+        chol, umat, np.empty((m, n)), np.empty((n, n)), acc, lbuf, tbuf, p_new
+    )
+    want = prior - umat.T @ np.linalg.solve(s, umat)
+    np.testing.assert_allclose(p_new, 0.5 * (want + want.T), rtol=1e-10, atol=1e-10)
+    np.testing.assert_array_equal(p_new, p_new.T)
+    indefinite = s.copy()
+    indefinite[3, 3] = -1.0
+    assert not kernel_large._cholesky_lapack(indefinite, np.zeros((m, m)))
+    assert not kernel_large._cholesky_lapack(np.full((m, m), np.nan), np.zeros((m, m)))
+
+
+@pytest.mark.parametrize("misaligned", [True, False], ids=["misaligned", "aligned"])
+def test_transition_blocks_cover_e_and_propagate_as_the_small_loop(misaligned: bool) -> None:
+    """E's 3 × 3 blocks and single entries are E's entries, each once; F P Fᵀ by blocks
+    equals the small loop's entry-by-entry product and the dense one."""
+    from imucal.estimation import kernel_large, kernel_predict
+
+    model = tree_model(misaligned)
+    km = kernel.pack_model(model.process, model.noise, model.observations)
+    blocks, singles = kernel_large.e_blocks(km.e_row, km.e_col)
+    covered = np.concatenate([(blocks[:, None] + np.arange(9)).ravel(), singles])
+    np.testing.assert_array_equal(np.sort(covered), np.arange(km.e_row.size))
+    assert blocks.size >= 4 * len(model.layout.units)  # v←θ, r←θ, v←b_a, r←b_a per unit
+    rng = np.random.default_rng(3)
+    n, core, ne = km.n, km.core, km.e_row.size
+    e_val = rng.standard_normal(ne)
+    a = rng.standard_normal((n, n))
+    p = a @ a.T
+    work = kernel.predict_work(km)
+    first = 3 * km.nu
+    want = p.copy()
+    kernel_predict._propagate_covariance(
+        km.e_row, km.e_col, e_val, first, want, work.ep, work.mt, work.me_t
+    )
+    got = p.copy()
+    kernel_large._propagate_blocks(
+        km.e_row, km.e_col, e_val, blocks, singles, first, got, work.ep, work.mt, work.me_t
+    )
+    np.testing.assert_allclose(got, want, rtol=1e-13, atol=1e-12 * np.abs(want).max())
+    f = np.eye(n)
+    f[km.e_row, km.e_col] += e_val
+    assert core <= n
+    np.testing.assert_allclose(got, f @ p @ f.T, rtol=1e-12, atol=1e-12 * np.abs(want).max())
+
+
+def test_large_loop_reports_a_not_positive_definite_innovation_covariance(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """As the small loop: a NaN covariance stops the large loop at its first step."""
+    from imucal.estimation import kernel_large
+
+    monkeypatch.setattr(kernel, "run_steps", kernel_large.run_steps_large)
+    test_not_positive_definite_innovation_covariance_is_reported()

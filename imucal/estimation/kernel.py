@@ -31,6 +31,8 @@ every name of the others:
 - :mod:`~imucal.estimation.kernel_observe`: h(x) and H (:func:`evaluate_into`);
 - :mod:`~imucal.estimation.kernel_update`: the update and the covariance matching of R;
 - :mod:`~imucal.estimation.kernel_predict`: the prediction;
+- :mod:`~imucal.estimation.kernel_large`: the loop for large mechanisms (BLAS and LAPACK
+  in the update, E by 3 × 3 blocks), chosen by :func:`steps_function`;
 - here: :func:`run_steps` (update, divergence check, record, prediction per step).
 
 The module imports numba at import time; :mod:`run` imports it lazily, inside the filter
@@ -42,6 +44,7 @@ the cache.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numba
 import numpy as np
@@ -330,10 +333,31 @@ def run_steps(
     return -1
 
 
+#: From this many error states on, :func:`steps_function` chooses the large-mechanism loop
+#: (:func:`imucal.estimation.kernel_large.run_steps_large`, BLAS and LAPACK in the
+#: update): the pendulum has 60 (KF1), a chain of four bodies 124, where the large loop
+#: is already the faster (docs/estimate.md, "Speed").
+LARGE_MIN_STATES = 100
+
+
+def steps_function(n: int) -> Any:
+    """The compiled loop for a model of ``n`` error states, with :func:`run_steps`'s
+    parameters: :func:`run_steps`, or from :data:`LARGE_MIN_STATES` states on
+    :func:`imucal.estimation.kernel_large.run_steps_large` (imported, and compiled, only
+    then: numba compiles a function's whole call tree at its first call, so the large
+    loop's BLAS and LAPACK code stays out of the small mechanisms' first run)."""
+    if n < LARGE_MIN_STATES:
+        return run_steps
+    from imucal.estimation.kernel_large import run_steps_large
+
+    return run_steps_large
+
+
 #: Every name importable from here (most live in the kernel_* modules, see the notes).
 __all__ = [
     "FAILED_NOT_FINITE",
     "FAILED_WINDOWED_NIS",
+    "LARGE_MIN_STATES",
     "_HELD_NEGLIGIBLE",
     "FloatArray",
     "IntArray",
@@ -359,6 +383,7 @@ __all__ = [
     "predict_into",
     "predict_work",
     "run_steps",
+    "steps_function",
     "update_into",
     "update_work",
 ]

@@ -246,8 +246,10 @@ def _loop_compiled(
     noise_settings = own(loop.noise_settings)
     noise_cap = own(loop.noise_cap)
 
+    steps = kernel.steps_function(n)  # the loop for the model's size
+
     def run(k0: int, k1: int) -> int:
-        failed: int = kernel.run_steps(
+        failed: int = steps(
             km,
             r,
             v,

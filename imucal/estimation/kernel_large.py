@@ -1,0 +1,739 @@
+"""The filter loop for large mechanisms (:func:`run_steps_large`): the same steps as
+:func:`imucal.estimation.kernel.run_steps`, with the dense linear algebra of the update
+given to BLAS and LAPACK.
+
+For n error states and m constraint rows the update's exact covariance form costs
+O(m n²) (``P − Wᵀ W``) and O(m² n) (``W = L⁻¹ U``), the Cholesky factor O(m³). On the
+pendulum (n = 60) hand-written loops are as fast as any BLAS rewrite (issue #12, fourth
+session); from about a hundred states on (a chain of four bodies and more) BLAS wins:
+
+- the Cholesky factor S = L Lᵀ by LAPACK (``potrf`` through ``numpy.linalg.cholesky``);
+- the forward substitution W = L⁻¹ U in blocks of :data:`BLOCK_ROWS` rows: the part of a
+  block that depends on the rows above it, ``L[I, :I] W[:I]``, is one BLAS product
+  (``numpy.dot``), the triangle of the block a short substitution;
+- ``Wᵀ W`` one BLAS product, as in the small loop;
+- in the prediction, E = F − I applied by 3 × 3 blocks (:func:`_propagate_blocks`):
+  most of E's non-zeros are 3 × 3 blocks (v←θ, r←θ, v←b_a, …), so each pass over a row of
+  P updates three rows of E P from three rows of P.
+
+Every result is the same filter to round-off (other summation orders); the kernel tests
+compare this loop, like the small one, with the numpy reference step by step.
+
+Why a separate entry: numba compiles every function in a compiled function's call tree
+at its first call, whatever branch runs, so a large-mechanism branch inside
+:func:`~imucal.estimation.kernel.run_steps` would add its compile (LAPACK's and BLAS's
+wrappers, a few seconds) to every first run. :func:`imucal.estimation.kernel.steps_function`
+chooses this loop in Python from the number of states; it compiles only when a large
+mechanism is run (and is then cached like the other).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+import imucal.estimation.kernel_cache  # noqa: F401  (numba's cache of all kernel files)
+from imucal.estimation.kernel import _orthonormalise, _project_vectors
+from imucal.estimation.kernel_model import FloatArray, IntArray, KernelModel
+from imucal.estimation.kernel_observe import evaluate_into
+from imucal.estimation.kernel_predict import (
+    PredictWork,
+    _add_process_noise,
+    _predict_work,
+    _transition_values,
+)
+from imucal.estimation.kernel_rotations import (
+    _copy3,
+    _matmul3,
+    _matvec,
+    _rodrigues,
+)
+from imucal.estimation.kernel_update import (
+    UpdateWork,
+    _adapt_vectors,
+    _gain_terms,
+    _inject,
+    _measurement_noise,
+    _solve_nis,
+    _update_work,
+    adapt_noise_scale,
+)
+
+#: Rows per block of the blocked forward substitution (16: fastest at m = 70–290 on the
+#: development machine; 8 and 32 within 20 %).
+BLOCK_ROWS = 16
+
+#: Failure kinds, as :data:`imucal.estimation.kernel.FAILED_NOT_FINITE` and
+#: ``FAILED_WINDOWED_NIS`` (repeated here: kernel.py imports this module lazily).
+FAILED_NOT_FINITE = 1
+FAILED_WINDOWED_NIS = 2
+
+
+@numba.njit(cache=True)
+def _cholesky_lapack(s: FloatArray, chol: FloatArray) -> bool:
+    """S = L Lᵀ (m, m) into ``chol`` by LAPACK; False when S is not positive definite
+    (or not finite), as :func:`kernel_update._cholesky` (``chol`` then undefined)."""
+    m = s.shape[0]
+    try:
+        lower = np.linalg.cholesky(s)
+    except Exception:  # numpy.linalg.LinAlgError: not positive definite, or not finite
+        return False
+    for i in range(m):
+        # OpenBLAS's potrf lets a NaN pivot through; one in S's lower triangle reaches
+        # the diagonal of its row
+        if not lower[i, i] > 0.0:
+            return False
+        for j in range(m):
+            chol[i, j] = lower[i, j]
+    return True
+
+
+@numba.njit(cache=True)
+def _forward_solve_blocked(
+    chol: FloatArray, rhs: FloatArray, lbuf: FloatArray, tbuf: FloatArray, acc: FloatArray
+) -> None:
+    """rhs ← L⁻¹ rhs (L lower triangular) in blocks of :data:`BLOCK_ROWS` rows.
+
+    For the rows I of a block, ``rhs[I] −= L[I, :I₀] rhs[:I₀]`` (one BLAS product with the
+    rows already solved), then the forward substitution within the block's triangle.
+
+    Parameters
+    ----------
+    chol
+        Shape (m, m), L (upper triangle ignored).
+    rhs
+        Shape (m, q), C-contiguous right-hand sides, overwritten with the solution.
+    lbuf, tbuf
+        Work arrays of at least ``BLOCK_ROWS · m`` and ``BLOCK_ROWS · q`` elements.
+    acc
+        Shape (q,), work array.
+    """
+    m, width = rhs.shape
+    for i0 in range(0, m, BLOCK_ROWS):
+        i1 = min(m, i0 + BLOCK_ROWS)
+        b = i1 - i0
+        if i0 > 0:
+            lb = lbuf[: b * i0].reshape((b, i0))
+            for i in range(b):
+                for k in range(i0):
+                    lb[i, k] = chol[i0 + i, k]
+            tb = tbuf[: b * width].reshape((b, width))
+            np.dot(lb, rhs[:i0], tb)
+            for i in range(b):
+                for j in range(width):
+                    rhs[i0 + i, j] -= tb[i, j]
+        for i in range(i0, i1):
+            for j in range(width):
+                acc[j] = rhs[i, j]
+            for k in range(i0, i):
+                f = chol[i, k]
+                for j in range(width):
+                    acc[j] -= f * rhs[k, j]
+            d = chol[i, i]
+            for j in range(width):
+                rhs[i, j] = acc[j] / d
+
+
+@numba.njit(cache=True)
+def _posterior_blocked(
+    chol: FloatArray,
+    umat: FloatArray,
+    wmat: FloatArray,
+    x: FloatArray,
+    acc: FloatArray,
+    lbuf: FloatArray,
+    tbuf: FloatArray,
+    p_new: FloatArray,
+) -> None:
+    """P⁺ = sym(P − Wᵀ W), W = L⁻¹ U, into ``p_new`` (holding P on entry), as
+    :func:`kernel_update._posterior` with the blocked forward substitution.
+
+    ``wmat`` (m, n), ``x`` (n, n), ``acc`` (n,), ``lbuf`` and ``tbuf`` are work arrays.
+    """
+    m, n = umat.shape
+    for i in range(m):
+        for j in range(n):
+            wmat[i, j] = umat[i, j]
+    _forward_solve_blocked(chol, wmat, lbuf, tbuf, acc)
+    np.dot(wmat.T, wmat, x)
+    for i in range(n):
+        for j in range(i, n):
+            val = ((p_new[i, j] - x[i, j]) + (p_new[j, i] - x[j, i])) * 0.5
+            p_new[i, j] = val
+            p_new[j, i] = val
+
+
+@numba.njit(cache=True)
+def e_blocks(e_row: IntArray, e_col: IntArray) -> tuple[IntArray, IntArray]:
+    """E's non-zeros grouped for :func:`_propagate_blocks`: the first entry of each run of
+    nine entries that is a 3 × 3 block in row-major order (rows ``e_row[e] + p``, columns
+    ``e_col[e] + q`` at ``e + 3 p + q``), and the entries outside such runs.
+
+    Parameters
+    ----------
+    e_row, e_col
+        Shape (ne,), the :class:`KernelModel` fields.
+
+    Returns
+    -------
+    blocks, singles
+        Entry indices into ``e_row``/``e_col``, increasing.
+    """
+    ne = e_row.shape[0]
+    blocks = np.empty(ne // 9 + 1, dtype=np.int64)
+    singles = np.empty(ne, dtype=np.int64)
+    nblk = 0
+    nsng = 0
+    e = 0
+    while e < ne:
+        block = e + 9 <= ne
+        if block:
+            for p_ in range(3):
+                for q in range(3):
+                    k = e + 3 * p_ + q
+                    if e_row[k] != e_row[e] + p_ or e_col[k] != e_col[e] + q:
+                        block = False
+        if block:
+            blocks[nblk] = e
+            nblk += 1
+            e += 9
+        else:
+            singles[nsng] = e
+            nsng += 1
+            e += 1
+    return blocks[:nblk].copy(), singles[:nsng].copy()
+
+
+@numba.njit(cache=True)
+def _apply_e(
+    e_row: IntArray,
+    e_col: IntArray,
+    e_val: FloatArray,
+    blocks: IntArray,
+    singles: IntArray,
+    src: FloatArray,
+    dst: FloatArray,
+) -> None:
+    """dst[row] += E[row, col] src[col] over E's non-zeros (rows of length ``src``'s),
+    a 3 × 3 block at a time where E has one (see :func:`e_blocks`)."""
+    width = src.shape[1]
+    for b in range(blocks.shape[0]):
+        e = blocks[b]
+        r0 = e_row[e]
+        c0 = e_col[e]
+        f00, f01, f02 = e_val[e], e_val[e + 1], e_val[e + 2]
+        f10, f11, f12 = e_val[e + 3], e_val[e + 4], e_val[e + 5]
+        f20, f21, f22 = e_val[e + 6], e_val[e + 7], e_val[e + 8]
+        for j in range(width):
+            a0 = src[c0, j]
+            a1 = src[c0 + 1, j]
+            a2 = src[c0 + 2, j]
+            dst[r0, j] += f00 * a0 + f01 * a1 + f02 * a2
+            dst[r0 + 1, j] += f10 * a0 + f11 * a1 + f12 * a2
+            dst[r0 + 2, j] += f20 * a0 + f21 * a1 + f22 * a2
+    for k in range(singles.shape[0]):
+        e = singles[k]
+        row = e_row[e]
+        col = e_col[e]
+        f = e_val[e]
+        for j in range(width):
+            dst[row, j] += f * src[col, j]
+
+
+@numba.njit(cache=True)
+def _propagate_blocks(
+    e_row: IntArray,
+    e_col: IntArray,
+    e_val: FloatArray,
+    blocks: IntArray,
+    singles: IntArray,
+    first: int,
+    p: FloatArray,
+    ep: FloatArray,
+    mt: FloatArray,
+    me_t: FloatArray,
+) -> None:
+    """P ← F P Fᵀ (n, n) in place, as :func:`kernel_predict._propagate_covariance` with E
+    applied by 3 × 3 blocks (``blocks``/``singles`` from :func:`e_blocks`)."""
+    n = p.shape[0]
+    core = ep.shape[0]
+    # M = P + E P[first:core]
+    for i in range(core):
+        for j in range(n):
+            ep[i, j] = 0.0
+    _apply_e(e_row, e_col, e_val, blocks, singles, p, ep)
+    for i in range(core):
+        for j in range(n):
+            p[i, j] += ep[i, j]
+    # M += M[:, first:core] Eᵀ, as row operations on the transposed columns
+    for j in range(n):
+        for i in range(first, core):
+            mt[i, j] = p[j, i]
+    for i in range(core):
+        for j in range(n):
+            me_t[i, j] = 0.0
+    _apply_e(e_row, e_col, e_val, blocks, singles, mt, me_t)
+    for j in range(n):
+        for i in range(core):
+            p[j, i] += me_t[i, j]
+
+
+@numba.njit(cache=True)
+def update_into_large(
+    km: KernelModel,
+    r: FloatArray,
+    v: FloatArray,
+    ba: FloatArray,
+    att: FloatArray,
+    bg: FloatArray,
+    u: FloatArray,
+    p: FloatArray,
+    gyro: FloatArray,
+    gyro_jac: FloatArray,
+    adaptive: int,
+    p_new: FloatArray,
+    innovation: FloatArray,
+    s: FloatArray,
+    mu: FloatArray,
+    work: UpdateWork,
+    noise_scale: FloatArray,
+    noise_match: FloatArray,
+    noise_settings: FloatArray,
+    noise_cap: FloatArray,
+    lbuf: FloatArray,
+    tbuf: FloatArray,
+) -> float:
+    """:func:`kernel_update.update_into` with the Cholesky factor by LAPACK and the
+    blocked forward substitution (same parameters; ``lbuf`` and ``tbuf`` work arrays of
+    at least ``BLOCK_ROWS · m`` and ``BLOCK_ROWS · n`` elements).
+
+    Returns
+    -------
+    The NIS νᵀ S⁻¹ ν, ``nan`` when S is not positive definite (state not corrected).
+    """
+    n, m = km.n, km.m
+    h = work.h
+    hmat = work.hmat
+    evaluate_into(km, r, v, att, bg, u, gyro, gyro_jac, h, hmat, work.vals)
+    for i in range(m):
+        innovation[i] = -h[i]
+    umat = work.umat
+    st = work.st
+    rmat = work.rmat
+    _gain_terms(hmat, p, km.h_ptr, km.h_cols, umat, work.ut, st)
+    _measurement_noise(hmat, km.bg_cols, km.gyro_var, km.row_var, work.hbg_t, rmat)
+    if noise_settings[0] > 0.0:
+        for i in range(m):
+            work.h[i] = st[i, i]
+            work.solved[i] = rmat[i, i]
+        adapt_noise_scale(
+            km.row_group,
+            km.n_row_groups,
+            innovation,
+            work.h,
+            work.solved,
+            noise_scale,
+            noise_match,
+            noise_settings,
+            noise_cap,
+        )
+    for i in range(m):
+        for j in range(m):
+            s[i, j] = st[j, i] + rmat[i, j]
+        s[i, i] += noise_scale[i]
+    for i in range(n):
+        for j in range(n):
+            p_new[i, j] = p[i, j]
+    _adapt_vectors(
+        km.adapt_n,
+        km.adapt_indicator,
+        km.adapt_trnn,
+        km.adapt_cols,
+        km.adapt_ptr,
+        km.cons_start,
+        km.cons_end,
+        adaptive,
+        innovation,
+        hmat,
+        s,
+        umat,
+        p_new,
+        mu,
+    )
+    chol = work.chol
+    if not _cholesky_lapack(s, chol):
+        return math.nan
+    solved = work.solved
+    nis = _solve_nis(chol, innovation, solved)
+    dx = work.dx
+    for j in range(n):
+        dx[j] = 0.0
+    for i in range(m):
+        f = solved[i]
+        for j in range(n):
+            dx[j] += umat[i, j] * f
+    _inject(
+        km.r_idx,
+        km.v_idx,
+        km.ba_idx,
+        km.th_idx,
+        km.bg_idx,
+        km.u_map,
+        km.core,
+        r,
+        v,
+        ba,
+        att,
+        bg,
+        u,
+        dx,
+    )
+    _posterior_blocked(chol, umat, work.kt, work.x, work.acc, lbuf, tbuf, p_new)
+    return nis
+
+
+@numba.njit(cache=True)
+def run_steps_large(
+    km: KernelModel,
+    r: FloatArray,
+    v: FloatArray,
+    ba: FloatArray,
+    att: FloatArray,
+    bg: FloatArray,
+    u: FloatArray,
+    p: FloatArray,
+    gyro: FloatArray,
+    gyro_jac: FloatArray,
+    accel_mid: FloatArray,
+    gyro_mid: FloatArray,
+    dt: FloatArray,
+    rec_r: FloatArray,
+    rec_v: FloatArray,
+    rec_ba: FloatArray,
+    rec_att: FloatArray,
+    rec_bg: FloatArray,
+    rec_u: FloatArray,
+    rec_nis: FloatArray,
+    k0: int,
+    k1: int,
+    window: int,
+    limit: float,
+    adaptive: int,
+    status: FloatArray,
+    innovation: FloatArray,
+    s: FloatArray,
+    posteriors: FloatArray,
+    store_posteriors: int,
+    noise_match: FloatArray,
+    noise_scale: FloatArray,
+    noise_settings: FloatArray,
+    noise_cap: FloatArray,
+    rec_scale: FloatArray,
+    vector_reference: FloatArray,
+    vector_bound: float,
+    vector_clipped: IntArray,
+) -> int:
+    """:func:`kernel.run_steps` for large mechanisms (same parameters, same steps and
+    records): the update by :func:`update_into_large`, the prediction by
+    :func:`predict_into_large`.
+
+    Steps ``k0 … k1 − 1`` of the filter loop of :func:`run.run_filter`, in place.
+
+    Per step k: update with ``gyro[k]`` / ``gyro_jac[k]``; the divergence check (NIS not
+    finite or a non-finite position; the windowed NIS sum over ``window`` steps above
+    ``limit``); record the posterior in ``rec_*[k]``; unless k is the last sample,
+    predict with ``accel_mid[k]``, ``gyro_mid[k]`` and ``dt[k]`` (and re-orthonormalise
+    the attitudes every 1000 steps).
+
+    Parameters
+    ----------
+    km
+        Packed model.
+    r, v, ba, att, bg, u
+        Nominal state at step k0 (prior), updated in place.
+    p
+        Shape (n, n), prior covariance at k0; on return the prior at the next step (or,
+        after the last sample, the posterior), or the prior of the failing step.
+    gyro, gyro_jac
+        Shape (K, nb, 3).
+    accel_mid, gyro_mid, dt
+        Shape (K−1, nu, 3), (K−1, nb, 3), (K−1,).
+    rec_r, rec_v, rec_ba, rec_att, rec_bg, rec_u, rec_nis
+        Records of the whole run (shape (K, …)); steps before k0 must be filled.
+    k0, k1
+        Step range.
+    window, limit
+        Divergence window (steps) and limit of the NIS summed over it.
+    adaptive
+        Adapt Q_u (1) or not (0).
+    status
+        Shape (2,): in and out ``status[0]``, the running windowed NIS sum; out
+        ``status[1]``, 0 or the failure kind (``FAILED_NOT_FINITE``,
+        ``FAILED_WINDOWED_NIS``).
+    innovation, s
+        Shape (m,) and (m, m), out: ν and S of the last update (for diagnostics).
+    posteriors
+        Shape (≥ k1 − k0, n, n) when ``store_posteriors``, out: the posterior covariance
+        of step k in ``posteriors[k − k0]``; else any shape.
+    store_posteriors
+        1 to fill ``posteriors``.
+    noise_match, noise_scale
+        Shapes (5, m) and (m,), in and out: the running state of the covariance matching
+        and the variance ε_i added to each row's R (see :func:`adapt_noise_scale`).
+    noise_settings
+        Shape (2 + 2 groups,): the slow and fast forgetting factors per step (slow 0: R
+        held) and the slow and fast thresholds per group.
+    noise_cap
+        Shape (m,): the largest ε of each row.
+    rec_scale
+        Shape (K, n_row_groups), out: the ε of each group used at each step.
+    vector_reference, vector_bound, vector_clipped
+        The plausible range of u (:func:`_project_vectors`, after each update): the
+        reference vectors (nv, 3), the bound (m, 0: none) and the clip counts (nv,).
+
+    Returns
+    -------
+    The failing step, or −1.
+    """
+    n = km.n
+    k_total = gyro.shape[0]
+    p_new = np.empty((n, n))
+    mu = np.empty(km.adapt_trnn.shape[0])
+    # work arrays allocated once per call, not per step
+    u_work = _update_work(km.n, km.m, km.flat_index.shape[0], km.bg_cols.shape[0])
+    p_work = _predict_work(km.n, km.core, km.e_row.shape[0])
+    lbuf = np.empty(BLOCK_ROWS * km.m)
+    tbuf = np.empty(BLOCK_ROWS * max(km.n, km.m))
+    blocks, singles = e_blocks(km.e_row, km.e_col)
+    window_sum = status[0]
+    status[1] = 0.0
+    for k in range(k0, k1):
+        nis = update_into_large(
+            km,
+            r,
+            v,
+            ba,
+            att,
+            bg,
+            u,
+            p,
+            gyro[k],
+            gyro_jac[k],
+            adaptive,
+            p_new,
+            innovation,
+            s,
+            mu,
+            u_work,
+            noise_scale,
+            noise_match,
+            noise_settings,
+            noise_cap,
+            lbuf,
+            tbuf,
+        )
+        finite = True
+        for i in range(r.shape[0]):
+            for q in range(3):
+                if not math.isfinite(r[i, q]):
+                    finite = False
+        if not math.isfinite(nis) or not finite:
+            status[0] = window_sum
+            status[1] = FAILED_NOT_FINITE
+            return k
+        window_sum += nis - (rec_nis[k - window] if k >= window else 0.0)
+        if k >= window and window_sum > limit:
+            status[0] = window_sum
+            status[1] = FAILED_WINDOWED_NIS
+            return k
+        for i in range(n):
+            for j in range(n):
+                p[i, j] = p_new[i, j]
+        if vector_bound > 0.0:
+            _project_vectors(
+                km.u_dims,
+                km.u_basis,
+                km.u_index,
+                u,
+                p,
+                vector_reference,
+                vector_bound,
+                vector_clipped,
+            )
+        if store_posteriors:
+            for i in range(n):
+                for j in range(n):
+                    posteriors[k - k0, i, j] = p[i, j]
+        for i in range(km.nu):
+            for q in range(3):
+                rec_r[k, i, q] = r[i, q]
+                rec_v[k, i, q] = v[i, q]
+                rec_ba[k, i, q] = ba[i, q]
+        for b in range(km.nb):
+            for q in range(3):
+                rec_bg[k, b, q] = bg[b, q]
+            _copy3(att[b], rec_att[k, b])
+        for j in range(km.nv):
+            for q in range(3):
+                rec_u[k, j, q] = u[j, q]
+        rec_nis[k] = nis
+        for i in range(km.m):
+            rec_scale[k, km.row_group[i]] = noise_scale[i]
+        if k + 1 < k_total:
+            predict_into_large(
+                km,
+                r,
+                v,
+                ba,
+                att,
+                bg,
+                p,
+                accel_mid[k],
+                gyro_mid[k],
+                dt[k],
+                p_work,
+                blocks,
+                singles,
+            )
+            if k % 1000 == 999:
+                _orthonormalise(att)
+    status[0] = window_sum
+    return -1
+
+
+@numba.njit(cache=True)
+def predict_into_large(
+    km: KernelModel,
+    r: FloatArray,
+    v: FloatArray,
+    ba: FloatArray,
+    att: FloatArray,
+    bg: FloatArray,
+    p: FloatArray,
+    accel_body: FloatArray,
+    gyro: FloatArray,
+    dt: float,
+    work: PredictWork,
+    blocks: IntArray,
+    singles: IntArray,
+) -> None:
+    """:func:`kernel_predict.predict_into` with E applied by 3 × 3 blocks
+    (:func:`_propagate_blocks`; ``blocks`` and ``singles`` from :func:`e_blocks`).
+
+    process.step and process.propagate_covariance, in place (u is constant).
+
+    Parameters
+    ----------
+    km
+        Packed model.
+    r, v, ba, att, bg
+        Nominal state at step k, replaced by the state at k+1.
+    p
+        Shape (n, n), covariance at k, replaced by the predicted one.
+    accel_body, gyro
+        Shape (nu, 3) / (nb, 3), the step's inputs (means of both ends).
+    dt
+        Step, s.
+    work
+        Work arrays from :func:`kernel_predict.predict_work` (reused from step to step).
+    blocks, singles
+        The first entries of E's 3 × 3 blocks and E's other entries (:func:`e_blocks`).
+    """
+    nu, nb = km.nu, km.nb
+    ub = km.unit_body
+    ident = km.identity_alignment
+    omega = np.empty((nb, 3))
+    d = np.empty(3)
+    for b in range(nb):
+        for i in range(3):
+            d[i] = gyro[b, i] - bg[b, i]
+        if ident:
+            for i in range(3):
+                omega[b, i] = d[i]
+        else:
+            _matvec(km.gyro_alignment[b], d, omega[b])
+    phi = np.empty((2 * nb, 3))
+    for b in range(nb):
+        for i in range(3):
+            phi[b, i] = 0.5 * dt * omega[b, i]
+            phi[nb + b, i] = dt * omega[b, i]
+    rot_all = np.empty((2 * nb, 3, 3))
+    jr_all = np.empty((2 * nb, 3, 3))
+    _rodrigues(phi, rot_all, jr_all)
+    f_body = np.empty((nu, 3))
+    for i in range(nu):
+        if ident:
+            for q in range(3):
+                f_body[i, q] = accel_body[i, q] - ba[i, q]
+        else:
+            _matvec(km.alignment[i], ba[i], d)
+            for q in range(3):
+                f_body[i, q] = accel_body[i, q] - d[q]
+    att_mid = np.empty((nb, 3, 3))
+    for b in range(nb):
+        _matmul3(att[b], rot_all[b], att_mid[b])
+    accel_ref = np.empty((nu, 3))
+    for i in range(nu):
+        _matvec(att_mid[ub[i]], f_body[i], d)
+        for q in range(3):
+            accel_ref[i, q] = d[q] + km.gravity[q]
+    phi_a = np.empty((nu, 3))
+    phi_g = np.empty((nb, 3))
+    for i in range(nu):
+        for q in range(3):
+            phi_a[i, q] = math.exp(-km.accel_beta[i, q] * dt)
+    for b in range(nb):
+        for q in range(3):
+            phi_g[b, q] = math.exp(-km.gyro_beta[b, q] * dt)
+    # Jacobian blocks (E = F − I), in the order of ProcessModel.e_index
+    e_val = work.e_val
+    c_unit = np.empty((nu, 3, 3))
+    _transition_values(
+        ident,
+        ub,
+        km.alignment,
+        km.gyro_alignment,
+        att_mid,
+        f_body,
+        rot_all,
+        jr_all,
+        phi_a,
+        phi_g,
+        dt,
+        c_unit,
+        e_val,
+    )
+    tmp33 = np.empty((3, 3))
+    # new nominal state
+    for i in range(nu):
+        for q in range(3):
+            r[i, q] = r[i, q] + v[i, q] * dt + (0.5 * dt * dt) * accel_ref[i, q]
+            v[i, q] = v[i, q] + accel_ref[i, q] * dt
+            ba[i, q] = ba[i, q] * phi_a[i, q]
+    for b in range(nb):
+        _matmul3(att[b], rot_all[nb + b], tmp33)
+        _copy3(tmp33, att[b])
+        for q in range(3):
+            bg[b, q] = bg[b, q] * phi_g[b, q]
+    # P⁻ = F P Fᵀ + Q
+    _propagate_blocks(
+        km.e_row, km.e_col, e_val, blocks, singles, 3 * nu, p, work.ep, work.mt, work.me_t
+    )
+    _add_process_noise(
+        km.isotropic_accel,
+        km.accel_white_var,
+        km.accel_gm_var,
+        km.accel_rw_var,
+        km.gyro_alignment,
+        km.gyro_white_var,
+        km.gyro_gm_var,
+        km.gyro_rw_var,
+        km.noise_all,
+        c_unit,
+        phi_a,
+        phi_g,
+        dt,
+        p,
+    )
