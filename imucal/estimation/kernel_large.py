@@ -11,7 +11,7 @@ session); from about a hundred states on (a chain of four bodies and more) BLAS 
 - the forward substitution W = L⁻¹ U in blocks of :data:`BLOCK_ROWS` rows: the part of a
   block that depends on the rows above it, ``L[I, :I] W[:I]``, is one BLAS product
   (``numpy.dot``), the triangle of the block a short substitution;
-- ``Wᵀ W`` one BLAS product, as in the small loop;
+- of ``Wᵀ W`` only the upper block triangle, a few BLAS products (:func:`_upper_gram`);
 - in the prediction, E = F − I applied by 3 × 3 blocks (:func:`_propagate_blocks`):
   most of E's non-zeros are 3 × 3 blocks (v←θ, r←θ, v←b_a, …), so each pass over a row of
   P updates three rows of E P from three rows of P.
@@ -64,6 +64,14 @@ from imucal.estimation.kernel_update import (
 #: Rows per block of the blocked forward substitution (16: fastest at m = 70–290 on the
 #: development machine; 8 and 32 within 20 %).
 BLOCK_ROWS = 16
+
+#: Rows per panel of the upper triangle of Wᵀ W (:func:`_upper_gram`): 3 panels for
+#: 8 bodies (n = 252), 6 for 16; fewer products than one BLAS call of Wᵀ W but each
+#: panel large enough for BLAS's speed (at 8 bodies: 0.73 of the CPU of the full product).
+PANEL_ROWS = 96
+
+#: Side of the square tiles in which the large loop transposes (cache-friendly passes).
+TILE = 16
 
 #: Failure kinds, as :data:`imucal.estimation.kernel.FAILED_NOT_FINITE` and
 #: ``FAILED_WINDOWED_NIS`` (repeated here: kernel.py imports this module lazily).
@@ -137,32 +145,70 @@ def _forward_solve_blocked(
 
 
 @numba.njit(cache=True)
+def _upper_gram(wt: FloatArray, x: FloatArray, buf: FloatArray) -> None:
+    """The upper block triangle of ``x = Wᵀ W`` (n, n) from ``wt`` = Wᵀ (n, m,
+    C-contiguous), in panels of about :data:`PANEL_ROWS` rows: panel I is one BLAS product
+    ``Wᵀ[I] W[:, I₀:]``, so the blocks below the diagonal (about a third of the products
+    for three panels) are not computed. ``buf`` is a work array of at least n² elements;
+    ``x`` is left undefined below the diagonal blocks."""
+    n = wt.shape[0]
+    panels = max(1, -(-n // PANEL_ROWS))
+    rows = -(-n // panels)
+    for i0 in range(0, n, rows):
+        i1 = min(n, i0 + rows)
+        if i0 == 0:
+            np.dot(wt[:i1], wt.T, x[:i1])  # the first panel's rows are contiguous in x
+            continue
+        b = i1 - i0
+        width = n - i0
+        out = buf[: b * width].reshape((b, width))
+        np.dot(wt[i0:i1], wt[i0:].T, out)
+        for i in range(b):
+            for j in range(width):
+                x[i0 + i, i0 + j] = out[i, j]
+
+
+@numba.njit(cache=True)
 def _posterior_blocked(
     chol: FloatArray,
     umat: FloatArray,
     wmat: FloatArray,
+    wt: FloatArray,
     x: FloatArray,
     acc: FloatArray,
     lbuf: FloatArray,
     tbuf: FloatArray,
+    pbuf: FloatArray,
     p_new: FloatArray,
 ) -> None:
     """P⁺ = sym(P − Wᵀ W), W = L⁻¹ U, into ``p_new`` (holding P on entry), as
-    :func:`kernel_update._posterior` with the blocked forward substitution.
+    :func:`kernel_update._posterior` with the blocked forward substitution and only the
+    upper block triangle of Wᵀ W (:func:`_upper_gram`; the symmetrised P minus the upper
+    triangle, mirrored).
 
-    ``wmat`` (m, n), ``x`` (n, n), ``acc`` (n,), ``lbuf`` and ``tbuf`` are work arrays.
+    ``wmat`` (m, n), ``wt`` (n, m), ``x`` (n, n), ``acc`` (n,), ``lbuf``, ``tbuf`` and
+    ``pbuf`` (n²) are work arrays.
     """
     m, n = umat.shape
     for i in range(m):
         for j in range(n):
             wmat[i, j] = umat[i, j]
     _forward_solve_blocked(chol, wmat, lbuf, tbuf, acc)
-    np.dot(wmat.T, wmat, x)
-    for i in range(n):
-        for j in range(i, n):
-            val = ((p_new[i, j] - x[i, j]) + (p_new[j, i] - x[j, i])) * 0.5
-            p_new[i, j] = val
-            p_new[j, i] = val
+    for i0 in range(0, m, TILE):
+        for j0 in range(0, n, TILE):
+            for i in range(i0, min(m, i0 + TILE)):
+                for j in range(j0, min(n, j0 + TILE)):
+                    wt[j, i] = wmat[i, j]
+    _upper_gram(wt, x, pbuf)
+    for i0 in range(0, n, TILE):
+        i1 = min(n, i0 + TILE)
+        for j0 in range(i0, n, TILE):
+            j1 = min(n, j0 + TILE)
+            for i in range(i0, i1):
+                for j in range(max(i, j0), j1):
+                    val = (p_new[i, j] + p_new[j, i]) * 0.5 - x[i, j]
+                    p_new[i, j] = val
+                    p_new[j, i] = val
 
 
 @numba.njit(cache=True)
@@ -267,17 +313,26 @@ def _propagate_blocks(
     for i in range(core):
         for j in range(n):
             p[i, j] += ep[i, j]
-    # M += M[:, first:core] Eᵀ, as row operations on the transposed columns
-    for j in range(n):
-        for i in range(first, core):
-            mt[i, j] = p[j, i]
+    # M += M[:, first:core] Eᵀ, as row operations on the transposed columns (the
+    # transposes in tiles of TILE × TILE: a strided pass over P would miss the cache)
+    for j0 in range(0, n, TILE):
+        j1 = min(n, j0 + TILE)
+        for i0 in range(first, core, TILE):
+            i1 = min(core, i0 + TILE)
+            for j in range(j0, j1):
+                for i in range(i0, i1):
+                    mt[i, j] = p[j, i]
     for i in range(core):
         for j in range(n):
             me_t[i, j] = 0.0
     _apply_e(e_row, e_col, e_val, blocks, singles, mt, me_t)
-    for j in range(n):
-        for i in range(core):
-            p[j, i] += me_t[i, j]
+    for j0 in range(0, n, TILE):
+        j1 = min(n, j0 + TILE)
+        for i0 in range(0, core, TILE):
+            i1 = min(core, i0 + TILE)
+            for j in range(j0, j1):
+                for i in range(i0, i1):
+                    p[j, i] += me_t[i, j]
 
 
 @numba.njit(cache=True)
@@ -304,10 +359,12 @@ def update_into_large(
     noise_cap: FloatArray,
     lbuf: FloatArray,
     tbuf: FloatArray,
+    pbuf: FloatArray,
 ) -> float:
     """:func:`kernel_update.update_into` with the Cholesky factor by LAPACK and the
-    blocked forward substitution (same parameters; ``lbuf`` and ``tbuf`` work arrays of
-    at least ``BLOCK_ROWS · m`` and ``BLOCK_ROWS · n`` elements).
+    blocked forward substitution and half the products of Wᵀ W (same parameters;
+    ``lbuf``, ``tbuf`` and ``pbuf`` work arrays of at least ``BLOCK_ROWS · m``,
+    ``BLOCK_ROWS · n`` and n² elements).
 
     Returns
     -------
@@ -390,7 +447,8 @@ def update_into_large(
         u,
         dx,
     )
-    _posterior_blocked(chol, umat, work.kt, work.x, work.acc, lbuf, tbuf, p_new)
+    # work.ut (Uᵀ in _gain_terms) is free here: Wᵀ
+    _posterior_blocked(chol, umat, work.kt, work.ut, work.x, work.acc, lbuf, tbuf, pbuf, p_new)
     return nis
 
 
@@ -506,6 +564,7 @@ def run_steps_large(
     p_work = _predict_work(km.n, km.core, km.e_row.shape[0])
     lbuf = np.empty(BLOCK_ROWS * km.m)
     tbuf = np.empty(BLOCK_ROWS * max(km.n, km.m))
+    pbuf = np.empty(km.n * km.n)
     blocks, singles = e_blocks(km.e_row, km.e_col)
     window_sum = status[0]
     status[1] = 0.0
@@ -533,6 +592,7 @@ def run_steps_large(
             noise_cap,
             lbuf,
             tbuf,
+            pbuf,
         )
         finite = True
         for i in range(r.shape[0]):
