@@ -5,9 +5,12 @@ Times, in one run so that the ratios are meaningful on a shared machine:
 1. the simulated pendulum of the paper (2 bodies, 4 units, 100 Hz, 6 minutes = 36 000
    steps) through :func:`imucal.estimation.run.run_filter`: steps per second and the
    real-time factor (target: at least 100x);
-2. the same filter on planar chains of 2, 4 and 8 bodies (2 units each): cost per step
-   against the number of bodies (interleaved with the baseline, medians of repetitions,
-   since the machine is shared);
+2. the same filter on planar chains of 2, 4, 8 and 16 bodies (2 units each): cost per
+   step against the number of bodies, and against the same filter forced onto the small
+   mechanisms' loop (``kernel.run_steps``, which every mechanism ran before the large
+   loop ``kernel_large.run_steps_large``), interleaved with the baseline, medians of
+   repetitions, since the machine is shared; ``--chain-phases B`` times the update and
+   the prediction of both loops apart on the chain of B bodies;
 3. the baseline, measured on the same models and steps: a straightforward dense EKF
    step (P = F P Fᵀ + Q with the dense F; K from ``numpy.linalg.solve``; the product
    Joseph form ``(I − KH) P (I − KH)ᵀ + K R Kᵀ``), with the same process and observation
@@ -24,7 +27,7 @@ Usage::
 
     python benchmarks/estimate.py [--minutes 6] [--chains 2,4,8] [--repeats 3]
         [--numpy-steps 6000] [--no-jit] [--command [--before REV]] [--command-only]
-        [--phases]
+        [--phases] [--chain-phases 4,8]
 """
 
 from __future__ import annotations
@@ -280,17 +283,29 @@ def interleaved(
     filter_count: int,
     baseline_count: int,
     repeats: int,
-) -> tuple[float, float, int, int]:
-    """Median s/step of the filter and of the dense baseline, measured alternately."""
+) -> tuple[float, float, float, int, int]:
+    """Median s/step of the filter, of the filter forced onto the small mechanisms' loop
+    (``kernel.run_steps``: the loop every mechanism ran before the large loop, the same
+    loop for fewer than ``kernel.LARGE_MIN_STATES`` states) and of the dense baseline,
+    measured alternately."""
+    from imucal.estimation import kernel
+
     seg_inputs, seg_t = truncated(inputs, t_ns, filter_count)
     model = build_model(mech, inputs, t_ns, settings)
-    ours, base = [], []
+    ours, small, base = [], [], []
+    threshold = kernel.LARGE_MIN_STATES
     for _ in range(repeats):
         ours.append(filter_steps(mech, seg_inputs, seg_t, settings)[0])
+        kernel.LARGE_MIN_STATES = 10**9
+        try:
+            small.append(filter_steps(mech, seg_inputs, seg_t, settings)[0])
+        finally:
+            kernel.LARGE_MIN_STATES = threshold
         with single_threaded_blas():
             base.append(dense_steps(model, baseline_count))
     return (
         float(np.median(ours)),
+        float(np.median(small)),
         float(np.median(base)),
         model.layout.size,
         model.observations.rows,
@@ -386,6 +401,139 @@ def phase_figures(minutes: float, steps: int) -> None:
     )
 
 
+def chain_phase_figures(bodies: int, steps: int) -> None:
+    """CPU µs per step of the update and the prediction on a chain, for both loops.
+
+    As :func:`phase_figures` (a profile, not the loop: each update starts from the same
+    state and covariance), on the first ``steps`` steps of ``chain_case(bodies)``, for
+    the small mechanisms' functions (``kernel.update_into``, ``kernel.predict_into``)
+    and the large ones (``kernel_large.update_into_large``, ``predict_into_large``); CPU
+    time of the calling thread (best of three), so that a loaded machine counts less.
+    """
+    import numba
+
+    from imucal.estimation import kernel, kernel_large
+
+    @numba.njit
+    def predict_small(km, r, v, ba, att, bg, p0, accel, gyro, dt, work):  # type: ignore[no-untyped-def]
+        p = p0.copy()
+        for k in range(accel.shape[0]):
+            if k % 50 == 0:
+                p[:, :] = p0
+            kernel.predict_into(km, r, v, ba, att, bg, p, accel[k], gyro[k], dt[k], work)
+        return p[0, 0]
+
+    @numba.njit
+    def predict_large(km, r, v, ba, att, bg, p0, accel, gyro, dt, work, blocks, singles):  # type: ignore[no-untyped-def]
+        p = p0.copy()
+        for k in range(accel.shape[0]):
+            if k % 50 == 0:
+                p[:, :] = p0
+            kernel_large.predict_into_large(
+                km, r, v, ba, att, bg, p, accel[k], gyro[k], dt[k], work, blocks, singles
+            )
+        return p[0, 0]
+
+    @numba.njit
+    def update_small(km, state, p, gyro, gyro_jac, out, work, noise):  # type: ignore[no-untyped-def]
+        r, v, ba, att, bg, u = state
+        p_new, innovation, s, mu = out
+        scale, match, settings, cap = noise
+        total = 0.0
+        for k in range(gyro.shape[0]):
+            total += kernel.update_into(
+                km, r.copy(), v.copy(), ba.copy(), att.copy(), bg.copy(), u.copy(), p,
+                gyro[k], gyro_jac[k], 1, p_new, innovation, s, mu, work,
+                scale, match, settings, cap,
+            )  # fmt: skip
+        return total
+
+    @numba.njit
+    def update_large(km, state, p, gyro, gyro_jac, out, work, noise, bufs):  # type: ignore[no-untyped-def]
+        r, v, ba, att, bg, u = state
+        p_new, innovation, s, mu = out
+        scale, match, settings, cap = noise
+        lbuf, tbuf, pbuf, rows = bufs
+        total = 0.0
+        for k in range(gyro.shape[0]):
+            total += kernel_large.update_into_large(
+                km, r.copy(), v.copy(), ba.copy(), att.copy(), bg.copy(), u.copy(), p,
+                gyro[k], gyro_jac[k], 1, p_new, innovation, s, mu, work,
+                scale, match, settings, cap, lbuf, tbuf, pbuf, rows,
+            )  # fmt: skip
+        return total
+
+    mech, inputs, t_ns, _ = chain_case(bodies, max(10.0, steps / 100.0 + 1.0))
+    count = min(steps + 1, t_ns.size)
+    seg_inputs, seg_t = truncated(inputs, t_ns, count)
+    model = build_model(mech, seg_inputs, seg_t, FilterSettings())
+    km = kernel.pack_model(model.process, model.noise, model.observations)
+    n, m = km.n, km.m
+    st = model.initial_state
+    state = tuple(
+        np.array(x, dtype=np.float64, order="C", copy=True)
+        for x in (st.r, st.v, st.ba, st.att, st.bg, st.u)
+    )
+    rng = np.random.default_rng(0)
+    a = rng.standard_normal((n, n))
+    p0 = model.initial_covariance + 1e-4 * (a @ a.T) / n
+    accel = np.ascontiguousarray(0.5 * (model.accel_body[:-1] + model.accel_body[1:]))
+    gyro_mid = np.ascontiguousarray(0.5 * (model.gyro[:-1] + model.gyro[1:]))
+    dt = np.ascontiguousarray(model.dt_s)
+    gyro = np.ascontiguousarray(model.gyro[:-1])
+    gyro_jac = np.ascontiguousarray(jacobian_rates(model.gyro)[:-1])
+    out = (np.empty((n, n)), np.empty(m), np.empty((m, m)), np.empty(km.adapt_trnn.shape[0]))
+    groups = km.n_row_groups
+    noise = (np.zeros(m), np.zeros((5, m)), np.zeros(2 + 2 * groups), np.ones(m))
+    blk = kernel_large.BLOCK_ROWS
+    bufs = (np.empty(blk * m), np.empty(blk * max(n, m)), np.empty(n * n), np.empty(m, np.int64))
+    blocks, singles = kernel_large.e_blocks(km.e_row, km.e_col)
+
+    def timed(call: Any) -> float:
+        call()  # compile
+        best = math.inf
+        for _ in range(3):
+            start = time.thread_time()
+            call()
+            best = min(best, time.thread_time() - start)
+        return best / (count - 1) * 1e6
+
+    def fresh() -> list[np.ndarray]:
+        return [x.copy() for x in state[:5]]
+
+    with single_threaded_blas():
+        figures = {
+            "update small": timed(
+                lambda: update_small(
+                    km, state, p0, gyro, gyro_jac, out, kernel.update_work(km), noise
+                )
+            ),
+            "update large": timed(
+                lambda: update_large(
+                    km, state, p0, gyro, gyro_jac, out, kernel.update_work(km), noise, bufs
+                )
+            ),
+            "predict small": timed(
+                lambda: predict_small(
+                    km, *fresh(), p0, accel, gyro_mid, dt, kernel.predict_work(km)
+                )
+            ),
+            "predict large": timed(
+                lambda: predict_large(
+                    km, *fresh(), p0, accel, gyro_mid, dt, kernel.predict_work(km), blocks, singles
+                )
+            ),
+        }
+    text = ", ".join(f"{k} {v:.0f} us" for k, v in figures.items())
+    print(f"chain {bodies} bodies phases ({count - 1} steps, n={n}, m={m}; CPU): {text}")
+    print(
+        f"  small/large: update {figures['update small'] / figures['update large']:.2f}x, "
+        f"prediction {figures['predict small'] / figures['predict large']:.2f}x; "
+        f"large loop's update + prediction {figures['update large'] + figures['predict large']:.0f}"
+        f" us = {1e4 / (figures['update large'] + figures['predict large']):.1f}x real time"
+    )
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--minutes", type=float, default=6.0, help="pendulum length, min")
@@ -418,7 +566,20 @@ def main(argv: list[str] | None = None) -> int:
         action="store_true",
         help="only the compiled update and prediction per step on the pendulum, apart",
     )
+    parser.add_argument(
+        "--chain-phases",
+        metavar="B",
+        default="",
+        help="only the update and prediction of both loops apart, on chains of B bodies "
+        "(comma-separated)",
+    )
     args = parser.parse_args(argv)
+    if args.chain_phases:
+        print(f"load average before: {os.getloadavg()} on {os.cpu_count()} cores")
+        for bodies in [int(x) for x in args.chain_phases.split(",") if x]:
+            chain_phase_figures(bodies, max(50, int(args.steps * min(1.0, (4.0 / bodies) ** 2))))
+        print(f"load average after: {os.getloadavg()}")
+        return 0
     if args.phases:
         print(f"load average before: {os.getloadavg()} on {os.cpu_count()} cores")
         phase_figures(args.minutes, args.steps)
@@ -453,13 +614,19 @@ def main(argv: list[str] | None = None) -> int:
             f"compiled loop, once per process: {compile_s:.1f} s of CPU to import numba and "
             f"compile (empty cache), {load_s:.1f} s to import numba and load the cache"
         )
+    from imucal.estimation import kernel
+
     print(
         f"== interleaved medians of {args.repeats} repetitions "
-        f"({args.steps} filter steps, {args.baseline_steps} dense-baseline steps each)"
+        f"({args.steps} filter steps, {args.baseline_steps} dense-baseline steps each); "
+        f"'loop': the compiled loop chosen (large from {kernel.LARGE_MIN_STATES} states), "
+        "'small us': the same filter forced onto the small loop (the one before issue "
+        "#12's fifth session), 'vs small' its time over ours"
     )
     header = (
-        f"{'case':<18}{'states':>7}{'rows':>6}{'us/step':>9}{'steps/s':>9}{'x real':>8}"
-        f"{'dense us':>10}{'speedup':>9}{'cost vs first':>15}{'per m n^2 vs first':>20}"
+        f"{'case':<18}{'states':>7}{'rows':>6}{'loop':>7}{'us/step':>9}{'steps/s':>9}"
+        f"{'x real':>8}{'small us':>10}{'vs small':>9}{'dense us':>10}{'speedup':>9}"
+        f"{'cost vs first':>15}{'per m n^2 vs first':>20}"
     )
     print(header)
     cases: list[tuple[str, Mechanism, dict[str, UnitInput], np.ndarray]] = [
@@ -477,7 +644,7 @@ def main(argv: list[str] | None = None) -> int:
         # fewer steps for the big chains (the cost per step grows about as bodies^3)
         bodies = len(mc.bodies)
         scale = min(1.0, (4.0 / bodies) ** 2)
-        ours, base, n, m = interleaved(
+        ours, small, base, n, m = interleaved(
             mc,
             ic,
             tc,
@@ -489,9 +656,11 @@ def main(argv: list[str] | None = None) -> int:
         if first is None:
             first, first_mn2 = ours, float(m * n * n)
         per_mn2 = (ours / (m * n * n)) / (first / first_mn2)
+        loop = "large" if n >= kernel.LARGE_MIN_STATES else "small"
         print(
-            f"{label:<18}{n:>7}{m:>6}{ours * 1e6:>9.0f}{1 / ours:>9.0f}{0.01 / ours:>8.0f}"
-            f"{base * 1e6:>10.0f}{base / ours:>9.2f}{ours / first:>15.2f}{per_mn2:>20.2f}"
+            f"{label:<18}{n:>7}{m:>6}{loop:>7}{ours * 1e6:>9.0f}{1 / ours:>9.0f}"
+            f"{0.01 / ours:>8.1f}{small * 1e6:>10.0f}{small / ours:>9.2f}{base * 1e6:>10.0f}"
+            f"{base / ours:>9.2f}{ours / first:>15.2f}{per_mn2:>20.2f}"
         )
     if args.command:
         command_figures(args.before)

@@ -623,3 +623,55 @@ def test_large_loop_reports_a_not_positive_definite_innovation_covariance(
 
     monkeypatch.setattr(kernel, "run_steps", kernel_large.run_steps_large)
     test_not_positive_definite_innovation_covariance_is_reported()
+
+
+@pytest.mark.parametrize("seed", [1, 2])
+def test_large_update_far_from_rest_equals_the_small_update(seed: int) -> None:
+    """One update of each loop from a random state and P with the adaptive Q_u active:
+    the same μ and S to the bit (the sparse S update of the adapted bodies skips exact
+    zeros only), the same posterior and state to round-off."""
+    from imucal.estimation import kernel_large
+
+    model = tree_model(misaligned=True)
+    km = kernel.pack_model(model.process, model.noise, model.observations)
+    rng = np.random.default_rng(seed)
+    state = random_state(model, seed)
+    n, m = model.layout.size, model.observations.rows
+    a = rng.standard_normal((n, n))
+    p = model.initial_covariance + 1e-4 * (a @ a.T) / n
+    nb = len(model.layout.bodies)
+    gyro = rng.standard_normal((nb, 3))
+    gyro_jac = gyro + 0.01 * rng.standard_normal((nb, 3))
+    groups = len(model.observations.group_names)
+    outs = []
+    blk = kernel_large.BLOCK_ROWS
+    with single_threaded_blas():
+        for large in (False, True):
+            arrays = state_arrays(state)
+            p_new, innovation = np.empty((n, n)), np.empty(m)
+            s, mu = np.empty((m, m)), np.empty(len(model.observations.adapt_bodies))
+            common = (
+                km, *arrays, p.copy(), gyro, gyro_jac, 1, p_new, innovation, s, mu,
+                kernel.update_work(km), np.zeros(m), np.zeros((5, m)),
+                np.zeros(2 + 2 * groups), np.ones(m),
+            )  # fmt: skip
+            if large:
+                nis = kernel_large.update_into_large(
+                    *common,
+                    np.empty(blk * m),
+                    np.empty(blk * max(n, m)),
+                    np.empty(n * n),
+                    np.empty(m, dtype=np.int64),
+                )
+            else:
+                nis = kernel.update_into(*common)
+            outs.append((nis, arrays, p_new, innovation, s, mu))
+    (nis0, st0, p0, nu0, s0, mu0), (nis1, st1, p1, nu1, s1, mu1) = outs
+    assert np.any(mu0 > 0)
+    np.testing.assert_array_equal(mu1, mu0)
+    np.testing.assert_array_equal(nu1, nu0)
+    np.testing.assert_array_equal(s1, s0)
+    assert nis1 == pytest.approx(nis0, rel=1e-12)
+    assert_cov_close(p1, p0, "posterior P", 1e-12)
+    for got, want, name in zip(st1, st0, NAMES, strict=True):
+        assert_close(got, want, f"updated {name}", 1e-12)

@@ -52,7 +52,6 @@ from imucal.estimation.kernel_rotations import (
 )
 from imucal.estimation.kernel_update import (
     UpdateWork,
-    _adapt_vectors,
     _gain_terms,
     _inject,
     _measurement_noise,
@@ -212,6 +211,84 @@ def _posterior_blocked(
 
 
 @numba.njit(cache=True)
+def _adapt_vectors_sparse(
+    adapt_n: FloatArray,
+    adapt_indicator: FloatArray,
+    adapt_trnn: FloatArray,
+    adapt_cols: IntArray,
+    adapt_ptr: IntArray,
+    c0: int,
+    c1: int,
+    adaptive: int,
+    innovation: FloatArray,
+    hmat: FloatArray,
+    s: FloatArray,
+    umat: FloatArray,
+    p_new: FloatArray,
+    mu: FloatArray,
+    rows: IntArray,
+) -> None:
+    """:func:`kernel_update._adapt_vectors` (same parameters; ``rows`` an (m,) work
+    array) with μ H_u H_uᵀ added to S over the rows where H_u is non-zero only: a body's
+    δξ columns appear in a few rows of H, and the other rows' terms are exact zeros, so
+    the result is the same to the bit; m² per body instead (150 µs of a step at 8 bodies
+    when every body adapts)."""
+    m = s.shape[0]
+    na = adapt_trnn.shape[0]
+    for b in range(na):
+        mu[b] = 0.0
+    if adaptive and na > 0:
+        nc = c1 - c0
+        quad_terms = np.empty(nc)
+        lin_terms = np.empty(nc)
+        for i in range(nc):
+            an = 0.0
+            sn = 0.0
+            for j in range(nc):
+                an += adapt_n[i, j] * innovation[c0 + j]
+                sn += s[c0 + i, c0 + j] * adapt_n[i, j]
+            quad_terms[i] = innovation[c0 + i] * an
+            lin_terms[i] = sn
+        any_positive = False
+        for b in range(na):
+            quad = 0.0
+            lin = 0.0
+            for i in range(nc):
+                quad += adapt_indicator[b, i] * quad_terms[i]
+                lin += adapt_indicator[b, i] * lin_terms[i]
+            val = (quad - lin) / adapt_trnn[b]
+            mu[b] = val if (val != val or val > 0.0) else 0.0
+            if mu[b] > 0.0:
+                any_positive = True
+        if any_positive:
+            for b in range(na):
+                if mu[b] <= 0.0:
+                    continue
+                f = mu[b]
+                for e in range(adapt_ptr[b], adapt_ptr[b + 1]):
+                    col = adapt_cols[e]
+                    p_new[col, col] += f
+                    for i in range(m):
+                        umat[i, col] += f * hmat[i, col]
+                count = 0
+                for i in range(m):
+                    for e in range(adapt_ptr[b], adapt_ptr[b + 1]):
+                        if hmat[i, adapt_cols[e]] != 0.0:
+                            rows[count] = i
+                            count += 1
+                            break
+                for a in range(count):
+                    i = rows[a]
+                    for c in range(count):
+                        j = rows[c]
+                        acc = 0.0
+                        for e in range(adapt_ptr[b], adapt_ptr[b + 1]):
+                            col = adapt_cols[e]
+                            acc += hmat[i, col] * hmat[j, col]
+                        s[i, j] += f * acc
+
+
+@numba.njit(cache=True)
 def e_blocks(e_row: IntArray, e_col: IntArray) -> tuple[IntArray, IntArray]:
     """E's non-zeros grouped for :func:`_propagate_blocks`: the first entry of each run of
     nine entries that is a 3 × 3 block in row-major order (rows ``e_row[e] + p``, columns
@@ -360,11 +437,12 @@ def update_into_large(
     lbuf: FloatArray,
     tbuf: FloatArray,
     pbuf: FloatArray,
+    rows: IntArray,
 ) -> float:
     """:func:`kernel_update.update_into` with the Cholesky factor by LAPACK and the
     blocked forward substitution and half the products of Wᵀ W (same parameters;
     ``lbuf``, ``tbuf`` and ``pbuf`` work arrays of at least ``BLOCK_ROWS · m``,
-    ``BLOCK_ROWS · n`` and n² elements).
+    ``BLOCK_ROWS · n`` and n² elements, ``rows`` an (m,) integer work array).
 
     Returns
     -------
@@ -403,7 +481,7 @@ def update_into_large(
     for i in range(n):
         for j in range(n):
             p_new[i, j] = p[i, j]
-    _adapt_vectors(
+    _adapt_vectors_sparse(
         km.adapt_n,
         km.adapt_indicator,
         km.adapt_trnn,
@@ -418,6 +496,7 @@ def update_into_large(
         umat,
         p_new,
         mu,
+        rows,
     )
     chol = work.chol
     if not _cholesky_lapack(s, chol):
@@ -565,6 +644,7 @@ def run_steps_large(
     lbuf = np.empty(BLOCK_ROWS * km.m)
     tbuf = np.empty(BLOCK_ROWS * max(km.n, km.m))
     pbuf = np.empty(km.n * km.n)
+    rows = np.empty(km.m, dtype=np.int64)
     blocks, singles = e_blocks(km.e_row, km.e_col)
     window_sum = status[0]
     status[1] = 0.0
@@ -593,6 +673,7 @@ def run_steps_large(
             lbuf,
             tbuf,
             pbuf,
+            rows,
         )
         finite = True
         for i in range(r.shape[0]):
