@@ -294,6 +294,14 @@ def interleaved(
     model = build_model(mech, inputs, t_ns, settings)
     ours, small, base = [], [], []
     threshold = kernel.LARGE_MIN_STATES
+    # one run of each loop first, not counted: loading its compiled code (once per
+    # process) would count in the first repetition's CPU
+    for forced in (threshold, 10**9):
+        kernel.LARGE_MIN_STATES = forced
+        try:
+            filter_steps(mech, seg_inputs, seg_t, settings)[0]
+        finally:
+            kernel.LARGE_MIN_STATES = threshold
     for _ in range(repeats):
         ours.append(filter_steps(mech, seg_inputs, seg_t, settings)[0])
         kernel.LARGE_MIN_STATES = 10**9
@@ -620,8 +628,9 @@ def main(argv: list[str] | None = None) -> int:
         f"== interleaved medians of {args.repeats} repetitions "
         f"({args.steps} filter steps, {args.baseline_steps} dense-baseline steps each); "
         f"'loop': the compiled loop chosen (large from {kernel.LARGE_MIN_STATES} states), "
-        "'small us': the same filter forced onto the small loop (the one before issue "
-        "#12's fifth session), 'vs small' its time over ours"
+        "'us/step' the loop's own timer (wall); 'small us': the same filter forced onto "
+        "the small loop (the one before issue #12's fifth session), 'vs small' its time "
+        "over ours; --chain-phases for CPU figures"
     )
     header = (
         f"{'case':<18}{'states':>7}{'rows':>6}{'loop':>7}{'us/step':>9}{'steps/s':>9}"
