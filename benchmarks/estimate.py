@@ -9,8 +9,8 @@ Times, in one run so that the ratios are meaningful on a shared machine:
    step against the number of bodies, and against the same filter forced onto the small
    mechanisms' loop (``kernel.run_steps``, which every mechanism ran before the large
    loop ``kernel_large.run_steps_large``), interleaved with the baseline, medians of
-   repetitions, since the machine is shared; ``--chain-phases B`` times the update and
-   the prediction of both loops apart on the chain of B bodies;
+   repetitions, since the machine is shared; ``--chain-phases B`` times the update of both
+   loops and the prediction apart on the chain of B bodies;
 3. the baseline, measured on the same models and steps: a straightforward dense EKF
    step (P = F P Fᵀ + Q with the dense F; K from ``numpy.linalg.solve``; the product
    Joseph form ``(I − KH) P (I − KH)ᵀ + K R Kᵀ``), with the same process and observation
@@ -410,12 +410,13 @@ def phase_figures(minutes: float, steps: int) -> None:
 
 
 def chain_phase_figures(bodies: int, steps: int) -> None:
-    """CPU µs per step of the update and the prediction on a chain, for both loops.
+    """CPU µs per step of the update (both loops) and the prediction on a chain.
 
     As :func:`phase_figures` (a profile, not the loop: each update starts from the same
     state and covariance), on the first ``steps`` steps of ``chain_case(bodies)``, for
-    the small mechanisms' functions (``kernel.update_into``, ``kernel.predict_into``)
-    and the large ones (``kernel_large.update_into_large``, ``predict_into_large``); CPU
+    the small mechanisms' update (``kernel.update_into``) and the large one
+    (``kernel_large.update_into_large``), and the prediction both use
+    (``kernel.predict_into``); CPU
     time of the calling thread (best of three), so that a loaded machine counts less.
     """
     import numba
@@ -423,23 +424,12 @@ def chain_phase_figures(bodies: int, steps: int) -> None:
     from imucal.estimation import kernel, kernel_large
 
     @numba.njit
-    def predict_small(km, r, v, ba, att, bg, p0, accel, gyro, dt, work):  # type: ignore[no-untyped-def]
+    def predict_loop(km, r, v, ba, att, bg, p0, accel, gyro, dt, work):  # type: ignore[no-untyped-def]
         p = p0.copy()
         for k in range(accel.shape[0]):
             if k % 50 == 0:
                 p[:, :] = p0
             kernel.predict_into(km, r, v, ba, att, bg, p, accel[k], gyro[k], dt[k], work)
-        return p[0, 0]
-
-    @numba.njit
-    def predict_large(km, r, v, ba, att, bg, p0, accel, gyro, dt, work, blocks, singles):  # type: ignore[no-untyped-def]
-        p = p0.copy()
-        for k in range(accel.shape[0]):
-            if k % 50 == 0:
-                p[:, :] = p0
-            kernel_large.predict_into_large(
-                km, r, v, ba, att, bg, p, accel[k], gyro[k], dt[k], work, blocks, singles
-            )
         return p[0, 0]
 
     @numba.njit
@@ -495,7 +485,6 @@ def chain_phase_figures(bodies: int, steps: int) -> None:
     noise = (np.zeros(m), np.zeros((5, m)), np.zeros(2 + 2 * groups), np.ones(m))
     blk = kernel_large.BLOCK_ROWS
     bufs = (np.empty(blk * m), np.empty(blk * max(n, m)), np.empty(n * n), np.empty(m, np.int64))
-    blocks, singles = kernel_large.e_blocks(km.e_row, km.e_col)
 
     def timed(call: Any) -> float:
         call()  # compile
@@ -521,24 +510,17 @@ def chain_phase_figures(bodies: int, steps: int) -> None:
                     km, state, p0, gyro, gyro_jac, out, kernel.update_work(km), noise, bufs
                 )
             ),
-            "predict small": timed(
-                lambda: predict_small(
-                    km, *fresh(), p0, accel, gyro_mid, dt, kernel.predict_work(km)
-                )
-            ),
-            "predict large": timed(
-                lambda: predict_large(
-                    km, *fresh(), p0, accel, gyro_mid, dt, kernel.predict_work(km), blocks, singles
-                )
+            "prediction": timed(
+                lambda: predict_loop(km, *fresh(), p0, accel, gyro_mid, dt, kernel.predict_work(km))
             ),
         }
     text = ", ".join(f"{k} {v:.0f} us" for k, v in figures.items())
     print(f"chain {bodies} bodies phases ({count - 1} steps, n={n}, m={m}; CPU): {text}")
+    update = figures["update small"] / figures["update large"]
+    both = figures["update large"] + figures["prediction"]
     print(
-        f"  small/large: update {figures['update small'] / figures['update large']:.2f}x, "
-        f"prediction {figures['predict small'] / figures['predict large']:.2f}x; "
-        f"large loop's update + prediction {figures['update large'] + figures['predict large']:.0f}"
-        f" us = {1e4 / (figures['update large'] + figures['predict large']):.1f}x real time"
+        f"  small/large update {update:.2f}x; the large loop's update + prediction "
+        f"{both:.0f} us = {1e4 / both:.1f}x real time"
     )
 
 

@@ -36,7 +36,7 @@ from typing import Any
 #: name).
 DEFAULT_COMPILE_CPU_S = {
     "imucal.estimation.kernel.run_steps": 25.0,
-    "imucal.estimation.kernel_large.run_steps_large": 30.0,
+    "imucal.estimation.kernel_large.run_steps_large": 31.0,
     "imucal.noise.adev_kernel.column_sums": 1.0,
     "imucal.noise.adev_kernel.running_sum_into": 0.3,
     "imucal.noise.adev_kernel.sum_squares_into": 0.8,

@@ -581,40 +581,6 @@ def test_large_loop_helpers_match_dense_linear_algebra(m: int) -> None:
     assert not kernel_large._cholesky_lapack(np.full((m, m), np.nan), np.zeros((m, m)))
 
 
-@pytest.mark.parametrize("misaligned", [True, False], ids=["misaligned", "aligned"])
-def test_transition_blocks_cover_e_and_propagate_as_the_small_loop(misaligned: bool) -> None:
-    """E's 3 × 3 blocks and single entries are E's entries, each once; F P Fᵀ by blocks
-    equals the small loop's entry-by-entry product and the dense one."""
-    from imucal.estimation import kernel_large, kernel_predict
-
-    model = tree_model(misaligned)
-    km = kernel.pack_model(model.process, model.noise, model.observations)
-    blocks, singles = kernel_large.e_blocks(km.e_row, km.e_col)
-    covered = np.concatenate([(blocks[:, None] + np.arange(9)).ravel(), singles])
-    np.testing.assert_array_equal(np.sort(covered), np.arange(km.e_row.size))
-    assert blocks.size >= 4 * len(model.layout.units)  # v←θ, r←θ, v←b_a, r←b_a per unit
-    rng = np.random.default_rng(3)
-    n, core, ne = km.n, km.core, km.e_row.size
-    e_val = rng.standard_normal(ne)
-    a = rng.standard_normal((n, n))
-    p = a @ a.T
-    work = kernel.predict_work(km)
-    first = 3 * km.nu
-    want = p.copy()
-    kernel_predict._propagate_covariance(
-        km.e_row, km.e_col, e_val, first, want, work.ep, work.mt, work.me_t
-    )
-    got = p.copy()
-    kernel_large._propagate_blocks(
-        km.e_row, km.e_col, e_val, blocks, singles, first, got, work.ep, work.mt, work.me_t
-    )
-    np.testing.assert_allclose(got, want, rtol=1e-13, atol=1e-12 * np.abs(want).max())
-    f = np.eye(n)
-    f[km.e_row, km.e_col] += e_val
-    assert core <= n
-    np.testing.assert_allclose(got, f @ p @ f.T, rtol=1e-12, atol=1e-12 * np.abs(want).max())
-
-
 def test_large_loop_reports_a_not_positive_definite_innovation_covariance(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:

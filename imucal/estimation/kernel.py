@@ -32,7 +32,7 @@ every name of the others:
 - :mod:`~imucal.estimation.kernel_update`: the update and the covariance matching of R;
 - :mod:`~imucal.estimation.kernel_predict`: the prediction;
 - :mod:`~imucal.estimation.kernel_large`: the loop for large mechanisms (BLAS and LAPACK
-  in the update, E by 3 × 3 blocks), chosen by :func:`steps_function`;
+  in the update), chosen by :func:`steps_function`;
 - here: :func:`run_steps` (update, divergence check, record, prediction per step).
 
 The module imports numba at import time; :mod:`run` imports it lazily, inside the filter

@@ -12,9 +12,11 @@ session); from about a hundred states on (a chain of four bodies and more) BLAS 
   block that depends on the rows above it, ``L[I, :I] W[:I]``, is one BLAS product
   (``numpy.dot``), the triangle of the block a short substitution;
 - of ``Wᵀ W`` only the upper block triangle, a few BLAS products (:func:`_upper_gram`);
-- in the prediction, E = F − I applied by 3 × 3 blocks (:func:`_propagate_blocks`):
-  most of E's non-zeros are 3 × 3 blocks (v←θ, r←θ, v←b_a, …), so each pass over a row of
-  P updates three rows of E P from three rows of P.
+- the adaptive Q_u's term of S over the rows that the adapted δξ touch only.
+
+The prediction is the small loop's (:func:`kernel_predict.predict_into`: E = F − I applied
+entry by entry; applying it by 3 × 3 blocks was tried and gave nothing, 0.95–1.08× at 8
+and 16 bodies).
 
 Every result is the same filter to round-off (other summation orders); the kernel tests
 compare this loop, like the small one, with the numpy reference step by step.
@@ -24,7 +26,8 @@ at its first call, whatever branch runs, so a large-mechanism branch inside
 :func:`~imucal.estimation.kernel.run_steps` would add its compile (LAPACK's and BLAS's
 wrappers, a few seconds) to every first run. :func:`imucal.estimation.kernel.steps_function`
 chooses this loop in Python from the number of states; it compiles only when a large
-mechanism is run (and is then cached like the other).
+mechanism is run (its first run: about 31 s of CPU, the whole loop again; then cached
+like the other). kernel.py imports this module lazily (it imports kernel.py).
 """
 
 from __future__ import annotations
@@ -35,21 +38,16 @@ import numba
 import numpy as np
 
 import imucal.estimation.kernel_cache  # noqa: F401  (numba's cache of all kernel files)
-from imucal.estimation.kernel import _orthonormalise, _project_vectors
+from imucal.estimation.kernel import (
+    FAILED_NOT_FINITE,
+    FAILED_WINDOWED_NIS,
+    _orthonormalise,
+    _project_vectors,
+)
 from imucal.estimation.kernel_model import FloatArray, IntArray, KernelModel
 from imucal.estimation.kernel_observe import evaluate_into
-from imucal.estimation.kernel_predict import (
-    PredictWork,
-    _add_process_noise,
-    _predict_work,
-    _transition_values,
-)
-from imucal.estimation.kernel_rotations import (
-    _copy3,
-    _matmul3,
-    _matvec,
-    _rodrigues,
-)
+from imucal.estimation.kernel_predict import _predict_work, predict_into
+from imucal.estimation.kernel_rotations import _copy3
 from imucal.estimation.kernel_update import (
     UpdateWork,
     _gain_terms,
@@ -71,11 +69,6 @@ PANEL_ROWS = 96
 
 #: Side of the square tiles in which the large loop transposes (cache-friendly passes).
 TILE = 16
-
-#: Failure kinds, as :data:`imucal.estimation.kernel.FAILED_NOT_FINITE` and
-#: ``FAILED_WINDOWED_NIS`` (repeated here: kernel.py imports this module lazily).
-FAILED_NOT_FINITE = 1
-FAILED_WINDOWED_NIS = 2
 
 
 @numba.njit(cache=True)
@@ -289,130 +282,6 @@ def _adapt_vectors_sparse(
 
 
 @numba.njit(cache=True)
-def e_blocks(e_row: IntArray, e_col: IntArray) -> tuple[IntArray, IntArray]:
-    """E's non-zeros grouped for :func:`_propagate_blocks`: the first entry of each run of
-    nine entries that is a 3 × 3 block in row-major order (rows ``e_row[e] + p``, columns
-    ``e_col[e] + q`` at ``e + 3 p + q``), and the entries outside such runs.
-
-    Parameters
-    ----------
-    e_row, e_col
-        Shape (ne,), the :class:`KernelModel` fields.
-
-    Returns
-    -------
-    blocks, singles
-        Entry indices into ``e_row``/``e_col``, increasing.
-    """
-    ne = e_row.shape[0]
-    blocks = np.empty(ne // 9 + 1, dtype=np.int64)
-    singles = np.empty(ne, dtype=np.int64)
-    nblk = 0
-    nsng = 0
-    e = 0
-    while e < ne:
-        block = e + 9 <= ne
-        if block:
-            for p_ in range(3):
-                for q in range(3):
-                    k = e + 3 * p_ + q
-                    if e_row[k] != e_row[e] + p_ or e_col[k] != e_col[e] + q:
-                        block = False
-        if block:
-            blocks[nblk] = e
-            nblk += 1
-            e += 9
-        else:
-            singles[nsng] = e
-            nsng += 1
-            e += 1
-    return blocks[:nblk].copy(), singles[:nsng].copy()
-
-
-@numba.njit(cache=True)
-def _apply_e(
-    e_row: IntArray,
-    e_col: IntArray,
-    e_val: FloatArray,
-    blocks: IntArray,
-    singles: IntArray,
-    src: FloatArray,
-    dst: FloatArray,
-) -> None:
-    """dst[row] += E[row, col] src[col] over E's non-zeros (rows of length ``src``'s),
-    a 3 × 3 block at a time where E has one (see :func:`e_blocks`)."""
-    width = src.shape[1]
-    for b in range(blocks.shape[0]):
-        e = blocks[b]
-        r0 = e_row[e]
-        c0 = e_col[e]
-        f00, f01, f02 = e_val[e], e_val[e + 1], e_val[e + 2]
-        f10, f11, f12 = e_val[e + 3], e_val[e + 4], e_val[e + 5]
-        f20, f21, f22 = e_val[e + 6], e_val[e + 7], e_val[e + 8]
-        for j in range(width):
-            a0 = src[c0, j]
-            a1 = src[c0 + 1, j]
-            a2 = src[c0 + 2, j]
-            dst[r0, j] += f00 * a0 + f01 * a1 + f02 * a2
-            dst[r0 + 1, j] += f10 * a0 + f11 * a1 + f12 * a2
-            dst[r0 + 2, j] += f20 * a0 + f21 * a1 + f22 * a2
-    for k in range(singles.shape[0]):
-        e = singles[k]
-        row = e_row[e]
-        col = e_col[e]
-        f = e_val[e]
-        for j in range(width):
-            dst[row, j] += f * src[col, j]
-
-
-@numba.njit(cache=True)
-def _propagate_blocks(
-    e_row: IntArray,
-    e_col: IntArray,
-    e_val: FloatArray,
-    blocks: IntArray,
-    singles: IntArray,
-    first: int,
-    p: FloatArray,
-    ep: FloatArray,
-    mt: FloatArray,
-    me_t: FloatArray,
-) -> None:
-    """P ← F P Fᵀ (n, n) in place, as :func:`kernel_predict._propagate_covariance` with E
-    applied by 3 × 3 blocks (``blocks``/``singles`` from :func:`e_blocks`)."""
-    n = p.shape[0]
-    core = ep.shape[0]
-    # M = P + E P[first:core]
-    for i in range(core):
-        for j in range(n):
-            ep[i, j] = 0.0
-    _apply_e(e_row, e_col, e_val, blocks, singles, p, ep)
-    for i in range(core):
-        for j in range(n):
-            p[i, j] += ep[i, j]
-    # M += M[:, first:core] Eᵀ, as row operations on the transposed columns (the
-    # transposes in tiles of TILE × TILE: a strided pass over P would miss the cache)
-    for j0 in range(0, n, TILE):
-        j1 = min(n, j0 + TILE)
-        for i0 in range(first, core, TILE):
-            i1 = min(core, i0 + TILE)
-            for j in range(j0, j1):
-                for i in range(i0, i1):
-                    mt[i, j] = p[j, i]
-    for i in range(core):
-        for j in range(n):
-            me_t[i, j] = 0.0
-    _apply_e(e_row, e_col, e_val, blocks, singles, mt, me_t)
-    for j0 in range(0, n, TILE):
-        j1 = min(n, j0 + TILE)
-        for i0 in range(0, core, TILE):
-            i1 = min(core, i0 + TILE)
-            for j in range(j0, j1):
-                for i in range(i0, i1):
-                    p[j, i] += me_t[i, j]
-
-
-@numba.njit(cache=True)
 def update_into_large(
     km: KernelModel,
     r: FloatArray,
@@ -573,8 +442,8 @@ def run_steps_large(
     vector_clipped: IntArray,
 ) -> int:
     """:func:`kernel.run_steps` for large mechanisms (same parameters, same steps and
-    records): the update by :func:`update_into_large`, the prediction by
-    :func:`predict_into_large`.
+    records): the update by :func:`update_into_large`, the prediction by the small loop's
+    :func:`kernel_predict.predict_into`.
 
     Steps ``k0 … k1 − 1`` of the filter loop of :func:`run.run_filter`, in place.
 
@@ -645,7 +514,6 @@ def run_steps_large(
     tbuf = np.empty(BLOCK_ROWS * max(km.n, km.m))
     pbuf = np.empty(km.n * km.n)
     rows = np.empty(km.m, dtype=np.int64)
-    blocks, singles = e_blocks(km.e_row, km.e_col)
     window_sum = status[0]
     status[1] = 0.0
     for k in range(k0, k1):
@@ -723,158 +591,8 @@ def run_steps_large(
         for i in range(km.m):
             rec_scale[k, km.row_group[i]] = noise_scale[i]
         if k + 1 < k_total:
-            predict_into_large(
-                km,
-                r,
-                v,
-                ba,
-                att,
-                bg,
-                p,
-                accel_mid[k],
-                gyro_mid[k],
-                dt[k],
-                p_work,
-                blocks,
-                singles,
-            )
+            predict_into(km, r, v, ba, att, bg, p, accel_mid[k], gyro_mid[k], dt[k], p_work)
             if k % 1000 == 999:
                 _orthonormalise(att)
     status[0] = window_sum
     return -1
-
-
-@numba.njit(cache=True)
-def predict_into_large(
-    km: KernelModel,
-    r: FloatArray,
-    v: FloatArray,
-    ba: FloatArray,
-    att: FloatArray,
-    bg: FloatArray,
-    p: FloatArray,
-    accel_body: FloatArray,
-    gyro: FloatArray,
-    dt: float,
-    work: PredictWork,
-    blocks: IntArray,
-    singles: IntArray,
-) -> None:
-    """:func:`kernel_predict.predict_into` with E applied by 3 × 3 blocks
-    (:func:`_propagate_blocks`; ``blocks`` and ``singles`` from :func:`e_blocks`).
-
-    process.step and process.propagate_covariance, in place (u is constant).
-
-    Parameters
-    ----------
-    km
-        Packed model.
-    r, v, ba, att, bg
-        Nominal state at step k, replaced by the state at k+1.
-    p
-        Shape (n, n), covariance at k, replaced by the predicted one.
-    accel_body, gyro
-        Shape (nu, 3) / (nb, 3), the step's inputs (means of both ends).
-    dt
-        Step, s.
-    work
-        Work arrays from :func:`kernel_predict.predict_work` (reused from step to step).
-    blocks, singles
-        The first entries of E's 3 × 3 blocks and E's other entries (:func:`e_blocks`).
-    """
-    nu, nb = km.nu, km.nb
-    ub = km.unit_body
-    ident = km.identity_alignment
-    omega = np.empty((nb, 3))
-    d = np.empty(3)
-    for b in range(nb):
-        for i in range(3):
-            d[i] = gyro[b, i] - bg[b, i]
-        if ident:
-            for i in range(3):
-                omega[b, i] = d[i]
-        else:
-            _matvec(km.gyro_alignment[b], d, omega[b])
-    phi = np.empty((2 * nb, 3))
-    for b in range(nb):
-        for i in range(3):
-            phi[b, i] = 0.5 * dt * omega[b, i]
-            phi[nb + b, i] = dt * omega[b, i]
-    rot_all = np.empty((2 * nb, 3, 3))
-    jr_all = np.empty((2 * nb, 3, 3))
-    _rodrigues(phi, rot_all, jr_all)
-    f_body = np.empty((nu, 3))
-    for i in range(nu):
-        if ident:
-            for q in range(3):
-                f_body[i, q] = accel_body[i, q] - ba[i, q]
-        else:
-            _matvec(km.alignment[i], ba[i], d)
-            for q in range(3):
-                f_body[i, q] = accel_body[i, q] - d[q]
-    att_mid = np.empty((nb, 3, 3))
-    for b in range(nb):
-        _matmul3(att[b], rot_all[b], att_mid[b])
-    accel_ref = np.empty((nu, 3))
-    for i in range(nu):
-        _matvec(att_mid[ub[i]], f_body[i], d)
-        for q in range(3):
-            accel_ref[i, q] = d[q] + km.gravity[q]
-    phi_a = np.empty((nu, 3))
-    phi_g = np.empty((nb, 3))
-    for i in range(nu):
-        for q in range(3):
-            phi_a[i, q] = math.exp(-km.accel_beta[i, q] * dt)
-    for b in range(nb):
-        for q in range(3):
-            phi_g[b, q] = math.exp(-km.gyro_beta[b, q] * dt)
-    # Jacobian blocks (E = F − I), in the order of ProcessModel.e_index
-    e_val = work.e_val
-    c_unit = np.empty((nu, 3, 3))
-    _transition_values(
-        ident,
-        ub,
-        km.alignment,
-        km.gyro_alignment,
-        att_mid,
-        f_body,
-        rot_all,
-        jr_all,
-        phi_a,
-        phi_g,
-        dt,
-        c_unit,
-        e_val,
-    )
-    tmp33 = np.empty((3, 3))
-    # new nominal state
-    for i in range(nu):
-        for q in range(3):
-            r[i, q] = r[i, q] + v[i, q] * dt + (0.5 * dt * dt) * accel_ref[i, q]
-            v[i, q] = v[i, q] + accel_ref[i, q] * dt
-            ba[i, q] = ba[i, q] * phi_a[i, q]
-    for b in range(nb):
-        _matmul3(att[b], rot_all[nb + b], tmp33)
-        _copy3(tmp33, att[b])
-        for q in range(3):
-            bg[b, q] = bg[b, q] * phi_g[b, q]
-    # P⁻ = F P Fᵀ + Q
-    _propagate_blocks(
-        km.e_row, km.e_col, e_val, blocks, singles, 3 * nu, p, work.ep, work.mt, work.me_t
-    )
-    _add_process_noise(
-        km.isotropic_accel,
-        km.accel_white_var,
-        km.accel_gm_var,
-        km.accel_rw_var,
-        km.gyro_alignment,
-        km.gyro_white_var,
-        km.gyro_gm_var,
-        km.gyro_rw_var,
-        km.noise_all,
-        c_unit,
-        phi_a,
-        phi_g,
-        dt,
-        p,
-    )
