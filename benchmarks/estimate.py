@@ -286,7 +286,8 @@ def interleaved(
 ) -> tuple[float, float, float, int, int]:
     """Median s/step of the filter, of the filter forced onto the small mechanisms' loop
     (``kernel.run_steps``: the loop every mechanism ran before the large loop, the same
-    loop for fewer than ``kernel.LARGE_MIN_STATES`` states) and of the dense baseline,
+    loop below ``kernel.LARGE_MIN_STATES`` states or ``LARGE_MIN_ROWS`` rows) and of the
+    dense baseline,
     measured alternately."""
     from imucal.estimation import kernel
 
@@ -609,7 +610,8 @@ def main(argv: list[str] | None = None) -> int:
     print(
         f"== interleaved medians of {args.repeats} repetitions "
         f"({args.steps} filter steps, {args.baseline_steps} dense-baseline steps each); "
-        f"'loop': the compiled loop chosen (large from {kernel.LARGE_MIN_STATES} states), "
+        f"'loop': the compiled loop chosen (large from {kernel.LARGE_MIN_STATES} states "
+        f"and {kernel.LARGE_MIN_ROWS} rows), "
         "'us/step' the loop's own timer (wall); 'small us': the same filter forced onto "
         "the small loop (the one before issue #12's fifth session), 'vs small' its time "
         "over ours; --chain-phases for CPU figures"
@@ -647,7 +649,7 @@ def main(argv: list[str] | None = None) -> int:
         if first is None:
             first, first_mn2 = ours, float(m * n * n)
         per_mn2 = (ours / (m * n * n)) / (first / first_mn2)
-        loop = "large" if n >= kernel.LARGE_MIN_STATES else "small"
+        loop = "small" if kernel.steps_function(n, m) is kernel.run_steps else "large"
         print(
             f"{label:<18}{n:>7}{m:>6}{loop:>7}{ours * 1e6:>9.0f}{1 / ours:>9.0f}"
             f"{0.01 / ours:>8.1f}{small * 1e6:>10.0f}{small / ours:>9.2f}{base * 1e6:>10.0f}"

@@ -477,9 +477,13 @@ def test_the_cache_of_every_kernel_function_depends_on_every_kernel_file() -> No
 def test_the_loop_is_chosen_by_the_number_of_states() -> None:
     from imucal.estimation import kernel_large
 
-    assert kernel.steps_function(60) is kernel.run_steps
-    assert kernel.steps_function(kernel.LARGE_MIN_STATES - 1) is kernel.run_steps
-    assert kernel.steps_function(kernel.LARGE_MIN_STATES) is kernel_large.run_steps_large
+    big_n, big_m = kernel.LARGE_MIN_STATES, kernel.LARGE_MIN_ROWS
+    assert kernel.steps_function(60, 34) is kernel.run_steps  # the pendulum
+    assert kernel.steps_function(112, 48) is kernel.run_steps  # the real KUKA arm
+    assert kernel.steps_function(big_n - 1, 1000) is kernel.run_steps
+    assert kernel.steps_function(1000, big_m - 1) is kernel.run_steps
+    assert kernel.steps_function(big_n, big_m) is kernel_large.run_steps_large
+    assert kernel.steps_function(124, 70) is kernel_large.run_steps_large  # 4-body chain
 
 
 @pytest.mark.parametrize("misaligned", [True, False], ids=["misaligned", "aligned"])
@@ -489,6 +493,7 @@ def test_large_loop_on_the_three_body_tree_matches_reference(
     """The large-mechanism loop forced onto the tree (every joint type, an
     accelerometer-only unit, misaligned units or the fast paths), step by step."""
     monkeypatch.setattr(kernel, "LARGE_MIN_STATES", 0)
+    monkeypatch.setattr(kernel, "LARGE_MIN_ROWS", 0)
     mech = parse_mechanism(tree_mechanism(), base_dir=Path("/nonexistent"))
     inputs, t_ns = moving_tree_inputs(mech, misaligned)
     settings = FilterSettings()
@@ -504,6 +509,7 @@ def test_large_loop_on_the_pendulum_matches_reference(
 ) -> None:
     """The large loop forced onto the pendulum (KF1, adaptive): the reference's 1e-9."""
     monkeypatch.setattr(kernel, "LARGE_MIN_STATES", 0)
+    monkeypatch.setattr(kernel, "LARGE_MIN_ROWS", 0)
     mech, inputs, t_ns = pendulum(moving_run)
     settings = FilterSettings()
     compiled, p_compiled = observed_run(run_filter, mech, inputs, t_ns, settings)
@@ -524,7 +530,8 @@ def test_four_body_chain_takes_the_large_loop_and_matches_reference() -> None:
     mech, inputs, t_ns, _ = chain_case_function()(4, 6.0, seed=2)
     settings = FilterSettings()
     model = build_model(mech, inputs, t_ns, settings)
-    assert model.layout.size >= kernel.LARGE_MIN_STATES
+    n, m = model.layout.size, model.observations.rows
+    assert kernel.steps_function(n, m) is not kernel.run_steps
     compiled, p_compiled = observed_run(run_filter, mech, inputs, t_ns, settings)
     reference, p_reference = observed_run(run_filter_reference, mech, inputs, t_ns, settings)
     assert_results_close(compiled, reference, RTOL_TREE)

@@ -61,7 +61,7 @@ mech = parse_mechanism(run.mechanism, base_dir=Path("/nonexistent"))
 run_filter(mech, inputs, run.logs["imu0"].t_ns, FilterSettings())
 before = "imucal.estimation.kernel_large" in sys.modules
 from imucal.estimation import kernel
-kernel.steps_function(kernel.LARGE_MIN_STATES)
+kernel.steps_function(kernel.LARGE_MIN_STATES, kernel.LARGE_MIN_ROWS)
 print(before, "imucal.estimation.kernel_large" in sys.modules)
 """
 

@@ -333,20 +333,26 @@ def run_steps(
     return -1
 
 
-#: From this many error states on, :func:`steps_function` chooses the large-mechanism loop
+#: From this many error states and :data:`LARGE_MIN_ROWS` constraint rows on,
+#: :func:`steps_function` chooses the large-mechanism loop
 #: (:func:`imucal.estimation.kernel_large.run_steps_large`, BLAS and LAPACK in the
-#: update): the pendulum has 60 (KF1), a chain of four bodies 124, where the large loop
-#: is already the faster (docs/estimate.md, "Speed").
+#: update): the pendulum has 60 states (KF1), a chain of four bodies 124 and 70 rows,
+#: where the large loop is already 1.15–1.24× faster; the real KUKA arm (112 states, 48
+#: rows: one unit per body) gains nothing from it and keeps the small loop
+#: (docs/estimate.md, "Speed").
 LARGE_MIN_STATES = 100
+#: See :data:`LARGE_MIN_STATES`.
+LARGE_MIN_ROWS = 64
 
 
-def steps_function(n: int) -> Any:
-    """The compiled loop for a model of ``n`` error states, with :func:`run_steps`'s
-    parameters: :func:`run_steps`, or from :data:`LARGE_MIN_STATES` states on
+def steps_function(n: int, m: int) -> Any:
+    """The compiled loop for a model of ``n`` error states and ``m`` constraint rows,
+    with :func:`run_steps`'s parameters: :func:`run_steps`, or from
+    :data:`LARGE_MIN_STATES` states and :data:`LARGE_MIN_ROWS` rows on
     :func:`imucal.estimation.kernel_large.run_steps_large` (imported, and compiled, only
     then: numba compiles a function's whole call tree at its first call, so the large
     loop's BLAS and LAPACK code stays out of the small mechanisms' first run)."""
-    if n < LARGE_MIN_STATES:
+    if n < LARGE_MIN_STATES or m < LARGE_MIN_ROWS:
         return run_steps
     from imucal.estimation.kernel_large import run_steps_large
 
@@ -357,6 +363,7 @@ def steps_function(n: int) -> Any:
 __all__ = [
     "FAILED_NOT_FINITE",
     "FAILED_WINDOWED_NIS",
+    "LARGE_MIN_ROWS",
     "LARGE_MIN_STATES",
     "_HELD_NEGLIGIBLE",
     "FloatArray",

@@ -246,7 +246,7 @@ def _loop_compiled(
     noise_settings = own(loop.noise_settings)
     noise_cap = own(loop.noise_cap)
 
-    steps = kernel.steps_function(n)  # the loop for the model's size
+    steps = kernel.steps_function(n, m)  # the loop for the model's size
 
     def run(k0: int, k1: int) -> int:
         failed: int = steps(
