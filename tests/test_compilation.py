@@ -90,3 +90,16 @@ def test_numba_compiles_are_seen_and_cache_hits_are_not() -> None:
         watch_compilation(None)
     with pytest.raises(ValueError, match="interval_s"):
         watch_compilation(None, interval_s=0)
+
+
+def test_every_named_entry_point_is_a_compiled_function() -> None:
+    """The compile-time table and the labels name numba dispatchers that exist (a
+    renamed or moved entry point would fall back to the default and its bare name)."""
+    import importlib
+
+    assert compilation.LABELS.keys() == compilation.DEFAULT_COMPILE_CPU_S.keys()
+    for name in compilation.LABELS:
+        module, _, function = name.rpartition(".")
+        target = getattr(importlib.import_module(module), function)
+        assert isinstance(target, numba.core.registry.CPUDispatcher), name
+        assert f"{target.py_func.__module__}.{target.py_func.__qualname__}" == name
