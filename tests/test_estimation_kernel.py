@@ -540,7 +540,7 @@ def test_four_body_chain_takes_the_large_loop_and_matches_reference() -> None:
     assert np.ptp(reference.joint_angles_rad["j3"]) > 0.3
 
 
-@pytest.mark.parametrize("m", [16, 37, 70, 142])
+@pytest.mark.parametrize("m", [16, 37, 70, 142, 286])
 def test_large_loop_helpers_match_dense_linear_algebra(m: int) -> None:
     """LAPACK's Cholesky (refusing indefinite and NaN matrices), the blocked forward
     substitution (block sizes that do and do not divide m) and the posterior against numpy
@@ -567,18 +567,11 @@ def test_large_loop_helpers_match_dense_linear_algebra(m: int) -> None:
     b = rng.standard_normal((n, n))
     prior = b @ b.T + n * np.eye(n)
     p_new = prior.copy()
+    w = umat.copy()  # U in, W out
     kernel_large._posterior_blocked(
-        chol,
-        umat,
-        np.empty((m, n)),
-        np.empty((n, m)),
-        np.empty((n, n)),
-        acc,
-        lbuf,
-        tbuf,
-        np.empty(n * n),
-        p_new,
+        chol, w, np.empty((n, m)), acc, lbuf, tbuf, np.empty(n * n), p_new
     )
+    np.testing.assert_allclose(w, np.linalg.solve(low, umat), rtol=1e-12, atol=1e-13)
     want = prior - umat.T @ np.linalg.solve(s, umat)
     np.testing.assert_allclose(p_new, 0.5 * (want + want.T), rtol=1e-10, atol=1e-10)
     np.testing.assert_array_equal(p_new, p_new.T)

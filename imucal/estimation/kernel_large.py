@@ -137,36 +137,31 @@ def _forward_solve_blocked(
 
 
 @numba.njit(cache=True)
-def _upper_gram(wt: FloatArray, x: FloatArray, buf: FloatArray) -> None:
-    """The upper block triangle of ``x = Wᵀ W`` (n, n) from ``wt`` = Wᵀ (n, m,
-    C-contiguous), in panels of about :data:`PANEL_ROWS` rows: panel I is one BLAS product
-    ``Wᵀ[I] W[:, I₀:]``, so the blocks below the diagonal (about a third of the products
-    for three panels) are not computed. ``buf`` is a work array of at least n² elements;
-    ``x`` is left undefined below the diagonal blocks."""
+def _upper_gram(wt: FloatArray, buf: FloatArray) -> int:
+    """The upper block triangle of Wᵀ W (n, n) from ``wt`` = Wᵀ (n, m, C-contiguous),
+    in panels of about :data:`PANEL_ROWS` rows, packed into ``buf`` (at least n²
+    elements): panel I (rows I₀ … I₁ − 1) is one BLAS product ``Wᵀ[I] W[:, I₀:]``, of
+    shape (I₁ − I₀, n − I₀), stored after the panels before it; the blocks below the
+    diagonal (about a third of the products for three panels) are not computed. Returns
+    the rows per panel (the last panel may have fewer)."""
     n = wt.shape[0]
     panels = max(1, -(-n // PANEL_ROWS))
     rows = -(-n // panels)
+    offset = 0
     for i0 in range(0, n, rows):
         i1 = min(n, i0 + rows)
-        if i0 == 0:
-            np.dot(wt[:i1], wt.T, x[:i1])  # the first panel's rows are contiguous in x
-            continue
-        b = i1 - i0
-        width = n - i0
-        out = buf[: b * width].reshape((b, width))
+        size = (i1 - i0) * (n - i0)
+        out = buf[offset : offset + size].reshape((i1 - i0, n - i0))
         np.dot(wt[i0:i1], wt[i0:].T, out)
-        for i in range(b):
-            for j in range(width):
-                x[i0 + i, i0 + j] = out[i, j]
+        offset += size
+    return rows
 
 
 @numba.njit(cache=True)
 def _posterior_blocked(
     chol: FloatArray,
     umat: FloatArray,
-    wmat: FloatArray,
     wt: FloatArray,
-    x: FloatArray,
     acc: FloatArray,
     lbuf: FloatArray,
     tbuf: FloatArray,
@@ -178,27 +173,32 @@ def _posterior_blocked(
     upper block triangle of Wᵀ W (:func:`_upper_gram`; the symmetrised P minus the upper
     triangle, mirrored).
 
-    ``wmat`` (m, n), ``wt`` (n, m), ``x`` (n, n), ``acc`` (n,), ``lbuf``, ``tbuf`` and
+    ``umat`` (m, n) holds U on entry and W on return (the forward substitution in place:
+    fewer arrays for the cache); ``wt`` (n, m), ``acc`` (n,), ``lbuf``, ``tbuf`` and
     ``pbuf`` (n²) are work arrays.
     """
     m, n = umat.shape
-    for i in range(m):
-        for j in range(n):
-            wmat[i, j] = umat[i, j]
-    _forward_solve_blocked(chol, wmat, lbuf, tbuf, acc)
+    _forward_solve_blocked(chol, umat, lbuf, tbuf, acc)
     for i0 in range(0, m, TILE):
         for j0 in range(0, n, TILE):
             for i in range(i0, min(m, i0 + TILE)):
                 for j in range(j0, min(n, j0 + TILE)):
-                    wt[j, i] = wmat[i, j]
-    _upper_gram(wt, x, pbuf)
+                    wt[j, i] = umat[i, j]
+    rows = _upper_gram(wt, pbuf)
     for i0 in range(0, n, TILE):
         i1 = min(n, i0 + TILE)
         for j0 in range(i0, n, TILE):
             j1 = min(n, j0 + TILE)
             for i in range(i0, i1):
+                # (Wᵀ W)[i, j] in the packed panel of row i
+                panel = i // rows
+                first = panel * rows
+                base = 0
+                for q in range(panel):
+                    base += rows * (n - q * rows)
+                base += (i - first) * (n - first) - first
                 for j in range(max(i, j0), j1):
-                    val = (p_new[i, j] + p_new[j, i]) * 0.5 - x[i, j]
+                    val = (p_new[i, j] + p_new[j, i]) * 0.5 - pbuf[base + j]
                     p_new[i, j] = val
                     p_new[j, i] = val
 
@@ -395,8 +395,8 @@ def update_into_large(
         u,
         dx,
     )
-    # work.ut (Uᵀ in _gain_terms) is free here: Wᵀ
-    _posterior_blocked(chol, umat, work.kt, work.ut, work.x, work.acc, lbuf, tbuf, pbuf, p_new)
+    # work.ut (Uᵀ in _gain_terms) is free here: Wᵀ; U (no longer needed) becomes W
+    _posterior_blocked(chol, umat, work.ut, work.acc, lbuf, tbuf, pbuf, p_new)
     return nis
 
 
