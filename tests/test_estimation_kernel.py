@@ -469,3 +469,175 @@ def test_the_cache_of_every_kernel_function_depends_on_every_kernel_file() -> No
     assert not isinstance(
         adev_kernel.column_sums._cache._impl.locator, kernel_cache.KernelCacheLocator
     )
+
+
+# ------------------------------------------------------------ the loop for large mechanisms
+
+
+def test_the_loop_is_chosen_by_the_number_of_states() -> None:
+    from imucal.estimation import kernel_large
+
+    big_n, big_m = kernel.LARGE_MIN_STATES, kernel.LARGE_MIN_ROWS
+    assert kernel.steps_function(60, 34) is kernel.run_steps  # the pendulum
+    assert kernel.steps_function(112, 48) is kernel.run_steps  # the real KUKA arm
+    assert kernel.steps_function(big_n - 1, 1000) is kernel.run_steps
+    assert kernel.steps_function(1000, big_m - 1) is kernel.run_steps
+    assert kernel.steps_function(big_n, big_m) is kernel_large.run_steps_large
+    assert kernel.steps_function(124, 70) is kernel_large.run_steps_large  # 4-body chain
+
+
+@pytest.mark.parametrize("misaligned", [True, False], ids=["misaligned", "aligned"])
+def test_large_loop_on_the_three_body_tree_matches_reference(
+    misaligned: bool, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The large-mechanism loop forced onto the tree (every joint type, an
+    accelerometer-only unit, misaligned units or the fast paths), step by step."""
+    monkeypatch.setattr(kernel, "LARGE_MIN_STATES", 0)
+    monkeypatch.setattr(kernel, "LARGE_MIN_ROWS", 0)
+    mech = parse_mechanism(tree_mechanism(), base_dir=Path("/nonexistent"))
+    inputs, t_ns = moving_tree_inputs(mech, misaligned)
+    settings = FilterSettings()
+    compiled, p_compiled = observed_run(run_filter, mech, inputs, t_ns, settings)
+    reference, p_reference = observed_run(run_filter_reference, mech, inputs, t_ns, settings)
+    assert_results_close(compiled, reference, RTOL_TREE)
+    for k in range(0, t_ns.size, 11):
+        assert_cov_close(p_compiled[k], p_reference[k], f"P at step {k}", RTOL_TREE)
+
+
+def test_large_loop_on_the_pendulum_matches_reference(
+    moving_run: PendulumRun, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The large loop forced onto the pendulum (KF1, adaptive): the reference's 1e-9."""
+    monkeypatch.setattr(kernel, "LARGE_MIN_STATES", 0)
+    monkeypatch.setattr(kernel, "LARGE_MIN_ROWS", 0)
+    mech, inputs, t_ns = pendulum(moving_run)
+    settings = FilterSettings()
+    compiled, p_compiled = observed_run(run_filter, mech, inputs, t_ns, settings)
+    reference, p_reference = observed_run(run_filter_reference, mech, inputs, t_ns, settings)
+    assert_results_close(compiled, reference)
+    for k in range(0, t_ns.size, 13):
+        assert_cov_close(p_compiled[k], p_reference[k], f"P at step {k}")
+    assert np.ptp(reference.joint_angles_rad["elbow"]) > 0.3
+
+
+def test_four_body_chain_takes_the_large_loop_and_matches_reference() -> None:
+    """A planar chain of four bodies (124 states: the large loop by default), 6 s with
+    4 s of motion, step by step against the numpy reference (to the tree's 1e-8: the
+    accelerometer biases, barely observable in the rest, differ from the reference by
+    1.1e-9 relative in the small loop too)."""
+    from test_estimation_filter_chain import chain_case_function
+
+    mech, inputs, t_ns, _ = chain_case_function()(4, 6.0, seed=2)
+    settings = FilterSettings()
+    model = build_model(mech, inputs, t_ns, settings)
+    n, m = model.layout.size, model.observations.rows
+    assert kernel.steps_function(n, m) is not kernel.run_steps
+    compiled, p_compiled = observed_run(run_filter, mech, inputs, t_ns, settings)
+    reference, p_reference = observed_run(run_filter_reference, mech, inputs, t_ns, settings)
+    assert_results_close(compiled, reference, RTOL_TREE)
+    for k in range(0, t_ns.size, 17):
+        assert_cov_close(p_compiled[k], p_reference[k], f"P at step {k}", RTOL_TREE)
+    assert np.ptp(reference.joint_angles_rad["j3"]) > 0.3
+
+
+@pytest.mark.parametrize("m", [16, 37, 70, 142, 286])
+def test_large_loop_helpers_match_dense_linear_algebra(m: int) -> None:
+    """LAPACK's Cholesky (refusing indefinite and NaN matrices), the blocked forward
+    substitution (block sizes that do and do not divide m) and the posterior against numpy
+    and against the small loop's helpers."""
+    from imucal.estimation import kernel_large
+
+    rng = np.random.default_rng(m)
+    n = 2 * m + 3
+    a = rng.standard_normal((m, m))
+    s = a @ a.T + m * np.eye(m)
+    low = np.linalg.cholesky(s)
+    chol = np.full((m, m), 7.0)
+    assert kernel_large._cholesky_lapack(s, chol)
+    np.testing.assert_allclose(np.tril(chol), low, rtol=1e-12, atol=1e-13)
+    umat = rng.standard_normal((m, n))
+    blk = kernel_large.BLOCK_ROWS
+    lbuf, tbuf, acc = np.empty(blk * m), np.empty(blk * n), np.empty(n)
+    got = umat.copy()
+    kernel_large._forward_solve_blocked(chol, got, lbuf, tbuf, acc)
+    np.testing.assert_allclose(got, np.linalg.solve(low, umat), rtol=1e-12, atol=1e-13)
+    small = umat.copy()
+    kernel._forward_solve(chol, small, acc)
+    np.testing.assert_allclose(got, small, rtol=1e-13, atol=1e-14)
+    b = rng.standard_normal((n, n))
+    prior = b @ b.T + n * np.eye(n)
+    p_new = prior.copy()
+    w = umat.copy()  # U in, W out
+    kernel_large._posterior_blocked(
+        chol, w, np.empty((n, m)), acc, lbuf, tbuf, np.empty(n * n), p_new
+    )
+    np.testing.assert_allclose(w, np.linalg.solve(low, umat), rtol=1e-12, atol=1e-13)
+    want = prior - umat.T @ np.linalg.solve(s, umat)
+    np.testing.assert_allclose(p_new, 0.5 * (want + want.T), rtol=1e-10, atol=1e-10)
+    np.testing.assert_array_equal(p_new, p_new.T)
+    indefinite = s.copy()
+    indefinite[3, 3] = -1.0
+    assert not kernel_large._cholesky_lapack(indefinite, np.zeros((m, m)))
+    assert not kernel_large._cholesky_lapack(np.full((m, m), np.nan), np.zeros((m, m)))
+
+
+def test_large_loop_reports_a_not_positive_definite_innovation_covariance(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """As the small loop: a NaN covariance stops the large loop at its first step."""
+    from imucal.estimation import kernel_large
+
+    monkeypatch.setattr(kernel, "run_steps", kernel_large.run_steps_large)
+    test_not_positive_definite_innovation_covariance_is_reported()
+
+
+@pytest.mark.parametrize("seed", [1, 2])
+def test_large_update_far_from_rest_equals_the_small_update(seed: int) -> None:
+    """One update of each loop from a random state and P with the adaptive Q_u active:
+    the same μ and S to the bit (the sparse S update of the adapted bodies skips exact
+    zeros only), the same posterior and state to round-off."""
+    from imucal.estimation import kernel_large
+
+    model = tree_model(misaligned=True)
+    km = kernel.pack_model(model.process, model.noise, model.observations)
+    rng = np.random.default_rng(seed)
+    state = random_state(model, seed)
+    n, m = model.layout.size, model.observations.rows
+    a = rng.standard_normal((n, n))
+    p = model.initial_covariance + 1e-4 * (a @ a.T) / n
+    nb = len(model.layout.bodies)
+    gyro = rng.standard_normal((nb, 3))
+    gyro_jac = gyro + 0.01 * rng.standard_normal((nb, 3))
+    groups = len(model.observations.group_names)
+    outs = []
+    blk = kernel_large.BLOCK_ROWS
+    with single_threaded_blas():
+        for large in (False, True):
+            arrays = state_arrays(state)
+            p_new, innovation = np.empty((n, n)), np.empty(m)
+            s, mu = np.empty((m, m)), np.empty(len(model.observations.adapt_bodies))
+            common = (
+                km, *arrays, p.copy(), gyro, gyro_jac, 1, p_new, innovation, s, mu,
+                kernel.update_work(km), np.zeros(m), np.zeros((5, m)),
+                np.zeros(2 + 2 * groups), np.ones(m),
+            )  # fmt: skip
+            if large:
+                nis = kernel_large.update_into_large(
+                    *common,
+                    np.empty(blk * m),
+                    np.empty(blk * max(n, m)),
+                    np.empty(n * n),
+                    np.empty(m, dtype=np.int64),
+                )
+            else:
+                nis = kernel.update_into(*common)
+            outs.append((nis, arrays, p_new, innovation, s, mu))
+    (nis0, st0, p0, nu0, s0, mu0), (nis1, st1, p1, nu1, s1, mu1) = outs
+    assert np.any(mu0 > 0)
+    np.testing.assert_array_equal(mu1, mu0)
+    np.testing.assert_array_equal(nu1, nu0)
+    np.testing.assert_array_equal(s1, s0)
+    assert nis1 == pytest.approx(nis0, rel=1e-12)
+    assert_cov_close(p1, p0, "posterior P", 1e-12)
+    for got, want, name in zip(st1, st0, NAMES, strict=True):
+        assert_close(got, want, f"updated {name}", 1e-12)
