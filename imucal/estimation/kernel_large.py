@@ -45,17 +45,13 @@ from imucal.estimation.kernel import (
     _project_vectors,
 )
 from imucal.estimation.kernel_model import FloatArray, IntArray, KernelModel
-from imucal.estimation.kernel_observe import evaluate_into
 from imucal.estimation.kernel_predict import _predict_work, predict_into
 from imucal.estimation.kernel_rotations import _copy3
 from imucal.estimation.kernel_update import (
     UpdateWork,
-    _gain_terms,
-    _inject,
-    _measurement_noise,
-    _solve_nis,
+    _correct_state,
+    _innovation_terms,
     _update_work,
-    adapt_noise_scale,
 )
 
 #: Rows per block of the blocked forward substitution (16: fastest at m = 70–290 on the
@@ -317,39 +313,26 @@ def update_into_large(
     -------
     The NIS νᵀ S⁻¹ ν, ``nan`` when S is not positive definite (state not corrected).
     """
-    n, m = km.n, km.m
-    h = work.h
-    hmat = work.hmat
-    evaluate_into(km, r, v, att, bg, u, gyro, gyro_jac, h, hmat, work.vals)
-    for i in range(m):
-        innovation[i] = -h[i]
+    _innovation_terms(
+        km,
+        r,
+        v,
+        att,
+        bg,
+        u,
+        p,
+        gyro,
+        gyro_jac,
+        p_new,
+        innovation,
+        s,
+        work,
+        noise_scale,
+        noise_match,
+        noise_settings,
+        noise_cap,
+    )
     umat = work.umat
-    st = work.st
-    rmat = work.rmat
-    _gain_terms(hmat, p, km.h_ptr, km.h_cols, umat, work.ut, st)
-    _measurement_noise(hmat, km.bg_cols, km.gyro_var, km.row_var, work.hbg_t, rmat)
-    if noise_settings[0] > 0.0:
-        for i in range(m):
-            work.h[i] = st[i, i]
-            work.solved[i] = rmat[i, i]
-        adapt_noise_scale(
-            km.row_group,
-            km.n_row_groups,
-            innovation,
-            work.h,
-            work.solved,
-            noise_scale,
-            noise_match,
-            noise_settings,
-            noise_cap,
-        )
-    for i in range(m):
-        for j in range(m):
-            s[i, j] = st[j, i] + rmat[i, j]
-        s[i, i] += noise_scale[i]
-    for i in range(n):
-        for j in range(n):
-            p_new[i, j] = p[i, j]
     _adapt_vectors_sparse(
         km.adapt_n,
         km.adapt_indicator,
@@ -360,7 +343,7 @@ def update_into_large(
         km.cons_end,
         adaptive,
         innovation,
-        hmat,
+        work.hmat,
         s,
         umat,
         p_new,
@@ -370,31 +353,7 @@ def update_into_large(
     chol = work.chol
     if not _cholesky_lapack(s, chol):
         return math.nan
-    solved = work.solved
-    nis = _solve_nis(chol, innovation, solved)
-    dx = work.dx
-    for j in range(n):
-        dx[j] = 0.0
-    for i in range(m):
-        f = solved[i]
-        for j in range(n):
-            dx[j] += umat[i, j] * f
-    _inject(
-        km.r_idx,
-        km.v_idx,
-        km.ba_idx,
-        km.th_idx,
-        km.bg_idx,
-        km.u_map,
-        km.core,
-        r,
-        v,
-        ba,
-        att,
-        bg,
-        u,
-        dx,
-    )
+    nis = _correct_state(km, r, v, ba, att, bg, u, innovation, work)
     # work.ut (Uᵀ in _gain_terms) is free here: Wᵀ; U (no longer needed) becomes W
     _posterior_blocked(chol, umat, work.ut, work.acc, lbuf, tbuf, pbuf, p_new)
     return nis

@@ -366,6 +366,113 @@ def _posterior(
 
 
 @numba.njit(cache=True)
+def _innovation_terms(
+    km: KernelModel,
+    r: FloatArray,
+    v: FloatArray,
+    att: FloatArray,
+    bg: FloatArray,
+    u: FloatArray,
+    p: FloatArray,
+    gyro: FloatArray,
+    gyro_jac: FloatArray,
+    p_new: FloatArray,
+    innovation: FloatArray,
+    s: FloatArray,
+    work: UpdateWork,
+    noise_scale: FloatArray,
+    noise_match: FloatArray,
+    noise_settings: FloatArray,
+    noise_cap: FloatArray,
+) -> None:
+    """The part of an update before the adaptation of Q_u, shared by :func:`update_into`
+    and the large-mechanism update: ν = −h into ``innovation``, H into ``work.hmat``,
+    U = H P into ``work.umat``, R into ``work.rmat``, the matching of R
+    (:func:`adapt_noise_scale`, when ``noise_settings[0] > 0``), S = H P Hᵀ + R + ε into
+    ``s``, and P copied into ``p_new`` (parameters as :func:`update_into`'s)."""
+    n, m = km.n, km.m
+    h = work.h
+    hmat = work.hmat
+    evaluate_into(km, r, v, att, bg, u, gyro, gyro_jac, h, hmat, work.vals)
+    for i in range(m):
+        innovation[i] = -h[i]
+    # U = H P and (H P Hᵀ)ᵀ over the non-zeros of H; R; the matching of R; S
+    umat = work.umat
+    st = work.st
+    rmat = work.rmat
+    _gain_terms(hmat, p, km.h_ptr, km.h_cols, umat, work.ut, st)
+    _measurement_noise(hmat, km.bg_cols, km.gyro_var, km.row_var, work.hbg_t, rmat)
+    if noise_settings[0] > 0.0:
+        # work.h and work.solved are free here: diag(H P Hᵀ) and diag(R)
+        for i in range(m):
+            work.h[i] = st[i, i]
+            work.solved[i] = rmat[i, i]
+        adapt_noise_scale(
+            km.row_group,
+            km.n_row_groups,
+            innovation,
+            work.h,
+            work.solved,
+            noise_scale,
+            noise_match,
+            noise_settings,
+            noise_cap,
+        )
+    for i in range(m):
+        for j in range(m):
+            s[i, j] = st[j, i] + rmat[i, j]
+        s[i, i] += noise_scale[i]
+    for i in range(n):
+        for j in range(n):
+            p_new[i, j] = p[i, j]
+
+
+@numba.njit(cache=True)
+def _correct_state(
+    km: KernelModel,
+    r: FloatArray,
+    v: FloatArray,
+    ba: FloatArray,
+    att: FloatArray,
+    bg: FloatArray,
+    u: FloatArray,
+    innovation: FloatArray,
+    work: UpdateWork,
+) -> float:
+    """With S = L Lᵀ in ``work.chol``: s = S⁻¹ ν into ``work.solved``, δx = Uᵀ s injected
+    into the nominal state (in place); returns the NIS νᵀ s. Shared by
+    :func:`update_into` and the large-mechanism update."""
+    n, m = km.n, km.m
+    umat = work.umat
+    solved = work.solved
+    nis = _solve_nis(work.chol, innovation, solved)
+    dx = work.dx
+    for j in range(n):
+        dx[j] = 0.0
+    for i in range(m):
+        f = solved[i]
+        for j in range(n):
+            dx[j] += umat[i, j] * f
+    _inject(
+        km.r_idx,
+        km.v_idx,
+        km.ba_idx,
+        km.th_idx,
+        km.bg_idx,
+        km.u_map,
+        km.core,
+        r,
+        v,
+        ba,
+        att,
+        bg,
+        u,
+        dx,
+    )
+    return nis
+
+
+@numba.njit(cache=True)
 def update_into(
     km: KernelModel,
     r: FloatArray,
@@ -422,41 +529,26 @@ def update_into(
     -------
     The NIS νᵀ S⁻¹ ν, ``nan`` when S is not positive definite (state not corrected).
     """
-    n, m = km.n, km.m
-    h = work.h
-    hmat = work.hmat
-    evaluate_into(km, r, v, att, bg, u, gyro, gyro_jac, h, hmat, work.vals)
-    for i in range(m):
-        innovation[i] = -h[i]
-    # U = H P and (H P Hᵀ)ᵀ over the non-zeros of H; R; the matching of R; S
+    _innovation_terms(
+        km,
+        r,
+        v,
+        att,
+        bg,
+        u,
+        p,
+        gyro,
+        gyro_jac,
+        p_new,
+        innovation,
+        s,
+        work,
+        noise_scale,
+        noise_match,
+        noise_settings,
+        noise_cap,
+    )
     umat = work.umat
-    st = work.st
-    rmat = work.rmat
-    _gain_terms(hmat, p, km.h_ptr, km.h_cols, umat, work.ut, st)
-    _measurement_noise(hmat, km.bg_cols, km.gyro_var, km.row_var, work.hbg_t, rmat)
-    if noise_settings[0] > 0.0:
-        # work.h and work.solved are free here: diag(H P Hᵀ) and diag(R)
-        for i in range(m):
-            work.h[i] = st[i, i]
-            work.solved[i] = rmat[i, i]
-        adapt_noise_scale(
-            km.row_group,
-            km.n_row_groups,
-            innovation,
-            work.h,
-            work.solved,
-            noise_scale,
-            noise_match,
-            noise_settings,
-            noise_cap,
-        )
-    for i in range(m):
-        for j in range(m):
-            s[i, j] = st[j, i] + rmat[i, j]
-        s[i, i] += noise_scale[i]
-    for i in range(n):
-        for j in range(n):
-            p_new[i, j] = p[i, j]
     _adapt_vectors(
         km.adapt_n,
         km.adapt_indicator,
@@ -467,7 +559,7 @@ def update_into(
         km.cons_end,
         adaptive,
         innovation,
-        hmat,
+        work.hmat,
         s,
         umat,
         p_new,
@@ -476,31 +568,7 @@ def update_into(
     chol = work.chol
     if not _cholesky(s, chol):
         return math.nan
-    solved = work.solved
-    nis = _solve_nis(chol, innovation, solved)
-    dx = work.dx
-    for j in range(n):
-        dx[j] = 0.0
-    for i in range(m):
-        f = solved[i]
-        for j in range(n):
-            dx[j] += umat[i, j] * f
-    _inject(
-        km.r_idx,
-        km.v_idx,
-        km.ba_idx,
-        km.th_idx,
-        km.bg_idx,
-        km.u_map,
-        km.core,
-        r,
-        v,
-        ba,
-        att,
-        bg,
-        u,
-        dx,
-    )
+    nis = _correct_state(km, r, v, ba, att, bg, u, innovation, work)
     _posterior(chol, umat, work.kt, work.x, work.acc, p_new)
     return nis
 
