@@ -627,7 +627,6 @@ def test_large_update_far_from_rest_equals_the_small_update(seed: int) -> None:
                     np.empty(blk * m),
                     np.empty(blk * max(n, m)),
                     np.empty(n * n),
-                    np.empty(m, dtype=np.int64),
                 )
             else:
                 nis = kernel.update_into(*common)
@@ -641,3 +640,46 @@ def test_large_update_far_from_rest_equals_the_small_update(seed: int) -> None:
     assert_cov_close(p1, p0, "posterior P", 1e-12)
     for got, want, name in zip(st1, st0, NAMES, strict=True):
         assert_close(got, want, f"updated {name}", 1e-12)
+
+
+@pytest.mark.parametrize("seed", [1, 2])
+def test_adapted_s_term_over_the_touched_rows_is_the_dense_product(seed: int) -> None:
+    """The adaptive Q_u's S term (both loops' ``_adapt_vectors``) is added over the rows
+    where H_u is non-zero only: it equals the dense μ H_u H_uᵀ over all rows, and U and P
+    get μ H_u and μ I on the body's δξ columns."""
+    from imucal.estimation.kernel_update import _adapt_vectors
+
+    model = tree_model(misaligned=True)
+    km = kernel.pack_model(model.process, model.noise, model.observations)
+    rng = np.random.default_rng(seed)
+    n, m = model.layout.size, model.observations.rows
+    hmat = rng.standard_normal((m, n))
+    cols_all = np.asarray(km.adapt_cols)
+    # H_u zero outside the rows of each body's consistency block (as assembled): keep a
+    # random third of the rows non-zero in the adapted columns
+    zero_rows = rng.random(m) < 2 / 3
+    hmat[np.ix_(zero_rows, cols_all)] = 0.0
+    a = rng.standard_normal((m, m))
+    s0 = a @ a.T + m * np.eye(m)
+    umat0 = rng.standard_normal((m, n))
+    p0 = np.eye(n)
+    na = km.adapt_trnn.shape[0]
+    innovation = 10.0 * rng.standard_normal(m)  # large: every μ > 0
+    s, umat, p_new, mu = s0.copy(), umat0.copy(), p0.copy(), np.empty(na)
+    _adapt_vectors(
+        km.adapt_n, km.adapt_indicator, km.adapt_trnn, km.adapt_cols, km.adapt_ptr,
+        km.cons_start, km.cons_end, 1, innovation, hmat, s, umat, p_new, mu,
+    )  # fmt: skip
+    assert np.any(mu > 0)
+    s_want, u_want, p_want = s0.copy(), umat0.copy(), p0.copy()
+    for b in range(na):
+        if mu[b] <= 0:
+            continue
+        cols = np.asarray(km.adapt_cols[km.adapt_ptr[b] : km.adapt_ptr[b + 1]])
+        h_u = hmat[:, cols]
+        s_want += mu[b] * (h_u @ h_u.T)
+        u_want[:, cols] += mu[b] * h_u
+        p_want[cols, cols] += mu[b]
+    np.testing.assert_allclose(s, s_want, rtol=1e-13, atol=1e-12)
+    np.testing.assert_allclose(umat, u_want, rtol=1e-14, atol=1e-14)
+    np.testing.assert_array_equal(p_new, p_want)

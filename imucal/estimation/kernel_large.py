@@ -12,7 +12,8 @@ session); from about a hundred states on (a chain of four bodies and more) BLAS 
   block that depends on the rows above it, ``L[I, :I] W[:I]``, is one BLAS product
   (``numpy.dot``), the triangle of the block a short substitution;
 - of ``Wᵀ W`` only the upper block triangle, a few BLAS products (:func:`_upper_gram`);
-- the adaptive Q_u's term of S over the rows that the adapted δξ touch only.
+- the adaptive Q_u's term of S over the rows that the adapted δξ touch only (now in
+  :func:`kernel_update._adapt_vectors`, shared with the small loop).
 
 The prediction is the small loop's (:func:`kernel_predict.predict_into`: E = F − I applied
 entry by entry; applying it by 3 × 3 blocks was tried and gave nothing, 0.95–1.08× at 8
@@ -49,6 +50,7 @@ from imucal.estimation.kernel_predict import _predict_work, predict_into
 from imucal.estimation.kernel_rotations import _copy3
 from imucal.estimation.kernel_update import (
     UpdateWork,
+    _adapt_vectors,
     _correct_state,
     _innovation_terms,
     _update_work,
@@ -200,84 +202,6 @@ def _posterior_blocked(
 
 
 @numba.njit(cache=True)
-def _adapt_vectors_sparse(
-    adapt_n: FloatArray,
-    adapt_indicator: FloatArray,
-    adapt_trnn: FloatArray,
-    adapt_cols: IntArray,
-    adapt_ptr: IntArray,
-    c0: int,
-    c1: int,
-    adaptive: int,
-    innovation: FloatArray,
-    hmat: FloatArray,
-    s: FloatArray,
-    umat: FloatArray,
-    p_new: FloatArray,
-    mu: FloatArray,
-    rows: IntArray,
-) -> None:
-    """:func:`kernel_update._adapt_vectors` (same parameters; ``rows`` an (m,) work
-    array) with μ H_u H_uᵀ added to S over the rows where H_u is non-zero only: a body's
-    δξ columns appear in a few rows of H, and the other rows' terms are exact zeros, so
-    the result is the same to the bit; m² per body instead (150 µs of a step at 8 bodies
-    when every body adapts)."""
-    m = s.shape[0]
-    na = adapt_trnn.shape[0]
-    for b in range(na):
-        mu[b] = 0.0
-    if adaptive and na > 0:
-        nc = c1 - c0
-        quad_terms = np.empty(nc)
-        lin_terms = np.empty(nc)
-        for i in range(nc):
-            an = 0.0
-            sn = 0.0
-            for j in range(nc):
-                an += adapt_n[i, j] * innovation[c0 + j]
-                sn += s[c0 + i, c0 + j] * adapt_n[i, j]
-            quad_terms[i] = innovation[c0 + i] * an
-            lin_terms[i] = sn
-        any_positive = False
-        for b in range(na):
-            quad = 0.0
-            lin = 0.0
-            for i in range(nc):
-                quad += adapt_indicator[b, i] * quad_terms[i]
-                lin += adapt_indicator[b, i] * lin_terms[i]
-            val = (quad - lin) / adapt_trnn[b]
-            mu[b] = val if (val != val or val > 0.0) else 0.0
-            if mu[b] > 0.0:
-                any_positive = True
-        if any_positive:
-            for b in range(na):
-                if mu[b] <= 0.0:
-                    continue
-                f = mu[b]
-                for e in range(adapt_ptr[b], adapt_ptr[b + 1]):
-                    col = adapt_cols[e]
-                    p_new[col, col] += f
-                    for i in range(m):
-                        umat[i, col] += f * hmat[i, col]
-                count = 0
-                for i in range(m):
-                    for e in range(adapt_ptr[b], adapt_ptr[b + 1]):
-                        if hmat[i, adapt_cols[e]] != 0.0:
-                            rows[count] = i
-                            count += 1
-                            break
-                for a in range(count):
-                    i = rows[a]
-                    for c in range(count):
-                        j = rows[c]
-                        acc = 0.0
-                        for e in range(adapt_ptr[b], adapt_ptr[b + 1]):
-                            col = adapt_cols[e]
-                            acc += hmat[i, col] * hmat[j, col]
-                        s[i, j] += f * acc
-
-
-@numba.njit(cache=True)
 def update_into_large(
     km: KernelModel,
     r: FloatArray,
@@ -302,12 +226,11 @@ def update_into_large(
     lbuf: FloatArray,
     tbuf: FloatArray,
     pbuf: FloatArray,
-    rows: IntArray,
 ) -> float:
     """:func:`kernel_update.update_into` with the Cholesky factor by LAPACK and the
     blocked forward substitution and half the products of Wᵀ W (same parameters;
     ``lbuf``, ``tbuf`` and ``pbuf`` work arrays of at least ``BLOCK_ROWS · m``,
-    ``BLOCK_ROWS · n`` and n² elements, ``rows`` an (m,) integer work array).
+    ``BLOCK_ROWS · n`` and n² elements).
 
     Returns
     -------
@@ -333,7 +256,7 @@ def update_into_large(
         noise_cap,
     )
     umat = work.umat
-    _adapt_vectors_sparse(
+    _adapt_vectors(
         km.adapt_n,
         km.adapt_indicator,
         km.adapt_trnn,
@@ -348,7 +271,6 @@ def update_into_large(
         umat,
         p_new,
         mu,
-        rows,
     )
     chol = work.chol
     if not _cholesky_lapack(s, chol):
@@ -472,7 +394,6 @@ def run_steps_large(
     lbuf = np.empty(BLOCK_ROWS * km.m)
     tbuf = np.empty(BLOCK_ROWS * max(km.n, km.m))
     pbuf = np.empty(km.n * km.n)
-    rows = np.empty(km.m, dtype=np.int64)
     window_sum = status[0]
     status[1] = 0.0
     for k in range(k0, k1):
@@ -500,7 +421,6 @@ def run_steps_large(
             lbuf,
             tbuf,
             pbuf,
-            rows,
         )
         finite = True
         for i in range(r.shape[0]):

@@ -241,8 +241,12 @@ def _adapt_vectors(
     p_new: FloatArray,
     mu: FloatArray,
 ) -> None:
-    """The adaptive Q_u of ekf.update: μ per adapted body (``mu``, 0 when not adapting)
-    and μ added to the diagonal of P (``p_new``), to U and to S over the body's δξ columns.
+    """Adapt Q_u (paper eqs. 35-46): μ per adapted body into ``mu``; where μ > 0, P⁻ += μ I
+    on the body's δξ (``p_new``), and U, S updated by the same rank-structured terms
+    (U += μ H_u column-wise, S += μ H_u H_uᵀ). The S term is added over the rows where H_u is
+    non-zero only: a body's δξ columns appear in a few rows of H and the other rows' terms
+    are exact zeros, so this is the dense product to the bit at m² per body (150 µs of a
+    step at 8 bodies when every body adapts, with the dense product over all rows).
 
     The ``adapt_*`` arrays are the :class:`KernelModel` fields; ``c0``/``c1`` the range of
     the u-consistency rows.
@@ -276,6 +280,7 @@ def _adapt_vectors(
             if mu[b] > 0.0:
                 any_positive = True
         if any_positive:
+            rows = np.empty(m, dtype=np.int64)
             for b in range(na):
                 if mu[b] <= 0.0:
                     continue
@@ -285,8 +290,17 @@ def _adapt_vectors(
                     p_new[col, col] += f
                     for i in range(m):
                         umat[i, col] += f * hmat[i, col]
+                count = 0
                 for i in range(m):
-                    for j in range(m):
+                    for e in range(adapt_ptr[b], adapt_ptr[b + 1]):
+                        if hmat[i, adapt_cols[e]] != 0.0:
+                            rows[count] = i
+                            count += 1
+                            break
+                for a in range(count):
+                    i = rows[a]
+                    for c in range(count):
+                        j = rows[c]
                         acc = 0.0
                         for e in range(adapt_ptr[b], adapt_ptr[b + 1]):
                             col = adapt_cols[e]
