@@ -396,6 +396,10 @@ def _echo(label: str, s: dict[str, Any]) -> None:
             f"  start: {start['window']} window of {start['window_samples']} samples "
             f"({start['window_s']:.3f} s); attitude from {start['attitude']}"
         )
+        from imucal.estimation.start_pose import pose_outcome_line
+
+        if (pose_line := pose_outcome_line(start)) is not None:
+            click.echo(f"  {label} {pose_line}", err=True)
         sources = [
             src
             for units in (start.get("vector_sigma_source") or {}).values()

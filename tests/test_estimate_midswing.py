@@ -27,7 +27,7 @@ from imucal.estimation.evaluation import evaluate_run
 from imucal.estimation.inputs import FilterInputs, filter_settings, load_inputs
 from imucal.estimation.results import EstimateResult
 from imucal.estimation.run import FilterSettings, UnitInput, run_filter
-from imucal.estimation.start_pose import search_initial_pose
+from imucal.estimation.start_pose import pose_outcome_line, search_initial_pose
 from imucal.io.reference import read_reference
 from imucal.kinematics.mechanism import Mechanism, load_mechanism
 from imucal.simulate.pendulum import PendulumConfig, PendulumRun, simulate_pendulum
@@ -221,3 +221,50 @@ def test_real_pendulum_cut_without_search_fails() -> None:
     worst, above, _ = real_cut_worst_deg(128, pose_search_below_s=0.0)
     assert worst > 5.0
     assert above > 0.5
+
+
+def test_command_reports_the_pose_search_on_stderr(cli_runner: Any, tmp_path: Path) -> None:
+    """``imucal estimate`` on the real slice cut 1 s in (mechanism file unchanged, so its
+    frames are the zero pose) says on stderr what the pose search found and that the run
+    starts there; the uncut slice (a 0.27 s rest) searches nothing and says nothing."""
+    from test_estimate_real import _cut_trial
+
+    from commands.main import cli
+
+    mechanism_file = _cut_trial(DATA / "pend4", tmp_path / "cut", 1.0)
+    res = cli_runner.invoke(cli, ["estimate", str(mechanism_file), "-o", str(tmp_path / "out")])
+    assert res.exit_code == 0, res.stderr
+    lines = [line for line in res.stderr.splitlines() if "pose search" in line]
+    assert len(lines) == 1, res.stderr
+    assert "KF1 start: pose search over" in lines[0]
+    assert "used: the run starts at the found pose" in lines[0]
+    for joint in ("j1", "j2", "j3"):
+        assert f"{joint} " in lines[0]
+    assert "found pose" not in res.stdout
+    uncut = cli_runner.invoke(
+        cli,
+        ["estimate", str(DATA / "pend4" / "mechanism.yaml"), "-o", str(tmp_path / "uncut")],
+    )
+    assert uncut.exit_code == 0, uncut.stderr
+    assert "pose search" not in uncut.stderr
+
+
+def test_pose_outcome_line_kept_zero_pose() -> None:
+    """The line of a search whose found pose is consistent with the zero pose says that
+    the zero pose is kept; no ``pose`` entry, no line."""
+    pose = {
+        "samples": 30,
+        "angle_deg": {"base": 1.25, "elbow": -0.5},
+        "sigma_deg": {"base": 0.8, "elbow": 1.5},
+        "chi2_vs_zero_pose": 3.2,
+        "chi2_bound": 13.8,
+        "residual_rms_m_s2": 0.31,
+        "residual_at_zero_pose_rms_m_s2": 0.33,
+        "used": False,
+    }
+    line = pose_outcome_line({"pose": pose})
+    assert line is not None
+    assert "base +1.2±0.8°" in line and "elbow -0.5±1.5°" in line
+    assert "chi2 vs the zero pose 3.2, bound 13.8" in line
+    assert line.endswith("consistent with the zero pose, which is kept")
+    assert pose_outcome_line({"window": "detected"}) is None

@@ -156,6 +156,36 @@ def pose_start_entries(pose: InitialPose) -> dict[str, Any]:
     }
 
 
+def pose_outcome_line(start: dict[str, Any]) -> str | None:
+    """One line on the pose search of a run's ``start`` section (``summary.yaml``), for
+    the command's stderr; ``None`` when the start did not search its pose.
+
+    Parameters
+    ----------
+    start
+        The ``start`` section; its ``pose`` entry (:meth:`InitialPose.summary`: angles and
+        σ in degrees, the χ² against the zero pose and its bound) when the pose was searched.
+    """
+    pose = start.get("pose")
+    if not pose:
+        return None
+    angles = ", ".join(
+        f"{joint} {angle:+.1f}±{pose['sigma_deg'][joint]:.1f}°"
+        for joint, angle in pose["angle_deg"].items()
+    )
+    verdict = (
+        "used: the run starts at the found pose"
+        if pose["used"]
+        else "consistent with the zero pose, which is kept"
+    )
+    return (
+        f"start: pose search over {pose['samples']} samples found {angles or 'no angle'} "
+        f"(chi2 vs the zero pose {pose['chi2_vs_zero_pose']:.1f}, bound "
+        f"{pose['chi2_bound']:.1f}; residual {pose['residual_rms_m_s2']:.2f} m/s2 against "
+        f"{pose['residual_at_zero_pose_rms_m_s2']:.2f} at the zero pose); {verdict}"
+    )
+
+
 def needs_pose_search(window: InitialWindow, settings: FilterSettings) -> bool:
     """Whether the start searches its pose: a detected window shorter than
     ``settings.pose_search_below_s`` (0 switches the search off); never for a declared
