@@ -27,6 +27,7 @@ from imucal.estimation.evaluation import evaluate_run
 from imucal.estimation.inputs import FilterInputs, filter_settings, load_inputs
 from imucal.estimation.results import EstimateResult
 from imucal.estimation.run import FilterSettings, UnitInput, run_filter
+from imucal.estimation.start import burn_in_samples
 from imucal.estimation.start_pose import pose_outcome_line, search_initial_pose
 from imucal.io.reference import read_reference
 from imucal.kinematics.mechanism import Mechanism, load_mechanism
@@ -169,11 +170,64 @@ def test_start_at_the_zero_pose_is_unchanged() -> None:
 
 
 def test_rest_start_does_not_search() -> None:
+    """A rest start neither searches its pose nor burns in: bit-identical to a run with
+    the burn-in switched off."""
     run = simulate_pendulum(PendulumConfig(duration_s=2.0, rest_s=1.0, seed=5))
     mech, inputs, t_ns = inputs_of(run)
     result = run_filter(mech, inputs, t_ns, FilterSettings())
     assert result.start["window_samples"] >= 90
-    assert "pose" not in result.start
+    assert "pose" not in result.start and "burn_in" not in result.start
+    plain = run_filter(mech, inputs, t_ns, FilterSettings(burn_in_s=0.0))
+    for joint, angles in plain.joint_angles_rad.items():
+        np.testing.assert_array_equal(result.joint_angles_rad[joint], angles)
+    np.testing.assert_array_equal(result.nis, plain.nis)
+
+
+def test_burn_in_only_at_a_moving_start() -> None:
+    """The burn-in's conditions: a searched (moving) start with the matching on; the whole
+    log when it is shorter than the burn-in."""
+    moving = {"pose": {}, "moving_start": True}
+    assert burn_in_samples(moving, FilterSettings(), 100.0, 1000) == 100
+    assert burn_in_samples(moving, FilterSettings(burn_in_s=2.5), 100.0, 120) == 120
+    assert burn_in_samples(moving, FilterSettings(burn_in_s=0.0), 100.0, 1000) == 0
+    off = FilterSettings(adapt_measurement_noise=False)
+    assert burn_in_samples(moving, off, 100.0, 1000) == 0
+    assert burn_in_samples({"moving_start": True}, FilterSettings(), 100.0, 1000) == 0
+    slow = {"pose": {}, "moving_start": False}  # the KUKA trial: 3 mm/s at its first sample
+    assert burn_in_samples(slow, FilterSettings(), 100.0, 1000) == 0
+
+
+@pytest.mark.parametrize("burn_in_s", [1.0, 0.0])
+def test_simulated_midswing_first_second(burn_in_s: float) -> None:
+    """Cut 25-47° into the simulated swing (exact model, u off by the mechanism's
+    perturbation): with the burn-in the first second after the start is within 0.5° RMS;
+    without it the transient reaches 1.7° (the gyro biases absorb the constraints' misfit
+    while R is still at its nominal deviations)."""
+    result, truth = simulated_cut(75, burn_in_s=burn_in_s)
+    first = max(float(np.sqrt(np.mean(e[:100] ** 2))) for e in errors_deg(result, truth).values())
+    if burn_in_s == 0.0:
+        assert "burn_in" not in result.start
+        assert first > 1.0
+        return
+    entry = result.start["burn_in"]
+    assert entry["samples"] == 100 and math.isclose(entry["s"], 1.0)
+    assert set(entry["added_sigma_at_restart"]) == set(result.noise_added_sigma)
+    assert first <= 0.5
+    assert fraction_above_99(result) <= 0.05
+
+
+@pytest.mark.parametrize("k0", [160, 192])
+def test_real_pendulum_fast_cut_converges_with_burn_in(k0: int) -> None:
+    """The real slice cut 1.25 s and 1.5 s in (the lower body at up to 10 rad/s): within
+    1.5° worst-joint RMS and 5 % above the 99 % NIS bound with the burn-in; without it
+    worse than 1.5° (2.7° and 1.9°)."""
+    worst, above, start = real_cut_worst_deg(k0)
+    assert start["pose"]["used"] and start["burn_in"]["samples"] == 128
+    assert worst <= 1.5
+    assert above <= 0.05
+    plain, _, plain_start = real_cut_worst_deg(k0, burn_in_s=0.0)
+    assert "burn_in" not in plain_start
+    assert plain > 1.5
 
 
 @lru_cache(maxsize=1)

@@ -57,6 +57,9 @@ class _Loop:
     noise_cap: FloatArray
     vector_reference: FloatArray
     vector_bound: float
+    #: When given, shape (5, m): receives the matching's state at the end of the run (a
+    #: burn-in hands it to the run that follows; see :func:`run._burn_in`).
+    noise_match_out: FloatArray | None = None
 
 
 def _failure_text(
@@ -194,6 +197,8 @@ def _loop_numpy(
                 state.att[...] = quat_to_matrix(matrix_to_quat(state.att))
         if progress is not None and k % loop.report_every == 0:
             progress(k / k_total)
+    if loop.noise_match_out is not None:
+        loop.noise_match_out[...] = matching.match
     runtime = time.perf_counter() - start
     if progress is not None:
         progress(1.0)
@@ -315,6 +320,8 @@ def _loop_compiled(
         if progress is not None and (end - 1) % every == 0:
             progress((end - 1) / k_total)
         k = end
+    if loop.noise_match_out is not None:
+        loop.noise_match_out[...] = noise_match
     runtime = time.perf_counter() - start
     if progress is not None:
         progress(1.0)

@@ -13,7 +13,9 @@ options), :mod:`.start` (initial window and state), :mod:`.model` (:func:`build_
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -54,6 +56,7 @@ from imucal.estimation.start import (
     QUASI_STATIC_GRAVITY_M_S2,
     QUASI_STATIC_GYRO_RAD_S,
     InitialWindow,
+    burn_in_samples,
     detect_initial_window,
 )
 from imucal.kinematics.mechanism import Mechanism
@@ -197,6 +200,54 @@ def _run(
 ) -> EstimateResult:
     model = build_model(mechanism, inputs, t_ns, settings)
     t = np.asarray(t_ns, dtype=np.int64)
+    noise_match = _initial_matching(model)
+    burn = burn_in_samples(model.start, settings, 1.0 / float(np.median(model.dt_s)), t.size)
+    if burn > 0:
+        noise_match, entry = _burn_in(model, t[:burn], settings, noise_match, compiled)
+        model = replace(model, start={**model.start, "burn_in": entry})
+    loop = _make_loop(model, t, settings, noise_match)
+    if compiled:
+        return _loop_compiled(model, loop, progress, observer)
+    return _loop_numpy(model, loop, progress, observer)
+
+
+def _burn_in(
+    model: FilterModel,
+    t: IntArray,
+    settings: FilterSettings,
+    noise_match: FloatArray,
+    compiled: bool,
+) -> tuple[FloatArray, dict[str, Any]]:
+    """Run the filter over the first samples ``t`` (ns) only to learn the matching of R;
+    return the matching's state at their end ((5, m)) and the ``start.burn_in`` entry
+    (the stretch, and the σ the matching had added per constraint group, in the group's
+    unit: m, m/s or rad). A burn-in that diverges leaves the nominal start, and says so."""
+    out = noise_match.copy()
+    loop = replace(_make_loop(model, t, settings, noise_match), noise_match_out=out)
+    entry: dict[str, Any] = {
+        "s": float(t.size * np.median(model.dt_s)),
+        "samples": int(t.size),
+        "how": "a moving start: the filter ran over these samples only to learn the "
+        "constraints' R (the matching), then restarted from the same initial state and "
+        "P0 with the matching's state at their end",
+    }
+    try:
+        result = (_loop_compiled if compiled else _loop_numpy)(model, loop, None, None)
+    except FilterDivergedError as error:
+        entry["how"] = f"a moving start: the burn-in stopped ({error}); nominal R kept"
+        entry["added_sigma_at_restart"] = {}
+        return noise_match, entry
+    entry["added_sigma_at_restart"] = {
+        name: float(added[-1]) for name, added in result.noise_added_sigma.items()
+    }
+    return out, entry
+
+
+def _make_loop(
+    model: FilterModel, t: IntArray, settings: FilterSettings, noise_match: FloatArray
+) -> _Loop:
+    """The loop over the samples ``t`` (ns; the model's first ``t.size`` samples), the
+    matching starting from ``noise_match`` ((5, m))."""
     k_total = t.size
     layout = model.layout
     nu, nb, nv = len(layout.units), len(layout.bodies), len(layout.vectors)
@@ -232,11 +283,9 @@ def _run(
         gyro_jac=jacobian_rates(gyro),
         report_every=max(1, k_total // 100),
         noise_settings=_noise_settings(model.observations, settings, float(np.median(dt))),
-        noise_match=_initial_matching(model),
+        noise_match=noise_match,
         noise_cap=_noise_cap(model.observations, settings),
         vector_reference=np.ascontiguousarray(model.initial_state.u, dtype=np.float64).copy(),
         vector_bound=model.vector_range_m,
     )
-    if compiled:
-        return _loop_compiled(model, loop, progress, observer)
-    return _loop_numpy(model, loop, progress, observer)
+    return loop

@@ -162,6 +162,13 @@ class FilterSettings:
         estimating them: the filter has no information on them either, and estimating
         them only lets the constraints' model errors move them (on the KUKA trial 44-153
         mm from its guesses, against 28-68 mm held; see ``docs/identify.md``).
+    burn_in_s
+        A moving start (a detected window shorter than ``pose_search_below_s``, with the
+        matching of R on): the filter first runs over the first ``burn_in_s`` seconds, s,
+        only to let the matching learn the constraints' R, then restarts from the same
+        initial state and P0 with the matching's state at the end of that stretch (see
+        :func:`imucal.estimation.start.burn_in_samples`); 0: no burn-in. A rest start
+        has the rest for it and is not affected.
     """
 
     estimate_vectors: bool = True
@@ -192,6 +199,7 @@ class FilterSettings:
     sigma_adapted_max_rad: float = math.radians(10.0)
     vector_sigmas_from_identify: bool = True
     hold_vectors_at_guesses: bool = True
+    burn_in_s: float = 1.0
 
 
 def noise_from_error_model(model: SensorErrorModel) -> SensorNoiseParams:

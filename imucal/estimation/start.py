@@ -309,6 +309,42 @@ def _initial_velocities(
     return v, lever
 
 
+def burn_in_samples(
+    start: dict[str, Any], settings: FilterSettings, rate_hz: float, k_total: int
+) -> int:
+    """Samples of the burn-in before a moving start, 0 for none.
+
+    A start that searched its pose (no quasi-static window of ``pose_search_below_s``:
+    ``start`` holds ``pose``) meets the rig's model errors at full rate from its first
+    step, while the matching of R starts at the nominal deviations (0.1 mm on a joint):
+    the constraints are trusted far beyond what the rig holds and the gyro biases absorb
+    the misfit (pend4 cut 1.5 s in: biases 0.1 rad/s, 12σ of their prior, within 0.1 s).
+    A rest start gives the matching the rest to learn R at low rates. So a moving start
+    first runs the filter over ``burn_in_s`` (or the whole log, when shorter) only to learn
+    R, and restarts from the same initial state and P0 with the learned matching state:
+    R is a property of the rig, estimated from the data; the state's information is not
+    carried over.
+
+    Parameters
+    ----------
+    start
+        The ``start`` section of the model (:func:`_start_section` and the pose entries).
+    settings
+        ``burn_in_s`` (s), and the matching's switches (``adapt_measurement_noise``,
+        ``noise_adapt_time_s``): without a matching there is nothing to learn.
+    rate_hz
+        Sample rate, Hz.
+    k_total
+        Samples in the log.
+    """
+    matching = settings.adapt_measurement_noise and settings.noise_adapt_time_s > 0
+    if settings.burn_in_s <= 0 or not matching or "pose" not in start:
+        return 0
+    if not start["moving_start"]:
+        return 0
+    return int(min(k_total, max(2, round(settings.burn_in_s * rate_hz))))
+
+
 def _start_section(
     window: InitialWindow,
     bodies: list[Any],
