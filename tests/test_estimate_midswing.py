@@ -292,6 +292,7 @@ def test_command_reports_the_pose_search_on_stderr(cli_runner: Any, tmp_path: Pa
     assert len(lines) == 1, res.stderr
     assert "KF1 start: pose search over" in lines[0]
     assert "used: the run starts at the found pose" in lines[0]
+    assert "burn-in over the first 1.00 s" in lines[0]
     for joint in ("j1", "j2", "j3"):
         assert f"{joint} " in lines[0]
     assert "found pose" not in res.stdout
@@ -321,4 +322,5 @@ def test_pose_outcome_line_kept_zero_pose() -> None:
     assert "base +1.2±0.8°" in line and "elbow -0.5±1.5°" in line
     assert "chi2 vs the zero pose 3.2, bound 13.8" in line
     assert line.endswith("consistent with the zero pose, which is kept")
+    assert "burn-in" not in line
     assert pose_outcome_line({"window": "detected"}) is None

@@ -164,7 +164,8 @@ def pose_outcome_line(start: dict[str, Any]) -> str | None:
     ----------
     start
         The ``start`` section; its ``pose`` entry (:meth:`InitialPose.summary`: angles and
-        σ in degrees, the χ² against the zero pose and its bound) when the pose was searched.
+        σ in degrees, the χ² against the zero pose and its bound) when the pose was
+        searched, and ``burn_in`` (its length ``s``, s) when the run burned in.
     """
     pose = start.get("pose")
     if not pose:
@@ -178,12 +179,19 @@ def pose_outcome_line(start: dict[str, Any]) -> str | None:
         if pose["used"]
         else "consistent with the zero pose, which is kept"
     )
-    return (
+    line = (
         f"start: pose search over {pose['samples']} samples found {angles or 'no angle'} "
         f"(chi2 vs the zero pose {pose['chi2_vs_zero_pose']:.1f}, bound "
         f"{pose['chi2_bound']:.1f}; residual {pose['residual_rms_m_s2']:.2f} m/s2 against "
         f"{pose['residual_at_zero_pose_rms_m_s2']:.2f} at the zero pose); {verdict}"
     )
+    burn = start.get("burn_in")
+    if burn:
+        line += (
+            f"; burn-in over the first {burn['s']:.2f} s to learn the constraints' R, "
+            "then restarted (start.burn_in)"
+        )
+    return line
 
 
 def needs_pose_search(window: InitialWindow, settings: FilterSettings) -> bool:
