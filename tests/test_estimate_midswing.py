@@ -26,7 +26,7 @@ from test_estimation_start import swinging
 from imucal.estimation.evaluation import evaluate_run
 from imucal.estimation.inputs import FilterInputs, filter_settings, load_inputs
 from imucal.estimation.results import EstimateResult
-from imucal.estimation.run import FilterSettings, UnitInput, run_filter
+from imucal.estimation.run import FilterSettings, UnitInput, run_filter, run_filter_reference
 from imucal.estimation.start import burn_in_samples
 from imucal.estimation.start_pose import pose_outcome_line, search_initial_pose
 from imucal.io.reference import read_reference
@@ -324,3 +324,32 @@ def test_pose_outcome_line_kept_zero_pose() -> None:
     assert line.endswith("consistent with the zero pose, which is kept")
     assert "burn-in" not in line
     assert pose_outcome_line({"window": "detected"}) is None
+
+
+def test_burn_in_same_in_both_loops() -> None:
+    """The numpy reference loop hands the matching's state over as the compiled one does:
+    the burned-in runs agree to round-off (and differ from a run without the burn-in)."""
+    run = big_swing()
+    mech, inputs, t_ns = inputs_of(run)
+    units = cut_units(inputs, 75)
+    t = t_ns[75:235]
+    short = {
+        name: replace(
+            unit,
+            accel_m_s2=unit.accel_m_s2[:160],
+            gyro_rad_s=None if unit.gyro_rad_s is None else unit.gyro_rad_s[:160],
+        )
+        for name, unit in units.items()
+    }
+    settings = FilterSettings(burn_in_s=0.5)
+    compiled = run_filter(mech, short, t, settings)
+    reference = run_filter_reference(mech, short, t, settings)
+    plain = run_filter(mech, short, t, FilterSettings(burn_in_s=0.0))
+    ours, theirs = compiled.start["burn_in"], reference.start["burn_in"]
+    assert ours["samples"] == theirs["samples"] == 50
+    for group, added in ours["added_sigma_at_restart"].items():
+        assert math.isclose(added, theirs["added_sigma_at_restart"][group], abs_tol=1e-9)
+    assert max(ours["added_sigma_at_restart"].values()) > 0.0
+    for joint, angles in compiled.joint_angles_rad.items():
+        np.testing.assert_allclose(reference.joint_angles_rad[joint], angles, atol=1e-9)
+    assert float(np.max(np.abs(compiled.nis - plain.nis))) > 1e-3
