@@ -163,8 +163,9 @@ class FilterSettings:
         them only lets the constraints' model errors move them (on the KUKA trial 44-153
         mm from its guesses, against 28-68 mm held; see ``docs/identify.md``).
     burn_in_s
-        A moving start (a detected window shorter than ``pose_search_below_s``, with the
-        matching of R on): the filter first runs over the first ``burn_in_s`` seconds, s,
+        A moving start (a detected window shorter than ``pose_search_below_s`` and an
+        initial velocity above 10 × ``sigma_velocity_initial_m_s``, with the matching of
+        R on): the filter first runs over the first ``burn_in_s`` seconds, s,
         only to let the matching learn the constraints' R, then restarts from the same
         initial state and P0 with the matching's state at the end of that stretch (see
         :func:`imucal.estimation.start.burn_in_samples`); 0: no burn-in. A rest start

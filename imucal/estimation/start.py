@@ -315,9 +315,11 @@ def burn_in_samples(
     """Samples of the burn-in before a moving start, 0 for none.
 
     A start that searched its pose (no quasi-static window of ``pose_search_below_s``:
-    ``start`` holds ``pose``) meets the rig's model errors at full rate from its first
-    step, while the matching of R starts at the nominal deviations (0.1 mm on a joint):
-    the constraints are trusted far beyond what the rig holds and the gyro biases absorb
+    ``start`` holds ``pose``) and moves (``start["moving_start"]``: an initial velocity
+    above 10 × ``sigma_velocity_initial_m_s``; the KUKA trial, 0.3–1.5 mm/s at its first
+    sample, does not) meets the rig's model errors at full rate from its first step,
+    while the matching of R starts at the nominal deviations (0.1 mm on a joint): the
+    constraints are trusted far beyond what the rig holds and the gyro biases absorb
     the misfit (pend4 cut 1.5 s in: biases 0.1 rad/s, 12σ of their prior, within 0.1 s).
     A rest start gives the matching the rest to learn R at low rates. So a moving start
     first runs the filter over ``burn_in_s`` (or the whole log, when shorter) only to learn
@@ -341,7 +343,7 @@ def burn_in_samples(
     if settings.burn_in_s <= 0 or not matching or "pose" not in start:
         return 0
     if not start["moving_start"]:
-        return 0
+        return 0  # a still first sample: the motion builds up as after a rest
     return int(min(k_total, max(2, round(settings.burn_in_s * rate_hz))))
 
 
