@@ -353,3 +353,25 @@ def test_burn_in_same_in_both_loops() -> None:
     for joint, angles in compiled.joint_angles_rad.items():
         np.testing.assert_allclose(reference.joint_angles_rad[joint], angles, atol=1e-9)
     assert float(np.max(np.abs(compiled.nis - plain.nis))) > 1e-3
+
+
+def test_burn_in_that_diverges_keeps_the_nominal_start() -> None:
+    """A burn-in whose loop stops (here: a divergence bound no filter meets) hands back
+    the nominal matching state, unchanged, and says why in ``start.burn_in.how``."""
+    from imucal.estimation.matching import _initial_matching
+    from imucal.estimation.model import build_model
+    from imucal.estimation.run import _burn_in
+
+    run = big_swing()
+    mech, inputs, t_ns = inputs_of(run)
+    units = cut_units(inputs, 75)
+    model = build_model(mech, units, t_ns[75:], FilterSettings())
+    nominal = _initial_matching(model)
+    strict = FilterSettings(divergence_nis_ratio=1e-9, divergence_window_s=0.05)
+    state, entry = _burn_in(model, t_ns[75:175], strict, nominal.copy(), True)
+    assert "the burn-in stopped" in entry["how"] and "diverged" in entry["how"]
+    assert entry["added_sigma_at_restart"] == {}
+    np.testing.assert_array_equal(state, nominal)
+    learned, ok = _burn_in(model, t_ns[75:175], FilterSettings(), nominal.copy(), True)
+    assert ok["how"].startswith("a moving start: the filter ran")
+    assert not np.array_equal(learned, nominal)
