@@ -41,7 +41,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from imucal.errors import IdentifyError, MechanismError
+from imucal.errors import IdentifyError
 from imucal.estimation.run import UnitInput
 from imucal.identify.bodies import (
     _angle_deg,
@@ -56,7 +56,6 @@ from imucal.identify.bodies import (
 )
 from imucal.identify.joint import (
     AXIS_PRIOR_DEG,
-    VECTOR_PRIOR_M,
     JointFit,
     Side,
     VectorPrior,
@@ -65,6 +64,7 @@ from imucal.identify.joint import (
     principal_directions,
 )
 from imucal.identify.output import _relative, _vec, mechanism_mapping
+from imucal.identify.priors import _vector_priors, vector_guess_sigma
 from imucal.identify.report import _report_joint
 from imucal.identify.results import (
     AXIS_SIGMA_WARN_DEG,
@@ -86,6 +86,7 @@ from imucal.identify.results import (
     IdentifySettings,
 )
 from imucal.identify.signals import motion_stretch
+from imucal.identify.split_half import _split_half_axes, _SplitHalf
 from imucal.kinematics.mechanism import GROUND, Joint, Mechanism
 from imucal.kinematics.rotations import matrix_to_quat
 
@@ -193,93 +194,6 @@ def identify(
         warnings=warnings,
         vector_guess_sigma_m=guess_sigma,
     )
-
-
-def vector_guess_sigma(mechanism: Mechanism, settings: IdentifySettings) -> float:
-    """The 1σ per component of the sketch's u guesses, m: ``settings``'s when given
-    (``--vector-guess-sigma-m``), else the sketch's ``identify.vector_guess_sigma_m``,
-    else :data:`VECTOR_GUESS_SIGMA_M`.
-
-    Raises
-    ------
-    MechanismError
-        The sketch's key is not a positive finite number of metres (named with the file).
-    """
-    if settings.vector_guess_sigma_m is not None:
-        value = float(settings.vector_guess_sigma_m)
-        if not (math.isfinite(value) and value > 0.0):
-            raise IdentifyError(f"vector_guess_sigma_m must be > 0 m, got {value!r}")
-        return value
-    raw = (mechanism.identify or {}).get(VECTOR_GUESS_SIGMA_KEY)
-    if raw is None:
-        return VECTOR_GUESS_SIGMA_M
-    ok = isinstance(raw, (int, float)) and not isinstance(raw, bool)
-    if not ok or not (math.isfinite(float(raw)) and 0.0 < float(raw) <= 10.0):
-        raise MechanismError(
-            f"expected the 1 sigma of the sketch's vector guesses, a number of metres in "
-            f"(0, 10], got {raw!r}",
-            path=mechanism.source,
-            key=f"identify.{VECTOR_GUESS_SIGMA_KEY}",
-        )
-    return float(raw)
-
-
-def _vector_priors(
-    mechanism: Mechanism,
-    units: dict[str, UnitInput],
-    guess_sigma_m: float,
-    notes: list[str],
-) -> dict[str, VectorPrior]:
-    """Every moving joint's prior of u in its bodies' (first units') frames.
-
-    A body whose u the sketch gives (for any of its units n, each carried to the first
-    unit as A_1n u_n + ū_1n with the calibration's alignment and the placement offsets,
-    and averaged) has that guess as the mean with ``guess_sigma_m``; the others the weak
-    N(0, :data:`VECTOR_PRIOR_M`²).
-
-    Parameters
-    ----------
-    mechanism
-        The sketch.
-    units
-        Unit -> calibrated data (its alignment, unit frame -> body frame).
-    guess_sigma_m
-        1σ per component of a guess, m.
-    notes
-        Appended to (which joints have guesses).
-    """
-    priors: dict[str, VectorPrior] = {}
-    guessed: list[str] = []
-
-    def side(body_name: str, joint: Joint) -> tuple[FloatArray, float, bool]:
-        body = mechanism.bodies[body_name]
-        carried = [
-            units[unit].alignment @ joint.vectors_m[unit] + body.offsets_m[unit]
-            for unit in body.units
-            if unit in joint.vectors_m
-        ]
-        if not carried:
-            return np.zeros(3), VECTOR_PRIOR_M, False
-        # several units' guesses of one body: their mean (σ kept, as they may share errors)
-        return np.mean(np.asarray(carried, dtype=float), axis=0), guess_sigma_m, True
-
-    for joint in mechanism.joints.values():
-        if joint.type == "fixed":
-            continue
-        c_mean, c_sigma, c_guess = side(joint.child, joint)
-        p_mean, p_sigma, p_guess = np.zeros(3), VECTOR_PRIOR_M, False
-        if joint.parent != GROUND:
-            p_mean, p_sigma, p_guess = side(joint.parent, joint)
-        priors[joint.name] = VectorPrior(p_mean, p_sigma, c_mean, c_sigma, p_guess, c_guess)
-        if p_guess or c_guess:
-            guessed.append(joint.name)
-    if guessed:
-        notes.append(
-            f"the sketch's vectors u of {', '.join(guessed)} are the mean of their prior, "
-            f"1 sigma {guess_sigma_m:g} m per component (identify.{VECTOR_GUESS_SIGMA_KEY} "
-            "or --vector-guess-sigma-m); they decide u only where the motion does not"
-        )
-    return priors
 
 
 def _stretch(
@@ -833,94 +747,6 @@ def _say_heading_held(mechanism: Mechanism, joint: Joint, ident: IdentifiedJoint
         f"{joint.parent} about another axis, or give the axis in the sketch with "
         f"{joint.parent}'s initial_orientation"
     )
-
-
-#: Shortest half (samples) that the split-half check fits.
-SPLIT_MIN_SAMPLES = 20
-
-
-@dataclass(frozen=True)
-class _SplitHalf:
-    """The split-half check of one revolute joint (:func:`_split_half_axes`).
-
-    Attributes
-    ----------
-    axis_deg
-        Angle between the halves' axes in the parent's and in the child's frame, deg.
-    vector_diff_m
-        ``"u_parent"``/``"u_child"`` -> shape (3,), the halves' u difference across the
-        axis, m, body frame.
-    """
-
-    axis_deg: tuple[float, float]
-    vector_diff_m: dict[str, FloatArray]
-
-
-def _split_half_axes(
-    fit: JointFit,
-    parent: Side,
-    child: Side,
-    windows: list[tuple[int, int]],
-    rate_hz: float,
-    gravity_n: FloatArray,
-    priors: tuple[FloatArray | None, FloatArray | None],
-    hold: tuple[FloatArray, FloatArray] | None = None,
-    vector_prior: VectorPrior | None = None,
-) -> _SplitHalf | None:
-    """The axes and u fitted on the first and on the second half of the windows: the
-    angle between the halves' axes in the parent's and in the child's frame, deg, and
-    their u difference across the axis. With a single window (a recording shorter than
-    two windows) its two halves are fitted instead; ``None`` when they would be shorter
-    than :data:`SPLIT_MIN_SAMPLES`.
-
-    An empirical check of the axis 1σ: the halves see different motion, so model errors
-    that the information matrix of the whole fit cannot reveal (a u the motion does not
-    determine, an axis direction excited only through them) make them disagree. Each
-    half starts from the whole fit's axes and u.
-    """
-    if not windows or fit.axis_parent is None or fit.axis_child is None:
-        return None
-    if len(windows) >= 2:
-        half = len(windows) // 2
-        halves = (windows[:half], windows[half:])
-    else:  # one window (a short recording): its two halves
-        s0, e0 = windows[0]
-        mid = (s0 + e0) // 2
-        if mid - s0 < SPLIT_MIN_SAMPLES:
-            return None
-        halves = ([(s0, mid)], [(mid, e0)])
-    axes: list[tuple[FloatArray, FloatArray]] = []
-    vectors: list[tuple[FloatArray | None, FloatArray]] = []
-    for part in halves:
-        f = fit_revolute(
-            parent,
-            child,
-            part,
-            rate_hz,
-            axis_parent_guesses=[fit.axis_parent],
-            axis_child_guesses=[fit.axis_child],
-            u_parent0=fit.u_parent,
-            u_child0=fit.u_child,
-            gravity_n=gravity_n,
-            axis_priors=priors,
-            hold_parent_heading=hold,
-            vector_prior=vector_prior,
-        )
-        assert f.axis_parent is not None and f.axis_child is not None
-        axes.append((f.axis_parent, f.axis_child))
-        vectors.append((f.u_parent, f.u_child))
-
-    def angle(a: FloatArray, b: FloatArray) -> float:  # sign-free
-        return math.degrees(math.acos(min(1.0, abs(float(a @ b)))))
-
-    def across(d: FloatArray, j: FloatArray) -> FloatArray:
-        return np.asarray(d - (d @ j) * j)
-
-    du: dict[str, FloatArray] = {"u_child": across(vectors[0][1] - vectors[1][1], fit.axis_child)}
-    up0, up1 = vectors[0][0], vectors[1][0]
-    if up0 is not None and up1 is not None:
-        du["u_parent"] = across(up0 - up1, fit.axis_parent)
-    return _SplitHalf((angle(axes[0][0], axes[1][0]), angle(axes[0][1], axes[1][1])), du)
 
 
 def _sketch_heading(
