@@ -25,12 +25,25 @@ joint no relative rotation is known and only Seel's norm constraint is used.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
-from scipy.optimize import least_squares
 
+from imucal.identify.fit_types import ACCEL_BIAS_PRIOR as ACCEL_BIAS_PRIOR
+from imucal.identify.fit_types import AXIS_PRIOR_DEG as AXIS_PRIOR_DEG
+from imucal.identify.fit_types import GYRO_BIAS_PRIOR as GYRO_BIAS_PRIOR
+from imucal.identify.fit_types import HEADING_HOLD_DEG as HEADING_HOLD_DEG
+from imucal.identify.fit_types import MAX_SAMPLES as MAX_SAMPLES
+from imucal.identify.fit_types import N_REFINED_STARTS as N_REFINED_STARTS
+from imucal.identify.fit_types import NUISANCE_WEIGHT as NUISANCE_WEIGHT
+from imucal.identify.fit_types import START_SAMPLES as START_SAMPLES
+from imucal.identify.fit_types import VECTOR_PRIOR_M as VECTOR_PRIOR_M
+from imucal.identify.fit_types import JointFit as JointFit
+from imucal.identify.fit_types import Side as Side
+from imucal.identify.fit_types import VectorPrior as VectorPrior
+from imucal.identify.fit_types import _cross as _cross
+from imucal.identify.fit_types import _gamma as _gamma
 from imucal.identify.robust_fit import (
     ROBUST_SCALE,
     _correlation_factor,
@@ -40,156 +53,12 @@ from imucal.identify.robust_fit import (
     _weighted_normal,
     levenberg_marquardt,
 )
+from imucal.identify.spherical import _norm_fit as _norm_fit
+from imucal.identify.spherical import _NormFit as _NormFit
+from imucal.identify.spherical import fit_spherical as fit_spherical
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
-
-#: Weight of the prior (1 / rad, whitened) that fixes the gauge of the nuisance angles.
-NUISANCE_WEIGHT = 1.0
-#: Prior 1σ of the accelerometer biases estimated with the vectors, m/s².
-ACCEL_BIAS_PRIOR = 0.03
-#: Prior 1σ of the gyro biases left after the rest means, rad/s.
-GYRO_BIAS_PRIOR = 0.02
-#: 1σ of the weak prior u ~ N(0, VECTOR_PRIOR_M² I) per component, m: a unit sits within
-#: about half a metre of its joint on a lab rig. It changes nothing where the motion
-#: determines u (σ of millimetres) and keeps u physical where it does not (a slow motion
-#: whose centripetal accelerations are below the accelerometer's noise).
-VECTOR_PRIOR_M = 0.5
-#: 1σ of the sketch's axis guesses as priors, deg (weak: only unobserved directions).
-AXIS_PRIOR_DEG = 20.0
-#: 1σ of the hold on the heading of a parent's axis about the parent's only rotation
-#: axis (:func:`fit_revolute`'s ``hold_parent_heading``), deg: it pins the heading the
-#: motion does not observe to the sketch's, without moving what the motion observes.
-HEADING_HOLD_DEG = 0.01
-#: Largest number of samples entering the residuals of the final fit.
-MAX_SAMPLES = 2500
-#: Starts refined after ranking all of them by their initial cost.
-N_REFINED_STARTS = 4
-#: Samples of the quick multi-start fits.
-START_SAMPLES = 600
-
-
-@dataclass(frozen=True)
-class Side:
-    """One body of a joint (or the ground) on the stretch's time base.
-
-    Attributes
-    ----------
-    omega
-        Shape (K, 3), body rate, rad/s, body frame (zeros for the ground).
-    domega
-        Shape (K, 3), its derivative, rad/s².
-    force
-        Shape (K, 3), the first unit's specific force, m/s², body frame (−g for ground).
-    ground
-        Whether this side is the ground.
-    """
-
-    omega: FloatArray
-    domega: FloatArray
-    force: FloatArray
-    ground: bool = False
-
-
-@dataclass(frozen=True)
-class VectorPrior:
-    """The prior of a joint's vectors u: u ~ N(mean, σ² I) per side, body frames.
-
-    A u the sketch gives is a guess: the mean, with the guess's σ
-    (``results.VECTOR_GUESS_SIGMA_M`` by default); a u it does not give has the weak
-    prior N(0, :data:`VECTOR_PRIOR_M`²). The prior only decides u in the directions the
-    motion does not observe.
-
-    Attributes
-    ----------
-    parent_mean, child_mean
-        Shape (3,), m, the sides' first units' frames (``parent_mean`` unused for the
-        ground).
-    parent_sigma, child_sigma
-        1σ per component, m.
-    parent_guess, child_guess
-        Whether the mean is the sketch's guess (else 0 with the weak prior).
-    """
-
-    parent_mean: FloatArray = field(default_factory=lambda: np.zeros(3))
-    parent_sigma: float = VECTOR_PRIOR_M
-    child_mean: FloatArray = field(default_factory=lambda: np.zeros(3))
-    child_sigma: float = VECTOR_PRIOR_M
-    parent_guess: bool = False
-    child_guess: bool = False
-
-    def stacked(self, ground: bool) -> tuple[FloatArray, FloatArray]:
-        """(mean, σ), shape (n_u,) each, m: the child's for the ground (n_u = 3), else
-        the parent's then the child's (n_u = 6)."""
-        if ground:
-            return np.asarray(self.child_mean, dtype=float), np.full(3, self.child_sigma)
-        mean = np.concatenate([self.parent_mean, self.child_mean]).astype(float)
-        return mean, np.repeat([self.parent_sigma, self.child_sigma], 3).astype(float)
-
-    @property
-    def any_guess(self) -> bool:
-        """Whether the sketch gave a guess for some side."""
-        return self.parent_guess or self.child_guess
-
-
-@dataclass(frozen=True)
-class JointFit:
-    """Result of one joint's fit.
-
-    Attributes
-    ----------
-    axis_parent, axis_child
-        Shape (3,) unit axis in the parent's body frame (reference frame n for the
-        ground) and in the child's body frame; ``None`` for a spherical joint.
-    u_parent, u_child
-        Shape (3,) m, from the sides' first units to the joint centre (``u_parent`` is
-        ``None`` for the ground). Along-axis: Seel's convention (the point on the axis
-        closest to the midpoint of the two units; to the unit for a ground joint).
-    cov
-        Covariance of the parameters (axis tangent angles in rad², u in m²), keyed by
-        ``"axis_parent"``, ``"axis_child"`` (2 × 2, tangent plane), ``"u_parent"``,
-        ``"u_child"`` (3 × 3, along-axis component removed).
-    information_sv
-        Per key, the singular values of the block's information matrix (inverse
-        covariance), ascending: the excitation of each direction (1/rad², 1/m²).
-    residual_rms
-        Robust RMS of the final residuals: ``"gyro"`` (rad/s, vector fit),
-        ``"accel_vector"`` (m/s², vector fit), ``"accel"`` (m/s², norm constraint) and
-        ``"accel_without_u"`` (the norm constraint's residual with u = 0 and no biases:
-        how much the joint model explains).
-    correlation_factor
-        Variance inflation applied for the residuals' autocorrelation (≥ 1).
-    angle_range_deg, rate_rms_rad_s
-        Range of the integrated joint angle over the stretch, deg, and RMS joint rate.
-    phi0_rad
-        Per window, the axis-perpendicular rotation from parent to child at the start.
-    cost
-        Final cost (robust, whitened).
-    basis_parent, basis_child
-        Shape (3, 3), columns (j, e1, e2) of each side (revolute joints): a parent
-        vector v appears in the child frame as B_c diag(1, R(φ)) B_pᵀ v.
-    cov_data
-        ``"u_parent"``, ``"u_child"``: the covariance of u with the weak prior
-        N(0, :data:`VECTOR_PRIOR_M`²) in place of the sketch's guesses (m², 3 × 3, the
-        along-axis gauge removed): what the data alone locate, whatever the guess. Empty:
-        as ``cov``.
-    """
-
-    axis_parent: FloatArray | None
-    axis_child: FloatArray | None
-    u_parent: FloatArray | None
-    u_child: FloatArray
-    cov: dict[str, FloatArray]
-    information_sv: dict[str, FloatArray]
-    residual_rms: dict[str, float]
-    correlation_factor: float
-    angle_range_deg: float
-    rate_rms_rad_s: float
-    phi0_rad: FloatArray = field(default_factory=lambda: np.zeros(0))
-    cost: float = 0.0
-    basis_parent: FloatArray | None = None
-    basis_child: FloatArray | None = None
-    cov_data: dict[str, FloatArray] = field(default_factory=dict)
 
 
 def perpendicular_basis(j: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -219,25 +88,6 @@ class _Chart:
         e1 = self.e1 - (self.e1 @ j) * j
         e1 /= np.linalg.norm(e1)
         return j, e1, np.cross(j, e1)
-
-
-def _cross(a: FloatArray, b: FloatArray) -> FloatArray:
-    """Row-wise a × b for (K, 3) arrays (either may be a (3,) vector)."""
-    a = np.broadcast_to(a, np.broadcast_shapes(np.shape(a), np.shape(b)))
-    b = np.broadcast_to(b, a.shape)
-    return np.stack(
-        [
-            a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1],
-            a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2],
-            a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0],
-        ],
-        axis=-1,
-    )
-
-
-def _gamma(omega: FloatArray, domega: FloatArray, u: FloatArray) -> FloatArray:
-    """Γ_ω(u) = ω × (ω × u) + ω̇ × u, rows (K, 3)."""
-    return _cross(omega, _cross(omega, u)) + _cross(domega, u)
 
 
 def _rot(phi: FloatArray, x: FloatArray, y: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -860,134 +710,3 @@ def _joint_motion(
     angle_range_deg = float(np.degrees(np.ptp(theta[mask]))) if mask.any() else 0.0
     rate_rms_rad_s = float(np.sqrt(np.mean(rel[mask] ** 2))) if mask.any() else 0.0
     return angle_range_deg, rate_rms_rad_s
-
-
-@dataclass(frozen=True)
-class _NormFit:
-    u_parent: FloatArray | None
-    u_child: FloatArray
-    cov: dict[str, FloatArray]
-    rms: float
-    factor: float
-    cost: float
-    rms_without_u: float
-    #: As ``cov`` with the weak prior in place of the guesses (what the data locate).
-    cov_data: dict[str, FloatArray] = field(default_factory=dict)
-
-
-def _norm_fit(
-    parent: Side,
-    child: Side,
-    windows: list[tuple[int, int]],
-    u_parent0: FloatArray | None,
-    u_child0: FloatArray,
-    gravity_norm: float,
-    prior: VectorPrior | None = None,
-) -> _NormFit:
-    """u from Seel's accelerometer constraint with the accelerometer biases.
-
-    ‖f_p − b_p + Γ_p(u_p)‖ = ‖f_c − b_c + Γ_c(u_c)‖ between bodies,
-    ‖f_c − b_c + Γ_c(u_c)‖ = g to the ground (the fixed point's specific force is −g).
-    It uses only simultaneous samples (no integrated rotation), so gyro scale and
-    drift errors do not enter. u has the prior ``prior`` (:class:`VectorPrior`; the
-    sketch's guesses or the weak N(0, :data:`VECTOR_PRIOR_M`²)); with a guess the fit
-    also starts from it and keeps the cheaper of the two solutions. ``cov_data`` is the
-    covariance with the weak prior in place of the guesses.
-    """
-    prior = prior or VectorPrior()
-    idx, _ = _subsample(windows, MAX_SAMPLES)
-    sigma = [0.3]
-    n_u = 3 if parent.ground else 6
-    mean, prior_sigma = prior.stacked(parent.ground)
-
-    def fun(x: FloatArray) -> FloatArray:
-        u_c, b_c = x[n_u - 3 : n_u], x[-3:]
-        ac = child.force[idx] - b_c + _gamma(child.omega[idx], child.domega[idx], u_c)
-        if parent.ground:
-            other = np.full(idx.size, gravity_norm)
-        else:
-            ap = parent.force[idx] - x[n_u : n_u + 3]
-            ap = ap + _gamma(parent.omega[idx], parent.domega[idx], x[:3])
-            other = np.linalg.norm(ap, axis=1)
-        r = (np.linalg.norm(ac, axis=1) - other) / sigma[0]
-        return np.concatenate([r, x[n_u:] / ACCEL_BIAS_PRIOR, (x[:n_u] - mean) / prior_sigma])
-
-    u0 = (
-        [u_child0]
-        if parent.ground
-        else [u_parent0 if u_parent0 is not None else np.zeros(3), u_child0]
-    )
-    starts = [np.concatenate([*u0, np.zeros(n_u)])]
-    if prior.any_guess and not np.allclose(starts[0][:n_u], mean):
-        starts.append(np.concatenate([mean, np.zeros(n_u)]))
-    res = min(
-        (least_squares(fun, x0, loss="soft_l1", f_scale=ROBUST_SCALE) for x0 in starts),
-        key=lambda found: float(found.cost),
-    )
-    sigma[0] = max(_robust_rms(fun(res.x)[: idx.size]) * sigma[0], 1e-4)
-    res = least_squares(fun, res.x, loss="soft_l1", f_scale=ROBUST_SCALE)
-    r = fun(res.x)[: idx.size]
-    rms_without_u = _robust_rms(fun(np.zeros_like(res.x))[: idx.size]) * sigma[0]
-    factor = _correlation_factor(r, 1)
-    jac = np.asarray(res.jac)
-    # the data's information is divided by the correlation factor, the priors' is not
-    data_rows, prior_rows = jac[: idx.size], jac[idx.size :]
-    data_info = data_rows.T @ data_rows / factor
-    info = data_info + prior_rows.T @ prior_rows
-    cov_all = np.linalg.pinv(info, rcond=1e-12)
-    # what the data locate: the weak prior on u in place of the guesses
-    bias_rows = prior_rows[:n_u]
-    weak = np.zeros_like(info)
-    weak[:n_u, :n_u] = np.eye(n_u) / VECTOR_PRIOR_M**2
-    cov_weak = np.linalg.pinv(data_info + bias_rows.T @ bias_rows + weak, rcond=1e-12)
-    x = np.asarray(res.x)
-
-    def blocks(c: FloatArray) -> dict[str, FloatArray]:
-        out = {"u_child": c[n_u - 3 : n_u, n_u - 3 : n_u]}
-        if not parent.ground:
-            out["u_parent"] = c[:3, :3]
-        return out
-
-    return _NormFit(
-        u_parent=None if parent.ground else x[:3],
-        u_child=x[n_u - 3 : n_u],
-        cov=blocks(cov_all),
-        rms=_robust_rms(r) * sigma[0],
-        factor=factor,
-        cost=float(res.cost),
-        rms_without_u=rms_without_u,
-        cov_data=blocks(cov_weak),
-    )
-
-
-def fit_spherical(
-    parent: Side,
-    child: Side,
-    windows: list[tuple[int, int]],
-    *,
-    u_parent0: FloatArray | None,
-    u_child0: FloatArray,
-    gravity_norm: float,
-    vector_prior: VectorPrior | None = None,
-) -> JointFit:
-    """The vectors u of a spherical joint from Seel's accelerometer norm constraint
-    (:func:`_norm_fit`; ``vector_prior`` its prior of u, :class:`VectorPrior`); the
-    excitation (information singular values) is the data's, with the weak prior."""
-    nf = _norm_fit(parent, child, windows, u_parent0, u_child0, gravity_norm, vector_prior)
-    sv = {
-        k: np.sort(1.0 / np.maximum(np.linalg.eigvalsh(v), 1e-300)) for k, v in nf.cov_data.items()
-    }
-    return JointFit(
-        axis_parent=None,
-        axis_child=None,
-        u_parent=nf.u_parent,
-        u_child=nf.u_child,
-        cov=nf.cov,
-        information_sv=sv,
-        residual_rms={"accel": nf.rms, "accel_without_u": nf.rms_without_u},
-        correlation_factor=nf.factor,
-        angle_range_deg=float("nan"),
-        rate_rms_rad_s=float("nan"),
-        cost=nf.cost,
-        cov_data=nf.cov_data,
-    )
