@@ -212,6 +212,8 @@ def test_simulated_midswing_first_second(burn_in_s: float) -> None:
     entry = result.start["burn_in"]
     assert entry["samples"] == 100 and math.isclose(entry["s"], 1.0)
     assert set(entry["added_sigma_at_restart"]) == set(result.noise_added_sigma)
+    # the burn-in's filter time is its own, not in the run's runtime_s
+    assert 0.0 < entry["runtime_s"] < 10.0 * max(result.runtime_s, 0.01)
     assert first <= 0.5
     assert fraction_above_99(result) <= 0.05
 

@@ -220,8 +220,9 @@ def _burn_in(
 ) -> tuple[FloatArray, dict[str, Any]]:
     """Run the filter over the first samples ``t`` (ns) only to learn the matching of R;
     return the matching's state at their end ((5, m)) and the ``start.burn_in`` entry
-    (the stretch, and the σ the matching had added per constraint group, in the group's
-    unit: m, m/s or rad). A burn-in that diverges leaves the nominal start, and says so."""
+    (the stretch, the σ the matching had added per constraint group, in the group's
+    unit: m, m/s or rad, and the burn-in's own filter time ``runtime_s``, s). A burn-in
+    that diverges leaves the nominal start, and says so."""
     out = noise_match.copy()
     loop = replace(_make_loop(model, t, settings, noise_match), noise_match_out=out)
     entry: dict[str, Any] = {
@@ -240,6 +241,8 @@ def _burn_in(
     entry["added_sigma_at_restart"] = {
         name: float(added[-1]) for name, added in result.noise_added_sigma.items()
     }
+    # the run's own runtime_s covers the run after the restart only
+    entry["runtime_s"] = float(result.runtime_s)
     return out, entry
 
 
