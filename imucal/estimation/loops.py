@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from imucal.estimation.ekf import group_nis, update
+from imucal.estimation.ekf import UpdateResult, group_nis, update
 from imucal.estimation.model import FilterModel
 from imucal.estimation.process import (
     propagate_covariance,
@@ -60,6 +60,8 @@ class _Loop:
     #: When given, shape (5, m): receives the matching's state at the end of the run (a
     #: burn-in hands it to the run that follows; see :func:`run._burn_in`).
     noise_match_out: FloatArray | None = None
+    #: Numpy loop only: called with (k, the update of step k) after each update.
+    update_observer: Callable[[int, UpdateResult], None] | None = None
 
 
 def _failure_text(
@@ -175,6 +177,8 @@ def _loop_numpy(
                 res.innovation_cov,
                 time.perf_counter() - start,
             )
+        if loop.update_observer is not None:
+            loop.update_observer(k, res)
         p = res.covariance
         project_vectors(
             state, model.layout, p, loop.vector_reference, loop.vector_bound, rec.clipped

@@ -21,7 +21,7 @@ import numpy as np
 import numpy.typing as npt
 
 from imucal import chi2
-from imucal.estimation.ekf import single_threaded_blas
+from imucal.estimation.ekf import UpdateResult, single_threaded_blas
 from imucal.estimation.loops import _Loop, _loop_compiled, _loop_numpy
 from imucal.estimation.matching import (
     _initial_matching,
@@ -176,6 +176,7 @@ def run_filter_reference(
     *,
     progress: Callable[[float], None] | None = None,
     covariance_observer: Callable[[int, FloatArray], None] | None = None,
+    update_observer: Callable[[int, UpdateResult], None] | None = None,
 ) -> EstimateResult:
     """:func:`run_filter` through the numpy reference implementation, step by step.
 
@@ -184,9 +185,23 @@ def run_filter_reference(
     per step instead of the compiled loop of :mod:`kernel`. About ten times slower;
     kept as the reference the compiled loop is tested against (the two agree to
     round-off) and as a baseline for the benchmarks.
+
+    ``update_observer(k, update)``, when given, is called after the update of every
+    step k of the run (not of a burn-in) with its :class:`ekf.UpdateResult`: the
+    innovations ν (m,), their covariance S (m, m) and the nominal R's diagonal, for
+    diagnostics such as the NIS per constraint group (``scripts/nis_by_group.py``).
     """
     with single_threaded_blas():
-        return _run(mechanism, inputs, t_ns, settings, progress, covariance_observer, False)
+        return _run(
+            mechanism,
+            inputs,
+            t_ns,
+            settings,
+            progress,
+            covariance_observer,
+            False,
+            update_observer,
+        )
 
 
 def _run(
@@ -197,6 +212,7 @@ def _run(
     progress: Callable[[float], None] | None,
     observer: Callable[[int, FloatArray], None] | None,
     compiled: bool = True,
+    update_observer: Callable[[int, UpdateResult], None] | None = None,
 ) -> EstimateResult:
     model = build_model(mechanism, inputs, t_ns, settings)
     t = np.asarray(t_ns, dtype=np.int64)
@@ -208,7 +224,7 @@ def _run(
     loop = _make_loop(model, t, settings, noise_match)
     if compiled:
         return _loop_compiled(model, loop, progress, observer)
-    return _loop_numpy(model, loop, progress, observer)
+    return _loop_numpy(model, replace(loop, update_observer=update_observer), progress, observer)
 
 
 def _burn_in(
