@@ -54,13 +54,13 @@ from imucal.estimation.run import (
     UnitInput,
     build_model,
     jacobian_rates,
-    noise_from_error_model,
     run_filter,
     run_filter_reference,
 )
 from imucal.estimation.state import inject
 from imucal.kinematics.mechanism import Mechanism, parse_mechanism
 from imucal.simulate.pendulum import PendulumConfig, simulate_pendulum
+from imucal.simulate.pendulum_inputs import filter_inputs
 
 G = np.array([0.0, -9.80665, 0.0])
 ROD_M = 0.8
@@ -174,15 +174,8 @@ def chain_case(
 
 
 def pendulum_case(minutes: float) -> tuple[Mechanism, dict[str, UnitInput], np.ndarray]:
-    run = simulate_pendulum(PendulumConfig(duration_s=60.0 * minutes, seed=0))
-    mech = parse_mechanism(run.mechanism, base_dir=Path("/nonexistent"))
-    accel = noise_from_error_model(run.config.accel_model)
-    gyro = noise_from_error_model(run.config.gyro_model)
-    inputs = {
-        u: UnitInput(accel_m_s2=log.accel, gyro_rad_s=log.gyro, accel_noise=accel, gyro_noise=gyro)
-        for u, log in run.logs.items()
-    }
-    return mech, inputs, run.logs["imu0"].t_ns
+    case = filter_inputs(simulate_pendulum(PendulumConfig(duration_s=60.0 * minutes, seed=0)))
+    return case.mechanism, case.units, case.t_ns
 
 
 def dense_steps(model: FilterModel, steps: int) -> float:

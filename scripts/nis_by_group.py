@@ -44,10 +44,9 @@ from imucal.estimation.observations import ObservationModel
 from imucal.estimation.run import (
     FilterSettings,
     UnitInput,
-    noise_from_error_model,
     run_filter_reference,
 )
-from imucal.kinematics.mechanism import Mechanism, load_mechanism, parse_mechanism
+from imucal.kinematics.mechanism import Mechanism, load_mechanism
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
@@ -157,23 +156,11 @@ def _run(
 def simulated(minutes: float, seed: int, skip_s: float) -> str:
     """The table for the simulated pendulum (scripts/paper_table.py's, KF1 defaults)."""
     from imucal.simulate.pendulum import PendulumConfig, simulate_pendulum
+    from imucal.simulate.pendulum_inputs import filter_inputs
 
-    run = simulate_pendulum(PendulumConfig(duration_s=60.0 * minutes, seed=seed))
-    mech = parse_mechanism(run.mechanism, base_dir=Path("/nonexistent"))
-    accel = noise_from_error_model(run.config.accel_model)
-    gyro = noise_from_error_model(run.config.gyro_model)
-    units = {
-        u: UnitInput(accel_m_s2=log.accel, gyro_rad_s=log.gyro, accel_noise=accel, gyro_noise=gyro)
-        for u, log in run.logs.items()
-    }
-    return _run(
-        f"simulated pendulum, {minutes:g} min, seed {seed}",
-        mech,
-        units,
-        run.logs["imu0"].t_ns,
-        FilterSettings(),
-        skip_s,
-    )
+    case = filter_inputs(simulate_pendulum(PendulumConfig(duration_s=60.0 * minutes, seed=seed)))
+    label = f"simulated pendulum, {minutes:g} min, seed {seed}"
+    return _run(label, case.mechanism, case.units, case.t_ns, FilterSettings(), skip_s)
 
 
 def real(folder: Path, skip_s: float) -> str:

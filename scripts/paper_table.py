@@ -21,13 +21,11 @@ import numpy as np
 from imucal.estimation.run import (
     EstimateResult,
     FilterSettings,
-    UnitInput,
-    noise_from_error_model,
     run_filter,
 )
 from imucal.io.atomic import atomic_open
-from imucal.kinematics.mechanism import parse_mechanism
 from imucal.simulate.pendulum import PendulumConfig, PendulumRun, simulate_pendulum
+from imucal.simulate.pendulum_inputs import filter_inputs
 
 ROD_M = 0.8
 CONVERGED_AFTER_S = 30.0  # of motion, for the position and velocity errors
@@ -56,14 +54,8 @@ def _initial_u_errors(run: PendulumRun) -> tuple[float, float]:
 
 def table(seed: int, minutes: float) -> str:
     run = simulate_pendulum(PendulumConfig(duration_s=60.0 * minutes, seed=seed))
-    mech = parse_mechanism(run.mechanism, base_dir=Path("/nonexistent"))
-    accel = noise_from_error_model(run.config.accel_model)
-    gyro = noise_from_error_model(run.config.gyro_model)
-    inputs = {
-        u: UnitInput(accel_m_s2=log.accel, gyro_rad_s=log.gyro, accel_noise=accel, gyro_noise=gyro)
-        for u, log in run.logs.items()
-    }
-    t_ns = run.logs["imu0"].t_ns
+    case = filter_inputs(run)
+    mech, inputs, t_ns = case.mechanism, case.units, case.t_ns
     print("running KF1 ...", file=sys.stderr)
     kf1 = run_filter(mech, inputs, t_ns, FilterSettings())
     print("running KF2 ...", file=sys.stderr)

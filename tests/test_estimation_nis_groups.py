@@ -12,7 +12,6 @@ innovation at all. These tests pin that explanation, so that it can fail.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -22,12 +21,10 @@ from imucal.estimation.model import build_model
 from imucal.estimation.run import (
     EstimateResult,
     FilterSettings,
-    UnitInput,
-    noise_from_error_model,
     run_filter_reference,
 )
-from imucal.kinematics.mechanism import parse_mechanism
 from imucal.simulate.pendulum import PendulumConfig, simulate_pendulum
+from imucal.simulate.pendulum_inputs import filter_inputs
 
 
 @dataclass
@@ -40,14 +37,8 @@ class Observed:
 
 def _observed(settings: FilterSettings) -> Observed:
     run = simulate_pendulum(PendulumConfig(duration_s=40.0, seed=3))
-    mech = parse_mechanism(run.mechanism, base_dir=Path("/nonexistent"))
-    accel = noise_from_error_model(run.config.accel_model)
-    gyro = noise_from_error_model(run.config.gyro_model)
-    units = {
-        u: UnitInput(accel_m_s2=log.accel, gyro_rad_s=log.gyro, accel_noise=accel, gyro_noise=gyro)
-        for u, log in run.logs.items()
-    }
-    t_ns = run.logs["imu0"].t_ns
+    case = filter_inputs(run)
+    mech, units, t_ns = case.mechanism, case.units, case.t_ns
     observations = build_model(mech, units, t_ns, settings).observations
     motion = int(np.argmax(np.abs(run.truth.rates_rad_s["rod1"]) > 0.02))
     steps: list[int] = []
