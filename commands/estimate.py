@@ -90,6 +90,12 @@ def _deviation(name: str, unit: str, default: float, help_text: str) -> Any:
     "there with identify's sigma.",
 )
 @click.option(
+    "--estimate-unlocated-vectors",
+    is_flag=True,
+    help="Estimate also the u of joints whose motion in this recording cannot locate them "
+    "(summary: start.vector_location); by default they are held at the mechanism's values.",
+)
+@click.option(
     "--compare",
     is_flag=True,
     help="Run KF1 and KF2 on the same data: OUTDIR/kf1/, OUTDIR/kf2/, comparison.yaml.",
@@ -153,6 +159,7 @@ def estimate(
     fixed_vectors: bool,
     no_adapt: bool,
     estimate_guessed_vectors: bool,
+    estimate_unlocated_vectors: bool,
     compare: bool,
     plot: bool,
     true_vectors: Path | None,
@@ -209,6 +216,7 @@ def estimate(
         "adaptive": False if no_adapt else None,
         "estimate_vectors": False if fixed_vectors else None,
         "hold_vectors_at_guesses": False if estimate_guessed_vectors else None,
+        "hold_unlocated_vectors": False if estimate_unlocated_vectors else None,
     }
     settings = filter_settings(mechanism.filter, overrides, path=mechanism.source)
     runs = _planned_runs(settings, output, compare=compare)

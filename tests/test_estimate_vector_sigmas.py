@@ -270,7 +270,8 @@ def test_spherical_and_fixed_joints() -> None:
     mech = parse_mechanism(data, base_dir=Path("/nonexistent"))
     inputs = rest_inputs(mech.units(), {}, no_gyro=())
     t_ns = np.arange(400, dtype=np.int64) * 10_000_000
-    built = build_model(mech, inputs, t_ns, FilterSettings())
+    # at rest nothing locates u: estimated anyway, the test is about their prior σ
+    built = build_model(mech, inputs, t_ns, FilterSettings(hold_unlocated_vectors=False))
     sigma = built.start["vector_sigma_m"]
     source = built.start["vector_sigma_source"]
     assert sigma["wrist"]["h1"] == pytest.approx(math.sqrt((0.003**2 + 0.004**2 + 0.012**2) / 3))

@@ -127,7 +127,8 @@ def tree_model(request: pytest.FixtureRequest) -> FilterModel:
         alignments, no_gyro = {}, ()
     inputs = rest_inputs(mech.units(), alignments, no_gyro=no_gyro)
     t_ns = np.arange(400, dtype=np.int64) * 10_000_000
-    return build_model(mech, inputs, t_ns, FilterSettings())
+    # at rest nothing locates u: estimated anyway, these tests are about the machinery
+    return build_model(mech, inputs, t_ns, FilterSettings(hold_unlocated_vectors=False))
 
 
 def random_state(model: FilterModel, seed: int) -> NominalState:

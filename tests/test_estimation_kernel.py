@@ -172,7 +172,8 @@ def test_three_body_tree_matches_reference(misaligned: bool) -> None:
 def tree_model(misaligned: bool) -> FilterModel:
     mech = parse_mechanism(tree_mechanism(), base_dir=Path("/nonexistent"))
     inputs, t_ns = moving_tree_inputs(mech, misaligned)
-    return build_model(mech, inputs, t_ns, FilterSettings())
+    # the short synthetic motion does not locate every u: estimated anyway (the machinery)
+    return build_model(mech, inputs, t_ns, FilterSettings(hold_unlocated_vectors=False))
 
 
 def state_arrays(state: NominalState) -> list[np.ndarray]:

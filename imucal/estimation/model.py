@@ -49,6 +49,7 @@ from imucal.estimation.state import (
     build_layout,
     perpendicular_basis,
 )
+from imucal.estimation.vector_location import VectorLocation, locate_vectors
 from imucal.kinematics.mechanism import Body, Mechanism
 from imucal.kinematics.rotations import (
     quat_to_matrix,
@@ -277,12 +278,17 @@ def build_model(
         settings,
         notes,
     )
+    specs = _vector_specs(mechanism, inputs, att0)
+    guess_held = guess_held_joints(mechanism, settings)
+    rate_unit_of = {u: gyro_units[b] for b, body in enumerate(bodies) for u in body.units}
+    location = locate_vectors(specs, inputs, rate_unit_of, 1.0 / rate_hz, settings)
+    unlocated = location.held - guess_held
     layout = build_layout(
         [(body.name, list(body.units)) for body in bodies],
         gyro_units,
-        _vector_specs(mechanism, inputs, att0),
+        specs,
         estimate_vectors=settings.estimate_vectors,
-        held_joints=guess_held_joints(mechanism, settings),
+        held_joints=guess_held | unlocated,
     )
     geometry = _geometry(mechanism, layout, inputs)
     alignment, offsets, vec_of = geometry.alignment, geometry.offsets, geometry.vec_of
@@ -297,6 +303,9 @@ def build_model(
         _noise_arrays(gyro_params),
     )
     vector_sigmas, vector_sources = vector_prior_sigmas(mechanism, layout, settings)
+    for i, spec in enumerate(layout.vectors):
+        if spec.joint in unlocated:
+            vector_sources[i] += ", held: the motion does not locate it"
     joints, initial_rel = _joint_descriptions(mechanism, layout, att0, vec_of, notes)
     gyro_white = _noise_arrays(gyro_params)["white_var"]
     observations = build_observations(
@@ -333,10 +342,13 @@ def build_model(
     vector_range = _vector_range(layout, vector_sigmas, settings)
     start = _start_section(window, bodies, layout, p0, v0, settings)
     start.update(_vector_start(layout, vector_sigmas, vector_sources, vector_range))
+    if settings.estimate_vectors:
+        start["vector_location"] = _location_entry(location, unlocated, settings)
     if pose is not None:
         start.update(pose_start_entries(pose))
     notes += _held_vector_notes(mechanism, settings)
     notes += _guess_held_notes(mechanism, settings)
+    notes += _unlocated_notes(location, unlocated, settings)
     accel_body = np.stack(
         [inputs[u].accel_m_s2 @ inputs[u].alignment.T for u in layout.units], axis=1
     ).astype(np.float64)
@@ -550,6 +562,44 @@ def guess_held_joints(mechanism: Mechanism, settings: FilterSettings) -> frozens
         and entry.get("vectors_at_guesses") is True
         and entry.get("vectors_identified") is False
     )
+
+
+def _location_entry(
+    location: VectorLocation, unlocated: frozenset[str], settings: FilterSettings
+) -> dict[str, Any]:
+    """``start.vector_location``: how well the motion locates each u (m; ``null``: not at
+    all), the joints held for it and the levels of the test."""
+    return {
+        "sigma_m": {
+            joint: {unit: (s if math.isfinite(s) else None) for unit, s in per.items()}
+            for joint, per in location.sigma_m.items()
+        },
+        "held": sorted(unlocated),
+        "max_sigma_m": settings.vector_locate_max_sigma_m,
+        "misfit_m_s2": settings.vector_locate_misfit_m_s2,
+        "correlation_s": settings.vector_locate_correlation_s,
+        "how": "the Fisher information of u from the bodies' rotation alone "
+        "(imucal.estimation.vector_location); a joint whose u one of its units locates "
+        "to worse than max_sigma_m is held at the mechanism's values",
+    }
+
+
+def _unlocated_notes(
+    location: VectorLocation, unlocated: frozenset[str], settings: FilterSettings
+) -> list[str]:
+    """Notes on the joints whose u are held because the motion cannot locate them."""
+    notes = []
+    for name in sorted(unlocated):
+        worst = max(location.sigma_m[name].values())
+        located = "not at all" if not math.isfinite(worst) else f"to {1e3 * worst:.0f} mm"
+        notes.append(
+            f"joint {name}: the motion locates its vectors u {located} (1 sigma, above "
+            f"{1e3 * settings.vector_locate_max_sigma_m:.0f} mm), so they are held at the "
+            "mechanism's values with their prior sigma instead of estimated (estimating "
+            "them would let only the constraints' model errors move them); "
+            "--estimate-unlocated-vectors estimates them"
+        )
+    return notes
 
 
 def _guess_held_notes(mechanism: Mechanism, settings: FilterSettings) -> list[str]:

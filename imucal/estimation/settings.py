@@ -162,6 +162,22 @@ class FilterSettings:
         estimating them: the filter has no information on them either, and estimating
         them only lets the constraints' model errors move them (on the KUKA trial 44-153
         mm from its guesses, against 28-68 mm held; see ``docs/identify.md``).
+    hold_unlocated_vectors
+        KF1: hold the u of a joint that the recording's motion cannot locate at the
+        mechanism's values, with their prior σ, instead of estimating them (see
+        :mod:`imucal.estimation.vector_location`): a body that turns slowly carries
+        almost no information on u, and estimating it then lets only the constraints'
+        model errors move it.
+    vector_locate_max_sigma_m
+        A joint's u are held when the motion alone locates one of them to worse than this
+        1σ in its least-informed direction, m (0.05: ``imucal identify``'s "not
+        identifiable from this motion", twice the paper's 25 mm initial error).
+    vector_locate_misfit_m_s2
+        The misfit of a real rig's joint model in specific force that the locating
+        assumes, m/s² (identify's model-check level).
+    vector_locate_correlation_s
+        The time over which that misfit stays correlated, s: the locating counts one
+        independent sample per this time.
     burn_in_s
         A moving start (a detected window shorter than ``pose_search_below_s`` and an
         initial velocity above 10 × ``sigma_velocity_initial_m_s``, with the matching of
@@ -200,6 +216,10 @@ class FilterSettings:
     sigma_adapted_max_rad: float = math.radians(10.0)
     vector_sigmas_from_identify: bool = True
     hold_vectors_at_guesses: bool = True
+    hold_unlocated_vectors: bool = True
+    vector_locate_max_sigma_m: float = 0.05
+    vector_locate_misfit_m_s2: float = 0.1
+    vector_locate_correlation_s: float = 1.0
     burn_in_s: float = 1.0
 
 

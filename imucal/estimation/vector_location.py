@@ -1,0 +1,201 @@
+"""Whether the motion of a recording can locate the joint vectors u (KF1).
+
+The filter learns u only through the joints' constraints, and a u error δu shows in
+them only through the body's rotation: the joint centre's specific force seen from a
+unit is f + (Ω̇ + Ω²) u (Ω = [ω×] in the unit frame), so δu moves it by M δu with
+M = Ω̇ + Ω². A body that turns slowly (the KUKA trial: 0.1–0.26 rad/s, a few mm/s² of
+centripetal acceleration per 10 cm of u) carries almost no information on u, and what
+the filter then does to u is driven by the constraints' model errors, which on a real
+rig are millimetres and correlated over seconds: on the KUKA trial, with the mechanism
+file's u perturbed by other draws of its 25 mm noise, KF1's u ended up to 120 mm from
+the model's and 1.4–12 % of the updates lay above their 99 % NIS bound, against at most
+89 mm and 0.9 % with the unlocated u held (docs/estimate.md, "u the motion cannot
+locate").
+
+:func:`locate_vectors` measures, before the run, how well the motion locates each u:
+the Fisher information of the estimated components of u (⊥ a revolute axis, all three
+for a spherical joint) from the rotation alone,
+
+    I = Σ_k (M_k E)ᵀ (M_k E) · (Δt / τ) / σ_f²,
+
+with E the basis of the estimated components (unit frame), σ_f the misfit level of a
+real rig's joint model (``FilterSettings.vector_locate_misfit_m_s2``, 0.1 m/s², the
+level at which ``imucal identify`` warns that its joint model does not hold) and τ the
+time over which that misfit stays correlated (``vector_locate_correlation_s``, 1 s: one
+independent sample per τ). ω is the rate's moving mean over ±0.1 s and ω̇ that mean's
+central difference over ±0.1 s, so that the gyroscope's noise does not read as motion. The σ of u
+is that of I's least-informed direction, √λ_max(I⁻¹). A joint whose σ exceeds
+``vector_locate_max_sigma_m`` (0.05 m, identify's "not identifiable from this motion":
+twice the paper's 25 mm initial error) for any of its units has its u held at the
+mechanism's values, with their prior σ, instead of estimated; the others are estimated
+as before. On the development trials this gives identify's verdicts (a batch fit of the
+same recordings, an independent method): the pendulum's u 0.7–5.1 mm (identify: 0.4–2.8
+mm, located), the KUKA's 19–489 mm, every joint but q5 above 50 mm (identify: q5
+"poorly determined", the other five "not identifiable"); the simulated pendulum's
+0.8–5.2 mm.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from imucal.errors import EstimationError
+from imucal.estimation.settings import FilterSettings, UnitInput
+
+FloatArray = npt.NDArray[np.float64]
+
+#: Half-width of the moving mean that smooths the rate, and of the central difference
+#: of the smoothed rate that gives ω̇, s.
+RATE_SMOOTHING_HALF_WIDTH_S = 0.1
+
+__all__ = ["RATE_SMOOTHING_HALF_WIDTH_S", "VectorLocation", "locate_vectors", "motion_sigma"]
+
+
+@dataclass(frozen=True)
+class VectorLocation:
+    """How well the motion locates each u, and the joints whose u are therefore held.
+
+    Attributes
+    ----------
+    sigma_m
+        Joint -> unit -> 1σ of u in its least-informed estimated direction from the
+        motion alone (see the module notes), m; ``inf`` when the motion gives none.
+    held
+        The joints whose u are held at the mechanism's values (any unit's σ above the
+        settings' ``vector_locate_max_sigma_m``).
+    """
+
+    sigma_m: dict[str, dict[str, float]]
+    held: frozenset[str]
+
+
+def _skew(w: FloatArray) -> FloatArray:
+    """[w×] for every row of w, shape (K, 3) -> (K, 3, 3)."""
+    out = np.zeros((*w.shape[:-1], 3, 3))
+    out[..., 0, 1], out[..., 0, 2] = -w[..., 2], w[..., 1]
+    out[..., 1, 0], out[..., 1, 2] = w[..., 2], -w[..., 0]
+    out[..., 2, 0], out[..., 2, 1] = -w[..., 1], w[..., 0]
+    return out
+
+
+def motion_sigma(
+    rate_rad_s: FloatArray,
+    basis: FloatArray,
+    dt_s: float,
+    misfit_m_s2: float,
+    correlation_s: float,
+) -> float:
+    """1σ of a joint vector u in its least-informed direction from a body's rotation.
+
+    Parameters
+    ----------
+    rate_rad_s
+        Shape (K, 3), the body's angular rate in the unit's frame, rad/s, at a constant
+        sample interval.
+    basis
+        Shape (3, d), orthonormal columns: the estimated directions of u (unit frame).
+    dt_s
+        Sample interval, s.
+    misfit_m_s2
+        σ_f, the level of the constraints' misfit in specific force, m/s².
+    correlation_s
+        τ, the time over which the misfit stays correlated, s (one independent sample per τ).
+
+    Returns
+    -------
+    √λ_max(I⁻¹) with I = Σ_k (M_k E)ᵀ (M_k E) Δt / (τ σ_f²), M = [ω̇×] + [ω×]², m;
+    ``inf`` when I is singular (a direction the motion never moves).
+    """
+    raw = np.asarray(rate_rad_s, dtype=np.float64)
+    half = max(1, round(RATE_SMOOTHING_HALF_WIDTH_S / dt_s))
+    if raw.shape[0] <= 4 * half + 1:
+        return math.inf
+    # the rate's noise would read as motion (ω² and ω̇ of noise are not zero on average):
+    # a centred moving mean over ±half samples, then its central difference over ±half
+    csum = np.concatenate([np.zeros((1, 3)), np.cumsum(raw, axis=0)])
+    w = (csum[2 * half + 1 :] - csum[: -2 * half - 1]) / (2 * half + 1)
+    mid = w[half:-half]
+    dw = (w[2 * half :] - w[: -2 * half]) / (2 * half * dt_s)
+    skew_w = _skew(mid)
+    m_e = (_skew(dw) + skew_w @ skew_w) @ basis  # (K, 3, d)
+    info = np.einsum("kij,kil->jl", m_e, m_e) * (dt_s / correlation_s) / misfit_m_s2**2
+    eig = np.linalg.eigvalsh(info)
+    if eig[0] <= eig[-1] * 1e-12 or eig[0] <= 0.0:
+        return math.inf
+    return float(math.sqrt(1.0 / eig[0]))
+
+
+def _estimated_basis(axis_unit: FloatArray | None) -> FloatArray:
+    """(3, d): the directions of u the filter estimates (⊥ a revolute axis, or all)."""
+    if axis_unit is None:
+        return np.eye(3)
+    axis = np.asarray(axis_unit, dtype=np.float64)
+    axis = axis / np.linalg.norm(axis)
+    # the two left singular vectors of (I − a aᵀ) with unit singular value
+    basis: FloatArray = np.linalg.svd(np.eye(3) - np.outer(axis, axis))[0][:, :2]
+    return basis
+
+
+def locate_vectors(
+    vectors: Sequence[tuple[str, str, FloatArray | None, str]],
+    inputs: Mapping[str, UnitInput],
+    rate_unit_of: Mapping[str, str],
+    dt_s: float,
+    settings: FilterSettings,
+) -> VectorLocation:
+    """How well the motion locates each u, and which joints' u KF1 therefore holds.
+
+    Parameters
+    ----------
+    vectors
+        Per u: (joint, unit, revolute axis in the unit frame or ``None``, joint type),
+        as the model lays them out.
+    inputs
+        Unit -> data; each unit's rate comes from ``rate_unit_of[unit]``'s gyroscope
+        (rad/s), turned into the unit's frame through both units' alignments A_1n.
+    rate_unit_of
+        Unit -> the unit whose gyroscope gives its body's rate.
+    dt_s
+        The median sample interval, s.
+    settings
+        ``estimate_vectors``, ``hold_unlocated_vectors`` and the ``vector_locate_*`` levels.
+
+    Returns
+    -------
+    The σ of every u from the motion; ``held`` is empty unless KF1 with
+    ``hold_unlocated_vectors``. Fixed joints have no estimated u and are left out.
+
+    Raises
+    ------
+    EstimationError
+        A misfit level or correlation time that is not positive (named).
+    """
+    for name in ("vector_locate_misfit_m_s2", "vector_locate_correlation_s"):
+        if not getattr(settings, name) > 0.0:
+            raise EstimationError(f"filter.{name}: expected a positive number")
+    sigma: dict[str, dict[str, float]] = {}
+    for joint, unit, axis_unit, joint_type in vectors:
+        if joint_type == "fixed":
+            continue
+        source = inputs[rate_unit_of[unit]]
+        assert source.gyro_rad_s is not None
+        # rate in the source unit's frame -> body frame (A_1n of the source) -> unit frame
+        turn = inputs[unit].alignment.T @ source.alignment
+        rate = np.asarray(source.gyro_rad_s, dtype=np.float64) @ turn.T
+        sigma.setdefault(joint, {})[unit] = motion_sigma(
+            rate,
+            _estimated_basis(axis_unit),
+            dt_s,
+            settings.vector_locate_misfit_m_s2,
+            settings.vector_locate_correlation_s,
+        )
+    held: frozenset[str] = frozenset()
+    if settings.estimate_vectors and settings.hold_unlocated_vectors:
+        limit = settings.vector_locate_max_sigma_m
+        held = frozenset(j for j, per in sigma.items() if max(per.values()) > limit)
+    return VectorLocation(sigma, held)
