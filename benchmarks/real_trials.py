@@ -23,9 +23,15 @@ The published figures (Osman et al., "Tightly coupled motion capture", arXiv 250
 IMU only, RMS joint angle) are ≤ 3.24° for the KUKA arm and ≤ 3.75° for the pendulum;
 they may come from other recordings of the same rigs.
 
+With ``--redraws N``, KF1 also runs on N other draws of each trial file's u
+perturbation (the model's u plus N(0, 25 mm) per component, as the files in
+``shared/real/`` were made; seeds 1000, 1001, ...), with the default settings and with
+``hold_unlocated_vectors: false``: the judging trials' files are made the same way, with
+other draws.
+
 Usage::
 
-    python benchmarks/real_trials.py [--identify] [TRIAL_DIR ...]   # default: the two
+    python benchmarks/real_trials.py [--identify] [--redraws N] [TRIAL_DIR ...]   # default: the two
                                                      # trials under ../shared/real/tcma/
 """
 
@@ -33,10 +39,13 @@ from __future__ import annotations
 
 import argparse
 import math
+import shutil
 import sys
 import tempfile
+from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from scipy.stats import chi2
@@ -47,6 +56,11 @@ from imucal.estimation.evaluation import evaluate_run
 from imucal.estimation.inputs import filter_settings, load_inputs, read_true_vectors
 from imucal.io.reference import read_reference
 from imucal.kinematics.mechanism import Mechanism, load_mechanism
+
+#: --redraws: the σ per component of the files' u perturbation (shared/real/README), m,
+#: and the first seed.
+REDRAW_SIGMA_M = 0.025
+REDRAW_SEED = 1000
 
 #: Published IMU-only RMS joint-angle errors (TCMA paper), deg, by rig.
 PUBLISHED_DEG = {"kuka": 3.24, "pend": 3.75}
@@ -97,11 +111,13 @@ def run_trial(
     mechanism: Mechanism | None = None,
     identified: Mechanism | None = None,
     label: str | None = None,
+    changes: Mapping[str, Any] | None = None,
 ) -> TrialRow:
     """The default filter (KF1 or KF2) on one trial folder.
 
     ``mechanism`` replaces the folder's file (e.g. identify's); ``identified`` gives
-    identify's u, to which the final u's distance is reported.
+    identify's u, to which the final u's distance is reported; ``changes`` are
+    :class:`FilterSettings` fields set besides the defaults.
     """
     if mechanism is None:
         mechanism = load_mechanism(folder / "mechanism.yaml")
@@ -109,6 +125,7 @@ def run_trial(
     settings = replace(
         filter_settings(mechanism.filter, {}, path=mechanism.source),
         estimate_vectors=estimate_vectors,
+        **dict(changes or {}),
     )
     label = label or ("KF1" if estimate_vectors else "KF2")
     status = "complete"
@@ -177,6 +194,53 @@ def run_trial(
     )
 
 
+def redrawn_file(folder: Path, seed: int, scratch: Path) -> Path:
+    """The trial's mechanism file with its u drawn anew as the model's plus N(0, 25 mm)
+    per component (how ``shared/real/``'s files were made; seeded), the logs and the
+    reference named by absolute path, written into ``scratch``. Returns its path."""
+    import yaml
+
+    raw = yaml.safe_load((folder / "mechanism.yaml").read_text())
+    model = yaml.safe_load((folder / "model_vectors.yaml").read_text())["vectors"]
+    rng = np.random.default_rng(seed)
+    for joint, per_unit in model.items():
+        for unit, vector in per_unit.items():
+            drawn = np.asarray(vector, dtype=np.float64) + rng.normal(0.0, REDRAW_SIGMA_M, 3)
+            raw["joints"][joint]["vectors"][unit] = drawn.tolist()
+    raw["logs"] = {unit: str(folder / path) for unit, path in raw["logs"].items()}
+    if raw.get("reference"):
+        raw["reference"] = str(folder / raw["reference"])
+    out = scratch / f"{folder.name}-draw{seed}" / "mechanism.yaml"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    shutil.copy(folder / "model_vectors.yaml", out.parent / "model_vectors.yaml")
+    out.write_text(yaml.safe_dump(raw, sort_keys=False))
+    return out
+
+
+def print_redraws(folders: list[Path], count: int, scratch: Path) -> None:
+    """KF1 on ``count`` draws of each trial file's perturbation (seeds 1000, 1001, ...),
+    with the default settings and with the u the motion cannot locate estimated
+    (``hold_unlocated_vectors: false``, the filter before that hold)."""
+    print()
+    print(
+        "KF1 on other draws of the file's u (model + N(0, 25 mm) per component): worst "
+        "joint RMS / u median / u max / updates above the 99 % bound"
+    )
+    print(f"{'trial':8} {'seed':>5}  {'default':<34} {'hold_unlocated_vectors: false':<34}")
+    for folder in folders:
+        for seed in range(REDRAW_SEED, REDRAW_SEED + count):
+            path = redrawn_file(folder, seed, scratch)
+            cells = []
+            for changes in ({}, {"hold_unlocated_vectors": False}):
+                row = run_trial(path.parent, True, mechanism=load_mechanism(path), changes=changes)
+                worst = max(r for r, _ in row.joints.values()) if row.joints else math.nan
+                cells.append(
+                    f"{worst:4.2f} deg {row.u_median_mm:5.1f} {row.u_max_mm:5.1f} mm "
+                    f"{100 * row.nis_above_99:4.1f} %"
+                )
+            print(f"{folder.name:8} {seed:5d}  {cells[0]:<34} {cells[1]:<34}", flush=True)
+
+
 def _published(trial: str) -> str:
     for key, value in PUBLISHED_DEG.items():
         if trial.startswith(key):
@@ -230,6 +294,13 @@ def main(argv: list[str] | None = None) -> int:
         action="store_true",
         help="run imucal identify first: KF1's u against identify's, and KF1 from its file",
     )
+    parser.add_argument(
+        "--redraws",
+        type=int,
+        default=0,
+        metavar="N",
+        help="also run KF1 on N other draws of each file's u perturbation (seeds 1000...)",
+    )
     args = parser.parse_args(argv)
     if not args.trials:
         args.trials = default_trials()
@@ -259,6 +330,9 @@ def main(argv: list[str] | None = None) -> int:
                     )
                 )
     print_table(rows)
+    if args.redraws > 0:
+        with tempfile.TemporaryDirectory() as scratch:
+            print_redraws(args.trials, args.redraws, Path(scratch))
     return 0
 
 

@@ -52,6 +52,8 @@ FloatArray = npt.NDArray[np.float64]
 #: Half-width of the moving mean that smooths the rate, and of the central difference
 #: of the smoothed rate that gives ω̇, s.
 RATE_SMOOTHING_HALF_WIDTH_S = 0.1
+#: Samples per chunk of the information sum.
+_CHUNK = 1 << 15
 
 __all__ = ["RATE_SMOOTHING_HALF_WIDTH_S", "VectorLocation", "locate_vectors", "motion_sigma"]
 
@@ -113,17 +115,24 @@ def motion_sigma(
     """
     raw = np.asarray(rate_rad_s, dtype=np.float64)
     half = max(1, round(RATE_SMOOTHING_HALF_WIDTH_S / dt_s))
-    if raw.shape[0] <= 4 * half + 1:
-        return math.inf
+    width = 2 * half + 1
     # the rate's noise would read as motion (ω² and ω̇ of noise are not zero on average):
-    # a centred moving mean over ±half samples, then its central difference over ±half
-    csum = np.concatenate([np.zeros((1, 3)), np.cumsum(raw, axis=0)])
-    w = (csum[2 * half + 1 :] - csum[: -2 * half - 1]) / (2 * half + 1)
-    mid = w[half:-half]
-    dw = (w[2 * half :] - w[: -2 * half]) / (2 * half * dt_s)
-    skew_w = _skew(mid)
-    m_e = (_skew(dw) + skew_w @ skew_w) @ basis  # (K, 3, d)
-    info = np.einsum("kij,kil->jl", m_e, m_e) * (dt_s / correlation_s) / misfit_m_s2**2
+    # ω is a centred moving mean over ±half samples, ω̇ its central difference over ±half
+    n_mid = raw.shape[0] - 4 * half  # samples with both
+    if n_mid <= 0:
+        return math.inf
+    info = np.zeros((basis.shape[1], basis.shape[1]))
+    # in chunks, so that a 24-hour log needs no (K, 3, 3) arrays
+    for start in range(0, n_mid, _CHUNK):
+        stop = min(n_mid, start + _CHUNK)
+        seg = raw[start : stop + 4 * half]
+        csum = np.concatenate([np.zeros((1, 3)), np.cumsum(seg, axis=0)])
+        w = (csum[width:] - csum[:-width]) / width
+        skew_w = _skew(w[half:-half])
+        dw = (w[2 * half :] - w[: -2 * half]) / (2 * half * dt_s)
+        m_e = (_skew(dw) + skew_w @ skew_w) @ basis  # (chunk, 3, d)
+        info += np.einsum("kij,kil->jl", m_e, m_e)
+    info *= (dt_s / correlation_s) / misfit_m_s2**2
     eig = np.linalg.eigvalsh(info)
     if eig[0] <= eig[-1] * 1e-12 or eig[0] <= 0.0:
         return math.inf
