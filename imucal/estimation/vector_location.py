@@ -46,6 +46,7 @@ import numpy.typing as npt
 
 from imucal.errors import EstimationError
 from imucal.estimation.settings import FilterSettings, UnitInput
+from imucal.estimation.state import perpendicular_basis
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -143,11 +144,7 @@ def _estimated_basis(axis_unit: FloatArray | None) -> FloatArray:
     """(3, d): the directions of u the filter estimates (⊥ a revolute axis, or all)."""
     if axis_unit is None:
         return np.eye(3)
-    axis = np.asarray(axis_unit, dtype=np.float64)
-    axis = axis / np.linalg.norm(axis)
-    # the two left singular vectors of (I − a aᵀ) with unit singular value
-    basis: FloatArray = np.linalg.svd(np.eye(3) - np.outer(axis, axis))[0][:, :2]
-    return basis
+    return perpendicular_basis(axis_unit)
 
 
 def locate_vectors(
@@ -176,14 +173,17 @@ def locate_vectors(
 
     Returns
     -------
-    The σ of every u from the motion; ``held`` is empty unless KF1 with
-    ``hold_unlocated_vectors``. Fixed joints have no estimated u and are left out.
+    The σ of every u from the motion (none for KF2, which holds every u); ``held`` is
+    empty unless ``hold_unlocated_vectors``. Fixed joints have no estimated u and are
+    left out.
 
     Raises
     ------
     EstimationError
         A misfit level or correlation time that is not positive (named).
     """
+    if not settings.estimate_vectors:
+        return VectorLocation({}, frozenset())  # KF2 holds every u anyway
     for name in ("vector_locate_misfit_m_s2", "vector_locate_correlation_s"):
         if not getattr(settings, name) > 0.0:
             raise EstimationError(f"filter.{name}: expected a positive number")
@@ -204,7 +204,7 @@ def locate_vectors(
             settings.vector_locate_correlation_s,
         )
     held: frozenset[str] = frozenset()
-    if settings.estimate_vectors and settings.hold_unlocated_vectors:
+    if settings.hold_unlocated_vectors:
         limit = settings.vector_locate_max_sigma_m
         held = frozenset(j for j, per in sigma.items() if max(per.values()) > limit)
     return VectorLocation(sigma, held)
