@@ -418,6 +418,20 @@ def _echo(label: str, s: dict[str, Any]) -> None:
                 f"  start: initial sigma of {sources.count('identify')} of {len(sources)} u "
                 "from identify (the mechanism file's identify: section)"
             )
+    location = (s.get("start") or {}).get("vector_location") or {}
+    if location.get("held"):
+        # None: a direction the motion never moves (not located at all)
+        sigmas = {joint: list(location["sigma_m"][joint].values()) for joint in location["held"]}
+        worst = {j: None if None in v else max(v) for j, v in sigmas.items()}
+        click.echo(
+            "  u held at the mechanism's values, the motion does not locate them (1 sigma "
+            "from the motion): "
+            + ", ".join(
+                f"{joint} ({'none' if value is None else f'{1e3 * value:.0f} mm'})"
+                for joint, value in worst.items()
+            )
+            + "; --estimate-unlocated-vectors estimates them"
+        )
     adaptation = s.get("noise_adaptation") or {}
     for group, info in (adaptation.get("groups") or {}).items():
         if info["first_adapted_s"] is None:

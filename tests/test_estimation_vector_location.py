@@ -136,3 +136,5 @@ def test_the_option_estimates_them(cli_runner: Any, tmp_path: Path) -> None:
     assert res.exit_code == 0, res.output
     summary = yaml.safe_load((out / "summary.yaml").read_text())
     assert "q1" in summary["start"]["vector_location"]["held"]
+    line = next(x for x in res.output.splitlines() if "the motion does not locate them" in x)
+    assert "q1 (" in line and "--estimate-unlocated-vectors" in line
