@@ -56,7 +56,14 @@ RATE_SMOOTHING_HALF_WIDTH_S = 0.1
 #: Samples per chunk of the information sum.
 _CHUNK = 1 << 15
 
-__all__ = ["RATE_SMOOTHING_HALF_WIDTH_S", "VectorLocation", "locate_vectors", "motion_sigma"]
+__all__ = [
+    "RATE_SMOOTHING_HALF_WIDTH_S",
+    "VectorLocation",
+    "locate_vectors",
+    "motion_information",
+    "motion_sigma",
+    "sigma_from_information",
+]
 
 
 @dataclass(frozen=True)
@@ -86,22 +93,16 @@ def _skew(w: FloatArray) -> FloatArray:
     return out
 
 
-def motion_sigma(
-    rate_rad_s: FloatArray,
-    basis: FloatArray,
-    dt_s: float,
-    misfit_m_s2: float,
-    correlation_s: float,
-) -> float:
-    """1σ of a joint vector u in its least-informed direction from a body's rotation.
+def motion_information(
+    rate_rad_s: FloatArray, dt_s: float, misfit_m_s2: float, correlation_s: float
+) -> FloatArray:
+    """The information on a joint vector u that a body's rotation gives, in its frame.
 
     Parameters
     ----------
     rate_rad_s
-        Shape (K, 3), the body's angular rate in the unit's frame, rad/s, at a constant
-        sample interval.
-    basis
-        Shape (3, d), orthonormal columns: the estimated directions of u (unit frame).
+        Shape (K, 3), the body's angular rate in some frame of the body, rad/s, at a
+        constant sample interval.
     dt_s
         Sample interval, s.
     misfit_m_s2
@@ -111,8 +112,9 @@ def motion_sigma(
 
     Returns
     -------
-    √λ_max(I⁻¹) with I = Σ_k (M_k E)ᵀ (M_k E) Δt / (τ σ_f²), M = [ω̇×] + [ω×]², m;
-    ``inf`` when I is singular (a direction the motion never moves).
+    Shape (3, 3), G = Σ_k M_kᵀ M_k Δt / (τ σ_f²) with M = [ω̇×] + [ω×]², 1/m², in the
+    rate's frame (in a frame turned by T: T G Tᵀ); zeros for a log shorter than the
+    smoothing.
     """
     raw = np.asarray(rate_rad_s, dtype=np.float64)
     half = max(1, round(RATE_SMOOTHING_HALF_WIDTH_S / dt_s))
@@ -120,24 +122,53 @@ def motion_sigma(
     # the rate's noise would read as motion (ω² and ω̇ of noise are not zero on average):
     # ω is a centred moving mean over ±half samples, ω̇ its central difference over ±half
     n_mid = raw.shape[0] - 4 * half  # samples with both
-    if n_mid <= 0:
-        return math.inf
-    info = np.zeros((basis.shape[1], basis.shape[1]))
+    info = np.zeros((3, 3))
     # in chunks, so that a 24-hour log needs no (K, 3, 3) arrays
-    for start in range(0, n_mid, _CHUNK):
+    for start in range(0, max(n_mid, 0), _CHUNK):
         stop = min(n_mid, start + _CHUNK)
         seg = raw[start : stop + 4 * half]
         csum = np.concatenate([np.zeros((1, 3)), np.cumsum(seg, axis=0)])
         w = (csum[width:] - csum[:-width]) / width
         skew_w = _skew(w[half:-half])
         dw = (w[2 * half :] - w[: -2 * half]) / (2 * half * dt_s)
-        m_e = (_skew(dw) + skew_w @ skew_w) @ basis  # (chunk, 3, d)
-        info += np.einsum("kij,kil->jl", m_e, m_e)
+        m = _skew(dw) + skew_w @ skew_w  # (chunk, 3, 3)
+        info += np.einsum("kij,kil->jl", m, m)
     info *= (dt_s / correlation_s) / misfit_m_s2**2
-    eig = np.linalg.eigvalsh(info)
+    return info
+
+
+def sigma_from_information(info: FloatArray, basis: FloatArray) -> float:
+    """1σ of u in its least-informed estimated direction, √λ_max((Eᵀ G E)⁻¹), m.
+
+    Parameters
+    ----------
+    info
+        Shape (3, 3), G from :func:`motion_information` (in u's frame), 1/m².
+    basis
+        Shape (3, d), orthonormal columns E: the estimated directions of u.
+
+    Returns
+    -------
+    The σ, m; ``inf`` when Eᵀ G E is singular (a direction the motion never moves).
+    """
+    eig = np.linalg.eigvalsh(basis.T @ info @ basis)
     if eig[0] <= eig[-1] * 1e-12 or eig[0] <= 0.0:
         return math.inf
     return float(math.sqrt(1.0 / eig[0]))
+
+
+def motion_sigma(
+    rate_rad_s: FloatArray,
+    basis: FloatArray,
+    dt_s: float,
+    misfit_m_s2: float,
+    correlation_s: float,
+) -> float:
+    """1σ of a joint vector u in its least-informed direction from a body's rotation:
+    :func:`sigma_from_information` of :func:`motion_information` (same parameters;
+    ``rate_rad_s`` and ``basis`` in u's frame), m."""
+    info = motion_information(rate_rad_s, dt_s, misfit_m_s2, correlation_s)
+    return sigma_from_information(info, basis)
 
 
 def _estimated_basis(axis_unit: FloatArray | None) -> FloatArray:
@@ -188,20 +219,25 @@ def locate_vectors(
         if not getattr(settings, name) > 0.0:
             raise EstimationError(f"filter.{name}: expected a positive number")
     sigma: dict[str, dict[str, float]] = {}
+    per_rate_unit: dict[str, FloatArray] = {}  # G once per body, in its rate unit's frame
     for joint, unit, axis_unit, joint_type in vectors:
         if joint_type == "fixed":
             continue
-        source = inputs[rate_unit_of[unit]]
+        name = rate_unit_of[unit]
+        source = inputs[name]
         assert source.gyro_rad_s is not None
-        # rate in the source unit's frame -> body frame (A_1n of the source) -> unit frame
+        if name not in per_rate_unit:
+            per_rate_unit[name] = motion_information(
+                np.asarray(source.gyro_rad_s, dtype=np.float64),
+                dt_s,
+                settings.vector_locate_misfit_m_s2,
+                settings.vector_locate_correlation_s,
+            )
+        # the source unit's frame -> body frame (A_1n of the source) -> this unit's frame
         turn = inputs[unit].alignment.T @ source.alignment
-        rate = np.asarray(source.gyro_rad_s, dtype=np.float64) @ turn.T
-        sigma.setdefault(joint, {})[unit] = motion_sigma(
-            rate,
-            _estimated_basis(axis_unit),
-            dt_s,
-            settings.vector_locate_misfit_m_s2,
-            settings.vector_locate_correlation_s,
+        info = turn @ per_rate_unit[name] @ turn.T
+        sigma.setdefault(joint, {})[unit] = sigma_from_information(
+            info, _estimated_basis(axis_unit)
         )
     held: frozenset[str] = frozenset()
     if settings.hold_unlocated_vectors:
