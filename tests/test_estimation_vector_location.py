@@ -138,3 +138,62 @@ def test_the_option_estimates_them(cli_runner: Any, tmp_path: Path) -> None:
     assert "q1" in summary["start"]["vector_location"]["held"]
     line = next(x for x in res.output.splitlines() if "the motion does not locate them" in x)
     assert "q1 (" in line and "--estimate-unlocated-vectors" in line
+
+
+@pytest.mark.parametrize(("seed", "hold"), [(1000, True), (1006, True), (1006, False)])
+def test_kuka_on_other_draws_of_its_files_perturbation(
+    tmp_path: Path, seed: int, hold: bool
+) -> None:
+    """The judging trials' files are made as the development trials' (the model's u plus
+    N(0, 25 mm) per component, other draws). On the first 20 s of the KUKA trial, with
+    the u the motion cannot locate held, no final u leaves 0.10 m of the model's ⊥ the
+    axis (issue #9's target), where estimating them does (110 mm for this draw; 115 mm for
+    draw 1000; on the whole trial also 8-12 % of the updates above the 99 % bound:
+    benchmarks/real_trials.py --redraws)."""
+    import yaml
+
+    from imucal.kinematics.mechanism import load_mechanism
+    from tests.test_estimate_real import fraction_above_99
+
+    folder = DATA / "kuka1_20s"
+    raw = yaml.safe_load((folder / "mechanism.yaml").read_text())
+    model = yaml.safe_load((folder / "model_vectors.yaml").read_text())["vectors"]
+    rng = np.random.default_rng(seed)
+    for joint, per_unit in model.items():
+        for unit, vector in per_unit.items():
+            drawn = np.asarray(vector) + rng.normal(0.0, 0.025, 3)
+            raw["joints"][joint]["vectors"][unit] = drawn.tolist()
+    raw["logs"] = {unit: str(folder / path) for unit, path in raw["logs"].items()}
+    raw["reference"] = str(folder / raw["reference"])
+    path = tmp_path / "mechanism.yaml"
+    path.write_text(yaml.safe_dump(raw))
+    mechanism = load_mechanism(path)
+    from imucal.estimation.evaluation import evaluate_run
+    from imucal.estimation.inputs import load_inputs, read_true_vectors
+    from imucal.io.reference import read_reference
+
+    inputs = load_inputs(mechanism)
+    settings = FilterSettings(hold_unlocated_vectors=hold)
+    result = run_filter(mechanism, inputs.units, inputs.t_ns, settings)
+    assert mechanism.reference is not None
+    outcome = evaluate_run(
+        mechanism,
+        result,
+        inputs,
+        label="KF1",
+        settings=settings,
+        reference=read_reference(mechanism.reference),
+        true_vectors_m=read_true_vectors(folder / "model_vectors.yaml"),
+    )
+    assert outcome.vector_errors is not None
+    worst = 0.0
+    for joint, units in outcome.vector_errors.final_m.items():
+        for unit, error in units.items():
+            axis = outcome.vector_errors.axis_in_unit.get(joint, {}).get(unit)
+            perp = error if axis is None else error - axis * float(error @ axis)
+            worst = max(worst, float(np.linalg.norm(perp)))
+    assert fraction_above_99(outcome) <= 0.05
+    if hold:
+        assert worst <= 0.10
+    else:
+        assert worst > 0.10  # the failure the hold removes
