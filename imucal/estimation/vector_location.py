@@ -23,16 +23,16 @@ real rig's joint model (``FilterSettings.vector_locate_misfit_m_s2``, 0.1 m/s²,
 level at which ``imucal identify`` warns that its joint model does not hold) and τ the
 time over which that misfit stays correlated (``vector_locate_correlation_s``, 1 s: one
 independent sample per τ). ω is the rate's moving mean over ±0.1 s and ω̇ that mean's
-central difference over ±0.1 s, so that the gyroscope's noise does not read as motion. The σ of u
-is that of I's least-informed direction, √λ_max(I⁻¹). A joint whose σ exceeds
+central difference over ±0.1 s, so that the gyroscope's noise does not read as motion.
+The σ of u is that of I's least-informed direction, √λ_max(I⁻¹). A joint whose σ exceeds
 ``vector_locate_max_sigma_m`` (0.05 m, identify's "not identifiable from this motion":
 twice the paper's 25 mm initial error) for any of its units has its u held at the
 mechanism's values, with their prior σ, instead of estimated; the others are estimated
 as before. On the development trials this gives identify's verdicts (a batch fit of the
-same recordings, an independent method): the pendulum's u 0.7–5.1 mm (identify: 0.4–2.8
-mm, located), the KUKA's 19–489 mm, every joint but q5 above 50 mm (identify: q5
+same recordings, an independent method): the pendulum's u 0.9–5.8 mm (identify: 0.4–2.8
+mm, located), the KUKA's 19 mm to 4.1 m, every joint but q5 above 50 mm (identify: q5
 "poorly determined", the other five "not identifiable"); the simulated pendulum's
-0.8–5.2 mm.
+0.9–1.7 mm.
 """
 
 from __future__ import annotations
