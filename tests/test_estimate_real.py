@@ -24,7 +24,7 @@ from scipy.stats import chi2
 from commands.main import cli
 from imucal.errors import EstimationError
 from imucal.estimation.evaluation import RunEvaluation, evaluate_run
-from imucal.estimation.inputs import FilterInputs, filter_settings, load_inputs
+from imucal.estimation.inputs import FilterInputs, filter_settings, load_inputs, read_true_vectors
 from imucal.estimation.run import FilterSettings, run_filter
 from imucal.io.reference import read_reference
 from imucal.kinematics.mechanism import Mechanism, load_mechanism
@@ -40,6 +40,17 @@ def trial(name: str) -> tuple[Mechanism, FilterInputs]:
 
 def run(name: str, **changes: Any) -> RunEvaluation:
     mechanism, inputs = trial(name)
+    return evaluated(mechanism, inputs, **changes)
+
+
+def evaluated(
+    mechanism: Mechanism,
+    inputs: FilterInputs,
+    true_vectors: Path | None = None,
+    **changes: Any,
+) -> RunEvaluation:
+    """The default filter with ``changes`` on a trial, evaluated against its reference
+    (and ``true_vectors``' u when given)."""
     settings = replace(filter_settings(mechanism.filter, {}), **changes)
     result = run_filter(mechanism, inputs.units, inputs.t_ns, settings)
     assert mechanism.reference is not None
@@ -50,6 +61,7 @@ def run(name: str, **changes: Any) -> RunEvaluation:
         label="KF1" if settings.estimate_vectors else "KF2",
         settings=settings,
         reference=read_reference(mechanism.reference),
+        true_vectors_m=None if true_vectors is None else read_true_vectors(true_vectors),
     )
 
 

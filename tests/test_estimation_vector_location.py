@@ -152,8 +152,9 @@ def test_kuka_on_other_draws_of_its_files_perturbation(
     benchmarks/real_trials.py --redraws)."""
     import yaml
 
+    from imucal.estimation.inputs import load_inputs
     from imucal.kinematics.mechanism import load_mechanism
-    from tests.test_estimate_real import fraction_above_99
+    from tests.test_estimate_real import evaluated, fraction_above_99
 
     folder = DATA / "kuka1_20s"
     raw = yaml.safe_load((folder / "mechanism.yaml").read_text())
@@ -168,22 +169,11 @@ def test_kuka_on_other_draws_of_its_files_perturbation(
     path = tmp_path / "mechanism.yaml"
     path.write_text(yaml.safe_dump(raw))
     mechanism = load_mechanism(path)
-    from imucal.estimation.evaluation import evaluate_run
-    from imucal.estimation.inputs import load_inputs, read_true_vectors
-    from imucal.io.reference import read_reference
-
-    inputs = load_inputs(mechanism)
-    settings = FilterSettings(hold_unlocated_vectors=hold)
-    result = run_filter(mechanism, inputs.units, inputs.t_ns, settings)
-    assert mechanism.reference is not None
-    outcome = evaluate_run(
+    outcome = evaluated(
         mechanism,
-        result,
-        inputs,
-        label="KF1",
-        settings=settings,
-        reference=read_reference(mechanism.reference),
-        true_vectors_m=read_true_vectors(folder / "model_vectors.yaml"),
+        load_inputs(mechanism),
+        folder / "model_vectors.yaml",
+        hold_unlocated_vectors=hold,
     )
     assert outcome.vector_errors is not None
     worst = 0.0
