@@ -16,7 +16,6 @@ KF1 (u in the state, adaptive) and KF2 (u held) is shared by the assertions belo
 from __future__ import annotations
 
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -26,12 +25,12 @@ from imucal.estimation.run import (
     FilterSettings,
     UnitInput,
     build_model,
-    noise_from_error_model,
     run_filter,
 )
 from imucal.estimation.state import StateLayout
-from imucal.kinematics.mechanism import Mechanism, parse_mechanism
+from imucal.kinematics.mechanism import Mechanism
 from imucal.simulate.pendulum import PendulumConfig, PendulumRun, simulate_pendulum
+from imucal.simulate.pendulum_inputs import filter_inputs
 
 ROD_M = 0.8
 
@@ -49,20 +48,8 @@ class Runs:
 
 
 def pendulum_inputs(run: PendulumRun) -> tuple[Mechanism, dict[str, UnitInput], np.ndarray]:
-    mech = parse_mechanism(run.mechanism, base_dir=Path("/nonexistent"))
-    accel = noise_from_error_model(run.config.accel_model)
-    gyro = noise_from_error_model(run.config.gyro_model)
-    inputs = {
-        u: UnitInput(
-            accel_m_s2=log.accel,
-            gyro_rad_s=log.gyro,
-            accel_noise=accel,
-            gyro_noise=None if log.gyro is None else gyro,
-            alignment=np.eye(3),
-        )
-        for u, log in run.logs.items()
-    }
-    return mech, inputs, run.logs["imu0"].t_ns
+    case = filter_inputs(run)
+    return case.mechanism, case.units, case.t_ns
 
 
 @pytest.fixture(scope="module")
