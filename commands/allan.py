@@ -9,8 +9,16 @@ from typing import Any
 
 import click
 
-from commands.log_options import log_layout_options, read_kwargs
-from commands.options import (
+from imucal.runtime import lean_process
+
+# One OpenBLAS thread and pyarrow on the system allocator, set before the imports below
+# load numpy (commands.log_options) and before pyarrow loads; and the run ends without
+# the interpreter's finalisation (commands.main calls imucal.runtime.exit_now). None of
+# it changes a result; about 0.2-0.3 s of CPU of the 24-h run (docs/allan.md, speed).
+lean_process()
+
+from commands.log_options import log_layout_options, read_kwargs  # noqa: E402
+from commands.options import (  # noqa: E402
     assume_units_option,
     check_outputs,
     command,
