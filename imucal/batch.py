@@ -236,7 +236,7 @@ def analyse_file(
     import threading
 
     from imucal.io.readers import read_log
-    from imucal.io.validation import require_plausible_units
+    from imucal.io.validation import AxisRanges, require_plausible_units
     from imucal.noise.analysis import analyse_log, load_kernels
 
     if not isinstance(job, AnalysisJob):
@@ -271,11 +271,21 @@ def analyse_file(
             max_interval_factor=job.max_interval_factor,
             progress=progress,
         )
+    from imucal.threads import concurrently
+
+    # each sensor's ranges in one compiled pass, for the unit check and the saturation
+    # check both
+    sensors = {"accelerometer": log.accel, "gyroscope": log.gyro}
+    scans = concurrently(
+        *[lambda v=values: None if v is None else AxisRanges.of(v) for values in sensors.values()]
+    )
+    ranges = {name: r for name, r in zip(sensors, scans, strict=True) if r is not None}
     unit_warnings = require_plausible_units(
         log,
         declared_accel_unit=job.declared_accel_unit,
         declared_gyro_unit=job.declared_gyro_unit,
         assume_units=job.assume_units,
+        ranges=ranges,
     )
     return analyse_log(
         log,
@@ -286,6 +296,7 @@ def analyse_file(
         progress=progress,
         assume_static=job.assume_static,
         warnings=unit_warnings,
+        ranges=ranges,
     )
 
 

@@ -147,3 +147,102 @@ def test_median_interval_equals_numpy(kind: str, n: int) -> None:
         steps += rng.integers(0, 10**9, size=n - 1)
     t = 1_600_000_000_000_000_000 + np.concatenate(([0], np.cumsum(steps)))
     assert validation.median_interval_ns(t) == float(np.median(np.diff(t)))
+
+
+# ------------------------------------------------- the shortcut: plausible by ranges
+
+
+def _unit_case(kind: str, n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray | None]:
+    """Accelerometer (m/s² as held) and gyroscope (rad/s as held) of one case."""
+    accel = rng.normal(size=(n, 3)) * 0.03 + np.array([0.2, -0.1, 9.78])
+    gyro: np.ndarray | None = rng.normal(size=(n, 3)) * 2e-3
+    scale = {"low-in": 0.7551, "low-out": 0.7449, "high-in": 1.2449, "high-out": 1.2551}
+    if kind in scale:  # the specific force just inside or outside g ± 25 %
+        accel = (accel - accel.mean(axis=0)) * 0.01 + np.array([0.0, 0.0, 9.80665 * scale[kind]])
+    elif kind == "in-g":  # the accelerometer given in g but held as m/s²
+        accel = accel / 9.80665
+    elif kind == "deg-rest":  # a gyroscope in deg/s read as rad/s, at rest with a bias
+        assert gyro is not None
+        gyro = np.degrees(gyro + 0.03)
+    elif kind == "fast":  # a rate within a gyroscope's full scale
+        t = np.arange(n) / 100.0
+        assert gyro is not None
+        gyro[:, 0] += 30.0 * np.sin(t)
+    elif kind == "too-fast":
+        t = np.arange(n) / 100.0
+        assert gyro is not None
+        gyro[:, 0] += 60.0 * np.sin(t)
+    elif kind == "swing":  # a tilting unit: the box of ranges holds norms far from g
+        t = np.arange(n) / 100.0
+        accel[:, 0] += 9.0 * np.sin(0.2 * t)
+    elif kind == "nan":
+        accel[777, 1] = np.nan
+    elif kind == "no-gyro":
+        gyro = None
+    return accel, gyro
+
+
+UNIT_KINDS = [
+    "rest",
+    "low-in",
+    "low-out",
+    "high-in",
+    "high-out",
+    "in-g",
+    "deg-rest",
+    "fast",
+    "too-fast",
+    "swing",
+    "nan",
+    "no-gyro",
+]
+
+
+@pytest.mark.parametrize("kind", UNIT_KINDS)
+@pytest.mark.parametrize("units", [("m/s^2", "rad/s"), ("counts", "rad/s"), ("m/s^2", "counts")])
+def test_plausible_by_range_implies_check_units_plausible(
+    kind: str, units: tuple[str, str]
+) -> None:
+    """Whenever the ranges prove a log plausible, the full check finds no problem; and
+    they do prove it for the cases clearly inside the limits (else the shortcut would
+    never act)."""
+    accel, gyro = _unit_case(kind, 70_000, np.random.default_rng(len(kind)))
+    accel_unit, gyro_unit = units
+    proven = validation.units_plausible_by_range(
+        accel, gyro, rate_hz=100.0, accel_unit=accel_unit, gyro_unit=gyro_unit
+    )
+    check = validation.check_units(
+        accel, gyro, rate_hz=100.0, accel_unit=accel_unit, gyro_unit=gyro_unit
+    )
+    if proven:
+        assert check.plausible, check.problems
+    accel_ok = accel_unit == "counts" or kind not in ("low-out", "high-out", "in-g", "swing", "nan")
+    gyro_ok = gyro_unit == "counts" or kind != "too-fast"
+    assert proven == (accel_ok and gyro_ok), (proven, check.problems)
+
+
+@pytest.mark.parametrize("kind", UNIT_KINDS)
+@pytest.mark.parametrize("assume_units", [False, True])
+def test_require_plausible_units_same_with_and_without_the_shortcut(
+    kind: str, assume_units: bool, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A log past ``UNIT_NUMPY_ROWS``: the same warnings, or the same error, whether the
+    ranges decide or the full check (the shortcut switched off)."""
+    from imucal.errors import LogError
+    from imucal.io.logs import ImuLog
+
+    accel, gyro = _unit_case(kind, validation.UNIT_NUMPY_ROWS + 5000, np.random.default_rng(3))
+    t_ns = np.arange(accel.shape[0], dtype=np.int64) * 10_000_000
+    log = ImuLog("u", t_ns, accel, gyro)
+
+    def outcome() -> object:
+        try:
+            return validation.require_plausible_units(log, assume_units=assume_units)
+        except LogError as exc:
+            return str(exc)
+
+    fast = outcome()
+    with monkeypatch.context() as patch:
+        patch.setattr(validation, "units_plausible_by_range", lambda *a, **k: False)
+        full = outcome()
+    assert fast == full

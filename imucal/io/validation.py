@@ -376,6 +376,111 @@ class UnitCheck:
         return not self.problems
 
 
+@dataclass(frozen=True)
+class AxisRanges:
+    """Per axis of one sensor's samples (N, C): the extremes and how often each occurs
+    (:func:`imucal.noise.scan_kernel.extremes`, one compiled pass). Computed once per
+    sensor and shared by the unit check (:func:`units_plausible_by_range`) and the
+    saturation pre-test of ``imucal allan`` (:func:`imucal.noise.analysis.check_log`).
+
+    Attributes
+    ----------
+    low, high
+        Shape (C,): minimum and maximum over the non-NaN samples (+inf and −inf when
+        there are none), in the sensor's units.
+    n_low, n_high
+        Shape (C,): samples equal to ``low`` and to ``high``.
+    has_nan
+        Shape (C,): whether a NaN occurs.
+    """
+
+    low: FloatArray
+    high: FloatArray
+    n_low: IntArray
+    n_high: IntArray
+    has_nan: BoolArray
+
+    @classmethod
+    def of(cls, values: FloatArray) -> AxisRanges:
+        """The ranges of ``values`` (shape (N, C), any strides)."""
+        from imucal.noise.scan_kernel import extremes
+
+        return cls(*extremes(values))
+
+
+#: Relative slack of the bounds of :func:`units_plausible_by_range` for the rounding of
+#: a norm and of a percentile's interpolation (a few ulps; this is a million times more).
+_RANGE_SLACK = 1e-9
+
+
+def units_plausible_by_range(
+    accel: FloatArray,
+    gyro: FloatArray | None,
+    *,
+    rate_hz: float,
+    accel_unit: str = "m/s^2",
+    gyro_unit: str | None = "rad/s",
+    accel_range: AxisRanges | None = None,
+    gyro_range: AxisRanges | None = None,
+) -> bool:
+    """Whether the ranges of the values alone prove that :func:`check_units` finds no
+    problem (``True``); ``False`` says only that they do not (then it must be run).
+
+    The argument, per sensor judged (rad/s and m/s²; counts are not judged):
+
+    - gyroscope: a problem needs the 99.9th percentile of the rate norm above
+      ``GYRO_FULL_SCALE_RAD_S`` (below it the log either rests, or never rests within a
+      gyroscope's range, and ``GYRO_LIMIT_RAD_S`` is higher still). No row's norm
+      exceeds that of the per-axis largest magnitudes, so neither does a percentile;
+    - accelerometer: the specific force judged is the norm of some window's mean. Each
+      axis of a mean lies within the axis' range, widened by the rounding of a sum of
+      ``window`` samples ((window + 2) 2^-52 of the largest magnitude), so its norm lies
+      between the nearest and the farthest point of that box from the origin: when both
+      are within ``GRAVITY_TOLERANCE`` of g, every window is, whichever is chosen.
+
+    A NaN anywhere gives ``False``.
+
+    Parameters
+    ----------
+    accel, gyro
+        Shapes (N, 3), as for :func:`check_units`.
+    rate_hz
+        Sampling rate, Hz (the window of the rest search).
+    accel_unit, gyro_unit
+        Units the values are held in.
+    accel_range, gyro_range
+        Their :class:`AxisRanges` if already computed (else computed here).
+    """
+    window = max(UNIT_WINDOW_MIN_SAMPLES, round(UNIT_WINDOW_S * rate_hz))
+    if accel.shape[0] < window:
+        window = max(1, accel.shape[0])
+    if gyro is not None and gyro_unit == "rad/s":
+        ranges = gyro_range if gyro_range is not None else AxisRanges.of(gyro)
+        if bool(np.any(ranges.has_nan)):
+            return False
+        top = np.maximum(np.abs(ranges.low), np.abs(ranges.high))
+        farthest = math.sqrt(float(np.sum(top * top)))
+        if not farthest * (1.0 + _RANGE_SLACK) <= GYRO_FULL_SCALE_RAD_S:
+            return False
+    if accel_unit == "m/s^2":
+        ranges = accel_range if accel_range is not None else AxisRanges.of(accel)
+        if bool(np.any(ranges.has_nan)):
+            return False
+        top = np.maximum(np.abs(ranges.low), np.abs(ranges.high))
+        slack = (window + 2) * 2.0**-52 * top
+        low, high = ranges.low - slack, ranges.high + slack
+        far = np.maximum(np.abs(low), np.abs(high))
+        near = np.where(low > 0, low, np.where(high < 0, -high, 0.0))
+        farthest = math.sqrt(float(np.sum(far * far)))
+        nearest = math.sqrt(float(np.sum(near * near)))
+        if not (
+            nearest * (1.0 - _RANGE_SLACK) >= GRAVITY_M_S2 * (1.0 - GRAVITY_TOLERANCE)
+            and farthest * (1.0 + _RANGE_SLACK) <= GRAVITY_M_S2 * (1.0 + GRAVITY_TOLERANCE)
+        ):
+            return False
+    return True
+
+
 def _window_stats(values: FloatArray, window: int) -> tuple[FloatArray, FloatArray, BoolArray]:
     """Per window of ``window`` rows of ``values`` (N, 3): the mean and variance of each
     axis, shapes (W, 3), and whether the window touches an axis' clipping level (its
@@ -642,10 +747,15 @@ def require_plausible_units(
     declared_accel_unit: str | None = None,
     declared_gyro_unit: str | None = None,
     assume_units: bool = False,
+    ranges: dict[str, AxisRanges] | None = None,
 ) -> list[str]:
     """Refuse a log whose values contradict their units (:func:`check_units`).
 
-    Every command that reads logs calls this before using them.
+    Every command that reads logs calls this before using them. A log of more than
+    ``UNIT_NUMPY_ROWS`` rows whose ranges prove it plausible
+    (:func:`units_plausible_by_range`: one compiled pass per sensor, shared with the
+    saturation check through ``ranges``) is passed without the rest search, the same
+    decision (``tests/test_unit_check_kernel.py``).
 
     Parameters
     ----------
@@ -655,6 +765,9 @@ def require_plausible_units(
         The units given by the user's options (``None``: the defaults).
     assume_units
         Do not refuse (``--assume-units``): the problems come back as warnings.
+    ranges
+        ``"gyroscope"`` and/or ``"accelerometer"`` -> their :class:`AxisRanges`, if
+        already computed.
 
     Returns
     -------
@@ -667,12 +780,24 @@ def require_plausible_units(
         The values are implausible for their units; the message names the log, the
         value found, the likely unit and the option to give.
     """
+    rate_hz = log.rate_hz if log.n_samples > 1 else 1.0
+    gyro_unit = log.gyro_unit if log.gyro is not None else None
+    if log.n_samples > UNIT_NUMPY_ROWS and units_plausible_by_range(
+        log.accel,
+        log.gyro,
+        rate_hz=rate_hz,
+        accel_unit=log.accel_unit,
+        gyro_unit=gyro_unit,
+        accel_range=None if ranges is None else ranges.get("accelerometer"),
+        gyro_range=None if ranges is None else ranges.get("gyroscope"),
+    ):
+        return []
     check = check_units(
         log.accel,
         log.gyro,
-        rate_hz=log.rate_hz if log.n_samples > 1 else 1.0,
+        rate_hz=rate_hz,
         accel_unit=log.accel_unit,
-        gyro_unit=log.gyro_unit if log.gyro is not None else None,
+        gyro_unit=gyro_unit,
         declared_accel_unit=declared_accel_unit,
         declared_gyro_unit=declared_gyro_unit,
     )

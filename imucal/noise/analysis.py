@@ -18,7 +18,7 @@ import numpy.typing as npt
 
 from imucal.errors import NoiseError
 from imucal.io.logs import ImuLog
-from imucal.io.validation import Gap, find_gaps, find_saturation, split_at_gaps
+from imucal.io.validation import AxisRanges, Gap, find_gaps, find_saturation, split_at_gaps
 from imucal.noise.adev import (
     DENSE_PER_DECADE,
     MIN_AVERAGES,
@@ -436,52 +436,94 @@ def find_motion(log: ImuLog, *, window_s: float = MOTION_WINDOW_S) -> list[Motio
     window = motion_window(log.rate_hz, window_s)
     if log.n_samples < 4 * window:
         return []
-    n_windows = log.n_samples // window
-    flags = np.zeros(n_windows, dtype=bool)
-    labels: list[str] = []
-    detail: list[str] = []
-
+    from imucal.noise.robust_kernel import diff_mad_floor
     from imucal.threads import concurrently
 
     gyro = log.gyro
-    # the gyroscope's and the accelerometer's scans at once (compiled, without the GIL)
-    gyro_scan, (accel, accel_white) = concurrently(
-        lambda: None if gyro is None else (_window_means(gyro, window), _white_sd(gyro)),
-        lambda: (_window_means(log.accel, window), _white_sd(log.accel)),
+    # the gyroscope's and the accelerometer's scans at once (compiled, without the GIL):
+    # the window means, and a proven lower bound of the white noise (one counting pass)
+    gyro_scan, accel_scan = concurrently(
+        lambda: None if gyro is None else (_window_means(gyro, window), diff_mad_floor(gyro)),
+        lambda: (_window_means(log.accel, window), diff_mad_floor(log.accel)),
     )
-    if gyro_scan is not None:
-        excess, why = _rate_motion(gyro_scan, window, log.gyro_unit)
-        if why is not None:
-            detail.append(why)
-            labels.append("angular rate")
-        flags |= excess > 1.0
-    tilt = _tilt_motion(accel, accel_white, window)
-    if tilt is not None:
-        excess, why = tilt
-        if why is not None:
-            detail.append(why)
-            labels.append("gravity direction")
-        flags |= excess > 1.0
+    bounds = [s[1] for s in (gyro_scan, accel_scan) if s is not None]
+    if all(b is not None for b in bounds):
+        # Every window's excess is non-increasing in the white noise σ (it enters only
+        # as the floor and the cap of the allowed scatter, through monotone roundings),
+        # so the excess from a lower bound of σ bounds the exact one from above: no
+        # window over 1 with it is no window over 1 with the exact σ, the same decision
+        # without the two exact medians per axis (tests/test_noise_motion_bound.py).
+        lower = [
+            None if s is None or s[1] is None else (s[0], _white_from_mad(s[1]))
+            for s in (gyro_scan, accel_scan)
+        ]
+        assert lower[1] is not None
+        flags, _ = _motion_flags(log, lower[0], lower[1], window)
+        if not flags.any():
+            return []
+    gyro_white, accel_white = concurrently(
+        lambda: None if gyro is None else _white_sd(gyro),
+        lambda: _white_sd(log.accel),
+    )
+    exact_gyro = None if gyro_scan is None or gyro_white is None else (gyro_scan[0], gyro_white)
+    flags, detail = _motion_flags(log, exact_gyro, (accel_scan[0], accel_white), window)
     if not flags.any():
         return []
-    what = f"{' or '.join(labels)} changed: {'; '.join(detail)}; windows of {window} samples"
+    labels = [label for label, _ in detail]
+    what = (
+        f"{' or '.join(labels)} changed: {'; '.join(why for _, why in detail)}; windows of "
+        f"{window} samples"
+    )
     return _motion_spans(log, flags, window, what)
 
 
-def _may_clip(values: FloatArray, min_run: int = 3) -> bool:
+def _white_from_mad(mad: FloatArray) -> FloatArray:
+    """:func:`_white_sd`'s σ from a MAD of the first differences that is > 0 (shape (C,)):
+    the same arithmetic, so a smaller MAD gives a σ no larger."""
+    robust: FloatArray = 1.4826 * mad
+    white: FloatArray = robust / math.sqrt(2.0)
+    return white
+
+
+def _motion_flags(
+    log: ImuLog,
+    gyro_scan: tuple[FloatArray, FloatArray] | None,
+    accel_scan: tuple[FloatArray, FloatArray],
+    window: int,
+) -> tuple[npt.NDArray[np.bool_], list[tuple[str, str]]]:
+    """Which windows move (shape (W,)), from each sensor's window means (W, 3) and
+    white noise σ (3,); and per check that fired, its label and the worst window."""
+    flags = np.zeros(accel_scan[0].shape[0], dtype=bool)
+    detail: list[tuple[str, str]] = []
+    if gyro_scan is not None:
+        excess, why = _rate_motion(gyro_scan, window, log.gyro_unit)
+        if why is not None:
+            detail.append(("angular rate", why))
+        flags |= excess > 1.0
+    tilt = _tilt_motion(accel_scan[0], accel_scan[1], window)
+    if tilt is not None:
+        excess, why = tilt
+        if why is not None:
+            detail.append(("gravity direction", why))
+        flags |= excess > 1.0
+    return flags, detail
+
+
+def _may_clip(values: FloatArray, min_run: int = 3, ranges: AxisRanges | None = None) -> bool:
     """Cheap pre-test: could any axis hold a flat run of ``min_run`` samples at its extreme?
 
     A run needs at least ``min_run`` samples equal to the axis minimum or maximum; an
     unclipped noisy axis reaches each extreme about once. Only then is the (slower)
     :func:`imucal.io.validation.find_saturation` asked. Axes that are constant or hold
     a NaN are passed over (the Allan deviation refuses NaN samples with their row).
+    ``ranges``: the compiled scan's result if already computed (the unit check's).
     """
-    # compiled one-pass scan (numba, loaded here, as the Allan deviation needs it next)
-    from imucal.noise.scan_kernel import extremes
-
     if values.shape[0] == 0:
         return False
-    low, high, n_low, n_high, has_nan = extremes(values)
+    if ranges is None:  # one compiled pass (numba, as the Allan deviation needs it next)
+        ranges = AxisRanges.of(values)
+    low, high = ranges.low, ranges.high
+    n_low, n_high, has_nan = ranges.n_low, ranges.n_high, ranges.has_nan
     for axis in range(values.shape[1]):
         if has_nan[axis] or low[axis] == high[axis]:
             continue
@@ -529,9 +571,12 @@ def refuse_saturation(log: ImuLog, name: str, values: FloatArray) -> None:
         )
 
 
-def check_log(log: ImuLog, *, motion: bool = True) -> None:
+def check_log(
+    log: ImuLog, *, motion: bool = True, ranges: dict[str, AxisRanges] | None = None
+) -> None:
     """Refuse a log that is saturated or (with ``motion``) not static (the message names
-    where).
+    where). ``ranges``: sensor name -> its :class:`~imucal.io.validation.AxisRanges` if
+    already computed (shared with the unit check).
 
     Raises
     ------
@@ -544,7 +589,10 @@ def check_log(log: ImuLog, *, motion: bool = True) -> None:
         sensors.insert(0, ("gyroscope", log.gyro))
     from imucal.threads import concurrently
 
-    clips = concurrently(*[lambda v=values: _may_clip(v) for _, values in sensors])
+    known = ranges or {}
+    clips = concurrently(
+        *[lambda v=values, n=name: _may_clip(v, ranges=known.get(n)) for name, values in sensors]
+    )
     for (name, values), may_clip in zip(sensors, clips, strict=True):
         if may_clip:
             refuse_saturation(log, name, values)
@@ -624,13 +672,18 @@ def _segments(
 
 
 def _checked_warnings(
-    log: ImuLog, *, check: bool, assume_static: bool, warnings: Sequence[str]
+    log: ImuLog,
+    *,
+    check: bool,
+    assume_static: bool,
+    warnings: Sequence[str],
+    ranges: dict[str, AxisRanges] | None = None,
 ) -> list[str]:
     """Run :func:`check_log` (without the motion check when ``assume_static``) when
     ``check``; the noise file's warnings: ``warnings`` and that the check was skipped."""
     file_warnings = list(warnings)
     if check:
-        check_log(log, motion=not assume_static)
+        check_log(log, motion=not assume_static, ranges=ranges)
         if assume_static:
             file_warnings.append(
                 "static check skipped (--assume-static): the curve is valid only if the "
@@ -752,6 +805,7 @@ def analyse_log(
     progress: Callable[[str], None] | None = None,
     assume_static: bool = False,
     warnings: Sequence[str] = (),
+    ranges: dict[str, AxisRanges] | None = None,
 ) -> UnitAnalysis:
     """Allan deviation and noise terms of every axis of a static log.
 
@@ -776,6 +830,9 @@ def analyse_log(
         ``notes`` and into the noise file's ``warnings``.
     warnings
         Further warnings for the noise file (e.g. units not checked).
+    ranges
+        Sensor name -> :class:`~imucal.io.validation.AxisRanges` of ``log``'s values, if
+        already computed (the saturation check reuses them).
 
     Returns
     -------
@@ -793,7 +850,7 @@ def analyse_log(
         log, where, allow_gaps=allow_gaps, max_interval_factor=max_interval_factor
     )
     file_warnings = _checked_warnings(
-        log, check=check, assume_static=assume_static, warnings=warnings
+        log, check=check, assume_static=assume_static, warnings=warnings, ranges=ranges
     )
     rate_hz = _sample_rate_hz(log, gaps)
     spec = _CurveSpec(rate_hz, taus, per_decade, segments, where)

@@ -381,3 +381,149 @@ def running_median(values: FloatArray, size: int) -> FloatArray:
             window[k] = entering
             out[i, c] = window[half]
     return out
+
+
+_FLOOR_MARGIN = 4.0
+"""Half-width of the brackets of :func:`diff_mad_floor` in binomial standard deviations
+of the sample rank (a miss costs a pass, not a wrong result)."""
+
+_FLOOR_MIN_ROWS = 4 * _SAMPLE
+"""Fewest first differences for which :func:`diff_mad_floor` tries a bound."""
+
+
+@numba.njit(cache=True, nogil=True)
+def _diff_mad_floor(src: FloatArray, n_sample: int) -> tuple[FloatArray, npt.NDArray[np.bool_]]:
+    """Per column of ``src`` (N, C): a number ``t`` proven not to exceed the MAD of the
+    first differences (:func:`diff_median_mad`'s ``mad``), from one counting pass.
+
+    The proof, with d the M = N − 1 differences (``src[i + 1] - src[i]``, as there),
+    k = (M − 1) // 2, and the MAD the median of e_i = |d_i − m| (floating point), m the
+    median of d:
+
+    1. Fewer than k + 1 differences below ``m_lo`` and at least k + 2 at most ``m_hi``:
+       the k-th and (k+1)-th smallest d lie in [m_lo, m_hi], so does m (one of them, or
+       the mean of both, which rounding keeps between them).
+    2. e_i < t implies |d_i − m| < t (1 + 2^-52) < t2 (rounding is relative; ``t`` is
+       ``t2 (1 − 2^-40)`` and normal), so, m being in [m_lo, m_hi], d_i lies in
+       (m_lo − t2, m_hi + t2), widened outward by one ulp at each end (L, U).
+    3. At most k differences in (L, U): at most k of the e_i are below t, so the k-th
+       and (k+1)-th smallest e are at least t, and so is their median.
+
+    ``m_lo``, ``m_hi`` and ``t2`` are order statistics of a regular sample of
+    ``n_sample`` differences a few standard deviations of the rank inside the median
+    (for the MAD: of the sample's distances to [m_lo, m_hi]); their choice only decides
+    how tight ``t`` is and how often a condition fails, never whether ``t`` is a bound.
+
+    Returns
+    -------
+    floor, proven
+        Shape (C,): ``t`` (0 where not proven) and whether 1–3 held (no NaN, normal
+        numbers, the counts as stated).
+    """
+    n, n_cols = src.shape
+    rows = n - 1
+    k = (rows - 1) // 2
+    floor = np.zeros(n_cols)
+    proven = np.zeros(n_cols, dtype=np.bool_)
+    m_lo = np.zeros(n_cols)
+    m_hi = np.zeros(n_cols)
+    low = np.zeros(n_cols)
+    high = np.zeros(n_cols)
+    usable = np.zeros(n_cols, dtype=np.bool_)
+    step = rows // n_sample
+    sample = np.empty(n_sample)
+    spread = _FLOOR_MARGIN * math.sqrt(n_sample * 0.25) + 2.0
+    lo_i = int(0.5 * n_sample - spread)
+    hi_i = int(0.5 * n_sample + spread) + 1
+    for c in range(n_cols):
+        nan = False
+        for s in range(n_sample):
+            x = src[s * step + 1, c] - src[s * step, c]
+            nan |= x != x
+            sample[s] = x
+        if nan:
+            continue
+        _select(sample, lo_i)
+        a = sample[lo_i]
+        top = sample[lo_i:]
+        _select(top, hi_i - lo_i)
+        b = top[hi_i - lo_i]
+        for s in range(n_sample):  # distance to [a, b]
+            x = sample[s]
+            sample[s] = a - x if x < a else (x - b if x > b else 0.0)
+        _select(sample, lo_i)
+        t2 = sample[lo_i]
+        if not (t2 > 2.0**-1000 and abs(a) < 1e300 and abs(b) < 1e300 and t2 < 1e300):
+            continue
+        m_lo[c] = a
+        m_hi[c] = b
+        low[c] = np.nextafter(a - t2, -np.inf)
+        high[c] = np.nextafter(b + t2, np.inf)
+        floor[c] = t2 * (1.0 - 2.0**-40)
+        usable[c] = True
+    n_below = np.zeros(n_cols, dtype=np.int64)
+    n_upto = np.zeros(n_cols, dtype=np.int64)
+    n_near = np.zeros(n_cols, dtype=np.int64)
+    n_nan = np.zeros(n_cols, dtype=np.int64)
+    for start in range(0, rows, _BLOCK):
+        stop = min(rows, start + _BLOCK)
+        for c in range(n_cols):
+            if not usable[c]:
+                continue
+            a = m_lo[c]
+            b = m_hi[c]
+            lo = low[c]
+            hi = high[c]
+            below = 0
+            upto = 0
+            near = 0
+            nan_here = 0
+            for i in range(start, stop):  # branch-free counts
+                x = src[i + 1, c] - src[i, c]
+                nan_here += x != x
+                below += x < a
+                upto += x <= b
+                near += (x > lo) & (x < hi)
+            n_below[c] += below
+            n_upto[c] += upto
+            n_near[c] += near
+            n_nan[c] += nan_here
+    for c in range(n_cols):
+        proven[c] = (
+            usable[c]
+            and n_nan[c] == 0
+            and n_below[c] <= k
+            and n_upto[c] >= k + 2
+            and n_near[c] <= k
+        )
+        if not proven[c]:
+            floor[c] = 0.0
+    return floor, proven
+
+
+def diff_mad_floor(values: FloatArray) -> FloatArray | None:
+    """A lower bound of every column's MAD of the first differences (the ``mad`` of
+    :func:`diff_median_mad`, never above it), from one counting pass over the rows
+    instead of the two selections; ``None`` when it is not proven for some column (a
+    NaN, a MAD of zero or near it, data the regular sample does not represent) or the
+    log is too short to try (fewer than ``4 * 16384`` differences).
+
+    Parameters
+    ----------
+    values
+        Shape (N, C), any strides.
+
+    Returns
+    -------
+    FloatArray or None
+        Shape (C,), in the unit of ``values``, each > 0.
+    """
+    rows = values.shape[0] - 1
+    if rows < _FLOOR_MIN_ROWS:
+        return None
+    n_sample = min(4 * _SAMPLE, rows // 4)
+    floor, proven = _diff_mad_floor(values, n_sample)
+    if not bool(np.all(proven)):
+        return None
+    out: FloatArray = floor
+    return out
