@@ -238,3 +238,15 @@ def test_shared_running_sum_buffers_give_the_same_curve() -> None:
         shared = allan_deviation(x, 50.0, "octave", work=work)
         assert np.array_equal(alone.avar, shared.avar) and np.array_equal(alone.edf, shared.edf)
     assert work and all(w.shape[0] >= long.shape[0] + 1 for w in work)
+
+
+@pytest.mark.parametrize("n", [1, 4095, 4097, 100_003])
+def test_column_sums_of_a_sensor_equal_the_general_loop(n: int) -> None:
+    """Three columns (a sensor: the block sums in registers) give the same sums, bit for
+    bit, as the general loop over any number of columns (here the same three and a
+    fourth)."""
+    data = np.random.default_rng(n).standard_normal((n, 4)) * [1.0, 1e-3, 1e3, 1.0]
+    data[:, 2] += 9.80665
+    three = adev_kernel.column_sums(np.ascontiguousarray(data[:, :3]))
+    four = adev_kernel.column_sums(data)
+    assert np.array_equal(three, four[:3])

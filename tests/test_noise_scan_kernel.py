@@ -66,3 +66,37 @@ def test_window_means_match_reshaped_mean() -> None:
         want = values[:m].reshape(-1, window, 3).mean(axis=1)
         assert got.shape == want.shape
         np.testing.assert_allclose(got, want, rtol=1e-13, atol=1e-15)
+
+
+def test_window_sums_equal_numpy_reduceat() -> None:
+    """The compiled window sums are numpy's ``np.add.reduceat`` of a sensor's (N, 3)
+    array to the last bit (and the sign of zero), for windows below, at and past each of
+    numpy's pairwise-summation thresholds (8, 128 terms), on noise around g, heavy-tailed
+    walks, negative zeros and huge values."""
+    from imucal.noise.scan_kernel import window_sums
+
+    rng = np.random.default_rng(5)
+    cases = [
+        rng.normal(size=(20_000, 3)) * 0.02 + [0.1, -0.2, 9.8],
+        np.cumsum(rng.standard_cauchy(size=(20_000, 3)), axis=0),
+        np.full((20_000, 3), -0.0),
+        rng.normal(size=(20_000, 3)) * 1e300,
+    ]
+    windows = [*range(1, 140), 255, 256, 257, 1000, 1001, 4000]
+    for values in cases:
+        for window in windows:
+            n = (values.shape[0] // window) * window
+            want = np.add.reduceat(values[:n], np.arange(0, n, window), axis=0)
+            got = window_sums(values, window)
+            assert np.array_equal(got, want), window
+            assert np.array_equal(np.signbit(got), np.signbit(want)), window
+
+
+def test_window_means_compiled_and_numpy_paths_agree() -> None:
+    """``_window_means`` of a C-contiguous sensor (the compiled sums) and of the same
+    values strided (numpy's ``reduceat``): the same means."""
+    values = np.random.default_rng(6).standard_normal((10_007, 3)) * 0.01 + [0.1, -0.2, 9.8]
+    strided = np.repeat(values, 2, axis=1)[:, ::2]
+    assert not strided.flags.c_contiguous
+    for window in (7, 100):
+        assert np.array_equal(_window_means(values, window), _window_means(strided, window))

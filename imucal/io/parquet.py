@@ -8,6 +8,7 @@ are reported by row (1-based), as Parquet has no lines.
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Any
 
@@ -100,8 +101,11 @@ def _batch_values(batch: Any, plan: ColumnPlan, row_start: int, path: Path) -> l
                 "expected a number",
                 path=path,
             )
-        values.append(arrow_to_numpy(col.cast(pa.float64()), np.float64))
-    finite = [bool(np.isfinite(x).all()) for x in values]
+        values.append(arrow_to_numpy(_as_type(col, pa.float64()), np.float64))
+    # a sum is finite only if every term is (a NaN or an infinity stays in it): one
+    # reduction per column; only a non-finite (or overflowing) sum is looked at cell
+    # by cell
+    finite = [math.isfinite(float(np.sum(x))) or bool(np.isfinite(x).all()) for x in values]
     if not all(finite):
         # the first bad cell by row, then column (as in the text readers)
         firsts = [
@@ -119,6 +123,13 @@ def _batch_values(batch: Any, plan: ColumnPlan, row_start: int, path: Path) -> l
     return values
 
 
+def _as_type(column: Any, kind: Any) -> Any:
+    """``column`` cast to the pyarrow type ``kind``; itself when it has that type already
+    (a cast goes through pyarrow.compute, whose import costs about 0.05 s of CPU, and
+    copies the batch)."""
+    return column if column.type == kind else column.cast(kind)
+
+
 def _parquet_time(column: Any, tick: int, name: str, path: Path, notes: list[str]) -> IntArray:
     import pyarrow as pa
 
@@ -126,7 +137,7 @@ def _parquet_time(column: Any, tick: int, name: str, path: Path, notes: list[str
     if pa.types.is_timestamp(kind):
         return arrow_to_numpy(column.cast(pa.timestamp("ns")).cast(pa.int64()), np.int64)
     if pa.types.is_integer(kind):
-        ticks = arrow_to_numpy(column.cast(pa.int64()), np.int64)
+        ticks = arrow_to_numpy(_as_type(column, pa.int64()), np.int64)
         if tick != 1 and np.any(np.abs(ticks) > (2**63 - 1) // tick):
             raise LogError(f"column {name!r}: timestamps overflow int64 ns", path=path)
         return ticks * tick

@@ -125,6 +125,8 @@ def check_increasing(
     """
     if t_ns.size == 0:
         return
+    if (previous is None or t_ns[0] > previous) and bool(np.all(t_ns[1:] > t_ns[:-1])):
+        return  # the usual case, without the concatenation and the steps below
     if previous is not None:
         t_ns = np.concatenate(([previous], t_ns))
         row_start -= 1

@@ -43,6 +43,19 @@ def column_sums(values: FloatArray) -> FloatArray:
     """
     n, n_cols = values.shape
     total = np.zeros(n_cols)
+    if n_cols == 3:  # a sensor: the block sums in registers (the same additions in order)
+        for start in range(0, n, 4096):
+            p0 = 0.0
+            p1 = 0.0
+            p2 = 0.0
+            for k in range(start, min(n, start + 4096)):
+                p0 += values[k, 0]
+                p1 += values[k, 1]
+                p2 += values[k, 2]
+            total[0] += p0
+            total[1] += p1
+            total[2] += p2
+        return total
     part = np.zeros(n_cols)
     for start in range(0, n, 4096):
         part[:] = 0.0

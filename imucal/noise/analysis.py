@@ -247,12 +247,24 @@ def axis_extras(fit: NoiseFit, allan: AllanResult, channel: int) -> dict[str, An
 def _window_means(values: FloatArray, window: int) -> FloatArray:
     """Means of consecutive windows of ``window`` rows, shape (N // window, C).
 
-    ``np.add.reduceat`` sums each window serially, in one pass over the rows: about
-    four times faster than the mean over the middle axis of an (n, window, C) reshape
-    (last-bit differences only).
+    ``np.add.reduceat`` sums each window in one pass over the rows: about four times
+    faster than the mean over the middle axis of an (n, window, C) reshape (last-bit
+    differences only). For a C-contiguous float64 (N, 3) array (a sensor as read) the
+    compiled :func:`imucal.noise.scan_kernel.window_sums` gives the same sums at less
+    than half the CPU.
     """
     n = (values.shape[0] // window) * window
-    sums = np.add.reduceat(values[:n], np.arange(0, n, window), axis=0)
+    if (
+        values.ndim == 2
+        and values.shape[1] == 3
+        and values.dtype == np.float64
+        and values.flags.c_contiguous
+    ):
+        from imucal.noise.scan_kernel import window_sums
+
+        sums = window_sums(values, window)
+    else:
+        sums = np.add.reduceat(values[:n], np.arange(0, n, window), axis=0)
     means: FloatArray = sums / window
     return means
 

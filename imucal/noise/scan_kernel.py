@@ -174,6 +174,73 @@ def window_moments(values: FloatArray, window: int) -> tuple[FloatArray, FloatAr
     return mean, var, touches
 
 
+@numba.njit(cache=True, nogil=True)
+def _pairwise(values: FloatArray, c: int, start: int, n: int) -> float:
+    """numpy's pairwise sum of ``values[start:start + n, c]`` (its ``add`` reduction
+    loop: serial below 8 terms, 8 accumulators up to 128, halves beyond), the same
+    floating-point value."""
+    if n < 8:
+        res = -0.0
+        for i in range(start, start + n):
+            res += values[i, c]
+        return res
+    if n <= 128:
+        r0 = values[start, c]
+        r1 = values[start + 1, c]
+        r2 = values[start + 2, c]
+        r3 = values[start + 3, c]
+        r4 = values[start + 4, c]
+        r5 = values[start + 5, c]
+        r6 = values[start + 6, c]
+        r7 = values[start + 7, c]
+        i = 8
+        while i < n - (n % 8):
+            k = start + i
+            r0 += values[k, c]
+            r1 += values[k + 1, c]
+            r2 += values[k + 2, c]
+            r3 += values[k + 3, c]
+            r4 += values[k + 4, c]
+            r5 += values[k + 5, c]
+            r6 += values[k + 6, c]
+            r7 += values[k + 7, c]
+            i += 8
+        res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+        while i < n:
+            res += values[start + i, c]
+            i += 1
+        return res
+    half = n // 2
+    half -= half % 8
+    return _pairwise(values, c, start, half) + _pairwise(values, c, start + half, n - half)
+
+
+@numba.njit(cache=True, nogil=True)
+def window_sums(values: FloatArray, window: int) -> FloatArray:
+    """Sums of consecutive windows of ``window`` rows of every column, shape (W, C) with
+    W = N // window (the remaining rows ignored), as ``np.add.reduceat`` gives them for
+    a C-contiguous (N, 3) array: each window's first row plus numpy's pairwise sum of
+    the others (:func:`_pairwise`), the same floating-point values
+    (``tests/test_noise_scan_kernel.py`` compares them), without numpy's per-window
+    loop set-up.
+
+    Parameters
+    ----------
+    values
+        Shape (N, C), unit.
+    window
+        Rows per window, ≥ 1.
+    """
+    n, n_cols = values.shape
+    n_windows = n // window
+    out = np.empty((n_windows, n_cols))
+    for w in range(n_windows):
+        start = w * window
+        for c in range(n_cols):
+            out[w, c] = values[start, c] + _pairwise(values, c, start + 1, window - 1)
+    return out
+
+
 #: Widest range of sampling intervals (ns) :func:`interval_median` counts in bins of
 #: 1 ns (8 MB of counters); wider ranges are left to numpy.
 INTERVAL_BINS = 1 << 20
