@@ -45,6 +45,8 @@ DEFAULT_COMPILE_CPU_S = {
     "imucal.noise.robust_kernel.running_median": 0.4,
     "imucal.noise.scan_kernel.window_moments": 1.0,
     "imucal.noise.scan_kernel.interval_median": 0.4,
+    "imucal.noise.scan_kernel.window_sums": 0.7,
+    "imucal.noise.robust_kernel._diff_mad_floor": 1.2,
 }
 #: Used for a function in neither the store nor the table above, CPU s.
 FALLBACK_COMPILE_CPU_S = 5.0
@@ -68,6 +70,8 @@ LABELS = {
     "imucal.noise.robust_kernel.running_median": "the motion check's running median",
     "imucal.noise.scan_kernel.window_moments": "the unit check's window scan",
     "imucal.noise.scan_kernel.interval_median": "the median sampling interval",
+    "imucal.noise.scan_kernel.window_sums": "the motion check's window sums",
+    "imucal.noise.robust_kernel._diff_mad_floor": "the motion check's noise bound",
 }
 
 
