@@ -8,7 +8,6 @@ are reported by row (1-based), as Parquet has no lines.
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 from typing import Any
 
@@ -102,10 +101,7 @@ def _batch_values(batch: Any, plan: ColumnPlan, row_start: int, path: Path) -> l
                 path=path,
             )
         values.append(arrow_to_numpy(_as_type(col, pa.float64()), np.float64))
-    # a sum is finite only if every term is (a NaN or an infinity stays in it): one
-    # reduction per column; only a non-finite (or overflowing) sum is looked at cell
-    # by cell
-    finite = [math.isfinite(float(np.sum(x))) or bool(np.isfinite(x).all()) for x in values]
+    finite = [bool(np.isfinite(x).all()) for x in values]
     if not all(finite):
         # the first bad cell by row, then column (as in the text readers)
         firsts = [
