@@ -17,7 +17,9 @@ once more with numpy's arrays on 4 kB pages (``NUMPY_MADVISE_HUGEPAGE=0``), as t
 command has them (transparent huge pages cost seconds of system time on the development
 machine); the cheapest of the three in CPU is the floor. Floor and command are run
 ``--command-repeat`` times, interleaved (the load of a shared machine drifts), and the
-medians compared. Each figure is printed as a ratio
+medians compared; ``allantools.oadev`` alone runs interleaved with them too (a fresh
+process that reads the Parquet log, then times only the six calls), so that the
+command's CPU is compared with the baseline's under the same load. Each figure is printed as a ratio
 against its baseline of the same run: the command against the floor (CPU and wall),
 against ``allantools.oadev`` alone (its in-process time above), the CSV command against
 the CSV floor, and the peak RSS against the raw data (the six channels and timestamps as
@@ -26,7 +28,7 @@ arrays, 8 bytes a value).
 Usage::
 
     .venv/bin/python benchmarks/allan.py [--hours 24] [--rate 100] [--command [--csv]]
-        [--command-repeat 3] [--before REV]
+        [--command-repeat 3] [--before REV] [--log PARQUET]
 
 Timings on a shared machine are noisy (the system time of page faults varies most); the
 ratios within one run are what counts.
@@ -89,6 +91,14 @@ def main() -> None:
         type=int,
         default=3,
         help="interleaved runs of the floor and the command (medians compared)",
+    )
+    parser.add_argument(
+        "--log",
+        type=Path,
+        metavar="PARQUET",
+        help="with --command, time the commands on this existing 6-channel Parquet log of "
+        "the same --hours and --rate (e.g. from imucal simulate static) instead of writing "
+        "the simulated one",
     )
     parser.add_argument(
         "--before",
@@ -172,9 +182,10 @@ def main() -> None:
         from imucal.io.logs import ImuLog, write_log
 
         with tempfile.TemporaryDirectory() as tmp:
-            log_path = Path(tmp) / "imu0.parquet"
+            log_path = args.log if args.log is not None else Path(tmp) / "imu0.parquet"
             log = ImuLog("imu0", sim.t_ns, sim.accel, sim.gyro)
-            write_log(log_path, log)
+            if args.log is None:
+                write_log(log_path, log)
             csv_path = None
             if args.csv:
                 csv_path = Path(tmp) / "imu0.csv"
@@ -198,6 +209,7 @@ def main() -> None:
                     "full": [],
                 }
                 loads = []
+                oadev_cpu: list[float] = []
                 for _ in range(max(1, args.command_repeat)):
                     loads.append(os.getloadavg()[0])
                     runs["table"].append(child(_FLOOR, str(path), kind, "table"))
@@ -209,6 +221,8 @@ def main() -> None:
                     )
                     runs["bare"].append(child(None, *cmd, "--force"))
                     runs["full"].append(child(None, *full_cmd, "--force"))
+                    if kind == "parquet":  # the baseline under the same load as the runs
+                        oadev_cpu.append(oadev_child(path, args.rate))
                 table, batches, small, bare, full = (median_child(runs[k]) for k in runs)
                 floor = min(table, batches, small, key=lambda r: r.cpu_s)
                 old = None
@@ -248,11 +262,52 @@ def main() -> None:
                     f"{cpu_theirs:.2f} s, wall {t_theirs:.2f} s): {cpu_theirs / bare.cpu_s:4.1f}x "
                     f"less CPU, {t_theirs / bare.wall_s:4.1f}x less wall"
                 )
+                if oadev_cpu:
+                    interleaved = float(np.median(oadev_cpu))
+                    print(
+                        f"    allantools.oadev alone in a fresh process, interleaved with the runs "
+                        f"(CPU of the calls, median of {len(oadev_cpu)}): {interleaved:.2f} s; "
+                        f"imucal allan {interleaved / bare.cpu_s:4.1f}x less CPU"
+                    )
                 print(
                     f"    peak RSS {bare.rss_mb:.0f} MB = {bare.rss_mb / with_t:.2f}x the raw data "
                     f"with timestamps ({with_t:.0f} MB), {bare.rss_mb / raw_mb:.2f}x the 6 channels"
                 )
             print(f"  load average now: {os.getloadavg()[0]:.2f}")
+
+
+_OADEV = """
+import sys, time
+import numpy as np
+import pyarrow.parquet as pq
+import allantools
+path, rate = sys.argv[1], float(sys.argv[2])
+table = pq.read_table(path)
+columns = [np.ascontiguousarray(table.column(i).to_numpy()) for i in range(1, 7)]
+n = columns[0].shape[0]
+taus = np.asarray(2.0 ** np.arange(0, (n // 4).bit_length())) / rate
+started = time.process_time()
+for x in columns:
+    allantools.oadev(x, rate=rate, data_type="freq", taus=taus)
+print(time.process_time() - started)
+"""
+"""``allantools.oadev`` of the six channels of a Parquet log at octave taus, in a fresh
+process: the CPU seconds of the calls alone (reading and imports not counted)."""
+
+
+def oadev_child(path: Path, rate: float) -> float:
+    """CPU seconds of :data:`_OADEV` on ``path`` (a fresh process, as the commands)."""
+    proc = subprocess.run(
+        [sys.executable, "-c", _OADEV, str(path), str(rate)],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        check=False,
+    )
+    if proc.returncode != 0:
+        print(proc.stderr, file=sys.stderr)
+        raise SystemExit(proc.returncode)
+    return float(proc.stdout.split()[-1])
 
 
 _FLOOR = """
