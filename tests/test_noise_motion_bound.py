@@ -205,3 +205,26 @@ def test_real_logs_tiled_same_decision_and_bound(monkeypatch: pytest.MonkeyPatch
             floor = diff_mad_floor(values)
             assert floor is None or np.all(floor <= _numpy_mad(values)), path
         assert analysis.find_motion(tiled) == _exact_motion(tiled, monkeypatch), path
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_floor_below_the_mad_on_random_mixtures(seed: int) -> None:
+    """Random mixtures of what sensor data hold (white noise, coarse quantisation, a
+    share of repeated samples, rare outliers, a slow drift, a periodic pattern), each
+    column different: the bound, when proven, is never above numpy's MAD."""
+    rng = np.random.default_rng(100 + seed)
+    n = int(rng.integers(66_000, 90_000))
+    x = rng.normal(size=(n, 3)) * 10.0 ** rng.uniform(-4, 2, size=3)
+    step = rng.uniform(0, 3, size=3) * np.std(np.diff(x, axis=0), axis=0)
+    for c in range(3):
+        if step[c] > 0.5 * np.std(np.diff(x[:, c])):
+            x[:, c] = np.round(x[:, c] / step[c]) * step[c]
+    repeat = rng.random(size=(n, 3)) < rng.uniform(0, 0.6)
+    x = np.where(repeat, np.roll(x, 1, axis=0), x)
+    outliers = rng.random(size=(n, 3)) < 1e-3
+    x = x + outliers * rng.standard_cauchy(size=(n, 3)) * 100.0
+    x = x + np.linspace(0, 1, n)[:, None] * rng.normal(size=3)
+    x = x + np.sin(np.arange(n) * rng.uniform(0.1, 3))[:, None] * rng.uniform(0, 1, size=3)
+    floor = diff_mad_floor(x)
+    if floor is not None:
+        assert np.all(floor <= _numpy_mad(x))

@@ -392,43 +392,20 @@ _FLOOR_MIN_ROWS = 4 * _SAMPLE
 
 
 @numba.njit(cache=True, nogil=True)
-def _diff_mad_floor(src: FloatArray, n_sample: int) -> tuple[FloatArray, npt.NDArray[np.bool_]]:
-    """Per column of ``src`` (N, C): a number ``t`` proven not to exceed the MAD of the
-    first differences (:func:`diff_median_mad`'s ``mad``), from one counting pass.
-
-    The proof, with d the M = N − 1 differences (``src[i + 1] - src[i]``, as there),
-    k = (M − 1) // 2, and the MAD the median of e_i = |d_i − m| (floating point), m the
-    median of d:
-
-    1. Fewer than k + 1 differences below ``m_lo`` and at least k + 2 at most ``m_hi``:
-       the k-th and (k+1)-th smallest d lie in [m_lo, m_hi], so does m (one of them, or
-       the mean of both, which rounding keeps between them).
-    2. e_i < t implies |d_i − m| < t (1 + 2^-52) < t2 (rounding is relative; ``t`` is
-       ``t2 (1 − 2^-40)`` and normal), so, m being in [m_lo, m_hi], d_i lies in
-       (m_lo − t2, m_hi + t2), widened outward by one ulp at each end (L, U).
-    3. At most k differences in (L, U): at most k of the e_i are below t, so the k-th
-       and (k+1)-th smallest e are at least t, and so is their median.
-
-    ``m_lo``, ``m_hi`` and ``t2`` are order statistics of a regular sample of
-    ``n_sample`` differences a few standard deviations of the rank inside the median
-    (for the MAD: of the sample's distances to [m_lo, m_hi]); their choice only decides
-    how tight ``t`` is and how often a condition fails, never whether ``t`` is a bound.
-
-    Returns
-    -------
-    floor, proven
-        Shape (C,): ``t`` (0 where not proven) and whether 1–3 held (no NaN, normal
-        numbers, the counts as stated).
-    """
-    n, n_cols = src.shape
-    rows = n - 1
-    k = (rows - 1) // 2
-    floor = np.zeros(n_cols)
-    proven = np.zeros(n_cols, dtype=np.bool_)
+def _floor_brackets(
+    src: FloatArray, n_sample: int
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, npt.NDArray[np.bool_]]:
+    """The brackets of :func:`_diff_mad_floor` per column of ``src`` (N, C), from a
+    regular sample of ``n_sample`` first differences: m_lo, m_hi (around the median),
+    the outward-widened interval (L, U), the candidate bound t, and whether the column
+    is usable (no NaN in the sample, normal finite numbers)."""
+    n_cols = src.shape[1]
+    rows = src.shape[0] - 1
     m_lo = np.zeros(n_cols)
     m_hi = np.zeros(n_cols)
     low = np.zeros(n_cols)
     high = np.zeros(n_cols)
+    floor = np.zeros(n_cols)
     usable = np.zeros(n_cols, dtype=np.bool_)
     step = rows // n_sample
     sample = np.empty(n_sample)
@@ -461,6 +438,42 @@ def _diff_mad_floor(src: FloatArray, n_sample: int) -> tuple[FloatArray, npt.NDA
         high[c] = np.nextafter(b + t2, np.inf)
         floor[c] = t2 * (1.0 - 2.0**-40)
         usable[c] = True
+    return m_lo, m_hi, low, high, floor, usable
+
+
+@numba.njit(cache=True, nogil=True)
+def _diff_mad_floor(src: FloatArray, n_sample: int) -> tuple[FloatArray, npt.NDArray[np.bool_]]:
+    """Per column of ``src`` (N, C): a number ``t`` proven not to exceed the MAD of the
+    first differences (:func:`diff_median_mad`'s ``mad``), from one counting pass.
+
+    The proof, with d the M = N − 1 differences (``src[i + 1] - src[i]``, as there),
+    k = (M − 1) // 2, and the MAD the median of e_i = |d_i − m| (floating point), m the
+    median of d:
+
+    1. Fewer than k + 1 differences below ``m_lo`` and at least k + 2 at most ``m_hi``:
+       the k-th and (k+1)-th smallest d lie in [m_lo, m_hi], so does m (one of them, or
+       the mean of both, which rounding keeps between them).
+    2. e_i < t implies |d_i − m| < t (1 + 2^-52) < t2 (rounding is relative; ``t`` is
+       ``t2 (1 − 2^-40)`` and normal), so, m being in [m_lo, m_hi], d_i lies in
+       (m_lo − t2, m_hi + t2), widened outward by one ulp at each end (L, U).
+    3. At most k differences in (L, U): at most k of the e_i are below t, so the k-th
+       and (k+1)-th smallest e are at least t, and so is their median.
+
+    ``m_lo``, ``m_hi`` and ``t2`` are order statistics of a regular sample of
+    ``n_sample`` differences a few standard deviations of the rank inside the median
+    (for the MAD: of the sample's distances to [m_lo, m_hi]); their choice only decides
+    how tight ``t`` is and how often a condition fails, never whether ``t`` is a bound.
+
+    Returns
+    -------
+    floor, proven
+        Shape (C,): ``t`` (0 where not proven) and whether 1–3 held (no NaN, normal
+        numbers, the counts as stated).
+    """
+    n_cols = src.shape[1]
+    rows = src.shape[0] - 1
+    k = (rows - 1) // 2
+    m_lo, m_hi, low, high, floor, usable = _floor_brackets(src, n_sample)
     n_below = np.zeros(n_cols, dtype=np.int64)
     n_upto = np.zeros(n_cols, dtype=np.int64)
     n_near = np.zeros(n_cols, dtype=np.int64)
@@ -488,6 +501,7 @@ def _diff_mad_floor(src: FloatArray, n_sample: int) -> tuple[FloatArray, npt.NDA
             n_upto[c] += upto
             n_near[c] += near
             n_nan[c] += nan_here
+    proven = np.zeros(n_cols, dtype=np.bool_)
     for c in range(n_cols):
         proven[c] = (
             usable[c]
