@@ -213,7 +213,7 @@ def test_load_kernels_covers_what_the_analysis_calls() -> None:
         adev_kernel.running_sum_into,
         adev_kernel.sum_squares_into,
         scan_kernel.extremes,
-        scan_kernel.window_moments,
+        scan_kernel.window_sums,
         robust_kernel._kth_pairs,
         robust_kernel.running_median,
     ]

@@ -546,21 +546,18 @@ def _may_clip(values: FloatArray, min_run: int = 3, ranges: AxisRanges | None = 
 
 def load_kernels() -> None:
     """Load the compiled loops of the checks and the Allan deviation (numba, ~1 s once
-    per process; see :func:`imucal.noise.adev.load_kernels`)."""
+    per process; see :func:`imucal.noise.adev.load_kernels`): those every analysis of a
+    log runs. The exact order statistics (also the unit check's) load with the first
+    of them; the unit check's window scan and the motion check's noise bound, which
+    only long logs need (and not every one of them), load on first use, so that a first
+    run on a short log does not compile them."""
     from imucal.noise import adev
-    from imucal.noise.robust_kernel import (
-        abs_median,
-        diff_median_mad,
-        norm_order_pair,
-        running_median,
-    )
-    from imucal.noise.scan_kernel import extremes, window_moments
+    from imucal.noise.robust_kernel import diff_median_mad, running_median
+    from imucal.noise.scan_kernel import extremes, window_sums
 
     extremes(np.zeros((4, 3)))
+    window_sums(np.zeros((4, 3)), 2)
     diff_median_mad(np.zeros((4, 3)))
-    abs_median(np.zeros((4, 3)))
-    norm_order_pair(np.zeros((4, 3)), 1)
-    window_moments(np.zeros((4, 3)), 2)
     running_median(np.zeros((4, 3)), 3)
     adev.load_kernels()
 
