@@ -31,8 +31,8 @@ other draws.
 
 Usage::
 
-    python benchmarks/real_trials.py [--identify] [--redraws N] [TRIAL_DIR ...]   # default: the two
-                                                     # trials under ../shared/real/tcma/
+    python benchmarks/real_trials.py [--identify] [--redraws N] [--set KEY=VALUE ...]
+        [TRIAL_DIR ...]   # default: the two trials under ../shared/real/tcma/
 """
 
 from __future__ import annotations
@@ -241,6 +241,27 @@ def print_redraws(folders: list[Path], count: int, scratch: Path) -> None:
             print(f"{folder.name:8} {seed:5d}  {cells[0]:<34} {cells[1]:<34}", flush=True)
 
 
+def _settings_changes(pairs: list[str]) -> dict[str, Any]:
+    """``KEY=VALUE`` pairs as :class:`FilterSettings` changes (field names; the value a
+    YAML scalar of the field's type), checked by :func:`filter_settings`."""
+    import yaml
+
+    section: dict[str, Any] = {}
+    for pair in pairs:
+        key, sep, value = pair.partition("=")
+        if not sep:
+            raise SystemExit(f"--set {pair!r}: expected KEY=VALUE")
+        # a number as Python reads it (YAML 1.1 reads 1e-5 as a string)
+        try:
+            section[key.strip()] = (
+                float(value) if "." in value or "e" in value.lower() else int(value)
+            )
+        except ValueError:
+            section[key.strip()] = yaml.safe_load(value)
+    checked = filter_settings(section, {})  # an unknown key or a wrong value stops here
+    return {key: getattr(checked, key) for key in section}
+
+
 def _published(trial: str) -> str:
     for key, value in PUBLISHED_DEG.items():
         if trial.startswith(key):
@@ -295,6 +316,13 @@ def main(argv: list[str] | None = None) -> int:
         help="run imucal identify first: KF1's u against identify's, and KF1 from its file",
     )
     parser.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="a FilterSettings field for every run (e.g. sigma_joint_position_m=1e-5)",
+    )
+    parser.add_argument(
         "--redraws",
         type=int,
         default=0,
@@ -302,6 +330,7 @@ def main(argv: list[str] | None = None) -> int:
         help="also run KF1 on N other draws of each file's u perturbation (seeds 1000...)",
     )
     args = parser.parse_args(argv)
+    changes = _settings_changes(args.set)
     if not args.trials:
         args.trials = default_trials()
         if not args.trials:
@@ -319,6 +348,7 @@ def main(argv: list[str] | None = None) -> int:
                             folder,
                             estimate_vectors,
                             identified=identified if estimate_vectors else None,
+                            changes=changes,
                         )
                     )
                 except EstimationError as exc:

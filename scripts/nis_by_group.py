@@ -23,7 +23,7 @@ because of its R (``√R nom`` ≫ rms ν) or because of P (``√HPHᵀ`` ≫ rm
 
 Usage::
 
-    python scripts/nis_by_group.py [--minutes 2] [--seed 0] [TRIAL_DIR ...]
+    python scripts/nis_by_group.py [--minutes 2] [--seed 0] [--set KEY=VALUE ...] [TRIAL_DIR ...]
     # default trials: ../shared/real/tcma/pend4 and kuka1, when present
 """
 
@@ -34,6 +34,7 @@ import sys
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -42,6 +43,7 @@ from imucal.estimation.ekf import UpdateResult, group_nis
 from imucal.estimation.inputs import filter_settings, load_inputs
 from imucal.estimation.observations import ObservationModel
 from imucal.estimation.run import (
+    EstimateResult,
     FilterSettings,
     UnitInput,
     run_filter_reference,
@@ -143,32 +145,62 @@ def _run(
     t_ns: IntArray,
     settings: FilterSettings,
     skip_s: float,
-) -> str:
+) -> tuple[str, EstimateResult]:
     from imucal.estimation.model import build_model
 
     # the observation structure the run will use: its groups and rows
     stats, record = observe(build_model(mechanism, units, t_ns, settings).observations)
     result = run_filter_reference(mechanism, units, t_ns, settings, update_observer=record)
     skip = int(np.searchsorted(t_ns - t_ns[0], round(skip_s * 1e9)))
-    return table(label, stats, result.noise_added_sigma, skip)
+    return table(label, stats, result.noise_added_sigma, skip), result
 
 
-def simulated(minutes: float, seed: int, skip_s: float) -> str:
-    """The table for the simulated pendulum (scripts/paper_table.py's, KF1 defaults)."""
+def simulated(minutes: float, seed: int, skip_s: float, extra: dict[str, Any]) -> str:
+    """The table for the simulated pendulum (scripts/paper_table.py's, KF1 defaults and
+    the ``extra`` filter keys), with the joint angles' RMS error against the truth."""
     from imucal.simulate.pendulum import PendulumConfig, simulate_pendulum
     from imucal.simulate.pendulum_inputs import filter_inputs
 
-    case = filter_inputs(simulate_pendulum(PendulumConfig(duration_s=60.0 * minutes, seed=seed)))
+    run = simulate_pendulum(PendulumConfig(duration_s=60.0 * minutes, seed=seed))
+    case = filter_inputs(run)
     label = f"simulated pendulum, {minutes:g} min, seed {seed}"
-    return _run(label, case.mechanism, case.units, case.t_ns, FilterSettings(), skip_s)
+    settings = filter_settings(extra, {})
+    text, result = _run(label, case.mechanism, case.units, case.t_ns, settings, skip_s)
+    errors = []
+    for joint, truth in run.truth.joint_angles_rad.items():
+        err = np.degrees(result.joint_angles_rad[joint] - truth)
+        errors.append(f"{joint} {float(np.sqrt(np.mean(err**2))):.3f}")
+    return text + "\n  joint angle RMS against the truth (deg): " + ", ".join(errors)
 
 
-def real(folder: Path, skip_s: float) -> str:
-    """The table for one real trial folder with the default command's settings."""
+def real(folder: Path, skip_s: float, extra: dict[str, Any]) -> str:
+    """The table for one real trial folder with the default command's settings (and the
+    ``extra`` filter keys)."""
     mechanism = load_mechanism(folder / "mechanism.yaml")
     inputs = load_inputs(mechanism)
-    settings = filter_settings(mechanism.filter, {}, path=mechanism.source)
-    return _run(folder.name, mechanism, inputs.units, inputs.t_ns, settings, skip_s)
+    settings = filter_settings({**mechanism.filter, **extra}, {}, path=mechanism.source)
+    return _run(folder.name, mechanism, inputs.units, inputs.t_ns, settings, skip_s)[0]
+
+
+def parse_settings(pairs: list[str]) -> dict[str, Any]:
+    """``KEY=VALUE`` pairs (``filter:`` keys of the mechanism format, values as YAML
+    scalars) as a ``filter:`` section, checked by :func:`filter_settings`."""
+    import yaml
+
+    extra: dict[str, Any] = {}
+    for pair in pairs:
+        key, sep, value = pair.partition("=")
+        if not sep:
+            raise SystemExit(f"--set {pair!r}: expected KEY=VALUE")
+        # a number as Python reads it (YAML 1.1 reads 1e-5 as a string)
+        try:
+            extra[key.strip()] = (
+                float(value) if "." in value or "e" in value.lower() else int(value)
+            )
+        except ValueError:
+            extra[key.strip()] = yaml.safe_load(value)
+    filter_settings(extra, {})  # an unknown key or a wrong value stops here, named
+    return extra
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -179,12 +211,22 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--skip-s", type=float, default=1.0, help="leave out the first seconds (the start)"
     )
+    parser.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="a filter: key for every run (e.g. sigma_joint_position_m=1e-5); repeatable",
+    )
     args = parser.parse_args(argv)
     trials = args.trials or default_trials()
-    print(simulated(args.minutes, args.seed, args.skip_s), flush=True)
+    extra = parse_settings(args.set)
+    if extra:
+        print(f"filter settings changed: {extra}")
+    print(simulated(args.minutes, args.seed, args.skip_s, extra), flush=True)
     for folder in trials:
         print(file=sys.stdout)
-        print(real(folder, args.skip_s), flush=True)
+        print(real(folder, args.skip_s, extra), flush=True)
     return 0
 
 
