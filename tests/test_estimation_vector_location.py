@@ -52,9 +52,10 @@ def test_a_direction_the_motion_never_moves_is_not_located() -> None:
 
 def test_gyro_noise_does_not_read_as_motion() -> None:
     """A still unit with a consumer gyroscope's noise (0.3 deg/s per sample at 100 Hz)
-    for 10 minutes: nothing located. (The smoothed rate's difference still carries the
-    noise: its information grows with the length, a still hour reads as 0.15 m; without
-    the smoothing 10 minutes would read as located.)"""
+    for 10 minutes: nothing located (0.37 m). The smoothed rate's difference still
+    carries the noise, so its information grows with the length: a still hour reads as
+    about 0.15 m, and a still day would read as located (its u are then estimated, as
+    without the test)."""
     rng = np.random.default_rng(0)
     rate = rng.normal(0.0, math.radians(0.3), (60_000, 3))
     assert motion_sigma(rate, PERP, 0.01, 0.1, 1.0) > 0.2
