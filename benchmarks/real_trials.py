@@ -26,8 +26,8 @@ they may come from other recordings of the same rigs.
 With ``--redraws N``, KF1 also runs on N other draws of each trial file's u
 perturbation (the model's u plus N(0, 25 mm) per component, as the files in
 ``shared/real/`` were made; seeds 1000, 1001, ...), with the default settings and with
-``hold_unlocated_vectors: false``: the judging trials' files are made the same way, with
-other draws.
+``hold_unlocated_vectors: false``, and KF2 beside them: the judging trials' files are made
+the same way, with other draws.
 
 Usage::
 
@@ -220,30 +220,40 @@ def redrawn_file(folder: Path, seed: int, scratch: Path) -> Path:
 def print_redraws(folders: list[Path], count: int, scratch: Path) -> None:
     """KF1 on ``count`` draws of each trial file's perturbation (seeds 1000, 1001, ...),
     with the default settings and with the u the motion cannot locate estimated
-    (``hold_unlocated_vectors: false``, the filter before that hold)."""
+    (``hold_unlocated_vectors: false``, the filter before that hold), and KF2 (every u
+    held) beside them."""
     print()
     print(
-        "KF1 on other draws of the file's u (model + N(0, 25 mm) per component): worst "
+        "on other draws of the file's u (model + N(0, 25 mm) per component): worst "
         "joint RMS / u median / u max / updates above the 99 % bound"
     )
-    print(f"{'trial':8} {'seed':>5}  {'default':<34} {'hold_unlocated_vectors: false':<34}")
+    runs: list[tuple[str, bool, dict[str, Any]]] = [
+        ("KF1 default", True, {}),
+        ("KF1 hold_unlocated_vectors: false", True, {"hold_unlocated_vectors": False}),
+        ("KF2", False, {}),
+    ]
+    print(f"{'trial':8} {'seed':>5}  " + " ".join(f"{label:<34}" for label, _, _ in runs))
     for folder in folders:
         for seed in range(REDRAW_SEED, REDRAW_SEED + count):
             path = redrawn_file(folder, seed, scratch)
             cells = []
-            for changes in ({}, {"hold_unlocated_vectors": False}):
-                row = run_trial(path.parent, True, mechanism=load_mechanism(path), changes=changes)
+            for _, estimate_vectors, changes in runs:
+                row = run_trial(
+                    path.parent, estimate_vectors, mechanism=load_mechanism(path), changes=changes
+                )
                 worst = max(r for r, _ in row.joints.values()) if row.joints else math.nan
                 cells.append(
                     f"{worst:4.2f} deg {row.u_median_mm:5.1f} {row.u_max_mm:5.1f} mm "
                     f"{100 * row.nis_above_99:4.1f} %"
                 )
-            print(f"{folder.name:8} {seed:5d}  {cells[0]:<34} {cells[1]:<34}", flush=True)
+            print(f"{folder.name:8} {seed:5d}  " + " ".join(f"{c:<34}" for c in cells), flush=True)
 
 
-def _settings_changes(pairs: list[str]) -> dict[str, Any]:
-    """``KEY=VALUE`` pairs as :class:`FilterSettings` changes (field names; the value a
-    YAML scalar of the field's type), checked by :func:`filter_settings`."""
+def settings_section(pairs: list[str]) -> dict[str, Any]:
+    """``KEY=VALUE`` pairs (``--set``) as a mechanism file's ``filter:`` section, checked
+    by :func:`filter_settings` (an unknown key or a wrong value stops here, named): keys
+    are its keys, values numbers as Python reads them (YAML 1.1 reads 1e-5 as a string),
+    else YAML scalars (true, false)."""
     import yaml
 
     section: dict[str, Any] = {}
@@ -251,14 +261,20 @@ def _settings_changes(pairs: list[str]) -> dict[str, Any]:
         key, sep, value = pair.partition("=")
         if not sep:
             raise SystemExit(f"--set {pair!r}: expected KEY=VALUE")
-        # a number as Python reads it (YAML 1.1 reads 1e-5 as a string)
         try:
             section[key.strip()] = (
                 float(value) if "." in value or "e" in value.lower() else int(value)
             )
         except ValueError:
             section[key.strip()] = yaml.safe_load(value)
-    checked = filter_settings(section, {})  # an unknown key or a wrong value stops here
+    filter_settings(section, {})
+    return section
+
+
+def _settings_changes(pairs: list[str]) -> dict[str, Any]:
+    """``--set`` pairs as :class:`FilterSettings` changes (field names)."""
+    section = settings_section(pairs)
+    checked = filter_settings(section, {})
     return {key: getattr(checked, key) for key in section}
 
 

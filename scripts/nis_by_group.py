@@ -50,18 +50,12 @@ from imucal.estimation.run import (
 )
 from imucal.kinematics.mechanism import Mechanism, load_mechanism
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+from real_trials import default_trials, settings_section  # type: ignore[import-not-found]
+
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
 UpdateObserver = Callable[[int, UpdateResult], None]
-
-
-def default_trials() -> list[Path]:
-    """``shared/real/tcma/{pend4,kuka1}`` in the nearest folder above this file."""
-    for parent in Path(__file__).resolve().parents:
-        root = parent / "shared" / "real" / "tcma"
-        if root.is_dir():
-            return [root / "pend4", root / "kuka1"]
-    return []
 
 
 @dataclass
@@ -182,27 +176,6 @@ def real(folder: Path, skip_s: float, extra: dict[str, Any]) -> str:
     return _run(folder.name, mechanism, inputs.units, inputs.t_ns, settings, skip_s)[0]
 
 
-def parse_settings(pairs: list[str]) -> dict[str, Any]:
-    """``KEY=VALUE`` pairs (``filter:`` keys of the mechanism format, values as YAML
-    scalars) as a ``filter:`` section, checked by :func:`filter_settings`."""
-    import yaml
-
-    extra: dict[str, Any] = {}
-    for pair in pairs:
-        key, sep, value = pair.partition("=")
-        if not sep:
-            raise SystemExit(f"--set {pair!r}: expected KEY=VALUE")
-        # a number as Python reads it (YAML 1.1 reads 1e-5 as a string)
-        try:
-            extra[key.strip()] = (
-                float(value) if "." in value or "e" in value.lower() else int(value)
-            )
-        except ValueError:
-            extra[key.strip()] = yaml.safe_load(value)
-    filter_settings(extra, {})  # an unknown key or a wrong value stops here, named
-    return extra
-
-
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("trials", nargs="*", type=Path)
@@ -220,7 +193,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     args = parser.parse_args(argv)
     trials = args.trials or default_trials()
-    extra = parse_settings(args.set)
+    extra = settings_section(args.set)
     if extra:
         print(f"filter settings changed: {extra}")
     print(simulated(args.minutes, args.seed, args.skip_s, extra), flush=True)
