@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from dataclasses import replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -183,21 +184,31 @@ def state_arrays(state: NominalState) -> list[np.ndarray]:
     ]
 
 
-@pytest.mark.parametrize("misaligned", [True, False], ids=["misaligned", "aligned"])
-@pytest.mark.parametrize("seed", [1, 2])
-def test_single_update_and_prediction_far_from_rest(misaligned: bool, seed: int) -> None:
-    """One update (adaptive Q_u active) and one prediction from a random state and P,
-    with rates large enough for the exact (non-Taylor) Rodrigues branch."""
+def far_from_rest(misaligned: bool, seed: int) -> tuple[Any, ...]:
+    """The tree's model, its packed kernel model, a random state and P, rates large
+    enough for the exact (non-Taylor) Rodrigues branch and their Jacobian rates, and the
+    generator they came from (the tests draw on from it)."""
     model = tree_model(misaligned)
     km = kernel.pack_model(model.process, model.noise, model.observations)
     rng = np.random.default_rng(seed)
     state = random_state(model, seed)
-    n, m = model.layout.size, model.observations.rows
+    n = model.layout.size
     a = rng.standard_normal((n, n))
     p = model.initial_covariance + 1e-4 * (a @ a.T) / n
     nb = len(model.layout.bodies)
     gyro = rng.standard_normal((nb, 3))
     gyro_jac = gyro + 0.01 * rng.standard_normal((nb, 3))
+    return model, km, state, p, gyro, gyro_jac, rng
+
+
+@pytest.mark.parametrize("misaligned", [True, False], ids=["misaligned", "aligned"])
+@pytest.mark.parametrize("seed", [1, 2])
+def test_single_update_and_prediction_far_from_rest(misaligned: bool, seed: int) -> None:
+    """One update (adaptive Q_u active) and one prediction from a random state and P,
+    with rates large enough for the exact (non-Taylor) Rodrigues branch."""
+    model, km, state, p, gyro, gyro_jac, rng = far_from_rest(misaligned, seed)
+    n, m = model.layout.size, model.observations.rows
+    nb = len(model.layout.bodies)
     with single_threaded_blas():
         ref_state = state.copy()
         # running averages of R well above the nominal for some rows (capped for others),
@@ -599,16 +610,8 @@ def test_large_update_far_from_rest_equals_the_small_update(seed: int) -> None:
     zeros only), the same posterior and state to round-off."""
     from imucal.estimation import kernel_large
 
-    model = tree_model(misaligned=True)
-    km = kernel.pack_model(model.process, model.noise, model.observations)
-    rng = np.random.default_rng(seed)
-    state = random_state(model, seed)
+    model, km, state, p, gyro, gyro_jac, _ = far_from_rest(True, seed)
     n, m = model.layout.size, model.observations.rows
-    a = rng.standard_normal((n, n))
-    p = model.initial_covariance + 1e-4 * (a @ a.T) / n
-    nb = len(model.layout.bodies)
-    gyro = rng.standard_normal((nb, 3))
-    gyro_jac = gyro + 0.01 * rng.standard_normal((nb, 3))
     groups = len(model.observations.group_names)
     outs = []
     blk = kernel_large.BLOCK_ROWS
