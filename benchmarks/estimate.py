@@ -445,13 +445,13 @@ def chain_phase_figures(bodies: int, steps: int) -> None:
         r, v, ba, att, bg, u = state
         p_new, innovation, s, mu = out
         scale, match, settings, cap = noise
-        lbuf, tbuf, pbuf, rows = bufs
+        lbuf, tbuf, pbuf = bufs
         total = 0.0
         for k in range(gyro.shape[0]):
             total += kernel_large.update_into_large(
                 km, r.copy(), v.copy(), ba.copy(), att.copy(), bg.copy(), u.copy(), p,
                 gyro[k], gyro_jac[k], 1, p_new, innovation, s, mu, work,
-                scale, match, settings, cap, lbuf, tbuf, pbuf, rows,
+                scale, match, settings, cap, lbuf, tbuf, pbuf,
             )  # fmt: skip
         return total
 
@@ -478,7 +478,7 @@ def chain_phase_figures(bodies: int, steps: int) -> None:
     groups = km.n_row_groups
     noise = (np.zeros(m), np.zeros((5, m)), np.zeros(2 + 2 * groups), np.ones(m))
     blk = kernel_large.BLOCK_ROWS
-    bufs = (np.empty(blk * m), np.empty(blk * max(n, m)), np.empty(n * n), np.empty(m, np.int64))
+    bufs = (np.empty(blk * m), np.empty(blk * max(n, m)), np.empty(n * n))
 
     def timed(call: Any) -> float:
         call()  # compile

@@ -57,6 +57,8 @@ from imucal.estimation.inputs import filter_settings, load_inputs, read_true_vec
 from imucal.io.reference import read_reference
 from imucal.kinematics.mechanism import Mechanism, load_mechanism
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # realigned_cuts, beside this file
+
 #: --redraws: the σ per component of the files' u perturbation (shared/real/README), m,
 #: and the first seed.
 REDRAW_SIGMA_M = 0.025
@@ -249,6 +251,44 @@ def print_redraws(folders: list[Path], count: int, scratch: Path) -> None:
             print(f"{folder.name:8} {seed:5d}  " + " ".join(f"{c:<34}" for c in cells), flush=True)
 
 
+def print_realigned_cuts(
+    folders: list[Path], cuts_s: list[float], scratch: Path, changes: Mapping[str, Any]
+) -> None:
+    """KF1 and KF2 (default command) on each trial cut at each of ``cuts_s`` and aligned
+    again there (:func:`realigned_cuts.realigned_cut`: another recording of the same rig
+    as the converter would have made it), the u against the model's turned alike."""
+    from realigned_cuts import realigned_cut
+
+    print()
+    print(
+        "cut and aligned again at the cut (benchmarks/realigned_cuts.py): worst joint RMS "
+        "(joint) / u median / u max / updates above the 99 % bound / window"
+    )
+    print(f"{'trial':8} {'cut s':>6}  {'KF1':<44} {'KF2':<44}")
+    for folder in folders:
+        for cut in cuts_s:
+            try:
+                made = realigned_cut(folder, cut, scratch / f"{folder.name}-cut{cut:g}")
+            except ValueError as exc:
+                print(f"{folder.name:8} {cut:6.2f}  skipped: {exc}")
+                continue
+            cells = []
+            for estimate_vectors in (True, False):
+                try:
+                    row = run_trial(made.folder, estimate_vectors, changes=changes)
+                except EstimationError as exc:
+                    cells.append(f"refused: {str(exc)[:60]}")
+                    continue
+                worst_joint = max(row.joints, key=lambda j: row.joints[j][0])
+                cells.append(
+                    f"{row.joints[worst_joint][0]:4.2f} deg ({worst_joint}) "
+                    f"{row.u_median_mm:5.1f} {row.u_max_mm:5.1f} mm "
+                    f"{100 * row.nis_above_99:4.1f} % {row.window_samples:3d}"
+                    + ("" if row.status == "complete" else f" {row.status}")
+                )
+            print(f"{folder.name:8} {cut:6.2f}  " + " ".join(f"{c:<44}" for c in cells), flush=True)
+
+
 def settings_section(pairs: list[str]) -> dict[str, Any]:
     """``KEY=VALUE`` pairs (``--set``) as a mechanism file's ``filter:`` section, checked
     by :func:`filter_settings` (an unknown key or a wrong value stops here, named): keys
@@ -345,6 +385,13 @@ def main(argv: list[str] | None = None) -> int:
         metavar="N",
         help="also run KF1 on N other draws of each file's u perturbation (seeds 1000...)",
     )
+    parser.add_argument(
+        "--realigned-cuts",
+        default="",
+        metavar="S,S,...",
+        help="also run KF1 and KF2 on each trial cut at these times (s) and aligned again "
+        "there (benchmarks/realigned_cuts.py)",
+    )
     args = parser.parse_args(argv)
     changes = _settings_changes(args.set)
     if not args.trials:
@@ -379,6 +426,10 @@ def main(argv: list[str] | None = None) -> int:
     if args.redraws > 0:
         with tempfile.TemporaryDirectory() as scratch:
             print_redraws(args.trials, args.redraws, Path(scratch))
+    if args.realigned_cuts:
+        cuts = [float(x) for x in args.realigned_cuts.split(",") if x]
+        with tempfile.TemporaryDirectory() as scratch:
+            print_realigned_cuts(args.trials, cuts, Path(scratch), changes)
     return 0
 
 

@@ -316,3 +316,46 @@ def test_mid_swing_start_with_its_pose(cli_runner: Any, tmp_path: Path) -> None:
     for joint, errors in summary["reference_errors"].items():
         assert errors["angle_rms_offset_removed_deg"] <= 2.0, joint
     assert summary["nis"]["fraction_above_99"] <= 0.05
+
+
+def _realigned_cut_function() -> Any:
+    """``benchmarks/realigned_cuts.py``'s ``realigned_cut`` (the benchmarks are not a
+    package)."""
+    import importlib.util
+    import sys
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "realigned_cuts.py"
+    spec = importlib.util.spec_from_file_location("imucal_bench_realigned_cuts", path)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module
+    spec.loader.exec_module(module)
+    return module.realigned_cut
+
+
+@pytest.mark.parametrize("gate", [True, False])
+def test_kuka_cut_while_turning_and_aligned_there(
+    tmp_path: Path, gate: bool, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Another KUKA recording as the converter makes them: the 20-s slice cut at 10 s,
+    its unit frames aligned again at the cut (benchmarks/realigned_cuts.py, from the
+    encoders and the file's axes). The arm turns there at a constant rate, so its first
+    sample stays at its own running mean and its specific force at |g|: only the rate's
+    size says it is no rest. The default start takes no window and tracks the encoders;
+    taking that sample as a one-sample rest (its rate fused as a gyro bias, the
+    velocities from the rest of the rate: the filter before the gate) does not."""
+    import imucal.estimation.start as start_module
+
+    if not gate:
+        monkeypatch.setattr(start_module, "GYRO_BIAS_GATE_SIGMA", math.inf)
+    made = _realigned_cut_function()(DATA / "kuka1_20s", 10.0, tmp_path / "cut")
+    mechanism = load_mechanism(made.folder / "mechanism.yaml")
+    outcome = evaluated(mechanism, load_inputs(mechanism))
+    start = outcome.summary["start"]
+    if gate:
+        assert start["window"] == "none" and start["window_samples"] == 0
+        assert worst_joint_deg(outcome) <= 2.0
+        assert fraction_above_99(outcome) <= 0.05
+    else:
+        assert start["window_samples"] == 1
+        assert worst_joint_deg(outcome) > 2.0

@@ -32,7 +32,9 @@ def swinging() -> PendulumRun:
 def test_window_ends_with_the_simulated_rest() -> None:
     run = simulate_pendulum(PendulumConfig(duration_s=3.0, rest_s=1.0, seed=5))
     mech, inputs, t_ns = inputs_of(run)
-    window = detect_initial_window(list(inputs.values()), 9.81, 100.0)
+    window = detect_initial_window(
+        list(inputs.values()), 9.81, 100.0, gyro_bias_sigma_rad_s=math.radians(0.5)
+    )
     onset = int(np.argmax(np.abs(run.truth.rates_rad_s["rod1"]) > 1e-6))
     assert 95 <= onset <= 105
     # the drive ramps up: the window may run a little into the (still slow) motion
@@ -66,3 +68,29 @@ def test_swinging_start_refuses_a_declared_rest() -> None:
     mech, inputs, t_ns = inputs_of(swinging())
     with pytest.raises(EstimationError, match="moves during the initial rest"):
         run_filter(mech, inputs, t_ns, FilterSettings(initial_rest_s=1.0))
+
+
+@pytest.mark.parametrize(
+    ("rate_rad_s", "expected"),
+    [(0.0, 200), (0.015, 200), (0.05, 0), (0.34, 0)],
+)
+def test_a_constant_turn_no_bias_explains_is_no_window(rate_rad_s: float, expected: int) -> None:
+    """A unit turning at a constant rate about the vertical keeps its specific force at
+    |g| and its rate at its running mean: only the rate's size tells it from a rest.
+    Within the gyro bound plus 3σ of the bias prior (0.02 + 0.026 rad/s) it may be a
+    bias (the whole log is the window); beyond, it is motion (no window). The KUKA arm
+    40 s into its trial turns at 0.34 rad/s about the vertical."""
+    from imucal.estimation.inputs import DEFAULT_ACCEL_NOISE, DEFAULT_GYRO_NOISE
+    from imucal.estimation.settings import UnitInput
+
+    rng = np.random.default_rng(3)
+    samples = 200
+    accel = np.tile([0.0, 9.81, 0.0], (samples, 1)) + 1e-3 * rng.standard_normal((samples, 3))
+    gyro = np.tile([0.0, rate_rad_s, 0.0], (samples, 1)) + 1e-4 * rng.standard_normal((samples, 3))
+    unit = UnitInput(accel, gyro, DEFAULT_ACCEL_NOISE, DEFAULT_GYRO_NOISE)
+    sigma = FilterSettings().sigma_gyro_bias_initial_rad_s
+    window = detect_initial_window([unit], 9.81, 100.0, gyro_bias_sigma_rad_s=sigma)
+    assert window.samples == expected
+    # a bias declared known (prior σ 0): only the bound remains
+    known = detect_initial_window([unit], 9.81, 100.0, gyro_bias_sigma_rad_s=0.0)
+    assert known.samples == (200 if rate_rad_s <= 0.015 else 0)

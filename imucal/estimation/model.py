@@ -470,7 +470,12 @@ def _initial_window(
     """The window detected from the data, or the given ``initial_rest_s`` (checked at rest)."""
     t = np.asarray(t_ns, dtype=np.int64)
     units_in_order = [inputs[u] for u in mechanism.units()]
-    window = detect_initial_window(units_in_order, float(np.linalg.norm(gravity)), rate_hz)
+    window = detect_initial_window(
+        units_in_order,
+        float(np.linalg.norm(gravity)),
+        rate_hz,
+        gyro_bias_sigma_rad_s=settings.sigma_gyro_bias_initial_rad_s,
+    )
     if settings.initial_rest_s <= 0:
         return window
     n_given = int(np.count_nonzero(t - t[0] < settings.initial_rest_s * 1e9))

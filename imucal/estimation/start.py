@@ -40,11 +40,17 @@ MAX_REST_ACCEL_STD_M_S2 = 0.5
 #: Quasi-static window: every sample of every unit stays within these (per axis) of the
 #: window's running mean (or within 5σ of its white noise per sample, when larger). A
 #: constant rate below the gyro bound cannot be told from a bias: it is carried in the
-#: window's σ of the gyro bias (see :func:`detect_initial_window`).
+#: window's σ of the gyro bias (see :func:`detect_initial_window`). A constant rate that
+#: no bias explains (beyond :data:`GYRO_BIAS_GATE_SIGMA` σ of the bias prior, plus the
+#: bound) is motion and ends the window.
 QUASI_STATIC_GYRO_RAD_S = 0.02
 QUASI_STATIC_ACCEL_M_S2 = 0.2
 #: ... and the first sample's specific force within this of |g| (else no window).
 QUASI_STATIC_GRAVITY_M_S2 = 0.5
+#: ... and every gyro sample within this many σ of the gyro bias prior of zero (plus the
+#: gyro bound): a turn at a constant rate (the KUKA arm 40 s into its trial, 0.34 rad/s
+#: about the vertical) stays close to its running mean but is no bias.
+GYRO_BIAS_GATE_SIGMA = 3.0
 
 
 @dataclass(frozen=True)
@@ -71,15 +77,21 @@ class InitialWindow:
 
 
 def detect_initial_window(
-    units: list[UnitInput], gravity_m_s2: float, rate_hz: float
+    units: list[UnitInput],
+    gravity_m_s2: float,
+    rate_hz: float,
+    *,
+    gyro_bias_sigma_rad_s: float,
 ) -> InitialWindow:
     """The longest leading quasi-static window, down to one sample, or none.
 
     A sample k is in the window when, for every unit and axis, it lies within the bound
     of the running mean of samples 0…k (gyro: :data:`QUASI_STATIC_GYRO_RAD_S`, accel:
     :data:`QUASI_STATIC_ACCEL_M_S2`, or 5σ of the unit's white noise per sample when
-    larger), and so did every sample before it; no window when the first sample's
-    specific force differs from |g| by more than :data:`QUASI_STATIC_GRAVITY_M_S2`.
+    larger), its rate is one a bias explains (within the gyro bound plus
+    :data:`GYRO_BIAS_GATE_SIGMA` × ``gyro_bias_sigma_rad_s`` of zero), and so did every
+    sample before it; no window when the first sample's specific force differs from |g|
+    by more than :data:`QUASI_STATIC_GRAVITY_M_S2`.
 
     Parameters
     ----------
@@ -89,6 +101,9 @@ def detect_initial_window(
         |g|, m/s².
     rate_hz
         Sample rate, Hz.
+    gyro_bias_sigma_rad_s
+        1σ of the gyro bias prior per axis, rad/s (the filter's
+        ``sigma_gyro_bias_initial_rad_s``).
     """
     k_total = units[0].accel_m_s2.shape[0]
     ok = np.ones(k_total, dtype=bool)
@@ -108,6 +123,8 @@ def detect_initial_window(
             w_sigma = float(np.max(unit.gyro_noise.white_noise_density)) * math.sqrt(rate_hz)
             bound_w = max(QUASI_STATIC_GYRO_RAD_S, 5.0 * w_sigma)
             ok &= np.all(np.abs(w - np.cumsum(w, axis=0) / count) <= bound_w, axis=1)
+            bias_bound = bound_w + GYRO_BIAS_GATE_SIGMA * gyro_bias_sigma_rad_s
+            ok &= np.all(np.abs(w) <= bias_bound, axis=1)
             g_bound = max(g_bound, bound_w)
     bad = np.nonzero(~ok)[0]
     samples = int(bad[0]) if bad.size else k_total
