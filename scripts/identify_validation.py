@@ -240,7 +240,10 @@ def real_estimate(root: Path, work: Path, identified: dict[tuple[str, str], Path
         + " | trial's file RMS / max (°) | target (°) |",
         "|---|---|" + "---|" * len(kinds) + "---|---|",
     ]
-    for trial, target in (("pend4", 1.5), ("kuka1", 2.0)):
+    # issue #9's targets by rig: any trial folder (e.g. benchmarks/realigned_cuts.py's)
+    trials = list(dict.fromkeys(trial for trial, _ in identified))
+    for trial in trials:
+        target = 1.5 if trial.startswith("pend") else 2.0
         if (trial, kinds[0]) not in identified:
             continue
         src = root / trial

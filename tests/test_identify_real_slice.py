@@ -52,12 +52,21 @@ def test_heading_in_a_yaw_only_parent_is_the_sketchs_with_a_guess_sigma(tmp_path
     result = identify(mechanism, inputs.units, inputs.t_ns)
     q2 = result.joints["q2"]
     assert q2.identified
-    # held to the sketch's frames: imu1's axis is imu2's carried through them, so it is
-    # as close to the trial's as imu2's (the frames were aligned at the start)
+    # held to the sketch's frames: imu1's axis starts as imu2's carried through them (the
+    # frames were aligned at the start) and the data's weak heading moves it little
     err_imu1 = _angle_deg(q2.axis_units["imu1"], axes["q2"])
     err_imu2 = _angle_deg(q2.axis_units["imu2"], axes["q2"])
-    assert err_imu1 < err_imu2 + 0.3, (err_imu1, err_imu2)
+    assert err_imu1 < 3.0, (err_imu1, err_imu2)
     assert err_imu1 < 2.0 * q2.axis_sigmas_deg["imu1"]
+    # ... in the branch the sketch's frames give: the same direction in both frames, and
+    # link_2 written as turned from link_1 by q2's small start angle. The mirrored branch
+    # (imu2's axis negated: link_2 turned half a turn about the vertical) fits the data of
+    # a parent that turns only about the vertical as well; it was taken before, so that
+    # estimate's q2 (and the joints after it) ran 90-165 deg RMS off
+    assert float(q2.axis_units["imu1"] @ q2.axis_units["imu2"]) > 0.99
+    q_1, q_2 = (result.initial_orientations[b] for b in ("link_1", "link_2"))
+    relative_deg = np.degrees(2.0 * np.arccos(min(1.0, abs(float(np.dot(q_1, q_2))))))
+    assert relative_deg < 10.0, relative_deg
     # the σ says the heading is not the data's: a sketch guess's, not the fit's
     assert q2.axis_sigmas_deg["imu1"] >= AXIS_PRIOR_DEG
     # ... or how far it is from the data's own (weak) heading, when that is further

@@ -284,6 +284,7 @@ def fit_revolute(
     axis_priors: tuple[FloatArray | None, FloatArray | None] = (None, None),
     hold_parent_heading: tuple[FloatArray, FloatArray] | None = None,
     vector_prior: VectorPrior | None = None,
+    both_child_signs: bool = True,
 ) -> JointFit:
     """Axis in both frames and the vectors u of a revolute joint.
 
@@ -323,6 +324,11 @@ def fit_revolute(
     vector_prior
         The prior of u in the norm fit (:class:`VectorPrior`; default: the weak prior
         on both sides).
+    both_child_signs
+        Start from each child guess in both signs (default). ``False`` keeps the given
+        signs: for a parent that turned only about v, whose data are the same under a
+        half turn about v, (j_p, j_c) and (j_p, −j_c) fit alike (the child's side
+        mirrored about v), and only the sketch's frames tell them apart.
     """
     dt = 1.0 / rate_hz
     gravity_norm = float(np.linalg.norm(gravity_n))
@@ -331,7 +337,9 @@ def fit_revolute(
         if parent.ground
         else np.concatenate([u_parent0 if u_parent0 is not None else np.zeros(3), u_child0])
     )
-    starts = _start_axes(parent, child, axis_parent_guesses, axis_child_guesses, gravity_n)
+    starts = _start_axes(
+        parent, child, axis_parent_guesses, axis_child_guesses, gravity_n, both_child_signs
+    )
     problem, x = _best_start(
         parent, child, windows, dt, starts, u0, axis_priors, hold_parent_heading
     )
@@ -376,9 +384,10 @@ def _start_axes(
     axis_parent_guesses: list[FloatArray],
     axis_child_guesses: list[FloatArray],
     gravity_n: FloatArray,
+    both_child_signs: bool = True,
 ) -> list[tuple[FloatArray, FloatArray]]:
     """The (parent, child) starting axes of a revolute fit: every pair of guesses, the
-    child's in both signs.
+    child's in both signs (or as given, ``both_child_signs=False``).
 
     For a joint to the ground the parent's axis (frame n) takes its heading about
     gravity from the guess and its tilt from gravity from the child's mean specific
@@ -392,6 +401,8 @@ def _start_axes(
         Candidate axes, shape (3,) each, not necessarily unit.
     gravity_n
         Shape (3,), gravity in n, m/s².
+    both_child_signs
+        As :func:`fit_revolute`.
 
     Returns
     -------
@@ -401,7 +412,7 @@ def _start_axes(
     g_hat = gravity_n / np.linalg.norm(gravity_n)
     starts: list[tuple[FloatArray, FloatArray]] = []
     for jc0 in axis_child_guesses:
-        for sign in (1.0, -1.0):
+        for sign in (1.0, -1.0) if both_child_signs else (1.0,):
             jc = sign * jc0 / np.linalg.norm(jc0)
             if parent.ground:
                 # Tilt of the axis from gravity: f·j_c = −g·j_n on average.

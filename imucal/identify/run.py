@@ -488,19 +488,23 @@ def _fit_revolute_joint(
     first = fit
     if joint.parent in yaw_only and first.axis_child is not None:
         hold = _sketch_heading(mechanism, joint.name, first, p_side)
+        # the data are the same with the child's side mirrored about v (the child's
+        # axis negated): the child's sign is the one the sketch's frames give
+        child_axis = _sketch_child_sign(mechanism, joint, hold[2], first.axis_child)
         fit = fit_revolute(
             p_side,
             c_side,
             windows,
             rate_hz,
             axis_parent_guesses=[hold[2]],
-            axis_child_guesses=[first.axis_child],
+            axis_child_guesses=[child_axis],
             u_parent0=first.u_parent,
             u_child0=first.u_child,
             gravity_n=g_n,
             axis_priors=priors,
             hold_parent_heading=hold[:2],
             vector_prior=prior,
+            both_child_signs=False,
         )
         assert first.axis_parent is not None and fit.axis_parent is not None
         held = _angle_deg(first.axis_parent, fit.axis_parent)
@@ -778,6 +782,24 @@ def _sketch_heading(
     h /= np.linalg.norm(h)
     c = float(np.clip(jp @ v, -1.0, 1.0))
     return guess, v, c * v + math.sqrt(1.0 - c * c) * h
+
+
+def _sketch_child_sign(
+    mechanism: Mechanism, joint: Joint, parent_axis: FloatArray, child_axis: FloatArray
+) -> FloatArray:
+    """``child_axis`` (child frame) in the sign that makes it the same direction in n
+    as ``parent_axis`` (parent frame) through the sketch's initial orientations
+    (identity when absent): R_c j_c · R_p j_p ≥ 0.
+
+    For a parent that turned only about one axis v near gravity, the motion cannot tell
+    (j_p, j_c) from (j_p, −j_c): a half turn of the child's side about v leaves the
+    parent's data unchanged. The sketch's frames decide, as they decide the heading
+    (:func:`_sketch_heading`); wrong by more than 90° they choose the mirrored branch.
+    """
+    r_p = _guess_rotation(mechanism, joint.parent)
+    r_c = _guess_rotation(mechanism, joint.child)
+    sign = 1.0 if float((r_c @ child_axis) @ (r_p @ parent_axis)) >= 0.0 else -1.0
+    return np.asarray(sign * child_axis, dtype=np.float64)
 
 
 def complete_mechanism(

@@ -87,6 +87,8 @@ def _split_half_axes(
             axis_priors=priors,
             hold_parent_heading=hold,
             vector_prior=vector_prior,
+            # with the heading held, the halves keep the whole fit's branch
+            both_child_signs=hold is None,
         )
         assert f.axis_parent is not None and f.axis_child is not None
         axes.append((f.axis_parent, f.axis_child))
