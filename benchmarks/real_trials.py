@@ -209,9 +209,10 @@ def redrawn_file(folder: Path, seed: int, scratch: Path) -> Path:
         for unit, vector in per_unit.items():
             drawn = np.asarray(vector, dtype=np.float64) + rng.normal(0.0, REDRAW_SIGMA_M, 3)
             raw["joints"][joint]["vectors"][unit] = drawn.tolist()
-    raw["logs"] = {unit: str(folder / path) for unit, path in raw["logs"].items()}
+    base = folder.resolve()  # the file is written elsewhere: absolute paths
+    raw["logs"] = {unit: str(base / path) for unit, path in raw["logs"].items()}
     if raw.get("reference"):
-        raw["reference"] = str(folder / raw["reference"])
+        raw["reference"] = str(base / raw["reference"])
     out = scratch / f"{folder.name}-draw{seed}" / "mechanism.yaml"
     out.parent.mkdir(parents=True, exist_ok=True)
     shutil.copy(folder / "model_vectors.yaml", out.parent / "model_vectors.yaml")
