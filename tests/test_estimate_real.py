@@ -354,6 +354,13 @@ def test_kuka_cut_while_turning_and_aligned_there(
     start = outcome.summary["start"]
     if gate:
         assert start["window"] == "none" and start["window_samples"] == 0
+        # said: the still first sample, its rate, and what to give if it was a rest
+        assert start["window_still_samples"] == 1
+        assert start["window_gate_rate_rad_s"] > start["window_bounds"]["gyro_bias_gate_rad_s"]
+        assert any(
+            "as still as a rest" in note and "sigma_gyro_bias_initial_rad_s" in note
+            for note in outcome.summary["unobservable"]
+        )
         assert worst_joint_deg(outcome) <= 2.0
         assert fraction_above_99(outcome) <= 0.05
     else:

@@ -91,6 +91,12 @@ def test_a_constant_turn_no_bias_explains_is_no_window(rate_rad_s: float, expect
     sigma = FilterSettings().sigma_gyro_bias_initial_rad_s
     window = detect_initial_window([unit], 9.81, 100.0, gyro_bias_sigma_rad_s=sigma)
     assert window.samples == expected
+    # still throughout: what the gate cut is kept for the note that says so
+    assert window.still_samples == 200
+    if expected == 0:
+        assert window.gate_rate_rad_s == pytest.approx(rate_rad_s, abs=1e-3)
+    else:
+        assert window.gate_rate_rad_s == 0.0
     # a bias declared known (prior σ 0): only the bound remains
     known = detect_initial_window([unit], 9.81, 100.0, gyro_bias_sigma_rad_s=0.0)
     assert known.samples == (200 if rate_rad_s <= 0.015 else 0)

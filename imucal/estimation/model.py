@@ -29,6 +29,7 @@ from imucal.estimation.process import (
 )
 from imucal.estimation.settings import FilterSettings, SensorNoiseParams, UnitInput
 from imucal.estimation.start import (
+    GYRO_BIAS_GATE_SIGMA,
     MAX_REST_ACCEL_STD_M_S2,
     MAX_REST_GYRO_STD_RAD_S,
     InitialWindow,
@@ -277,6 +278,16 @@ def build_model(
     gravity = np.asarray(mechanism.gravity_m_s2, dtype=np.float64)
     window = _initial_window(mechanism, inputs, t_ns, settings, gravity, rate_hz)
     notes: list[str] = []
+    if window.still_samples > window.samples:
+        notes.append(
+            f"the first {window.still_samples} samples are as still as a rest but turn at "
+            f"up to {window.gate_rate_rad_s:.3f} rad/s, beyond what a gyro bias explains "
+            f"({GYRO_BIAS_GATE_SIGMA:g} sigma of the bias prior, "
+            f"{settings.sigma_gyro_bias_initial_rad_s:.4f} rad/s, plus the bound): taken as "
+            f"motion, the window holds {window.samples}; if the units were at rest, their "
+            "gyro biases exceed the prior: give a noise file or "
+            "filter.sigma_gyro_bias_initial_rad_s"
+        )
     bodies = list(mechanism.bodies.values())
     gyro_units = _rate_gyros(bodies, inputs, notes)
     # a moving start: the pose is searched, not taken from a (too short) window
@@ -479,7 +490,14 @@ def _initial_window(
     if settings.initial_rest_s <= 0:
         return window
     n_given = int(np.count_nonzero(t - t[0] < settings.initial_rest_s * 1e9))
-    window = replace(window, samples=n_given, duration_s=n_given / rate_hz, how="given")
+    window = replace(
+        window,
+        samples=n_given,
+        duration_s=n_given / rate_hz,
+        how="given",
+        still_samples=n_given,
+        gate_rate_rad_s=0.0,
+    )
     for unit in mechanism.units():
         data = inputs[unit]
         a_std = np.std(data.accel_m_s2[:n_given], axis=0)

@@ -67,6 +67,12 @@ class InitialWindow:
         ``"detected"`` or ``"given"`` (``initial_rest_s``).
     gyro_bound_rad_s, accel_bound_m_s2
         Per-axis bounds the window's samples kept (for its σ), rad/s and m/s².
+    still_samples
+        Samples the window would hold without the gyro-bias gate (as still as a rest,
+        but turning faster than a bias explains); ``samples`` when the gate cut nothing.
+    gate_rate_rad_s
+        The largest |rate| per axis over those samples, rad/s (0 when the gate cut
+        nothing), for the note that says so.
     """
 
     samples: int
@@ -74,6 +80,8 @@ class InitialWindow:
     how: str
     gyro_bound_rad_s: float
     accel_bound_m_s2: float
+    still_samples: int = 0
+    gate_rate_rad_s: float = 0.0
 
 
 def detect_initial_window(
@@ -110,6 +118,8 @@ def detect_initial_window(
     g_bound = QUASI_STATIC_GYRO_RAD_S
     a_bound = QUASI_STATIC_ACCEL_M_S2
     count = np.arange(1, k_total + 1, dtype=np.float64)[:, None]
+    rate_ok = np.ones(k_total, dtype=bool)
+    largest_rate = np.zeros(k_total)
     for unit in units:
         a_sigma = float(np.max(unit.accel_noise.white_noise_density)) * math.sqrt(rate_hz)
         bound_a = max(a_bound, 5.0 * a_sigma)
@@ -124,11 +134,23 @@ def detect_initial_window(
             bound_w = max(QUASI_STATIC_GYRO_RAD_S, 5.0 * w_sigma)
             ok &= np.all(np.abs(w - np.cumsum(w, axis=0) / count) <= bound_w, axis=1)
             bias_bound = bound_w + GYRO_BIAS_GATE_SIGMA * gyro_bias_sigma_rad_s
-            ok &= np.all(np.abs(w) <= bias_bound, axis=1)
+            rate_ok &= np.all(np.abs(w) <= bias_bound, axis=1)
+            largest_rate = np.maximum(largest_rate, np.max(np.abs(w), axis=1))
             g_bound = max(g_bound, bound_w)
     bad = np.nonzero(~ok)[0]
-    samples = int(bad[0]) if bad.size else k_total
-    return InitialWindow(samples, samples / rate_hz, "detected", g_bound, a_bound)
+    still = int(bad[0]) if bad.size else k_total
+    moving = np.nonzero(~rate_ok[:still])[0]
+    samples = int(moving[0]) if moving.size else still
+    rate = float(np.max(largest_rate[:still])) if samples < still else 0.0
+    return InitialWindow(
+        samples,
+        samples / rate_hz,
+        "detected",
+        g_bound,
+        a_bound,
+        still_samples=still,
+        gate_rate_rad_s=rate,
+    )
 
 
 def _rest_attitude(
@@ -390,7 +412,14 @@ def _start_section(
         "window_bounds": {
             "gyro_rad_s": float(window.gyro_bound_rad_s),
             "accel_m_s2": float(window.accel_bound_m_s2),
+            # a still stretch that turns faster than a gyro bias explains: motion
+            "gyro_bias_gate_rad_s": float(
+                window.gyro_bound_rad_s
+                + GYRO_BIAS_GATE_SIGMA * settings.sigma_gyro_bias_initial_rad_s
+            ),
         },
+        "window_still_samples": int(max(window.still_samples, n)),
+        "window_gate_rate_rad_s": float(window.gate_rate_rad_s),
         "attitude": attitude,
         "gyro_bias": gyro_bias,
         "accel_bias": accel_bias,
