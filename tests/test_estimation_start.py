@@ -100,3 +100,37 @@ def test_a_constant_turn_no_bias_explains_is_no_window(rate_rad_s: float, expect
     # a bias declared known (prior σ 0): only the bound remains
     known = detect_initial_window([unit], 9.81, 100.0, gyro_bias_sigma_rad_s=0.0)
     assert known.samples == (200 if rate_rad_s <= 0.015 else 0)
+
+
+def test_a_rest_with_a_gyro_bias_beyond_the_prior_follows_the_note() -> None:
+    """The other side of the gate: units truly at rest whose gyro biases (0.1 rad/s per
+    axis, 5.7 deg/s: a cheap uncalibrated MEMS) lie far beyond the default prior (0.5
+    deg/s) look like a constant turn. The window is then empty and a note says what to
+    give; with that (the prior's sigma at 0.1 rad/s) the 2-s rest is the window again and
+    the joint angles are 10x better."""
+    from dataclasses import replace
+
+    run = simulate_pendulum(PendulumConfig(duration_s=20.0, rest_s=2.0, seed=5))
+    mech, inputs, t_ns = inputs_of(run)
+    bias = np.array([0.1, -0.1, 0.1])
+    biased = {
+        u: replace(x, gyro_rad_s=None if x.gyro_rad_s is None else x.gyro_rad_s + bias)
+        for u, x in inputs.items()
+    }
+
+    def worst_rms_deg(settings: FilterSettings) -> tuple[float, dict[str, object], list[str]]:
+        result = run_filter(mech, biased, t_ns, settings)
+        worst = 0.0
+        for joint, angle in result.joint_angles_rad.items():
+            true = run.truth.joint_angles_rad[joint] - run.truth.joint_angles_rad[joint][0]
+            err = np.degrees(angle - true)[200:]
+            worst = max(worst, float(np.sqrt(np.mean((err - err.mean()) ** 2))))
+        return worst, result.start, result.unobservable
+
+    default, start, notes = worst_rms_deg(FilterSettings())
+    assert start["window_samples"] == 0 and start["window_still_samples"] > 190
+    assert any("sigma_gyro_bias_initial_rad_s" in note for note in notes)
+    advised, start, notes = worst_rms_deg(FilterSettings(sigma_gyro_bias_initial_rad_s=0.1))
+    assert start["window_samples"] == start["window_still_samples"] > 190
+    assert not any("as still as a rest" in note for note in notes)
+    assert advised <= 0.2 < default
