@@ -318,9 +318,8 @@ def test_mid_swing_start_with_its_pose(cli_runner: Any, tmp_path: Path) -> None:
     assert summary["nis"]["fraction_above_99"] <= 0.05
 
 
-def _realigned_cut_function() -> Any:
-    """``benchmarks/realigned_cuts.py``'s ``realigned_cut`` (the benchmarks are not a
-    package)."""
+def _realigned_cuts_module() -> Any:
+    """``benchmarks/realigned_cuts.py`` (the benchmarks are not a package)."""
     import importlib.util
     import sys
 
@@ -330,7 +329,49 @@ def _realigned_cut_function() -> Any:
     module = importlib.util.module_from_spec(spec)
     sys.modules[spec.name] = module
     spec.loader.exec_module(module)
-    return module.realigned_cut
+    return module
+
+
+def _realigned_cut_function() -> Any:
+    return _realigned_cuts_module().realigned_cut
+
+
+def test_realigned_cut_turns_the_frames_by_the_reference(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The realignment's kinematics against the data: the rates of the bodies' rotations
+    from the encoders and the file's axes (product of exponentials) agree with the gyros
+    turned into n (0.008-0.018 rad/s RMS on the whole trial), where a flipped sign or no
+    motion at all do not; and a cut trial's first samples read, in its new frames, what
+    the old frames read turned by the body's rotation."""
+    from imucal.io.readers import read_log
+
+    module = _realigned_cuts_module()
+    folder = DATA / "kuka1_20s"
+    mechanism = load_mechanism(folder / "mechanism.yaml")
+    right = module.rate_agreement(mechanism)
+    assert max(right.values()) < 0.03, right
+    original = module._reference_deltas
+    monkeypatch.setattr(
+        module, "_reference_deltas", lambda *a: {k: -v for k, v in original(*a).items()}
+    )
+    flipped = module.rate_agreement(mechanism)
+    monkeypatch.setattr(module, "_reference_deltas", original)
+    assert min(flipped[b] / right[b] for b in right) > 10.0, (flipped, right)
+    made = module.realigned_cut(folder, 10.0, tmp_path / "cut")
+    cut = load_mechanism(made.folder / "mechanism.yaml")
+    for unit, path in cut.logs.items():
+        body = next(b for b, spec in cut.bodies.items() if unit in spec.units)
+        old = read_log(mechanism.logs[unit])
+        new = read_log(path)
+        k = int(np.searchsorted(old.t_ns, new.t_ns[0]))
+        np.testing.assert_allclose(
+            new.gyro[:5], old.gyro[k : k + 5] @ made.body_rotation[body].T, atol=1e-8
+        )
+    # the base joint's axis (parent: ground) is not turned; q2's is turned by link_1
+    assert np.allclose(cut.joints["q1"].axis, mechanism.joints["q1"].axis)
+    turned = made.body_rotation["link_1"] @ np.asarray(mechanism.joints["q2"].axis)
+    assert np.allclose(cut.joints["q2"].axis, turned)
 
 
 @pytest.mark.parametrize("gate", [True, False])
