@@ -29,9 +29,14 @@ perturbation (the model's u plus N(0, 25 mm) per component, as the files in
 ``hold_unlocated_vectors: false``, and KF2 beside them: the judging trials' files are made
 the same way, with other draws.
 
+With ``--realigned-cuts S,S,...``, KF1 and KF2 also run on each trial cut at those times
+and aligned again there (``benchmarks/realigned_cuts.py``): other recordings of the same
+rigs as the converter makes them, frames aligned at their first sample.
+
 Usage::
 
     python benchmarks/real_trials.py [--identify] [--redraws N] [--set KEY=VALUE ...]
+        [--realigned-cuts S,S,...]
         [TRIAL_DIR ...]   # default: the two trials under ../shared/real/tcma/
 """
 
