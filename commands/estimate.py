@@ -400,9 +400,17 @@ def _echo(label: str, s: dict[str, Any]) -> None:
         )
     start = s.get("start") or {}
     if start:
+        still = int(start.get("window_still_samples", 0))
+        gated = (
+            f" ({still} still {'sample turns' if still == 1 else 'samples turn'} at up to "
+            f"{start['window_gate_rate_rad_s']:.3f} rad/s, faster than a gyro bias: taken "
+            "as motion)"
+            if still > start["window_samples"]
+            else ""
+        )
         click.echo(
             f"  start: {start['window']} window of {start['window_samples']} samples "
-            f"({start['window_s']:.3f} s); attitude from {start['attitude']}"
+            f"({start['window_s']:.3f} s){gated}; attitude from {start['attitude']}"
         )
         from imucal.estimation.start_pose import pose_outcome_line
 

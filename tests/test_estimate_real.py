@@ -407,3 +407,19 @@ def test_kuka_cut_while_turning_and_aligned_there(
     else:
         assert start["window_samples"] == 1
         assert worst_joint_deg(outcome) > 2.0
+
+
+def test_the_command_says_the_gate_took_a_still_start_as_motion(tmp_path: Path) -> None:
+    """The start line of ``imucal estimate`` names the still samples the gate took as
+    motion and their rate (the KUKA slice cut at 10 s and aligned there)."""
+    from click.testing import CliRunner
+
+    from commands.main import cli
+
+    made = _realigned_cut_function()(DATA / "kuka1_20s", 10.0, tmp_path / "cut")
+    res = CliRunner().invoke(
+        cli, ["estimate", str(made.folder / "mechanism.yaml"), "-o", str(tmp_path / "out")]
+    )
+    assert res.exit_code == 0, res.output
+    line = next(x for x in res.output.splitlines() if x.strip().startswith("start:"))
+    assert "1 still sample turns at up to" in line and "taken as motion" in line
