@@ -79,7 +79,7 @@ def test_a_constant_turn_no_bias_explains_is_no_window(rate_rad_s: float, expect
     |g| and its rate at its running mean: only the rate's size tells it from a rest.
     Within the gyro bound plus 3σ of the bias prior (0.02 + 0.026 rad/s) it may be a
     bias (the whole log is the window); beyond, it is motion (no window). The KUKA arm
-    40 s into its trial turns at 0.34 rad/s about the vertical."""
+    40 s into its trial turns at 0.39 rad/s about the vertical (its link_1)."""
     from imucal.estimation.inputs import DEFAULT_ACCEL_NOISE, DEFAULT_GYRO_NOISE
     from imucal.estimation.settings import UnitInput
 

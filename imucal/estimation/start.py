@@ -48,7 +48,7 @@ QUASI_STATIC_ACCEL_M_S2 = 0.2
 #: ... and the first sample's specific force within this of |g| (else no window).
 QUASI_STATIC_GRAVITY_M_S2 = 0.5
 #: ... and every gyro sample within this many σ of the gyro bias prior of zero (plus the
-#: gyro bound): a turn at a constant rate (the KUKA arm 40 s into its trial, 0.34 rad/s
+#: gyro bound): a turn at a constant rate (the KUKA arm 40 s into its trial, 0.39 rad/s
 #: about the vertical) stays close to its running mean but is no bias.
 GYRO_BIAS_GATE_SIGMA = 3.0
 
