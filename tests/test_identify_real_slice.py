@@ -79,6 +79,7 @@ def test_heading_in_a_yaw_only_parent_is_the_sketchs_with_a_guess_sigma(tmp_path
         "heading of the axis about gravity in the frame of imu1" in u for u in q2.unobservable
     )
     assert any("taken from the sketch's initial orientations" in w for w in q2.warnings)
+    assert any("half turn of link_2's side" in w for w in q2.warnings)
     # q1 (to the ground) has nothing to hold
     assert not any("heading" in u for u in result.joints["q1"].unobservable)
 

@@ -741,15 +741,18 @@ def _say_heading_held(mechanism: Mechanism, joint: Joint, ident: IdentifiedJoint
     ident.unobservable.append(
         f"the heading of the axis about gravity in the frame of {unit}: "
         f"{joint.parent} turned only about gravity; taken from {source} "
-        f"(1 sigma {AXIS_PRIOR_DEG:g} deg, a sketch guess's)"
+        f"(1 sigma {AXIS_PRIOR_DEG:g} deg, a sketch guess's), and so is which way round "
+        f"{joint.child} sits on it (a half turn about the vertical leaves {unit}'s data "
+        f"unchanged)"
     )
     ident.warnings.append(
         f"joint {joint.name}: {joint.parent} turned only about the vertical, so the "
         f"motion does not observe the axis's heading about gravity in {unit}'s frame "
-        f"(its gyroscope sees nothing across the vertical, gravity lies along it): "
-        f"it is taken from {source}, 1 sigma {AXIS_PRIOR_DEG:g} deg; tilt or turn "
-        f"{joint.parent} about another axis, or give the axis in the sketch with "
-        f"{joint.parent}'s initial_orientation"
+        f"(its gyroscope sees nothing across the vertical, gravity lies along it), nor a "
+        f"half turn of {joint.child}'s side about it: both are taken from {source} "
+        f"(heading 1 sigma {AXIS_PRIOR_DEG:g} deg; the sketch's frames must be right to "
+        f"within 90 deg); tilt or turn {joint.parent} about another axis, or give the "
+        f"axis in the sketch with {joint.parent}'s initial_orientation"
     )
 
 
