@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from pathlib import Path
@@ -164,7 +165,6 @@ def allan(
     from imucal.compilation import watch_compilation
     from imucal.errors import NoiseError
     from imucal.io.atomic import check_writable
-    from imucal.noise.export import kalibr_text
 
     if unit is not None and len(logs) > 1:
         raise click.UsageError("--unit names the unit of a single log; give one LOG with it")
@@ -196,7 +196,6 @@ def allan(
         assume_static = assume_units = True
     kwargs = read_kwargs(**options)
     without_huge_pages()  # numpy's large arrays on ordinary pages (docs/allan.md, speed)
-    watch_compilation(progress)  # a line every few seconds while numba compiles
     batch = [
         AnalysisJob(
             path,
@@ -214,10 +213,17 @@ def allan(
         )
         for path, name in zip(logs, names, strict=True)
     ]
-    analyses = _analyse_all(batch, names, jobs)
+    # a line every few seconds while numba compiles: registered (importing numba) on the
+    # thread that loads the compiled loops while a log is read (one job), else here
+    watch = functools.partial(watch_compilation, progress)
+    if jobs != 1:
+        watch()
+    analyses = _analyse_all(batch, names, jobs, watch)
     for analysis in analyses:
         for warning in analysis.noise.warnings:
             click.echo(f"Warning: {analysis.unit}: {warning}", err=True)
+    from imucal.noise.export import kalibr_text  # after the read: it loads the analysis
+
     kalibr_texts = [
         None if target is None else kalibr_text(analysis, rostopic=rostopic)
         for analysis, target in zip(analyses, kalibr_paths, strict=True)
@@ -233,9 +239,10 @@ def allan(
         _summary(analysis, column)
 
 
-def _analyse_all(batch: list[Any], names: list[str], jobs: int) -> list[Any]:
+def _analyse_all(batch: list[Any], names: list[str], jobs: int, prepare: Any = None) -> list[Any]:
     """Every job's :class:`~imucal.noise.analysis.UnitAnalysis`, in order, on ``jobs``
-    processes; the first failure raised."""
+    processes; the first failure raised. ``prepare``: for one job, called by
+    :func:`imucal.batch.analyse_file` on its loading thread (the compile reporter)."""
     from imucal.batch import analyse_file, run_jobs
 
     analyses = []
@@ -243,7 +250,7 @@ def _analyse_all(batch: list[Any], names: list[str], jobs: int) -> list[Any]:
         for job in batch:
             started = time.perf_counter()
             progress(f"reading {job.path} ...")
-            analysis = analyse_file(job, progress)
+            analysis = analyse_file(job, progress, prepare=prepare)
             for note in analysis.notes:
                 progress(f"{analysis.unit}: {note}")
             progress(f"{analysis.unit}: done in {time.perf_counter() - started:.1f} s")

@@ -211,7 +211,10 @@ class AnalysisJob:
 
 
 def analyse_file(
-    job: AnalysisJob | Path | str, progress: Callable[[str], None] | None = None
+    job: AnalysisJob | Path | str,
+    progress: Callable[[str], None] | None = None,
+    *,
+    prepare: Callable[[], None] | None = None,
 ) -> UnitAnalysis:
     """Read one static log and analyse it (``imucal allan``'s work for one LOG).
 
@@ -221,6 +224,10 @@ def analyse_file(
         The log and options, or just a path (EuRoC layout, octave taus).
     progress
         Called with progress lines (``None`` in worker processes).
+    prepare
+        Called on the thread that loads the compiled loops while the file is read,
+        before it loads them (``imucal allan``: the compile reporter, which imports
+        numba).
 
     Returns
     -------
@@ -233,18 +240,20 @@ def analyse_file(
         The log cannot be read, or cannot be analysed (gaps, motion, saturation, too
         short); the message names the file.
     """
-    import threading
-
     from imucal.io.readers import read_log
     from imucal.io.validation import AxisRanges, require_plausible_units
-    from imucal.noise.analysis import analyse_log, load_kernels
+    from imucal.noise.stream import CurveStream
 
     if not isinstance(job, AnalysisJob):
         job = AnalysisJob(Path(job))
-    # numba's start-up and the compiled loops (about half a second) while the file is
-    # read: the reader's decoding threads leave the interpreter free
-    loader = threading.Thread(target=load_kernels, name="imucal-load-kernels", daemon=True)
-    loader.start()
+    # a worker thread loads numba and the compiled loops (about half a second) while the
+    # file is read, then (Parquet) sums each channel's squares as its column arrives
+    stream = CurveStream(
+        taus=job.taus,
+        per_decade=job.per_decade,
+        max_interval_factor=job.max_interval_factor,
+        prepare=prepare,
+    ).start()
     try:
         log = read_log(
             job.path,
@@ -252,9 +261,12 @@ def analyse_file(
             layout=job.layout,
             allow_gaps=job.allow_gaps,
             max_interval_factor=job.max_interval_factor,
+            listener=None if job.series is not None else stream,
         )
     finally:
-        loader.join()
+        stream.close()
+    from imucal.noise.analysis import analyse_log  # loaded by the stream's worker by now
+
     if progress is not None:
         progress(
             f"{log.unit}: {log.n_samples} samples, {log.duration_s:.1f} s at {log.rate_hz:.4g} Hz"
@@ -297,6 +309,7 @@ def analyse_file(
         assume_static=job.assume_static,
         warnings=unit_warnings,
         ranges=ranges,
+        known=stream.known,
     )
 
 

@@ -287,6 +287,24 @@ class ColumnSink:
             self.temperature[sl] = columns[self.n_gyro + 3]
         self.rows = stop
 
+    def slots(self) -> list[tuple[str, int, FloatArray]]:
+        """The destination of each value column in plan order (gyro x, y, z, accel x, y,
+        z, temperature): (sensor, axis, the column of its array, shape (capacity,)), for a
+        reader that fills the arrays column by column (then sets ``rows``)."""
+        out: list[tuple[str, int, FloatArray]] = []
+        if self.gyro is not None:
+            out += [("gyroscope", j, self.gyro[:, j]) for j in range(3)]
+        out += [("accelerometer", j, self.accel[:, j]) for j in range(3)]
+        if self.temperature is not None:
+            out.append(("temperature", 0, self.temperature))
+        return out
+
+    def sensor(self, name: str) -> FloatArray:
+        """The (capacity, 3) array of ``"gyroscope"`` or ``"accelerometer"``."""
+        values = self.gyro if name == "gyroscope" else self.accel
+        assert values is not None
+        return values
+
     def finish(self, plan: ColumnPlan, locator: Locator) -> RawLog:
         """The arrays cut to the rows read (copied when much capacity is unused)."""
         rows = self.rows

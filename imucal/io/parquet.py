@@ -9,7 +9,7 @@ are reported by row (1-based), as Parquet has no lines.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -20,13 +20,44 @@ from imucal.io.layout import LogLayout
 from imucal.io.logs import FloatArray, IntArray
 from imucal.io.raw import RawLog, RowLocator, check_increasing
 
-__all__ = ["read_parquet"]
+__all__ = ["BATCH_ROWS", "ColumnListener", "read_parquet"]
+
+#: Rows per decoded batch (64 k: larger batches cost no less CPU).
+BATCH_ROWS = 1 << 16
 
 
-def read_parquet(path: Path, layout: LogLayout | None) -> RawLog:
+class ColumnListener(Protocol):
+    """Told of each column of a Parquet log as soon as it is read and checked (the file is
+    then read column by column, not batch by batch), so that work on the arrived columns
+    can overlap the reading of the others (:class:`imucal.noise.stream.CurveStream`).
+
+    The arrays are those of the log being read, in the file's units; only sensors whose
+    values the reader will not convert (deg/s, g) are reported. Nothing read may be
+    trusted before :meth:`complete`: a file with a bad cell is read again batch by batch
+    (for the error of the first bad row) and :meth:`complete` is then never called.
+    """
+
+    def time_read(self, t_ns: IntArray) -> None:
+        """All the timestamps, shape (N,), int64 ns, checked to strictly increase."""
+
+    def channel_read(self, sensor: str, axis: int, values: FloatArray) -> None:
+        """Column ``axis`` (0, 1, 2) of ``sensor`` ("gyroscope" or "accelerometer") is
+        read: ``values`` is the sensor's whole (N, 3) array, its earlier axes read too."""
+
+    def complete(self) -> None:
+        """Every column is read and checked: what was reported is the log's data."""
+
+
+def read_parquet(
+    path: Path, layout: LogLayout | None, listener: ColumnListener | None = None
+) -> RawLog:
     """Read a Parquet log of the given layout (only its columns, time unit and units)
     into a :class:`RawLog` in the file's units, timestamps int64 ns checked to strictly
     increase.
+
+    With a ``listener`` (an IMU log, not one series) the columns are read one after the
+    other, the timestamps first, and the listener told of each; the log, and any error,
+    is the same as without.
 
     Raises
     ------
@@ -45,6 +76,26 @@ def read_parquet(path: Path, layout: LogLayout | None) -> RawLog:
         raise LogError(f"not a readable Parquet file: {exc}", path=path) from exc
     names = list(parquet.schema_arrow.names)
     plan = resolve_columns(names, layout, path, None)
+    raw: RawLog | None = None
+    values = plan.value_columns
+    if listener is not None and len(set(values)) == len(values) and parquet.metadata.num_rows:
+        try:
+            raw = _read_by_column(parquet, plan, path, listener)
+        except LogError:
+            raw = None  # read again by batches below, for the error of the first bad row
+    if raw is None:
+        raw = _read_by_batch(parquet, plan, path)
+    elif listener is not None:
+        listener.complete()
+    # the decoded batches' memory back to the system: pyarrow's allocator keeps it
+    # otherwise (about 160 MB after a 24-h log), held through the whole analysis
+    pa.default_memory_pool().release_unused()
+    return raw
+
+
+def _read_by_batch(parquet: Any, plan: ColumnPlan, path: Path) -> RawLog:
+    """The log read in batches of rows (all its columns at once)."""
+    names = list(parquet.schema_arrow.names)
     wanted = [plan.time, *plan.value_columns]
     locator = RowLocator("row")
     sink = ColumnSink(plan, parquet.metadata.num_rows)
@@ -54,7 +105,7 @@ def read_parquet(path: Path, layout: LogLayout | None) -> RawLog:
     # use_threads=False: a 64 k-row batch is decoded no faster on pyarrow's threads (wall
     # time the same on a 24-h log) and costs 5-15 % more CPU
     batches = parquet.iter_batches(
-        batch_size=1 << 16, columns=[names[c] for c in wanted], use_threads=False
+        batch_size=BATCH_ROWS, columns=[names[c] for c in wanted], use_threads=False
     )
     for batch in batches:
         t_col = batch.column(0)
@@ -68,9 +119,61 @@ def read_parquet(path: Path, layout: LogLayout | None) -> RawLog:
             sink.append(t_ns, values)
     raw = sink.finish(plan, locator)
     raw.notes.extend(notes)
-    # the decoded batches' memory back to the system: pyarrow's allocator keeps it
-    # otherwise (about 160 MB after a 24-h log), held through the whole analysis
-    pa.default_memory_pool().release_unused()
+    return raw
+
+
+def _read_by_column(parquet: Any, plan: ColumnPlan, path: Path, listener: ColumnListener) -> RawLog:
+    """The log read one column after the other (the timestamps first), each column in
+    batches checked as :func:`_read_by_batch` checks them, ``listener`` told of each.
+    Any problem is a :class:`LogError` (whose message the caller does not use)."""
+    names = list(parquet.schema_arrow.names)
+    n_rows = int(parquet.metadata.num_rows)
+    locator = RowLocator("row")
+    sink = ColumnSink(plan, n_rows)
+    notes: list[str] = []
+    previous: int | None = None
+    rows = 0
+    for batch in parquet.iter_batches(
+        batch_size=BATCH_ROWS, columns=[names[plan.time]], use_threads=False
+    ):
+        t_col = batch.column(0)
+        if t_col.null_count:
+            raise LogError("empty timestamp", path=path)
+        t_ns = _parquet_time(t_col, plan.layout.tick_ns, plan.names[plan.time], path, notes)
+        check_increasing(t_ns, previous, rows, locator, path)
+        if t_ns.size:
+            if rows + t_ns.size > n_rows:
+                raise LogError("more rows than the file's metadata says", path=path)
+            previous = int(t_ns[-1])
+            sink.t_ns[rows : rows + t_ns.size] = t_ns
+            rows += t_ns.size
+    if rows != n_rows:
+        raise LogError("fewer rows than the file's metadata says", path=path)
+    listener.time_read(sink.t_ns[:n_rows])
+    slots = sink.slots()
+    for file_column, (sensor, axis, target) in zip(plan.value_columns, slots, strict=True):
+        name = plan.names[file_column]
+        start = 0
+        for batch in parquet.iter_batches(
+            batch_size=BATCH_ROWS, columns=[names[file_column]], use_threads=False
+        ):
+            values = _column_values(batch.column(0), name, start, path)
+            if start + values.size > n_rows:
+                raise LogError("more rows than the file's metadata says", path=path)
+            target[start : start + values.size] = values
+            start += values.size
+        if start != n_rows:
+            raise LogError(f"column {name!r}: fewer rows than the timestamps", path=path)
+        converted = (
+            plan.layout.gyro_unit == "deg/s"
+            if sensor == "gyroscope"
+            else (plan.layout.accel_unit == "g")
+        )
+        if sensor != "temperature" and not converted:
+            listener.channel_read(sensor, axis, sink.sensor(sensor)[:n_rows])
+    sink.rows = n_rows
+    raw = sink.finish(plan, locator)
+    raw.notes.extend(notes)
     return raw
 
 
@@ -79,6 +182,21 @@ def _first_null(column: Any) -> int:
     import pyarrow.compute as pc
 
     return int(arrow_to_numpy(pc.indices_nonzero(column.is_null()), np.uint64)[0])
+
+
+def _column_values(col: Any, name: str, row_start: int, path: Path) -> FloatArray:
+    """One value column of a batch as float64 (a view for float64), checked for type,
+    nulls and finiteness as :func:`_batch_values` checks it."""
+    import pyarrow as pa
+
+    if not (pa.types.is_floating(col.type) or pa.types.is_integer(col.type)):
+        raise LogError(f"column {name!r}: expected numbers, found type {col.type}", path=path)
+    if col.null_count:
+        raise LogError(f"row {row_start + 1}: column {name!r}: empty cell", path=path)
+    values = arrow_to_numpy(_as_type(col, pa.float64()), np.float64)
+    if not bool(np.isfinite(values).all()):
+        raise LogError(f"column {name!r}: a value that is not finite", path=path)
+    return values
 
 
 def _batch_values(batch: Any, plan: ColumnPlan, row_start: int, path: Path) -> list[FloatArray]:

@@ -28,7 +28,7 @@ from imucal.io.logs import (
     ImuLog,
     unit_name_from_path,
 )
-from imucal.io.parquet import read_parquet
+from imucal.io.parquet import ColumnListener, read_parquet
 from imucal.io.raw import Locator, RawLog, RowLocator
 from imucal.io.text import BLOCK_BYTES as BLOCK_BYTES  # the block size read_log uses
 from imucal.io.text import read_text
@@ -46,6 +46,7 @@ def read_log(
     topic: str | None = None,
     allow_gaps: bool = False,
     max_interval_factor: float = 1.5,
+    listener: ColumnListener | None = None,
 ) -> ImuLog:
     """Read and validate one IMU log.
 
@@ -67,6 +68,9 @@ def read_log(
         Accept gaps (the log then notes how many); otherwise the first gap is an error.
     max_interval_factor
         An interval longer than this many median intervals is a gap (> 1).
+    listener
+        Parquet logs: told of each column as it is read (:class:`ColumnListener`, for
+        work that overlaps the reading); ignored for other formats. The log is the same.
 
     Returns
     -------
@@ -82,7 +86,12 @@ def read_log(
         line (Parquet: row; bags: message and time).
     """
     inspection = inspect_log(
-        path, unit=unit, layout=layout, topic=topic, max_interval_factor=max_interval_factor
+        path,
+        unit=unit,
+        layout=layout,
+        topic=topic,
+        max_interval_factor=max_interval_factor,
+        listener=listener,
     )
     if inspection.gap_error is not None and not allow_gaps:
         raise inspection.gap_error
@@ -119,6 +128,7 @@ def inspect_log(
     layout: LogLayout | None = None,
     topic: str | None = None,
     max_interval_factor: float = 1.5,
+    listener: ColumnListener | None = None,
 ) -> LogInspection:
     """Read and validate a log like :func:`read_log`, but return gaps instead of raising.
 
@@ -137,7 +147,7 @@ def inspect_log(
 
         raw = read_bag(path, layout=layout)
     elif name.endswith(".parquet"):
-        raw = read_parquet(path, layout)
+        raw = read_parquet(path, layout, listener)
     else:
         # this module's BLOCK_BYTES, looked up now (tests set it to force small blocks)
         raw = read_text(path, layout, block_bytes=BLOCK_BYTES)

@@ -104,6 +104,39 @@ class AllanResult:
     n_segments: int = 1
 
 
+@dataclass(frozen=True)
+class KnownSums:
+    """Sums of squares of some channels of a record computed ahead of
+    :func:`allan_deviation` (e.g. by :mod:`imucal.noise.stream` while the log is read),
+    each by :func:`channel_sums` on the same column it will be given, so that the curve
+    is the one computed in one go, bit for bit.
+
+    Attributes
+    ----------
+    ms
+        The averaging factors they were summed for, shape (T,), samples.
+    n_rows
+        Samples of the record (one piece, no gaps), N.
+    sums
+        Channel index -> Σ_i (S[i+2m] − 2S[i+m] + S[i])² per m, shape (T,), unit²·samples².
+    """
+
+    ms: IntArray
+    n_rows: int
+    sums: dict[int, FloatArray]
+
+    def matches(self, ms: IntArray, pieces: Sequence[slice], n_rows: int) -> bool:
+        """Whether these sums are those of the factors ``ms`` on the one piece of
+        ``n_rows`` samples (otherwise :func:`allan_deviation` computes them itself)."""
+        whole = len(pieces) == 1 and pieces[0].indices(n_rows) == (0, n_rows, 1)
+        return (
+            whole
+            and n_rows == self.n_rows
+            and ms.shape == self.ms.shape
+            and bool(np.array_equal(ms, self.ms))
+        )
+
+
 # ------------------------------------------------------------------------------- taus
 
 
@@ -507,6 +540,38 @@ def _channel_sum(
     return totals
 
 
+def channel_sums(column: FloatArray, ms: IntArray, phase_buf: FloatArray) -> FloatArray | None:
+    """The sums of squares of one channel of a gap-free record, as :func:`allan_deviation`
+    forms them for it (the same mean, running sum and blocks: the same bits).
+
+    Parameters
+    ----------
+    column
+        The channel, shape (N, 1) (a column of the sensor's (N, 3) array, any strides),
+        unit.
+    ms
+        Averaging factors (:func:`averaging_factors` of N), ascending, shape (T,).
+    phase_buf
+        Running-sum buffer, float64, contiguous, at least N + 1 long; overwritten.
+
+    Returns
+    -------
+    numpy.ndarray or None
+        Shape (T,), unit²·samples²; ``None`` when the channel's mean is not finite (a NaN
+        or an overflowing sum: :func:`allan_deviation` then raises its error).
+    """
+    from imucal.noise import adev_kernel
+
+    n_rows = column.shape[0]
+    if n_rows == 0:
+        return None
+    mean = adev_kernel.column_sums(column) / n_rows  # as _channel_means, per column
+    if not np.isfinite(mean).all():
+        return None
+    pieces = [slice(0, n_rows)]
+    return _channel_sum(column[:, 0], pieces, [n_rows], mean, ms, phase_buf)
+
+
 def _work_buffers(work: list[FloatArray] | None, n_workers: int, longest: int) -> list[FloatArray]:
     """One running-sum buffer of at least ``longest`` + 1 per worker: those of ``work``
     (replaced when too short), the missing ones allocated and appended to it."""
@@ -528,14 +593,27 @@ def _sums_of_squares(
     workers: int | None,
     progress: Callable[[float], None] | None,
     work: list[FloatArray] | None,
+    known: KnownSums | None = None,
 ) -> FloatArray:
     """:func:`_channel_sum` of every channel of ``data`` (shape (N, C)), shape (T, C),
-    the channels shared among up to ``workers`` threads (default 2)."""
+    the channels shared among up to ``workers`` threads (default 2); those of ``known``
+    (when it :meth:`~KnownSums.matches`) are taken from it."""
     n_channels = data.shape[1]
-    n_workers = max(1, min(workers or min(2, os.cpu_count() or 1), n_channels))
+    sums = np.zeros((ms.shape[0], n_channels))
+    given: dict[int, FloatArray] = {}
+    if known is not None and known.matches(ms, pieces, data.shape[0]):
+        given = {c: v for c, v in known.sums.items() if 0 <= c < n_channels}
+    for c, totals in given.items():
+        sums[:, c] = totals
+    remaining = [c for c in range(n_channels) if c not in given]
+    if not remaining:
+        if progress is not None:
+            progress(1.0)
+        return sums
+    n_workers = max(1, min(workers or min(2, os.cpu_count() or 1), len(remaining)))
     means = _channel_means(data, pieces)
     buffers = _work_buffers(work, n_workers, max(lengths))
-    done = [0]
+    done = [len(given)]
 
     def worker(k: int) -> list[tuple[int, FloatArray]]:
         channels = groups[k]
@@ -548,8 +626,7 @@ def _sums_of_squares(
                 progress(done[0] / n_channels)
         return out
 
-    groups = [list(range(n_channels))[k::n_workers] for k in range(n_workers)]
-    sums = np.zeros((ms.shape[0], n_channels))
+    groups = [remaining[k::n_workers] for k in range(n_workers)]
     if n_workers == 1:
         results = worker(0)
     else:
@@ -572,6 +649,7 @@ def allan_deviation(
     workers: int | None = None,
     progress: Callable[[float], None] | None = None,
     work: list[FloatArray] | None = None,
+    known: KnownSums | None = None,
 ) -> AllanResult:
     """Overlapping Allan deviation of each column of ``samples``.
 
@@ -602,6 +680,11 @@ def allan_deviation(
         Running-sum buffers to reuse (float64, contiguous, at least N + 1 long), one per
         thread; those missing are allocated and appended (so that a caller analysing
         several sensors of one log allocates them once: 69 MB each at 24 h, 100 Hz).
+    known
+        Sums of squares of some channels computed ahead by :func:`channel_sums` on these
+        very columns; used when they were summed for the factors and the one piece this
+        call finds (:meth:`KnownSums.matches`), ignored otherwise. The result is the same
+        bit for bit with or without them.
 
     Returns
     -------
@@ -621,7 +704,7 @@ def allan_deviation(
     for length in lengths:
         n_terms += np.maximum(length + 1 - 2 * ms, 0)
     sums = _sums_of_squares(
-        data, pieces, lengths, ms, workers=workers, progress=progress, work=work
+        data, pieces, lengths, ms, workers=workers, progress=progress, work=work, known=known
     )
     msf = ms.astype(np.float64)
     avar = sums / (2.0 * n_terms.astype(np.float64) * msf * msf)[:, None]

@@ -23,6 +23,7 @@ from imucal.noise.adev import (
     DENSE_PER_DECADE,
     MIN_AVERAGES,
     AllanResult,
+    KnownSums,
     TauSpec,
     allan_deviation,
 )
@@ -743,10 +744,12 @@ def _sensor_analysis(
     unit_label: str,
     spec: _CurveSpec,
     work: list[FloatArray],
+    known: KnownSums | None = None,
 ) -> SensorAnalysis:
     """Allan deviation of one sensor's ``values`` (shape (N, 3), or (N, 1) for one
     series: axis x alone; ``unit_label``) and the noise fit of each axis; ``work`` holds
-    the running-sum buffers shared by the sensors. :class:`NoiseError` when the record
+    the running-sum buffers shared by the sensors; ``known`` sums of squares computed
+    ahead (:class:`~imucal.noise.adev.KnownSums`). :class:`NoiseError` when the record
     gives fewer than ``MIN_FIT_POINTS`` taus."""
     try:
         allan = allan_deviation(
@@ -757,6 +760,7 @@ def _sensor_analysis(
             min_averages=MIN_AVERAGES,
             per_decade=spec.per_decade,
             work=work,
+            known=known,
         )
     except NoiseError as exc:
         raise NoiseError(f"{spec.where}{exc}") from exc
@@ -815,6 +819,7 @@ def analyse_log(
     assume_static: bool = False,
     warnings: Sequence[str] = (),
     ranges: dict[str, AxisRanges] | None = None,
+    known: Callable[[str], KnownSums | None] | None = None,
 ) -> UnitAnalysis:
     """Allan deviation and noise terms of every axis of a static log.
 
@@ -842,6 +847,10 @@ def analyse_log(
     ranges
         Sensor name -> :class:`~imucal.io.validation.AxisRanges` of ``log``'s values, if
         already computed (the saturation check reuses them).
+    known
+        Sensor name -> sums of squares of its channels computed ahead from ``log``'s
+        arrays (:class:`imucal.noise.stream.CurveStream.known`, called once the checks
+        passed); the curves are the same bit for bit without them.
 
     Returns
     -------
@@ -871,7 +880,8 @@ def analyse_log(
     for name, values, unit_label in data:
         if progress is not None:
             progress(f"{log.unit}: {name} Allan deviation ({log.n_samples} samples) ...")
-        sensors[name] = _sensor_analysis(log, name, values, unit_label, spec, work)
+        ahead = None if known is None else known(name)
+        sensors[name] = _sensor_analysis(log, name, values, unit_label, spec, work, ahead)
     del work
     file_warnings += inadequate_axes(sensors)
     return UnitAnalysis(
