@@ -268,13 +268,15 @@ def load_kernels() -> None:
 
     Their first call in a process costs about a second (numba's import and LLVM
     start-up); a caller may pay it early, e.g. on a second thread while a log is read.
-    Called on (3 x 4)-sample arrays of the layouts :func:`allan_deviation` passes
-    (strided float64 columns, contiguous running sums), so no later call compiles.
+    Called on (3 x 4)-sample arrays of the layouts :func:`allan_deviation` and
+    :func:`channel_sums` pass (strided float64 columns, contiguous running sums), so no
+    later call compiles.
     """
     from imucal.noise import adev_kernel
 
     data = np.zeros((4, 3))
     adev_kernel.column_sums(data)
+    adev_kernel.column_sums(data[:, :1])  # one channel's column (channel_sums)
     phase = np.empty(5)
     adev_kernel.running_sum_into(data[:, 0], 0.0, phase)
     adev_kernel.sum_squares_into(phase, np.ones(1, dtype=np.int64), BLOCK_ROWS, np.zeros(1))

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -867,22 +868,32 @@ def analyse_log(
     gaps, segments, notes = _segments(
         log, where, allow_gaps=allow_gaps, max_interval_factor=max_interval_factor
     )
-    file_warnings = _checked_warnings(
-        log, check=check, assume_static=assume_static, warnings=warnings, ranges=ranges
-    )
     rate_hz = _sample_rate_hz(log, gaps)
     spec = _CurveSpec(rate_hz, taus, per_decade, segments, where)
-    sensors: dict[str, SensorAnalysis] = {}
     data: list[tuple[str, FloatArray, str]] = [("accelerometer", log.accel, log.accel_unit)]
     if log.gyro is not None:
         data.insert(0, ("gyroscope", log.gyro, str(log.gyro_unit)))
-    work: list[FloatArray] = []  # the running-sum buffers, shared by the sensors
-    for name, values, unit_label in data:
-        if progress is not None:
-            progress(f"{log.unit}: {name} Allan deviation ({log.n_samples} samples) ...")
-        ahead = None if known is None else known(name)
-        sensors[name] = _sensor_analysis(log, name, values, unit_label, spec, work, ahead)
-    del work
+
+    def curves() -> dict[str, SensorAnalysis]:
+        work: list[FloatArray] = []  # the running-sum buffers, shared by the sensors
+        done: dict[str, SensorAnalysis] = {}
+        for name, values, unit_label in data:
+            ahead = None if known is None else known(name)
+            done[name] = _sensor_analysis(log, name, values, unit_label, spec, work, ahead)
+        return done
+
+    # the curves and fits on a thread while the checks run on this one (they depend on
+    # nothing the checks decide): a refused log is refused by the checks as before, its
+    # curves dropped; otherwise their result, or their error, comes after the checks
+    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="imucal-curves") as pool:
+        future = pool.submit(curves)
+        file_warnings = _checked_warnings(
+            log, check=check, assume_static=assume_static, warnings=warnings, ranges=ranges
+        )
+        for name, _values, _unit in data:
+            if progress is not None:
+                progress(f"{log.unit}: {name} Allan deviation ({log.n_samples} samples) ...")
+        sensors = future.result()
     file_warnings += inadequate_axes(sensors)
     return UnitAnalysis(
         unit=log.unit,
