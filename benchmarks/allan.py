@@ -250,6 +250,12 @@ def main() -> None:
                         f"    {label:<28}{r.text()}   ratio to floor: "
                         f"CPU {r.cpu_s / floor.cpu_s:4.2f}x, wall {r.wall_s / floor.wall_s:4.2f}x"
                     )
+                wall_ratio = bare.wall_s / floor.wall_s
+                print(
+                    f"    WALL: imucal allan {bare.wall_s:.2f} s = {wall_ratio:.2f}x the floor's "
+                    f"{floor.wall_s:.2f} s (target 1.5x); CPU {bare.cpu_s:.2f} s = "
+                    f"{bare.cpu_s / floor.cpu_s:.2f}x the floor's {floor.cpu_s:.2f} s"
+                )
                 if old is not None:
                     print(
                         f"    {'imucal allan at ' + args.before[:10]:<28}{old.text()}   ratio to "
