@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -23,6 +24,7 @@ from imucal.noise.adev import (
     DENSE_PER_DECADE,
     MIN_AVERAGES,
     AllanResult,
+    KnownSums,
     TauSpec,
     allan_deviation,
 )
@@ -743,10 +745,12 @@ def _sensor_analysis(
     unit_label: str,
     spec: _CurveSpec,
     work: list[FloatArray],
+    known: KnownSums | None = None,
 ) -> SensorAnalysis:
     """Allan deviation of one sensor's ``values`` (shape (N, 3), or (N, 1) for one
     series: axis x alone; ``unit_label``) and the noise fit of each axis; ``work`` holds
-    the running-sum buffers shared by the sensors. :class:`NoiseError` when the record
+    the running-sum buffers shared by the sensors; ``known`` sums of squares computed
+    ahead (:class:`~imucal.noise.adev.KnownSums`). :class:`NoiseError` when the record
     gives fewer than ``MIN_FIT_POINTS`` taus."""
     try:
         allan = allan_deviation(
@@ -757,6 +761,7 @@ def _sensor_analysis(
             min_averages=MIN_AVERAGES,
             per_decade=spec.per_decade,
             work=work,
+            known=known,
         )
     except NoiseError as exc:
         raise NoiseError(f"{spec.where}{exc}") from exc
@@ -815,6 +820,7 @@ def analyse_log(
     assume_static: bool = False,
     warnings: Sequence[str] = (),
     ranges: dict[str, AxisRanges] | None = None,
+    known: Callable[[str], KnownSums | None] | None = None,
 ) -> UnitAnalysis:
     """Allan deviation and noise terms of every axis of a static log.
 
@@ -842,6 +848,10 @@ def analyse_log(
     ranges
         Sensor name -> :class:`~imucal.io.validation.AxisRanges` of ``log``'s values, if
         already computed (the saturation check reuses them).
+    known
+        Sensor name -> sums of squares of its channels computed ahead from ``log``'s
+        arrays (:class:`imucal.noise.stream.CurveStream.known`, called once the checks
+        passed); the curves are the same bit for bit without them.
 
     Returns
     -------
@@ -858,21 +868,32 @@ def analyse_log(
     gaps, segments, notes = _segments(
         log, where, allow_gaps=allow_gaps, max_interval_factor=max_interval_factor
     )
-    file_warnings = _checked_warnings(
-        log, check=check, assume_static=assume_static, warnings=warnings, ranges=ranges
-    )
     rate_hz = _sample_rate_hz(log, gaps)
     spec = _CurveSpec(rate_hz, taus, per_decade, segments, where)
-    sensors: dict[str, SensorAnalysis] = {}
     data: list[tuple[str, FloatArray, str]] = [("accelerometer", log.accel, log.accel_unit)]
     if log.gyro is not None:
         data.insert(0, ("gyroscope", log.gyro, str(log.gyro_unit)))
-    work: list[FloatArray] = []  # the running-sum buffers, shared by the sensors
-    for name, values, unit_label in data:
-        if progress is not None:
-            progress(f"{log.unit}: {name} Allan deviation ({log.n_samples} samples) ...")
-        sensors[name] = _sensor_analysis(log, name, values, unit_label, spec, work)
-    del work
+
+    def curves() -> dict[str, SensorAnalysis]:
+        work: list[FloatArray] = []  # the running-sum buffers, shared by the sensors
+        done: dict[str, SensorAnalysis] = {}
+        for name, values, unit_label in data:
+            ahead = None if known is None else known(name)
+            done[name] = _sensor_analysis(log, name, values, unit_label, spec, work, ahead)
+        return done
+
+    # the curves and fits on a thread while the checks run on this one (they depend on
+    # nothing the checks decide): a refused log is refused by the checks as before, its
+    # curves dropped; otherwise their result, or their error, comes after the checks
+    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="imucal-curves") as pool:
+        future = pool.submit(curves)
+        file_warnings = _checked_warnings(
+            log, check=check, assume_static=assume_static, warnings=warnings, ranges=ranges
+        )
+        for name, _values, _unit in data:
+            if progress is not None:
+                progress(f"{log.unit}: {name} Allan deviation ({log.n_samples} samples) ...")
+        sensors = future.result()
     file_warnings += inadequate_axes(sensors)
     return UnitAnalysis(
         unit=log.unit,
