@@ -225,6 +225,17 @@ def redrawn_file(folder: Path, seed: int, scratch: Path) -> Path:
     return out
 
 
+def _figures_cell(row: TrialRow, worst_joint: str | None = None) -> str:
+    """Worst joint RMS (deg; named when ``worst_joint`` is given), u median and maximum
+    (mm) and the share of updates above the 99 % bound, as the extra tables print them."""
+    worst = max((r for r, _ in row.joints.values()), default=math.nan)
+    named = "" if worst_joint is None else f" ({worst_joint})"
+    return (
+        f"{worst:4.2f} deg{named} {row.u_median_mm:5.1f} {row.u_max_mm:5.1f} mm "
+        f"{100 * row.nis_above_99:4.1f} %"
+    )
+
+
 def print_redraws(folders: list[Path], count: int, scratch: Path) -> None:
     """KF1 on ``count`` draws of each trial file's perturbation (seeds 1000, 1001, ...),
     with the default settings and with the u the motion cannot locate estimated
@@ -249,11 +260,7 @@ def print_redraws(folders: list[Path], count: int, scratch: Path) -> None:
                 row = run_trial(
                     path.parent, estimate_vectors, mechanism=load_mechanism(path), changes=changes
                 )
-                worst = max(r for r, _ in row.joints.values()) if row.joints else math.nan
-                cells.append(
-                    f"{worst:4.2f} deg {row.u_median_mm:5.1f} {row.u_max_mm:5.1f} mm "
-                    f"{100 * row.nis_above_99:4.1f} %"
-                )
+                cells.append(_figures_cell(row))
             print(f"{folder.name:8} {seed:5d}  " + " ".join(f"{c:<34}" for c in cells), flush=True)
 
 
@@ -287,9 +294,8 @@ def print_realigned_cuts(
                     continue
                 worst_joint = max(row.joints, key=lambda j: row.joints[j][0])
                 cells.append(
-                    f"{row.joints[worst_joint][0]:4.2f} deg ({worst_joint}) "
-                    f"{row.u_median_mm:5.1f} {row.u_max_mm:5.1f} mm "
-                    f"{100 * row.nis_above_99:4.1f} % {row.window_samples:3d}"
+                    _figures_cell(row, worst_joint)
+                    + f" {row.window_samples:3d}"
                     + ("" if row.status == "complete" else f" {row.status}")
                 )
             print(f"{folder.name:8} {cut:6.2f}  " + " ".join(f"{c:<44}" for c in cells), flush=True)

@@ -8,8 +8,9 @@ pose, the file's u the model's plus N(0, 25 mm). A trial merely cut later keeps 
 alignment of the original first sample, which no converted recording has (``imucal
 estimate`` rightly refuses a still start 68.9° from it). This module cuts a trial at
 ``cut_s`` and aligns it again there, from the trial's reference angles (encoders or
-marker inverse kinematics) and its mechanism file's axes, through the product of
-exponentials: body b's rotation since the first sample is
+marker inverse kinematics) and its mechanism file's axes, through the project's forward
+kinematics (:func:`imucal.kinematics.forward.forward_kinematics`, a product of
+exponentials): body b's rotation since the first sample is
 
     R_b(t) = R_parent(t) · exp([a_j]× (q_j(t) − q_j(t₀)))
 
@@ -42,7 +43,9 @@ import yaml
 
 from imucal.io.readers import read_log
 from imucal.io.reference import joint_angles, read_reference, write_reference
+from imucal.kinematics.forward import forward_kinematics
 from imucal.kinematics.mechanism import Mechanism, load_mechanism
+from imucal.kinematics.rotations import quat_to_matrix
 
 #: Columns of the converted trials' IMU logs (EuRoC style), as written back.
 LOG_HEADER = (
@@ -74,35 +77,21 @@ class RealignedTrial:
     samples: dict[str, int]
 
 
-def _rotation(axis: np.ndarray, angle_rad: float) -> np.ndarray:
-    """exp([axis]× angle), shape (3, 3), for a unit ``axis`` (3,), rad."""
-    k = np.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]])
-    return np.eye(3) + math.sin(angle_rad) * k + (1.0 - math.cos(angle_rad)) * (k @ k)
-
-
-def _tree_order(mechanism: Mechanism) -> list[str]:
-    """Joint names with every parent's joint before its children's."""
-    done = {"ground"}
-    order: list[str] = []
-    pending = list(mechanism.joints)
-    while pending:
-        ready = [j for j in pending if mechanism.joints[j].parent in done]
-        if not ready:
-            raise ValueError(f"joints {pending} do not hang from ground")
-        for name in ready:
-            order.append(name)
-            done.add(mechanism.joints[name].child)
-            pending.remove(name)
-    return order
-
-
-def body_rotations(mechanism: Mechanism, delta_rad: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-    """R_b for every body from the joint angle changes (product of exponentials).
+def body_rotations(
+    mechanism: Mechanism, t_ns: np.ndarray, delta_rad: dict[str, np.ndarray]
+) -> dict[str, np.ndarray]:
+    """R_b for every body from the joint angle changes, by the project's forward
+    kinematics (:func:`imucal.kinematics.forward.forward_kinematics`: R_child = R_parent ·
+    exp([a_j]× Δq_j), the axis in the parent's frame, which for frames aligned at the first
+    sample is a_j in n there).
 
     Parameters
     ----------
     mechanism
-        Revolute joints with axes in n at the first sample.
+        Revolute joints with axes in n at the first sample, unit frames aligned there (no
+        ``initial_orientation``).
+    t_ns
+        Shape (T,), int64 ns, the times of ``delta_rad``.
     delta_rad
         Per joint, shape (T,), q_j(t) − q_j(t₀), rad.
 
@@ -110,18 +99,11 @@ def body_rotations(mechanism: Mechanism, delta_rad: dict[str, np.ndarray]) -> di
     -------
     Per body, shape (T, 3, 3), the rotation since the first sample, in n.
     """
-    out: dict[str, np.ndarray] = {}
-    for name in _tree_order(mechanism):
-        joint = mechanism.joints[name]
-        if joint.axis is None:
-            raise ValueError(f"joint {name!r}: revolute joints with axes only")
-        axis = np.asarray(joint.axis, dtype=np.float64)
-        axis = axis / np.linalg.norm(axis)
-        angles = np.asarray(delta_rad[name], dtype=np.float64)
-        own = np.stack([_rotation(axis, float(a)) for a in angles])
-        parent = out.get(joint.parent)
-        out[joint.child] = own if parent is None else parent @ own
-    return out
+    turned = [b for b, body in mechanism.bodies.items() if body.initial_orientation is not None]
+    if turned:
+        raise ValueError(f"bodies {turned}: unit frames aligned at the first sample only")
+    kinematics = forward_kinematics(mechanism, joint_angles(np.asarray(t_ns), delta_rad))
+    return {b: quat_to_matrix(q) for b, q in kinematics.orientations.items()}
 
 
 def _reference_deltas(mechanism: Mechanism, t_ns: np.ndarray, t0_ns: int) -> dict[str, np.ndarray]:
@@ -149,7 +131,7 @@ def rate_agreement(mechanism: Mechanism) -> dict[str, float]:
     for body_name, body in mechanism.bodies.items():
         log = logs[body.units[0]]
         t = np.asarray(log.t_ns)
-        rot = body_rotations(mechanism, _reference_deltas(mechanism, t, t0))[body_name]
+        rot = body_rotations(mechanism, t, _reference_deltas(mechanism, t, t0))[body_name]
         dt = np.diff(t).astype(np.float64) * 1e-9
         # the rate in n from consecutive rotations: [ω_n]× ≈ log(R_{k+1} R_kᵀ) / Δt
         step = rot[1:] @ np.transpose(rot[:-1], (0, 2, 1))
@@ -189,8 +171,9 @@ def realigned_cut(folder: Path, cut_s: float, out_dir: Path) -> RealignedTrial:
             f"{folder.name}: a cut at {cut_s:g} s leaves less than 1 s of the "
             f"{(t_end - t0) / 1e9:.1f}-s trial"
         )
-    deltas = _reference_deltas(mechanism, np.array([t_cut]), t0)
-    rotation = {b: r[0] for b, r in body_rotations(mechanism, deltas).items()}
+    at_cut = np.array([t_cut], dtype=np.int64)
+    deltas = _reference_deltas(mechanism, at_cut, t0)
+    rotation = {b: r[0] for b, r in body_rotations(mechanism, at_cut, deltas).items()}
     body_of = {unit: name for name, body in mechanism.bodies.items() for unit in body.units}
     run_dir = out_dir / "run"
     run_dir.mkdir(parents=True, exist_ok=True)

@@ -107,7 +107,7 @@ def test_a_rest_with_a_gyro_bias_beyond_the_prior_follows_the_note() -> None:
     axis, 5.7 deg/s: a cheap uncalibrated MEMS) lie far beyond the default prior (0.5
     deg/s) look like a constant turn. The window is then empty and a note says what to
     give; with that (the prior's sigma at 0.1 rad/s) the 2-s rest is the window again and
-    the joint angles are 10x better."""
+    the joint angles are about 7x better."""
     from dataclasses import replace
 
     run = simulate_pendulum(PendulumConfig(duration_s=20.0, rest_s=2.0, seed=5))
@@ -133,4 +133,6 @@ def test_a_rest_with_a_gyro_bias_beyond_the_prior_follows_the_note() -> None:
     advised, start, notes = worst_rms_deg(FilterSettings(sigma_gyro_bias_initial_rad_s=0.1))
     assert start["window_samples"] == start["window_still_samples"] > 190
     assert not any("as still as a rest" in note for note in notes)
+    # the figures docs/estimate.md quotes (shown with pytest -s)
+    print(f"worst joint RMS: default prior {default:.2f} deg, sigma 0.1 rad/s {advised:.2f} deg")
     assert advised <= 0.2 < default

@@ -80,8 +80,8 @@ class InitialWindow:
     how: str
     gyro_bound_rad_s: float
     accel_bound_m_s2: float
-    still_samples: int = 0
-    gate_rate_rad_s: float = 0.0
+    still_samples: int
+    gate_rate_rad_s: float
 
 
 def detect_initial_window(
@@ -418,7 +418,7 @@ def _start_section(
                 + GYRO_BIAS_GATE_SIGMA * settings.sigma_gyro_bias_initial_rad_s
             ),
         },
-        "window_still_samples": int(max(window.still_samples, n)),
+        "window_still_samples": int(window.still_samples),
         "window_gate_rate_rad_s": float(window.gate_rate_rad_s),
         "attitude": attitude,
         "gyro_bias": gyro_bias,
