@@ -25,6 +25,7 @@ from typing import TYPE_CHECKING, Any
 import click
 
 from commands.options import (
+    Count,
     assume_units_option,
     command,
     count_option,
@@ -146,6 +147,16 @@ def _deviation(name: str, unit: str, default: float, help_text: str) -> Any:
     help="Write every N-th filter step to the states file (steps 0, N, 2N, ...); the "
     "summary and plots still use every step.",
 )
+@click.option(
+    "--constraint-update-every",
+    type=Count(1, 1000),
+    default=None,
+    help="Update the state with the constraints at every K-th sample only (the "
+    "prediction at every sample): an approximate, faster filter for large mechanisms "
+    "(an 8-body chain about 3x faster at K = 4, its joint angles within a few per cent "
+    "of the exact filter's; summary: settings.constraint_update_every) [default: the "
+    "mechanism's filter: section, else 1, the exact filter].",
+)
 @assume_units_option(
     "Skip the check that the logs' values fit their units (specific force near g in "
     "the quietest moments, rates within physical limits); the problems go to stderr as "
@@ -172,6 +183,7 @@ def estimate(
     time_tolerance: int,
     states_format: str,
     states_every: int,
+    constraint_update_every: int | None,
     assume_units: bool,
     force: bool,
 ) -> None:
@@ -217,6 +229,7 @@ def estimate(
         "estimate_vectors": False if fixed_vectors else None,
         "hold_vectors_at_guesses": False if estimate_guessed_vectors else None,
         "hold_unlocated_vectors": False if estimate_unlocated_vectors else None,
+        "constraint_update_every": constraint_update_every,
     }
     settings = filter_settings(mechanism.filter, overrides, path=mechanism.source)
     runs = _planned_runs(settings, output, compare=compare)

@@ -37,6 +37,7 @@ from typing import Any
 DEFAULT_COMPILE_CPU_S = {
     "imucal.estimation.kernel.run_steps": 25.0,
     "imucal.estimation.kernel_large.run_steps_large": 31.0,
+    "imucal.estimation.kernel_decimated.run_steps_decimated": 33.0,
     "imucal.noise.adev_kernel.column_sums": 1.0,
     "imucal.noise.adev_kernel.running_sum_into": 0.3,
     "imucal.noise.adev_kernel.sum_squares_into": 0.8,
@@ -62,6 +63,8 @@ QUIET_BELOW_S = 2.0
 LABELS = {
     "imucal.estimation.kernel.run_steps": "the filter's loop",
     "imucal.estimation.kernel_large.run_steps_large": "the filter's loop for large mechanisms",
+    "imucal.estimation.kernel_decimated.run_steps_decimated": "the filter's loop with the "
+    "constraint update every K-th sample",
     "imucal.noise.adev_kernel.column_sums": "the Allan deviation's loops",
     "imucal.noise.adev_kernel.running_sum_into": "the Allan deviation's loops",
     "imucal.noise.adev_kernel.sum_squares_into": "the Allan deviation's loops",

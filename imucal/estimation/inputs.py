@@ -593,6 +593,8 @@ def filter_settings(
                 raise sec.error(key, f"expected a non-negative number, got {raw!r}")
             if number > 1e9:  # far beyond any setting; larger ones overflow the filter
                 raise sec.error(key, f"implausibly large ({number:g} > 1e+09)")
+            if kind is int and (number != int(number) or number < 1):
+                raise sec.error(key, f"expected a whole number >= 1, got {raw!r}")
             values[name] = kind(number * factor) if kind is float else int(number)
         else:
             values[name] = sec.string(key)

@@ -345,13 +345,22 @@ LARGE_MIN_STATES = 100
 LARGE_MIN_ROWS = 64
 
 
-def steps_function(n: int, m: int) -> Any:
+def steps_function(n: int, m: int, update_every: int = 1) -> Any:
     """The compiled loop for a model of ``n`` error states and ``m`` constraint rows,
     with :func:`run_steps`'s parameters: :func:`run_steps`, or from
     :data:`LARGE_MIN_STATES` states and :data:`LARGE_MIN_ROWS` rows on
     :func:`imucal.estimation.kernel_large.run_steps_large` (imported, and compiled, only
     then: numba compiles a function's whole call tree at its first call, so the large
-    loop's BLAS and LAPACK code stays out of the small mechanisms' first run)."""
+    loop's BLAS and LAPACK code stays out of the small mechanisms' first run).
+
+    With the constraint update every ``update_every`` > 1 samples, whatever the size:
+    :func:`imucal.estimation.kernel_decimated.run_steps_decimated`, which takes two more
+    parameters (``update_every`` and the model's
+    :func:`~imucal.estimation.kernel_decimated.decimation_plan`)."""
+    if update_every > 1:
+        from imucal.estimation.kernel_decimated import run_steps_decimated
+
+        return run_steps_decimated
     if n < LARGE_MIN_STATES or m < LARGE_MIN_ROWS:
         return run_steps
     from imucal.estimation.kernel_large import run_steps_large

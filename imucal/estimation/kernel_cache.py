@@ -26,6 +26,7 @@ KERNEL_FILES = tuple(
     for name in (
         "kernel.py",
         "kernel_cache.py",
+        "kernel_decimated.py",
         "kernel_large.py",
         "kernel_model.py",
         "kernel_observe.py",

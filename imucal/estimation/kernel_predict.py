@@ -316,6 +316,66 @@ def predict_into(
     work
         Work arrays from :func:`predict_work` (reused from step to step).
     """
+    c_unit = np.empty((km.nu, 3, 3))
+    phi_a = np.empty((km.nu, 3))
+    phi_g = np.empty((km.nb, 3))
+    predict_state_into(
+        km, r, v, ba, att, bg, accel_body, gyro, dt, work.e_val, c_unit, phi_a, phi_g
+    )
+    # P⁻ = F P Fᵀ + Q
+    _propagate_covariance(km.e_row, km.e_col, work.e_val, 3 * km.nu, p, work.ep, work.mt, work.me_t)
+    _add_process_noise(
+        km.isotropic_accel,
+        km.accel_white_var,
+        km.accel_gm_var,
+        km.accel_rw_var,
+        km.gyro_alignment,
+        km.gyro_white_var,
+        km.gyro_gm_var,
+        km.gyro_rw_var,
+        km.noise_all,
+        c_unit,
+        phi_a,
+        phi_g,
+        dt,
+        p,
+    )
+
+
+@numba.njit(cache=True)
+def predict_state_into(
+    km: KernelModel,
+    r: FloatArray,
+    v: FloatArray,
+    ba: FloatArray,
+    att: FloatArray,
+    bg: FloatArray,
+    accel_body: FloatArray,
+    gyro: FloatArray,
+    dt: float,
+    e_val: FloatArray,
+    c_unit: FloatArray,
+    phi_a: FloatArray,
+    phi_g: FloatArray,
+) -> None:
+    """process.step in place, and the terms of the covariance's prediction.
+
+    Parameters
+    ----------
+    km
+        Packed model.
+    r, v, ba, att, bg
+        Nominal state at step k, replaced by the state at k+1.
+    accel_body, gyro
+        Shape (nu, 3) / (nb, 3), the step's inputs (means of both ends).
+    dt
+        Step, s.
+    e_val, c_unit, phi_a, phi_g
+        Out: the values of E = F − I (ne,), the units' accelerometer-to-reference
+        matrices at mid-step (nu, 3, 3) and the Gauss-Markov decays of the accelerometer
+        (nu, 3) and gyroscope (nb, 3) biases over the step (:func:`_add_process_noise`'s
+        inputs).
+    """
     nu, nb = km.nu, km.nb
     ub = km.unit_body
     ident = km.identity_alignment
@@ -354,8 +414,6 @@ def predict_into(
         _matvec(att_mid[ub[i]], f_body[i], d)
         for q in range(3):
             accel_ref[i, q] = d[q] + km.gravity[q]
-    phi_a = np.empty((nu, 3))
-    phi_g = np.empty((nb, 3))
     for i in range(nu):
         for q in range(3):
             phi_a[i, q] = math.exp(-km.accel_beta[i, q] * dt)
@@ -363,8 +421,6 @@ def predict_into(
         for q in range(3):
             phi_g[b, q] = math.exp(-km.gyro_beta[b, q] * dt)
     # Jacobian blocks (E = F − I), in the order of ProcessModel.e_index
-    e_val = work.e_val
-    c_unit = np.empty((nu, 3, 3))
     _transition_values(
         ident,
         ub,
@@ -392,21 +448,3 @@ def predict_into(
         _copy3(tmp33, att[b])
         for q in range(3):
             bg[b, q] = bg[b, q] * phi_g[b, q]
-    # P⁻ = F P Fᵀ + Q
-    _propagate_covariance(km.e_row, km.e_col, e_val, 3 * nu, p, work.ep, work.mt, work.me_t)
-    _add_process_noise(
-        km.isotropic_accel,
-        km.accel_white_var,
-        km.accel_gm_var,
-        km.accel_rw_var,
-        km.gyro_alignment,
-        km.gyro_white_var,
-        km.gyro_gm_var,
-        km.gyro_rw_var,
-        km.noise_all,
-        c_unit,
-        phi_a,
-        phi_g,
-        dt,
-        p,
-    )

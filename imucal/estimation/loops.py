@@ -10,11 +10,13 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import numpy.typing as npt
 
+from imucal import chi2
+from imucal.errors import EstimationError
 from imucal.estimation.ekf import UpdateResult, group_nis, update
 from imucal.estimation.model import FilterModel
 from imucal.estimation.process import (
@@ -62,6 +64,44 @@ class _Loop:
     noise_match_out: FloatArray | None = None
     #: Numpy loop only: called with (k, the update of step k) after each update.
     update_observer: Callable[[int, UpdateResult], None] | None = None
+
+
+def update_every(settings: FilterSettings) -> int:
+    """``settings.constraint_update_every`` (K), checked: a whole number >= 1.
+
+    Raises
+    ------
+    EstimationError
+        K is not a whole number >= 1 (names the setting).
+    """
+    every = settings.constraint_update_every
+    if isinstance(every, bool) or not isinstance(every, int | np.integer) or every < 1:
+        raise EstimationError(f"constraint_update_every must be a whole number >= 1, got {every!r}")
+    return int(every)
+
+
+def _window_updates(loop: _Loop) -> int:
+    """The updates within the divergence window (the window's steps / K, rounded up)."""
+    return -(-loop.window // update_every(loop.settings))
+
+
+def _decimated(model: FilterModel, loop: _Loop) -> _Loop:
+    """The loop with the constraint update every K-th sample (K > 1): the divergence
+    limit for the updates within the window, the matching's forgetting factors and χ²
+    thresholds for an update every K · Δt (the same time constants in seconds)."""
+    from imucal.estimation.matching import _noise_settings
+
+    every = update_every(loop.settings)
+    if every == 1:
+        return loop
+    dof = loop.rec.dof
+    dt_s = float(np.median(model.dt_s)) if model.dt_s.size else 0.0
+    return replace(
+        loop,
+        limit=loop.settings.divergence_nis_ratio
+        * float(chi2.ppf(1.0 - 1e-6, dof * _window_updates(loop))),
+        noise_settings=_noise_settings(model.observations, loop.settings, dt_s * every),
+    )
 
 
 def _failure_text(
@@ -127,6 +167,8 @@ def _loop_numpy(
     from imucal.estimation.ekf import NoiseMatching
     from imucal.estimation.state import project_vectors
 
+    loop = _decimated(model, loop)
+    every = update_every(loop.settings)
     t, rec, window = loop.t, loop.rec, loop.window
     k_total = t.size
     state = model.initial_state.copy()
@@ -147,42 +189,52 @@ def _loop_numpy(
         threshold=loop.noise_settings[2:].reshape(2, groups),
     )
     start = time.perf_counter()
+    innovation = np.zeros(obs.rows)
+    innovation_cov = np.zeros((obs.rows, obs.rows))
     for k in range(k_total):
-        res = update(
-            obs,
-            state,
-            p,
-            gyro[k],
-            adaptive=loop.adaptive,
-            gyro_jacobian=loop.gyro_jac[k],
-            matching=matching,
-        )
-        nis = res.nis
+        # the constraint update at every K-th sample (K = 1: every sample)
+        res = None
+        nis = math.nan
+        if k % every == 0:
+            res = update(
+                obs,
+                state,
+                p,
+                gyro[k],
+                adaptive=loop.adaptive,
+                gyro_jacobian=loop.gyro_jac[k],
+                matching=matching,
+            )
+            nis = res.nis
+            innovation, innovation_cov = res.innovation, res.innovation_cov
         failure = None
-        if not math.isfinite(nis) or not np.all(np.isfinite(state.r)):
+        if (res is not None and not math.isfinite(nis)) or not np.all(np.isfinite(state.r)):
             failure = "not finite"
         else:
-            window_sum += nis - (rec.nis[k - window] if k >= window else 0.0)
-            if k >= window and window_sum > loop.limit:
+            old = rec.nis[k - window] if k >= window else 0.0
+            old = old if math.isfinite(old) else 0.0
+            window_sum += (nis - old) if res is not None else -old
+            if res is not None and k >= window and window_sum > loop.limit:
                 failure = "windowed NIS"
         if failure is not None:
-            text = _failure_text(loop.settings, failure, window_sum, rec.dof, window)
+            text = _failure_text(loop.settings, failure, window_sum, rec.dof, _window_updates(loop))
             raise _diverged(
                 model,
                 loop,
                 k,
                 p,
                 text,
-                res.innovation,
-                res.innovation_cov,
+                innovation,
+                innovation_cov,
                 time.perf_counter() - start,
             )
-        if loop.update_observer is not None:
-            loop.update_observer(k, res)
-        p = res.covariance
-        project_vectors(
-            state, model.layout, p, loop.vector_reference, loop.vector_bound, rec.clipped
-        )
+        if res is not None:
+            if loop.update_observer is not None:
+                loop.update_observer(k, res)
+            p = res.covariance
+            project_vectors(
+                state, model.layout, p, loop.vector_reference, loop.vector_bound, rec.clipped
+            )
         rec.r[k] = state.r
         rec.v[k] = state.v
         rec.ba[k] = state.ba
@@ -228,6 +280,8 @@ def _loop_compiled(
     # its cache) takes about a second
     from imucal.estimation import kernel
 
+    loop = _decimated(model, loop)
+    every = update_every(loop.settings)
     t, rec, window = loop.t, loop.rec, loop.window
     k_total = t.size
     n = model.layout.size
@@ -255,7 +309,14 @@ def _loop_compiled(
     noise_settings = own(loop.noise_settings)
     noise_cap = own(loop.noise_cap)
 
-    steps = kernel.steps_function(n, m)  # the loop for the model's size
+    steps = kernel.steps_function(n, m, every)  # the loop for the model's size and K
+    extra: tuple[object, ...] = ()
+    if every > 1:
+        from imucal.estimation.kernel_decimated import decimation_plan, product_form
+
+        plan = decimation_plan(km)
+        # the predictions since the last update, carried from one chunk to the next
+        extra = (every, plan, product_form(plan))
 
     def run(k0: int, k1: int) -> int:
         failed: int = steps(
@@ -297,6 +358,7 @@ def _loop_compiled(
             loop.vector_reference,
             loop.vector_bound,
             rec.clipped,
+            *extra,
         )
         return failed
 
@@ -317,7 +379,9 @@ def _loop_compiled(
                 observer(j, posteriors[j - k].copy())
         if failed >= 0:
             kind = "not finite" if status[1] == kernel.FAILED_NOT_FINITE else "windowed NIS"
-            text = _failure_text(loop.settings, kind, float(status[0]), rec.dof, window)
+            text = _failure_text(
+                loop.settings, kind, float(status[0]), rec.dof, _window_updates(loop)
+            )
             raise _diverged(
                 model, loop, failed, p, text, innovation, s, time.perf_counter() - start
             )

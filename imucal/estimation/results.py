@@ -56,9 +56,11 @@ class EstimateResult:
     gyro_bias_rad_s
         Body -> (K, 3), bias of the body's rate gyroscope, in that unit's frame, rad/s.
     nis
-        Shape (K,), normalised innovation squared of each step's update.
+        Shape (K,), normalised innovation squared of each step's update (NaN at a step
+        without an update: ``FilterSettings.constraint_update_every`` > 1).
     nis_dof
-        Shape (K,), its degrees of freedom (number of constraint rows).
+        Shape (K,), its degrees of freedom (number of constraint rows; 0 without an
+        update).
     unobservable
         Human-readable notes: held components, what the motion did not excite.
     runtime_s
@@ -220,7 +222,8 @@ def _result(
         accel_bias_m_s2={u: rec.ba[:count, i].copy() for i, u in enumerate(layout.units)},
         gyro_bias_rad_s={b: rec.bg[:count, i].copy() for i, b in enumerate(layout.bodies)},
         nis=rec.nis[:count].copy(),
-        nis_dof=np.full(count, rec.dof, dtype=np.int64),
+        # a step without a constraint update (constraint_update_every > 1) has no NIS
+        nis_dof=np.where(np.isfinite(rec.nis[:count]), rec.dof, 0).astype(np.int64),
         unobservable=list(model.notes) + extra_notes,
         runtime_s=runtime_s,
         noise_added_sigma={

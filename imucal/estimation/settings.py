@@ -186,6 +186,15 @@ class FilterSettings:
         initial state and P0 with the matching's state at the end of that stretch (see
         :func:`imucal.estimation.start.burn_in_samples`); 0: no burn-in. A rest start
         has the rest for it and is not affected.
+    constraint_update_every
+        The constraints update the state at every this many samples (K; the prediction
+        runs at every sample, the covariance between updates in the product form of
+        :mod:`imucal.estimation.kernel_decimated`): 1 (the default) is the exact filter;
+        K > 1 an approximate one, K times fewer updates, for large mechanisms (an 8-body
+        chain runs about 3.5 times faster at K = 4, its joint angles within a few
+        per cent of the exact filter's; see ``docs/estimate.md``). The steps between
+        updates record the prediction, with no NIS; the matching of R and the divergence
+        check count updates.
     """
 
     estimate_vectors: bool = True
@@ -221,6 +230,7 @@ class FilterSettings:
     vector_locate_misfit_m_s2: float = 0.1
     vector_locate_correlation_s: float = 1.0
     burn_in_s: float = 1.0
+    constraint_update_every: int = 1
 
 
 def noise_from_error_model(model: SensorErrorModel) -> SensorNoiseParams:
