@@ -77,6 +77,29 @@ def chain_case(
     accelerations and rates follow analytically; sensors get white noise only. Returns
     the mechanism, the inputs, the stamps and the true joint angles (joint -> (K,) rad).
     """
+    spec, inputs, t_ns, angles = chain_spec(bodies, seconds, rate_hz, seed)
+    return parse_mechanism(spec, base_dir=Path("/nonexistent")), inputs, t_ns, angles
+
+
+def chain_files(bodies: int, seconds: float, folder: Path) -> Path:
+    """:func:`chain_case`'s chain (seed 0) as files in ``folder``: one CSV log per unit
+    and ``mechanism.yaml`` (without ``noise:``, so the command uses its default noise);
+    returns the mechanism file."""
+    from imucal.io.logs import ImuLog, write_log
+    from imucal.io.yamlfile import write_yaml
+
+    spec, inputs, t_ns, _ = chain_spec(bodies, seconds, 100.0, 0)
+    for unit, data in inputs.items():
+        log = ImuLog(unit=unit, t_ns=t_ns, accel=data.accel_m_s2, gyro=data.gyro_rad_s)
+        write_log(folder / spec["logs"][unit], log)
+    write_yaml(folder / "mechanism.yaml", spec)
+    return folder / "mechanism.yaml"
+
+
+def chain_spec(
+    bodies: int, seconds: float, rate_hz: float, seed: int
+) -> tuple[dict[str, Any], dict[str, UnitInput], np.ndarray, dict[str, np.ndarray]]:
+    """:func:`chain_case` with the mechanism as its ``imucal.mechanism/1`` mapping."""
     rng = np.random.default_rng(seed)
     t = np.arange(int(seconds * rate_hz)) / rate_hz
     ramp = np.clip((t - 2.0) / 3.0, 0.0, 1.0)
@@ -168,9 +191,8 @@ def chain_case(
             + ddphi[i][:, None] * np.cross(ez, rl)
             + (dphi[i] ** 2)[:, None] * np.cross(ez, np.cross(ez, rl))
         )
-    mechanism = parse_mechanism(mech, base_dir=Path("/nonexistent"))
     angles = {f"j{i}": phi[i] - (phi[i - 1] if i else 0.0) for i in range(bodies)}
-    return mechanism, inputs, (t * 1e9).astype(np.int64), angles
+    return mech, inputs, (t * 1e9).astype(np.int64), angles
 
 
 def pendulum_case(minutes: float) -> tuple[Mechanism, dict[str, UnitInput], np.ndarray]:
@@ -518,6 +540,133 @@ def chain_phase_figures(bodies: int, steps: int) -> None:
     )
 
 
+def chain_true_vectors(bodies: int) -> dict[str, dict[str, np.ndarray]]:
+    """The true u of :func:`chain_case`'s chain (joint -> unit -> (3,), m; the mechanism
+    file's are these plus 1 cm normal errors): a body's units 0.15 and 0.65 m below its
+    joint, 0.65 and 0.15 m above the next one."""
+    out: dict[str, dict[str, np.ndarray]] = {}
+    for i in range(bodies):
+        vectors = {}
+        if i > 0:
+            for k, d in enumerate(UNIT_DISTANCES_M):
+                vectors[f"b{i - 1}u{k}"] = np.array([0.0, -(ROD_M - d), 0.0])
+        for k, d in enumerate(UNIT_DISTANCES_M):
+            vectors[f"b{i}u{k}"] = np.array([0.0, d, 0.0])
+        out[f"j{i}"] = vectors
+    return out
+
+
+def chain_accuracy(
+    result: Any, angles: dict[str, np.ndarray], bodies: int, after_s: float = 5.0
+) -> dict[str, float]:
+    """Accuracy of a run on :func:`chain_case`'s chain against its truth: the worst and
+    the mean joint's RMS angle error after ``after_s`` (deg), the worst final in-plane u
+    error (mm; along the axis u is held), the NIS's mean per row and the share of updates
+    above its 99 % bound (steps without an update left out)."""
+    from imucal.io.states import nis_statistics
+
+    late = int(after_s * 100)
+    rms = [
+        float(np.degrees(np.sqrt(np.mean((result.joint_angles_rad[j] - a)[late:] ** 2))))
+        for j, a in angles.items()
+    ]
+    truth = chain_true_vectors(bodies)
+    u_err = max(
+        float(np.max(np.abs(traj[-1, :2] - truth[joint][unit][:2])))
+        for joint, per_unit in result.vectors_m.items()
+        for unit, traj in per_unit.items()
+    )
+    stats = nis_statistics(result.nis, result.nis_dof)
+    return {
+        "worst_deg": max(rms),
+        "mean_deg": float(np.mean(rms)),
+        "u_mm": 1e3 * u_err,
+        "nis_per_dof": float(stats["mean_per_dof"]),
+        "nis_above_99": float(stats["fraction_above_99"]),
+    }
+
+
+def decimated_figures(chains: list[int], every: list[int], seconds: float, repeats: int) -> None:
+    """Speed and accuracy of the constraint update every K samples against the exact
+    filter (the named baseline, K = 1), on the same simulated chains in the same run.
+
+    Per chain (``seconds`` long, seed 0): the loop's own timer (wall, s per step) of the
+    exact filter and of each K, alternating, medians of ``repeats``; the real-time factor
+    (100 Hz); and the accuracy of each against the truth (:func:`chain_accuracy`).
+    """
+    print(
+        f"== constraint update every K samples against the exact filter (K = 1, the "
+        f"baseline), {seconds:g} s chains, seed 0, medians of {repeats} alternating runs; "
+        "'us/step' the loop's own timer (wall); accuracy against the truth: angles after "
+        "5 s, u at the end, NIS over the updates"
+    )
+    print(
+        f"{'case':<18}{'K':>3}{'us/step':>9}{'x real':>8}{'vs K=1':>8}{'worst deg':>11}"
+        f"{'mean deg':>10}{'u mm':>7}{'NIS/row':>9}{'>99%':>7}"
+    )
+    for bodies in chains:
+        mech, inputs, t_ns, angles = chain_case(bodies, seconds)
+        ks = [1, *[k for k in every if k != 1]]
+        times: dict[int, list[float]] = {k: [] for k in ks}
+        results: dict[int, Any] = {}
+        for k in ks:  # once each first, not counted (loading the compiled loop)
+            run_filter(
+                mech, *truncated(inputs, t_ns, 50), FilterSettings(constraint_update_every=k)
+            )
+        for _ in range(repeats):
+            for k in ks:
+                result = run_filter(mech, inputs, t_ns, FilterSettings(constraint_update_every=k))
+                times[k].append(result.runtime_s / t_ns.size)
+                results[k] = result
+        base = float(np.median(times[1]))
+        for k in ks:
+            per = float(np.median(times[k]))
+            acc = chain_accuracy(results[k], angles, bodies)
+            print(
+                f"{f'chain {bodies} bodies':<18}{k:>3}{per * 1e6:>9.0f}{0.01 / per:>8.1f}"
+                f"{base / per:>8.2f}{acc['worst_deg']:>11.4f}{acc['mean_deg']:>10.4f}"
+                f"{acc['u_mm']:>7.2f}{acc['nis_per_dof']:>9.3f}{acc['nis_above_99']:>7.3f}"
+            )
+
+
+def decimated_accuracy(
+    chains: list[int], every: list[int], seeds: list[int], seconds: float
+) -> None:
+    """The accuracy of :func:`decimated_figures` over several seeds: per chain and K,
+    the worst joint's RMS angle error, the worst u error and the NIS tail, each as the
+    ratio (difference for the NIS tail) to the exact filter's on the same data, the
+    largest over the seeds, and the largest figures themselves."""
+    print(
+        f"== accuracy of the constraint update every K samples against the exact filter "
+        f"on the same data: {seconds:g} s chains, seeds {seeds}; per K the largest over the "
+        "seeds of: worst-joint RMS / exact's, u error / exact's, NIS tail − exact's"
+    )
+    print(
+        f"{'case':<18}{'K':>3}{'worst/exact':>13}{'u/exact':>9}{'tail diff':>11}"
+        f"{'worst deg':>11}{'exact deg':>11}{'u mm':>7}{'exact u':>9}"
+    )
+    for bodies in chains:
+        rows: dict[int, list[tuple[dict[str, float], dict[str, float]]]] = {k: [] for k in every}
+        for seed in seeds:
+            mech, inputs, t_ns, angles = chain_case(bodies, seconds, seed=seed)
+            exact = chain_accuracy(run_filter(mech, inputs, t_ns, FilterSettings()), angles, bodies)
+            for k in every:
+                settings = FilterSettings(constraint_update_every=k)
+                acc = chain_accuracy(run_filter(mech, inputs, t_ns, settings), angles, bodies)
+                rows[k].append((acc, exact))
+        for k in every:
+            pairs = rows[k]
+            print(
+                f"{f'chain {bodies} bodies':<18}{k:>3}"
+                f"{max(a['worst_deg'] / e['worst_deg'] for a, e in pairs):>13.3f}"
+                f"{max(a['u_mm'] / e['u_mm'] for a, e in pairs):>9.3f}"
+                f"{max(a['nis_above_99'] - e['nis_above_99'] for a, e in pairs):>11.4f}"
+                f"{max(a['worst_deg'] for a, _ in pairs):>11.4f}"
+                f"{max(e['worst_deg'] for _, e in pairs):>11.4f}"
+                f"{max(a['u_mm'] for a, _ in pairs):>7.2f}{max(e['u_mm'] for _, e in pairs):>9.2f}"
+            )
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--minutes", type=float, default=6.0, help="pendulum length, min")
@@ -563,7 +712,41 @@ def main(argv: list[str] | None = None) -> int:
         help="only the update and prediction of both loops apart, on chains of B bodies "
         "(comma-separated)",
     )
+    parser.add_argument(
+        "--decimated",
+        metavar="K",
+        default="4",
+        help="constraint update every K samples (comma-separated) against the exact "
+        "filter on the chains, speed and accuracy, in the same run ('' to skip)",
+    )
+    parser.add_argument(
+        "--decimated-seconds", type=float, default=20.0, help="length of those chains, s"
+    )
+    parser.add_argument(
+        "--decimated-only", action="store_true", help="only the --decimated figures"
+    )
+    parser.add_argument(
+        "--decimated-seeds",
+        metavar="S",
+        default="",
+        help="only the accuracy of --decimated over these seeds (comma-separated)",
+    )
     args = parser.parse_args(argv)
+    chains = [int(x) for x in args.chains.split(",") if x]
+    every = [int(x) for x in args.decimated.split(",") if x]
+    if args.decimated_seeds:
+        print(f"load average before: {os.getloadavg()} on {os.cpu_count()} cores")
+        seeds = [int(x) for x in args.decimated_seeds.split(",") if x]
+        decimated_accuracy(chains, every, seeds, args.decimated_seconds)
+        print(f"load average after: {os.getloadavg()}")
+        return 0
+    if args.decimated_only:
+        print(f"load average before: {os.getloadavg()} on {os.cpu_count()} cores")
+        decimated_figures(chains, every, args.decimated_seconds, args.repeats)
+        if args.command:
+            chain_command_figures(8, every, 60.0, 3)
+        print(f"load average after: {os.getloadavg()}")
+        return 0
     if args.chain_phases:
         print(f"load average before: {os.getloadavg()} on {os.cpu_count()} cores")
         for bodies in [int(x) for x in args.chain_phases.split(",") if x]:
@@ -624,7 +807,7 @@ def main(argv: list[str] | None = None) -> int:
     cases: list[tuple[str, Mechanism, dict[str, UnitInput], np.ndarray]] = [
         ("pendulum KF1", mech, inputs, t_ns)
     ]
-    for bodies in [int(x) for x in args.chains.split(",") if x]:
+    for bodies in chains:
         mc, ic, tc, _ = chain_case(bodies, max(10.0, 1.5 * args.steps / 100.0))
         cases.append((f"chain {bodies} bodies", mc, ic, tc))
     # the exact EKF's covariance is dense (bodies correlate through the joints), so the
@@ -654,8 +837,12 @@ def main(argv: list[str] | None = None) -> int:
             f"{0.01 / ours:>8.1f}{small * 1e6:>10.0f}{small / ours:>9.2f}{base * 1e6:>10.0f}"
             f"{base / ours:>9.2f}{ours / first:>15.2f}{per_mn2:>20.2f}"
         )
+    if every:
+        decimated_figures(chains, every, args.decimated_seconds, args.repeats)
     if args.command:
         command_figures(args.before, args.warm_runs)
+        if every:
+            chain_command_figures(8, every, 60.0, 3)
     print(f"load average after: {os.getloadavg()}")
     return 0
 
@@ -675,6 +862,50 @@ def timed_process(
     if system_s is not None:
         system_s.append(float(system))
     return float(user) + float(system), float(wall), int(kb) / 1e3
+
+
+def chain_command_figures(bodies: int, every: list[int], seconds: float, runs: int) -> None:
+    """The whole ``imucal estimate`` on :func:`chain_files`'s chain of ``bodies`` bodies
+    (``seconds`` long), in fresh processes with a warm numba cache: the exact filter (the
+    baseline) and ``--constraint-update-every K``, alternating, ``runs`` each; CPU (user +
+    sys) against the recording's length and against the baseline's median."""
+    import statistics
+
+    print(
+        f"== whole command: imucal estimate on the {bodies}-body chain ({seconds:g} s, "
+        "default noise), exact filter (baseline) against --constraint-update-every K"
+    )
+    with tempfile.TemporaryDirectory() as tmp:
+        mechanism = chain_files(bodies, seconds, Path(tmp))
+        env = dict(os.environ)
+        env.pop("PYTHONDONTWRITEBYTECODE", None)
+        for name in ("OPENBLAS_NUM_THREADS", "ARROW_DEFAULT_MEMORY_POOL"):
+            env.pop(name, None)
+        prefix = [sys.executable, "-m", "imucal", "estimate", str(mechanism)]
+        ks = [1, *[k for k in every if k != 1]]
+        cpu: dict[int, list[float]] = {k: [] for k in ks}
+        loads = [os.getloadavg()[0]]
+        for r in range(runs + 1):  # the first round loads (or compiles) the loops
+            for k in ks:
+                out = Path(tmp) / f"out{r}_{k}"
+                extra = [] if k == 1 else ["--constraint-update-every", str(k)]
+                used, _, _ = timed_process([*prefix, "-o", str(out), *extra], env)
+                if r > 0:
+                    cpu[k].append(used)
+                loads.append(os.getloadavg()[0])
+        base = statistics.median(cpu[1])
+        for k in ks:
+            med = statistics.median(cpu[k])
+            label = "exact (K = 1)" if k == 1 else f"K = {k}"
+            print(
+                f"  {label:<14} CPU median {med:6.2f} s (of {len(cpu[k])}: "
+                f"{min(cpu[k]):.2f}-{max(cpu[k]):.2f}) = {seconds / med:5.1f}x real time, "
+                f"{base / med:4.2f}x less CPU than the exact filter"
+            )
+        print(
+            f"  load average (1 min) during the runs: {min(loads):.1f} to {max(loads):.1f} "
+            f"on {os.cpu_count()} cores"
+        )
 
 
 def command_figures(before: str | None = None, warm_runs: int = 5) -> None:
