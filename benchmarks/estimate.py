@@ -726,6 +726,13 @@ def main(argv: list[str] | None = None) -> int:
         "--decimated-only", action="store_true", help="only the --decimated figures"
     )
     parser.add_argument(
+        "--command-chain-seconds",
+        type=float,
+        default=60.0,
+        help="with --command and --decimated, the length of the 8-body chain the whole "
+        "command runs on, s",
+    )
+    parser.add_argument(
         "--decimated-seeds",
         metavar="S",
         default="",
@@ -744,7 +751,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"load average before: {os.getloadavg()} on {os.cpu_count()} cores")
         decimated_figures(chains, every, args.decimated_seconds, args.repeats)
         if args.command:
-            chain_command_figures(8, every, 60.0, 3)
+            chain_command_figures(8, every, args.command_chain_seconds, 3)
         print(f"load average after: {os.getloadavg()}")
         return 0
     if args.chain_phases:
@@ -842,7 +849,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.command:
         command_figures(args.before, args.warm_runs)
         if every:
-            chain_command_figures(8, every, 60.0, 3)
+            chain_command_figures(8, every, args.command_chain_seconds, 3)
     print(f"load average after: {os.getloadavg()}")
     return 0
 

@@ -153,9 +153,10 @@ def _deviation(name: str, unit: str, default: float, help_text: str) -> Any:
     default=None,
     help="Update the state with the constraints at every K-th sample only (the "
     "prediction at every sample): an approximate, faster filter for large mechanisms "
-    "(an 8-body chain about 3x faster at K = 4, its joint angles within a few per cent "
-    "of the exact filter's; summary: settings.constraint_update_every) [default: the "
-    "mechanism's filter: section, else 1, the exact filter].",
+    "(an 8-body chain's filter about 3.6x faster at K = 4; its joint angles a few per "
+    "cent worse in simulation, 10-30 % on the real trials; summary: "
+    "settings.constraint_update_every) [default: the mechanism's filter: section, else "
+    "1, the exact filter].",
 )
 @assume_units_option(
     "Skip the check that the logs' values fit their units (specific force near g in "

@@ -286,3 +286,36 @@ def test_command_refuses_a_bad_update_rate(
     assert "filter.constraint_update_every" in bad.stderr
     assert "whole number >= 1" in bad.stderr
     assert not (tmp_path / "b").exists()
+
+
+def test_divergence_with_k_stops_as_the_reference() -> None:
+    """A unit that comes loose (as in test_estimation_kernel.py), K = 2: the compiled
+    loop stops at the same update with the same message and partial result as the numpy
+    reference with the same K, the mean NIS per row counted over the updates."""
+    from dataclasses import replace
+
+    from test_estimation_kernel import pendulum
+
+    from imucal.estimation.run import FilterDivergedError
+
+    run = simulate_pendulum(PendulumConfig(duration_s=25.0, rest_s=5.0, seed=3))
+    mech, inputs, t_ns = pendulum(run)
+    bad = inputs["imu3"].accel_m_s2.copy()
+    bad[1500:, 0] += 3.0
+    inputs["imu3"] = replace(inputs["imu3"], accel_m_s2=bad)
+    settings = FilterSettings(
+        divergence_window_s=0.5, divergence_nis_ratio=100.0, constraint_update_every=2
+    )
+    errors = []
+    for runner in (run_filter, run_filter_reference):
+        with pytest.raises(FilterDivergedError) as info:
+            runner(mech, inputs, t_ns, settings)
+        errors.append(info.value)
+    compiled, reference = errors
+    assert str(compiled) == str(reference)
+    assert "mean NIS per constraint row" in str(compiled)
+    assert compiled.time_s == reference.time_s > 15.0
+    assert round(compiled.time_s * 100) % 2 == 0  # an update step
+    assert_results_close(
+        replace(compiled.partial, runtime_s=0.0), replace(reference.partial, runtime_s=0.0)
+    )

@@ -190,11 +190,11 @@ class FilterSettings:
         The constraints update the state at every this many samples (K; the prediction
         runs at every sample, the covariance between updates in the product form of
         :mod:`imucal.estimation.kernel_decimated`): 1 (the default) is the exact filter;
-        K > 1 an approximate one, K times fewer updates, for large mechanisms (an 8-body
-        chain runs about 3.5 times faster at K = 4, its joint angles within a few
-        per cent of the exact filter's; see ``docs/estimate.md``). The steps between
-        updates record the prediction, with no NIS; the matching of R and the divergence
-        check count updates.
+        K > 1 an approximate one, K times fewer updates, for large mechanisms (the
+        8-body chain's loop 3.6 times faster at K = 4, its joint angles within 7 % of the
+        exact filter's on simulated chains, but 10–28 % worse on the real trials; see
+        ``docs/estimate.md``). The steps between updates record the prediction, with no
+        NIS; the matching of R and the divergence check count updates.
     """
 
     estimate_vectors: bool = True
