@@ -316,6 +316,7 @@ def test_divergence_with_k_stops_as_the_reference() -> None:
     assert "mean NIS per constraint row" in str(compiled)
     assert compiled.time_s == reference.time_s > 15.0
     assert round(compiled.time_s * 100) % 2 == 0  # an update step
+    assert compiled.partial is not None and reference.partial is not None
     assert_results_close(
         replace(compiled.partial, runtime_s=0.0), replace(reference.partial, runtime_s=0.0)
     )
