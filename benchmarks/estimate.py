@@ -239,10 +239,11 @@ sys.path.insert(0, sys.argv[1])
 import estimate
 from imucal.estimation.run import FilterSettings, run_filter
 mech, inputs, t_ns, _ = estimate.chain_case(2, 3.0)
+every = int(sys.argv[2]) if len(sys.argv) > 2 else 1
 cpu = []
 for _ in range(2):
     start = time.process_time()
-    result = run_filter(mech, inputs, t_ns, FilterSettings())
+    result = run_filter(mech, inputs, t_ns, FilterSettings(constraint_update_every=every))
     # CPU outside the loop (whose own timer is wall time; the loop here is 300 steps)
     cpu.append(time.process_time() - start)
 # the first run's CPU beyond the second's: importing numba, compiling or loading
@@ -250,12 +251,14 @@ print(cpu[0] - cpu[1])
 """
 
 
-def jit_seconds() -> tuple[float, float]:
+def jit_seconds(update_every: int = 1) -> tuple[float, float]:
     """One-off CPU seconds of the compiled loop in a fresh process: (compile, load from
     cache), CPU time so that the figure does not depend on the machine's load.
 
     Both include importing numba. The first process gets an empty ``NUMBA_CACHE_DIR``
-    (compiles and writes the cache), the second the same directory (loads it).
+    (compiles and writes the cache), the second the same directory (loads it). With
+    ``update_every`` > 1 the loop of the constraint update every K samples (which a
+    2-body chain then runs instead of the small loop).
     """
     out = []
     with tempfile.TemporaryDirectory() as cache:
@@ -263,7 +266,7 @@ def jit_seconds() -> tuple[float, float]:
         here = str(Path(__file__).resolve().parent)
         for _ in range(2):
             done = subprocess.run(
-                [sys.executable, "-c", _JIT_PROBE, here],
+                [sys.executable, "-c", _JIT_PROBE, here, str(update_every)],
                 env=env,
                 check=True,
                 capture_output=True,
@@ -749,6 +752,15 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     if args.decimated_only:
         print(f"load average before: {os.getloadavg()} on {os.cpu_count()} cores")
+        if not args.no_jit and every:
+            # alternating: the exact (small) loop is the baseline
+            for k in (1, max(every), 1, max(every)):
+                compile_s, load_s = jit_seconds(k)
+                print(
+                    f"compiled loop for K = {k}, once per process: {compile_s:.1f} s of CPU "
+                    f"to import numba and compile (empty cache), {load_s:.1f} s to load it "
+                    f"(load {os.getloadavg()[0]:.1f})"
+                )
         decimated_figures(chains, every, args.decimated_seconds, args.repeats)
         if args.command:
             chain_command_figures(8, every, args.command_chain_seconds, 3)
@@ -889,25 +901,29 @@ def chain_command_figures(bodies: int, every: list[int], seconds: float, runs: i
         for name in ("OPENBLAS_NUM_THREADS", "ARROW_DEFAULT_MEMORY_POOL"):
             env.pop(name, None)
         prefix = [sys.executable, "-m", "imucal", "estimate", str(mechanism)]
-        ks = [1, *[k for k in every if k != 1]]
-        cpu: dict[int, list[float]] = {k: [] for k in ks}
+        variants: list[tuple[str, list[str]]] = [("exact (K = 1)", [])]
+        for k in every:
+            if k != 1:
+                variants.append((f"K = {k}", ["--constraint-update-every", str(k)]))
+        if len(variants) > 1:
+            label, extra = variants[-1]
+            variants.append((f"{label}, parquet", [*extra, "--states-format", "parquet"]))
+        cpu: dict[str, list[float]] = {label: [] for label, _ in variants}
         loads = [os.getloadavg()[0]]
         for r in range(runs + 1):  # the first round loads (or compiles) the loops
-            for k in ks:
-                out = Path(tmp) / f"out{r}_{k}"
-                extra = [] if k == 1 else ["--constraint-update-every", str(k)]
+            for i, (label, extra) in enumerate(variants):
+                out = Path(tmp) / f"out{r}_{i}"
                 used, _, _ = timed_process([*prefix, "-o", str(out), *extra], env)
                 if r > 0:
-                    cpu[k].append(used)
+                    cpu[label].append(used)
                 loads.append(os.getloadavg()[0])
-        base = statistics.median(cpu[1])
-        for k in ks:
-            med = statistics.median(cpu[k])
-            label = "exact (K = 1)" if k == 1 else f"K = {k}"
+        base = statistics.median(cpu[variants[0][0]])
+        for label, _ in variants:
+            med = statistics.median(cpu[label])
             print(
-                f"  {label:<14} CPU median {med:6.2f} s (of {len(cpu[k])}: "
-                f"{min(cpu[k]):.2f}-{max(cpu[k]):.2f}) = {seconds / med:5.1f}x real time, "
-                f"{base / med:4.2f}x less CPU than the exact filter"
+                f"  {label:<24} CPU median {med:6.2f} s (of {len(cpu[label])}: "
+                f"{min(cpu[label]):.2f}-{max(cpu[label]):.2f}) = {seconds / med:5.1f}x real "
+                f"time, {base / med:4.2f}x less CPU than the exact filter"
             )
         print(
             f"  load average (1 min) during the runs: {min(loads):.1f} to {max(loads):.1f} "
