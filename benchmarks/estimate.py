@@ -581,6 +581,7 @@ def chain_accuracy(
     )
     stats = nis_statistics(result.nis, result.nis_dof)
     return {
+        **{f"joint_{j}_deg": value for j, value in zip(angles, rms, strict=True)},
         "worst_deg": max(rms),
         "mean_deg": float(np.mean(rms)),
         "u_mm": 1e3 * u_err,
@@ -636,17 +637,21 @@ def decimated_accuracy(
     chains: list[int], every: list[int], seeds: list[int], seconds: float
 ) -> None:
     """The accuracy of :func:`decimated_figures` over several seeds: per chain and K,
-    the worst joint's RMS angle error, the worst u error and the NIS tail, each as the
-    ratio (difference for the NIS tail) to the exact filter's on the same data, the
-    largest over the seeds, and the largest figures themselves."""
+    the worst joint's RMS angle error, each joint's (the largest ratio over the joints),
+    the worst u error and the NIS tail, each as the ratio (difference for the NIS tail)
+    to the exact filter's on the same data, the largest over the seeds, and the largest
+    figures themselves."""
     print(
         f"== accuracy of the constraint update every K samples against the exact filter "
         f"on the same data: {seconds:g} s chains, seeds {seeds}; per K the largest over the "
-        "seeds of: worst-joint RMS / exact's, u error / exact's, NIS tail − exact's"
+        "seeds of: worst-joint RMS / exact's, any joint's RMS / its exact's, u error / "
+        "exact's, NIS tail − exact's; then the largest figures, and the NIS's mean per row"
     )
     print(
-        f"{'case':<18}{'K':>3}{'worst/exact':>13}{'u/exact':>9}{'tail diff':>11}"
-        f"{'worst deg':>11}{'exact deg':>11}{'u mm':>7}{'exact u':>9}"
+        f"{'case':<18}{'K':>3}{'worst/exact':>13}{'joint/exact':>13}{'u/exact':>9}"
+        f"{'tail diff':>11}"
+        f"{'worst deg':>11}{'exact deg':>11}{'u mm':>7}{'exact u':>9}{'NIS/row':>9}"
+        f"{'exact':>7}"
     )
     for bodies in chains:
         rows: dict[int, list[tuple[dict[str, float], dict[str, float]]]] = {k: [] for k in every}
@@ -662,11 +667,14 @@ def decimated_accuracy(
             print(
                 f"{f'chain {bodies} bodies':<18}{k:>3}"
                 f"{max(a['worst_deg'] / e['worst_deg'] for a, e in pairs):>13.3f}"
+                f"{max(a[j] / e[j] for a, e in pairs for j in a if j.startswith('joint_')):>13.3f}"
                 f"{max(a['u_mm'] / e['u_mm'] for a, e in pairs):>9.3f}"
                 f"{max(a['nis_above_99'] - e['nis_above_99'] for a, e in pairs):>11.4f}"
                 f"{max(a['worst_deg'] for a, _ in pairs):>11.4f}"
                 f"{max(e['worst_deg'] for _, e in pairs):>11.4f}"
                 f"{max(a['u_mm'] for a, _ in pairs):>7.2f}{max(e['u_mm'] for _, e in pairs):>9.2f}"
+                f"{max(a['nis_per_dof'] for a, _ in pairs):>9.3f}"
+                f"{max(e['nis_per_dof'] for _, e in pairs):>7.3f}"
             )
 
 
