@@ -33,6 +33,9 @@ every name of the others:
 - :mod:`~imucal.estimation.kernel_predict`: the prediction;
 - :mod:`~imucal.estimation.kernel_large`: the loop for large mechanisms (BLAS and LAPACK
   in the update), chosen by :func:`steps_function`;
+- :mod:`~imucal.estimation.kernel_decimated`: the loop with the constraint update every
+  K-th sample (``FilterSettings.constraint_update_every`` > 1), chosen by
+  :func:`steps_function`;
 - here: :func:`run_steps` (update, divergence check, record, prediction per step).
 
 The module imports numba at import time; :mod:`run` imports it lazily, inside the filter
