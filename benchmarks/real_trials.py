@@ -55,7 +55,7 @@ from typing import Any
 import numpy as np
 from scipy.stats import chi2
 
-from imucal.errors import EstimationError
+from imucal.errors import EstimationError, IdentifyError
 from imucal.estimation import run as run_module
 from imucal.estimation.evaluation import evaluate_run
 from imucal.estimation.inputs import filter_settings, load_inputs, read_true_vectors
@@ -410,12 +410,18 @@ def main(argv: list[str] | None = None) -> int:
         args.trials = default_trials()
         if not args.trials:
             parser.error("no trial folders given and no shared/real/tcma/ above this file")
+    for folder in args.trials:
+        if not (folder / "mechanism.yaml").is_file():
+            parser.error(f"{folder}: not a trial folder (no mechanism.yaml in it)")
     rows: list[TrialRow] = []
     with tempfile.TemporaryDirectory() as scratch:
         for folder in args.trials:
-            identified = (
-                identify_trial(folder, Path(scratch) / folder.name) if args.identify else None
-            )
+            identified = None
+            if args.identify:
+                try:
+                    identified = identify_trial(folder, Path(scratch) / folder.name)
+                except IdentifyError as exc:
+                    print(f"{folder.name}: identify refused: {exc}", file=sys.stderr)
             for estimate_vectors in (True, False):
                 try:
                     rows.append(
