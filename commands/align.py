@@ -19,6 +19,7 @@ from commands.options import (
     force_option,
     handle_errors,
     initial_rest_option,
+    jobs_option,
     output_option,
     progress,
     quantity,
@@ -154,6 +155,10 @@ def _parse_body(
     show_default=True,
     help="Use the gyro rates during the moves in A_mn besides the gravity directions.",
 )
+@jobs_option(
+    "Calibrate several bodies at once on this many processes (each reads its own "
+    "logs; results identical to one process).",
+)
 @force_option
 @log_layout_options
 @assume_units_option(
@@ -185,6 +190,7 @@ def align(
     turntable_angle_deg: float | None,
     min_axis_rotation_deg: float,
     alignment_rates: bool,
+    jobs: int,
     force: bool,
     assume_units: bool,
     keep_poor_fit: bool,
@@ -238,9 +244,14 @@ def align(
         alignment_rates=alignment_rates,
         check_gyro_unit=not assume_units,
     )
-    read, file_warnings = _read_logs(logs, names, layout, assume_units=assume_units)
-    progress("calibrating ...")
-    result = calibrate(read, bodies, settings)
+    if jobs == 1:
+        read, file_warnings = _read_logs(logs, names, layout, assume_units=assume_units)
+        progress("calibrating ...")
+        result = calibrate(read, bodies, settings)
+    else:
+        result, file_warnings = _calibrate_on_processes(
+            logs, names, bodies, settings, layout, assume_units=assume_units, jobs=jobs
+        )
     poor = poor_fits(result)
     if poor and not keep_poor_fit:
         raise CalibrationError(
@@ -325,6 +336,60 @@ def _read_logs(
             assume_units=assume_units,
         )
     return read, file_warnings
+
+
+def _calibrate_on_processes(
+    logs: tuple[Path, ...],
+    names: list[str],
+    bodies: dict[str, list[str]],
+    settings: AlignSettings,
+    layout: dict[str, Any],
+    *,
+    assume_units: bool,
+    jobs: int,
+) -> tuple[AlignResult, list[str]]:
+    """:func:`calibrate` with each body read and calibrated on its own process
+    (:func:`imucal.batch.calibrate_body_files`): the same result, and the warnings of
+    the unit check in the logs' order. The first body (in order) that fails stops it."""
+    from imucal.batch import BodyCalibrationJob, calibrate_body_files, run_jobs
+    from imucal.calibration.procedure import body_groups, combine_bodies
+
+    path_of = dict(zip(names, logs, strict=True))
+    groups = body_groups(names, bodies)
+    kwargs = read_kwargs(**layout)
+    batch = [
+        BodyCalibrationJob(
+            body=name,
+            paths=tuple(path_of[u] for u in units),
+            units=tuple(units),
+            settings=settings,
+            layout=kwargs["layout"],
+            allow_gaps=kwargs["allow_gaps"],
+            max_interval_factor=kwargs["max_interval_factor"],
+            declared_accel_unit=layout.get("accel_unit"),
+            declared_gyro_unit=layout.get("gyro_unit"),
+            assume_units=assume_units,
+        )
+        for name, units in groups.items()
+    ]
+    body_names = list(groups)
+    progress(f"calibrating {len(batch)} bodies on {min(jobs, len(batch))} processes ...")
+    outcomes = run_jobs(
+        calibrate_body_files,
+        batch,
+        jobs=jobs,
+        done=lambda k, _: progress(f"{body_names[k]}: done"),
+    )
+    parts = []
+    unit_warnings: dict[str, list[str]] = {}
+    for outcome in outcomes:
+        if outcome.error is not None:
+            raise outcome.error
+        assert outcome.value is not None
+        parts.append((outcome.value.body, outcome.value.units, outcome.value.warnings))
+        unit_warnings.update(outcome.value.unit_warnings)
+    file_warnings = [w for name in names for w in unit_warnings[name]]
+    return combine_bodies(names, parts, settings.gravity_m_s2), file_warnings
 
 
 def _summary(result: Any) -> None:

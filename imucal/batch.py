@@ -5,9 +5,10 @@ the others, so they can be analysed side by side. :func:`run_jobs` maps a top-le
 function over its inputs on ``jobs`` worker processes (``spawn``: a fresh interpreter,
 no state shared with the caller) and returns the results in input order, so the
 outputs are the same, bit for bit, as a serial run: every job runs the same code on
-the same input. :func:`analyse_file` (read one static log, then its Allan analysis) and
+the same input. :func:`analyse_file` (read one static log, then its Allan analysis),
+:func:`calibrate_body_files` (read one body's multi-position logs, then calibrate it) and
 :func:`inspect_file` (``imucal info``'s summary of one log) are such functions, used by
-``imucal allan --jobs`` and ``imucal info --jobs``.
+``imucal allan --jobs``, ``imucal align --jobs`` and ``imucal info --jobs``.
 
 Beyond one machine the same functions run on Dask (the optional ``dask`` extra)::
 
@@ -36,6 +37,8 @@ from typing import TYPE_CHECKING, Any, Generic, TypeVar
 from imucal.errors import ImucalError, LogError
 
 if TYPE_CHECKING:
+    from imucal.calibration.results import BodyResult, UnitResult
+    from imucal.calibration.settings import AlignSettings
     from imucal.io.layout import LogLayout
     from imucal.noise.adev import TauSpec
     from imucal.noise.analysis import UnitAnalysis
@@ -314,6 +317,93 @@ def analyse_file(
 
 
 @dataclass(frozen=True)
+class BodyCalibrationJob:
+    """One body's multi-position logs for :func:`calibrate_body_files` (picklable).
+
+    Attributes
+    ----------
+    body
+        Body name.
+    paths
+        Its units' logs, reference unit first.
+    units
+        The units' names, in the order of ``paths``.
+    settings
+        The calibration's options (:class:`~imucal.calibration.settings.AlignSettings`).
+    layout, allow_gaps, max_interval_factor
+        How to read the logs (:func:`imucal.io.readers.read_log`).
+    declared_accel_unit, declared_gyro_unit
+        The units the user's options gave (``None``: the defaults), for the check that
+        the values fit their units.
+    assume_units
+        Skip that check (its findings become warnings).
+    """
+
+    body: str
+    paths: tuple[Path, ...]
+    units: tuple[str, ...]
+    settings: AlignSettings
+    layout: LogLayout | None = None
+    allow_gaps: bool = False
+    max_interval_factor: float = 1.5
+    declared_accel_unit: str | None = None
+    declared_gyro_unit: str | None = None
+    assume_units: bool = False
+
+
+@dataclass(frozen=True)
+class BodyCalibration:
+    """:func:`calibrate_body_files`' result.
+
+    Attributes
+    ----------
+    body, units, warnings
+        :func:`imucal.calibration.procedure.calibrate_body`'s three results.
+    unit_warnings
+        Unit -> the warnings of its unit check (``assume_units``), in ``paths`` order.
+    """
+
+    body: BodyResult
+    units: dict[str, UnitResult]
+    warnings: list[str]
+    unit_warnings: dict[str, list[str]]
+
+
+def calibrate_body_files(job: BodyCalibrationJob) -> BodyCalibration:
+    """Read one body's logs and calibrate it (``imucal align``'s work for one body).
+
+    Raises
+    ------
+    ImucalError
+        A log cannot be read, its values contradict their units, or the body cannot be
+        calibrated (:func:`~imucal.calibration.procedure.calibrate_body`).
+    """
+    from imucal.calibration.procedure import calibrate_body
+    from imucal.io.readers import read_log
+    from imucal.io.validation import require_plausible_units
+
+    logs = []
+    unit_warnings: dict[str, list[str]] = {}
+    for path, unit in zip(job.paths, job.units, strict=True):
+        log = read_log(
+            path,
+            unit=unit,
+            layout=job.layout,
+            allow_gaps=job.allow_gaps,
+            max_interval_factor=job.max_interval_factor,
+        )
+        unit_warnings[unit] = require_plausible_units(
+            log,
+            declared_accel_unit=job.declared_accel_unit,
+            declared_gyro_unit=job.declared_gyro_unit,
+            assume_units=job.assume_units,
+        )
+        logs.append(log)
+    body, units, warnings = calibrate_body(job.body, logs, job.settings)
+    return BodyCalibration(body, units, warnings, unit_warnings)
+
+
+@dataclass(frozen=True)
 class InspectionJob:
     """One log for :func:`inspect_file` (``imucal info``'s options).
 
@@ -407,10 +497,13 @@ def inspect_file(job: InspectionJob) -> Inspection:
 
 __all__ = [
     "AnalysisJob",
+    "BodyCalibration",
+    "BodyCalibrationJob",
     "Inspection",
     "InspectionJob",
     "JobOutcome",
     "analyse_file",
+    "calibrate_body_files",
     "inspect_file",
     "run_jobs",
     "run_jobs_dask",

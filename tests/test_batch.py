@@ -77,6 +77,65 @@ def test_info_jobs_prints_what_a_serial_run_prints(tmp_path: Path, cli_runner) -
     assert "none.csv" in runs[1].stderr
 
 
+_MULTIPOS = Path(__file__).resolve().parents[1] / "sample_logs" / "multipos"
+
+
+def _align_args(logs: list[Path]) -> list[str]:
+    return [
+        "align",
+        *map(str, logs),
+        "--body",
+        "rod1=imu0,imu1",
+        "--body",
+        "rod2=imu2,imu3",
+    ]
+
+
+def test_align_jobs_writes_the_bytes_of_a_serial_run(tmp_path: Path, cli_runner) -> None:  # type: ignore[no-untyped-def]
+    """The sample's two bodies on two processes: the same file, figures and summary."""
+    logs = [_MULTIPOS / "rod1" / "imu0.csv.gz", _MULTIPOS / "rod1" / "imu1.csv.gz"]
+    logs += [_MULTIPOS / "rod2" / "imu2.csv.gz", _MULTIPOS / "rod2" / "imu3.csv.gz"]
+    runs = {}
+    for jobs in (1, 2):
+        out = tmp_path / f"jobs{jobs}"
+        args = [*_align_args(logs), "-o", str(out / "cal.yaml"), "--plot", str(out / "plots")]
+        runs[jobs] = cli_runner.invoke(cli, [*args, "--jobs", str(jobs)])
+        assert runs[jobs].exit_code == 0, runs[jobs].output + runs[jobs].stderr
+    files = {
+        jobs: {
+            p.relative_to(tmp_path / f"jobs{jobs}"): p.read_bytes()
+            for p in (tmp_path / f"jobs{jobs}").rglob("*.*")
+        }
+        for jobs in (1, 2)
+    }
+    assert len(files[1]) == 7  # the calibration and six figures
+    assert files[2] == files[1]
+    assert runs[2].stdout == runs[1].stdout
+    assert "calibrating 2 bodies on 2 processes" in runs[2].stderr
+
+
+def test_align_jobs_refuses_a_body_as_a_serial_run_does(tmp_path: Path, cli_runner) -> None:  # type: ignore[no-untyped-def]
+    """A body whose log holds no poses stops both runs with the same message, and
+    nothing is written."""
+    import gzip
+
+    lines = gzip.open(_MULTIPOS / "rod2" / "imu3.csv.gz", "rt").read().splitlines()
+    short = tmp_path / "imu3.csv"
+    short.write_text("\n".join(lines[:1500]) + "\n")  # the initial rest only
+    logs = [_MULTIPOS / "rod1" / "imu0.csv.gz", _MULTIPOS / "rod1" / "imu1.csv.gz"]
+    logs += [_MULTIPOS / "rod2" / "imu2.csv.gz", short]
+    messages = []
+    for jobs in (1, 2):
+        out = tmp_path / f"cal{jobs}.yaml"
+        result = cli_runner.invoke(cli, [*_align_args(logs), "-o", str(out), "--jobs", str(jobs)])
+        assert result.exit_code == 1, result.output + result.stderr
+        assert "Traceback" not in result.output + result.stderr
+        assert not out.exists()
+        messages.append([line for line in result.stderr.splitlines() if "Error" in line])
+    assert messages[0] == messages[1] != []
+    assert "imu2: found 1 static poses" in messages[1][0]
+
+
 def test_run_jobs_keeps_input_order_and_returns_errors(tmp_path: Path) -> None:
     paths = _logs(tmp_path, count=2, hours=0.1)
     items = [AnalysisJob(paths[1]), AnalysisJob(tmp_path / "absent.csv"), AnalysisJob(paths[0])]

@@ -84,8 +84,10 @@ __all__ = [
     "GyroMode",
     "MatchedBody",
     "UnitResult",
+    "body_groups",
     "calibrate",
     "calibrate_body",
+    "combine_bodies",
     "gyro_gain_from_poses",
     "match_units",
     "poor_fits",
@@ -388,6 +390,75 @@ def calibrate_body(
     return result, results, warnings
 
 
+def body_groups(units: list[str], bodies: Mapping[str, list[str]]) -> dict[str, list[str]]:
+    """The bodies to calibrate, in order: the given ones, then each unit named in none.
+
+    Parameters
+    ----------
+    units
+        Every unit that has a log, in the logs' order.
+    bodies
+        Body name -> its units (reference first).
+
+    Returns
+    -------
+    dict
+        Body name -> its units; a unit in no body is a body of one, named after it.
+
+    Raises
+    ------
+    CalibrationError
+        A body without units or naming a unit that has no log; a unit in two bodies.
+    """
+    seen: dict[str, str] = {}
+    for body, members in bodies.items():
+        if not members:
+            raise CalibrationError(f"body {body}: no units")
+        for unit in members:
+            if unit not in units:
+                raise CalibrationError(
+                    f"body {body}: unit {unit!r} has no log (logs: {', '.join(units)})"
+                )
+            if unit in seen:
+                raise CalibrationError(f"unit {unit} is in bodies {seen[unit]} and {body}")
+            seen[unit] = body
+    groups = {name: list(members) for name, members in bodies.items()}
+    for unit in units:
+        if unit not in seen:
+            groups[unit] = [unit]
+    return groups
+
+
+def combine_bodies(
+    units: list[str],
+    parts: list[tuple[BodyResult, dict[str, UnitResult], list[str]]],
+    gravity_m_s2: float,
+) -> AlignResult:
+    """The whole result from each body's :func:`calibrate_body` output, in body order.
+
+    Parameters
+    ----------
+    units
+        Every unit, in the logs' order (the order of ``AlignResult.units``).
+    parts
+        Per body, in :func:`body_groups`' order: its result, its units' results and its
+        warnings.
+    gravity_m_s2
+        Local gravity used, m/s².
+    """
+    results: dict[str, UnitResult] = {}
+    warnings: list[str] = []
+    for _, unit_results, notes in parts:
+        results.update(unit_results)
+        warnings += notes
+    return AlignResult(
+        bodies=[body for body, _, _ in parts],
+        units={u: results[u] for u in units},
+        warnings=warnings,
+        gravity_m_s2=gravity_m_s2,
+    )
+
+
 def calibrate(
     logs: dict[str, ImuLog],
     bodies: dict[str, list[str]],
@@ -411,31 +482,8 @@ def calibrate(
         See :func:`calibrate_body`; also a body naming an unknown unit, or a unit in two
         bodies.
     """
-    seen: dict[str, str] = {}
-    for body, units in bodies.items():
-        if not units:
-            raise CalibrationError(f"body {body}: no units")
-        for unit in units:
-            if unit not in logs:
-                raise CalibrationError(
-                    f"body {body}: unit {unit!r} has no log (logs: {', '.join(logs)})"
-                )
-            if unit in seen:
-                raise CalibrationError(f"unit {unit} is in bodies {seen[unit]} and {body}")
-            seen[unit] = body
-    groups = dict(bodies)
-    for unit in logs:
-        if unit not in seen:
-            groups[unit] = [unit]
-    results: dict[str, UnitResult] = {}
-    body_results: list[BodyResult] = []
-    warnings: list[str] = []
-    for name, units in groups.items():
-        body_result, unit_results, notes = calibrate_body(name, [logs[u] for u in units], settings)
-        body_results.append(body_result)
-        results.update(unit_results)
-        warnings += notes
-    ordered = {u: results[u] for u in logs}
-    return AlignResult(
-        bodies=body_results, units=ordered, warnings=warnings, gravity_m_s2=settings.gravity_m_s2
-    )
+    groups = body_groups(list(logs), bodies)
+    parts = [
+        calibrate_body(name, [logs[u] for u in units], settings) for name, units in groups.items()
+    ]
+    return combine_bodies(list(logs), parts, settings.gravity_m_s2)
