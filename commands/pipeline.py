@@ -10,6 +10,7 @@ import click
 from commands.options import (
     command,
     handle_errors,
+    jobs_option,
     output_option,
     progress,
     time_tolerance_option,
@@ -37,6 +38,10 @@ from commands.options import (
 @click.option("--no-plots", is_flag=True, help="Skip the figures (and so the report's images).")
 @click.option("--no-report", is_flag=True, help="Do not write report.html.")
 @time_tolerance_option("Largest accepted timestamp difference between the mechanism's logs.")
+@jobs_option(
+    "Analyse the static logs (the allan steps) on this many processes; every output is "
+    "that of one process. Each holds one log in memory.",
+)
 @handle_errors
 def pipeline(
     folder: Path | None,
@@ -45,6 +50,7 @@ def pipeline(
     no_plots: bool,
     no_report: bool,
     time_tolerance: int,
+    jobs: int,
 ) -> None:
     """Run the whole lab workflow on DIR [default: the bundled sample_logs/].
 
@@ -72,7 +78,13 @@ def pipeline(
     watch_compilation(progress)  # a line every few seconds while numba compiles
     try:
         result = run_pipeline(
-            folder, output, settings=settings, force=force, report=not no_report, progress=progress
+            folder,
+            output,
+            settings=settings,
+            force=force,
+            report=not no_report,
+            progress=progress,
+            jobs=jobs,
         )
     except PipelineError as exc:
         _echo_steps(exc.steps)

@@ -119,7 +119,8 @@ def test_align_jobs_refuses_a_body_as_a_serial_run_does(tmp_path: Path, cli_runn
     nothing is written."""
     import gzip
 
-    lines = gzip.open(_MULTIPOS / "rod2" / "imu3.csv.gz", "rt").read().splitlines()
+    with gzip.open(_MULTIPOS / "rod2" / "imu3.csv.gz", "rt") as fh:
+        lines = fh.read().splitlines()
     short = tmp_path / "imu3.csv"
     short.write_text("\n".join(lines[:1500]) + "\n")  # the initial rest only
     logs = [_MULTIPOS / "rod1" / "imu0.csv.gz", _MULTIPOS / "rod1" / "imu1.csv.gz"]
@@ -160,3 +161,32 @@ def test_dask_local_scheduler_gives_the_serial_analyses(tmp_path: Path, schedule
     for a, b in zip(serial, on_dask, strict=True):
         assert a.error is None and b.error is None
         _same_analysis(a.value, b.value)
+
+
+def test_dask_calibrates_bodies_as_the_serial_run() -> None:
+    """``calibrate_body_files`` on dask's local scheduler: the serial calibration."""
+    pytest.importorskip("dask")
+    from imucal.batch import BodyCalibrationJob, calibrate_body_files
+    from imucal.calibration.settings import AlignSettings
+
+    jobs = [
+        BodyCalibrationJob(
+            body,
+            tuple(_MULTIPOS / body / f"{u}.csv.gz" for u in units),
+            units,
+            AlignSettings(),
+        )
+        for body, units in (("rod1", ("imu0", "imu1")), ("rod2", ("imu2", "imu3")))
+    ]
+    serial = run_jobs(calibrate_body_files, jobs, jobs=1)
+    on_dask = run_jobs_dask(calibrate_body_files, jobs, scheduler="threads")
+    for a, b in zip(serial, on_dask, strict=True):
+        assert a.value is not None and b.value is not None
+        for unit, result in a.value.units.items():
+            other = b.value.units[unit]
+            np.testing.assert_array_equal(
+                result.accel.correction.matrix, other.accel.correction.matrix
+            )
+            np.testing.assert_array_equal(result.accel.correction.bias, other.accel.correction.bias)
+        for unit, fit in a.value.body.alignments.items():
+            np.testing.assert_array_equal(fit.matrix, b.value.body.alignments[unit].matrix)

@@ -301,6 +301,72 @@ def test_a_failing_first_step_runs_nothing_after_it(tmp_path: Path) -> None:
     assert file_digest(out / "report.html") == manifest["steps"]["report"]["outputs"]["report.html"]
 
 
+# ------------------------------------------------------------------------------ --jobs
+
+
+def test_jobs_write_the_files_of_a_serial_run_and_skip_alike(tmp_path: Path, cli_runner) -> None:  # type: ignore[no-untyped-def]
+    """Three static logs on two processes: every file and the manifest's records (but
+    their times) as a serial run's; a re-run skips alike; a changed log is redone."""
+    src = tmp_path / "in"
+    _static(src, ("imu0", "imu1", "imu2"))
+    runs = {}
+    for jobs in (1, 2):
+        out = tmp_path / f"out{jobs}"
+        args = ["pipeline", str(src), "-o", str(out), "--no-report", "--jobs", str(jobs)]
+        runs[jobs] = cli_runner.invoke(cli, args)
+        assert runs[jobs].exit_code == 0, runs[jobs].stderr
+    files = {
+        j: {
+            p.relative_to(tmp_path / f"out{j}"): p.read_bytes()
+            for p in (tmp_path / f"out{j}").rglob("*.*")
+            if p.name != MANIFEST_NAME
+        }
+        for j in (1, 2)
+    }
+    assert len(files[1]) == 7  # three noise files, their figures and the lock file
+    assert files[2] == files[1]
+    assert "allan: analysing 3 logs on 2 processes" in runs[2].stderr
+    steps = {j: _records(tmp_path / f"out{j}") for j in (1, 2)}
+    for step in ("allan:imu0", "allan:imu1", "allan:imu2"):
+        for key in ("status", "inputs", "outputs", "notes"):
+            assert steps[2][step][key] == steps[1][step][key]
+        assert steps[2][step]["seconds"] > 0.0  # the analysis on the worker counts
+    # nothing changed: skipped without a worker; one log changed: only its step runs
+    again = cli_runner.invoke(
+        cli, ["pipeline", str(src), "-o", str(tmp_path / "out2"), "--jobs", "2", "--no-report"]
+    )
+    assert again.exit_code == 0 and "analysing" not in again.stderr
+    assert again.stdout.count("skipped") == 3
+    _static(src, ("imu1",), seed=9)
+    changed = cli_runner.invoke(
+        cli, ["pipeline", str(src), "-o", str(tmp_path / "out2"), "--jobs", "2", "--no-report"]
+    )
+    assert changed.exit_code == 0
+    assert "allan: analysing 1 logs on 1 processes" in changed.stderr
+    assert "allan:imu1: ran" in changed.stdout and changed.stdout.count("skipped") == 2
+
+
+def test_jobs_fail_at_the_step_of_the_bad_log_as_a_serial_run(tmp_path: Path) -> None:
+    """A log that cannot be used fails its own step at its turn: the steps before it
+    are written, the ones after it are not run, as without --jobs."""
+    src = tmp_path / "in"
+    _static(src, ("imu0", "imu1", "imu2"))
+    (src / "static" / "imu1.csv").write_text("not a log\n")
+    manifests = []
+    for jobs in (1, 2):
+        out = tmp_path / f"out{jobs}"
+        with pytest.raises(PipelineError, match="allan:imu1") as caught:
+            run_pipeline(src, out, settings=FAST, jobs=jobs)
+        assert isinstance(caught.value.cause, InputError)
+        assert [s.status for s in caught.value.steps] == ["ran", "failed", "not run"]
+        assert (out / "noise" / "imu0.yaml").is_file()
+        assert not (out / "noise" / "imu2.yaml").exists()
+        manifests.append(read_yaml(out / MANIFEST_NAME)["steps"]["allan:imu1"]["message"])
+    assert manifests[0] == manifests[1]
+    with pytest.raises(ValueError, match="jobs"):
+        run_pipeline(src, tmp_path / "out0", settings=FAST, jobs=0)
+
+
 def test_tenths_progress_says_each_tenth_once() -> None:
     """The filter's progress lines (pipeline and estimate): one line per tenth passed, the
     fraction as it stands, none in between."""

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -44,6 +44,7 @@ def run_pipeline(
     force: bool = False,
     report: bool = True,
     progress: Progress | None = None,
+    jobs: int = 1,
 ) -> PipelineResult:
     """Run allan, align and estimate on a pipeline folder and write the report.
 
@@ -63,6 +64,11 @@ def run_pipeline(
         Write ``report.html``.
     progress
         Called with progress lines (the command prints them on stderr).
+    jobs
+        Worker processes for the allan steps, ≥ 1: with more than one, the static logs
+        that need their step run are analysed side by side first
+        (:func:`imucal.batch.run_jobs`), and each step then writes its files at its
+        turn; every output is that of a serial run, byte for byte.
 
     Returns
     -------
@@ -81,8 +87,10 @@ def run_pipeline(
     layout = find_layout(root)
     check_folder_writable(out_dir)
     _check_folders(root, out_dir)
+    if jobs < 1:
+        raise ValueError(f"jobs must be at least 1, got {jobs!r}")
     with output_lock(out_dir):
-        return _run_locked(layout, root, out_dir, settings, force, report, say)
+        return _run_locked(layout, root, out_dir, settings, force, report, say, jobs)
 
 
 @dataclass
@@ -97,6 +105,8 @@ class _Run:
     records: dict[str, Any]
     force: bool
     say: Progress
+    #: Step name -> its input digests when they were taken before its turn (``--jobs``).
+    digests: dict[str, dict[str, str]] = field(default_factory=dict)
 
     @property
     def manifest_path(self) -> Path:
@@ -114,16 +124,20 @@ def _run_locked(
     force: bool,
     report: bool,
     say: Progress,
+    jobs: int = 1,
 ) -> PipelineResult:
     manifest_path = out_dir / MANIFEST_NAME
     previous = _previous_records(manifest_path, out_dir, force, say)
     outputs = _Outputs(out_dir, _owned_now(previous), force)
-    steps = plan_steps(layout, out_dir, settings, progress=say)
+    prefetched: dict[str, Any] = {}
+    steps = plan_steps(layout, out_dir, settings, progress=say, prefetched=prefetched)
     stale = sorted(set(previous) - {s.name for s in steps} - {"report"})
     for name in stale:
         say(f"note: step {name} is no longer part of {root}; its files are left as they are")
     records: dict[str, Any] = {s.name: previous[s.name] for s in steps if s.name in previous}
     run = _Run(layout, root, out_dir, outputs, records, force, say)
+    if jobs > 1:
+        _analyse_ahead(run, steps, previous, settings, jobs, prefetched)
     outcomes: list[StepOutcome] = []
     failure: PipelineError | None = None
     for step in steps:
@@ -151,6 +165,49 @@ def _run_locked(
     )
 
 
+def _input_digests(run: _Run, step: _Step) -> dict[str, str]:
+    """The step's input digests and its parameters' (what the manifest compares)."""
+    digests = {_label(p, run.root, run.out_dir): file_digest(p) for p in step.inputs().values()}
+    digests["parameters"] = _parameters_digest(step.name, step.parameters)
+    return digests
+
+
+def _analyse_ahead(
+    run: _Run,
+    steps: list[_Step],
+    previous: Mapping[str, Any],
+    settings: PipelineSettings,
+    jobs: int,
+    prefetched: dict[str, Any],
+) -> None:
+    """Analyse the static logs whose allan step will run on ``jobs`` processes, before
+    the steps run (each step then only writes); a log that fails keeps its error for
+    its step, which fails at its turn as in a serial run."""
+    from imucal.batch import run_jobs
+    from imucal.pipeline.steps import allan_job, analyse_timed
+
+    pending: list[str] = []
+    for step in steps:
+        unit = step.name.removeprefix("allan:")
+        if unit == step.name or unit not in run.layout.static_logs:
+            continue
+        old = previous.get(step.name) if isinstance(previous.get(step.name), dict) else None
+        try:
+            run.digests[step.name] = _input_digests(run, step)
+        except ImucalError:
+            continue  # the step fails at its turn, with this error
+        if run.force or old is None or not _unchanged(old, run.digests[step.name], run.out_dir):
+            pending.append(unit)
+    if not pending:
+        return
+    batch = [allan_job(u, run.layout.static_logs[u], settings) for u in pending]
+    run.say(f"allan: analysing {len(batch)} logs on {min(jobs, len(batch))} processes ...")
+    outcomes = run_jobs(
+        analyse_timed, batch, jobs=jobs, done=lambda k, _: run.say(f"allan:{pending[k]}: analysed")
+    )
+    prefetched.update(zip(pending, outcomes, strict=True))
+
+
 def _run_step(
     run: _Run, step: _Step, old: Mapping[str, Any] | None
 ) -> tuple[StepOutcome, PipelineError | None]:
@@ -163,8 +220,7 @@ def _run_step(
     """
     started = time.perf_counter()
     try:
-        digests = {_label(p, run.root, run.out_dir): file_digest(p) for p in step.inputs().values()}
-        digests["parameters"] = _parameters_digest(step.name, step.parameters)
+        digests = run.digests.get(step.name) or _input_digests(run, step)
         if not run.force and old is not None and _unchanged(old, digests, run.out_dir):
             run.say(f"{step.name}: inputs unchanged, skipped")
             outputs = list(old.get("outputs") or {})
@@ -174,7 +230,7 @@ def _run_step(
         run.say(f"{step.name}: running ...")
         written, notes = step.run(run.outputs)
     except (ImucalError, OSError) as exc:
-        seconds = time.perf_counter() - started
+        seconds = time.perf_counter() - started + step.seconds_elsewhere()
         run.records[step.name] = {
             "status": "failed",
             "finished_utc": _now(),
@@ -187,7 +243,7 @@ def _run_step(
         run.say(f"{step.name}: FAILED: {exc}")
         run.write_manifest("failed")
         return outcome, PipelineError(step.name, exc)
-    seconds = time.perf_counter() - started
+    seconds = time.perf_counter() - started + step.seconds_elsewhere()
     rels = [run.outputs.rel(p) for p in written]
     run.records[step.name] = {
         "status": "done",

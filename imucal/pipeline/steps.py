@@ -3,10 +3,11 @@ the same library calls as the single commands."""
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from imucal.io.yamlfile import write_yaml
 from imucal.pipeline.layout import PipelineLayout
@@ -14,32 +15,72 @@ from imucal.pipeline.model import DEFAULT_SETTINGS, PipelineSettings, Progress
 from imucal.pipeline.outputs import _Outputs
 from imucal.progress import TenthsProgress
 
+if TYPE_CHECKING:
+    from imucal.batch import AnalysisJob, JobOutcome
+    from imucal.noise.analysis import UnitAnalysis
+
 
 @dataclass
 class _Step:
-    """One step: its input files (found when its turn comes), settings and work."""
+    """One step: its input files (found when its turn comes), settings and work.
+
+    ``seconds_elsewhere`` is the time of its work done before its turn on a worker
+    process (``--jobs``), counted in its time.
+    """
 
     name: str
     inputs: Callable[[], dict[str, Path]]
     parameters: dict[str, Any]
     run: Callable[[_Outputs], tuple[list[Path], list[str]]]
+    seconds_elsewhere: Callable[[], float] = field(default=lambda: 0.0)
+
+
+@dataclass(frozen=True)
+class TimedAnalysis:
+    """An allan step's analysis done on a worker process, and how long it took, s."""
+
+    analysis: UnitAnalysis
+    seconds: float
+
+
+def analyse_timed(job: AnalysisJob) -> TimedAnalysis:
+    """:func:`imucal.batch.analyse_file` and its time (a job for worker processes)."""
+    from imucal.batch import analyse_file
+
+    started = time.perf_counter()
+    analysis = analyse_file(job)
+    return TimedAnalysis(analysis, time.perf_counter() - started)
+
+
+def allan_job(unit: str, log_path: Path, settings: PipelineSettings) -> AnalysisJob:
+    """The allan step's work for one unit, as ``imucal allan`` does it (its defaults)."""
+    from imucal.batch import AnalysisJob
+
+    taus: Any = list(settings.taus) if isinstance(settings.taus, tuple) else settings.taus
+    return AnalysisJob(log_path, unit=unit, taus=taus)
 
 
 def _allan_step(
-    unit: str, log_path: Path, out_dir: Path, settings: PipelineSettings, progress: Progress
+    unit: str,
+    log_path: Path,
+    out_dir: Path,
+    settings: PipelineSettings,
+    progress: Progress,
+    prefetched: dict[str, JobOutcome[TimedAnalysis]],
 ) -> Callable[[_Outputs], tuple[list[Path], list[str]]]:
     def run(outputs: _Outputs) -> tuple[list[Path], list[str]]:
-        from imucal.io.readers import read_log
-        from imucal.noise.analysis import analyse_log
+        from imucal.batch import analyse_file
         from imucal.noise.files import noise_file_header, write_noise
 
-        progress(f"allan {unit}: reading {log_path} ...")
-        log = read_log(log_path, unit=unit)
-        from imucal.io.validation import require_plausible_units
-
-        require_plausible_units(log)  # values that contradict their units: stop here
-        taus: Any = list(settings.taus) if isinstance(settings.taus, tuple) else settings.taus
-        analysis = analyse_log(log, taus=taus, progress=progress)
+        done = prefetched.get(unit)
+        if done is None:
+            progress(f"allan {unit}: reading {log_path} ...")
+            analysis = analyse_file(allan_job(unit, log_path, settings), progress)
+        elif done.error is not None:
+            raise done.error
+        else:
+            assert done.value is not None
+            analysis = done.value.analysis
         yaml_path = out_dir / "noise" / f"{unit}.yaml"
         targets = [yaml_path]
         figure = None
@@ -253,8 +294,15 @@ def plan_steps(
     settings: PipelineSettings = DEFAULT_SETTINGS,
     *,
     progress: Progress | None = None,
+    prefetched: dict[str, JobOutcome[TimedAnalysis]] | None = None,
 ) -> list[_Step]:
-    """The steps of a pipeline folder in order (allan per unit, align, estimate)."""
+    """The steps of a pipeline folder in order (allan per unit, align, estimate).
+
+    ``prefetched``: unit -> its allan analysis (or the error) done before the step's
+    turn (``--jobs``, filled in by the caller before the steps run); a unit not in it
+    is analysed when its step runs.
+    """
+    ahead: dict[str, JobOutcome[TimedAnalysis]] = {} if prefetched is None else prefetched
     say: Progress = progress if progress is not None else (lambda _msg: None)
     steps: list[_Step] = []
     noise_files: dict[str, Path] = {}
@@ -265,7 +313,8 @@ def plan_steps(
                 name=f"allan:{unit}",
                 inputs=_fixed({"log": path}),
                 parameters=allan_parameters,
-                run=_allan_step(unit, path, out_dir, settings, say),
+                run=_allan_step(unit, path, out_dir, settings, say, ahead),
+                seconds_elsewhere=_seconds_elsewhere(ahead, unit),
             )
         )
         noise_files[unit] = out_dir / "noise" / f"{unit}.yaml"
@@ -310,6 +359,18 @@ def plan_steps(
             )
         )
     return steps
+
+
+def _seconds_elsewhere(
+    ahead: dict[str, JobOutcome[TimedAnalysis]], unit: str
+) -> Callable[[], float]:
+    """The time of ``unit``'s analysis on a worker, once it is done (0 if it was not)."""
+
+    def seconds() -> float:
+        done = ahead.get(unit)
+        return 0.0 if done is None or done.value is None else done.value.seconds
+
+    return seconds
 
 
 def _fixed(files: dict[str, Path]) -> Callable[[], dict[str, Path]]:
