@@ -28,6 +28,7 @@ need N times that.
 from __future__ import annotations
 
 import multiprocessing
+import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
@@ -317,6 +318,22 @@ def analyse_file(
 
 
 @dataclass(frozen=True)
+class TimedAnalysis:
+    """:func:`analyse_timed`'s result: the analysis and how long it took, s."""
+
+    analysis: UnitAnalysis
+    seconds: float
+
+
+def analyse_timed(job: AnalysisJob) -> TimedAnalysis:
+    """:func:`analyse_file` and its time (``imucal pipeline --jobs``: an allan step's
+    analysis on a worker, whose time the step's record counts)."""
+    started = time.perf_counter()
+    analysis = analyse_file(job)
+    return TimedAnalysis(analysis, time.perf_counter() - started)
+
+
+@dataclass(frozen=True)
 class BodyCalibrationJob:
     """One body's multi-position logs for :func:`calibrate_body_files` (picklable).
 
@@ -502,7 +519,9 @@ __all__ = [
     "Inspection",
     "InspectionJob",
     "JobOutcome",
+    "TimedAnalysis",
     "analyse_file",
+    "analyse_timed",
     "calibrate_body_files",
     "inspect_file",
     "run_jobs",

@@ -183,8 +183,8 @@ def _analyse_ahead(
     """Analyse the static logs whose allan step will run on ``jobs`` processes, before
     the steps run (each step then only writes); a log that fails keeps its error for
     its step, which fails at its turn as in a serial run."""
-    from imucal.batch import run_jobs
-    from imucal.pipeline.steps import allan_job, analyse_timed
+    from imucal.batch import analyse_timed, run_jobs
+    from imucal.pipeline.steps import allan_job
 
     pending: list[str] = []
     for step in steps:

@@ -3,7 +3,6 @@ the same library calls as the single commands."""
 
 from __future__ import annotations
 
-import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
@@ -16,8 +15,7 @@ from imucal.pipeline.outputs import _Outputs
 from imucal.progress import TenthsProgress
 
 if TYPE_CHECKING:
-    from imucal.batch import AnalysisJob, JobOutcome
-    from imucal.noise.analysis import UnitAnalysis
+    from imucal.batch import AnalysisJob, JobOutcome, TimedAnalysis
 
 
 @dataclass
@@ -33,23 +31,6 @@ class _Step:
     parameters: dict[str, Any]
     run: Callable[[_Outputs], tuple[list[Path], list[str]]]
     seconds_elsewhere: Callable[[], float] = field(default=lambda: 0.0)
-
-
-@dataclass(frozen=True)
-class TimedAnalysis:
-    """An allan step's analysis done on a worker process, and how long it took, s."""
-
-    analysis: UnitAnalysis
-    seconds: float
-
-
-def analyse_timed(job: AnalysisJob) -> TimedAnalysis:
-    """:func:`imucal.batch.analyse_file` and its time (a job for worker processes)."""
-    from imucal.batch import analyse_file
-
-    started = time.perf_counter()
-    analysis = analyse_file(job)
-    return TimedAnalysis(analysis, time.perf_counter() - started)
 
 
 def allan_job(unit: str, log_path: Path, settings: PipelineSettings) -> AnalysisJob:
