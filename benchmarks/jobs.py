@@ -1,16 +1,16 @@
-"""Many logs at once: ``imucal allan --jobs`` and ``imucal pipeline --jobs`` against the
-serial run of the same command on the same logs, in the same run (issue #12).
+"""Many inputs at once: ``imucal allan --jobs``, ``imucal pipeline --jobs`` and
+``imucal align --jobs`` against the serial run of the same command on the same inputs,
+in the same run (issue #12).
 
-Simulates N static logs (ADXL335/LY510 units, ``--hours`` at 100 Hz, Parquet), then
-times each whole command as a process, ``--jobs 1`` (the baseline) and ``--jobs J``,
-and prints wall and CPU time, their ratios to the serial run, and whether both runs
-wrote the same files, byte for byte (the pipeline's manifest holds times and is left
-out). The pipeline folder holds only the static logs (its allan steps), without
-figures or report.
+Simulates N static logs (ADXL335/LY510 units, ``--hours`` at 100 Hz, Parquet) and B
+bodies of two units with 10-minute multi-position logs (50 poses), then times each
+whole command as a process, ``--jobs 1`` (the baseline) and ``--jobs J``, and prints
+wall and CPU time, their ratios to the serial run, and whether both runs wrote the same
+files, byte for byte (the pipeline's manifest holds times and is left out). The
+pipeline folder holds only the static logs (its allan steps), without figures or
+report.
 
-    .venv/bin/python benchmarks/jobs.py [--logs 4] [--hours 6] [--jobs 2]
-
-``imucal align --jobs`` is timed by ``benchmarks/align.py --bodies B``.
+    .venv/bin/python benchmarks/jobs.py [--logs 4] [--hours 6] [--bodies 8] [--jobs 2]
 """
 
 from __future__ import annotations
@@ -25,6 +25,7 @@ import time
 from pathlib import Path
 
 from imucal.io.logs import ImuLog, write_log
+from imucal.simulate.multipos import MultiposConfig, simulate_multipos, write_multipos
 from imucal.simulate.static import preset_unit, simulate_static
 
 
@@ -57,10 +58,36 @@ def _row(label: str, serial: tuple[float, float], parallel: tuple[float, float],
     )
 
 
+def align_figures(root: Path, imucal: str, bodies: int, jobs: int) -> bool:
+    """``imucal align`` on ``bodies`` bodies, serial against ``--jobs jobs``; True when
+    both wrote the same calibration file."""
+    argv = [imucal, "align"]
+    for b in range(bodies):
+        units = (f"b{b}u0", f"b{b}u1")
+        # 30 s rest + 49 x (8 s pose + 3.6 s move) = 598.4 s per unit
+        config = MultiposConfig(
+            poses=50,
+            units=units,
+            body=f"body{b}",
+            initial_rest_s=30.0,
+            pose_s=8.0,
+            move_s=3.6,
+            seed=b + 1,
+        )
+        write_multipos(simulate_multipos(config), root / f"body{b}")
+        argv += [str(root / f"body{b}" / f"{u}.csv") for u in units]
+        argv += ["--body", f"body{b}={units[0]},{units[1]}"]
+    serial = _timed([*argv, "-o", str(root / "serial.yaml"), "--jobs", "1"])
+    parallel = _timed([*argv, "-o", str(root / "parallel.yaml"), "--jobs", str(jobs)])
+    _row(f"imucal align, {bodies} bodies x 2 units x 10 min at 100 Hz", serial, parallel, jobs)
+    return (root / "serial.yaml").read_bytes() == (root / "parallel.yaml").read_bytes()
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--logs", type=int, default=4, help="static logs")
     parser.add_argument("--hours", type=float, default=6.0, help="length of each log, h")
+    parser.add_argument("--bodies", type=int, default=8, help="bodies for align (0: none)")
     parser.add_argument("--jobs", type=int, default=2, help="processes of the --jobs runs")
     args = parser.parse_args()
     imucal = str(Path(sys.executable).with_name("imucal"))
@@ -76,7 +103,7 @@ def main() -> int:
             write_log(path, ImuLog(unit=f"imu{k}", t_ns=sim.t_ns, accel=sim.accel, gyro=sim.gyro))
             logs.append(str(path))
         print(
-            f"{args.logs} static logs x {args.hours:g} h at 100 Hz (Parquet), "
+            f"{args.logs} static logs x {args.hours:g} h at 100 Hz (Parquet); "
             f"{os.cpu_count()} cores, load {os.getloadavg()[0]:.1f} at the start:"
         )
         same = True
@@ -98,6 +125,9 @@ def main() -> int:
             runs[("pipeline", args.jobs)],
             args.jobs,
         )
+        if args.bodies > 0:
+            (root / "align").mkdir()
+            same &= align_figures(root / "align", imucal, args.bodies, args.jobs)
         print(f"  outputs identical to the serial runs: {same}")
         print(f"  load {os.getloadavg()[0]:.1f} at the end")
     return 0 if same else 1
