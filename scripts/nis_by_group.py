@@ -193,6 +193,9 @@ def main(argv: list[str] | None = None) -> int:
     )
     args = parser.parse_args(argv)
     trials = args.trials or default_trials()
+    for folder in trials:
+        if not (folder / "mechanism.yaml").is_file():
+            parser.error(f"{folder}: not a trial folder (no mechanism.yaml in it)")
     extra = settings_section(args.set)
     if extra:
         print(f"filter settings changed: {extra}")
