@@ -227,12 +227,18 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("cut_s", type=float)
     parser.add_argument("out_dir", type=Path)
     args = parser.parse_args(argv)
+    for name in ("mechanism.yaml", "model_vectors.yaml"):
+        if not (args.trial / name).is_file():
+            parser.error(f"{args.trial}: not a trial folder (no {name} in it)")
+    try:
+        made = realigned_cut(args.trial, args.cut_s, args.out_dir)
+    except ValueError as exc:
+        parser.error(str(exc))
     agreement = rate_agreement(load_mechanism(args.trial / "mechanism.yaml"))
     print(
         "rate of R_b(t) against the gyros in n, RMS rad/s: "
         + ", ".join(f"{b} {v:.4f}" for b, v in agreement.items())
     )
-    made = realigned_cut(args.trial, args.cut_s, args.out_dir)
     turned = {
         b: math.degrees(math.acos(max(-1.0, min(1.0, (np.trace(r) - 1) / 2))))
         for b, r in made.body_rotation.items()

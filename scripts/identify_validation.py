@@ -351,6 +351,11 @@ def main() -> None:
         help="with --estimate: also identify -> estimate on the simulator",
     )
     args = parser.parse_args()
+    if args.real is not None:
+        for trial in args.trials:
+            for name in ("mechanism.yaml", "model_vectors.yaml"):
+                if not (args.real / trial / name).is_file():
+                    parser.error(f"{args.real / trial}: not a trial folder (no {name} in it)")
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)
         if args.seeds:
