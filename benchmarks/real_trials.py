@@ -179,8 +179,9 @@ def run_trial(
                 axis = outcome.vector_errors.axis_in_unit.get(joint, {}).get(unit)
                 axis = axis_ref / np.linalg.norm(axis_ref) if axis is None else axis
                 vs_identify.append(1e3 * float(np.linalg.norm(delta - axis * (delta @ axis))))
-    dof = np.asarray(result.nis_dof)
-    nis = np.asarray(result.nis)
+    updated = np.asarray(result.nis_dof) > 0  # constraint_update_every > 1: NaN between
+    dof = np.asarray(result.nis_dof)[updated]
+    nis = np.asarray(result.nis)[updated]
     start = result.start
     return TrialRow(
         trial=folder.name,

@@ -37,6 +37,7 @@ from commands.options import (
     quantity,
     time_tolerance_option,
 )
+from imucal.constants import MAX_CONSTRAINT_UPDATE_EVERY
 
 if TYPE_CHECKING:
     from imucal.errors import EstimationError
@@ -149,7 +150,7 @@ def _deviation(name: str, unit: str, default: float, help_text: str) -> Any:
 )
 @click.option(
     "--constraint-update-every",
-    type=Count(1, 1000),
+    type=Count(1, MAX_CONSTRAINT_UPDATE_EVERY),
     default=None,
     help="Update the state with the constraints at every K-th sample only (the "
     "prediction at every sample): an approximate, faster filter for large mechanisms "

@@ -16,3 +16,7 @@ STANDARD_GRAVITY = 9.80665
 DEG = math.pi / 180.0
 #: One radian in degrees.
 RAD_TO_DEG = 180.0 / math.pi
+
+#: Largest ``filter.constraint_update_every`` (``--constraint-update-every``) accepted: a
+#: K beyond it leaves a mechanism's constraints out for seconds at usual rates.
+MAX_CONSTRAINT_UPDATE_EVERY = 1000

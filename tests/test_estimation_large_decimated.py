@@ -227,7 +227,7 @@ def test_update_every_fourth_sample_keeps_the_accuracy(bodies: int) -> None:
     assert worst_vector_error_m(never) > 3.0 * u_exact + 2e-3
 
 
-@pytest.mark.parametrize("value", [0, -1, 2.5, "two", True])
+@pytest.mark.parametrize("value", [0, -1, 2.5, "two", True, 1001])
 def test_filter_section_refuses_a_bad_update_rate(value: Any) -> None:
     with pytest.raises(SchemaError, match=r"filter\.constraint_update_every"):
         filter_settings({"constraint_update_every": value})

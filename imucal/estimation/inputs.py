@@ -37,6 +37,7 @@ import numpy as np
 import numpy.typing as npt
 
 from imucal.calibration.files import CalibrationFile, read_calibration
+from imucal.constants import MAX_CONSTRAINT_UPDATE_EVERY
 from imucal.errors import LogError, MechanismError, SchemaError
 from imucal.estimation.run import FilterSettings, SensorNoiseParams, UnitInput
 from imucal.io.logs import ImuLog
@@ -595,6 +596,10 @@ def filter_settings(
                 raise sec.error(key, f"implausibly large ({number:g} > 1e+09)")
             if kind is int and (number != int(number) or number < 1):
                 raise sec.error(key, f"expected a whole number >= 1, got {raw!r}")
+            if name == "constraint_update_every" and number > MAX_CONSTRAINT_UPDATE_EVERY:
+                raise sec.error(
+                    key, f"expected at most {MAX_CONSTRAINT_UPDATE_EVERY} samples, got {raw!r}"
+                )
             values[name] = kind(number * factor) if kind is float else int(number)
         else:
             values[name] = sec.string(key)

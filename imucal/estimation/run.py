@@ -106,7 +106,10 @@ def run_filter(
 
     At every sample the constraints are applied (update with the gyroscope samples of
     that step), the posterior is recorded, and the state is propagated with that
-    step's accelerometer and gyroscope samples to the next stamp.
+    step's accelerometer and gyroscope samples to the next stamp; with
+    ``settings.constraint_update_every`` K > 1 the constraints are applied at every
+    K-th sample only (the other samples record the prediction, with a NaN NIS and 0
+    degrees of freedom; :mod:`imucal.estimation.kernel_decimated`).
 
     Parameters
     ----------
