@@ -139,6 +139,9 @@ _DELETE = object()
 CASES: list[tuple[str, Any, type[Exception], str]] = [
     ("gravity", _DELETE, SchemaError, r"gravity: missing"),
     ("gravity", [0, 0, 0], MechanismError, r"gravity: expected a non-zero vector"),
+    ("gravity", [0, -1, 0], MechanismError, r"gravity: expected a vector of about 9.8 m/s\^2"),
+    ("gravity", [0, -32.17, 0], MechanismError, r"got one of 32.17: a file in g or another"),
+    ("gravity", [0, -1e308, 1e308], MechanismError, r"gravity: expected a vector of about"),
     ("gravity", [0, "x", 0], SchemaError, r"gravity: expected 3 numbers, item 1"),
     ("bodies", {}, SchemaError, r"bodies: expected at least one body"),
     ("bodies.ground", {"units": ["imu9"]}, MechanismError, r"bodies\.ground: 'ground' is"),

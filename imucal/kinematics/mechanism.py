@@ -70,6 +70,11 @@ NAME_PATTERN = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.\-]{0,63}")
 QUATERNION_NORM_TOLERANCE = 1e-3
 
 
+#: Accepted magnitude of the mechanism's gravity, m/s²: Earth's is 9.78–9.83 at the
+#: surface; a vector in g (1) or ft/s² (32.2) is refused, not silently used.
+GRAVITY_RANGE_M_S2 = (9.0, 10.5)
+
+
 @dataclass(frozen=True)
 class Body:
     """A rigid body and the inertial units fixed on it.
@@ -292,8 +297,19 @@ def parse_mechanism(
     _check_keys(top, TOP_LEVEL_KEYS, "top-level key")
 
     gravity = top.vector("gravity")
-    if float(np.linalg.norm(gravity)) <= 0.0:
+    if not np.any(gravity):
         raise _mech(top, "gravity", "expected a non-zero vector (m/s^2, reference frame)")
+    g_norm = float(np.linalg.norm(gravity / np.max(np.abs(gravity)))) * float(
+        np.max(np.abs(gravity))
+    )  # scaled: a hostile 1e308 component must not overflow the norm
+    if not GRAVITY_RANGE_M_S2[0] <= g_norm <= GRAVITY_RANGE_M_S2[1]:
+        raise _mech(
+            top,
+            "gravity",
+            f"expected a vector of about 9.8 m/s^2 (m/s^2, reference frame; "
+            f"{GRAVITY_RANGE_M_S2[0]:g} to {GRAVITY_RANGE_M_S2[1]:g} accepted), got one of "
+            f"{g_norm:.6g}: a file in g or another unit?",
+        )
 
     bodies = _parse_bodies(top)
     joints = _parse_joints(top, bodies, require_geometry)
