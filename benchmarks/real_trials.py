@@ -53,13 +53,13 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from scipy.stats import chi2
 
 from imucal.errors import EstimationError, IdentifyError
 from imucal.estimation import run as run_module
 from imucal.estimation.evaluation import evaluate_run
 from imucal.estimation.inputs import filter_settings, load_inputs, read_true_vectors
 from imucal.io.reference import read_reference
+from imucal.io.states import nis_statistics
 from imucal.kinematics.mechanism import Mechanism, load_mechanism
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # realigned_cuts, beside this file
@@ -179,9 +179,8 @@ def run_trial(
                 axis = outcome.vector_errors.axis_in_unit.get(joint, {}).get(unit)
                 axis = axis_ref / np.linalg.norm(axis_ref) if axis is None else axis
                 vs_identify.append(1e3 * float(np.linalg.norm(delta - axis * (delta @ axis))))
-    updated = np.asarray(result.nis_dof) > 0  # constraint_update_every > 1: NaN between
-    dof = np.asarray(result.nis_dof)[updated]
-    nis = np.asarray(result.nis)[updated]
+    # over the updates (constraint_update_every > 1 records none between them)
+    consistency = nis_statistics(result.nis, result.nis_dof)
     start = result.start
     return TrialRow(
         trial=folder.name,
@@ -193,8 +192,8 @@ def run_trial(
         u_within_1sigma=int(within1),
         u_within_2sigma=int(within),
         u_count=len(distances),
-        nis_mean_per_dof=float(np.mean(nis / dof)),
-        nis_above_99=float(np.mean(nis > chi2.ppf(0.99, dof))),
+        nis_mean_per_dof=float(consistency["mean_per_dof"]),
+        nis_above_99=float(consistency["fraction_above_99"]),
         window_samples=int(start.get("window_samples", 0)),
         window_s=float(start.get("window_s", 0.0)),
         runtime_s=float(result.runtime_s),
