@@ -203,8 +203,9 @@ def align(
     turned between them. Correction: calibrated = matrix @ (raw - bias), raw in the log's
     units (m/s^2, rad/s or counts), calibrated in m/s^2 and rad/s.
     """
+    from imucal.batch import calibrate_bodies
     from imucal.calibration.accelerometer import normal_gravity
-    from imucal.calibration.procedure import AlignSettings, calibrate, poor_fits
+    from imucal.calibration.procedure import AlignSettings, poor_fits
     from imucal.constants import STANDARD_GRAVITY
     from imucal.errors import CalibrationError, InputError
     from imucal.io.atomic import check_folder_writable, check_writable
@@ -244,14 +245,13 @@ def align(
         alignment_rates=alignment_rates,
         check_gyro_unit=not assume_units,
     )
-    if jobs == 1:
-        read, file_warnings = _read_logs(logs, names, layout, assume_units=assume_units)
-        progress("calibrating ...")
-        result = calibrate(read, bodies, settings)
-    else:
-        result, file_warnings = _calibrate_on_processes(
-            logs, names, bodies, settings, layout, assume_units=assume_units, jobs=jobs
-        )
+    done = calibrate_bodies(
+        _body_jobs(logs, names, bodies, settings, layout, assume_units=assume_units),
+        names,
+        jobs=jobs,
+        progress=progress,
+    )
+    result, file_warnings = done.result, done.unit_warnings
     poor = poor_fits(result)
     if poor and not keep_poor_fit:
         raise CalibrationError(
@@ -316,29 +316,7 @@ def _gyro_mode(option: str, turntable_rate: float | None, turntable_angle: float
     return option
 
 
-def _read_logs(
-    logs: tuple[Path, ...], names: list[str], layout: dict[str, Any], *, assume_units: bool
-) -> tuple[dict[str, Any], list[str]]:
-    """Each log read as its unit, and the warnings of the unit check (``--assume-units``)."""
-    from imucal.io.readers import read_log
-    from imucal.io.validation import require_plausible_units
-
-    kwargs = read_kwargs(**layout)
-    read = {}
-    file_warnings: list[str] = []
-    for path, name in zip(logs, names, strict=True):
-        progress(f"reading {path} ...")
-        read[name] = read_log(path, unit=name, **kwargs)
-        file_warnings += require_plausible_units(
-            read[name],
-            declared_accel_unit=layout.get("accel_unit"),
-            declared_gyro_unit=layout.get("gyro_unit"),
-            assume_units=assume_units,
-        )
-    return read, file_warnings
-
-
-def _calibrate_on_processes(
+def _body_jobs(
     logs: tuple[Path, ...],
     names: list[str],
     bodies: dict[str, list[str]],
@@ -346,18 +324,14 @@ def _calibrate_on_processes(
     layout: dict[str, Any],
     *,
     assume_units: bool,
-    jobs: int,
-) -> tuple[AlignResult, list[str]]:
-    """:func:`calibrate` with each body read and calibrated on its own process
-    (:func:`imucal.batch.calibrate_body_files`): the same result, and the warnings of
-    the unit check in the logs' order. The first body (in order) that fails stops it."""
-    from imucal.batch import BodyCalibrationJob, calibrate_body_files, run_jobs
-    from imucal.calibration.procedure import body_groups, combine_bodies
+) -> list[Any]:
+    """One :class:`imucal.batch.BodyCalibrationJob` per body (``body_groups``' order)."""
+    from imucal.batch import BodyCalibrationJob
+    from imucal.calibration.procedure import body_groups
 
     path_of = dict(zip(names, logs, strict=True))
-    groups = body_groups(names, bodies)
     kwargs = read_kwargs(**layout)
-    batch = [
+    return [
         BodyCalibrationJob(
             body=name,
             paths=tuple(path_of[u] for u in units),
@@ -370,26 +344,8 @@ def _calibrate_on_processes(
             declared_gyro_unit=layout.get("gyro_unit"),
             assume_units=assume_units,
         )
-        for name, units in groups.items()
+        for name, units in body_groups(names, bodies).items()
     ]
-    body_names = list(groups)
-    progress(f"calibrating {len(batch)} bodies on {min(jobs, len(batch))} processes ...")
-    outcomes = run_jobs(
-        calibrate_body_files,
-        batch,
-        jobs=jobs,
-        done=lambda k, _: progress(f"{body_names[k]}: done"),
-    )
-    parts = []
-    unit_warnings: dict[str, list[str]] = {}
-    for outcome in outcomes:
-        if outcome.error is not None:
-            raise outcome.error
-        assert outcome.value is not None
-        parts.append((outcome.value.body, outcome.value.units, outcome.value.warnings))
-        unit_warnings.update(outcome.value.unit_warnings)
-    file_warnings = [w for name in names for w in unit_warnings[name]]
-    return combine_bodies(names, parts, settings.gravity_m_s2), file_warnings
 
 
 def _summary(result: Any) -> None:

@@ -35,10 +35,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Generic, TypeVar
 
+from imucal.constants import STANDARD_GRAVITY
 from imucal.errors import ImucalError, LogError
 
 if TYPE_CHECKING:
-    from imucal.calibration.results import BodyResult, UnitResult
+    from imucal.calibration.results import AlignResult, BodyResult, UnitResult
     from imucal.calibration.settings import AlignSettings
     from imucal.io.layout import LogLayout
     from imucal.noise.adev import TauSpec
@@ -386,8 +387,13 @@ class BodyCalibration:
     unit_warnings: dict[str, list[str]]
 
 
-def calibrate_body_files(job: BodyCalibrationJob) -> BodyCalibration:
+def calibrate_body_files(
+    job: BodyCalibrationJob, progress: Callable[[str], None] | None = None
+) -> BodyCalibration:
     """Read one body's logs and calibrate it (``imucal align``'s work for one body).
+
+    ``progress``: called with a line before each log is read and before the body is
+    calibrated (``None`` in worker processes).
 
     Raises
     ------
@@ -402,6 +408,8 @@ def calibrate_body_files(job: BodyCalibrationJob) -> BodyCalibration:
     logs = []
     unit_warnings: dict[str, list[str]] = {}
     for path, unit in zip(job.paths, job.units, strict=True):
+        if progress is not None:
+            progress(f"reading {path} ...")
         log = read_log(
             path,
             unit=unit,
@@ -416,8 +424,82 @@ def calibrate_body_files(job: BodyCalibrationJob) -> BodyCalibration:
             assume_units=job.assume_units,
         )
         logs.append(log)
+    if progress is not None:
+        progress(f"calibrating {job.body}={','.join(job.units)} ...")
     body, units, warnings = calibrate_body(job.body, logs, job.settings)
     return BodyCalibration(body, units, warnings, unit_warnings)
+
+
+@dataclass(frozen=True)
+class Calibrations:
+    """:func:`calibrate_bodies`' result.
+
+    Attributes
+    ----------
+    result
+        Every unit and body, as :func:`imucal.calibration.procedure.calibrate` gives it.
+    unit_warnings
+        The warnings of the unit checks (``assume_units``), in the order of ``units``.
+    """
+
+    result: AlignResult
+    unit_warnings: list[str]
+
+
+def calibrate_bodies(
+    batch: Sequence[BodyCalibrationJob],
+    units: Sequence[str],
+    *,
+    jobs: int = 1,
+    progress: Callable[[str], None] | None = None,
+) -> Calibrations:
+    """Every body read and calibrated (:func:`calibrate_body_files`), in this process or
+    on ``jobs`` processes, and combined: the same result either way.
+
+    Parameters
+    ----------
+    batch
+        One job per body, in :func:`~imucal.calibration.procedure.body_groups`' order,
+        all with the same settings.
+    units
+        Every unit of the jobs, in the order of the result's units (the logs' order).
+    jobs
+        Worker processes, ≥ 1; 1: one body after another in this process.
+    progress
+        Called with progress lines.
+
+    Raises
+    ------
+    ImucalError
+        The first body, in ``batch`` order, that cannot be read or calibrated.
+    """
+    from imucal.calibration.procedure import combine_bodies
+
+    if jobs == 1 or len(batch) <= 1:
+        done = [calibrate_body_files(job, progress) for job in batch]
+    else:
+        say = progress if progress is not None else (lambda _line: None)
+        say(f"calibrating {len(batch)} bodies on {min(jobs, len(batch))} processes ...")
+        outcomes = run_jobs(
+            calibrate_body_files,
+            batch,
+            jobs=jobs,
+            done=lambda k, _: say(f"{batch[k].body}: done"),
+        )
+        done = []
+        for outcome in outcomes:
+            if outcome.error is not None:
+                raise outcome.error
+            assert outcome.value is not None
+            done.append(outcome.value)
+    checks: dict[str, list[str]] = {}
+    for body in done:
+        checks.update(body.unit_warnings)
+    gravity = batch[0].settings.gravity_m_s2 if batch else STANDARD_GRAVITY
+    return Calibrations(
+        combine_bodies(list(units), [(b.body, b.units, b.warnings) for b in done], gravity),
+        [warning for unit in units for warning in checks[unit]],
+    )
 
 
 @dataclass(frozen=True)
@@ -516,12 +598,14 @@ __all__ = [
     "AnalysisJob",
     "BodyCalibration",
     "BodyCalibrationJob",
+    "Calibrations",
     "Inspection",
     "InspectionJob",
     "JobOutcome",
     "TimedAnalysis",
     "analyse_file",
     "analyse_timed",
+    "calibrate_bodies",
     "calibrate_body_files",
     "inspect_file",
     "run_jobs",

@@ -93,27 +93,22 @@ def _align_step(
 ) -> Callable[[_Outputs], tuple[list[Path], list[str]]]:
     def run(outputs: _Outputs) -> tuple[list[Path], list[str]]:
 
+        from imucal.batch import BodyCalibrationJob, calibrate_bodies
         from imucal.calibration.files import write_calibration
-        from imucal.calibration.procedure import calibrate
-        from imucal.io.readers import read_log
-
-        logs = {}
-        paths: dict[str, Path] = {}
-        for body_logs in layout.multipos.values():
-            for unit, path in body_logs.items():
-                progress(f"align: reading {path} ...")
-                logs[unit] = read_log(path, unit=unit)
-                paths[unit] = path
-        bodies = {body: list(units) for body, units in layout.multipos.items()}
-        named = ", ".join(f"{body}={','.join(units)}" for body, units in bodies.items())
-        progress(f"align: calibrating {named} ...")
         from imucal.calibration.procedure import poor_fits
         from imucal.errors import CalibrationError
-        from imucal.io.validation import require_plausible_units
 
-        for log in logs.values():
-            require_plausible_units(log)
-        result = calibrate(logs, bodies, settings.align)
+        paths = {u: p for body_logs in layout.multipos.values() for u, p in body_logs.items()}
+        bodies = {body: list(units) for body, units in layout.multipos.items()}
+        # each body read (a log that contradicts its units stops here) and calibrated,
+        # as imucal align does
+        batch = [
+            BodyCalibrationJob(body, tuple(logs.values()), tuple(logs), settings.align)
+            for body, logs in layout.multipos.items()
+        ]
+        result = calibrate_bodies(
+            batch, list(paths), progress=lambda line: progress(f"align: {line}")
+        ).result
         poor = poor_fits(result)
         if poor:
             raise CalibrationError("the calibration does not describe the data: " + "; ".join(poor))
