@@ -10,12 +10,11 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
 
-from imucal import chi2
 from imucal.errors import EstimationError
 from imucal.estimation.ekf import UpdateResult, group_nis, update
 from imucal.estimation.model import FilterModel
@@ -80,28 +79,10 @@ def update_every(settings: FilterSettings) -> int:
     return int(every)
 
 
-def _window_updates(loop: _Loop) -> int:
-    """The updates within the divergence window (the window's steps / K, rounded up)."""
-    return -(-loop.window // update_every(loop.settings))
-
-
-def _decimated(model: FilterModel, loop: _Loop) -> _Loop:
-    """The loop with the constraint update every K-th sample (K > 1): the divergence
-    limit for the updates within the window, the matching's forgetting factors and χ²
-    thresholds for an update every K · Δt (the same time constants in seconds)."""
-    from imucal.estimation.matching import _noise_settings
-
-    every = update_every(loop.settings)
-    if every == 1:
-        return loop
-    dof = loop.rec.dof
-    dt_s = float(np.median(model.dt_s)) if model.dt_s.size else 0.0
-    return replace(
-        loop,
-        limit=loop.settings.divergence_nis_ratio
-        * float(chi2.ppf(1.0 - 1e-6, dof * _window_updates(loop))),
-        noise_settings=_noise_settings(model.observations, loop.settings, dt_s * every),
-    )
+def window_updates(window: int, every: int) -> int:
+    """The updates within a divergence window of ``window`` steps when the constraints
+    update every ``every``-th sample (``window / every``, rounded up)."""
+    return -(-window // every)
 
 
 def _failure_text(
@@ -167,7 +148,6 @@ def _loop_numpy(
     from imucal.estimation.ekf import NoiseMatching
     from imucal.estimation.state import project_vectors
 
-    loop = _decimated(model, loop)
     every = update_every(loop.settings)
     t, rec, window = loop.t, loop.rec, loop.window
     k_total = t.size
@@ -217,7 +197,13 @@ def _loop_numpy(
             if res is not None and k >= window and window_sum > loop.limit:
                 failure = "windowed NIS"
         if failure is not None:
-            text = _failure_text(loop.settings, failure, window_sum, rec.dof, _window_updates(loop))
+            text = _failure_text(
+                loop.settings,
+                failure,
+                window_sum,
+                rec.dof,
+                window_updates(loop.window, every),
+            )
             raise _diverged(
                 model,
                 loop,
@@ -280,8 +266,7 @@ def _loop_compiled(
     # its cache) takes about a second
     from imucal.estimation import kernel
 
-    loop = _decimated(model, loop)
-    every = update_every(loop.settings)
+    update_k = update_every(loop.settings)
     t, rec, window = loop.t, loop.rec, loop.window
     k_total = t.size
     n = model.layout.size
@@ -309,14 +294,14 @@ def _loop_compiled(
     noise_settings = own(loop.noise_settings)
     noise_cap = own(loop.noise_cap)
 
-    steps = kernel.steps_function(n, m, every)  # the loop for the model's size and K
+    steps = kernel.steps_function(n, m, update_k)  # the loop for the model's size and K
     extra: tuple[object, ...] = ()
-    if every > 1:
+    if update_k > 1:
         from imucal.estimation.kernel_decimated import decimation_plan, product_form
 
         plan = decimation_plan(km)
         # the predictions since the last update, carried from one chunk to the next
-        extra = (every, plan, product_form(plan))
+        extra = (update_k, plan, product_form(plan))
 
     def run(k0: int, k1: int) -> int:
         failed: int = steps(
@@ -380,7 +365,11 @@ def _loop_compiled(
         if failed >= 0:
             kind = "not finite" if status[1] == kernel.FAILED_NOT_FINITE else "windowed NIS"
             text = _failure_text(
-                loop.settings, kind, float(status[0]), rec.dof, _window_updates(loop)
+                loop.settings,
+                kind,
+                float(status[0]),
+                rec.dof,
+                window_updates(loop.window, update_k),
             )
             raise _diverged(
                 model, loop, failed, p, text, innovation, s, time.perf_counter() - start

@@ -22,7 +22,13 @@ import numpy.typing as npt
 
 from imucal import chi2
 from imucal.estimation.ekf import UpdateResult, single_threaded_blas
-from imucal.estimation.loops import _Loop, _loop_compiled, _loop_numpy
+from imucal.estimation.loops import (
+    _Loop,
+    _loop_compiled,
+    _loop_numpy,
+    update_every,
+    window_updates,
+)
 from imucal.estimation.matching import (
     _initial_matching,
     _noise_cap,
@@ -290,21 +296,26 @@ def _make_loop(
     accel = model.accel_body
     dt = model.dt_s
     window = max(1, round(settings.divergence_window_s / float(np.median(dt))))
-    # the windowed NIS sum is chi-square with dof·window degrees of freedom for a consistent
-    # filter; "far out" = more than divergence_nis_ratio times its 1 − 1e-6 quantile
+    # the constraint update every K-th sample: the window holds ⌈window / K⌉ updates, and
+    # the matching forgets per update (K Δt) with its time constants in seconds
+    every = update_every(settings)
+    # the windowed NIS sum is chi-square with dof·(updates in the window) degrees of
+    # freedom for a consistent filter; "far out" = more than divergence_nis_ratio times
+    # its 1 − 1e-6 quantile
     loop = _Loop(
         t=t,
         settings=settings,
         rec=rec,
         window=window,
-        limit=settings.divergence_nis_ratio * float(chi2.ppf(1.0 - 1e-6, dof * window)),
+        limit=settings.divergence_nis_ratio
+        * float(chi2.ppf(1.0 - 1e-6, dof * window_updates(window, every))),
         adaptive=settings.adaptive and settings.estimate_vectors,
         # inputs of each step: the mean of the samples at its two ends
         accel_mid=0.5 * (accel[:-1] + accel[1:]),
         gyro_mid=0.5 * (gyro[:-1] + gyro[1:]),
         gyro_jac=jacobian_rates(gyro),
         report_every=max(1, k_total // 100),
-        noise_settings=_noise_settings(model.observations, settings, float(np.median(dt))),
+        noise_settings=_noise_settings(model.observations, settings, float(np.median(dt)) * every),
         noise_match=noise_match,
         noise_cap=_noise_cap(model.observations, settings),
         vector_reference=np.ascontiguousarray(model.initial_state.u, dtype=np.float64).copy(),
