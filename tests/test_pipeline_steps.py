@@ -330,7 +330,6 @@ def test_jobs_write_the_files_of_a_serial_run_and_skip_alike(tmp_path: Path, cli
     for step in ("allan:imu0", "allan:imu1", "allan:imu2"):
         for key in ("status", "inputs", "outputs", "notes"):
             assert steps[2][step][key] == steps[1][step][key]
-        assert steps[2][step]["seconds"] > 0.0  # the analysis on the worker counts
     # nothing changed: skipped without a worker; one log changed: only its step runs
     again = cli_runner.invoke(
         cli, ["pipeline", str(src), "-o", str(tmp_path / "out2"), "--jobs", "2", "--no-report"]
@@ -344,6 +343,28 @@ def test_jobs_write_the_files_of_a_serial_run_and_skip_alike(tmp_path: Path, cli
     assert changed.exit_code == 0
     assert "allan: analysing 1 logs on 1 processes" in changed.stderr
     assert "allan:imu1: ran" in changed.stdout and changed.stdout.count("skipped") == 2
+
+
+def test_a_step_analysed_ahead_counts_the_time_of_its_analysis(tmp_path: Path) -> None:
+    """With --jobs an allan step writes the analysis it was handed (not a new one) and
+    counts that analysis's time on the worker in its own."""
+    from imucal.batch import JobOutcome, TimedAnalysis, analyse_file
+    from imucal.pipeline.outputs import _Outputs
+    from imucal.pipeline.steps import plan_steps
+
+    src, out = tmp_path / "in", tmp_path / "out"
+    _static(src, ("imu0", "imu1"))
+    layout = find_layout(src)
+    # imu1's analysis handed to imu0's step: what the step writes shows which it used
+    other = analyse_file(layout.static_logs["imu1"])
+    ahead = {"imu0": JobOutcome(TimedAnalysis(other, 123.0), None)}
+    steps = {s.name: s for s in plan_steps(layout, out, FAST, prefetched=ahead)}
+    assert steps["allan:imu0"].seconds_elsewhere() == 123.0
+    assert steps["allan:imu1"].seconds_elsewhere() == 0.0
+    outputs = _Outputs(out, {}, force=False)
+    steps["allan:imu0"].run(outputs)
+    steps["allan:imu1"].run(outputs)
+    assert read_noise(out / "noise" / "imu0.yaml") == read_noise(out / "noise" / "imu1.yaml")
 
 
 def test_jobs_fail_at_the_step_of_the_bad_log_as_a_serial_run(tmp_path: Path) -> None:
